@@ -1,3 +1,5 @@
+"""Install the hydro_backstepping ament_python package (colcon build, or pip for development)."""
+
 from glob import glob
 
 from setuptools import find_packages, setup

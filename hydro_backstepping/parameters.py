@@ -96,7 +96,7 @@ class ModelParameters:
         'Cep: leakage past the rod seal to the outside.')
     supply_pressure: float = _spec(
         7.171e6, 'Pa', 1e4, 1e8,
-        'PS: 1040 psi, from the square roots of the paper\'s Fig. 4.')
+        "PS: 1040 psi, from the square roots of the paper's Fig. 4.")
     tank_pressure: float = _spec(
         0.0, 'Pa', -1e5, 1e7,
         'PT: return line, gauge pressure.')
