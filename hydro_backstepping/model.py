@@ -1,0 +1,211 @@
+"""The controller's model of the valve and cylinder: the smooth flow approximation.
+
+The true metering-edge flows (14)-(15) switch between supply and tank at z = 0, which integrator
+backstepping cannot differentiate.  The paper replaces the square roots by the smooth blends
+(19)-(20) and writes the chambers as (17)-(18).  This module holds that model, its vector field
+(the one the plant integrates in *matched* mode) and the spool-to-force gain ``g`` (32) with
+the partial derivatives the control law needs (44)-(47), plus their second derivatives, which
+the appendix (76)-(81) expands by hand and which appear here as a Hessian.
+
+All functions take plain floats and use only arithmetic, ``sqrt`` and ``exp`` looked up in this
+module, so the same code evaluates on complex numbers for complex-step checks of every
+derivative.
+"""
+
+from math import exp, sqrt
+from typing import NamedTuple
+
+
+class ModelDomainError(ValueError):
+    """A state outside the model's domain: x not in (0, L) or a pressure not in (PT, PS)."""
+
+
+class ModelState(NamedTuple):
+    """State of the paper's model (SI): positions, velocities and chamber pressures."""
+
+    piston_position: float  # x [m]
+    piston_velocity: float  # x-dot [m/s]
+    piston_pressure: float  # PP [Pa]
+    rod_pressure: float  # PR [Pa]
+    spool_position: float  # z [m]
+    spool_velocity: float  # z-dot [m/s]
+
+
+def check_domain(model, state):
+    """Raise :class:`ModelDomainError` unless the state lies where the model is defined.
+
+    The model needs 0 < x < L (Remark 3, eq. 16) and PT < PP, PR < PS (27), and finite values.
+    """
+    x, _, piston_pressure, rod_pressure, _, _ = state
+    if not all(value == value and abs(value) != float('inf') for value in state):
+        raise ModelDomainError(f'non-finite state {tuple(state)}')
+    if not 0.0 < x < model.cylinder_length:
+        raise ModelDomainError(
+            f'piston position {x:.6g} m is outside (0, {model.cylinder_length:g}) m (16)')
+    for name, pressure in (('piston', piston_pressure), ('rod', rod_pressure)):
+        if not model.tank_pressure < pressure < model.supply_pressure:
+            raise ModelDomainError(
+                f'{name} pressure {pressure:.6g} Pa is outside (PT, PS) = '
+                f'({model.tank_pressure:g}, {model.supply_pressure:g}) Pa, condition (27)')
+
+
+def _logistic(model, spool_position):
+    """Return sigma = e^{gz} / (e^{gz} + 1), evaluated without overflow."""
+    argument = model.flow_smoothing * spool_position
+    if argument.real >= 0.0:
+        return 1.0 / (1.0 + exp(-argument))
+    growth = exp(argument)
+    return growth / (1.0 + growth)
+
+
+class SmoothFlow(NamedTuple):
+    """Smooth flow functions (19)-(20) and their partial derivatives in z and pressure."""
+
+    piston: float  # fsP (19)
+    rod: float  # fsR (20)
+    piston_dz: float
+    rod_dz: float
+    piston_dp: float  # d fsP / d PP
+    rod_dp: float  # d fsR / d PR
+    piston_dzz: float
+    rod_dzz: float
+    piston_dzp: float
+    rod_dzp: float
+    piston_dpp: float
+    rod_dpp: float
+
+
+def smooth_flow(model, spool_position, piston_pressure, rod_pressure):
+    """Evaluate fsP, fsR of eqs. (19)-(26) and their first and second partial derivatives.
+
+    With sigma = e^{gz}/(e^{gz}+1), (19) reads fsP = b0 + b1 sigma - (1 - sigma): a blend of
+    sqrt(PP - PT) (z -> -inf) and sqrt(PS - PP) (z -> +inf); (20) blends sqrt(PR - PT)
+    (z -> +inf) and sqrt(PS - PR) (z -> -inf).  The caller guarantees condition (27).
+    """
+    supply, tank, gamma = model.supply_pressure, model.tank_pressure, model.flow_smoothing
+    piston_to_tank = sqrt(piston_pressure - tank)
+    supply_to_piston = sqrt(supply - piston_pressure)
+    rod_to_tank = sqrt(rod_pressure - tank)
+    supply_to_rod = sqrt(supply - rod_pressure)
+    beta0 = 1.0 + piston_to_tank  # (23)
+    beta1 = supply_to_piston - piston_to_tank - 1.0  # (24)
+    beta2 = 1.0 + rod_to_tank  # (25)
+    beta3 = supply_to_rod - rod_to_tank - 1.0  # (26)
+    sigma = _logistic(model, spool_position)
+    sigma_rod = 1.0 - sigma  # e^{-gz} / (e^{-gz} + 1)
+    piston = beta0 + beta1 * sigma - (1.0 - sigma)  # (19)
+    rod = beta2 + beta3 * sigma_rod - (1.0 - sigma_rod)  # (20)
+
+    slope = gamma * sigma * sigma_rod  # d sigma / dz
+    curvature = gamma * slope * (1.0 - 2.0 * sigma)  # d2 sigma / dz2
+    # d/dp of sqrt(p - PT) and sqrt(PS - p), and their second derivatives
+    d_piston_to_tank, d_supply_to_piston = 0.5 / piston_to_tank, -0.5 / supply_to_piston
+    d_rod_to_tank, d_supply_to_rod = 0.5 / rod_to_tank, -0.5 / supply_to_rod
+    dd_piston_to_tank = -0.25 / piston_to_tank ** 3
+    dd_supply_to_piston = -0.25 / supply_to_piston ** 3
+    dd_rod_to_tank = -0.25 / rod_to_tank ** 3
+    dd_supply_to_rod = -0.25 / supply_to_rod ** 3
+    return SmoothFlow(
+        piston=piston,
+        rod=rod,
+        piston_dz=(beta1 + 1.0) * slope,
+        rod_dz=-(beta3 + 1.0) * slope,
+        piston_dp=d_piston_to_tank * (1.0 - sigma) + d_supply_to_piston * sigma,
+        rod_dp=d_rod_to_tank * sigma + d_supply_to_rod * sigma_rod,
+        piston_dzz=(beta1 + 1.0) * curvature,
+        rod_dzz=-(beta3 + 1.0) * curvature,
+        piston_dzp=(d_supply_to_piston - d_piston_to_tank) * slope,
+        rod_dzp=-(d_supply_to_rod - d_rod_to_tank) * slope,
+        piston_dpp=dd_piston_to_tank * (1.0 - sigma) + dd_supply_to_piston * sigma,
+        rod_dpp=dd_rod_to_tank * sigma + dd_supply_to_rod * sigma_rod,
+    )
+
+
+def leakage_flows(model, piston_velocity, piston_pressure, rod_pressure):
+    """Return NP, NR of eqs. (21)-(22) [m^3/s]: displacement and leakage flows."""
+    internal = model.internal_leakage * (piston_pressure - rod_pressure)
+    piston_side = (-model.piston_area * piston_velocity - internal
+                   - model.external_leakage * piston_pressure)  # (21)
+    rod_side = (model.rod_side_area * piston_velocity + internal
+                - model.external_leakage * rod_pressure)  # (22)
+    return piston_side, rod_side
+
+
+def pressure_rates(model, state, flow=None):
+    """Return dPP/dt, dPR/dt of the smooth model, eqs. (17)-(18) [Pa/s]."""
+    x, v, piston_pressure, rod_pressure, z, _ = state
+    if flow is None:
+        flow = smooth_flow(model, z, piston_pressure, rod_pressure)
+    np_flow, nr_flow = leakage_flows(model, v, piston_pressure, rod_pressure)
+    piston_rate = (model.bulk_modulus / (model.piston_area * x)
+                   * (model.piston_flow_gain * flow.piston * z + np_flow))  # (17)
+    rod_rate = (model.bulk_modulus / (model.rod_side_area * (model.cylinder_length - x))
+                * (-model.rod_flow_gain * flow.rod * z + nr_flow))  # (18)
+    return piston_rate, rod_rate
+
+
+def valve_force(model, piston_pressure, rod_pressure):
+    """Return F = PP AP - PR AR, eq. (11) [N]."""
+    return piston_pressure * model.piston_area - rod_pressure * model.rod_side_area
+
+
+def load_force(model, piston_position, piston_velocity):
+    """Return N = bL x-dot + kL x + FL, eq. (10) [N]."""
+    return (model.load_damping * piston_velocity + model.load_stiffness * piston_position
+            + model.load_force)
+
+
+def spool_spring_force(model, spool_position, spool_velocity):
+    """Return Ns = bs z-dot + ks z, eq. (6) [N]."""
+    return model.spool_damping * spool_velocity + model.spool_stiffness * spool_position
+
+
+def model_vector_field(model, state, force):
+    """Time derivative of the model state under solenoid force ``force`` [N].
+
+    Eqs. (9) piston, (17)-(18) chambers with the smooth flows, (5) spool.
+    """
+    x, v, piston_pressure, rod_pressure, z, w = state
+    piston_rate, rod_rate = pressure_rates(model, state)
+    acceleration = (valve_force(model, piston_pressure, rod_pressure)
+                    - load_force(model, x, v)) / model.load_mass  # (9)
+    spool_acceleration = (force - spool_spring_force(model, z, w)) / model.spool_mass  # (5)
+    return (v, acceleration, piston_rate, rod_rate, w, spool_acceleration)
+
+
+class SpoolGain(NamedTuple):
+    """g of eq. (32), its gradient (44)-(47) and Hessian over q = (x, z, PP, PR)."""
+
+    value: float
+    gradient: tuple
+    hessian: tuple  # 4 x 4, rows and columns in the order (x, z, PP, PR)
+
+
+def spool_gain(model, piston_position, flow):
+    """Evaluate g = kP fsP / x + kR fsR / (L - x), eq. (32), with its derivatives.
+
+    The gradient is (44)-(47); the Hessian carries what the appendix writes out as the time
+    derivatives (78)-(81) of the gradient: d(grad g)/dt = H q-dot.
+    """
+    kp, kr = model.piston_flow_gain, model.rod_flow_gain
+    x = piston_position
+    rod_length = model.cylinder_length - x
+    value = kp * flow.piston / x + kr * flow.rod / rod_length  # (32)
+    g_x = -kp * flow.piston / x ** 2 + kr * flow.rod / rod_length ** 2  # (44)
+    g_z = kp * flow.piston_dz / x + kr * flow.rod_dz / rod_length  # (45)
+    g_pp = kp * flow.piston_dp / x  # (46)
+    g_pr = kr * flow.rod_dp / rod_length  # (47)
+    g_xx = 2.0 * kp * flow.piston / x ** 3 + 2.0 * kr * flow.rod / rod_length ** 3
+    g_xz = -kp * flow.piston_dz / x ** 2 + kr * flow.rod_dz / rod_length ** 2
+    g_xp = -kp * flow.piston_dp / x ** 2
+    g_xr = kr * flow.rod_dp / rod_length ** 2
+    g_zz = kp * flow.piston_dzz / x + kr * flow.rod_dzz / rod_length
+    g_zp = kp * flow.piston_dzp / x
+    g_zr = kr * flow.rod_dzp / rod_length
+    g_pp2 = kp * flow.piston_dpp / x
+    g_rr2 = kr * flow.rod_dpp / rod_length
+    hessian = ((g_xx, g_xz, g_xp, g_xr),
+               (g_xz, g_zz, g_zp, g_zr),
+               (g_xp, g_zp, g_pp2, 0.0),
+               (g_xr, g_zr, 0.0, g_rr2))
+    return SpoolGain(value, (g_x, g_z, g_pp, g_pr), hessian)
