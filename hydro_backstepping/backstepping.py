@@ -1,0 +1,320 @@
+"""The integrator backstepping law of Chen, Dixon, Wagner and Dawson (2002), eqs. (28)-(57).
+
+Four design steps, one function each, turn the reference x_d ... x_d^(5) and the model state
+into the solenoid force u:
+
+1. piston:  e = x_d - x (28), r = e-dot + alpha e (29), desired valve force F_d (35);
+2. force:   eta_f = F_d - F (30), desired spool function f_d (39);
+3. spool:   eta_z = f_d - beta_e g z (31), desired spool velocity z-dot_d (51);
+4. velocity: eta_1 = z-dot_d - z-dot (33), control force u (56).
+
+Each step needs time derivatives of the previous one.  They are computed here along the model's
+vector field, which never involves u: z-dot_d is a function of (x, x-dot, PP, PR, z, t) only, so
+its derivative (73) is explicit and there is no algebraic loop.  The paper substitutes its
+closed-loop identities into these derivatives ((40), (52)-(53), (73)-(75)); differentiating
+directly gives the same functions of the state, and the tests check both against complex-step
+derivatives and the paper's printed forms.
+
+Weighted form.  In SI units the Lyapunov function (60) adds terms of wildly different size.
+With V = 1/2 mL r^2 + 1/2 c_f eta_f^2 + 1/2 c_z eta_z^2 + 1/2 c_1 eta_1^2 every step of the
+proof goes through when the cross terms become r/c_f in (39), (c_f/c_z) eta_f in (51) and
+(c_z/c_1) beta_e zeta eta_z in (56); the closed loop is then
+
+    mL r-dot     = eta_f - k1 r                                   (36)
+    eta_f-dot    = eta_z - k2 eta_f - r / c_f                      (41)
+    eta_z-dot    = beta_e zeta eta_1 - k3 eta_z - (c_f/c_z) eta_f  (54)
+    eta_1-dot    = -(c_z/c_1) beta_e zeta eta_z - k4 eta_1         (57)
+
+and V-dot = -k1 r^2 - k2 c_f eta_f^2 - k3 c_z eta_z^2 - k4 c_1 eta_1^2.  All weights equal to
+one give the paper's law exactly.
+"""
+
+from dataclasses import dataclass, field, fields
+import math
+from typing import NamedTuple
+
+from hydro_backstepping.model import (
+    check_domain, leakage_flows, load_force, pressure_rates, smooth_flow, spool_gain,
+    spool_spring_force, valve_force)
+
+
+def _gain(unit, doc):
+    return field(metadata={'unit': unit, 'doc': doc})
+
+
+@dataclass(frozen=True)
+class BacksteppingGains:
+    """Gains and Lyapunov weights of the backstepping law; swapped whole on a retune.
+
+    Build it with :meth:`from_rates` (the weighted law, tuned by the rates each error should
+    decay at) or :meth:`paper` (all weights one, as printed).
+    """
+
+    alpha: float = _gain('1/s', 'alpha of (29): filtered-error rate')
+    k1: float = _gain('N*s/m', 'k1 of (35): r decays at k1/mL')
+    k2: float = _gain('1/s', 'k2 of (39): force error rate')
+    k3: float = _gain('1/s', 'k3 of (51): spool-function error rate')
+    k4: float = _gain('1/s', 'k4 of (56): spool-velocity error rate')
+    force_weight: float = _gain('m/N', 'c_f: weight of eta_f^2 in V')
+    spool_weight: float = _gain('m*s^2/N', 'c_z: weight of eta_z^2 in V')
+    velocity_weight: float = _gain('kg', 'c_1: weight of eta_1^2 in V')
+
+    def __post_init__(self):
+        """Every gain and weight must be a finite positive number."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value <= 0.0:
+                raise ValueError(f'{f.name} must be a finite number > 0 '
+                                 f'{f.metadata["unit"]}, got {value!r}')
+
+    @classmethod
+    def paper(cls, alpha, k1, k2, k3, k4):
+        """The paper's law: all Lyapunov weights equal to one (eq. 60)."""
+        return cls(alpha, k1, k2, k3, k4, 1.0, 1.0, 1.0)
+
+    @classmethod
+    def from_rates(cls, model, alpha=200.0, rates=(200.0, 200.0, 200.0, 200.0),
+                   coupling=(300.0, 300.0, 300.0), zeta=None):
+        """Gains from the rates [1/s] each error should decay at, weights from couplings.
+
+        ``rates`` are k1/mL, k2, k3, k4.  ``coupling`` = (w1, w2, w3) [rad/s] sets the weights
+        so that each cross term of the closed loop couples neighbouring errors at that rate:
+        c_f = 1/(mL w1^2), c_z = c_f/w2^2, c_1 = c_z (beta_e zeta0)^2 / w3^2, with zeta0 the
+        value of zeta (49) at the operating point (default: :func:`operating_point_zeta`).
+        """
+        w1, w2, w3 = coupling
+        if zeta is None:
+            zeta = operating_point_zeta(model)
+        force_weight = 1.0 / (model.load_mass * w1 ** 2)
+        spool_weight = force_weight / w2 ** 2
+        velocity_weight = spool_weight * (model.bulk_modulus * zeta) ** 2 / w3 ** 2
+        return cls(alpha, rates[0] * model.load_mass, rates[1], rates[2], rates[3],
+                   force_weight, spool_weight, velocity_weight)
+
+
+def operating_point_zeta(model):
+    """Zeta (49) at mid stroke, spool centred, pressures that hold the load at rest."""
+    x = 0.5 * model.cylinder_length
+    flow = smooth_flow(model, 0.0, *holding_pressures(model))
+    return spool_gain(model, x, flow).value  # (49) with z = 0: zeta = g
+
+
+def holding_pressures(model, level=0.5):
+    """Chamber pressures with PP AP - PR AR = FL, PP at ``level`` of the way from PT to PS."""
+    piston_pressure = model.tank_pressure + level * (model.supply_pressure - model.tank_pressure)
+    rod_pressure = (piston_pressure * model.piston_area - model.load_force) / model.rod_side_area
+    return piston_pressure, rod_pressure
+
+
+class ModelSignals(NamedTuple):
+    """Time derivatives of the model's signals along its vector field (u never enters)."""
+
+    force: tuple  # F, F-dot, F-ddot (11), (38)
+    load: tuple  # N, N-dot, N-ddot, N-dddot (10)
+    piston: tuple  # x, x-dot, x-ddot, x^(3), x^(4)
+    pressure_rates: tuple  # PP-dot, PR-dot (17)-(18)
+    pressure_accelerations: tuple  # PP-ddot, PR-ddot (71)-(72)
+    chamber: tuple  # H = beta_e (NP/x - NR/(L-x)) and its first two derivatives
+    spool_gain: float  # g (32)
+    zeta: tuple  # zeta, zeta-dot (49), (76)
+    xi: tuple  # xi, xi-dot (50), (77)
+
+
+def model_signals(model, state):
+    """Evaluate the model's signals and the time derivatives the law needs.
+
+    Parameters
+    ----------
+    model : ModelParameters
+    state : ModelState or sequence of 6 floats
+        x [m], x-dot [m/s], PP [Pa], PR [Pa], z [m], z-dot [m/s].
+    """
+    x, v, piston_pressure, rod_pressure, z, w = state
+    mass, beta = model.load_mass, model.bulk_modulus
+    rod_length = model.cylinder_length - x
+    flow = smooth_flow(model, z, piston_pressure, rod_pressure)
+    gain = spool_gain(model, x, flow)
+    pp_rate, pr_rate = pressure_rates(model, state, flow)
+    np_flow, nr_flow = leakage_flows(model, v, piston_pressure, rod_pressure)
+
+    force = valve_force(model, piston_pressure, rod_pressure)  # (11)
+    force_rate = model.piston_area * pp_rate - model.rod_side_area * pr_rate  # (38)
+    load = load_force(model, x, v)  # (10)
+    acceleration = (force - load) / mass  # (9)
+    load_rate = model.load_damping * acceleration + model.load_stiffness * v
+    jerk = (force_rate - load_rate) / mass
+
+    # (21)-(22) differentiated: displacement and leakage flow rates
+    internal_rate = model.internal_leakage * (pp_rate - pr_rate)
+    np_rate = -model.piston_area * acceleration - internal_rate \
+        - model.external_leakage * pp_rate
+    nr_rate = model.rod_side_area * acceleration + internal_rate \
+        - model.external_leakage * pr_rate
+    # (71)-(72): chamber pressure accelerations
+    piston_flow_rate = flow.piston_dz * w + flow.piston_dp * pp_rate
+    rod_flow_rate = flow.rod_dz * w + flow.rod_dp * pr_rate
+    pp_accel = (beta / (model.piston_area * x)
+                * (model.piston_flow_gain * (piston_flow_rate * z + flow.piston * w) + np_rate)
+                - pp_rate * v / x)  # (71)
+    pr_accel = (beta / (model.rod_side_area * rod_length)
+                * (-model.rod_flow_gain * (rod_flow_rate * z + flow.rod * w) + nr_rate)
+                + pr_rate * v / rod_length)  # (72)
+    force_accel = model.piston_area * pp_accel - model.rod_side_area * pr_accel
+    load_accel = model.load_damping * jerk + model.load_stiffness * acceleration
+    snap = (force_accel - load_accel) / mass
+    load_jerk = model.load_damping * snap + model.load_stiffness * jerk
+
+    # H: the part of F-dot not driven by the spool, F-dot = H + beta_e g z (38)
+    internal_accel = model.internal_leakage * (pp_accel - pr_accel)
+    np_accel = -model.piston_area * jerk - internal_accel - model.external_leakage * pp_accel
+    nr_accel = model.rod_side_area * jerk + internal_accel - model.external_leakage * pr_accel
+    chamber = beta * (np_flow / x - nr_flow / rod_length)
+    chamber_rate = beta * (np_rate / x - np_flow * v / x ** 2
+                           - nr_rate / rod_length - nr_flow * v / rod_length ** 2)
+    chamber_accel = beta * (
+        np_accel / x - 2.0 * np_rate * v / x ** 2 - np_flow * acceleration / x ** 2
+        + 2.0 * np_flow * v ** 2 / x ** 3
+        - nr_accel / rod_length - 2.0 * nr_rate * v / rod_length ** 2
+        - nr_flow * acceleration / rod_length ** 2 - 2.0 * nr_flow * v ** 2 / rod_length ** 3)
+
+    # (43), (49)-(50), (76)-(77): g-dot, zeta, xi and their rates; q = (x, z, PP, PR)
+    q_rate = (v, w, pp_rate, pr_rate)
+    gx, gz, gp, gr = gain.gradient
+    hx, hz, hp, hr = (sum(h * qd for h, qd in zip(row, q_rate)) for row in gain.hessian)
+    gain_rate = gx * v + gz * w + gp * pp_rate + gr * pr_rate  # (43)
+    zeta = gz * z + gain.value  # (49)
+    zeta_rate = hz * z + gz * w + gain_rate  # (76)
+    xi = gx * v + gp * pp_rate + gr * pr_rate  # (50)
+    xi_rate = (hx * v + gx * acceleration + hp * pp_rate + gp * pp_accel
+               + hr * pr_rate + gr * pr_accel)  # (77)
+    return ModelSignals(
+        force=(force, force_rate, force_accel),
+        load=(load, load_rate, load_accel, load_jerk),
+        piston=(x, v, acceleration, jerk, snap),
+        pressure_rates=(pp_rate, pr_rate),
+        pressure_accelerations=(pp_accel, pr_accel),
+        chamber=(chamber, chamber_rate, chamber_accel),
+        spool_gain=gain.value,
+        zeta=(zeta, zeta_rate),
+        xi=(xi, xi_rate),
+    )
+
+
+class PistonStep(NamedTuple):
+    """Step 1: tracking errors and the desired valve force with its derivatives."""
+
+    error: tuple  # e, e-dot, ..., e^(4) (28)
+    filtered_error: tuple  # r, r-dot, r-ddot, r^(3) (29)
+    desired_force: tuple  # F_d, F_d-dot, F_d-ddot, F_d^(3) (35), (40), (53), (75)
+
+
+def piston_step(model, gains, signals, reference):
+    """Desired valve force (35) and its first three time derivatives (40), (53), (75)."""
+    error = tuple(reference[k] - signals.piston[k] for k in range(5))  # (28)
+    filtered = tuple(error[k + 1] + gains.alpha * error[k] for k in range(4))  # (29)
+    desired = tuple(
+        model.load_mass * (reference[k + 2] + gains.alpha * error[k + 1])
+        + signals.load[k] + gains.k1 * filtered[k]
+        for k in range(4))  # (35) and its derivatives (40), (53), (75)
+    return PistonStep(error, filtered, desired)
+
+
+class ForceStep(NamedTuple):
+    """Step 2: force error and the desired spool function with its derivatives."""
+
+    force_error: tuple  # eta_f, eta_f-dot, eta_f-ddot (30)
+    desired_spool_function: tuple  # f_d, f_d-dot, f_d-ddot (39), (52), (74)
+
+
+def force_step(gains, signals, piston):
+    """Desired spool function f_d (39) and its derivatives (52), (74)."""
+    desired_force, filtered = piston.desired_force, piston.filtered_error
+    force_error = tuple(desired_force[k] - signals.force[k] for k in range(3))  # (30)
+    desired = tuple(
+        desired_force[k + 1] - signals.chamber[k] + gains.k2 * force_error[k]
+        + filtered[k] / gains.force_weight
+        for k in range(3))  # (39) and its derivatives (52), (74)
+    return ForceStep(force_error, desired)
+
+
+class SpoolStep(NamedTuple):
+    """Step 3: spool-function error and the desired spool velocity with its derivative."""
+
+    spool_function_error: tuple  # eta_z, eta_z-dot (31), (42)
+    desired_spool_velocity: tuple  # z-dot_d, z-ddot_d (51), (73)
+
+
+def spool_step(model, gains, signals, state, force):
+    """Desired spool velocity (51) and its time derivative (73)."""
+    z, w = state[4], state[5]
+    beta = model.bulk_modulus
+    (zeta, zeta_rate), (xi, xi_rate) = signals.zeta, signals.xi
+    f_d, f_d_rate, f_d_accel = force.desired_spool_function
+    eta_f, eta_f_rate, _ = force.force_error
+    coupling = gains.force_weight / gains.spool_weight
+    eta_z = f_d - beta * signals.spool_gain * z  # (31)
+    eta_z_rate = f_d_rate - beta * (xi * z + zeta * w)  # (42), (48)
+    numerator = f_d_rate - beta * z * xi + gains.k3 * eta_z + coupling * eta_f
+    velocity = numerator / (beta * zeta)  # (51)
+    numerator_rate = (f_d_accel - beta * (w * xi + z * xi_rate) + gains.k3 * eta_z_rate
+                      + coupling * eta_f_rate)
+    acceleration = (numerator_rate - beta * zeta_rate * velocity) / (beta * zeta)  # (73)
+    return SpoolStep((eta_z, eta_z_rate), (velocity, acceleration))
+
+
+class BacksteppingOutput(NamedTuple):
+    """The control force and every error signal of the design, for monitoring."""
+
+    force: float  # u [N] (56)
+    tracking_error: float  # e [m]
+    filtered_error: float  # r [m/s]
+    force_error: float  # eta_f [N]
+    spool_function_error: float  # eta_z [N/s]
+    spool_velocity_error: float  # eta_1 [m/s]
+    zeta: float  # (49), must stay positive
+    lyapunov: float  # weighted V (60) [J]
+
+
+def backstepping_law(model, gains, state, reference):
+    """Evaluate the backstepping law at a model state and reference sample.
+
+    Parameters
+    ----------
+    model : ModelParameters
+    gains : BacksteppingGains
+    state : ModelState
+        Must satisfy 0 < x < L and condition (27); otherwise ModelDomainError is raised.
+    reference : sequence of 6 floats
+        x_d [m] and its first five time derivatives [m/s^k].
+
+    Returns
+    -------
+    BacksteppingOutput
+        ``force`` is the solenoid force u [N] of (56) before any actuator limit.
+    """
+    check_domain(model, state)
+    return evaluate_law(model, gains, state, reference)
+
+
+def evaluate_law(model, gains, state, reference):
+    """:func:`backstepping_law` without the domain check (also takes complex numbers)."""
+    signals = model_signals(model, state)
+    piston = piston_step(model, gains, signals, reference)
+    force = force_step(gains, signals, piston)
+    spool = spool_step(model, gains, signals, state, force)
+    z, w = state[4], state[5]
+    velocity_d, acceleration_d = spool.desired_spool_velocity
+    eta_1 = velocity_d - w  # (33)
+    eta_z = spool.spool_function_error[0]
+    zeta = signals.zeta[0]
+    u = (model.spool_mass * (acceleration_d
+                             + gains.spool_weight / gains.velocity_weight
+                             * model.bulk_modulus * zeta * eta_z
+                             + gains.k4 * eta_1)
+         + spool_spring_force(model, z, w))  # (56)
+    r, eta_f = piston.filtered_error[0], force.force_error[0]
+    lyapunov = 0.5 * (model.load_mass * r ** 2 + gains.force_weight * eta_f ** 2
+                      + gains.spool_weight * eta_z ** 2
+                      + gains.velocity_weight * eta_1 ** 2)  # (60), weighted
+    return BacksteppingOutput(u, piston.error[0], r, eta_f, eta_z, eta_1, zeta, lyapunov)
