@@ -34,8 +34,15 @@ import math
 from typing import NamedTuple
 
 from hydro_backstepping.model import (
-    check_domain, leakage_flows, load_force, pressure_rates, smooth_flow, spool_gain,
-    spool_spring_force, valve_force)
+    check_domain,
+    leakage_flows,
+    load_force,
+    pressure_rates,
+    smooth_flow,
+    spool_gain,
+    spool_spring_force,
+    valve_force,
+)
 
 
 def _gain(unit, doc):
@@ -70,7 +77,7 @@ class BacksteppingGains:
 
     @classmethod
     def paper(cls, alpha, k1, k2, k3, k4):
-        """The paper's law: all Lyapunov weights equal to one (eq. 60)."""
+        """Return the paper's law: all Lyapunov weights equal to one (eq. 60)."""
         return cls(alpha, k1, k2, k3, k4, 1.0, 1.0, 1.0)
 
     @classmethod
@@ -181,7 +188,8 @@ def model_signals(model, state):
     # (43), (49)-(50), (76)-(77): g-dot, zeta, xi and their rates; q = (x, z, PP, PR)
     q_rate = (v, w, pp_rate, pr_rate)
     gx, gz, gp, gr = gain.gradient
-    hx, hz, hp, hr = (sum(h * qd for h, qd in zip(row, q_rate)) for row in gain.hessian)
+    hx, hz, hp, hr = (sum(h * qd for h, qd in zip(row, q_rate, strict=True))
+                      for row in gain.hessian)  # H q-dot: (78)-(81)
     gain_rate = gx * v + gz * w + gp * pp_rate + gr * pr_rate  # (43)
     zeta = gz * z + gain.value  # (49)
     zeta_rate = hz * z + gz * w + gain_rate  # (76)
