@@ -1,0 +1,461 @@
+"""Reference trajectories x_d(t) with exact, bounded derivatives up to the fifth.
+
+The backstepping law (56) needs x_d and x_d' ... x_d''''' (the fifth derivative), so every
+reference here returns all six from ``sample(t)`` in closed form.  Kinds:
+
+- ``Sine``: offset + amplitude * sin(2 pi f t + phase), faded in by a smooth ramp;
+- ``MultiSine``: a sum of sines about one offset, with the same ramp;
+- ``PointToPoint``: moves between waypoints along a degree-11 blend, with dwells;
+- ``Hold``: a constant position.
+
+A sine that starts at t = 0 at full amplitude asks for a velocity step, which the plant cannot
+follow and the controller answers with a start-up transient.  The ramp multiplies the sines by
+rho(t) = s(t / ramp_time), the same blend as the point-to-point moves, and the derivatives of
+the product follow from Leibniz' rule, (rho g)^(n) = sum_k C(n, k) rho^(k) g^(n - k), so the
+reference stays C^5 through the end of the ramp.
+
+The blend s(tau) on [0, 1] is the polynomial with s(0) = 0, s(1) = 1 and its derivatives 1 to 5
+zero at both ends: twelve conditions, so degree 11, and
+
+    s'(tau) = 2772 tau^5 (1 - tau)^5,  2772 = 1 / B(6, 6),
+    s(tau) = 462 tau^6 - 1980 tau^7 + 3465 tau^8 - 3080 tau^9 + 1386 tau^10 - 252 tau^11.
+
+It is also the polynomial that minimises the integral of s^(6) squared under those conditions
+(the Euler-Lagrange equation s^(12) = 0), the next member of the minimum-jerk/snap family.
+Joined to constant holds it gives a C^5 reference; the sixth derivative jumps at the joins.
+
+``sample(t)`` takes a few microseconds (plain ``math`` floats), once per control step.
+``position_range()`` and ``max_abs_derivatives()`` give the envelope for feasibility checks
+(stroke, peak velocity against what the valve can pass); ``within_stroke`` checks the stroke.
+"""
+
+from dataclasses import dataclass, field
+import itertools
+import math
+
+# s(tau) = sum_j BLEND_COEFFICIENTS[j] tau^(6 + j): the degree-11 C^5 blend (module docstring).
+_BLEND_COEFFICIENTS = (462.0, -1980.0, 3465.0, -3080.0, 1386.0, -252.0)
+
+
+def _derivative_coefficients(order):
+    """Coefficients of tau^(6 - order + j), j = 0..5, in the order-th derivative of s."""
+    coefficients = []
+    for j, coefficient in enumerate(_BLEND_COEFFICIENTS):
+        power = 6 + j
+        for step in range(order):
+            coefficient *= power - step
+        coefficients.append(coefficient)
+    return tuple(coefficients)
+
+
+_BLEND_DERIVATIVES = tuple(_derivative_coefficients(order) for order in range(6))
+
+# max over [0, 1] of |s^(k)(tau)| for k = 0..5, from the real roots of s^(k+1) (exact for
+# k = 0, 1, 3, 5; the others to 15 digits, checked in the tests).
+_BLEND_PEAKS = (1.0, 2.70703125, 11.2665752171925, 108.28125, 945.728567163025, 10395.0)
+
+_BINOMIAL = tuple(tuple(math.comb(n, k) for k in range(n + 1)) for n in range(6))
+
+_ZERO_DERIVATIVES = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def blend(tau):
+    """Evaluate the C^5 blend s and its first five derivatives with respect to tau.
+
+    Parameters
+    ----------
+    tau : float
+        Normalised time [-], clamped to [0, 1] (s = 0 before, s = 1 after).
+
+    Returns
+    -------
+    tuple of 6 float
+        s(tau), s'(tau), ..., s'''''(tau) [-].
+
+    """
+    if tau <= 0.0:
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if tau >= 1.0:
+        return (1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    powers = (1.0, tau, tau ** 2, tau ** 3, tau ** 4, tau ** 5, tau ** 6)
+    return tuple([powers[6 - order]
+                  * (c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5)))))
+                  for order, (c0, c1, c2, c3, c4, c5) in enumerate(_BLEND_DERIVATIVES)])
+
+
+def _check_number(owner, name, value, unit, low=-math.inf, high=math.inf, low_open=False):
+    """Raise ValueError unless value is a finite real number in [low, high] (or (low, high])."""
+    left = '(' if low_open else '['
+    allowed = f'{left}{low:g}, {high:g}]'
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'{owner} {name} must be a number in {unit} within {allowed}, '
+                         f'got {value!r}')
+    inside = (low < value if low_open else low <= value) and value <= high
+    if not (math.isfinite(value) and inside):
+        raise ValueError(f'{owner} {name} = {value!r} {unit} is outside its allowed range '
+                         f'{allowed}')
+    return float(value)
+
+
+def _check_sequence(owner, name, values, unit, low=-math.inf, high=math.inf, low_open=False):
+    """Validate a non-empty sequence of numbers element by element; return it as a tuple."""
+    if isinstance(values, (str, bytes)) or not hasattr(values, '__len__') or len(values) == 0:
+        raise ValueError(f'{owner} {name} must be a non-empty list of numbers in {unit}, '
+                         f'got {values!r}')
+    return tuple(_check_number(owner, f'{name}[{index}]', value, unit, low, high, low_open)
+                 for index, value in enumerate(values))
+
+
+def _sine_components(amplitudes, frequencies, phases):
+    """Precompute (A, A w, A w^2, ..., A w^5, w, phase) for each sine component."""
+    components = []
+    for amplitude, frequency, phase in zip(amplitudes, frequencies, phases, strict=True):
+        omega = 2.0 * math.pi * frequency
+        components.append((tuple(amplitude * omega ** order for order in range(6)),
+                           omega, phase))
+    return tuple(components)
+
+
+def _sum_of_sines(t, components):
+    """Return g(t) = sum A sin(w t + phase) and its first five derivatives."""
+    g0 = g1 = g2 = g3 = g4 = g5 = 0.0
+    for (a0, a1, a2, a3, a4, a5), omega, phase in components:
+        angle = omega * t + phase
+        sine = math.sin(angle)
+        cosine = math.cos(angle)
+        g0 += a0 * sine
+        g1 += a1 * cosine
+        g2 -= a2 * sine
+        g3 -= a3 * cosine
+        g4 += a4 * sine
+        g5 += a5 * cosine
+    return g0, g1, g2, g3, g4, g5
+
+
+def _ramped_sines(t, offset, ramp_time, components):
+    """Sample offset + rho(t) g(t) with its derivatives, by Leibniz' rule during the ramp."""
+    if ramp_time > 0.0 and t < ramp_time:
+        if t <= 0.0:
+            return (offset, 0.0, 0.0, 0.0, 0.0, 0.0)
+        g0, g1, g2, g3, g4, g5 = _sum_of_sines(t, components)
+        s0, s1, s2, s3, s4, s5 = blend(t / ramp_time)
+        rate = 1.0 / ramp_time
+        r1, r2, r3 = s1 * rate, s2 * rate ** 2, s3 * rate ** 3
+        r4, r5 = s4 * rate ** 4, s5 * rate ** 5
+        # Leibniz: (rho g)^(n) = sum_k C(n, k) rho^(k) g^(n - k).
+        return (offset + s0 * g0,
+                s0 * g1 + r1 * g0,
+                s0 * g2 + 2.0 * r1 * g1 + r2 * g0,
+                s0 * g3 + 3.0 * (r1 * g2 + r2 * g1) + r3 * g0,
+                s0 * g4 + 4.0 * (r1 * g3 + r3 * g1) + 6.0 * r2 * g2 + r4 * g0,
+                s0 * g5 + 5.0 * (r1 * g4 + r4 * g1) + 10.0 * (r2 * g3 + r3 * g2) + r5 * g0)
+    g0, g1, g2, g3, g4, g5 = _sum_of_sines(t, components)
+    return (offset + g0, g1, g2, g3, g4, g5)
+
+
+def _ramped_sines_bounds(offset, ramp_time, components):
+    """Upper bounds of |x_d^(n)|, n = 0..5, for offset + rho(t) g(t)."""
+    sine_peaks = [sum(scaled[order] for scaled, _, _ in components) for order in range(6)]
+    if ramp_time > 0.0:
+        ramp_peaks = [_BLEND_PEAKS[order] / ramp_time ** order for order in range(6)]
+    else:
+        ramp_peaks = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    bounds = [sum(_BINOMIAL[n][k] * ramp_peaks[k] * sine_peaks[n - k] for k in range(n + 1))
+              for n in range(6)]
+    bounds[0] += abs(offset)
+    return tuple(bounds)
+
+
+@dataclass(frozen=True)
+class Sine:
+    """x_d(t) = offset + rho(t) amplitude sin(2 pi frequency t + phase).
+
+    rho is the C^5 ramp from 0 at t <= 0 to 1 at t >= ramp_time (``ramp_time = 0`` disables it:
+    then rho = 1 for every t).
+
+    Parameters
+    ----------
+    amplitude : float
+        Half the peak-to-peak motion [m], >= 0.
+    frequency : float
+        [Hz], > 0.
+    offset : float
+        Centre of the motion [m].
+    phase : float
+        Phase at t = 0 [rad].
+    ramp_time : float
+        Duration of the amplitude ramp-in [s], >= 0.
+
+    """
+
+    amplitude: float = 0.05
+    frequency: float = 0.5
+    offset: float = 0.15
+    phase: float = 0.0
+    ramp_time: float = 1.0
+    _components: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        """Validate the parameters and precompute the sine scalings."""
+        _check_number('Sine', 'amplitude', self.amplitude, 'm', 0.0)
+        _check_number('Sine', 'frequency', self.frequency, 'Hz', 0.0, low_open=True)
+        _check_number('Sine', 'offset', self.offset, 'm')
+        _check_number('Sine', 'phase', self.phase, 'rad')
+        _check_number('Sine', 'ramp_time', self.ramp_time, 's', 0.0)
+        object.__setattr__(self, '_components', _sine_components(
+            (self.amplitude,), (self.frequency,), (self.phase,)))
+
+    def sample(self, t):
+        """Return (x_d, x_d', ..., x_d''''') at time t [s], in m, m/s, ..., m/s^5."""
+        return _ramped_sines(t, self.offset, self.ramp_time, self._components)
+
+    def position_range(self):
+        """Return the lowest and highest x_d [m] (exact: |rho| <= 1)."""
+        return self.offset - self.amplitude, self.offset + self.amplitude
+
+    def max_abs_derivatives(self):
+        """Upper bounds of |x_d^(n)|, n = 0..5 [m/s^n]: exact without ramp, else Leibniz."""
+        return _ramped_sines_bounds(self.offset, self.ramp_time, self._components)
+
+
+@dataclass(frozen=True)
+class MultiSine:
+    """x_d(t) = offset + rho(t) sum_i amplitudes[i] sin(2 pi frequencies[i] t + phases[i]).
+
+    Parameters
+    ----------
+    amplitudes : sequence of float
+        [m], each >= 0.
+    frequencies : sequence of float
+        [Hz], each > 0, as many as amplitudes.
+    phases : sequence of float
+        [rad], as many as amplitudes; empty means all zero.
+    offset : float
+        Centre of the motion [m].
+    ramp_time : float
+        Duration of the amplitude ramp-in [s], >= 0 (see ``Sine``).
+
+    """
+
+    amplitudes: tuple = (0.03, 0.01)
+    frequencies: tuple = (0.5, 2.0)
+    phases: tuple = ()
+    offset: float = 0.15
+    ramp_time: float = 1.0
+    _components: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        """Validate the parameters and precompute the sine scalings."""
+        amplitudes = _check_sequence('MultiSine', 'amplitudes', self.amplitudes, 'm', 0.0)
+        frequencies = _check_sequence('MultiSine', 'frequencies', self.frequencies, 'Hz', 0.0,
+                                      low_open=True)
+        phases = (_check_sequence('MultiSine', 'phases', self.phases, 'rad')
+                  if len(self.phases) else (0.0,) * len(amplitudes))
+        if not len(amplitudes) == len(frequencies) == len(phases):
+            raise ValueError(f'MultiSine needs as many frequencies ({len(frequencies)}) and '
+                             f'phases ({len(phases)}, or none) as amplitudes ({len(amplitudes)})')
+        _check_number('MultiSine', 'offset', self.offset, 'm')
+        _check_number('MultiSine', 'ramp_time', self.ramp_time, 's', 0.0)
+        object.__setattr__(self, 'amplitudes', amplitudes)
+        object.__setattr__(self, 'frequencies', frequencies)
+        object.__setattr__(self, 'phases', phases)
+        object.__setattr__(self, '_components',
+                           _sine_components(amplitudes, frequencies, phases))
+
+    def sample(self, t):
+        """Return (x_d, x_d', ..., x_d''''') at time t [s], in m, m/s, ..., m/s^5."""
+        return _ramped_sines(t, self.offset, self.ramp_time, self._components)
+
+    def position_range(self):
+        """Return bounds [m] on x_d: offset -+ the sum of the amplitudes."""
+        reach = sum(self.amplitudes)
+        return self.offset - reach, self.offset + reach
+
+    def max_abs_derivatives(self):
+        """Upper bounds of |x_d^(n)|, n = 0..5 [m/s^n], by the triangle inequality."""
+        return _ramped_sines_bounds(self.offset, self.ramp_time, self._components)
+
+
+@dataclass(frozen=True)
+class PointToPoint:
+    """Moves through waypoints along the C^5 blend, dwelling at each one.
+
+    Timeline: hold waypoints[0] for dwell_time, move to waypoints[1] in move_time, hold it for
+    dwell_time, and so on; after the last move the reference holds the last waypoint for ever
+    (``end_time``).  Before t = 0 it holds waypoints[0].  Within a move from a to b,
+    x_d = a + (b - a) s(tau), tau = (t - t_start) / move_time.
+
+    Parameters
+    ----------
+    waypoints : sequence of float
+        Positions [m], at least two.
+    move_time : float
+        Duration of each move [s], > 0.
+    dwell_time : float
+        Hold at each waypoint before the next move [s], >= 0.
+
+    """
+
+    waypoints: tuple = (0.10, 0.20, 0.15)
+    move_time: float = 1.0
+    dwell_time: float = 0.5
+
+    def __post_init__(self):
+        """Validate the parameters."""
+        waypoints = _check_sequence('PointToPoint', 'waypoints', self.waypoints, 'm')
+        if len(waypoints) < 2:
+            raise ValueError(f'PointToPoint waypoints needs at least two positions [m], got '
+                             f'{list(waypoints)}; use Hold for a single position')
+        _check_number('PointToPoint', 'move_time', self.move_time, 's', 0.0, low_open=True)
+        _check_number('PointToPoint', 'dwell_time', self.dwell_time, 's', 0.0)
+        object.__setattr__(self, 'waypoints', waypoints)
+
+    @property
+    def end_time(self):
+        """Time [s] at which the last move ends; x_d holds the last waypoint from then on."""
+        return (len(self.waypoints) - 1) * (self.move_time + self.dwell_time)
+
+    def sample(self, t):
+        """Return (x_d, x_d', ..., x_d''''') at time t [s], in m, m/s, ..., m/s^5."""
+        waypoints = self.waypoints
+        cycle = self.move_time + self.dwell_time
+        since_first_move = t - self.dwell_time
+        if since_first_move <= 0.0:
+            return (waypoints[0],) + _ZERO_DERIVATIVES
+        index = int(since_first_move // cycle)
+        if index >= len(waypoints) - 1:
+            return (waypoints[-1],) + _ZERO_DERIVATIVES
+        in_move = since_first_move - index * cycle
+        if in_move >= self.move_time:
+            return (waypoints[index + 1],) + _ZERO_DERIVATIVES
+        start = waypoints[index]
+        step = waypoints[index + 1] - start
+        s0, s1, s2, s3, s4, s5 = blend(in_move / self.move_time)
+        rate = 1.0 / self.move_time
+        return (start + step * s0, step * s1 * rate, step * s2 * rate ** 2,
+                step * s3 * rate ** 3, step * s4 * rate ** 4, step * s5 * rate ** 5)
+
+    def position_range(self):
+        """Return the lowest and highest x_d [m] (exact: the blend is monotonic)."""
+        return min(self.waypoints), max(self.waypoints)
+
+    def max_abs_derivatives(self):
+        """Return max |x_d^(n)|, n = 0..5 [m/s^n] (exact, from the blend's peaks)."""
+        largest_step = max(abs(b - a) for a, b in itertools.pairwise(self.waypoints))
+        return ((max(abs(w) for w in self.waypoints),)
+                + tuple(largest_step * _BLEND_PEAKS[order] / self.move_time ** order
+                        for order in range(1, 6)))
+
+
+@dataclass(frozen=True)
+class Hold:
+    """x_d(t) = position for every t.
+
+    Parameters
+    ----------
+    position : float
+        [m].
+
+    """
+
+    position: float = 0.15
+
+    def __post_init__(self):
+        """Validate the parameters."""
+        _check_number('Hold', 'position', self.position, 'm')
+
+    def sample(self, t):
+        """Return (position, 0, 0, 0, 0, 0) for any time t [s]."""
+        return (self.position,) + _ZERO_DERIVATIVES
+
+    def position_range(self):
+        """Return (position, position) [m]."""
+        return self.position, self.position
+
+    def max_abs_derivatives(self):
+        """Return (|position|, 0, 0, 0, 0, 0) [m/s^n]."""
+        return (abs(self.position),) + _ZERO_DERIVATIVES
+
+
+REFERENCE_KINDS = {
+    'sine': Sine,
+    'multisine': MultiSine,
+    'point_to_point': PointToPoint,
+    'hold': Hold,
+}
+
+
+def make_reference(kind, **parameters):
+    """Build a reference by name, e.g. ``make_reference('sine', amplitude=0.05)``.
+
+    Parameters
+    ----------
+    kind : str
+        One of ``REFERENCE_KINDS``: 'sine', 'multisine', 'point_to_point', 'hold'.
+    **parameters
+        The fields of the chosen class (units as documented there); missing ones take defaults.
+
+    Returns
+    -------
+    Sine, MultiSine, PointToPoint or Hold
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind, an unknown parameter name or a value out of range.
+
+    """
+    try:
+        cls = REFERENCE_KINDS[kind]
+    except (KeyError, TypeError):
+        raise ValueError(f'unknown reference kind {kind!r}; valid kinds are: '
+                         f'{", ".join(REFERENCE_KINDS)}') from None
+    valid = [name for name in cls.__dataclass_fields__ if not name.startswith('_')]
+    unknown = sorted(set(parameters) - set(valid))
+    if unknown:
+        raise ValueError(f'unknown parameter(s) {", ".join(unknown)} for reference kind '
+                         f'{kind!r}; valid parameters are: {", ".join(valid)}')
+    return cls(**parameters)
+
+
+@dataclass(frozen=True)
+class StrokeCheck:
+    """Outcome of ``within_stroke``: true when the reference fits, else ``reason`` says why."""
+
+    ok: bool
+    reason: str
+
+    def __bool__(self):
+        return self.ok
+
+
+def within_stroke(reference, model, margin=0.005):
+    """Check that a reference stays inside the stroke with a margin at both ends.
+
+    Parameters
+    ----------
+    reference : Sine, MultiSine, PointToPoint or Hold
+        Anything with ``position_range()`` [m].
+    model : ModelParameters
+        Supplies ``stroke_limits`` [m].
+    margin : float
+        Distance [m] the reference must keep from each end of the stroke, >= 0.
+
+    Returns
+    -------
+    StrokeCheck
+        Truthy when ``stroke_low + margin <= x_d <= stroke_high - margin`` for all t; else its
+        ``reason`` names the violated value and the allowed interval.
+
+    """
+    _check_number('within_stroke', 'margin', margin, 'm', 0.0)
+    stroke_low, stroke_high = model.stroke_limits
+    allowed_low, allowed_high = stroke_low + margin, stroke_high - margin
+    lowest, highest = reference.position_range()
+    allowed = (f'[{allowed_low:g}, {allowed_high:g}] m (stroke [{stroke_low:g}, '
+               f'{stroke_high:g}] m less a margin of {margin:g} m)')
+    if lowest < allowed_low:
+        return StrokeCheck(False, f'the reference reaches x_d = {lowest:g} m, below {allowed}')
+    if highest > allowed_high:
+        return StrokeCheck(False, f'the reference reaches x_d = {highest:g} m, above {allowed}')
+    return StrokeCheck(True, f'x_d stays in [{lowest:g}, {highest:g}] m, inside {allowed}')
