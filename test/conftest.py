@@ -1,0 +1,93 @@
+"""Session setup for tests over real DDS: own domain id, localhost discovery, cleanup.
+
+At session start this process locks a free ROS domain id and exports it with
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so rclpy nodes in the tests and every child process
+use it. At the end every child still running is killed and the Fast DDS shared-memory files
+left behind by dead processes are removed.
+
+Fixtures: ``ros_domain_id``, ``node_process`` (start ``python -m module`` nodes) and
+``ros_node`` (an in-process test node); see ros_harness.py.
+"""
+
+import os
+from pathlib import Path
+import shutil
+import tempfile
+
+import pytest
+from ros_harness import NodeProcess, TestNode, allocate_domain_id, remove_orphaned_shm, shm_files
+
+_session = {}
+
+
+def pytest_configure(config):
+    domain_id, lock_file = allocate_domain_id()
+    _session.update(domain_id=domain_id, lock_file=lock_file, shm_before=shm_files(),
+                    log_dir=tempfile.mkdtemp(prefix='hydro_backstepping-ros-log-'))
+    os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ['ROS_LOG_DIR'] = _session['log_dir']
+
+
+def pytest_unconfigure(config):
+    if not _session:
+        return
+    NodeProcess.kill_all()
+    remove_orphaned_shm(shm_files() - _session['shm_before'])
+    shutil.rmtree(_session['log_dir'], ignore_errors=True)
+    _session.pop('lock_file').close()
+    _session.clear()
+
+
+def pytest_report_header(config):
+    return (f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]} '
+            f'ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Add the output of the test's node processes to the report of a failing test."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.failed:
+        for node_process in getattr(item, 'node_processes', []):
+            report.sections.append((f'node process {node_process.name}',
+                                    node_process.output()))
+
+
+@pytest.fixture(scope='session')
+def ros_domain_id():
+    """Return the ROS domain id of this test session (also in os.environ['ROS_DOMAIN_ID'])."""
+    return int(os.environ['ROS_DOMAIN_ID'])
+
+
+@pytest.fixture
+def node_process(request, tmp_path):
+    """Start ``python -m module args`` as a node: ``node_process(module, *args, env=, name=)``.
+
+    Returns the started ``NodeProcess``; whatever still runs at the end of the test gets
+    SIGINT, then SIGKILL after 5 s. A failing test's report shows each process's output.
+    """
+    request.node.node_processes = []
+
+    def start(module, *args, env=None, name=None):
+        started = NodeProcess(module, *args, log_dir=tmp_path, env=env, name=name).start()
+        request.node.node_processes.append(started)
+        return started
+
+    yield start
+    for started in request.node.node_processes:
+        started.terminate(timeout=5.0)
+
+
+@pytest.fixture
+def ros_node():
+    """Give an rclpy test node on the session's domain, spun in a background thread."""
+    with TestNode('test_node') as node:
+        yield node
+
+
+@pytest.fixture(scope='session')
+def test_dir():
+    """This folder: put it on a child's PYTHONPATH to run the helper modules here."""
+    return Path(__file__).resolve().parent

@@ -1,0 +1,56 @@
+"""A node publishing std_msgs/Float64 0, 1, 2, ... at a fixed rate, for the harness tests.
+
+Usage: python -m float64_talker --topic harness/float64 --rate 100 [--ignore-sigterm]
+"""
+
+import argparse
+import signal
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float64
+
+
+class Float64Talker(Node):
+    """Publishes its message count as Float64 on ``topic`` at ``rate`` [Hz]."""
+
+    def __init__(self, topic, rate):
+        super().__init__('float64_talker')
+        self.count = 0
+        self.publisher = self.create_publisher(Float64, topic, 10)
+        self.timer = self.create_timer(1.0 / rate, self.publish_count)
+
+    def publish_count(self):
+        """Publish the number of messages sent before this one."""
+        self.publisher.publish(Float64(data=float(self.count)))
+        self.count += 1
+
+
+def main(args=None):
+    """Parse the arguments and publish until SIGINT (or SIGTERM, unless it is ignored)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--topic', default='harness/float64')
+    parser.add_argument('--rate', type=float, default=100.0, help='[Hz]')
+    parser.add_argument('--ignore-sigterm', action='store_true',
+                        help='ignore SIGTERM, as a hung node would')
+    options = parser.parse_args(args)
+    rclpy.init()
+    if options.ignore_sigterm:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        node = Float64Talker(options.topic, options.rate)
+        executor = EventsExecutor()
+        executor.add_node(node)
+        print(f'publishing {options.topic} at {options.rate:g} Hz', flush=True)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,365 @@
+"""Run real ROS 2 nodes over real DDS in tests: domains, child processes, a test-side node.
+
+- ``allocate_domain_id`` locks a ROS domain id for this process (an fcntl lock file under
+  /tmp), so test sessions running at once on this machine never hear each other.
+- ``NodeProcess`` starts ``python -m module args`` in its own process group with its output in
+  files, stops it with a signal and a deadline, and kills it hard when that passes.
+- ``TestNode`` is an rclpy node in its own context, spun by an EventsExecutor in a background
+  thread, with waits that poll the ROS graph (never blind sleeps) and hard timeouts.
+- ``remove_orphaned_shm`` deletes the Fast DDS shared-memory files that no live process uses.
+
+Every wait has a deadline: a test that would hang fails with what was seen instead.
+"""
+
+from collections import namedtuple
+import ctypes
+import fcntl
+import itertools
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+
+DOMAIN_LOCK_DIR = Path('/tmp')
+DOMAIN_RANGE = range(20, 101)
+SHM_DIR = Path('/dev/shm')
+SHM_PATTERNS = ('fastrtps_*', 'sem.fastrtps_*')
+
+Termination = namedtuple('Termination', 'returncode elapsed killed')
+Termination.__doc__ = """How a process ended: exit code (-N for signal N), seconds, hard-killed."""
+
+Received = namedtuple('Received', 'time msg')
+Received.__doc__ = """A message and its receive time (time.monotonic(), seconds)."""
+
+_PR_SET_PDEATHSIG = 1
+_libc = ctypes.CDLL(None, use_errno=True)
+
+
+def allocate_domain_id(lock_dir=DOMAIN_LOCK_DIR, domain_ids=DOMAIN_RANGE):
+    """Lock the first free ROS domain id in ``domain_ids`` for as long as this process lives.
+
+    Returns
+    -------
+    (int, file)
+        The domain id and the open lock file; closing the file releases the id.
+    """
+    for domain_id in domain_ids:
+        lock_file = open(lock_dir / f'hydro_backstepping-ros-domain-{domain_id}.lock', 'w')
+        try:
+            fcntl.flock(lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock_file.close()
+            continue
+        return domain_id, lock_file
+    raise RuntimeError(f'every ROS domain id in {domain_ids.start}..{domain_ids.stop - 1} is '
+                       f'locked by another test session (lock files '
+                       f'{lock_dir}/hydro_backstepping-ros-domain-*.lock); wait for one to end')
+
+
+def _die_with_parent(parent_pid):
+    """In the child before exec: get SIGKILL when the parent dies, even by SIGKILL."""
+    _libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+class NodeProcess:
+    """``python -m module args`` in its own process group, with stdout and stderr in files.
+
+    The child gets this process's environment (so the session's ROS_DOMAIN_ID and discovery
+    range) updated with ``env``, and is killed when this process dies. Use it as a context
+    manager, or call ``terminate`` and ``kill``; every instance is also killed by
+    ``kill_all`` at the end of the session.
+    """
+
+    _started = []
+    _names = itertools.count()
+
+    def __init__(self, module, *args, log_dir, env=None, name=None):
+        self.module = module
+        self.args = [str(arg) for arg in args]
+        self.name = name or f'{module.rsplit(".", 1)[-1]}-{next(self._names)}'
+        self.stdout_path = Path(log_dir) / f'{self.name}.stdout'
+        self.stderr_path = Path(log_dir) / f'{self.name}.stderr'
+        self.env = dict(os.environ, PYTHONUNBUFFERED='1', **(env or {}))
+        self.process = None
+
+    def start(self):
+        """Start the process; returns self."""
+        command = [sys.executable, '-m', self.module, *self.args]
+        parent_pid = os.getpid()
+        with open(self.stdout_path, 'wb') as stdout, open(self.stderr_path, 'wb') as stderr:
+            self.process = subprocess.Popen(
+                command, env=self.env, stdin=subprocess.DEVNULL, stdout=stdout, stderr=stderr,
+                start_new_session=True, preexec_fn=lambda: _die_with_parent(parent_pid))
+        NodeProcess._started.append(self)
+        return self
+
+    @property
+    def pid(self):
+        """Process id (also the process group id)."""
+        return self.process.pid
+
+    def poll(self):
+        """Exit code, or None while it runs."""
+        return self.process.poll()
+
+    def terminate(self, sig=signal.SIGINT, timeout=10.0):
+        """Send ``sig`` to the process group and wait; SIGKILL the group after ``timeout`` s.
+
+        Returns
+        -------
+        Termination
+            Exit code (-N when ended by signal N), seconds from the signal to the end, and
+            whether it had to be killed.
+        """
+        start = time.monotonic()
+        if self.process.poll() is not None:
+            return Termination(self.process.returncode, 0.0, False)
+        self._signal_group(sig)
+        try:
+            returncode = self.process.wait(timeout)
+            killed = False
+        except subprocess.TimeoutExpired:
+            self.kill()
+            returncode = self.process.returncode
+            killed = True
+        return Termination(returncode, time.monotonic() - start, killed)
+
+    def kill(self):
+        """SIGKILL the process group and reap the process."""
+        self._signal_group(signal.SIGKILL)
+        self.process.wait(10.0)
+
+    def _signal_group(self, sig):
+        try:
+            os.killpg(self.process.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def output(self):
+        """Command, exit code, stdout and stderr as text, for a failing test's report."""
+        status = 'running' if self.process.poll() is None else f'exit {self.process.returncode}'
+        return (f'$ {" ".join([self.module, *self.args])}  ({status})\n'
+                f'--- stdout ---\n{self.stdout_path.read_text(errors="replace")}'
+                f'--- stderr ---\n{self.stderr_path.read_text(errors="replace")}')
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc_info):
+        self.terminate()
+
+    @classmethod
+    def kill_all(cls):
+        """Kill every process started in this session that still runs."""
+        for node_process in cls._started:
+            if node_process.process.poll() is None:
+                node_process.kill()
+
+
+def shm_files():
+    """Fast DDS shared-memory segments, port files and semaphores in /dev/shm."""
+    return {path for pattern in SHM_PATTERNS for path in SHM_DIR.glob(pattern)}
+
+
+def shm_files_in_use():
+    """/dev/shm files that a live process has open or mapped."""
+    in_use = set()
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            for fd in (proc / 'fd').iterdir():
+                target = os.readlink(fd)
+                if target.startswith('/dev/shm/'):
+                    in_use.add(Path(target.removesuffix(' (deleted)')))
+            with open(proc / 'maps') as maps:
+                for line in maps:
+                    path = line.split(maxsplit=5)[5:]
+                    if path and path[0].startswith('/dev/shm/'):
+                        in_use.add(Path(path[0].strip()))
+        except (FileNotFoundError, ProcessLookupError, PermissionError):
+            continue
+    return in_use
+
+
+def shm_family(path):
+    """Name shared by a Fast DDS segment, its ``_el`` lock file and its ``sem.*_mutex``."""
+    return path.name.removeprefix('sem.').removesuffix('_mutex').removesuffix('_el')
+
+
+def remove_orphaned_shm(candidates):
+    """Delete those ``candidates`` (Fast DDS /dev/shm files) that no live process uses.
+
+    Pass only files that appeared while this session ran. A segment, its lock file and its
+    semaphore go together, and only when no live process has any of them open or mapped
+    (Fast DDS opens the semaphore only while it locks it): they belonged to processes that
+    are gone (Fast DDS leaves them behind when a process is killed).
+
+    Returns
+    -------
+    set of Path
+        The files removed.
+    """
+    families_in_use = {shm_family(path) for path in shm_files_in_use()}
+    removed = set()
+    for path in candidates:
+        if shm_family(path) in families_in_use:
+            continue
+        try:
+            path.unlink()
+            removed.add(path)
+        except FileNotFoundError:
+            pass
+    return removed
+
+
+class RatePublisher:
+    """Publish ``make_msg(index)`` on a timer of the test node until ``stop``."""
+
+    def __init__(self, node, topic, msg_type, rate_hz, make_msg, qos):
+        self.count = 0
+        self._make_msg = make_msg
+        self._node = node
+        self.publisher = node.create_publisher(msg_type, topic, qos)
+        self._timer = node.create_timer(1.0 / rate_hz, self._publish)
+
+    def _publish(self):
+        self.publisher.publish(self._make_msg(self.count))
+        self.count += 1
+
+    def stop(self):
+        """Stop publishing (the publisher stays until the node ends)."""
+        self._timer.cancel()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self.stop()
+
+
+class TestNode:
+    """An rclpy node in its own context, spun on an EventsExecutor in a background thread.
+
+    Parameters
+    ----------
+    name : str
+        Node name.
+    domain_id : int or None
+        ROS domain id; None takes ROS_DOMAIN_ID from the environment.
+    """
+
+    __test__ = False  # not a pytest test class
+    SPIN_PERIOD = 0.05  # [s] spin_once timeout, so the thread sees a stop request quickly
+    POLL_PERIOD = 0.01  # [s] graph polling period of the waits
+
+    def __init__(self, name='test_node', domain_id=None):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(name, context=self.context)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._spin_error = None
+        self._thread = threading.Thread(target=self._spin, name=f'spin {name}', daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        try:
+            while not self._stop.is_set() and self.context.ok():
+                self.executor.spin_once(timeout_sec=self.SPIN_PERIOD)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except Exception as error:  # re-raised in the test thread by close()
+            self._spin_error = error
+
+    def close(self, timeout=5.0):
+        """Stop spinning, then destroy the node and shut the context down."""
+        self._stop.set()
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise RuntimeError(f'the spin thread of {self.node.get_name()} did not stop '
+                               f'within {timeout} s')
+        self.executor.shutdown(timeout_sec=timeout)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+        if self._spin_error is not None:
+            raise RuntimeError('a callback of the test node raised') from self._spin_error
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self.close()
+
+    def _wait(self, what, condition, timeout):
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                topics = sorted(name for name, _ in self.node.get_topic_names_and_types())
+                raise TimeoutError(f'waited {timeout} s for {what}; topics seen on domain '
+                                   f'{self.context.get_domain_id()}: {topics}')
+            time.sleep(self.POLL_PERIOD)
+
+    def wait_for_publishers(self, topic, count=1, timeout=10.0):
+        """Wait until at least ``count`` publishers of ``topic`` are discovered; return them."""
+        self._wait(f'{count} publisher(s) of {topic}',
+                   lambda: self.node.count_publishers(topic) >= count, timeout)
+        return self.node.count_publishers(topic)
+
+    def wait_for_subscribers(self, topic, count=1, timeout=10.0):
+        """Wait until at least ``count`` subscribers of ``topic`` are discovered; return them."""
+        self._wait(f'{count} subscriber(s) of {topic}',
+                   lambda: self.node.count_subscribers(topic) >= count, timeout)
+        return self.node.count_subscribers(topic)
+
+    def collect(self, topic, msg_type, count=None, duration=None, timeout=10.0, qos=10):
+        """Subscribe to ``topic`` and return what arrives, as a list of ``Received``.
+
+        Collection starts once the subscription has matched a publisher and stops after
+        ``count`` messages or ``duration`` seconds, whichever is given. Raises TimeoutError
+        when no publisher matches within ``timeout`` seconds or ``count`` messages do not
+        arrive within ``timeout`` seconds of the match.
+        """
+        if (count is None) == (duration is None):
+            raise ValueError('collect() needs exactly one of count= and duration=')
+        received = []
+        enough = threading.Event()
+
+        def on_message(msg):
+            if not enough.is_set():
+                received.append(Received(time.monotonic(), msg))
+                if count is not None and len(received) >= count:
+                    enough.set()
+
+        subscription = self.node.create_subscription(msg_type, topic, on_message, qos)
+        try:
+            self._wait(f'a publisher matching the subscription to {topic}',
+                       lambda: subscription.get_publisher_count() > 0, timeout)
+            if count is not None:
+                if not enough.wait(timeout):
+                    raise TimeoutError(f'received {len(received)} of {count} messages on '
+                                       f'{topic} within {timeout} s')
+            else:
+                enough.wait(duration)
+                enough.set()
+        finally:
+            self.node.destroy_subscription(subscription)
+        return received[:count] if count is not None else received
+
+    def publish_at_rate(self, topic, msg_type, rate_hz, make_msg, qos=10):
+        """Publish ``make_msg(index)`` at ``rate_hz`` [Hz] from the spin thread.
+
+        Returns a ``RatePublisher``; ``stop()`` it (or use it as a context manager).
+        """
+        return RatePublisher(self.node, topic, msg_type, rate_hz, make_msg, qos)

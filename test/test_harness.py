@@ -1,0 +1,109 @@
+"""The DDS test harness itself: domains, node processes, the test node, cleanup."""
+
+import os
+from pathlib import Path
+import signal
+
+import pytest
+from ros_harness import (
+    DOMAIN_RANGE,
+    TestNode,
+    allocate_domain_id,
+    remove_orphaned_shm,
+    shm_family,
+    shm_files_in_use,
+)
+from std_msgs.msg import Float64
+
+
+@pytest.fixture
+def talker_env(test_dir):
+    """Environment that lets a child run ``python -m float64_talker`` from test/."""
+    return {'PYTHONPATH': os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])}
+
+
+def shm_files_of(pid):
+    """Return the /dev/shm files a process has mapped or open."""
+    mapped = {Path(line.split()[5]) for line in Path(f'/proc/{pid}/maps').read_text().splitlines()
+              if len(line.split()) > 5 and line.split()[5].startswith('/dev/shm/')}
+    opened = {Path(os.readlink(fd)) for fd in Path(f'/proc/{pid}/fd').iterdir()
+              if os.readlink(fd).startswith('/dev/shm/')}
+    return mapped | opened
+
+
+def test_session_holds_its_own_domain(ros_domain_id):
+    assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert ros_domain_id in DOMAIN_RANGE
+    with pytest.raises(RuntimeError, match='locked by another test session'):
+        allocate_domain_id(domain_ids=range(ros_domain_id, ros_domain_id + 1))
+    other_id, lock_file = allocate_domain_id()
+    with lock_file:
+        assert other_id != ros_domain_id
+
+
+def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
+        node_process, ros_node, talker_env):
+    talker = node_process('float64_talker', '--rate', 100, env=talker_env)
+    assert ros_node.wait_for_publishers('harness/float64', timeout=15.0) == 1
+    received = ros_node.collect('harness/float64', Float64, count=100)
+
+    counts = [item.msg.data for item in received]
+    assert counts == [counts[0] + index for index in range(100)]  # reliable: nothing lost
+    mean_period = (received[-1].time - received[0].time) / 99
+    assert 0.005 < mean_period < 0.02  # [s] a 100 Hz timer, with a loose margin for load
+    ended = talker.terminate(signal.SIGINT, timeout=10.0)
+    assert (ended.returncode, ended.killed) == (0, False), talker.output()
+    assert 'publishing harness/float64 at 100 Hz' in talker.stdout_path.read_text()
+
+
+def test_publisher_on_another_domain_is_not_seen(node_process, ros_node, talker_env):
+    other_id, lock_file = allocate_domain_id()
+    with lock_file, TestNode('other_domain_node', domain_id=other_id) as other_node:
+        node_process('float64_talker', '--topic', 'harness/other_domain',
+                     env=dict(talker_env, ROS_DOMAIN_ID=str(other_id)))
+        assert other_node.wait_for_publishers('harness/other_domain', timeout=15.0) == 1
+        assert len(other_node.collect('harness/other_domain', Float64, count=5)) == 5
+        # A talker on this session's domain, started later, is discovered here ...
+        node_process('float64_talker', '--topic', 'harness/this_domain', env=talker_env)
+        assert ros_node.wait_for_publishers('harness/this_domain', timeout=15.0) == 1
+        # ... and the one on the other domain, running all along, is not.
+        assert ros_node.node.count_publishers('harness/other_domain') == 0
+        assert other_node.node.count_publishers('harness/this_domain') == 0
+
+
+def test_test_node_publishes_at_rate_to_a_subscriber(ros_node):
+    with TestNode('listener') as listener:
+        listener.node.create_subscription(Float64, 'harness/from_test', lambda msg: None, 10)
+        assert ros_node.wait_for_subscribers('harness/from_test', timeout=10.0) == 1
+        with ros_node.publish_at_rate('harness/from_test', Float64, 200.0,
+                                      lambda index: Float64(data=float(index))) as publisher:
+            received = listener.collect('harness/from_test', Float64, count=20)
+        counts = [item.msg.data for item in received]
+        assert counts == [counts[0] + index for index in range(20)]
+        assert publisher.count >= counts[-1] + 1
+
+
+def test_collect_times_out_when_nothing_publishes(ros_node):
+    with pytest.raises(TimeoutError, match='harness/silent'):
+        ros_node.collect('harness/silent', Float64, count=1, timeout=0.5)
+
+
+def test_process_ignoring_sigterm_is_killed_and_its_shared_memory_removed(
+        node_process, ros_node, talker_env):
+    talker = node_process('float64_talker', '--ignore-sigterm', '--topic', 'harness/stubborn',
+                          env=talker_env)
+    ros_node.wait_for_publishers('harness/stubborn', timeout=15.0)
+    held = {path for path in shm_files_of(talker.pid) if path.name.startswith('fastrtps_')}
+    assert held, 'the talker uses no Fast DDS shared memory: nothing to clean up here'
+
+    ended = talker.terminate(signal.SIGTERM, timeout=1.0)
+    assert ended.killed and ended.returncode == -signal.SIGKILL
+    assert 1.0 <= ended.elapsed < 5.0
+
+    removed = remove_orphaned_shm(held)
+    families_in_use = {shm_family(path) for path in shm_files_in_use()}
+    assert removed, f'none of {sorted(held)} was removed; in use: {sorted(families_in_use)}'
+    assert not any(path.exists() for path in removed)
+    for kept in held - removed:  # a live process (the test node) still uses these
+        assert shm_family(kept) in families_in_use
