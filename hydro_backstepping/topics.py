@@ -1,0 +1,47 @@
+"""Topic names and message types of the package: the contract and what a trial records.
+
+Names are relative, so a namespace or a remapping moves them all.  Types are spelled as
+rosbag2 stores them (``package/msg/Type``).  The recorder, the launch file's
+``ros2 bag record`` and the report all take their topic list from ``TRIAL_TOPICS``.
+"""
+
+from typing import NamedTuple
+
+
+class Topic(NamedTuple):
+    """One topic: relative name, message type, who publishes it and what it carries."""
+
+    name: str
+    type: str
+    publisher: str
+    doc: str
+
+
+SPOOL_POSITION = Topic(
+    'spool/position', 'sensor_msgs/msg/JointState', 'hydraulic_plant',
+    'LVDT: joint spool, position z [m] (velocity only in matched mode)')
+CYLINDER_POSITION = Topic(
+    'cylinder/position', 'sensor_msgs/msg/JointState', 'hydraulic_plant',
+    'encoder: joint cylinder, position x [m] (velocity only in matched mode)')
+PISTON_PRESSURE = Topic(
+    'cylinder/piston_pressure', 'sensor_msgs/msg/FluidPressure', 'hydraulic_plant',
+    'piston-side pressure PP [Pa]')
+ROD_PRESSURE = Topic(
+    'cylinder/rod_pressure', 'sensor_msgs/msg/FluidPressure', 'hydraulic_plant',
+    'rod-side pressure PR [Pa]')
+SOLENOID_CURRENT = Topic(
+    'solenoid/current', 'std_msgs/msg/Float64', 'hydraulic_plant',
+    'coil current [A]')
+FORCE_COMMAND = Topic(
+    'solenoid/force_command', 'std_msgs/msg/Float64', 'backstepping_controller',
+    'solenoid force command u [N]')
+CONTROLLER_STATUS = Topic(
+    'controller/status', 'std_msgs/msg/Float64MultiArray', 'backstepping_controller',
+    'one control step: layout.dim[0].label holds the comma-separated field names')
+DIAGNOSTICS = Topic(
+    'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'both nodes',
+    'node health and counters (watchdog trips, rejected commands, missed periods)')
+
+CONTRACT_TOPICS = (SPOOL_POSITION, CYLINDER_POSITION, PISTON_PRESSURE, ROD_PRESSURE,
+                   SOLENOID_CURRENT, FORCE_COMMAND)
+TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, DIAGNOSTICS)
