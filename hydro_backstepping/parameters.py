@@ -10,13 +10,9 @@ The defaults describe a Bosch NG6 4WRPEH 6 class servo-solenoid valve (24 L/min 
 per metering edge) driving a 1.5 in bore, 5/8 in rod cylinder with a 0.25 m stroke.
 """
 
-from dataclasses import dataclass, field, fields, replace
-import math
+from dataclasses import dataclass, fields, replace
 
-
-def _spec(default, unit, low, high, doc):
-    """Declare one parameter: default, unit, closed range [low, high] and a description."""
-    return field(default=default, metadata={'unit': unit, 'range': (low, high), 'doc': doc})
+from hydro_backstepping.specs import check_ranges, spec
 
 
 @dataclass(frozen=True)
@@ -28,90 +24,82 @@ class ModelParameters:
     """
 
     # Spool and solenoid, eqs. (4)-(6).
-    spool_mass: float = _spec(
+    spool_mass: float = spec(
         0.05, 'kg', 1e-4, 10.0,
         'ms: moving mass of spool and armature (NG6 spool with solenoid armature).')
-    spool_stiffness: float = _spec(
+    spool_stiffness: float = spec(
         2.0e4, 'N/m', 1.0, 1e8,
         'ks: centring spring rate; with ms it puts the spool mode at 100 Hz.')
-    spool_damping: float = _spec(
+    spool_damping: float = spec(
         20.0, 'N*s/m', 0.0, 1e5,
         'bs: viscous spool damping; damping ratio 0.32 with ms and ks.')
-    spool_travel_limit: float = _spec(
+    spool_travel_limit: float = spec(
         1.0e-3, 'm', 1e-5, 0.1,
         'z_max: spool travel to the hard stops, +-1 mm for an NG6 spool.')
-    solenoid_force_limit: float = _spec(
+    solenoid_force_limit: float = spec(
         60.0, 'N', 0.1, 1e4,
         'F_max: largest force the solenoid can produce (either direction).')
-    solenoid_force_constant: float = _spec(
+    solenoid_force_constant: float = spec(
         25.0, 'N/A', 0.01, 1e4,
         'K_i: force per ampere of a proportional solenoid past its approach zone.')
 
     # Metering edges, eqs. (14)-(20).
-    piston_flow_gain: float = _spec(
+    piston_flow_gain: float = spec(
         2.138e-4, 'm^2/(s*Pa^0.5)', 1e-8, 1.0,
         'kP: Q = kP z sqrt(dp); 24 L/min at dp = 35 bar and z = 1 mm.')
-    rod_flow_gain: float = _spec(
+    rod_flow_gain: float = spec(
         2.138e-4, 'm^2/(s*Pa^0.5)', 1e-8, 1.0,
         'kR: as kP, for the rod-side edges (symmetric spool).')
-    flow_smoothing: float = _spec(
+    flow_smoothing: float = spec(
         1.0e4, '1/m', 1.0, 1e7,
         'gamma of eqs. (19)-(20); 1e4 keeps the zero dynamics inside (27), 1000 is the paper.')
 
     # Cylinder and load, eqs. (8)-(13) and Remark 3.
-    piston_area: float = _spec(
+    piston_area: float = spec(
         1.140e-3, 'm^2', 1e-6, 1.0,
         'AP: 1.5 in bore.')
-    rod_side_area: float = _spec(
+    rod_side_area: float = spec(
         9.42e-4, 'm^2', 1e-6, 1.0,
         'AR: annulus of a 1.5 in bore with a 5/8 in rod; must be smaller than AP.')
-    cylinder_length: float = _spec(
+    cylinder_length: float = spec(
         0.30, 'm', 1e-3, 10.0,
         'L in V_P = AP x and V_R = AR (L - x): stroke plus both dead lengths.')
-    dead_length: float = _spec(
+    dead_length: float = spec(
         0.025, 'm', 1e-4, 1.0,
         'Remark 3: oil column left at each end of the stroke; x in [dead, L - dead].')
-    load_mass: float = _spec(
+    load_mass: float = spec(
         20.0, 'kg', 1e-3, 1e5,
         'mL: piston, rod and load.')
-    load_damping: float = _spec(
+    load_damping: float = spec(
         500.0, 'N*s/m', 0.0, 1e7,
         'bL: viscous friction of seals and load guide.')
-    load_stiffness: float = _spec(
+    load_stiffness: float = spec(
         0.0, 'N/m', 0.0, 1e9,
         'kL: load spring; none by default.')
-    load_force: float = _spec(
+    load_force: float = spec(
         200.0, 'N', -1e6, 1e6,
         'FL: constant external load, positive against extension.')
 
     # Fluid and supply, eqs. (12)-(15) and (27).
-    bulk_modulus: float = _spec(
+    bulk_modulus: float = spec(
         1.0e9, 'Pa', 1e6, 1e11,
         'beta_e: effective bulk modulus of mineral oil with some entrained air and hose.')
-    internal_leakage: float = _spec(
+    internal_leakage: float = spec(
         1.0e-13, 'm^3/(s*Pa)', 0.0, 1e-8,
         'Cip: leakage across the piston seal.')
-    external_leakage: float = _spec(
+    external_leakage: float = spec(
         1.0e-14, 'm^3/(s*Pa)', 0.0, 1e-8,
         'Cep: leakage past the rod seal to the outside.')
-    supply_pressure: float = _spec(
+    supply_pressure: float = spec(
         7.171e6, 'Pa', 1e4, 1e8,
         "PS: 1040 psi, from the square roots of the paper's Fig. 4.")
-    tank_pressure: float = _spec(
+    tank_pressure: float = spec(
         0.0, 'Pa', -1e5, 1e7,
         'PT: return line, gauge pressure.')
 
     def __post_init__(self):
         """Reject values outside their ranges and sets that contradict themselves."""
-        for f in fields(self):
-            value = getattr(self, f.name)
-            low, high = f.metadata['range']
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise ValueError(f'{f.name} must be a number in {f.metadata["unit"]}, '
-                                 f'got {value!r}')
-            if not (math.isfinite(value) and low <= value <= high):
-                raise ValueError(f'{f.name} = {value!r} {f.metadata["unit"]} is outside '
-                                 f'its allowed range [{low:g}, {high:g}]')
+        check_ranges(self)
         if self.supply_pressure <= self.tank_pressure:
             raise ValueError(f'supply_pressure ({self.supply_pressure:g} Pa) must be above '
                              f'tank_pressure ({self.tank_pressure:g} Pa)')
