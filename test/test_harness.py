@@ -52,6 +52,11 @@ def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
     assert counts == [counts[0] + index for index in range(100)]  # reliable: nothing lost
     mean_period = (received[-1].time - received[0].time) / 99
     assert 0.005 < mean_period < 0.02  # [s] a 100 Hz timer, with a loose margin for load
+    window = ros_node.collect('harness/float64', Float64, duration=0.5)
+    assert 20 <= len(window) <= 80  # 50 expected in 0.5 s at 100 Hz
+    assert window[-1].time - window[0].time < 0.5
+    with pytest.raises(ValueError, match='exactly one of count= and duration='):
+        ros_node.collect('harness/float64', Float64)
     ended = talker.terminate(signal.SIGINT, timeout=10.0)
     assert (ended.returncode, ended.killed) == (0, False), talker.output()
     assert 'publishing harness/float64 at 100 Hz' in talker.stdout_path.read_text()
