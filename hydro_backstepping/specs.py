@@ -29,11 +29,12 @@ def check_ranges(instance):
             if not isinstance(value, bool):
                 raise ValueError(f'{f.name} must be true or false, got {value!r}')
             continue
+        unit = f' {f.metadata["unit"]}' if f.metadata['unit'] else ''
         expected = int if isinstance(f.default, int) else (int, float)
         if not isinstance(value, expected) or isinstance(value, bool):
             kind = 'an integer' if expected is int else 'a number'
-            raise ValueError(f'{f.name} must be {kind} in {f.metadata["unit"]}, got {value!r}')
+            raise ValueError(f'{f.name} must be {kind}{unit and " in" + unit}, got {value!r}')
         low, high = allowed
         if math.isnan(value) or not low <= value <= high:
-            raise ValueError(f'{f.name} = {value!r} {f.metadata["unit"]} is outside its '
-                             f'allowed range [{low:g}, {high:g}]')
+            raise ValueError(f'{f.name} = {value!r}{unit} is outside its allowed range '
+                             f'[{low:g}, {high:g}]')
