@@ -60,7 +60,7 @@ class CommandGate:
 
     @property
     def watchdog_active(self):
-        """True while the watchdog holds the command at 0 N (as of the last :meth:`command`)."""
+        """True while the watchdog holds the command at 0 N (as of the last call)."""
         return self._watchdog_active
 
     @property
@@ -87,12 +87,13 @@ class CommandGate:
             outcome = self.LIMITED
         self._command = force
         self._last_valid = now
+        self._watchdog_active = False
         return outcome
 
     def command(self, now):
         """Return the force [N] to apply at steady time ``now`` [s], running the watchdog."""
         stale = self._last_valid is None or now - self._last_valid > self._timeout
-        if stale and not self._watchdog_active and self._last_valid is not None:
+        if stale and not self._watchdog_active:
             self.counters.watchdog_trips += 1
         self._watchdog_active = stale
         return 0.0 if stale else self._command
