@@ -24,6 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'plant_node = hydro_backstepping.plant_node:main',
         ],
     },
 )

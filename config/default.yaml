@@ -24,3 +24,39 @@
     external_leakage: 1.0e-14  # [m^3/(s*Pa)] Cep
     supply_pressure: 7.171e+6  # [Pa] PS
     tank_pressure: 0.0  # [Pa] PT
+
+# The simulated hardware (node hydraulic_plant): how the true plant departs from the model, its
+# sensors, rates, watchdog and initial state. Read-only unless marked "runtime".
+hydraulic_plant:
+  ros__parameters:
+    matched: false  # true: integrate the controller's model exactly, ideal sensors with velocities
+    current_time_constant: 2.0e-4  # [s] solenoid current loop lag; 0 = none
+    integration_step: 2.0e-5  # [s] largest RK4 step of the true plant
+    matched_integration_step: 1.0e-4  # [s] largest RK4 step in matched mode
+    laminar_pressure_drop: 5.0e+4  # [Pa] orifice flow turns laminar below this drop
+    cavitation_pressure: -1.0e+5  # [Pa] gauge floor of the chamber pressures
+    end_stop_stiffness: 1.0e+9  # [N/m] piston end stops at the stroke limits
+    end_stop_damping: 2.0e+5  # [N*s/m]
+    spool_stop_stiffness: 1.0e+7  # [N/m] spool stops at +-z_max
+    spool_stop_damping: 1.0e+3  # [N*s/m]
+    stop_transition_depth: 1.0e-5  # [m] stop damping grows to full over this depth
+    flow_force: false  # add the spool flow force of eq. (7)
+    fluid_density: 870.0  # [kg/m^3] rho of eq. (7)
+    jet_angle: 69.0  # [deg] phi of eq. (7)
+    damping_length: 5.0e-3  # [m] l of eq. (7)
+    encoder_resolution: 1.0e-6  # [m] runtime; cylinder encoder count
+    lvdt_noise: 1.0e-6  # [m] runtime; standard deviation
+    lvdt_bias: 0.0  # [m] runtime
+    pressure_noise: 1.0e+4  # [Pa] runtime; 0.1 % of the 10 MPa transducer range
+    pressure_bias: 0.0  # [Pa] runtime
+    pressure_range_low: 0.0  # [Pa] runtime; transducer range, readings saturate
+    pressure_range_high: 1.0e+7  # [Pa] runtime
+    current_noise: 1.0e-3  # [A] runtime; standard deviation
+    measure_velocities: false  # runtime; also publish the true velocities
+    seed: 1  # noise generator seed: the same seed repeats the same noise
+    sensor_rate: 1000.0  # [Hz] sensor topics; the physics advances one period per tick
+    diagnostics_rate: 10.0  # [Hz]
+    command_timeout: 0.02  # [s] runtime; watchdog: no valid command for this long gives 0 N
+    initial_piston_position: 0.15  # [m] at rest, valve centred
+    # initial_piston_pressure and initial_rod_pressure default to the pressures that hold the
+    # load at rest (2.699e+6 and 3.054e+6 Pa with this model); set them to start elsewhere.
