@@ -81,14 +81,19 @@ class BacksteppingGains:
         return cls(alpha, k1, k2, k3, k4, 1.0, 1.0, 1.0)
 
     @classmethod
-    def from_rates(cls, model, alpha=200.0, rates=(200.0, 200.0, 200.0, 200.0),
-                   coupling=(300.0, 300.0, 300.0), zeta=None):
+    def from_rates(cls, model, alpha=250.0, rates=(250.0, 250.0, 250.0, 250.0),
+                   coupling=(500.0, 500.0, 500.0), zeta=None):
         """Gains from the rates [1/s] each error should decay at, weights from couplings.
 
         ``rates`` are k1/mL, k2, k3, k4.  ``coupling`` = (w1, w2, w3) [rad/s] sets the weights
         so that each cross term of the closed loop couples neighbouring errors at that rate:
         c_f = 1/(mL w1^2), c_z = c_f/w2^2, c_1 = c_z (beta_e zeta0)^2 / w3^2, with zeta0 the
         value of zeta (49) at the operating point (default: :func:`operating_point_zeta`).
+
+        The defaults (every rate 250 1/s, couplings 500 rad/s) come from a sweep on the offline
+        simulator at 1 kHz: faster rates track better until the sampled loop loses stability
+        (rates 500 1/s with couplings 500 rad/s diverge on the matched plant), and these stay
+        stable with one extra period of command delay, which a network adds.
         """
         w1, w2, w3 = coupling
         if zeta is None:
@@ -186,10 +191,9 @@ def model_signals(model, state):
         - nr_flow * acceleration / rod_length ** 2 - 2.0 * nr_flow * v ** 2 / rod_length ** 3)
 
     # (43), (49)-(50), (76)-(77): g-dot, zeta, xi and their rates; q = (x, z, PP, PR)
-    q_rate = (v, w, pp_rate, pr_rate)
     gx, gz, gp, gr = gain.gradient
-    hx, hz, hp, hr = (sum(h * qd for h, qd in zip(row, q_rate, strict=True))
-                      for row in gain.hessian)  # H q-dot: (78)-(81)
+    hx, hz, hp, hr = (row[0] * v + row[1] * w + row[2] * pp_rate + row[3] * pr_rate
+                      for row in gain.hessian)  # H q-dot = d(grad g)/dt: (78)-(81)
     gain_rate = gx * v + gz * w + gp * pp_rate + gr * pr_rate  # (43)
     zeta = gz * z + gain.value  # (49)
     zeta_rate = hz * z + gz * w + gain_rate  # (76)

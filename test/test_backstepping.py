@@ -195,7 +195,8 @@ def test_gains_must_be_finite_and_positive(field, value):
 
 def test_default_weights_follow_the_documented_scaling():
     """from_rates: c_f = 1/(mL w1^2), c_z = c_f/w2^2, c_1 = c_z (beta_e zeta0)^2/w3^2."""
-    gains = BacksteppingGains.from_rates(MODEL, coupling=(100.0, 200.0, 400.0), zeta=5.0)
+    gains = BacksteppingGains.from_rates(MODEL, rates=(200.0,) * 4, coupling=(100.0, 200.0, 400.0),
+                                         zeta=5.0)
     assert gains.force_weight == pytest.approx(1.0 / (20.0 * 100.0 ** 2))
     assert gains.spool_weight == pytest.approx(gains.force_weight / 200.0 ** 2)
     assert gains.velocity_weight == pytest.approx(
