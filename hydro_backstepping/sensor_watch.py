@@ -77,9 +77,11 @@ class Verdict(NamedTuple):
 def sensor_channels(model, margin=RANGE_MARGIN):
     """Channels of the sensor topics of the design (section 5) with ranges from the model.
 
-    Ranges: spool position within +-z_max, piston position within the cylinder [0, L], chamber
-    pressures within [PT, PS], coil current within +-F_max / K_i, each widened by ``margin``
-    times its span.  The coil current is not required: the law runs without it.
+    Ranges, each widened by ``margin`` times its span: spool position within +-z_max, piston
+    position within the cylinder [0, L], chamber pressures within [PT, 2 PS] (the rod side of a
+    single-rod cylinder is intensified by AP/AR above PS when the load decelerates; PS itself
+    bounds only the model's domain (27), which the controller checks), coil current within
+    +-F_max / K_i.  The coil current is not required: the law runs without it.
 
     Parameters
     ----------
@@ -97,11 +99,12 @@ def sensor_channels(model, margin=RANGE_MARGIN):
 
     travel = model.spool_travel_limit
     current_limit = model.solenoid_force_limit / model.solenoid_force_constant
+    pressure_high = 2.0 * model.supply_pressure
     return (
         widened('spool/position', 'm', -travel, travel),
         widened('cylinder/position', 'm', 0.0, model.cylinder_length),
-        widened('cylinder/piston_pressure', 'Pa', model.tank_pressure, model.supply_pressure),
-        widened('cylinder/rod_pressure', 'Pa', model.tank_pressure, model.supply_pressure),
+        widened('cylinder/piston_pressure', 'Pa', model.tank_pressure, pressure_high),
+        widened('cylinder/rod_pressure', 'Pa', model.tank_pressure, pressure_high),
         widened('solenoid/current', 'A', -current_limit, current_limit, required=False),
     )
 
@@ -226,10 +229,3 @@ class SensorWatch:
             restart = previous == HOLDING and now - self._hold_start > self.restart_after
             self.state = RUNNING
         return Verdict(self.state, tuple(problems), restart, self.state != previous)
-
-    def newest_receive_time(self, now):
-        """Latest receipt time [s] among the usable samples at ``now``; NaN when there is none."""
-        times = [sample.receive_time for sample in (self.usable(name, now)
-                                                    for name in self.channels)
-                 if sample is not None]
-        return max(times) if times else math.nan

@@ -37,10 +37,10 @@ def feed_all(watch, time, names=tuple(NOMINAL)):
 
 def test_channel_ranges_are_the_physical_spans_widened_by_ten_percent():
     channels = {channel.name: channel for channel in sensor_channels(ModelParameters())}
-    # z_max = 1 mm, L = 0.3 m, PT..PS = 0..7.171 MPa, F_max / K_i = 60 N / 25 N/A = 2.4 A.
+    # z_max = 1 mm, L = 0.3 m, PT..2 PS = 0..14.342 MPa, F_max / K_i = 60 N / 25 N/A = 2.4 A.
     expected = {'spool/position': (-1.2e-3, 1.2e-3), 'cylinder/position': (-0.03, 0.33),
-                'cylinder/piston_pressure': (-0.7171e6, 7.8881e6),
-                'cylinder/rod_pressure': (-0.7171e6, 7.8881e6),
+                'cylinder/piston_pressure': (-1.4342e6, 15.7762e6),
+                'cylinder/rod_pressure': (-1.4342e6, 15.7762e6),
                 'solenoid/current': (-2.88, 2.88)}
     assert set(channels) == set(expected)
     for name, (low, high) in expected.items():
@@ -142,16 +142,6 @@ def test_the_optional_current_never_holds_the_loop():
     assert watch.poll(1e-3).state == RUNNING
     assert watch.usable('solenoid/current', 1e-3) is None
     assert watch.usable('cylinder/position', 1e-3) == (0.15, None, 0.0, 0.0)
-
-
-def test_newest_receive_time_is_the_latest_usable_sample():
-    watch = make_watch()
-    assert math.isnan(watch.newest_receive_time(0.0))
-    feed_all(watch, 0.0)
-    watch.update('cylinder/position', 2e-3, 2e-3, 0.15)
-    watch.update('spool/position', 3e-3, 3e-3, math.nan)  # invalid: not used
-    assert watch.newest_receive_time(3e-3) == 2e-3
-    assert math.isnan(watch.newest_receive_time(1.0))  # everything stale
 
 
 def test_constructor_rejects_limits_that_are_not_positive():
