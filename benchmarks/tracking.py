@@ -7,8 +7,14 @@ Cases (every law on each):
 - ``perturbed_<seed>``: as ``true_realistic``, but the controller's load mass, bulk modulus,
   flow gains and leakages are each off by 10-20 % (sign and size drawn per parameter);
 - ``delay_1``: as ``true_realistic`` with one control period of command delay;
-- ``sine_1hz``, ``sine_2hz``, ``multisine``, ``point_to_point``: other references on
-  ``true_realistic`` (which itself runs the 0.05 m, 0.5 Hz sine).
+- ``sine_1hz``, ``sine_2hz``, ``sine_2hz_25mm``, ``multisine``, ``point_to_point``: other
+  references on ``true_realistic`` (which itself runs the 0.05 m, 0.5 Hz sine).
+
+The valve fully open (ks z_max of solenoid force) moves the piston at about
+ks z_max / Kv = 0.38 m/s in steady motion (:func:`~hydro_backstepping.pid.nominal_velocity_gains`
+with the defaults); each trial reports the peak reference velocity beside it.  The 0.05 m
+sine at 2 Hz asks for 0.63 m/s, beyond what the valve can deliver, so ``sine_2hz_25mm``
+halves its amplitude.
 
 Laws: ``backstepping`` (weighted, default gains), ``backstepping_paper``, ``pid`` (default
 gains, no feedforward) and ``pid_feedforward`` (the same with Kv the mean of the nominal
@@ -57,8 +63,9 @@ TRACKING_LIMIT = 100.0e-6  # [m] RMS error below which the loop tracks
 REFERENCES = {
     'sine_1hz': Sine(frequency=1.0),
     'sine_2hz': Sine(frequency=2.0),
+    'sine_2hz_25mm': Sine(amplitude=0.025, frequency=2.0),
     'multisine': MultiSine(),
-    'point_to_point': PointToPoint(waypoints=(0.15, 0.25, 0.10, 0.15), move_time=0.5,
+    'point_to_point': PointToPoint(waypoints=(0.10, 0.20, 0.15, 0.10), move_time=1.0,
                                    dwell_time=1.0),
 }
 
@@ -100,7 +107,9 @@ def run_trial(case, variant, scenario, duration, settle):
     controller, plant, sensors = scenario.build()
     started = wall_clock.perf_counter()
     result = {'case': case, 'law': variant, 'rate_hz': 1.0 / scenario.control_period,
-              'command_delay': scenario.command_delay, 'diverged_at_s': None}
+              'command_delay': scenario.command_delay,
+              'reference_peak_velocity_m_s': scenario.reference.max_abs_derivatives()[1],
+              'diverged_at_s': None}
     try:
         trajectory = simulate(controller, plant, sensors, duration, scenario.command_delay)
     except ModelDomainError:
@@ -146,11 +155,12 @@ def build_trials(quick):
 
 
 def law_ratios(trials):
-    """PID RMS / backstepping RMS per case, for both PID variants."""
+    """PID RMS / backstepping RMS per case, for both PID variants (None if one diverged)."""
     by_case = {}
     for trial in trials:
         by_case.setdefault(trial['case'], {})[trial['law']] = trial['rms_error_m']
     return {case: {variant: laws[variant] / laws['backstepping']
+                   if math.isfinite(laws[variant] / laws['backstepping']) else None
                    for variant in ('pid', 'pid_feedforward')}
             for case, laws in by_case.items()}
 
@@ -173,7 +183,7 @@ def trial_row(trial):
 
 def run(quick=False, jobs=2, output=DEFAULT_OUTPUT):
     """Run the tracking benchmark, print its tables and write its JSON; return the results."""
-    duration = 0.5 if quick else 5.0
+    duration = 0.5 if quick else 10.0
     settle = 0.25 if quick else 1.0
     trials, sweep, perturbations = build_trials(quick)
     started = wall_clock.perf_counter()
@@ -199,9 +209,12 @@ def run(quick=False, jobs=2, output=DEFAULT_OUTPUT):
     print_table(f'Tracking after {settle:g} s of {duration:g} s runs '
                 '(errors in um, force in N, margin of (27) as a fraction of PS - PT)',
                 ['case', 'law', 'RMS e', 'max e', 'peak |u|', 'peak gz', 'min margin',
-                 'refused'], [trial_row(trial) for trial in results])
+                 'refused', 'peak vd [m/s]'],
+                [[*trial_row(trial), f'{trial["reference_peak_velocity_m_s"]:.2f}']
+                 for trial in results])
     print_table('PID RMS / backstepping RMS', ['case', 'pid', 'pid_feedforward'],
-                [[case, f'{pair["pid"]:.1f}', f'{pair["pid_feedforward"]:.1f}']
+                [[case, *('diverged' if pair[variant] is None else f'{pair[variant]:.1f}'
+                          for variant in ('pid', 'pid_feedforward'))]
                  for case, pair in ratios.items()])
     for case, factors in perturbations.items():
         print(f'{case}: ' + ', '.join(f'{name} x{factor:.3f}'

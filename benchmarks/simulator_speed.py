@@ -1,0 +1,172 @@
+"""Speed of the offline simulator and of the pieces of one control period.
+
+- real-time factor of :class:`~hydro_backstepping.simulation.Scenario` defaults (weighted
+  backstepping at 1 kHz on the true plant with realistic sensors) over ``duration``;
+- time per call [us], best of several ``timeit`` repeats, of the law (``evaluate_law`` at
+  mid stroke, holding pressures, on the reference at t = 2.3 s), a full controller step, the
+  true plant's ``advance`` over 1 ms (compiled, and the same functions uncompiled through
+  numba's ``py_func``), the matched plant's ``advance``, the estimator update, the sensor
+  model and the reference samples; each also as a share of the 1 ms period;
+- a cProfile of a short simulation: the top functions by own time.
+
+Run ``python -m benchmarks speed [--quick] [--output PATH]``.
+"""
+
+import argparse
+import contextlib
+import cProfile
+import io
+from pathlib import Path
+import pstats
+import timeit
+
+import numba
+
+from benchmarks.report import print_table, write_json
+from hydro_backstepping import plant as plant_module
+from hydro_backstepping.backstepping import BacksteppingGains, evaluate_law
+from hydro_backstepping.estimation import EstimatorOptions, StateEstimator
+from hydro_backstepping.model import ModelState
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
+from hydro_backstepping.reference import MultiSine, PointToPoint, Sine
+from hydro_backstepping.sensors import SensorModel, SensorOptions
+from hydro_backstepping.simulation import Scenario
+
+DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'simulator_speed.json'
+PERIOD = 1.0e-3  # [s] the default control period
+SAMPLE_TIME = 2.3  # [s] reference time of the typical state
+
+
+@contextlib.contextmanager
+def uncompiled_plant():
+    """Within the block, every numba function of the plant runs as plain Python (py_func)."""
+    compiled = {name: value for name, value in vars(plant_module).items()
+                if isinstance(value, numba.core.registry.CPUDispatcher)}
+    try:
+        for name, dispatcher in compiled.items():
+            setattr(plant_module, name, dispatcher.py_func)
+        yield
+    finally:
+        for name, dispatcher in compiled.items():
+            setattr(plant_module, name, dispatcher)
+
+
+def microseconds_per_call(function, repeats):
+    """Best time per call [us] over ``repeats`` timeit runs sized by autorange."""
+    timer = timeit.Timer(function)
+    number, _ = timer.autorange()
+    return min(timer.repeat(repeats, number)) / number * 1e6
+
+
+def typical_inputs(model):
+    """Return a mid-stroke state at holding pressures, its measurement and a reference sample."""
+    start = PlantState.at_rest(model)
+    reference = Sine().sample(SAMPLE_TIME)
+    state = ModelState(*start[:6])
+    measurement = SensorModel(SensorOptions()).measure(start)
+    return start, state, measurement, reference
+
+
+def component_timings(quick):
+    """Time per call [us] of each piece of a control period, by name."""
+    repeats = 2 if quick else 5
+    model = ModelParameters()
+    start, state, measurement, reference = typical_inputs(model)
+    gains = BacksteppingGains.from_rates(model)
+    controller, _, _ = Scenario().build()
+    controller.step(0.0, measurement)
+    steps = iter(range(1, 10 ** 9))
+    estimator = StateEstimator(model, PERIOD, EstimatorOptions())
+    estimator.reset(measurement)
+    sensors = SensorModel(SensorOptions())
+    true_plant = HydraulicPlant(model, PlantOptions(), start)
+    matched_plant = HydraulicPlant(model, PlantOptions(matched=True), start)
+    sine, multisine, point_to_point = Sine(), MultiSine(), PointToPoint()
+    timings = {
+        'law (evaluate_law)': microseconds_per_call(
+            lambda: evaluate_law(model, gains, state, reference), repeats),
+        'controller step': microseconds_per_call(
+            lambda: controller.step(next(steps) * PERIOD, measurement), repeats),
+        'estimator update': microseconds_per_call(
+            lambda: estimator.update(measurement, 0.0), repeats),
+        'sensor measure': microseconds_per_call(lambda: sensors.measure(start), repeats),
+        'reference Sine': microseconds_per_call(lambda: sine.sample(SAMPLE_TIME), repeats),
+        'reference MultiSine': microseconds_per_call(
+            lambda: multisine.sample(SAMPLE_TIME), repeats),
+        'reference PointToPoint': microseconds_per_call(
+            lambda: point_to_point.sample(1.0), repeats),
+        'true plant advance 1 ms (numba)': microseconds_per_call(
+            lambda: true_plant.advance(0.0, PERIOD), repeats),
+        'matched plant advance 1 ms (Python)': microseconds_per_call(
+            lambda: matched_plant.advance(0.0, PERIOD), repeats),
+    }
+    uncompiled = HydraulicPlant(model, PlantOptions(), start)
+    with uncompiled_plant():
+        timer = timeit.Timer(lambda: uncompiled.advance(0.0, PERIOD))
+        calls = 2 if quick else 10
+        timings['true plant advance 1 ms (py_func)'] = min(
+            timer.repeat(repeats, calls)) / calls * 1e6
+    return timings
+
+
+def profile_summary(duration, count=10):
+    """Top ``count`` functions by own time in a simulation of ``duration`` [s]."""
+    profiler = cProfile.Profile()
+    profiler.runcall(Scenario().run, duration)
+    stats = pstats.Stats(profiler, stream=io.StringIO())
+    total = stats.total_tt
+    rows = []
+    for (path, line, function), (_, calls, own, cumulative, _) in sorted(
+            stats.stats.items(), key=lambda item: item[1][2], reverse=True)[:count]:
+        rows.append({'function': f'{Path(path).name}:{line}({function})', 'calls': calls,
+                     'tottime_s': own, 'cumtime_s': cumulative, 'share': own / total})
+    return rows, total
+
+
+def run(quick=False, output=DEFAULT_OUTPUT):
+    """Run the speed benchmark, print its tables and write its JSON; return the results."""
+    duration = 0.5 if quick else 10.0
+    trajectory = Scenario().run(duration)
+    timings = component_timings(quick)
+    profile, profiled_time = profile_summary(0.2 if quick else 2.0)
+    step_time = trajectory.wall_time / len(trajectory.time) * 1e6
+    report = {
+        'benchmark': 'simulator_speed', 'quick': quick, 'simulated_s': duration,
+        'wall_time_s': trajectory.wall_time, 'real_time_factor': trajectory.real_time_factor,
+        'simulated_step_us': step_time, 'component_us': timings,
+        'numba_speedup': (timings['true plant advance 1 ms (py_func)']
+                          / timings['true plant advance 1 ms (numba)']),
+        'profile_top': profile, 'profiled_s': profiled_time,
+    }
+    print(f'\nSimulator: {duration:g} s simulated in {trajectory.wall_time:.2f} s, '
+          f'real-time factor {trajectory.real_time_factor:.2f}, '
+          f'{step_time:.0f} us per simulated 1 ms step')
+    print_table('Time per call (best of repeats)', ['piece', 'us', '% of 1 ms',
+                                                     '% of a simulated step'],
+                [[name, f'{value:.1f}', f'{value / (PERIOD * 1e6) * 100:.1f}',
+                  f'{value / step_time * 100:.1f}'] for name, value in timings.items()])
+    print(f'numba / py_func speed-up of the true plant: {report["numba_speedup"]:.0f}x')
+    print_table(f'cProfile of a {0.2 if quick else 2.0:g} s simulation, top by own time '
+                f'(total {profiled_time:.2f} s)', ['function', 'calls', 'tottime [s]',
+                                                   'cumtime [s]', 'share'],
+                [[row['function'], str(row['calls']), f'{row["tottime_s"]:.3f}',
+                  f'{row["cumtime_s"]:.3f}', f'{row["share"] * 100:.1f} %'] for row in profile])
+    write_json(report, output)
+    return report
+
+
+def main(argv=None):
+    """Command line: ``python -m benchmarks speed [--quick] [--output PATH]``."""
+    parser = argparse.ArgumentParser(prog='python -m benchmarks speed',
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true',
+                        help='0.5 s simulation and short timings (smoke test)')
+    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT,
+                        help=f'JSON file to write (default {DEFAULT_OUTPUT})')
+    arguments = parser.parse_args(argv)
+    run(arguments.quick, arguments.output)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,63 @@
+"""Smoke test of the benchmarks: each runs in its quick mode and writes its JSON."""
+
+import json
+import math
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+from benchmarks.tracking import LAW_VARIANTS
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def benchmark_process(*arguments):
+    """Run ``python -m benchmarks <arguments>`` from the repository root."""
+    path = os.pathsep.join(filter(None, (str(REPO), os.environ.get('PYTHONPATH'))))
+    return subprocess.run([sys.executable, '-m', 'benchmarks', *arguments], cwd=REPO,
+                          env={**os.environ, 'PYTHONPATH': path}, capture_output=True,
+                          text=True, timeout=240)
+
+
+TRIAL_KEYS = {'case', 'law', 'rate_hz', 'command_delay', 'reference_peak_velocity_m_s',
+              'diverged_at_s', 'rms_error_m', 'max_error_m', 'peak_force_n', 'peak_gamma_z',
+              'min_pressure_margin', 'refused_steps', 'wall_time_s'}
+
+
+def run_benchmark(name, output):
+    """Run ``python -m benchmarks <name> --quick --output <output>``; return its JSON."""
+    result = benchmark_process(name, '--quick', '--output', str(output))
+    assert result.returncode == 0, f'{name} failed:\n{result.stdout}\n{result.stderr}'
+    assert f'wrote {output}' in result.stdout
+    return json.loads(output.read_text())
+
+
+def test_tracking_quick_writes_every_law(tmp_path):
+    report = run_benchmark('tracking', tmp_path / 'tracking.json')
+    assert report['benchmark'] == 'tracking' and report['quick'] is True
+    assert {trial['law'] for trial in report['trials']} == set(LAW_VARIANTS)
+    for trial in report['trials'] + report['rate_sweep']:
+        assert TRIAL_KEYS <= trial.keys()
+    assert set(report['ratios']['true_realistic']) == {'pid', 'pid_feedforward'}
+    sweep = report['rate_sweep']
+    assert len(sweep) == 1 and {'tracks'} <= sweep[0].keys()
+    assert report['lowest_tracking_rate_hz'] in (None, sweep[0]['rate_hz'])
+
+
+def test_speed_quick_writes_timings_and_profile(tmp_path):
+    report = run_benchmark('speed', tmp_path / 'speed.json')
+    assert report['benchmark'] == 'simulator_speed' and report['quick'] is True
+    for key in ('real_time_factor', 'simulated_step_us', 'numba_speedup'):
+        assert math.isfinite(report[key]) and report[key] > 0.0
+    assert {'law (evaluate_law)', 'estimator update', 'reference Sine',
+            'true plant advance 1 ms (numba)',
+            'true plant advance 1 ms (py_func)'} <= report['component_us'].keys()
+    assert len(report['profile_top']) == 10
+    assert {'function', 'calls', 'tottime_s', 'cumtime_s', 'share'} <= (
+        report['profile_top'][0].keys())
+
+
+def test_dispatch_rejects_an_unknown_benchmark():
+    result = benchmark_process('speeed')
+    assert result.returncode != 0 and 'tracking,speed,all' in result.stderr
