@@ -1,0 +1,284 @@
+"""Record the trial topics into a rosbag2 bag: MCAP storage, metadata version 9 (Jazzy).
+
+    ros2 run hydro_backstepping recorder --output trials/now/bag [--params-file config.yaml]
+    python -m hydro_backstepping.recorder --output BAG --duration 10
+
+Every topic of ``topics.TRIAL_TOPICS`` is subscribed with ``raw=True`` as soon as a publisher
+of it is discovered, with the QoS its publishers offer (reliable when all of them are, as
+``ros2 bag record`` does) and a history of ``HISTORY_DEPTH`` messages, so a second of backlog
+at 1 kHz is held rather than overwritten.  The callbacks only stamp the serialized message
+with its receive time and put it on a queue; a writer thread hands the queue to
+``rosbags.rosbag2.Writer``, so writing never delays the executor.  Message definitions and
+RIHS01 type hashes come from the rosbags Jazzy typestore (the hashes Jazzy's typesupport
+advertises), so ``ros2 bag info`` and ``ros2 bag play`` on Jazzy accept the bag.  A line
+``matched TOPIC: N publisher(s)`` on stdout says a subscription has matched its publishers:
+from then on, nothing they publish is missed.
+
+``--params-file`` stores the parameter file of the trial in the bag's ``custom_data``
+(key ``CUSTOM_DATA_PARAMETERS``), so the report knows the gains the nodes ran with.
+
+Ending: on SIGINT or SIGTERM (or after ``--duration``) the recorder takes what its
+subscriptions still hold until no message came for ``DRAIN_QUIET`` s, writes the queue and
+closes the bag (MCAP summary, metadata.yaml); every message a reliable publisher saw
+acknowledged is in the bag.
+After SIGKILL the .mcap file holds every chunk completed so far (the writer closes a chunk
+per MiB, about a second of the trial topics) but no summary and no metadata.yaml: the
+``mcap`` stream reader reads those chunks, and ``ros2 bag reindex BAG`` recreates
+metadata.yaml on a Jazzy install; the chunk being filled is lost.
+"""
+
+import argparse
+import importlib
+import json
+from pathlib import Path
+import queue
+import signal
+import threading
+import time
+
+import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from hydro_backstepping.topics import TRIAL_TOPICS
+
+HISTORY_DEPTH = 1000  # [messages] subscription history: 1 s of backlog at 1 kHz
+DISCOVERY_PERIOD = 0.05  # [s] how often the graph is searched for publishers of new topics
+WRITER_POLL = 0.1  # [s] how long the writer thread waits for a message before checking stop
+DRAIN_QUIET = 0.1  # [s] on stop, spin until no message arrived for this long ...
+DRAIN_LIMIT = 2.0  # [s] ... but no longer than this
+CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.parameters'
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def bag_qos(profile):
+    """Convert an rclpy QoSProfile to the rosbags Qos that rosbag2 writes into metadata.
+
+    Durations become (sec, nsec) as rmw_time_t has them: infinite is (9223372036, 854775807).
+    """
+    def as_time(duration):
+        return QosTime(*divmod(duration.nanoseconds, 1_000_000_000))
+
+    return Qos(QosHistory(profile.history.value), profile.depth,
+               QosReliability(profile.reliability.value), QosDurability(profile.durability.value),
+               as_time(profile.deadline), as_time(profile.lifespan),
+               QosLiveliness(profile.liveliness.value),
+               as_time(profile.liveliness_lease_duration),
+               profile.avoid_ros_namespace_conventions)
+
+
+def subscription_qos(offered):
+    """QoS that matches every offered profile: reliable/transient-local only if all are."""
+    def common(policy, strong, weak):
+        return strong if all(getattr(p, policy) == strong for p in offered) else weak
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
+        reliability=common('reliability', ReliabilityPolicy.RELIABLE,
+                           ReliabilityPolicy.BEST_EFFORT),
+        durability=common('durability', DurabilityPolicy.TRANSIENT_LOCAL,
+                          DurabilityPolicy.VOLATILE))
+
+
+class BagWriter:
+    """A rosbag2 MCAP bag written from a queue by its own thread; ``put`` never blocks.
+
+    Parameters
+    ----------
+    path : Path
+        Bag directory to create (must not exist).
+    custom_data : dict of str to str
+        Written into metadata.yaml and the MCAP metadata record.
+    """
+
+    def __init__(self, path, custom_data=None):
+        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        for key, value in (custom_data or {}).items():
+            self._writer.set_custom_data(key, value)
+        self._writer.open()
+        self._lock = threading.Lock()
+        self._queue = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self.peak_backlog = 0
+        self._thread = threading.Thread(target=self._write_queued, name='bag writer')
+        self._thread.start()
+
+    def add_topic(self, topic, msgtype, offered_qos=()):
+        """Register a topic; returns the connection to ``put`` its messages with."""
+        with self._lock:
+            return self._writer.add_connection(
+                topic, msgtype, typestore=TYPESTORE,
+                offered_qos_profiles=[bag_qos(profile) for profile in offered_qos])
+
+    def put(self, connection, timestamp, data):
+        """Queue one serialized message with its receive time [ns since the epoch]."""
+        self._queue.put((connection, timestamp, data))
+
+    def counts(self):
+        """Messages written so far per topic."""
+        with self._lock:
+            return {c.topic: self._writer.counts[c.id] for c in self._writer.connections}
+
+    def _write_queued(self):
+        while True:
+            try:
+                item = self._queue.get(timeout=WRITER_POLL)
+            except queue.Empty:
+                if self._stop.is_set():
+                    return
+                continue
+            self.peak_backlog = max(self.peak_backlog, self._queue.qsize() + 1)
+            with self._lock:
+                self._writer.write(*item)
+
+    def close(self):
+        """Write what is queued, then the MCAP summary and metadata.yaml."""
+        self._stop.set()
+        self._thread.join()
+        self._writer.close()
+
+
+class Recorder(Node):
+    """Subscribes to ``topics`` as their publishers appear and feeds a ``BagWriter``."""
+
+    def __init__(self, bag, topics=TRIAL_TOPICS):
+        super().__init__('trial_recorder')
+        self.bag = bag
+        self.lost = {}
+        self.callback_time = 0.0  # [s] total time spent in message callbacks
+        self.callback_count = 0
+        self._pending = {self.resolve_topic_name(t.name): t for t in topics}
+        self.discovery_timer = self.create_timer(DISCOVERY_PERIOD, self.subscribe_discovered)
+        self.subscribe_discovered()
+
+    def subscribe_discovered(self):
+        """Subscribe to every pending topic that now has a publisher."""
+        for name, topic in list(self._pending.items()):
+            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
+            if not offered:
+                continue
+            del self._pending[name]
+            connection = self.bag.add_topic(name, topic.type, offered)
+            msg_type = _message_class(topic.type)
+            self.create_subscription(
+                msg_type, name, self._make_callback(connection), subscription_qos(offered),
+                raw=True, event_callbacks=SubscriptionEventCallbacks(
+                    message_lost=self._make_lost_callback(name),
+                    matched=self._make_matched_callback(name)))
+            self.get_logger().info(f'recording {name} ({topic.type})')
+        if not self._pending:
+            self.discovery_timer.cancel()
+
+    def _make_callback(self, connection):
+        bag, clock = self.bag, time.time_ns
+
+        def on_message(data):
+            started = time.perf_counter()
+            bag.put(connection, clock(), data)
+            self.callback_time += time.perf_counter() - started
+            self.callback_count += 1
+        return on_message
+
+    def _make_lost_callback(self, name):
+        def on_lost(info):
+            self.lost[name] = info.total_count
+            self.get_logger().warning(f'{name}: {info.total_count} message(s) lost by the '
+                                      f'middleware', throttle_duration_sec=1.0)
+        return on_lost
+
+    @staticmethod
+    def _make_matched_callback(name):
+        matched = 0  # current_count_change reads 0 under the EventsExecutor: compare counts
+
+        def on_matched(info):
+            nonlocal matched
+            if info.current_count > matched:
+                print(f'matched {name}: {info.current_count} publisher(s)', flush=True)
+            matched = info.current_count
+        return on_matched
+
+    def add_silent_topics(self):
+        """Register the topics no publisher ever offered, so the bag lists them with 0."""
+        for name, topic in self._pending.items():
+            self.bag.add_topic(name, topic.type)
+        self._pending.clear()
+
+
+def drain(executor, recorder, quiet=DRAIN_QUIET, limit=DRAIN_LIMIT):
+    """Take what the subscriptions still hold: spin until ``quiet`` s pass without a message.
+
+    Samples the middleware has acknowledged sit in the subscriptions' histories until a
+    callback takes them; stopping without this would drop the last few milliseconds.
+    """
+    deadline = time.monotonic() + limit
+    quiet_since = time.monotonic()
+    while time.monotonic() - quiet_since < quiet and time.monotonic() < deadline:
+        taken = recorder.callback_count
+        executor.spin_once(timeout_sec=quiet / 5.0)
+        if recorder.callback_count > taken:
+            quiet_since = time.monotonic()
+
+
+def _message_class(msgtype):
+    """Return the rclpy message class of 'package/msg/Type'."""
+    package, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+def main(args=None):
+    """Record until SIGINT/SIGTERM or ``--duration``, then print the per-topic counts."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--output', '-o', type=Path, required=True,
+                        help='bag directory to create (must not exist)')
+    parser.add_argument('--params-file', type=Path,
+                        help='parameter file of the trial, stored in the bag metadata')
+    parser.add_argument('--duration', type=float, help='stop after this many seconds')
+    options, ros_args = parser.parse_known_args(args)
+    custom_data = {}
+    if options.params_file is not None:
+        custom_data[CUSTOM_DATA_PARAMETERS] = options.params_file.read_text()
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    bag = BagWriter(options.output, custom_data)
+    recorder = Recorder(bag)
+    executor = EventsExecutor()
+    executor.add_node(recorder)
+    started = time.monotonic()
+    try:
+        print(f'recording {len(TRIAL_TOPICS)} topics into {options.output}', flush=True)
+        while not stop.is_set() and (options.duration is None
+                                     or time.monotonic() - started < options.duration):
+            executor.spin_once(timeout_sec=0.1)
+        elapsed = time.monotonic() - started
+        drain(executor, recorder)
+    finally:
+        recorder.add_silent_topics()
+        bag.close()
+        executor.shutdown(timeout_sec=1.0)
+        recorder.destroy_node()
+        rclpy.try_shutdown()
+    summary = {
+        'bag': str(options.output), 'seconds': round(elapsed, 3), 'counts': bag.counts(),
+        'lost': recorder.lost, 'peak_backlog': bag.peak_backlog,
+        'mean_callback_us': round(1e6 * recorder.callback_time
+                                  / max(recorder.callback_count, 1), 2)}
+    print(json.dumps(summary), flush=True)
+
+
+if __name__ == '__main__':
+    main()

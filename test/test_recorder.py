@@ -1,0 +1,240 @@
+"""The recorder over real DDS: nothing lost at 1 kHz per topic, a Jazzy bag, clean endings."""
+
+from collections import Counter, defaultdict
+import json
+import signal
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+import pytest
+from rclpy.duration import Duration, Infinite
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import QosDurability, QosHistory, QosReliability, QosTime
+from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64, Float64MultiArray
+import yaml
+
+from hydro_backstepping.recorder import (
+    CUSTOM_DATA_PARAMETERS,
+    HISTORY_DEPTH,
+    TYPESTORE,
+    bag_qos,
+    subscription_qos,
+)
+from hydro_backstepping.topics import DIAGNOSTICS, TRIAL_TOPICS
+
+MESSAGE_CLASSES = {
+    'sensor_msgs/msg/JointState': JointState,
+    'sensor_msgs/msg/FluidPressure': FluidPressure,
+    'std_msgs/msg/Float64': Float64,
+    'std_msgs/msg/Float64MultiArray': Float64MultiArray,
+    'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray,
+}
+NODE_QOS = 10  # the depth the nodes publish with: reliable, volatile, keep last 10
+
+
+def indexed_message(msgtype, index):
+    """Return a message of ``msgtype`` that carries ``index`` (read back by ``message_index``)."""
+    msg = MESSAGE_CLASSES[msgtype]()
+    if msgtype.endswith('JointState'):
+        msg.name, msg.position = ['cylinder'], [float(index)]
+    elif msgtype.endswith('FluidPressure'):
+        msg.fluid_pressure = float(index)
+    elif msgtype.endswith('Float64MultiArray'):
+        msg.data = [float(index)] * 22
+    elif msgtype.endswith('Float64'):
+        msg.data = float(index)
+    else:
+        msg.header.stamp.sec = index
+    return msg
+
+
+def message_index(msgtype, msg):
+    if msgtype.endswith('JointState'):
+        return int(msg.position[0])
+    if msgtype.endswith('FluidPressure'):
+        return int(msg.fluid_pressure)
+    if msgtype.endswith('Float64MultiArray'):
+        return int(msg.data[0])
+    if msgtype.endswith('Float64'):
+        return int(msg.data)
+    return msg.header.stamp.sec
+
+
+def start_recorder(node_process, bag, *args):
+    return node_process('hydro_backstepping.recorder', '--output', bag, *args, name='recorder')
+
+
+def publish_indexed(ros_node, recorder, topics, count, rate_hz=1000.0):
+    """Publish ``count`` indexed messages per topic at ``rate_hz`` once the recorder matched.
+
+    Matched means both ends: each publisher counts the recorder's subscription, and the
+    recorder printed that its subscription matched the publisher.  Returns once the recorder
+    acknowledged every message, with the number published per topic name.
+    """
+    publishers = [ros_node.node.create_publisher(MESSAGE_CLASSES[t.type], t.name, NODE_QOS)
+                  for t in topics]
+    expected = {f'matched /{t.name}:' for t in topics}
+    deadline = time.monotonic() + 10.0
+    while not (all(p.get_subscription_count() > 0 for p in publishers)
+               and all(line in recorder.stdout_path.read_text() for line in expected)):
+        assert time.monotonic() < deadline, \
+            f'the recorder did not match the publishers within 10 s:\n{recorder.output()}'
+        time.sleep(0.01)
+    start = time.monotonic()
+    for index in range(count):
+        time.sleep(max(0.0, start + index / rate_hz - time.monotonic()))
+        for topic, publisher in zip(topics, publishers, strict=True):
+            publisher.publish(indexed_message(topic.type, index))
+    for publisher in publishers:
+        assert publisher.wait_for_all_acked(Duration(seconds=10.0)), publisher.topic_name
+    return {f'/{t.name}': count for t in topics}
+
+
+def read_indices(bag):
+    """Return the indices per topic in bag order, through rosbags."""
+    indices = defaultdict(list)
+    with Reader(bag) as reader:
+        for connection, _, data in reader.messages():
+            msg = TYPESTORE.deserialize_cdr(data, connection.msgtype)
+            indices[connection.topic].append(message_index(connection.msgtype, msg))
+    return indices
+
+
+def summary(recorder):
+    """Return the JSON line the recorder prints when it ends."""
+    return json.loads(recorder.stdout_path.read_text().strip().splitlines()[-1])
+
+
+@pytest.mark.timeout(120)
+def test_every_message_published_at_1khz_on_every_topic_is_recorded_in_order(
+        node_process, ros_node, tmp_path):
+    """8 topics x 1 kHz for 5 s: the bag holds each of the 5000 messages of each topic once.
+
+    The recorder gets SIGINT right after the last message was acknowledged: what its
+    subscriptions and its queue still hold must be written before the bag closes.
+    """
+    bag = tmp_path / 'bag'
+    recorder = start_recorder(node_process, bag)
+    published = publish_indexed(ros_node, recorder, TRIAL_TOPICS, 5000)
+    ended = recorder.terminate(signal.SIGINT)
+    assert (ended.returncode, ended.killed) == (0, False), recorder.output()
+    indices = read_indices(bag)
+    missing = {topic: sorted(set(range(5000)) - set(values)) for topic, values in indices.items()}
+    assert {topic: len(values) for topic, values in indices.items()} == published, \
+        f'missing indices {missing}\n{recorder.output()}'
+    for topic, values in indices.items():
+        assert values == list(range(5000)), f'{topic} reordered or duplicated'
+    report = summary(recorder)
+    assert report['counts'] == published
+    assert report['lost'] == {}
+
+
+@pytest.mark.timeout(60)
+def test_bag_is_a_jazzy_rosbag2_mcap_bag_with_the_advertised_type_hashes(
+        node_process, ros_node, tmp_path):
+    """Metadata version 9, MCAP storage, the type hashes the publishers advertise, QoS.
+
+    Diagnostics gets no publisher here: it is still listed, with 0 messages.  The parameter
+    file given with --params-file is in custom_data.
+    """
+    bag = tmp_path / 'bag'
+    params = tmp_path / 'params.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    load_mass: 20.0\n')
+    recorder = start_recorder(node_process, bag, '--params-file', params)
+    topics = [t for t in TRIAL_TOPICS if t != DIAGNOSTICS]
+    published = publish_indexed(ros_node, recorder, topics, 100)
+    advertised = {f'/{t.name}': ros_node.node.get_publishers_info_by_topic(t.name)[0]
+                  for t in topics}
+    assert recorder.terminate(signal.SIGINT).returncode == 0, recorder.output()
+    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert metadata['version'] == 9
+    assert metadata['storage_identifier'] == 'mcap'
+    assert metadata['relative_file_paths'] == ['bag.mcap']
+    assert metadata['custom_data'] == {CUSTOM_DATA_PARAMETERS: params.read_text()}
+    listed = {entry['topic_metadata']['name']: entry for entry in
+              metadata['topics_with_message_count']}
+    assert set(listed) == {f'/{t.name}' for t in TRIAL_TOPICS}
+    assert listed['/diagnostics']['message_count'] == 0
+    for name, info in advertised.items():
+        topic = listed[name]['topic_metadata']
+        assert listed[name]['message_count'] == published[name]
+        assert topic['type'] == info.topic_type
+        assert topic['type_description_hash'] == str(info.topic_type_hash)
+        assert topic['serialization_format'] == 'cdr'
+        (offered,) = topic['offered_qos_profiles']
+        assert (offered['reliability'], offered['durability']) == ('reliable', 'volatile')
+        assert offered['deadline'] == {'sec': 9223372036, 'nsec': 854775807}  # infinite
+
+
+def test_sigterm_closes_the_bag_like_sigint(node_process, ros_node, tmp_path):
+    bag = tmp_path / 'bag'
+    recorder = start_recorder(node_process, bag)
+    published = publish_indexed(ros_node, recorder, TRIAL_TOPICS[:2], 500)
+    ended = recorder.terminate(signal.SIGTERM)
+    assert not ended.killed, recorder.output()
+    assert {topic: len(v) for topic, v in read_indices(bag).items()} == published
+
+
+@pytest.mark.timeout(60)
+def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros_node, tmp_path):
+    """SIGKILL leaves no summary and no metadata.yaml; the MCAP stream still reads.
+
+    4 s of 8 topics at 1 kHz fill several 1 MiB chunks; each topic then reads back as a
+    prefix 0, 1, 2, ... of what was published, at least the first chunk's worth.
+    """
+    bag = tmp_path / 'bag'
+    recorder = start_recorder(node_process, bag)
+    publish_indexed(ros_node, recorder, TRIAL_TOPICS, 4000)
+    time.sleep(0.5)
+    recorder.kill()
+    assert not (bag / 'metadata.yaml').exists()
+    channels, indices = {}, defaultdict(list)
+    with open(bag / 'bag.mcap', 'rb') as stream:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = (record.topic, record.schema_id)
+                elif isinstance(record, Message):
+                    topic, _ = channels[record.channel_id]
+                    msgtype = next(t.type for t in TRIAL_TOPICS if f'/{t.name}' == topic)
+                    msg = TYPESTORE.deserialize_cdr(record.data, msgtype)
+                    indices[topic].append(message_index(msgtype, msg))
+        except Exception as truncated:  # the stream ends inside the chunk being written
+            assert stream.tell() > 0, truncated
+    counts = Counter({topic: len(values) for topic, values in indices.items()})
+    assert set(counts) == {f'/{t.name}' for t in TRIAL_TOPICS}
+    assert sum(counts.values()) > 8 * 1000
+    for topic, values in indices.items():
+        assert values == list(range(len(values))), topic
+
+
+def test_bag_qos_writes_durations_as_rmw_time():
+    profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=7,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    profile.deadline = Infinite
+    qos = bag_qos(profile)
+    assert (qos.history, qos.depth) == (QosHistory.KEEP_LAST, 7)
+    assert (qos.reliability, qos.durability) == (QosReliability.BEST_EFFORT,
+                                                 QosDurability.TRANSIENT_LOCAL)
+    assert qos.deadline == QosTime(9223372036, 854775807)
+    assert qos.lifespan == QosTime(0, 0)
+
+
+def test_subscription_qos_matches_the_weakest_publisher():
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.VOLATILE)
+    both = subscription_qos([reliable, best_effort])
+    assert (both.reliability, both.durability) == (ReliabilityPolicy.BEST_EFFORT,
+                                                   DurabilityPolicy.VOLATILE)
+    only_reliable = subscription_qos([reliable])
+    assert (only_reliable.reliability, only_reliable.durability) == (
+        ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
+    assert (only_reliable.history, only_reliable.depth) == (HistoryPolicy.KEEP_LAST,
+                                                            HISTORY_DEPTH)
