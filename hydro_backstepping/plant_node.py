@@ -1,0 +1,346 @@
+"""Node ``hydraulic_plant``: the simulated valve, cylinder and load the controller drives.
+
+    ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml
+    ros2 param set /hydraulic_plant command_timeout 0.05
+    ros2 topic echo /diagnostics
+
+Every sensor period (``sensor_rate``, on the steady clock) the node advances the true plant
+(:mod:`hydro_backstepping.plant`) by one period under the gated force command
+(:mod:`hydro_backstepping.command_gate`) and publishes what the sensors read
+(:mod:`hydro_backstepping.sensors`).  A late tick advances by the elapsed whole periods and
+counts the periods it missed as overruns, so simulated time keeps up with the steady clock.
+"""
+
+import argparse
+import math
+import signal
+import sys
+import threading
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64
+
+from hydro_backstepping import topics
+from hydro_backstepping.command_gate import CommandGate
+from hydro_backstepping.model import ModelDomainError
+from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
+from hydro_backstepping.ros_parameters import (
+    InvalidParameterError,
+    ParameterSpec,
+    build,
+    declare,
+    declare_model_parameters,
+    parameter_errors,
+    specs_from,
+    startup_failure,
+)
+from hydro_backstepping.sensors import SensorModel, SensorOptions
+
+NODE_NAME = 'hydraulic_plant'
+USAGE = 'ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml'
+
+PLANT_SPECS = specs_from(PlantOptions, read_only=True)
+SENSOR_SPECS = tuple(spec._replace(read_only=spec.name == 'seed')
+                     for spec in specs_from(SensorOptions))
+NODE_SPECS = (
+    ParameterSpec('sensor_rate', 1000.0, 'Hz', (10.0, 10000.0),
+                  'Rate of the sensor topics; the physics advances one period per tick.', True),
+    ParameterSpec('diagnostics_rate', 10.0, 'Hz', (0.1, 100.0),
+                  'Rate of the diagnostics topic.', True),
+    ParameterSpec('command_timeout', 0.02, 's', (1.0e-3, 10.0),
+                  'Watchdog: no valid force command for this long gives 0 N.'),
+    ParameterSpec('initial_piston_position', 0.15, 'm', (0.0, 10.0),
+                  'x at start, at rest with the valve centred; must lie in the stroke.', True),
+)
+PRESSURE_RANGE = (-1.0e5, 1.0e8)
+
+SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
+                 (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
+                 (topics.SOLENOID_CURRENT, Float64))
+SENSOR_QOS = QoSProfile(depth=10)  # reliable: every subscriber and recorder matches
+# Best effort matches reliable and best-effort publishers alike; the next command replaces a
+# lost one a period later, and the watchdog covers a silence.
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+LOG_THROTTLE = 1.0  # [s]
+
+
+def initial_pressure_specs(rest):
+    """Parameters of the initial chamber pressures; defaults hold the load at rest."""
+    doc = 'at start; the default holds the load at rest (PlantState.at_rest).'
+    return (ParameterSpec('initial_piston_pressure', rest.piston_pressure, 'Pa', PRESSURE_RANGE,
+                          f'PP {doc}', True),
+            ParameterSpec('initial_rod_pressure', rest.rod_pressure, 'Pa', PRESSURE_RANGE,
+                          f'PR {doc}', True))
+
+
+class PlantNode(Node):
+    """Simulated hardware driver: physics on a steady-clock timer, sensors, command gate.
+
+    Raises
+    ------
+    InvalidParameterError
+        When a start-up parameter is out of range, of the wrong type or inconsistent.
+    """
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        model = declare_model_parameters(self)
+        options = build(PlantOptions, declare(self, PLANT_SPECS))
+        self._sensor_values = declare(self, SENSOR_SPECS)
+        sensor_options = build(SensorOptions, self._sensor_values)
+        settings = declare(self, NODE_SPECS)
+        with parameter_errors():
+            rest = PlantState.at_rest(model, settings['initial_piston_position'])
+        pressures = declare(self, initial_pressure_specs(rest))
+        with parameter_errors():
+            self._plant = HydraulicPlant(model, options, rest._replace(
+                piston_pressure=pressures['initial_piston_pressure'],
+                rod_pressure=pressures['initial_rod_pressure']))
+        self._matched = options.matched
+        if self._matched:
+            sensor_options = SensorOptions.ideal(seed=sensor_options.seed)
+        self._sensors = SensorModel(sensor_options)
+        self._gate = CommandGate(model.solenoid_force_limit, settings['command_timeout'])
+
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._period = 1.0 / settings['sensor_rate']
+        self._period_ns = round(1e9 * self._period)
+        self._periods_done = None  # sensor periods simulated, counted from the first tick
+        self._overruns = 0
+        self._fault = None
+        self._force = 0.0
+        self._watchdog_was_active = True
+        self._rate_window = (0, self._steady.now().nanoseconds)  # (ticks, steady time)
+        self._ticks = 0
+        self._achieved_rate = math.nan
+        self._tick_time_max = 0.0  # [s] longest tick since the last diagnostics
+
+        self._sensor_publishers = tuple(self.create_publisher(msg_type, topic.name, SENSOR_QOS)
+                                 for topic, msg_type in SENSOR_TOPICS)
+        # Reused every tick: publish() serialises at once.
+        self._messages = (JointState(name=['spool'], position=[0.0]),
+                          JointState(name=['cylinder'], position=[0.0]),
+                          FluidPressure(), FluidPressure(), Float64())
+        self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name,
+                                                  SENSOR_QOS)
+        self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
+                                 COMMAND_QOS)
+
+        self._tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
+        # The timer fires on the grid origin + k periods: tick k is due at that time.
+        self._grid_origin_ns = (self._steady.now().nanoseconds
+                                + self._tick_timer.time_until_next_call() - self._period_ns)
+        self.create_timer(1.0 / settings['diagnostics_rate'], self._publish_diagnostics,
+                          clock=self._steady)
+        self.add_on_set_parameters_callback(self._validate_change)
+        self.add_post_set_parameters_callback(self._apply_change)
+        self.get_logger().info(
+            f'simulating the {"matched model" if self._matched else "true plant"} at '
+            f'{settings["sensor_rate"]:g} Hz from x = {rest.piston_position:g} m; '
+            f'watchdog {1e3 * self._gate.timeout:g} ms')
+
+    def _on_command(self, msg):
+        outcome = self._gate.receive(msg.data, self._steady.now().nanoseconds * 1e-9)
+        counters = self._gate.counters
+        if outcome == CommandGate.REJECTED:
+            self.get_logger().warning(
+                f'rejected non-finite force command {msg.data!r} N '
+                f'({counters.rejected_non_finite} so far); the previous command stays',
+                throttle_duration_sec=LOG_THROTTLE)
+        elif outcome == CommandGate.LIMITED:
+            self.get_logger().warning(
+                f'limited force command {msg.data:g} N to {self._gate.latest:g} N '
+                f'({counters.limited} so far)', throttle_duration_sec=LOG_THROTTLE)
+
+    def _tick(self):
+        now_ns = self._steady.now().nanoseconds
+        due = (now_ns - self._grid_origin_ns) // self._period_ns
+        if self._periods_done is None:  # the executor may start spinning late
+            self._periods_done = due - 1
+        periods = max(1, due - self._periods_done)
+        self._overruns += periods - 1
+        self._periods_done += periods
+        self._ticks += 1
+        self._force = self._gate.command(now_ns * 1e-9)
+        self._log_watchdog()
+        if self._fault is not None:
+            return
+        try:
+            self._plant.advance(self._force, periods * self._period)
+        except ModelDomainError as error:
+            self._fault = str(error)
+            self.get_logger().error(f'{self._fault}; sensor topics stop')
+            return
+        self._publish_measurement(self._sensors.measure(self._plant.state))
+        self._tick_time_max = max(self._tick_time_max,
+                                  (self._steady.now().nanoseconds - now_ns) * 1e-9)
+
+    def _log_watchdog(self):
+        active = self._gate.watchdog_active
+        if active and not self._watchdog_was_active:
+            self.get_logger().warning(
+                f'watchdog: no valid force command for {1e3 * self._gate.timeout:g} ms, '
+                f'holding 0 N (spring-centred spool); trip {self._gate.counters.watchdog_trips}',
+                throttle_duration_sec=LOG_THROTTLE)
+        elif self._watchdog_was_active and not active:
+            self.get_logger().info('force commands arrive: watchdog released',
+                                   throttle_duration_sec=LOG_THROTTLE)
+        self._watchdog_was_active = active
+
+    def _publish_measurement(self, measurement):
+        stamp = self.get_clock().now().to_msg()
+        spool, cylinder, piston, rod, current = self._messages
+        spool.position[0] = measurement.spool_position
+        cylinder.position[0] = measurement.piston_position
+        if self._sensors.options.measure_velocities:
+            spool.velocity = [measurement.spool_velocity]
+            cylinder.velocity = [measurement.piston_velocity]
+        else:
+            spool.velocity = cylinder.velocity = []
+        piston.fluid_pressure = measurement.piston_pressure
+        rod.fluid_pressure = measurement.rod_pressure
+        piston.variance = rod.variance = self._sensors.options.pressure_noise ** 2
+        current.data = measurement.coil_current
+        for msg in (spool, cylinder, piston, rod):
+            msg.header.stamp = stamp
+        for publisher, msg in zip(self._sensor_publishers, self._messages, strict=True):
+            publisher.publish(msg)
+
+    def _publish_diagnostics(self):
+        now_ns = self._steady.now().nanoseconds
+        ticks, since_ns = self._rate_window
+        if now_ns > since_ns:
+            self._achieved_rate = (self._ticks - ticks) * 1e9 / (now_ns - since_ns)
+        self._rate_window = (self._ticks, now_ns)
+        counters = self._gate.counters
+        state = self._plant.state
+        if self._fault is not None:
+            level, message = DiagnosticStatus.ERROR, self._fault
+        elif self._gate.watchdog_active:
+            level = DiagnosticStatus.WARN
+            message = (f'watchdog active: no valid force command within '
+                       f'{1e3 * self._gate.timeout:g} ms, holding 0 N')
+        else:
+            level, message = DiagnosticStatus.OK, 'running'
+        values = {
+            'commands_received': counters.received,
+            'rejected_non_finite': counters.rejected_non_finite,
+            'limited': counters.limited,
+            'watchdog_trips': counters.watchdog_trips,
+            'watchdog_active': self._gate.watchdog_active,
+            'applied_force_command [N]': self._force,
+            'sensor_period_overruns': self._overruns,
+            'achieved_rate [Hz]': self._achieved_rate,
+            'longest_tick [s]': self._tick_time_max,
+            'matched': self._matched,
+            'simulated_time [s]': self._plant.time,
+            'piston_position [m]': state.piston_position,
+            'piston_velocity [m/s]': state.piston_velocity,
+            'piston_pressure [Pa]': state.piston_pressure,
+            'rod_pressure [Pa]': state.rod_pressure,
+            'spool_position [m]': state.spool_position,
+            'spool_velocity [m/s]': state.spool_velocity,
+            'coil_current [A]': state.coil_current,
+        }
+        self._tick_time_max = 0.0
+        status = DiagnosticStatus(
+            level=level, name=NODE_NAME, message=message,
+            hardware_id='simulated valve and cylinder',
+            values=[KeyValue(key=key, value=_text(value)) for key, value in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
+
+    def _validate_change(self, parameters):
+        """Check a runtime change (ranges and read-only are checked by the descriptors)."""
+        changes = {parameter.name: parameter.value for parameter in parameters}
+        sensor_changes = {name: value for name, value in changes.items()
+                          if name in self._sensor_values}
+        if sensor_changes and self._matched:
+            return SetParametersResult(
+                successful=False,
+                reason='the sensors are ideal in matched mode; restart with matched: false '
+                       'to use sensor noise, resolution, bias and range')
+        try:
+            SensorOptions(**{**self._sensor_values, **sensor_changes})
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_change(self, parameters):
+        changes = {parameter.name: parameter.value for parameter in parameters}
+        if 'command_timeout' in changes:
+            self._gate.timeout = changes['command_timeout']
+        sensor_changes = {name: value for name, value in changes.items()
+                          if name in self._sensor_values}
+        if sensor_changes:
+            self._sensor_values.update(sensor_changes)
+            self._sensors.reconfigure(SensorOptions(**self._sensor_values))
+        self.get_logger().info(f'parameters changed: {changes}')
+
+
+def _text(value):
+    """Format a diagnostics value: integers and flags as they are, floats to 7 digits."""
+    if isinstance(value, float):
+        return f'{value:.7g}'
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def parse_arguments(argv):
+    """Parse the non-ROS command line arguments (``--help``); exit 0 after printing help."""
+    parser = argparse.ArgumentParser(
+        prog='plant_node', usage=USAGE,
+        description='Simulated proportional valve, cylinder and load (node hydraulic_plant): '
+                    'publishes spool/position, cylinder/position, cylinder/piston_pressure, '
+                    'cylinder/rod_pressure, solenoid/current and diagnostics; subscribes '
+                    'solenoid/force_command.',
+        epilog='Parameters: the shared model section (/**) and the hydraulic_plant section '
+               'of config/default.yaml; `ros2 param describe /hydraulic_plant <name>` shows '
+               'the unit and allowed range of each.')
+    parser.parse_args(remove_ros_args(argv)[1:])
+
+
+def main(args=None):
+    """Run the plant node until SIGINT or SIGTERM; return the exit code (2: bad parameters).
+
+    The signals only set a flag that the spin loop checks: the tick in progress completes
+    and the node is destroyed before the context shuts down, so nothing publishes into a
+    context that is already gone.
+    """
+    argv = sys.argv if args is None else args
+    parse_arguments(argv)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        try:
+            node = PlantNode()
+        except InvalidParameterError as error:
+            return startup_failure(NODE_NAME, error)
+        executor = EventsExecutor()
+        executor.add_node(node)
+        try:
+            while rclpy.ok() and not stop.is_set():
+                executor.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        executor.remove_node(node)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

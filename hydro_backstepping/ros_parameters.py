@@ -1,0 +1,127 @@
+"""Declare the package's parameter sets as ROS parameters with descriptors, and read them back.
+
+Every field of :class:`~hydro_backstepping.parameters.ModelParameters` (and of any dataclass
+whose fields carry ``unit``, ``range`` and ``doc`` metadata, see
+:mod:`hydro_backstepping.specs`) becomes a parameter of the same name whose descriptor holds
+the description with its unit, the allowed range and, where asked, ``read_only``.  Values that
+are out of range, of the wrong type or inconsistent raise :class:`InvalidParameterError` with
+one sentence naming the parameter and what is allowed; a node's ``main`` turns it into a
+message on stderr and exit code 2 with :func:`startup_failure`.
+"""
+
+from contextlib import contextmanager
+import sys
+from typing import NamedTuple, Optional
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+from hydro_backstepping.parameters import ModelParameters, parameter_table
+
+STARTUP_EXIT_CODE = 2
+
+
+class InvalidParameterError(ValueError):
+    """A parameter value that the node cannot start or run with."""
+
+
+class ParameterSpec(NamedTuple):
+    """One ROS parameter: name, default, unit, allowed (low, high) or None, doc, read-only."""
+
+    name: str
+    default: object
+    unit: str
+    allowed: Optional[tuple]
+    doc: str
+    read_only: bool = False
+
+    def describe(self):
+        """Return the description shown by ``ros2 param describe``: doc, unit and range."""
+        unit = f' [{self.unit}]' if self.unit else ''
+        if self.allowed is None:
+            return f'{self.doc}{unit}'
+        low, high = self.allowed
+        return f'{self.doc}{unit} Allowed: [{low:g}, {high:g}].'
+
+    def descriptor(self):
+        """Return the ParameterDescriptor: description, range and read-only flag."""
+        descriptor = ParameterDescriptor(description=self.describe(), read_only=self.read_only)
+        if self.allowed is not None:
+            low, high = self.allowed
+            if isinstance(self.default, int):
+                descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+            else:
+                descriptor.floating_point_range = [
+                    FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+        return descriptor
+
+
+def specs_from(cls, read_only=False):
+    """Return a ParameterSpec for every field of the dataclass ``cls``."""
+    return tuple(ParameterSpec(name, default, unit, allowed, doc, read_only)
+                 for name, default, unit, allowed, doc in parameter_table(cls))
+
+
+MODEL_SPECS = specs_from(ModelParameters, read_only=True)
+
+
+def _type_hint(default):
+    if isinstance(default, bool):
+        return 'true or false'
+    if isinstance(default, int):
+        return 'an integer'
+    return 'a floating-point number (in YAML 20.0, not 20; 1.0e-6, not 1e-6)'
+
+
+def declare(node, specs):
+    """Declare ``specs`` on ``node`` and return their values, ``{name: value}``.
+
+    Raises
+    ------
+    InvalidParameterError
+        When a value given at start-up (``--params-file``, ``-p``) has the wrong type or lies
+        outside the allowed range.
+    """
+    values = {}
+    for spec in specs:
+        try:
+            values[spec.name] = node.declare_parameter(
+                spec.name, spec.default, spec.descriptor()).value
+        except InvalidParameterTypeException:
+            raise InvalidParameterError(
+                f'{spec.name} must be {_type_hint(spec.default)}') from None
+        except InvalidParameterValueException:
+            low, high = spec.allowed
+            unit = f' {spec.unit}' if spec.unit else ''
+            raise InvalidParameterError(
+                f'{spec.name} is outside its allowed range [{low:g}, {high:g}]{unit} '
+                f'({spec.doc})') from None
+    return values
+
+
+@contextmanager
+def parameter_errors():
+    """Treat a ValueError raised inside the ``with`` block as an InvalidParameterError."""
+    try:
+        yield
+    except InvalidParameterError:
+        raise
+    except ValueError as error:
+        raise InvalidParameterError(str(error)) from None
+
+
+def build(cls, values):
+    """Return ``cls(**values)``, its validation error raised as InvalidParameterError."""
+    with parameter_errors():
+        return cls(**values)
+
+
+def declare_model_parameters(node):
+    """Declare the shared model section (read-only) and return it as ModelParameters."""
+    return build(ModelParameters, declare(node, MODEL_SPECS))
+
+
+def startup_failure(node_name, error, stream=None):
+    """Print ``<node>: invalid parameter: <message>`` to stderr; return the exit code, 2."""
+    print(f'{node_name}: invalid parameter: {error}', file=stream or sys.stderr)
+    return STARTUP_EXIT_CODE

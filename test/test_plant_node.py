@@ -1,0 +1,239 @@
+"""The plant node over real DDS, in its own process: topics, watchdog, bad input, parameters."""
+
+import math
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import pytest
+from rcl_interfaces.msg import ParameterType
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64
+import yaml
+
+from hydro_backstepping import plant_node
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.plant import PlantState
+from hydro_backstepping.ros_parameters import MODEL_SPECS
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'default.yaml'
+MODULE = 'hydro_backstepping.plant_node'
+PARAMS = ('--ros-args', '--params-file', CONFIG)
+MODEL = ModelParameters()
+CURRENT_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant  # [A/N]
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+SENSORS = [('spool/position', JointState), ('cylinder/position', JointState),
+           ('cylinder/piston_pressure', FluidPressure), ('cylinder/rod_pressure', FluidPressure),
+           ('solenoid/current', Float64)]
+
+
+def start_plant(node_process, ros_node, tmp_path, **settings):
+    """Start the plant on the default configuration with ``settings`` in its own section.
+
+    A node's section beats ``-p`` (which applies to every node, like ``/**``), so settings go
+    in a second parameter file.
+    """
+    override = tmp_path / 'plant.yaml'
+    override.write_text(yaml.safe_dump({'hydraulic_plant': {'ros__parameters': settings}}))
+    process = node_process(MODULE, *PARAMS, '--params-file', override, name='plant')
+    ros_node.wait_for_publishers('solenoid/current', timeout=20.0)
+    ros_node.wait_for_subscribers('solenoid/force_command', timeout=5.0)
+    return process
+
+
+def diagnostics(ros_node):
+    """Return the key/values of the next diagnostics status of the plant, and its level."""
+    for item in ros_node.collect('diagnostics', DiagnosticArray, count=3, timeout=5.0):
+        for status in item.msg.status:
+            if status.name == 'hydraulic_plant':
+                found = status
+    return {value.key: value.value for value in found.values}, found.level
+
+
+def test_yaml_section_holds_every_plant_parameter_with_its_default():
+    config = yaml.safe_load(CONFIG.read_text())
+    section = config['hydraulic_plant']['ros__parameters']
+    specs = plant_node.PLANT_SPECS + plant_node.SENSOR_SPECS + plant_node.NODE_SPECS
+    assert {name: type(value) for name, value in section.items()} == {
+        spec.name: type(spec.default) for spec in specs}
+    assert section == {spec.name: spec.default for spec in specs}
+    assert set(config['/**']['ros__parameters']) == {spec.name for spec in MODEL_SPECS}
+
+
+def test_help_prints_the_usage_and_exits_without_ros():
+    result = subprocess.run([sys.executable, '-m', MODULE, '--help'], capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0
+    assert result.stdout.startswith(f'usage: {plant_node.USAGE}')
+    assert '[INFO]' not in result.stdout + result.stderr
+
+
+@pytest.mark.parametrize('setting, message', [
+    ('spool_mass: 100.0', 'spool_mass is outside its allowed range [0.0001, 10] kg'),
+    ('sensor_rate: 1000', 'sensor_rate must be a floating-point number'),
+    ('lvdt_noise: -1.0e-6', 'lvdt_noise is outside its allowed range [0, 0.0001] m'),
+    ('matched: 1', 'matched must be true or false'),
+    ('rod_side_area: 2.0e-3', 'must be smaller than piston_area'),
+    ('initial_piston_position: 0.29', 'outside the stroke [0.025, 0.275] m'),
+])
+def test_invalid_start_parameters_end_with_one_clear_message(tmp_path, setting, message):
+    override = tmp_path / 'override.yaml'
+    override.write_text(f'hydraulic_plant:\n  ros__parameters:\n    {setting}\n')
+    command = [sys.executable, '-m', MODULE, '--ros-args', '--params-file', override]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith('hydraulic_plant: invalid parameter: ')
+    assert message in lines[0]
+
+
+def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node, tmp_path):
+    start_plant(node_process, ros_node, tmp_path)
+    # One 1 kHz subscription at a time: the test process must keep up with what it checks.
+    cylinder = [item.msg for item in ros_node.collect('cylinder/position', JointState,
+                                                      duration=2.0)]
+    received = {topic: [item.msg for item in ros_node.collect(topic, msg_type, count=100)]
+                for topic, msg_type in SENSORS}
+    assert len(cylinder) >= 1700, f'{len(cylinder)} encoder messages in 2 s'
+    stamps = [msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec for msg in cylinder]
+    assert (stamps[-1] - stamps[0]) / (len(stamps) - 1) == pytest.approx(1e-3, rel=0.1)
+    types = dict(ros_node.node.get_topic_names_and_types())
+    for topic, msg_type in SENSORS:
+        assert types[f'/{topic}'] == [f'{msg_type.__module__.split(".")[0]}/msg/'
+                                      f'{msg_type.__name__}']
+    rest = PlantState.at_rest(MODEL)
+    assert all(msg.name == ['cylinder'] and len(msg.velocity) == 0 for msg in cylinder)
+    position = cylinder[-1].position[0]
+    assert position == pytest.approx(rest.piston_position, abs=1e-3)  # [m], creeping
+    assert position / 1e-6 == pytest.approx(round(position / 1e-6), abs=1e-6)  # 1 um counts
+    spool = received['spool/position'][-1]
+    assert spool.name == ['spool'] and abs(spool.position[0]) < 1e-5  # [m], centred
+    for topic in ('cylinder/piston_pressure', 'cylinder/rod_pressure'):
+        pressure = received[topic][-1]
+        assert 1.0e6 < pressure.fluid_pressure < MODEL.supply_pressure  # [Pa]
+        assert pressure.variance == pytest.approx(1.0e4 ** 2)
+    current = [msg.data for msg in received['solenoid/current']]
+    assert abs(sum(current) / len(current)) < 1e-3  # [A]: no command, 1 mA noise
+    assert 2e-4 < max(current) - min(current) < 1e-2
+    values, _ = diagnostics(ros_node)
+    assert values['watchdog_active'] == 'true' and values['commands_received'] == '0'
+    assert float(values['achieved_rate [Hz]']) == pytest.approx(1000.0, rel=0.1)
+    window = ros_node.collect('diagnostics', DiagnosticArray, duration=1.0)
+    assert 7 <= len(window) <= 12  # 10 Hz
+
+
+def test_matched_mode_publishes_true_velocities(node_process, ros_node, tmp_path):
+    start_plant(node_process, ros_node, tmp_path, matched=True)
+    for topic in ('cylinder/position', 'spool/position'):
+        msg = ros_node.collect(topic, JointState, count=5)[-1].msg
+        assert len(msg.velocity) == 1 and math.isfinite(msg.velocity[0])
+    pressure = ros_node.collect('cylinder/piston_pressure', FluidPressure, count=5)
+    values = {item.msg.fluid_pressure for item in pressure}
+    assert max(values) - min(values) < 1e3  # ideal sensors: no 10 kPa noise
+
+
+def current_after(ros_node, duration):
+    return ros_node.collect('solenoid/current', Float64, duration=duration)
+
+
+def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node, tmp_path):
+    timeout = 0.05
+    start_plant(node_process, ros_node, tmp_path, command_timeout=timeout)
+    force = 10.0
+    last_sent = []
+
+    def make(index):
+        last_sent[:] = [time.monotonic()]
+        return Float64(data=force)
+
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0, make,
+                                  COMMAND_QOS):
+        held = current_after(ros_node, 0.3)
+    assert held[-1].msg.data == pytest.approx(force * CURRENT_PER_NEWTON, abs=5e-3)
+    stopped = last_sent[0]
+    after = current_after(ros_node, 0.4)
+    dropped = next(item.time for item in after if abs(item.msg.data) < 0.05)
+    assert timeout - 0.005 < dropped - stopped < timeout + 0.08
+    values, level = diagnostics(ros_node)
+    assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
+    assert level == b'\x01'  # WARN while holding 0 N
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0, make,
+                                  COMMAND_QOS):
+        resumed = current_after(ros_node, 0.2)
+        values, level = diagnostics(ros_node)
+    assert resumed[-1].msg.data == pytest.approx(force * CURRENT_PER_NEWTON, abs=5e-3)
+    assert values['watchdog_active'] == 'false' and level == b'\x00'
+
+
+def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_node, tmp_path):
+    start_plant(node_process, ros_node, tmp_path)
+    bad = [math.nan, math.inf, -math.inf]
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
+                                  lambda index: Float64(data=bad[index % 3]), COMMAND_QOS) as sent:
+        during_bad = current_after(ros_node, 0.3)
+    rejected = sent.count
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
+                                  lambda index: Float64(data=1e12), COMMAND_QOS):
+        during_huge = current_after(ros_node, 0.3)
+        values, _ = diagnostics(ros_node)
+    assert all(abs(item.msg.data) < 0.01 for item in during_bad)  # nothing got through
+    readings = [item.msg.data for item in during_huge]
+    limit = MODEL.solenoid_force_limit * CURRENT_PER_NEWTON  # 2.4 A
+    assert all(math.isfinite(reading) and abs(reading) < limit + 0.01 for reading in readings)
+    assert readings[-1] == pytest.approx(limit, abs=5e-3)
+    # Commands sent before the plant matched the new publisher are lost; the rest all count.
+    assert 0.5 * rejected <= int(values['rejected_non_finite']) <= rejected
+    assert int(values['limited']) > 0
+    assert int(values['commands_received']) == (int(values['rejected_non_finite'])
+                                                + int(values['limited']))
+    assert values['watchdog_active'] == 'false'
+    for key in ('piston_position [m]', 'piston_pressure [Pa]', 'rod_pressure [Pa]'):
+        assert math.isfinite(float(values[key]))
+
+
+def wait_future(future, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not future.done():
+        assert time.monotonic() < deadline, 'no answer from the parameter service'
+        time.sleep(0.01)
+    return future.result()
+
+
+def test_runtime_parameter_changes_are_validated(node_process, ros_node, tmp_path):
+    start_plant(node_process, ros_node, tmp_path)
+    client = AsyncParameterClient(ros_node.node, 'hydraulic_plant')
+    assert client.wait_for_services(timeout_sec=10.0)
+
+    def set_one(name, value):
+        result = wait_future(client.set_parameters([Parameter(name, value=value)]))
+        return result.results[0]
+
+    rejected_range = set_one('lvdt_noise', -1.0)
+    assert not rejected_range.successful and 'lvdt_noise' in rejected_range.reason
+    crossed = set_one('pressure_range_low', 2.0e7)
+    assert not crossed.successful
+    assert 'must be below pressure_range_high' in crossed.reason
+    read_only = set_one('spool_mass', 0.06)
+    assert not read_only.successful and 'read-only' in read_only.reason
+    assert set_one('command_timeout', 0.05).successful
+    assert set_one('lvdt_noise', 5.0e-6).successful
+    values = wait_future(client.get_parameters(['command_timeout', 'lvdt_noise', 'spool_mass']))
+    assert [value.double_value for value in values.values] == [0.05, 5.0e-6, 0.05]
+    described = wait_future(client.describe_parameters(['spool_mass'])).descriptors[0]
+    assert described.read_only and described.type == ParameterType.PARAMETER_DOUBLE
+    assert '[kg]' in described.description
+    assert described.floating_point_range[0].to_value == 10.0
+
+
+def test_sigint_stops_the_node_cleanly_within_2_s(node_process, ros_node, tmp_path):
+    plant = start_plant(node_process, ros_node, tmp_path)
+    ros_node.collect('solenoid/current', Float64, count=10)
+    ended = plant.terminate(timeout=5.0)
+    assert ended.returncode == 0 and not ended.killed
+    assert ended.elapsed < 2.0
+    assert 'Traceback' not in plant.stderr_path.read_text()
