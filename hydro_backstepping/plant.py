@@ -9,9 +9,11 @@ approximation leaves out:
   linear with the command held over a step, so it is integrated exactly.
 - Spool, eqs. (4)-(6): ms z'' = F_g - bs z' - ks z + F_flow, with the flow force of eq. (7)
   optional (steady jet term and transient damping-length term; the term in d(dp)/dt is
-  neglected, as Merritt does) and push-only spring-damper stops at +-z_max.
-- Cylinder, eq. (8): mL x'' = PP AP - PR AR - bL x' - kL x - FL + F_stop, with push-only
-  spring-damper end stops at the stroke limits of Remark 3.  The oil column of the dead length
+  neglected, as Merritt does) and stops at +-z_max.
+- Cylinder, eq. (8): mL x'' = PP AP - PR AR - bL x' - kL x - FL + F_stop, with end stops at
+  the stroke limits of Remark 3.  Spool and end stops are stiff springs with a damper that
+  grows linearly over the first ``stop_transition_depth`` (so the force is continuous at
+  contact) and that push only, never pull.  The oil column of the dead length
   stays in each chamber (V_P = AP x, V_R = AR (L - x)); the volumes are floored at half the
   dead length, which the end stops never let the piston reach, so (12)-(13) are never singular.
 - Chambers, eqs. (12)-(13), with the true orifice flows (14)-(15) written as
@@ -27,7 +29,11 @@ volume (|lambda| = beta_e kR z_max / (AR dead sqrt(dp_lam)) = 4.1e4 1/s), the sp
 (1.4e4 rad/s), the piston end stop (7.1e3 rad/s), the hydraulic mode (830-1570 rad/s over the
 stroke) and the spool (630 rad/s).  RK4 is stable for |lambda| h < 2.78 on the real axis and
 2.83 on the imaginary one; the default step of 20 us keeps |lambda| h <= 0.83 for all of them,
-so the fast modes are resolved, not just damped.
+so the fast modes are resolved, not just damped.  Where the vector field has a kink (contact
+with a stop, z = 0 where the metering edges switch, the cavitation floor) RK4 drops to low
+order for the one step that crosses it; such a step is redone in 16 sub-steps.  Against a
+Radau solution at rtol 1e-10 over commands that drive the spool into both stops, the largest
+errors are 1 nm (x), 4 Pa (pressures) and 4 nm (z); one advance over 1 ms takes about 12 us.
 
 A *matched* plant is exactly the controller's model instead: it integrates
 :func:`hydro_backstepping.model.model_vector_field` (smooth flows (17)-(26), V_P = AP x,
@@ -73,13 +79,13 @@ class PlantOptions:
         'Piston end stops at the stroke limits: 8 um deep at full supply on the piston.')
     end_stop_damping: float = spec(
         2.0e5, 'N*s/m', 0.0, 1.0e8,
-        'Damping of the end stops; damping ratio 0.7 with the default load mass.')
+        'Full damping of the end stops: damping ratio 0.7 with the default load mass.')
     spool_stop_stiffness: float = spec(
         1.0e7, 'N/m', 1.0e3, 1.0e9,
-        'Spool stops at +-z_max: 6 um deep at full solenoid force.')
+        'Spool stops at +-z_max: 4 um deep at full solenoid force.')
     spool_stop_damping: float = spec(
         1.0e3, 'N*s/m', 0.0, 1.0e6,
-        'Damping of the spool stops; damping ratio 0.7 with the default spool mass.')
+        'Full damping of the spool stops: damping ratio 0.7 with the default spool mass.')
     stop_transition_depth: float = spec(
         1.0e-5, 'm', 1.0e-9, 1.0e-3,
         'Depth over which the damping of the spool and end stops grows to its full value.')
