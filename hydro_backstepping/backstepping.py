@@ -80,6 +80,10 @@ class BacksteppingGains:
         """Return the paper's law: all Lyapunov weights equal to one (eq. 60)."""
         return cls(alpha, k1, k2, k3, k4, 1.0, 1.0, 1.0)
 
+    def paper_form(self):
+        """Return the paper's law with these alpha and k: every weight set to one."""
+        return self.paper(self.alpha, self.k1, self.k2, self.k3, self.k4)
+
     @classmethod
     def from_rates(cls, model, alpha=250.0, rates=(250.0, 250.0, 250.0, 250.0),
                    coupling=(500.0, 500.0, 500.0), zeta=None):
