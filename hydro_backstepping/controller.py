@@ -1,0 +1,198 @@
+"""One control step: measurement in, solenoid force out, with everything a trial watches.
+
+:class:`TrackingController` joins the reference, the state estimator, a control law and the
+monitoring of Theorem 1's conditions.  The controller node and the offline simulator both drive
+this same object, so what is tuned offline is what runs over DDS.
+
+Laws (``LAWS``): ``backstepping`` (weighted, the default), ``backstepping_paper`` (all weights
+one, as printed) and ``pid`` (the baseline).  Whatever the law, the backstepping errors are
+evaluated for monitoring with the configured backstepping gains.
+
+Safety: a state outside the model's domain (a pressure at PT or PS, condition (27), or zeta
+(49) not positive) makes the law undefined; the step then commands 0 N, which lets the spring
+centre the spool so the cylinder holds, and says why in ``fault``.  The force is limited to the
+solenoid's +-F_max.
+"""
+
+import math
+from typing import NamedTuple
+
+from hydro_backstepping.backstepping import evaluate_law
+from hydro_backstepping.estimation import StateEstimator
+from hydro_backstepping.model import ModelDomainError, check_domain
+from hydro_backstepping.monitoring import pressure_margin, spool_margin
+from hydro_backstepping.pid import PositionPid
+
+LAWS = ('backstepping', 'backstepping_paper', 'pid')
+
+FAULT_NONE, FAULT_DOMAIN, FAULT_ZETA, FAULT_NON_FINITE, FAULT_BAD_MEASUREMENT = range(5)
+FAULT_NAMES = {
+    FAULT_NONE: 'none',
+    FAULT_DOMAIN: 'state outside the model domain (condition 27 or stroke): commanding 0 N',
+    FAULT_ZETA: 'zeta (49) not positive: the law is singular, commanding 0 N',
+    FAULT_NON_FINITE: 'the law gave a non-finite force: commanding 0 N',
+    FAULT_BAD_MEASUREMENT: 'a non-finite measurement: commanding 0 N, estimator kept',
+}
+
+
+class ControllerStatus(NamedTuple):
+    """Signals of one control step, in SI units; published and recorded as one array."""
+
+    time: float  # reference time t [s] since the controller started
+    reference_position: float  # x_d [m]
+    reference_velocity: float  # x_d-dot [m/s]
+    reference_acceleration: float  # x_d-ddot [m/s^2]
+    estimated_position: float  # x used by the law [m]
+    estimated_velocity: float  # x-dot used by the law [m/s]
+    estimated_spool_velocity: float  # z-dot used by the law [m/s]
+    tracking_error: float  # e = x_d - x (28) [m]
+    filtered_error: float  # r (29) [m/s]
+    force_error: float  # eta_f (30) [N]
+    spool_function_error: float  # eta_z (31) [N/s]
+    spool_velocity_error: float  # eta_1 (33) [m/s]
+    lyapunov: float  # weighted V (60) [J]
+    zeta: float  # (49), positive where the law is defined
+    pressure_margin: float  # condition (27), fraction of PS - PT
+    spool_margin: float  # condition (59): 1 - gamma |z|
+    law_force: float  # u of the law before the actuator limit [N]
+    force: float  # commanded u [N]
+    fault: float  # FAULT_* code, 0 when the law ran
+
+
+class TrackingController:
+    """Reference, state estimation, control law and monitoring for one cylinder.
+
+    Parameters
+    ----------
+    model : ModelParameters
+        The controller's model of the plant.
+    law : str
+        One of ``LAWS``.
+    backstepping_gains : BacksteppingGains
+    pid_gains : PidGains
+    reference
+        Any reference of :mod:`hydro_backstepping.reference` (``sample(t)`` -> 6 floats).
+    estimator_options : EstimatorOptions
+    period : float
+        Control period T [s].
+    """
+
+    def __init__(self, model, law, backstepping_gains, pid_gains, reference,
+                 estimator_options, period):
+        if law not in LAWS:
+            raise ValueError(f'unknown law {law!r}; valid laws are: {", ".join(LAWS)}')
+        self.model = model
+        self.period = period
+        self._law = law
+        self._backstepping_gains = backstepping_gains
+        self._reference = reference
+        self._estimator = StateEstimator(model, period, estimator_options)
+        self._pid = PositionPid(model, pid_gains, period)
+        self._start_time = None
+        self._applied_force = 0.0
+        self._last_state = None
+        self._law_gains = self._gains_of_law()
+
+    def _gains_of_law(self):
+        """Gains the law evaluates with: the paper form drops every weight to one."""
+        if self._law == 'backstepping_paper':
+            return self._backstepping_gains.paper_form()
+        return self._backstepping_gains
+
+    @property
+    def law(self):
+        """Name of the law in use."""
+        return self._law
+
+    @property
+    def started(self):
+        """Whether the reference clock runs."""
+        return self._start_time is not None
+
+    def restart(self):
+        """Stop the reference clock and forget the estimator and integrator state."""
+        self._start_time = None
+        self._applied_force = 0.0
+        self._pid.reset()
+
+    def hold(self):
+        """Record that the last command was overridden by 0 N (e.g. stale sensors)."""
+        self._applied_force = 0.0
+
+    def _refuse(self, now, fault):
+        """Command 0 N without touching the estimator; report the last good estimate."""
+        self._applied_force = 0.0
+        elapsed = 0.0 if self._start_time is None else now - self._start_time
+        reference = self._reference.sample(elapsed)
+        x, v, w = (0.0, 0.0, 0.0) if self._last_state is None else (
+            self._last_state[0], self._last_state[1], self._last_state[5])
+        return ControllerStatus(elapsed, reference[0], reference[1], reference[2], x, v, w,
+                                reference[0] - x, *(0.0,) * 8, 0.0, 0.0, float(fault))
+
+    def configure(self, law=None, backstepping_gains=None, pid_gains=None, reference=None):
+        """Swap the law, gains or reference whole; a running loop never sees half a change."""
+        if law is not None:
+            if law not in LAWS:
+                raise ValueError(f'unknown law {law!r}; valid laws are: {", ".join(LAWS)}')
+            if law != self._law:
+                self._pid.reset()
+            self._law = law
+        if backstepping_gains is not None:
+            self._backstepping_gains = backstepping_gains
+        self._law_gains = self._gains_of_law()
+        if pid_gains is not None:
+            self._pid.swap_gains(pid_gains)
+        if reference is not None:
+            self._reference = reference
+
+    def step(self, now, measurement):
+        """Compute the force command for a measurement taken at steady time ``now`` [s].
+
+        Returns
+        -------
+        ControllerStatus
+            ``force`` is the command to send [N], within +-F_max and always finite.
+        """
+        if not all(math.isfinite(value) for value in measurement if value is not None):
+            return self._refuse(now, FAULT_BAD_MEASUREMENT)
+        if self._start_time is None:
+            self._start_time = now
+            self._last_state = self._estimator.reset(measurement)
+            self._pid.reset()
+        elapsed = now - self._start_time
+        reference = self._reference.sample(elapsed)
+        state = self._estimator.update(measurement, self._applied_force)
+        self._last_state = state
+        model = self.model
+        fault = FAULT_NONE
+        try:
+            check_domain(model, state)
+            errors = evaluate_law(model, self._law_gains, state, reference)
+            if not errors.zeta > 0.0:
+                fault = FAULT_ZETA
+        except ModelDomainError:
+            fault, errors = FAULT_DOMAIN, None
+        if self._law == 'pid':
+            # The baseline needs positions only; the model's domain matters to monitoring.
+            fault = FAULT_NONE
+            law_force = self._pid.update(state, reference)
+        elif fault:
+            law_force = 0.0
+        else:
+            law_force = errors.force
+        if not math.isfinite(law_force):
+            fault, law_force = FAULT_NON_FINITE, 0.0
+        limit = model.solenoid_force_limit
+        force = min(max(law_force, -limit), limit)
+        self._applied_force = force
+        if errors is None:
+            r = eta_f = eta_z = eta_1 = zeta = lyapunov = 0.0
+        else:
+            r, eta_f, eta_z, eta_1, zeta, lyapunov = errors[2:]
+        x, v, piston_pressure, rod_pressure, z, w = state
+        return ControllerStatus(
+            elapsed, reference[0], reference[1], reference[2], x, v, w, reference[0] - x,
+            r, eta_f, eta_z, eta_1, lyapunov, zeta,
+            pressure_margin(model, piston_pressure, rod_pressure), spool_margin(model, z),
+            law_force, force, float(fault))
+

@@ -1,0 +1,137 @@
+"""Offline closed-loop simulation: the true plant, sampled sensors and a sampled controller.
+
+No ROS: the same :class:`~hydro_backstepping.controller.TrackingController` the controller
+node drives runs here at a fixed period with a zero-order hold on its command, against the
+:class:`~hydro_backstepping.plant.HydraulicPlant` and the configured sensors.  For tuning,
+sweeps and the tests; it runs far faster than real time.
+
+``command_delay`` holds each command back by whole periods, as a sensor-to-actuator latency
+over a network would (0: the command computed from the sample at t_k acts from t_k on).
+"""
+
+from dataclasses import dataclass
+import time as wall_clock
+
+import numpy as np
+
+from hydro_backstepping.backstepping import BacksteppingGains
+from hydro_backstepping.controller import ControllerStatus, TrackingController
+from hydro_backstepping.estimation import EstimatorOptions
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.pid import PidGains
+from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
+from hydro_backstepping.reference import Sine
+from hydro_backstepping.sensors import SensorModel, SensorOptions
+
+
+@dataclass
+class Trajectory:
+    """Time series of one simulated trial, one row per control period (SI units).
+
+    ``time`` [s]; ``plant`` the true plant state (columns of PlantState); ``measured`` the
+    sensor readings (piston position, spool position, piston and rod pressure, coil current);
+    ``status`` the controller's ControllerStatus rows; ``wall_time`` [s] the time it took.
+    """
+
+    time: np.ndarray
+    plant: np.ndarray
+    measured: np.ndarray
+    status: np.ndarray
+    wall_time: float
+
+    def plant_signal(self, name):
+        """Column of the true plant state by PlantState field name."""
+        return self.plant[:, PlantState._fields.index(name)]
+
+    def status_signal(self, name):
+        """Column of the controller status by ControllerStatus field name."""
+        return self.status[:, ControllerStatus._fields.index(name)]
+
+    @property
+    def tracking_error(self):
+        """True tracking error x_d - x [m] (the controller sees the measured one)."""
+        return self.status_signal('reference_position') - self.plant_signal('piston_position')
+
+    @property
+    def real_time_factor(self):
+        """Simulated seconds per wall-clock second."""
+        return (self.time[-1] + self.time[1] - self.time[0]) / self.wall_time
+
+
+def simulate(controller, plant, sensors, duration, command_delay=0, progress=None):
+    """Run a closed loop for ``duration`` [s] at the controller's period.
+
+    Parameters
+    ----------
+    controller : TrackingController
+    plant : HydraulicPlant
+    sensors : SensorModel
+    duration : float
+        Simulated time [s].
+    command_delay : int
+        Whole periods between a sample and the command computed from it taking effect.
+    progress : callable, optional
+        Called as ``progress(fraction_done)`` about every simulated second.
+
+    Returns
+    -------
+    Trajectory
+    """
+    period = controller.period
+    steps = int(round(duration / period))
+    pending = [0.0] * command_delay
+    times = np.arange(steps) * period
+    plant_rows = np.empty((steps, len(PlantState._fields)))
+    measured_rows = np.empty((steps, 5))
+    status_rows = np.empty((steps, len(ControllerStatus._fields)))
+    report_every = max(1, int(round(1.0 / period)))
+    started = wall_clock.perf_counter()
+    for k in range(steps):
+        state = plant.state
+        measurement = sensors.measure(state)
+        status = controller.step(times[k], measurement)
+        pending.append(status.force)
+        plant.advance(pending.pop(0), period)
+        plant_rows[k] = state
+        measured_rows[k] = measurement[:5]
+        status_rows[k] = status
+        if progress is not None and k % report_every == report_every - 1:
+            progress((k + 1) / steps)
+    return Trajectory(times, plant_rows, measured_rows, status_rows,
+                      wall_clock.perf_counter() - started)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one offline trial needs, with the package defaults.
+
+    ``model`` is the true plant; ``controller_model`` what the controller believes (the same
+    unless a robustness study perturbs it).
+    """
+
+    model: ModelParameters = ModelParameters()
+    controller_model: ModelParameters = None
+    law: str = 'backstepping'
+    backstepping_gains: BacksteppingGains = None
+    pid_gains: PidGains = PidGains()
+    reference: object = Sine()
+    estimator: EstimatorOptions = EstimatorOptions()
+    plant: PlantOptions = PlantOptions()
+    sensors: SensorOptions = SensorOptions()
+    control_period: float = 1.0e-3
+    command_delay: int = 0
+
+    def build(self):
+        """Return a fresh (controller, plant, sensors) triple for this scenario."""
+        believed = self.controller_model or self.model
+        gains = self.backstepping_gains or BacksteppingGains.from_rates(believed)
+        controller = TrackingController(believed, self.law, gains, self.pid_gains,
+                                        self.reference, self.estimator, self.control_period)
+        start = PlantState.at_rest(self.model, self.reference.sample(0.0)[0])
+        plant = HydraulicPlant(self.model, self.plant, start)
+        return controller, plant, SensorModel(self.sensors)
+
+    def run(self, duration, progress=None):
+        """Simulate this scenario for ``duration`` [s]."""
+        controller, plant, sensors = self.build()
+        return simulate(controller, plant, sensors, duration, self.command_delay, progress)

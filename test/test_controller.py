@@ -1,0 +1,98 @@
+"""TrackingController: one control step, its safe states, and whole-object retuning."""
+
+import math
+
+import pytest
+
+from hydro_backstepping.backstepping import BacksteppingGains
+from hydro_backstepping.controller import (
+    FAULT_BAD_MEASUREMENT,
+    FAULT_DOMAIN,
+    FAULT_NONE,
+    LAWS,
+    ControllerStatus,
+    TrackingController,
+)
+from hydro_backstepping.estimation import EstimatorOptions
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.pid import PidGains
+from hydro_backstepping.reference import Hold, Sine
+from hydro_backstepping.sensors import Measurement
+
+MODEL = ModelParameters()
+GAINS = BacksteppingGains.from_rates(MODEL)
+AT_REST = Measurement(0.15, 0.0, 2.699e6, 3.054e6, 0.0, None, None)
+
+
+def _controller(law='backstepping', reference=None):
+    return TrackingController(MODEL, law, GAINS, PidGains(), reference or Sine(),
+                              EstimatorOptions(), 1e-3)
+
+
+@pytest.mark.parametrize('law', LAWS)
+def test_every_law_gives_a_finite_limited_force(law):
+    """At rest on the reference every law commands a small, finite force and reports no fault."""
+    controller = _controller(law)
+    for k in range(20):
+        status = controller.step(k * 1e-3, AT_REST)
+        assert all(math.isfinite(value) for value in status)
+        assert abs(status.force) <= MODEL.solenoid_force_limit
+        assert status.fault == FAULT_NONE
+
+
+def test_reference_clock_starts_at_the_first_step():
+    """The reference time counts from the first measurement, not from the epoch."""
+    controller = _controller(reference=Sine(ramp_time=0.0, phase=0.0))
+    first = controller.step(1234.5, AT_REST)
+    later = controller.step(1234.5 + 0.25, AT_REST)
+    assert first.time == 0.0 and first.reference_position == pytest.approx(0.15)
+    assert later.time == pytest.approx(0.25)
+    assert later.reference_position == pytest.approx(0.15 + 0.05 * math.sin(2 * math.pi * 0.125))
+
+
+def test_large_error_saturates_at_the_solenoid_limit():
+    """A 0.1 m step asks for more than F_max: the command is limited, the law value kept."""
+    controller = _controller(reference=Hold(0.25))
+    status = controller.step(0.0, AT_REST)
+    assert abs(status.law_force) > MODEL.solenoid_force_limit
+    assert status.force == pytest.approx(math.copysign(MODEL.solenoid_force_limit,
+                                                       status.law_force))
+
+
+@pytest.mark.parametrize('measurement, fault', [
+    (AT_REST._replace(piston_pressure=MODEL.supply_pressure + 1.0), FAULT_DOMAIN),
+    (AT_REST._replace(rod_pressure=MODEL.tank_pressure), FAULT_DOMAIN),
+    (AT_REST._replace(piston_position=float('nan')), FAULT_BAD_MEASUREMENT),
+    (AT_REST._replace(piston_pressure=float('inf')), FAULT_BAD_MEASUREMENT),
+    (AT_REST._replace(spool_velocity=float('-inf')), FAULT_BAD_MEASUREMENT),
+])
+def test_states_outside_the_model_domain_command_zero(measurement, fault):
+    """Outside condition (27) or with non-finite data the step holds 0 N and flags the fault."""
+    controller = _controller()
+    controller.step(0.0, AT_REST)
+    status = controller.step(1e-3, measurement)
+    assert status.force == 0.0 and status.fault == fault
+    assert all(math.isfinite(value) for value in status)
+    recovered = controller.step(2e-3, AT_REST)
+    assert recovered.fault == FAULT_NONE and all(math.isfinite(v) for v in recovered)
+
+
+def test_configure_swaps_law_and_gains_whole():
+    """A retune replaces the gains at once; an unknown law is refused and changes nothing."""
+    controller = _controller(reference=Hold(0.1501))
+    before = controller.step(0.0, AT_REST).law_force
+    controller.restart()
+    controller.configure(backstepping_gains=BacksteppingGains.from_rates(
+        MODEL, rates=(100.0, 100.0, 100.0, 100.0)))
+    after = controller.step(0.0, AT_REST).law_force
+    assert not math.isclose(before, after, rel_tol=1e-3)
+    with pytest.raises(ValueError, match='valid laws are'):
+        controller.configure(law='bang_bang')
+    assert controller.law == 'backstepping'
+
+
+def test_status_fields_are_documented_signals():
+    """The status carries the errors, V and both condition margins the README lists."""
+    for name in ('tracking_error', 'filtered_error', 'force_error', 'spool_function_error',
+                 'spool_velocity_error', 'lyapunov', 'pressure_margin', 'spool_margin', 'force'):
+        assert name in ControllerStatus._fields
