@@ -227,12 +227,14 @@ class PistonStep(NamedTuple):
 
 def piston_step(model, gains, signals, reference):
     """Desired valve force (35) and its first three time derivatives (40), (53), (75)."""
-    error = tuple(reference[k] - signals.piston[k] for k in range(5))  # (28)
-    filtered = tuple(error[k + 1] + gains.alpha * error[k] for k in range(4))  # (29)
-    desired = tuple(
-        model.load_mass * (reference[k + 2] + gains.alpha * error[k + 1])
-        + signals.load[k] + gains.k1 * filtered[k]
-        for k in range(4))  # (35) and its derivatives (40), (53), (75)
+    alpha, mass, k1 = gains.alpha, model.load_mass, gains.k1
+    error = tuple([x_d - x for x_d, x in zip(reference[:5], signals.piston, strict=True)])  # (28)
+    filtered = tuple([e_rate + alpha * e
+                      for e, e_rate in zip(error[:4], error[1:], strict=True)])  # (29)
+    desired = tuple([
+        mass * (x_d + alpha * e_rate) + load + k1 * r
+        for x_d, e_rate, load, r in zip(reference[2:], error[1:], signals.load, filtered,
+                                        strict=True)])  # (35) and its derivatives (40), (53), (75)
     return PistonStep(error, filtered, desired)
 
 
@@ -246,11 +248,13 @@ class ForceStep(NamedTuple):
 def force_step(gains, signals, piston):
     """Desired spool function f_d (39) and its derivatives (52), (74)."""
     desired_force, filtered = piston.desired_force, piston.filtered_error
-    force_error = tuple(desired_force[k] - signals.force[k] for k in range(3))  # (30)
-    desired = tuple(
-        desired_force[k + 1] - signals.chamber[k] + gains.k2 * force_error[k]
-        + filtered[k] / gains.force_weight
-        for k in range(3))  # (39) and its derivatives (52), (74)
+    k2, force_weight = gains.k2, gains.force_weight
+    force_error = tuple([f_d - f for f_d, f in zip(desired_force[:3], signals.force,
+                                                   strict=True)])  # (30)
+    desired = tuple([
+        f_d_rate - chamber + k2 * eta_f + r / force_weight
+        for f_d_rate, chamber, eta_f, r in zip(desired_force[1:], signals.chamber, force_error,
+                                               filtered[:3], strict=True)])  # (39), (52), (74)
     return ForceStep(force_error, desired)
 
 

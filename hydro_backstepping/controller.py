@@ -153,8 +153,9 @@ class TrackingController:
         ControllerStatus
             ``force`` is the command to send [N], within +-F_max and always finite.
         """
-        if not all(math.isfinite(value) for value in measurement if value is not None):
-            return self._refuse(now, FAULT_BAD_MEASUREMENT)
+        for value in measurement:
+            if value is not None and not math.isfinite(value):
+                return self._refuse(now, FAULT_BAD_MEASUREMENT)
         if self._start_time is None:
             self._start_time = now
             self._last_state = self._estimator.reset(measurement)

@@ -12,7 +12,7 @@ module, so the same code evaluates on complex numbers for complex-step checks of
 derivative.
 """
 
-from math import exp, sqrt
+from math import exp, isfinite, sqrt
 from typing import NamedTuple
 
 
@@ -36,8 +36,9 @@ def check_domain(model, state):
 
     The model needs 0 < x < L (Remark 3, eq. 16) and PT < PP, PR < PS (27), and finite values.
     """
-    x, _, piston_pressure, rod_pressure, _, _ = state
-    if not all(value == value and abs(value) != float('inf') for value in state):
+    x, velocity, piston_pressure, rod_pressure, spool, spool_velocity = state
+    if not (isfinite(x) and isfinite(velocity) and isfinite(piston_pressure)
+            and isfinite(rod_pressure) and isfinite(spool) and isfinite(spool_velocity)):
         raise ModelDomainError(f'non-finite state {tuple(state)}')
     if not 0.0 < x < model.cylinder_length:
         raise ModelDomainError(

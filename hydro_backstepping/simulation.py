@@ -89,7 +89,7 @@ def simulate(controller, plant, sensors, duration, command_delay=0, progress=Non
     for k in range(steps):
         state = plant.state
         measurement = sensors.measure(state)
-        status = controller.step(times[k], measurement)
+        status = controller.step(k * period, measurement)  # a float: numpy scalars are slow
         pending.append(status.force)
         plant.advance(pending.pop(0), period)
         plant_rows[k] = state
