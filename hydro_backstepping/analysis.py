@@ -152,11 +152,25 @@ def loop_timing(period, compute_time, sensor_latency, nominal_period):
     }
 
 
-def count_gaps(stamps, period):
-    """Count the samples missing from a series stamped every ``period`` [s].
+def unmatched_stamps(stamps):
+    """Count, per series, the stamps it lacks that another series of the same ticks has.
 
-    Each stamp is rounded to its slot on the grid that starts at the first stamp, so jitter
-    up to half a period is tolerated; repeated slots count nothing.
+    The plant stamps the samples of one tick alike on every sensor topic, so a message lost
+    on one topic leaves its stamp on the others.  Only the window that every series covers
+    counts (their recordings start and stop at slightly different times).
+
+    Parameters
+    ----------
+    stamps : dict of str to numpy.ndarray
+        Header stamps [ns] of each series.
+
+    Returns
+    -------
+    dict of str to int
     """
-    slots = np.rint((np.asarray(stamps, dtype=float) - stamps[0]) / period)
-    return int(np.sum(np.clip(np.diff(slots) - 1.0, 0.0, None)))
+    first = max(int(values[0]) for values in stamps.values())
+    last = min(int(values[-1]) for values in stamps.values())
+    within = {name: {int(v) for v in values if first <= v <= last}
+              for name, values in stamps.items()}
+    union = set().union(*within.values())
+    return {name: len(union - values) for name, values in within.items()}

@@ -53,14 +53,13 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from hydro_backstepping.topics import TRIAL_TOPICS
+from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
 
 HISTORY_DEPTH = 1000  # [messages] subscription history: 1 s of backlog at 1 kHz
 DISCOVERY_PERIOD = 0.05  # [s] how often the graph is searched for publishers of new topics
 WRITER_POLL = 0.1  # [s] how long the writer thread waits for a message before checking stop
 DRAIN_QUIET = 0.1  # [s] on stop, spin until no message arrived for this long ...
 DRAIN_LIMIT = 2.0  # [s] ... but no longer than this
-CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.parameters'
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 

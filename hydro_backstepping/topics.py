@@ -2,7 +2,8 @@
 
 Names are relative, so a namespace or a remapping moves them all.  Types are spelled as
 rosbag2 stores them (``package/msg/Type``).  The recorder, the launch file's
-``ros2 bag record`` and the report all take their topic list from ``TRIAL_TOPICS``.
+``ros2 bag record`` and the report all take their topic list from ``TRIAL_TOPICS``.  A trial
+bag also carries the trial's parameter file in its metadata under ``CUSTOM_DATA_PARAMETERS``.
 """
 
 from typing import NamedTuple
@@ -45,3 +46,5 @@ DIAGNOSTICS = Topic(
 CONTRACT_TOPICS = (SPOOL_POSITION, CYLINDER_POSITION, PISTON_PRESSURE, ROD_PRESSURE,
                    SOLENOID_CURRENT, FORCE_COMMAND)
 TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, DIAGNOSTICS)
+
+CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.parameters'  # rosbag2 custom_data key

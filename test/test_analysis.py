@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from hydro_backstepping.analysis import (
-    count_gaps,
     fit_decay_rate,
     loop_timing,
     rms,
     spread,
     tracking_metrics,
     transient_end,
+    unmatched_stamps,
     upper_envelope,
 )
 
@@ -110,9 +110,12 @@ def test_loop_timing_counts_late_steps_and_measures_rate():
     assert timing['sensor_latency']['p50'] == pytest.approx(200e-6)
 
 
-def test_count_gaps_finds_every_missing_stamp_under_jitter():
-    rng = np.random.default_rng(7)
-    stamps = np.arange(2000) * SAMPLE_TIME + rng.uniform(-0.3, 0.3, 2000) * SAMPLE_TIME
-    kept = np.delete(stamps, [10, 11, 12, 700, 1999])
-    assert count_gaps(kept, SAMPLE_TIME) == 4  # the last one is not a gap: nothing after it
-    assert count_gaps(stamps, SAMPLE_TIME) == 0
+def test_unmatched_stamps_counts_what_one_series_lost_inside_the_common_window():
+    ticks = np.arange(100, 2000, dtype=np.int64) * 1_000_000  # [ns]
+    stamps = {
+        'spool': ticks,
+        'cylinder': np.delete(ticks, [500, 501, 1700]),
+        'piston': ticks[3:],  # started later: not a loss
+        'rod': ticks[:-2],  # stopped earlier: not a loss
+    }
+    assert unmatched_stamps(stamps) == {'spool': 0, 'cylinder': 3, 'piston': 0, 'rod': 0}

@@ -18,13 +18,12 @@ from std_msgs.msg import Float64, Float64MultiArray
 import yaml
 
 from hydro_backstepping.recorder import (
-    CUSTOM_DATA_PARAMETERS,
     HISTORY_DEPTH,
     TYPESTORE,
     bag_qos,
     subscription_qos,
 )
-from hydro_backstepping.topics import DIAGNOSTICS, TRIAL_TOPICS
+from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
 
 MESSAGE_CLASSES = {
     'sensor_msgs/msg/JointState': JointState,

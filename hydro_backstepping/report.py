@@ -1,0 +1,610 @@
+"""Report on a trial bag: tracking, convergence against Theorem 1, conditions, timing, plots.
+
+    ros2 run hydro_backstepping report trials/20260101-120000/bag
+    python -m hydro_backstepping.report BAG_DIR [--output DIR] [--params-file FILE]
+
+Reads a rosbag2 bag of the trial topics (``topics.TRIAL_TOPICS``): one from the package's
+recorder, or one that ``ros2 bag record`` made of the same topics (MCAP or sqlite3, any
+namespace with ``--namespace``).  Writes ``report.json`` and PNG plots into ``--output``
+(default: the folder that holds the bag) and prints a summary.
+
+Time axis: the controller's reference time t (``time`` field of controller/status); the other
+topics are placed on it by their receive times in the bag.
+
+Gains and model: from ``--params-file``, else from the parameter file the trial stored in the
+bag (custom_data ``CUSTOM_DATA_PARAMETERS``), else from the package's default configuration
+(``params_source`` in the JSON says which).  Parameters a file leaves out take the nodes'
+defaults.  A gain changed with ``ros2 param set`` during the run is not seen.
+
+Flags (``flags`` in the JSON) name every condition that was violated: (27) pressures inside
+(PT, PS), zeta (49) positive, (59) gamma |z| <= 1 (sufficient only), controller faults,
+missed control periods, plant watchdog trips and rejected commands, diagnostics at ERROR, a
+convergence slower than Theorem 1's rate, an empty topic.
+"""
+
+import argparse
+from dataclasses import dataclass
+import inspect
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+import yaml
+
+from hydro_backstepping import analysis
+from hydro_backstepping.backstepping import BacksteppingGains
+from hydro_backstepping.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
+from hydro_backstepping.monitoring import (
+    convergence_rate,
+    tracking_error_bound,
+    tracking_error_rate,
+)
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.share import config_file
+from hydro_backstepping.topics import (
+    CONTROLLER_STATUS,
+    CUSTOM_DATA_PARAMETERS,
+    DIAGNOSTICS,
+    FORCE_COMMAND,
+    TRIAL_TOPICS,
+)
+
+matplotlib.use('Agg')
+from matplotlib import pyplot  # noqa: E402  (after choosing the file-only backend)
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+PLANT_NODE, CONTROLLER_NODE = 'hydraulic_plant', 'backstepping_controller'
+BACKSTEPPING_LAWS = ('backstepping', 'backstepping_paper')
+STATUS_FIELDS_USED = (
+    'time', 'reference_position', 'estimated_position', 'tracking_error', 'lyapunov', 'zeta',
+    'pressure_margin', 'spool_margin', 'force', 'fault', 'period', 'compute_time',
+    'sensor_latency')
+# Plant diagnostics counters that must not grow during a trial, with what growth means.
+PLANT_ALARMS = {
+    'watchdog_trips': 'plant command watchdog tripped',
+    'rejected_non_finite': 'plant rejected non-finite force commands',
+}
+FIGURE_SIZE = (10.0, 4.5)  # [in]
+DPI = 110
+
+
+@dataclass(frozen=True)
+class Series:
+    """One topic as arrays: trial time [s], value (SI), header stamp [ns] or None."""
+
+    time: np.ndarray
+    value: np.ndarray
+    stamp: np.ndarray = None
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """What a trial bag holds, as arrays.
+
+    ``status`` maps each controller/status field to its column; ``signals`` maps the relative
+    name of each plant and command topic to a Series; ``diagnostics`` maps a status name to
+    its messages as (time, level, message, {key: value}); ``counts`` the messages per topic.
+    """
+
+    status: dict
+    signals: dict
+    diagnostics: dict
+    counts: dict
+    parameters_text: str = None
+
+
+def topic_path(namespace, name):
+    """Fully qualified topic name of relative ``name`` under ``namespace``."""
+    return f'{namespace.rstrip("/")}/{name}'
+
+
+def _stamp(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _scalar(msgtype, msg):
+    """Return the value a contract topic carries: position, pressure or data."""
+    if msgtype == 'sensor_msgs/msg/JointState':
+        return msg.position[0] if len(msg.position) else math.nan
+    if msgtype == 'sensor_msgs/msg/FluidPressure':
+        return msg.fluid_pressure
+    return msg.data
+
+
+def _status_table(messages, bag):
+    """Columns of controller/status by field name, from (receive_ns, msg) pairs."""
+    labels = messages[0][1].layout.dim[0].label.split(',') if messages[0][1].layout.dim else []
+    missing = [name for name in STATUS_FIELDS_USED if name not in labels]
+    if missing:
+        raise ValueError(f'{bag}: controller/status lacks the field(s) {", ".join(missing)} '
+                         f'(layout.dim[0].label is {",".join(labels)!r})')
+    rows = np.array([msg.data for _, msg in messages if len(msg.data) == len(labels)])
+    return {name: rows[:, index] for index, name in enumerate(labels)}
+
+
+def _diagnostic_values(status):
+    return {item.key: item.value for item in status.values}
+
+
+def read_bag(bag, namespace='/'):
+    """Read a trial bag into a TrialRecord.
+
+    Raises
+    ------
+    ValueError
+        When a topic has an unexpected type or controller/status is missing or incomplete.
+    """
+    bag = Path(bag)
+    wanted = {topic_path(namespace, topic.name): topic for topic in TRIAL_TOPICS}
+    messages = {topic.name: [] for topic in TRIAL_TOPICS}
+    with Reader(bag) as reader:
+        in_bag = sorted({c.topic for c in reader.connections})
+        connections = [c for c in reader.connections if c.topic in wanted]
+        for connection in connections:
+            expected = wanted[connection.topic].type
+            if connection.msgtype != expected:
+                raise ValueError(f'{bag}: {connection.topic} has type {connection.msgtype}, '
+                                 f'expected {expected}')
+        # An empty connection list would read every topic: read nothing then.
+        for connection, timestamp, data in reader.messages(connections=connections) \
+                if connections else ():
+            messages[wanted[connection.topic].name].append(
+                (timestamp, TYPESTORE.deserialize_cdr(data, connection.msgtype)))
+    status_messages = messages[CONTROLLER_STATUS.name]
+    if not status_messages:
+        raise ValueError(f'{bag}: no {topic_path(namespace, CONTROLLER_STATUS.name)} messages; '
+                         f'the controller did not run its law, or the topic was recorded under '
+                         f'another namespace (see --namespace; topics in the bag: {in_bag})')
+    status = _status_table(status_messages, bag)
+    origin = status_messages[0][0] - round(1e9 * status['time'][0])  # [ns] receive time of t=0
+
+    def trial_time(timestamps):
+        return (np.asarray(timestamps, dtype=np.int64) - origin) * 1e-9
+
+    signals = {}
+    for topic in TRIAL_TOPICS:
+        if topic in (CONTROLLER_STATUS, DIAGNOSTICS):
+            continue
+        received = messages[topic.name]
+        has_header = topic.type.startswith('sensor_msgs')
+        signals[topic.name] = Series(
+            trial_time([t for t, _ in received]),
+            np.array([_scalar(topic.type, msg) for _, msg in received], dtype=float),
+            np.array([_stamp(msg) for _, msg in received], dtype=np.int64) if has_header
+            else None)
+    diagnostics = {}
+    for timestamp, msg in messages[DIAGNOSTICS.name]:
+        for item in msg.status:
+            diagnostics.setdefault(item.name.lstrip('/'), []).append(
+                (trial_time([timestamp])[0], int(item.level), item.message,
+                 _diagnostic_values(item)))
+    counts = {topic.name: len(messages[topic.name]) for topic in TRIAL_TOPICS}
+    return TrialRecord(status, signals, diagnostics, counts, _stored_parameters(bag))
+
+
+def _stored_parameters(bag):
+    """Return the parameter file the recorder stored in metadata.yaml, or None."""
+    metadata = bag / 'metadata.yaml' if bag.is_dir() else None
+    if metadata is None or not metadata.is_file():
+        return None
+    information = yaml.safe_load(metadata.read_text())['rosbag2_bagfile_information']
+    return (information.get('custom_data') or {}).get(CUSTOM_DATA_PARAMETERS)
+
+
+def _flatten(section, prefix=''):
+    """Nested ros__parameters dicts to dotted names, as ROS declares them."""
+    flat = {}
+    for key, value in section.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f'{prefix}{key}.'))
+        else:
+            flat[f'{prefix}{key}'] = value
+    return flat
+
+
+def node_parameters(document, node_name):
+    """Parameters a ROS 2 parameter file gives ``node_name``: the ``/**`` section, then its own.
+
+    Parameters
+    ----------
+    document : dict
+        The parsed YAML of a ``--params-file``.
+    node_name : str
+        Node name without namespace, e.g. 'backstepping_controller'.
+    """
+    values = {}
+    for key in ('/**', f'/**/{node_name}', node_name, f'/{node_name}'):
+        values.update(_flatten((document.get(key) or {}).get('ros__parameters') or {}))
+    return values
+
+
+def backstepping_gains(model, values):
+    """Gains the controller node builds from its ``backstepping.*`` parameters.
+
+    Missing parameters take the node's defaults, which are those of
+    :meth:`BacksteppingGains.from_rates` (k1 defaults to the first rate times mL).
+    """
+    defaults = inspect.signature(BacksteppingGains.from_rates).parameters
+    alpha = defaults['alpha'].default
+    rates = defaults['rates'].default
+    coupling = defaults['coupling'].default
+
+    def get(name, default):
+        return float(values.get(f'backstepping.{name}', default))
+
+    return BacksteppingGains.from_rates(
+        model, get('alpha', alpha),
+        (get('k1', rates[0] * model.load_mass) / model.load_mass, get('k2', rates[1]),
+         get('k3', rates[2]), get('k4', rates[3])),
+        (get('coupling_force', coupling[0]), get('coupling_spool', coupling[1]),
+         get('coupling_velocity', coupling[2])))
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """Model, law, gains and period of the controller; where they were read from."""
+
+    model: ModelParameters
+    law: str
+    gains: BacksteppingGains
+    control_period: float  # [s]
+    source: str
+
+
+def trial_settings(parameters_text, source):
+    """Build TrialSettings from the text of a ROS 2 parameter file."""
+    document = yaml.safe_load(parameters_text) or {}
+    controller = node_parameters(document, CONTROLLER_NODE)
+    model_names = {name for name in ModelParameters.__dataclass_fields__}
+    model = ModelParameters.from_mapping(
+        {name: value for name, value in controller.items() if name in model_names})
+    law = controller.get('law', 'backstepping')
+    gains = backstepping_gains(model, controller)
+    if law == 'backstepping_paper':
+        gains = gains.paper_form()
+    return TrialSettings(model, law, gains, 1.0 / float(controller.get('control_rate', 1000.0)),
+                         source)
+
+
+def _finite(value):
+    """JSON has no NaN: None for non-finite floats, numpy scalars to Python numbers."""
+    if isinstance(value, dict):
+        return {key: _finite(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(item) for item in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def _counter(entries, key):
+    """First and last numeric value of a diagnostics key, or None when never reported."""
+    values = [float(values[key]) for _, _, _, values in entries if key in values]
+    return (values[0], values[-1]) if values else None
+
+
+def analyse(record, settings):
+    """Compute the report's numbers and flags from a TrialRecord and the trial's settings.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``tracking`` [m], ``convergence`` [1/s], ``conditions``, ``timing`` [s],
+        ``messages``, ``plant`` and ``controller`` counters, and ``flags``.
+    """
+    status, model, gains = record.status, settings.model, settings.gains
+    time, error = status['time'], status['tracking_error']
+    flags = []
+    settled_after = analysis.transient_end(time, error)
+    tracking = dict(analysis.tracking_metrics(time, error, settled_after),
+                    transient_end=settled_after, duration=float(time[-1] - time[0]))
+
+    fit = analysis.fit_decay_rate(time, error)
+    convergence = {'fitted_rate': fit.rate if fit else None,
+                   'fit': fit._asdict() if fit else None}
+    if settings.law in BACKSTEPPING_LAWS:
+        theorem_rate = tracking_error_rate(model, gains)
+        bound = tracking_error_bound(model, gains, error[0], status['lyapunov'][0],
+                                     time - time[0])
+        convergence.update(
+            theorem_rate=theorem_rate, alpha=gains.alpha, mu=convergence_rate(model, gains),
+            bound_exceeded_fraction=float(np.mean(np.abs(error) > bound)))
+        if fit and fit.rate < theorem_rate:
+            flags.append(f'|e| converged at {fit.rate:.3g}/s, slower than the {theorem_rate:.3g}'
+                         f'/s Theorem 1 predicts')
+    else:
+        convergence['theorem_rate'] = None  # Theorem 1 is about the backstepping law
+
+    faults = {FAULT_NAMES[code]: int(np.count_nonzero(status['fault'] == code))
+              for code in FAULT_NAMES if code and np.any(status['fault'] == code)}
+    # A step refused for a bad measurement reports no margins; one whose state left the model
+    # domain reports zeta = 0 without evaluating it (an evaluated zeta is never exactly 0).
+    measured = status['fault'] != FAULT_BAD_MEASUREMENT
+    evaluated = (status['zeta'] != 0.0) | (status['fault'] == FAULT_ZETA)
+    conditions = {
+        'pressure_margin_min': float(np.min(status['pressure_margin'][measured],
+                                            initial=math.inf)),
+        'spool_margin_min': float(np.min(status['spool_margin'][measured], initial=math.inf)),
+        'spool_margin_violated_fraction': float(np.mean(status['spool_margin'][measured] < 0.0)),
+        'zeta_min': float(np.min(status['zeta'][evaluated], initial=math.inf)),
+        'fault_steps': faults,
+    }
+    if conditions['pressure_margin_min'] <= 0.0:
+        flags.append(f'condition (27) violated: a chamber pressure reached PT or PS '
+                     f'(margin {conditions["pressure_margin_min"]:.3g} of PS - PT)')
+    if conditions['zeta_min'] <= 0.0:
+        flags.append(f'zeta (49) not positive (min {conditions["zeta_min"]:.3g}): the law '
+                     f'was singular')
+    if conditions['spool_margin_min'] < 0.0:
+        flags.append(f'condition (59) gamma |z| <= 1 violated on '
+                     f'{100 * conditions["spool_margin_violated_fraction"]:.3g} % of the steps '
+                     f'(min margin {conditions["spool_margin_min"]:.3g}; sufficient only)')
+    flags.extend(f'controller fault on {count} steps: {name}' for name, count in faults.items())
+
+    timing = analysis.loop_timing(status['period'][1:], status['compute_time'],
+                                  status['sensor_latency'], settings.control_period)
+    if timing['missed_periods']:
+        flags.append(f'{timing["missed_periods"]} control periods missed (longer than 1.5 x '
+                     f'{1e3 * settings.control_period:g} ms)')
+
+    messages = {name: {'count': count} for name, count in record.counts.items()}
+    flags.extend(f'no messages on {name}' for name, count in record.counts.items() if not count)
+    stamped = {name: series.stamp for name, series in record.signals.items()
+               if series.stamp is not None and series.stamp.size}
+    if len(stamped) > 1:
+        for name, unmatched in analysis.unmatched_stamps(stamped).items():
+            messages[name]['unmatched_stamps'] = unmatched
+            if unmatched:
+                flags.append(f'{name}: {unmatched} plant ticks recorded on other sensor topics '
+                             f'are missing')
+
+    plant = _counters(record.diagnostics.get(PLANT_NODE, []))
+    for key, meaning in PLANT_ALARMS.items():
+        if plant.get(key, {}).get('during_trial'):
+            flags.append(f'{meaning}: {plant[key]["during_trial"]:g} times during the trial')
+    controller = _counters(record.diagnostics.get(CONTROLLER_NODE, []))
+    for name, entries in record.diagnostics.items():
+        errors = {message for _, level, message, _ in entries if level >= 2}
+        flags.extend(f'{name} diagnostics at ERROR: {message}' for message in sorted(errors))
+    return _finite({
+        'law': settings.law, 'params_source': settings.source,
+        'tracking': tracking, 'convergence': convergence, 'conditions': conditions,
+        'timing': timing, 'messages': messages, 'plant': plant, 'controller': controller,
+        'flags': flags})
+
+
+def _counters(entries):
+    """Numeric diagnostics values: the last one and its growth over the recording."""
+    keys = {key for _, _, _, values in entries for key in values}
+    counters = {}
+    for key in sorted(keys):
+        try:
+            first, last = _counter(entries, key)
+        except ValueError:
+            continue  # not a number (state, law, problems)
+        counters[key] = {'last': last, 'during_trial': last - first}
+    return counters
+
+
+# Plots -------------------------------------------------------------------------------------
+
+def _figure(title, ylabel, span):
+    """One time plot over ``span`` = (first, last) [s] of the control run."""
+    figure, axes = pyplot.subplots(figsize=FIGURE_SIZE, layout='constrained')
+    axes.set_title(title)
+    axes.set_xlabel('t [s] (controller reference time)')
+    axes.set_ylabel(ylabel)
+    axes.set_xlim(*span)
+    axes.grid(True, alpha=0.3)
+    return figure, axes
+
+
+def _log_limits(axes, values, top):
+    """Log axis from just below the 1st percentile of the positive ``values`` to ``top``."""
+    positive = values[np.isfinite(values) & (values > 0.0)]
+    if positive.size:
+        axes.set_ylim(0.3 * np.percentile(positive, 1.0), 3.0 * max(top, np.max(positive)))
+
+
+def _save(figure, axes, path):
+    for each in np.atleast_1d(axes):
+        if each.get_legend_handles_labels()[0]:
+            each.legend(loc='best', fontsize='small')
+    figure.savefig(path, dpi=DPI)
+    pyplot.close(figure)
+    return path
+
+
+def plot(record, settings, results, output):
+    """Write the PNG plots into ``output``; returns their paths."""
+    status, model = record.status, settings.model
+    time = status['time']
+    span = (time[0], time[-1])
+    signals = record.signals
+    error = np.abs(status['tracking_error'])
+    convergence, tracking = results['convergence'], results['tracking']
+    paths = []
+
+    figure, axes = _figure('Piston position and reference', 'position x [mm]', span)
+    axes.plot(time, 1e3 * status['reference_position'], label='reference $x_d$', lw=2.0)
+    cylinder = signals['cylinder/position']
+    axes.plot(cylinder.time, 1e3 * cylinder.value, '--', label='measured x (encoder)')
+    paths.append(_save(figure, axes, output / 'position.png'))
+
+    figure, axes = _figure('Tracking error |e| = |x_d - x| and the bound of eq. (58)',
+                           '|e| [m]', span)
+    axes.semilogy(time, error, lw=0.8, label='|e| (controller/status)')
+    top = error[0]
+    if convergence.get('theorem_rate'):
+        bound = tracking_error_bound(model, settings.gains, status['tracking_error'][0],
+                                     status['lyapunov'][0], time - time[0])
+        axes.semilogy(time, bound, 'k--', label=f'eq. (58) bound, rate '
+                      f'{convergence["theorem_rate"]:.0f}/s')
+        top = max(top, bound[0])
+    if convergence['fit']:
+        fit = convergence['fit']
+        window = (time >= fit['start']) & (time <= fit['end'])
+        axes.semilogy(time[window], np.exp(fit['log_amplitude'] - fit['rate'] * time[window]),
+                      'r:', lw=2.0, label=f'fitted envelope, rate {fit["rate"]:.0f}/s')
+    axes.axhline(tracking['rms_settled'], color='g', lw=1.0,
+                 label=f'RMS after the transient: {1e6 * tracking["rms_settled"]:.3g} µm')
+    axes.axvline(tracking['transient_end'], color='grey', lw=0.8, ls='-.',
+                 label=f'transient end {tracking["transient_end"]:.2f} s')
+    _log_limits(axes, error, top)
+    paths.append(_save(figure, axes, output / 'tracking_error.png'))
+
+    figure, axes = _figure('Chamber pressures and condition (27): PT < PP, PR < PS',
+                           'pressure [MPa]', span)
+    for name, label in (('cylinder/piston_pressure', 'piston side $P_P$'),
+                        ('cylinder/rod_pressure', 'rod side $P_R$')):
+        axes.plot(signals[name].time, 1e-6 * signals[name].value, lw=0.8, label=label)
+    axes.axhline(1e-6 * model.supply_pressure, color='r', ls='--', label='supply $P_S$')
+    axes.axhline(1e-6 * model.tank_pressure, color='b', ls='--', label='tank $P_T$')
+    paths.append(_save(figure, axes, output / 'pressures.png'))
+
+    figure, axes = _figure('Spool position and condition (59): |z| <= 1/gamma',
+                           'spool position z [mm]', span)
+    spool = signals['spool/position']
+    axes.plot(spool.time, 1e3 * spool.value, lw=0.8, label='z (LVDT)')
+    for sign in (1.0, -1.0):
+        axes.axhline(sign * 1e3 / model.flow_smoothing, color='k', ls='--',
+                     label='$\\pm 1/\\gamma$' if sign > 0 else None)
+        axes.axhline(sign * 1e3 * model.spool_travel_limit, color='r', ls=':',
+                     label='spool stops $\\pm z_{max}$' if sign > 0 else None)
+    paths.append(_save(figure, axes, output / 'spool.png'))
+
+    figure, (force_axes, current_axes) = pyplot.subplots(
+        2, 1, figsize=(FIGURE_SIZE[0], 1.4 * FIGURE_SIZE[1]), sharex=True, layout='constrained')
+    force_axes.set_title('Solenoid force command and coil current')
+    command = signals[FORCE_COMMAND.name]
+    force_axes.plot(command.time, command.value, lw=0.8, label='force command u')
+    for sign in (1.0, -1.0):
+        force_axes.axhline(sign * model.solenoid_force_limit, color='r', ls='--',
+                           label='$\\pm F_{max}$' if sign > 0 else None)
+    force_axes.set_ylabel('force [N]')
+    current = signals['solenoid/current']
+    current_axes.plot(current.time, current.value, lw=0.8, color='tab:purple',
+                      label='coil current i')
+    current_axes.set_ylabel('current [A]')
+    current_axes.set_xlabel('t [s] (controller reference time)')
+    current_axes.set_xlim(*span)
+    for each in (force_axes, current_axes):
+        each.grid(True, alpha=0.3)
+    paths.append(_save(figure, (force_axes, current_axes), output / 'force.png'))
+
+    figure, axes = _figure('Lyapunov function V of eq. (60), weighted', 'V [J]', span)
+    lyapunov = np.where(status['lyapunov'] > 0.0, status['lyapunov'], np.nan)  # 0: not run
+    axes.semilogy(time, lyapunov, lw=0.8, label='V (steps where the law ran)')
+    if convergence.get('theorem_rate'):
+        mu = convergence['mu']
+        axes.semilogy(time, status['lyapunov'][0] * np.exp(-2.0 * mu * (time - time[0])), 'k--',
+                      label=f'V(0) exp(-2 mu t), mu = {mu:.0f}/s')
+    _log_limits(axes, lyapunov, status['lyapunov'][0])
+    paths.append(_save(figure, axes, output / 'lyapunov.png'))
+
+    figure, (period_axes, latency_axes) = pyplot.subplots(
+        1, 2, figsize=FIGURE_SIZE, layout='constrained')
+    figure.suptitle('Control-loop timing (controller/status)')
+    period_axes.hist(1e3 * status['period'][1:], bins=100, log=True)
+    period_axes.axvline(1e3 * settings.control_period, color='k', ls='--', label='nominal')
+    period_axes.set_xlabel('period between control steps [ms]')
+    period_axes.set_ylabel('steps')
+    latency_axes.hist(1e6 * status['sensor_latency'], bins=100, log=True, color='tab:orange',
+                      label='sensor to command latency')
+    latency_axes.hist(1e6 * status['compute_time'], bins=100, log=True, color='tab:green',
+                      alpha=0.7, label='step compute time')
+    latency_axes.set_xlabel('time [µs]')
+    for each in (period_axes, latency_axes):
+        each.grid(True, alpha=0.3)
+    paths.append(_save(figure, (period_axes, latency_axes), output / 'timing.png'))
+    return paths
+
+
+def write_report(bag, output=None, params_file=None, namespace='/'):
+    """Read ``bag``, analyse it, write report.json and the plots; return the results dict."""
+    bag = Path(bag)
+    output = Path(output) if output is not None else bag.resolve().parent
+    output.mkdir(parents=True, exist_ok=True)
+    record = read_bag(bag, namespace)
+    if params_file is not None:
+        settings = trial_settings(Path(params_file).read_text(), str(params_file))
+    elif record.parameters_text is not None:
+        settings = trial_settings(record.parameters_text, 'stored in the bag')
+    else:
+        default = config_file()
+        settings = trial_settings(default.read_text(), f'{default} (default configuration)')
+    results = analyse(record, settings)
+    results['bag'] = str(bag)
+    results['plots'] = [str(path) for path in plot(record, settings, results, output)]
+    (output / 'report.json').write_text(json.dumps(results, indent=2) + '\n')
+    return results
+
+
+def summary_lines(results):
+    """Return the summary for the terminal, a few lines."""
+    tracking, convergence, timing = (results['tracking'], results['convergence'],
+                                     results['timing'])
+
+    def micro(value):
+        return 'n/a' if value is None else f'{1e6 * value:.3g} µm'
+
+    def rate(value):
+        return 'n/a' if value is None else f'{value:.3g}/s'
+
+    def times(spread):
+        return '/'.join('n/a' if spread[k] is None else f'{1e6 * spread[k]:.0f}'
+                        for k in ('p50', 'p99', 'max'))
+
+    lines = [
+        f'law {results["law"]}, {tracking["duration"]:.2f} s of control, parameters: '
+        f'{results["params_source"]}',
+        f'tracking error: RMS {micro(tracking["rms"])}, max {micro(tracking["max"])}; after '
+        f'{tracking["transient_end"]:.2f} s: RMS {micro(tracking["rms_settled"])}, max '
+        f'{micro(tracking["max_settled"])}',
+        f'convergence: fitted {rate(convergence["fitted_rate"])}, Theorem 1 '
+        f'{rate(convergence.get("theorem_rate"))}',
+        f'conditions: (27) margin min {results["conditions"]["pressure_margin_min"]:.3g}, '
+        f'(59) margin min {results["conditions"]["spool_margin_min"]:.3g}, zeta min '
+        f'{results["conditions"]["zeta_min"]:.3g}',
+        f'loop: {timing["rate"] or math.nan:.1f} Hz, period jitter '
+        f'{1e6 * (timing["jitter"] or math.nan):.0f} µs, {timing["missed_periods"]} missed; '
+        f'latency p50/p99/max {times(timing["sensor_latency"])} µs; step '
+        f'{times(timing["compute_time"])} µs',
+    ]
+    lines += [f'FLAG: {flag}' for flag in results['flags']] or ['no flags']
+    return lines
+
+
+def main(args=None):
+    """Command line: report BAG_DIR [--output DIR] [--params-file FILE] [--namespace NS]."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('bag', type=Path, help='rosbag2 bag directory (or .mcap file)')
+    parser.add_argument('--output', '-o', type=Path,
+                        help='folder for report.json and the plots (default: next to the bag)')
+    parser.add_argument('--params-file', type=Path,
+                        help='parameter file the nodes ran with (default: the one stored in '
+                             'the bag, else the default configuration)')
+    parser.add_argument('--namespace', default='/',
+                        help='namespace the trial topics were recorded under (default: /)')
+    options = parser.parse_args(args)
+    if not options.bag.exists():
+        parser.error(f'{options.bag} does not exist; give the bag directory the recorder or '
+                     f'ros2 bag record wrote')
+    try:
+        results = write_report(options.bag, options.output, options.params_file,
+                               options.namespace)
+    except ValueError as error:
+        parser.exit(1, f'report: {error}\n')
+    print('\n'.join(summary_lines(results)))
+    print(f'report: {Path(results["plots"][0]).parent / "report.json"} and '
+          f'{len(results["plots"])} plots')
+
+
+if __name__ == '__main__':
+    main()

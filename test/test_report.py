@@ -1,0 +1,290 @@
+"""The report on synthetic trial bags written with rosbags: numbers, flags, settings, plots."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+import yaml
+
+from hydro_backstepping.backstepping import BacksteppingGains
+from hydro_backstepping.controller import FAULT_DOMAIN, FAULT_NAMES, ControllerStatus
+from hydro_backstepping.monitoring import tracking_error_rate
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.report import (
+    TYPESTORE,
+    backstepping_gains,
+    main,
+    node_parameters,
+    read_bag,
+    write_report,
+)
+from hydro_backstepping.share import config_file
+from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
+
+STATUS_FIELDS = ControllerStatus._fields + ('period', 'compute_time', 'sensor_latency')
+PERIOD = 1e-3  # [s]
+START_NS = 1_700_000_000_000_000_000  # receive time of the first status message [ns]
+DECAY_RATE = 40.0  # [1/s] of the synthetic transient
+TYPES = TYPESTORE.types
+
+
+def status_rows(duration=3.0):
+    """Status columns of a run whose error decays at DECAY_RATE onto a 2 um ripple."""
+    time = np.arange(0.0, duration, PERIOD)
+    columns = {name: np.zeros_like(time) for name in STATUS_FIELDS}
+    reference = 0.15 + 0.05 * np.sin(2.0 * math.pi * 0.5 * time)
+    error = (3e-3 * np.exp(-DECAY_RATE * time) * np.cos(2.0 * math.pi * 9.0 * time)
+             + 2e-6 * np.sin(2.0 * math.pi * 1.3 * time))
+    columns.update(
+        time=time, reference_position=reference, estimated_position=reference - error,
+        tracking_error=error, lyapunov=1e-2 * np.exp(-2.0 * DECAY_RATE * time) + 1e-9,
+        zeta=np.full_like(time, 0.8), pressure_margin=0.3 + 0.1 * np.sin(time),
+        spool_margin=0.5 - 0.7 * np.abs(np.sin(2.0 * math.pi * time)),  # below 0 at times
+        force=5.0 * np.sin(time), period=np.full_like(time, PERIOD),
+        compute_time=np.full_like(time, 60e-6), sensor_latency=np.full_like(time, 300e-6))
+    columns['fault'][[1000, 1001]] = FAULT_DOMAIN
+    columns['period'][[500, 1500, 2500]] = 2.2e-3  # three missed periods
+    return columns
+
+
+def header(stamp_ns):
+    return TYPES['std_msgs/msg/Header'](
+        TYPES['builtin_interfaces/msg/Time'](*divmod(stamp_ns, 1_000_000_000)), '')
+
+
+def diagnostics_message(name, values, level=0):
+    status = TYPES['diagnostic_msgs/msg/DiagnosticStatus'](
+        level, name, 'running', 'test',
+        [TYPES['diagnostic_msgs/msg/KeyValue'](key, str(value)) for key, value in values.items()])
+    return TYPES['diagnostic_msgs/msg/DiagnosticArray'](header(0), [status])
+
+
+def write_trial_bag(path, columns, namespace='', parameters=None, dropped=(),
+                    storage=StoragePlugin.MCAP, extra_topics=False):
+    """Write a bag of every trial topic as the nodes would publish them, 1 kHz.
+
+    ``dropped`` are tick indices missing from cylinder/piston_pressure alone.  Returns the
+    bag path.
+    """
+    writer = Writer(path, version=9, storage_plugin=storage)
+    if parameters is not None:
+        writer.set_custom_data(CUSTOM_DATA_PARAMETERS, parameters)
+    with writer:
+        connections = {t.name: writer.add_connection(f'{namespace}/{t.name}', t.type,
+                                                     typestore=TYPESTORE)
+                       for t in TRIAL_TOPICS}
+        if extra_topics:  # what `ros2 bag record -a` adds
+            rosout = writer.add_connection('/rosout', 'rcl_interfaces/msg/Log',
+                                           typestore=TYPESTORE)
+            writer.write(rosout, START_NS, TYPESTORE.serialize_cdr(
+                TYPES['rcl_interfaces/msg/Log'](TYPES['builtin_interfaces/msg/Time'](0, 0), 20,
+                                                'plant', 'hello', '', '', 0), rosout.msgtype))
+
+        def write(name, receive_ns, msg):
+            connection = connections[name]
+            writer.write(connection, receive_ns,
+                         TYPESTORE.serialize_cdr(msg, connection.msgtype))
+
+        label = ','.join(STATUS_FIELDS)
+        layout = TYPES['std_msgs/msg/MultiArrayLayout'](
+            [TYPES['std_msgs/msg/MultiArrayDimension'](label, len(label), len(label))], 0)
+        rows = np.column_stack([columns[name] for name in STATUS_FIELDS])
+        for index, row in enumerate(rows):
+            tick_ns = START_NS + index * 1_000_000
+            x = columns['estimated_position'][index]
+            sensor_ns = tick_ns - 300_000
+            for name, joint, value in (('spool/position', 'spool', 1e-4),
+                                       ('cylinder/position', 'cylinder', x)):
+                write(name, sensor_ns, TYPES['sensor_msgs/msg/JointState'](
+                    header(sensor_ns), [joint], np.array([value]), np.array([]), np.array([])))
+            for name, value in (('cylinder/piston_pressure', 3e6),
+                                ('cylinder/rod_pressure', 3.2e6)):
+                if name == 'cylinder/piston_pressure' and index in dropped:
+                    continue
+                write(name, sensor_ns, TYPES['sensor_msgs/msg/FluidPressure'](
+                    header(sensor_ns), value, 1e8))
+            write('solenoid/current', sensor_ns, TYPES['std_msgs/msg/Float64'](0.2))
+            write('solenoid/force_command', tick_ns,
+                  TYPES['std_msgs/msg/Float64'](columns['force'][index]))
+            write('controller/status', tick_ns,
+                  TYPES['std_msgs/msg/Float64MultiArray'](layout, row.copy()))
+            if index % 100 == 0:
+                write('diagnostics', tick_ns, diagnostics_message(
+                    'hydraulic_plant', {'watchdog_trips': 1 + 2 * (index >= 2000),
+                                        'rejected_non_finite': 0,
+                                        'commands_received': index, 'watchdog_active': False}))
+                write('diagnostics', tick_ns, diagnostics_message(
+                    'backstepping_controller', {'late_periods': 3 * (index >= 2600),
+                                                'state': 'running'}))
+    return path
+
+
+def parameters_text(law='backstepping', alpha=None):
+    document = yaml.safe_load(config_file().read_text())
+    controller = {'law': law, 'control_rate': 1000.0}
+    if alpha is not None:
+        controller['backstepping'] = {'alpha': alpha}
+    document['backstepping_controller'] = {'ros__parameters': controller}
+    return yaml.safe_dump(document)
+
+
+@pytest.fixture(scope='module')
+def columns():
+    return status_rows()
+
+
+@pytest.fixture(scope='module')
+def trial(tmp_path_factory, columns):
+    """Return a synthetic trial bag with its parameter file stored, and the report on it."""
+    folder = tmp_path_factory.mktemp('trial')
+    bag = write_trial_bag(folder / 'bag', columns, parameters=parameters_text(alpha=30.0),
+                          dropped=(1200, 1201))
+    return bag, write_report(bag)
+
+
+def test_rms_and_max_error_equal_those_of_the_recorded_arrays(trial, columns):
+    """The report's RMS is sqrt(mean(e^2)) of what the bag holds, read back independently."""
+    bag, results = trial
+    record = read_bag(bag)
+    np.testing.assert_array_equal(record.status['tracking_error'], columns['tracking_error'])
+    error = columns['tracking_error']
+    assert results['tracking']['rms'] == pytest.approx(math.sqrt(np.mean(error ** 2)), rel=1e-12)
+    assert results['tracking']['max'] == pytest.approx(np.max(np.abs(error)), rel=1e-12)
+    settled = error[columns['time'] >= results['tracking']['transient_end']]
+    assert results['tracking']['rms_settled'] == pytest.approx(
+        math.sqrt(np.mean(settled ** 2)), rel=1e-12)
+    assert results['tracking']['duration'] == pytest.approx(2.999)
+
+
+def test_transient_fit_and_theorem_rate_from_the_stored_parameters(trial, columns):
+    """The 40/s decay is measured; Theorem 1's rate comes from alpha = 30/s of the bag's file.
+
+    The envelope of a 9 Hz oscillation is a staircase, so the fit is within 10 %.  It beats
+    the 30/s the theorem promises: no convergence flag.
+    """
+    _, results = trial
+    convergence = results['convergence']
+    assert convergence['fitted_rate'] == pytest.approx(DECAY_RATE, rel=0.1)
+    model = ModelParameters.from_mapping(
+        yaml.safe_load(config_file().read_text())['/**']['ros__parameters'])
+    gains = BacksteppingGains.from_rates(model, alpha=30.0)
+    assert convergence['theorem_rate'] == tracking_error_rate(model, gains) == 30.0
+    assert results['params_source'] == 'stored in the bag'
+    assert not any('converged' in flag for flag in results['flags'])
+
+
+def test_flags_name_every_violation_and_nothing_else(trial):
+    _, results = trial
+    flags = results['flags']
+    expected = [
+        'condition (59)',  # the spool margin dips below 0
+        f'controller fault on 2 steps: {FAULT_NAMES[FAULT_DOMAIN]}',
+        '3 control periods missed',
+        'cylinder/piston_pressure: 2 plant ticks',
+        'plant command watchdog tripped: 2 times',  # 1 before the trial, 3 at the end
+    ]
+    assert len(flags) == len(expected), flags
+    for start, flag in zip(expected, flags, strict=True):
+        assert flag.startswith(start), (start, flag)
+    conditions = results['conditions']
+    assert conditions['pressure_margin_min'] == pytest.approx(0.3)  # sin >= 0 on [0, 3 s)
+    assert conditions['spool_margin_min'] == pytest.approx(0.5 - 0.7, abs=1e-6)
+    assert conditions['zeta_min'] == pytest.approx(0.8)
+    assert results['controller']['late_periods'] == {'last': 3.0, 'during_trial': 3.0}
+    assert results['plant']['commands_received']['last'] == 2900.0
+
+
+def test_timing_and_message_counts(trial):
+    _, results = trial
+    timing = results['timing']
+    assert timing['missed_periods'] == 3
+    assert timing['sensor_latency'] == {'p50': pytest.approx(300e-6), 'p99': pytest.approx(300e-6),
+                                        'max': pytest.approx(300e-6)}
+    assert timing['rate'] == pytest.approx(1.0 / (PERIOD + 3 * 1.2e-3 / 2999), rel=1e-9)
+    messages = results['messages']
+    assert messages['controller/status'] == {'count': 3000}
+    assert messages['cylinder/piston_pressure'] == {'count': 2998, 'unmatched_stamps': 2}
+    assert messages['cylinder/rod_pressure'] == {'count': 3000, 'unmatched_stamps': 0}
+    assert messages['diagnostics'] == {'count': 60}
+
+
+def test_report_json_and_plots_are_written_next_to_the_bag(trial):
+    bag, results = trial
+    saved = json.loads((bag.parent / 'report.json').read_text())
+    assert saved == results
+    names = sorted(path.rsplit('/', 1)[-1] for path in results['plots'])
+    assert names == ['force.png', 'lyapunov.png', 'position.png', 'pressures.png', 'spool.png',
+                     'timing.png', 'tracking_error.png']
+    for path in results['plots']:
+        with open(path, 'rb') as png:
+            assert png.read(8) == b'\x89PNG\r\n\x1a\n'
+
+
+@pytest.mark.parametrize('storage', [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+def test_a_bag_as_ros2_bag_record_makes_it(tmp_path, columns, storage, capsys):
+    """Namespaced topics, other topics besides, no stored parameters, MCAP or sqlite3.
+
+    --params-file and --namespace give what the recorder's bag has built in.
+    """
+    bag = write_trial_bag(tmp_path / 'recorded', columns, namespace='/rig1', storage=storage,
+                          extra_topics=True)
+    params = tmp_path / 'params.yaml'
+    params.write_text(parameters_text(law='pid'))
+    main([str(bag), '--namespace', '/rig1', '--params-file', str(params),
+          '--output', str(tmp_path / 'out')])
+    results = json.loads((tmp_path / 'out' / 'report.json').read_text())
+    assert results['law'] == 'pid'
+    assert results['convergence']['theorem_rate'] is None  # Theorem 1 is about backstepping
+    assert results['params_source'] == str(params)
+    assert results['tracking']['rms'] == pytest.approx(
+        math.sqrt(np.mean(columns['tracking_error'] ** 2)), rel=1e-12)
+    assert 'tracking error: RMS' in capsys.readouterr().out
+
+
+def test_without_stored_or_given_parameters_the_default_configuration_is_used(tmp_path, columns):
+    bag = write_trial_bag(tmp_path / 'bag', columns)
+    results = write_report(bag, tmp_path / 'out')
+    assert results['params_source'].endswith('(default configuration)')
+    model = ModelParameters.from_mapping(
+        yaml.safe_load(config_file().read_text())['/**']['ros__parameters'])
+    assert results['convergence']['theorem_rate'] == tracking_error_rate(
+        model, BacksteppingGains.from_rates(model))
+
+
+def test_missing_status_topic_is_an_error_that_names_the_namespace(tmp_path, columns, capsys):
+    bag = write_trial_bag(tmp_path / 'bag', columns, namespace='/rig1')
+    with pytest.raises(SystemExit) as ended:
+        main([str(bag)])
+    assert ended.value.code == 1
+    error = capsys.readouterr().err
+    assert 'no /controller/status messages' in error and '--namespace' in error
+
+
+def test_node_parameters_merge_the_wildcard_section_then_the_node_section():
+    document = yaml.safe_load("""
+/**:
+  ros__parameters: {load_mass: 20.0, law: pid}
+backstepping_controller:
+  ros__parameters:
+    law: backstepping
+    backstepping: {alpha: 100.0, k2: 300.0}
+    backstepping.k3: 400.0
+hydraulic_plant:
+  ros__parameters: {load_mass: 99.0}
+""")
+    assert node_parameters(document, 'backstepping_controller') == {
+        'load_mass': 20.0, 'law': 'backstepping', 'backstepping.alpha': 100.0,
+        'backstepping.k2': 300.0, 'backstepping.k3': 400.0}
+
+
+def test_backstepping_gains_default_to_from_rates_and_take_each_given_parameter():
+    model = ModelParameters()
+    assert backstepping_gains(model, {}) == BacksteppingGains.from_rates(model)
+    given = backstepping_gains(model, {'backstepping.k1': 3000.0, 'backstepping.k4': 90.0,
+                                       'backstepping.coupling_spool': 150.0})
+    default = BacksteppingGains.from_rates(model)
+    assert given.k1 == 3000.0 and given.k4 == 90.0
+    assert given.spool_weight == pytest.approx(default.force_weight / 150.0 ** 2, rel=1e-12)
+    assert (given.alpha, given.k2, given.k3) == (default.alpha, default.k2, default.k3)
