@@ -1,0 +1,211 @@
+"""PID position loop: the baseline the backstepping law is compared against.
+
+The loop closes on the piston position x and commands the solenoid force u [N].  With
+e = x_d - x, sampled at period T,
+
+    u = Kp e + I + Kd D + Kv (1 -+ a) x_d' + Ka x_d'',   limited to +-u_max,
+    I_k = I_(k-1) + Ki T e_k                    (held while it would deepen a saturation),
+    D_k = a D_(k-1) + (1 - a) (e_k - e_(k-1)) / T,   a = exp(-T / Tf).
+
+D is the output of the derivative filter Tf D' + D = e' when e is linear between samples, so
+at the samples it equals the continuous filter's response exactly (a ramp e = c t gives
+D = c (1 - exp(-t / Tf))); Tf = 0 is the plain backward difference.  The integrator is kept
+as a force [N] (Ki already applied), so a retune of Ki does not make the output jump.
+Anti-windup is clamping (conditional integration): while the unlimited output is beyond the
+limit and the error would push it further, the integrator holds, and it is itself limited to
++-u_max.  u_max = min(output_limit, solenoid_force_limit).
+
+Feedforward.  At steady velocity the spool spring balances the solenoid, z = u / ks, and the
+metering edge passes Q = kP z sqrt(dp) = AP x', so u = ks AP x' / (kP sqrt(dp)).  The drop
+dp across the piston-side edge follows from the pressures the chambers settle to in steady
+motion: Q_P / Q_R = AP / AR with both edges open by z gives (PS - PP) / (PR - PT) =
+(kR AP / (kP AR))^2 when extending and (PP - PT) / (PS - PR) = the same when retracting,
+and the force balance PP AP - PR AR = FL closes each pair (:func:`nominal_velocity_gains`).
+With the default parameters that is 50.4 N*s/m extending and 54.0 N*s/m retracting, so the
+velocity feedforward has a mean gain Kv and an asymmetry a: Kv (1 - a) x_d' when x_d' > 0,
+Kv (1 + a) x_d' otherwise (continuous through x_d' = 0).  Ka x_d'' makes up for the lag of
+the spool (bs / ks), the current loop and the hold.  :func:`feedforward_gains` derives all
+three from a model.
+
+Tuning, on the offline simulator (:mod:`hydro_backstepping.simulation`: default true plant,
+default realistic sensors, 1 kHz zero-order hold, the default 0.05 m / 0.5 Hz sine about
+x = 0.15 m with its 1 s ramp; cost: RMS of the true error over 2-6 s, three noise seeds for
+the finalists).  Grids over Kp in [2e3, 2.5e4] N/m, Ki in [0, 3e6] N/(m*s) (up to 500 Kp),
+Kd in [0, 30] N*s/m and Tf in [0.5, 2] ms, refined around the best.  A candidate counts only
+if the loop also stays stable (bounded error, no saturation) with all feedback gains halved
+and doubled, gain margins of 6 dB both ways (the valve's velocity gain moves with supply
+pressure and load, and an integral-dominated loop on this integrating plant loses stability
+when its gain drops as well as when it rises), and with one more period of command delay (a
+network hop can add that).  Findings: the plant integrates force into velocity, so the error
+on the sine is set by Ki alone, e ~ Kv x_d'' / Ki, and Kp and Kd only damp; the hydraulic
+(~130 Hz) and spool (100 Hz) modes cap Kp alone between 1e4 and 1.5e4 N/m.  Result, the
+defaults: Kp = 3000 N/m, Ki = 1.25e6 N/(m*s), Kd = 6 N*s/m, Tf = 1 ms, which track with
+14.7 um RMS (22 um max), 29.3 um at half and 7.4 um at double the gains, 14.7 um with the
+extra delay.  Without the delay requirement the search goes to Ki = 2e6 (9.2 um RMS), but
+that loop goes unstable with 0.5 ms more lag in the solenoid driver.  The feedforward was
+then tuned with the feedback fixed: the RMS is least at the nominal gains (0.98 and 1.02
+times them give 0.52 and 0.45 um), and Ka anywhere in [0, 0.1] N*s^2/m changes it by under
+5 %, so :func:`feedforward_gains` is the tuned feedforward: 0.39 um RMS (3.0 um max; 0.85 and
+0.79 um at half and double feedback gains, 0.77 um with the extra delay).  One symmetric Kv
+(a = 0) gives 0.62 um.  ``PidGains()`` is the PID without feedforward;
+``replace(PidGains(), **feedforward_gains(model))`` the PID with it.
+"""
+
+from dataclasses import dataclass, fields
+import math
+
+from hydro_backstepping.specs import check_ranges, spec
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """Gains of :class:`PositionPid`; swapped whole, so a running loop never sees half a retune.
+
+    Defaults: the feedback tuned on the offline simulator, no feedforward (module docstring).
+    """
+
+    proportional: float = spec(
+        3.0e3, 'N/m', 0.0, 1.0e8, 'Kp: force per metre of tracking error.')
+    integral: float = spec(
+        1.25e6, 'N/(m*s)', 0.0, 1.0e10, 'Ki: force per metre-second of integrated error.')
+    derivative: float = spec(
+        6.0, 'N*s/m', 0.0, 1.0e6, 'Kd: force per m/s of filtered error rate.')
+    derivative_filter_time: float = spec(
+        1.0e-3, 's', 0.0, 1.0, 'Tf: time constant of the derivative filter; 0 for none.')
+    output_limit: float = spec(
+        60.0, 'N', 0.0, 1.0e4,
+        'u_max: the command is limited to +-min(u_max, solenoid_force_limit).')
+    velocity_feedforward: float = spec(
+        0.0, 'N*s/m', 0.0, 1.0e6,
+        'Kv: force per m/s of reference velocity x_d-dot (mean of both directions); 0: off.')
+    velocity_feedforward_asymmetry: float = spec(
+        0.0342, '', -0.5, 0.5,
+        'a: Kv (1 - a) when extending, Kv (1 + a) when retracting; 0.0342 for the default '
+        'single-rod cylinder.')
+    acceleration_feedforward: float = spec(
+        0.0, 'N*s^2/m', -1.0e4, 1.0e4, 'Ka: force per m/s^2 of reference acceleration.')
+
+    def __post_init__(self):
+        """Reject values outside their ranges."""
+        check_ranges(self)
+
+
+def nominal_velocity_gains(model):
+    """Feedforward gains u / x' [N*s/m] of the valve in steady motion (module docstring).
+
+    Parameters
+    ----------
+    model : ModelParameters
+
+    Returns
+    -------
+    tuple of 2 float
+        (extending, retracting) gains ks AP / (kP sqrt(dp)) [N*s/m].
+
+    """
+    ratio = (model.rod_flow_gain * model.piston_area
+             / (model.piston_flow_gain * model.rod_side_area)) ** 2
+    supply, tank = model.supply_pressure, model.tank_pressure
+    area, annulus, load = model.piston_area, model.rod_side_area, model.load_force
+    # Extending: PS - PP = ratio (PR - PT), PP AP - PR AR = FL.
+    rod_pressure = (area * (supply + ratio * tank) - load) / (ratio * area + annulus)
+    extending_drop = ratio * (rod_pressure - tank)
+    # Retracting: PP - PT = ratio (PS - PR), PP AP - PR AR = FL.
+    rod_pressure = (area * (tank + ratio * supply) - load) / (ratio * area + annulus)
+    retracting_drop = ratio * (supply - rod_pressure)
+    scale = model.spool_stiffness * area / model.piston_flow_gain
+    return scale / math.sqrt(extending_drop), scale / math.sqrt(retracting_drop)
+
+
+def feedforward_gains(model):
+    """Return the feedforward fields of ``PidGains`` for a model's valve and spool.
+
+    Kv and a reproduce :func:`nominal_velocity_gains` in both directions; Ka = Kv bs / ks
+    makes up for the spool's viscous lag.  Use as ``replace(gains, **feedforward_gains(m))``.
+
+    Returns
+    -------
+    dict
+        ``velocity_feedforward`` [N*s/m], ``velocity_feedforward_asymmetry`` [-] and
+        ``acceleration_feedforward`` [N*s^2/m].
+
+    """
+    extending, retracting = nominal_velocity_gains(model)
+    mean = 0.5 * (extending + retracting)
+    return {'velocity_feedforward': mean,
+            'velocity_feedforward_asymmetry': (retracting - extending) / (2.0 * mean),
+            'acceleration_feedforward': mean * model.spool_damping / model.spool_stiffness}
+
+
+class PositionPid:
+    """Discrete PID on the piston position with derivative filter, anti-windup and feedforward.
+
+    Parameters
+    ----------
+    model : ModelParameters
+        Supplies the solenoid force limit.
+    gains : PidGains
+    period : float
+        Sampling period T [s], > 0.
+
+    Notes
+    -----
+    ``update(state, reference)`` takes the estimated ``ModelState`` (only the piston position
+    is used) and the reference tuple (x_d, x_d', x_d'', ...) and returns u [N].
+    """
+
+    def __init__(self, model, gains, period):
+        if not (isinstance(period, (int, float)) and 0.0 < period <= 1.0):
+            raise ValueError(f'period = {period!r} s must be in (0, 1] s')
+        self.period = float(period)
+        self._force_limit = model.solenoid_force_limit
+        self.swap_gains(gains)
+        self.reset()
+
+    def reset(self):
+        """Forget the integrator, the derivative filter and the previous error."""
+        self.integral_term = 0.0  # I [N]
+        self.filtered_rate = 0.0  # D [m/s]
+        self._previous_error = None
+
+    @property
+    def gains(self):
+        """The gains in use."""
+        return self._tuned[0]
+
+    @property
+    def output_limit(self):
+        """The limit u_max [N] actually applied: min(output_limit, solenoid_force_limit)."""
+        return self._tuned[2]
+
+    def swap_gains(self, gains):
+        """Replace every gain at once; the integrator keeps its force, so the output is smooth."""
+        if not isinstance(gains, PidGains):
+            raise ValueError(f'gains must be a PidGains, got {type(gains).__name__}; fields: '
+                             f'{", ".join(f.name for f in fields(PidGains))}')
+        tf = gains.derivative_filter_time
+        decay = math.exp(-self.period / tf) if tf > 0.0 else 0.0
+        self._tuned = (gains, decay, min(gains.output_limit, self._force_limit))
+
+    def update(self, state, reference):
+        """Return the force command u [N] for the current state and reference sample."""
+        gains, decay, limit = self._tuned
+        error = reference[0] - state.piston_position
+        previous = error if self._previous_error is None else self._previous_error
+        self._previous_error = error
+        self.filtered_rate = (decay * self.filtered_rate
+                              + (1.0 - decay) * (error - previous) / self.period)
+        asymmetry = gains.velocity_feedforward_asymmetry
+        velocity_gain = gains.velocity_feedforward * (
+            1.0 - asymmetry if reference[1] > 0.0 else 1.0 + asymmetry)
+        without_integral = (gains.proportional * error + gains.derivative * self.filtered_rate
+                            + velocity_gain * reference[1]
+                            + gains.acceleration_feedforward * reference[2])
+        candidate = self.integral_term + gains.integral * self.period * error
+        candidate = min(max(candidate, -limit), limit)
+        unlimited = without_integral + candidate
+        deepens = (unlimited > limit and error > 0.0) or (unlimited < -limit and error < 0.0)
+        if not deepens:
+            self.integral_term = candidate
+        output = without_integral + self.integral_term
+        return min(max(output, -limit), limit)
