@@ -43,9 +43,10 @@ without pressure noise).  The spool model is exact up to the current lag, and wi
 1 um LVDT the noise is least with the poles near the spool's own 630 rad/s mode: 0.30 / 0.21
 / 0.38 mm/s at 400 / 600 / 800 rad/s.  Defaults: 800 rad/s (piston) and 600 rad/s (spool).
 Started at rest while the piston moves at 0.157 m/s, the piston velocity error is inside
-2.5 mm/s (5 standard deviations) after 10 ms.  In closed loop (backstepping law, default true
-plant and sensors, 1 kHz) the velocity errors are 0.49 mm/s (piston) and 0.21 mm/s (spool)
-standard deviation.
+2.5 mm/s (5 standard deviations) after 10 ms.  In closed loop (backstepping law or PID,
+default true plant and sensors, 1 kHz) the errors have standard deviations of 0.49-0.50 mm/s
+(piston velocity), 0.21 mm/s (spool velocity) and 0.28 um (piston position, against the
+0.29 um of the encoder's rounding).
 
 When the measurement carries velocities (ideal sensors of a matched plant) they are used as
 they are, and the observer is re-seeded from them, so it is ready if they disappear.
