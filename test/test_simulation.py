@@ -1,0 +1,74 @@
+"""Sampled closed loop on the true plant: the offline simulator and the law against the PID.
+
+Default plant with realistic sensors, 1 kHz zero-order hold, 0.05 m / 0.5 Hz sine about mid
+stroke (the default trial).  The errors are the true ones, x_d - x, after the 1 s ramp.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.pid import PidGains, feedforward_gains
+from hydro_backstepping.plant import PlantOptions
+from hydro_backstepping.sensors import SensorOptions
+from hydro_backstepping.simulation import Scenario
+
+DURATION = 4.0
+SETTLED = 2.0  # [s]: after the ramp and the start-up transient
+
+
+def _errors(scenario):
+    trajectory = scenario.run(DURATION)
+    settled = trajectory.time >= SETTLED
+    error = trajectory.tracking_error[settled]
+    assert np.all(np.isfinite(trajectory.status)), 'non-finite controller signal'
+    return trajectory, float(np.sqrt(np.mean(error ** 2))), float(np.max(np.abs(error)))
+
+
+@pytest.fixture(scope='module')
+def runs():
+    model = ModelParameters()
+    laws = {
+        'backstepping': Scenario(),
+        'pid': Scenario(law='pid'),
+        'pid_feedforward': Scenario(law='pid', pid_gains=replace(PidGains(),
+                                                                 **feedforward_gains(model))),
+    }
+    return {name: _errors(scenario) for name, scenario in laws.items()}
+
+
+def test_backstepping_converges_and_stays_bounded(runs):
+    """The tracking error falls from its start-up size and stays within a few tens of um."""
+    trajectory, rms, largest = runs['backstepping']
+    assert rms < 15e-6 and largest < 50e-6
+    faults = trajectory.status_signal('fault')
+    assert np.count_nonzero(faults) == 0
+    assert trajectory.status_signal('pressure_margin').min() > 0.1  # condition (27) held
+
+
+def test_backstepping_beats_the_tuned_pid_without_feedforward(runs):
+    """Same plant, sensors and reference: the law's RMS error is below the PID's."""
+    _, backstepping, _ = runs['backstepping']
+    _, pid, _ = runs['pid']
+    _, pid_feedforward, _ = runs['pid_feedforward']
+    print(f'\nRMS error: backstepping {backstepping * 1e6:.2f} um, PID {pid * 1e6:.2f} um '
+          f'(ratio {pid / backstepping:.2f}), PID with feedforward {pid_feedforward * 1e6:.2f} um '
+          f'(ratio {pid_feedforward / backstepping:.2f})')
+    assert backstepping < pid
+
+
+def test_matched_plant_tracks_to_the_um():
+    """On the controller's own model with ideal sensors the sampled law tracks to ~1 um."""
+    scenario = Scenario(plant=PlantOptions(matched=True), sensors=SensorOptions.ideal())
+    _, rms, largest = _errors(scenario)
+    assert rms < 3e-6 and largest < 5e-6
+
+
+def test_simulator_is_repeatable():
+    """A seeded scenario gives the same trajectory twice."""
+    first = Scenario().run(0.3)
+    second = Scenario().run(0.3)
+    assert np.array_equal(first.plant, second.plant)
+    assert np.array_equal(first.status, second.status)
