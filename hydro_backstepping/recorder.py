@@ -3,14 +3,16 @@
     ros2 run hydro_backstepping recorder --output trials/now/bag [--params-file config.yaml]
     python -m hydro_backstepping.recorder --output BAG --duration 10
 
-Every topic of ``topics.TRIAL_TOPICS`` is subscribed with ``raw=True`` as soon as a publisher
-of it is discovered, with the QoS its publishers offer (reliable when all of them are, as
-``ros2 bag record`` does) and a history of ``HISTORY_DEPTH`` messages, so a second of backlog
-at 1 kHz is held rather than overwritten.  The callbacks only stamp the serialized message
+Every topic of ``topics.TRIAL_TOPICS`` is subscribed at start with ``raw=True``, reliable
+(what the package's nodes publish; a best-effort publisher makes the recorder resubscribe that
+topic best effort) and with a history of ``HISTORY_DEPTH`` messages, so a second of backlog
+at 1 kHz is held rather than overwritten.  Subscribing before the nodes start means their
+first messages are recorded too.  The callbacks only stamp the serialized message
 with its receive time and put it on a queue; a writer thread hands the queue to
 ``rosbags.rosbag2.Writer``, so writing never delays the executor.  Message definitions and
 RIHS01 type hashes come from the rosbags Jazzy typestore (the hashes Jazzy's typesupport
-advertises), so ``ros2 bag info`` and ``ros2 bag play`` on Jazzy accept the bag.  A line
+advertises), so ``ros2 bag info`` and ``ros2 bag play`` on Jazzy accept the bag; each topic's
+offered QoS is read from its publishers at its first message.  A line
 ``matched TOPIC: N publisher(s)`` on stdout says a subscription has matched its publishers:
 from then on, nothing they publish is missed.
 
@@ -56,7 +58,7 @@ from rosbags.typesys import Stores, get_typestore
 from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
 
 HISTORY_DEPTH = 1000  # [messages] subscription history: 1 s of backlog at 1 kHz
-DISCOVERY_PERIOD = 0.05  # [s] how often the graph is searched for publishers of new topics
+RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
 WRITER_POLL = 0.1  # [s] how long the writer thread waits for a message before checking stop
 DRAIN_QUIET = 0.1  # [s] on stop, spin until no message arrived for this long ...
 DRAIN_LIMIT = 2.0  # [s] ... but no longer than this
@@ -77,19 +79,6 @@ def bag_qos(profile):
                QosLiveliness(profile.liveliness.value),
                as_time(profile.liveliness_lease_duration),
                profile.avoid_ros_namespace_conventions)
-
-
-def subscription_qos(offered):
-    """QoS that matches every offered profile: reliable/transient-local only if all are."""
-    def common(policy, strong, weak):
-        return strong if all(getattr(p, policy) == strong for p in offered) else weak
-
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
-        reliability=common('reliability', ReliabilityPolicy.RELIABLE,
-                           ReliabilityPolicy.BEST_EFFORT),
-        durability=common('durability', DurabilityPolicy.TRANSIENT_LOCAL,
-                          DurabilityPolicy.VOLATILE))
 
 
 class BagWriter:
@@ -151,7 +140,12 @@ class BagWriter:
 
 
 class Recorder(Node):
-    """Subscribes to ``topics`` as their publishers appear and feeds a ``BagWriter``."""
+    """Subscribes to ``topics`` from the start and feeds a ``BagWriter``.
+
+    Subscriptions are reliable, so they match the first publisher the moment it appears.  A
+    topic whose publisher offers only best effort raises an incompatible-QoS event; its
+    subscription is then made again as best effort.
+    """
 
     def __init__(self, bag, topics=TRIAL_TOPICS):
         super().__init__('trial_recorder')
@@ -159,34 +153,51 @@ class Recorder(Node):
         self.lost = {}
         self.callback_time = 0.0  # [s] total time spent in message callbacks
         self.callback_count = 0
-        self._pending = {self.resolve_topic_name(t.name): t for t in topics}
-        self.discovery_timer = self.create_timer(DISCOVERY_PERIOD, self.subscribe_discovered)
-        self.subscribe_discovered()
+        self._topics = {self.resolve_topic_name(t.name): t for t in topics}
+        self._connections = {}
+        self._subscriptions_by_topic = {}
+        self._incompatible = set()
+        for name in self._topics:
+            self._subscribe(name, ReliabilityPolicy.RELIABLE)
+        self.create_timer(RESUBSCRIBE_PERIOD, self._resubscribe_best_effort)
 
-    def subscribe_discovered(self):
-        """Subscribe to every pending topic that now has a publisher."""
-        for name, topic in list(self._pending.items()):
-            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
-            if not offered:
+    def _subscribe(self, name, reliability):
+        topic = self._topics[name]
+        self._subscriptions_by_topic[name] = self.create_subscription(
+            _message_class(topic.type), name, self._make_callback(name),
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
+                       reliability=reliability, durability=DurabilityPolicy.VOLATILE),
+            raw=True, event_callbacks=SubscriptionEventCallbacks(
+                message_lost=self._make_lost_callback(name),
+                matched=self._make_matched_callback(name),
+                incompatible_qos=lambda _: self._incompatible.add(name)))
+
+    def _resubscribe_best_effort(self):
+        for name in list(self._incompatible):
+            self._incompatible.discard(name)
+            if self._subscriptions_by_topic[name].qos_profile.reliability \
+                    == ReliabilityPolicy.BEST_EFFORT:
                 continue
-            del self._pending[name]
-            connection = self.bag.add_topic(name, topic.type, offered)
-            msg_type = _message_class(topic.type)
-            self.create_subscription(
-                msg_type, name, self._make_callback(connection), subscription_qos(offered),
-                raw=True, event_callbacks=SubscriptionEventCallbacks(
-                    message_lost=self._make_lost_callback(name),
-                    matched=self._make_matched_callback(name)))
-            self.get_logger().info(f'recording {name} ({topic.type})')
-        if not self._pending:
-            self.discovery_timer.cancel()
+            self.get_logger().warning(f'{name}: a publisher offers best effort only; '
+                                      f'recording it best effort (messages may be lost)')
+            self.destroy_subscription(self._subscriptions_by_topic[name])
+            self._subscribe(name, ReliabilityPolicy.BEST_EFFORT)
 
-    def _make_callback(self, connection):
-        bag, clock = self.bag, time.time_ns
+    def _connection(self, name):
+        """Return the connection of ``name``, made at its first message with the offered QoS."""
+        connection = self._connections.get(name)
+        if connection is None:
+            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
+            connection = self.bag.add_topic(name, self._topics[name].type, offered)
+            self._connections[name] = connection
+        return connection
+
+    def _make_callback(self, name):
+        put, clock = self.bag.put, time.time_ns
 
         def on_message(data):
             started = time.perf_counter()
-            bag.put(connection, clock(), data)
+            put(self._connections.get(name) or self._connection(name), clock(), data)
             self.callback_time += time.perf_counter() - started
             self.callback_count += 1
         return on_message
@@ -210,10 +221,9 @@ class Recorder(Node):
         return on_matched
 
     def add_silent_topics(self):
-        """Register the topics no publisher ever offered, so the bag lists them with 0."""
-        for name, topic in self._pending.items():
-            self.bag.add_topic(name, topic.type)
-        self._pending.clear()
+        """Register the topics that got no message, so the bag lists them with 0."""
+        for name in self._topics:
+            self._connection(name)
 
 
 def drain(executor, recorder, quiet=DRAIN_QUIET, limit=DRAIN_LIMIT):

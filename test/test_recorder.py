@@ -18,10 +18,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 import yaml
 
 from hydro_backstepping.recorder import (
-    HISTORY_DEPTH,
     TYPESTORE,
     bag_qos,
-    subscription_qos,
 )
 from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
 
@@ -32,7 +30,9 @@ MESSAGE_CLASSES = {
     'std_msgs/msg/Float64MultiArray': Float64MultiArray,
     'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray,
 }
-NODE_QOS = 10  # the depth the nodes publish with: reliable, volatile, keep last 10
+# Publisher history: reliable, keep last 1000 (1 s at 1 kHz).  A subscriber the scheduler
+# starves gets what it missed resent from this history; with 10 it has only 10 ms to catch up.
+PUBLISHER_DEPTH = 1000
 
 
 def indexed_message(msgtype, index):
@@ -74,7 +74,7 @@ def publish_indexed(ros_node, recorder, topics, count, rate_hz=1000.0):
     recorder printed that its subscription matched the publisher.  Returns once the recorder
     acknowledged every message, with the number published per topic name.
     """
-    publishers = [ros_node.node.create_publisher(MESSAGE_CLASSES[t.type], t.name, NODE_QOS)
+    publishers = [ros_node.node.create_publisher(MESSAGE_CLASSES[t.type], t.name, PUBLISHER_DEPTH)
                   for t in topics]
     expected = {f'matched /{t.name}:' for t in topics}
     deadline = time.monotonic() + 10.0
@@ -208,7 +208,7 @@ def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros
     assert set(counts) == {f'/{t.name}' for t in TRIAL_TOPICS}
     assert sum(counts.values()) > 8 * 1000
     for topic, values in indices.items():
-        assert values == list(range(len(values))), topic
+        assert values == list(range(len(values))), f'{topic}\n{recorder.output()}'
 
 
 def test_bag_qos_writes_durations_as_rmw_time():
@@ -224,16 +224,23 @@ def test_bag_qos_writes_durations_as_rmw_time():
     assert qos.lifespan == QosTime(0, 0)
 
 
-def test_subscription_qos_matches_the_weakest_publisher():
-    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.VOLATILE)
-    both = subscription_qos([reliable, best_effort])
-    assert (both.reliability, both.durability) == (ReliabilityPolicy.BEST_EFFORT,
-                                                   DurabilityPolicy.VOLATILE)
-    only_reliable = subscription_qos([reliable])
-    assert (only_reliable.reliability, only_reliable.durability) == (
-        ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
-    assert (only_reliable.history, only_reliable.depth) == (HistoryPolicy.KEEP_LAST,
-                                                            HISTORY_DEPTH)
+def test_a_best_effort_publisher_is_recorded_after_resubscribing(node_process, ros_node, tmp_path):
+    """The reliable subscription cannot match a best-effort publisher; the recorder resubscribes.
+
+    Best effort may drop samples, so the test asks for most of them, in order.
+    """
+    bag = tmp_path / 'bag'
+    recorder = start_recorder(node_process, bag)
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    publisher = ros_node.node.create_publisher(Float64, 'solenoid/current', best_effort)
+    deadline = time.monotonic() + 10.0
+    while 'matched /solenoid/current:' not in recorder.stdout_path.read_text():
+        assert time.monotonic() < deadline, recorder.output()
+        time.sleep(0.01)
+    for index in range(200):
+        publisher.publish(Float64(data=float(index)))
+        time.sleep(1e-3)
+    assert recorder.terminate(signal.SIGINT).returncode == 0, recorder.output()
+    values = read_indices(bag)['/solenoid/current']
+    assert len(values) > 150 and values == sorted(set(values))
+    assert 'best effort only' in recorder.stderr_path.read_text()
