@@ -25,6 +25,7 @@ setup(
     entry_points={
         'console_scripts': [
             'plant_node = hydro_backstepping.plant_node:main',
+            'controller_node = hydro_backstepping.controller_node:main',
         ],
     },
 )

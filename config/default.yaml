@@ -60,3 +60,29 @@ hydraulic_plant:
     initial_piston_position: 0.15  # [m] at rest, valve centred
     # initial_piston_pressure and initial_rod_pressure default to the pressures that hold the
     # load at rest (2.699e+6 and 3.054e+6 Pa with this model); set them to start elsewhere.
+
+# The controller (node backstepping_controller). "runtime": `ros2 param set` works while it
+# runs (validated; a rejected change says why); the rest is read at start-up. Gains default to
+# BacksteppingGains.from_rates; pid.* (PidGains) and estimator.* (EstimatorOptions) take their
+# core defaults unless set here (`ros2 param describe` gives every unit and range).
+backstepping_controller:
+  ros__parameters:
+    law: backstepping  # runtime; backstepping | backstepping_paper | pid
+    control_rate: 1000.0  # [Hz] steady-clock timer of the loop and the force command
+    stale_periods: 5  # a sensor sample older than this many periods holds the loop at 0 N
+    backstepping:
+      alpha: 250.0  # [1/s] runtime; (29) r = e-dot + alpha e
+      k1: 5000.0  # [N*s/m] runtime; (35) r decays at k1 / mL = 250 1/s
+      k2: 250.0  # [1/s] runtime; (39) force error eta_f
+      k3: 250.0  # [1/s] runtime; (51) spool-function error eta_z
+      k4: 250.0  # [1/s] runtime; (56) spool-velocity error eta_1
+      coupling_force: 500.0  # [rad/s] runtime; w1 -> c_f = 1 / (mL w1^2)
+      coupling_spool: 500.0  # [rad/s] runtime; w2 -> c_z = c_f / w2^2
+      coupling_velocity: 500.0  # [rad/s] runtime; w3 -> c_1 = c_z (beta_e zeta0)^2 / w3^2
+    reference:
+      kind: sine  # runtime; sine | multisine | point_to_point | hold
+      amplitude: 0.05  # [m] runtime
+      frequency: 0.5  # [Hz] runtime
+      offset: 0.15  # [m] runtime; mid stroke
+      phase: 0.0  # [rad] runtime
+      ramp_time: 1.0  # [s] runtime; C^5 fade-in of the amplitude

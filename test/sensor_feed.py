@@ -1,0 +1,122 @@
+"""A node publishing the controller's four sensor topics at a fixed rate, with faults on demand.
+
+    python -m sensor_feed [--rate 1000]
+
+Each topic carries a constant value: the default model at rest at x = 0.15 m, spool centred,
+the chamber pressures that hold the load.  Parameters per sensor (``spool``, ``cylinder``,
+``piston_pressure``, ``rod_pressure``), changeable while running:
+
+- ``<sensor>.value``: the value sent [m or Pa];
+- ``<sensor>.fault``: ``none``, ``silent`` (send nothing), ``nan``, ``out_of_range`` (1e9),
+  ``backwards`` (each stamp 1 ms before the previous one) or ``no_joint`` (JointState
+  without the expected joint name).
+"""
+
+import argparse
+import signal
+import threading
+import time
+
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import FluidPressure, JointState
+
+from hydro_backstepping.backstepping import holding_pressures
+from hydro_backstepping.controller_node import QOS
+from hydro_backstepping.parameters import ModelParameters
+
+FAULTS = ('none', 'silent', 'nan', 'out_of_range', 'backwards', 'no_joint')
+PISTON_PRESSURE, ROD_PRESSURE = holding_pressures(ModelParameters())
+# sensor -> (topic, joint or None for FluidPressure, value at rest)
+SENSORS = {
+    'spool': ('spool/position', 'spool', 0.0),
+    'cylinder': ('cylinder/position', 'cylinder', 0.15),
+    'piston_pressure': ('cylinder/piston_pressure', None, PISTON_PRESSURE),
+    'rod_pressure': ('cylinder/rod_pressure', None, ROD_PRESSURE),
+}
+
+
+class SensorFeed(Node):
+    """Publishes every sensor at ``rate`` [Hz] from its parameters."""
+
+    def __init__(self, rate):
+        super().__init__('sensor_feed')
+        self._sensor_publishers = {}
+        self._settings = {}
+        self._backwards_stamp = {}
+        for sensor, (topic, joint, value) in SENSORS.items():
+            self._settings[f'{sensor}.value'] = self.declare_parameter(
+                f'{sensor}.value', value).value
+            self._settings[f'{sensor}.fault'] = self.declare_parameter(
+                f'{sensor}.fault', 'none').value
+            self._sensor_publishers[sensor] = self.create_publisher(
+                FluidPressure if joint is None else JointState, topic, QOS)
+        self.add_on_set_parameters_callback(self._check)
+        self.add_post_set_parameters_callback(self._apply)
+        self.create_timer(1.0 / rate, self._publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check(self, parameters):
+        for parameter in parameters:
+            if parameter.name.endswith('.fault') and parameter.value not in FAULTS:
+                return SetParametersResult(
+                    successful=False, reason=f'fault must be one of {", ".join(FAULTS)}')
+        return SetParametersResult(successful=True)
+
+    def _apply(self, parameters):
+        self._settings.update((parameter.name, parameter.value) for parameter in parameters)
+
+    def _publish(self):
+        now = time.time()
+        for sensor, (_, joint, _) in SENSORS.items():
+            fault = self._settings[f'{sensor}.fault']
+            if fault == 'silent':
+                continue
+            value = self._settings[f'{sensor}.value']
+            stamp = now
+            if fault == 'nan':
+                value = float('nan')
+            elif fault == 'out_of_range':
+                value = 1e9
+            if fault == 'backwards':
+                stamp = self._backwards_stamp.get(sensor, now) - 1e-3
+                self._backwards_stamp[sensor] = stamp
+            else:
+                self._backwards_stamp.pop(sensor, None)
+            if joint is None:
+                msg = FluidPressure(fluid_pressure=value)
+            else:
+                name = 'other' if fault == 'no_joint' else joint
+                msg = JointState(name=[name], position=[value])
+            seconds = int(stamp)
+            msg.header.stamp.sec = seconds
+            msg.header.stamp.nanosec = int((stamp - seconds) * 1e9)
+            self._sensor_publishers[sensor].publish(msg)
+
+
+def main(args=None):
+    """Publish until SIGINT or SIGTERM."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--rate', type=float, default=1000.0, help='[Hz]')
+    options = parser.parse_args(args)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        executor = EventsExecutor()
+        executor.add_node(SensorFeed(options.rate))
+        while rclpy.ok() and not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,406 @@
+"""The controller node over real DDS: rate, status layout, retuning, sensor loss, bad input.
+
+The node runs as its own process on the default configuration, against the plant node or
+against ``sensor_feed`` (a process publishing the four sensor topics at 1 kHz from the state
+at rest at x = 0.15 m, with faults on demand); the test side records what the node publishes.
+"""
+
+import bisect
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
+from rclpy.parameter import Parameter
+from ros_harness import Received
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+import yaml
+
+from hydro_backstepping.controller_node import (
+    LOOP_SPECS,
+    QOS,
+    STATUS_FIELDS,
+    backstepping_specs,
+    reference_specs,
+)
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.reference import Sine
+from hydro_backstepping.share import config_file
+
+MODEL = ModelParameters()
+PERIOD = 1e-3  # [s] default control period
+STALE_PERIODS = 5  # default
+NODE, FEED = '/backstepping_controller', '/sensor_feed'
+FEED_SENSORS = ('spool', 'cylinder', 'piston_pressure', 'rod_pressure')
+SENSOR_TOPICS = {'spool': 'spool/position', 'cylinder': 'cylinder/position',
+                 'piston_pressure': 'cylinder/piston_pressure',
+                 'rod_pressure': 'cylinder/rod_pressure'}
+# Stated limit of the resume transient: beyond the largest force of the first start [N].
+FORCE_TOLERANCE = 0.5
+
+
+class Listener:
+    """Keep everything the controller publishes, with receive times (time.monotonic())."""
+
+    def __init__(self, test_node, piston=False):
+        self.commands, self.statuses, self.diagnostics, self.pistons = [], [], [], []
+        self._subscriptions = []
+        node = test_node.node
+        topics = [('solenoid/force_command', Float64, self.commands),
+                  ('controller/status', Float64MultiArray, self.statuses),
+                  ('diagnostics', DiagnosticArray, self.diagnostics)]
+        if piston:  # also the piston position sensor
+            topics.append(('cylinder/position', JointState, self.pistons))
+        for topic, msg_type, store in topics:
+            self._subscriptions.append(node.create_subscription(
+                msg_type, topic, lambda msg, store=store: store.append(
+                    Received(time.monotonic(), msg)), QOS))
+
+    def wait_matched(self, timeout=15.0):
+        """Wait until command, status and diagnostics subscriptions match the controller."""
+        self.wait('the controller to match the subscriptions', lambda: all(
+            subscription.get_publisher_count() > 0 for subscription in self._subscriptions[:3]),
+            timeout)
+
+    def wait(self, what, condition, timeout=10.0):
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'waited {timeout} s for {what}; last diagnostics: '
+                                   f'{self.last_diagnostics()}')
+            time.sleep(0.01)
+
+    def commands_since(self, start):
+        first = bisect.bisect_left(self.commands, start, key=lambda item: item.time)
+        return [item.msg.data for item in self.commands[first:]]
+
+    def statuses_since(self, start):
+        first = bisect.bisect_left(self.statuses, start, key=lambda item: item.time)
+        return [decode(item.msg) for item in self.statuses[first:]]
+
+    def last_diagnostics(self):
+        """Message and values of the newest backstepping_controller diagnostic status."""
+        for item in reversed(self.diagnostics):
+            for status in item.msg.status:
+                if status.name == 'backstepping_controller':
+                    return status.message, {kv.key: kv.value for kv in status.values}
+        return None, {}
+
+    def wait_for_state(self, state, timeout=5.0):
+        """Wait for diagnostics saying ``state`` exactly; return (message, values)."""
+        self.wait(f'diagnostics state {state!r}',
+                  lambda: self.last_diagnostics()[0] == state, timeout)
+        return self.last_diagnostics()
+
+
+def decode(msg):
+    """Status as {field: value}, read from the layout alone."""
+    dimension = msg.layout.dim[0]
+    labels = dimension.label.split(',')
+    assert dimension.size == dimension.stride == len(labels) == len(msg.data)
+    return dict(zip(labels, msg.data, strict=True))
+
+
+def call(test_node, service_type, service, request, timeout=5.0):
+    """Call a service of the controller from the test node; return the response."""
+    client = test_node.node.create_client(service_type, service)
+    try:
+        assert client.wait_for_service(timeout_sec=timeout), f'{service} not available'
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        assert done.wait(timeout), f'no answer from {service} within {timeout} s'
+        return future.result()
+    finally:
+        test_node.node.destroy_client(client)
+
+
+def set_parameters(test_node, changes, node=NODE):
+    """Set parameters of ``node`` in one request; return the SetParametersResult of each."""
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()
+                                                for name, value in changes.items()])
+    return call(test_node, SetParameters, f'{node}/set_parameters', request).results
+
+
+def set_parameter(test_node, name, value, node=NODE):
+    """Set one parameter of ``node``; return its SetParametersResult."""
+    return set_parameters(test_node, {name: value}, node)[0]
+
+
+def get_parameter(test_node, name):
+    request = GetParameters.Request(names=[name])
+    response = call(test_node, GetParameters, f'{NODE}/get_parameters', request)
+    return Parameter.from_parameter_msg(ParameterMsg(name=name, value=response.values[0])).value
+
+
+def parameter_file(directory, values):
+    """Write ``values`` as the backstepping_controller section of a parameter file."""
+    path = directory / 'controller_overrides.yaml'
+    path.write_text(yaml.safe_dump({'backstepping_controller': {'ros__parameters': values}}))
+    return path
+
+
+@pytest.fixture
+def start_controller(node_process, tmp_path):
+    """Start the controller on the default configuration, with ``overrides`` on top."""
+    def start(**overrides):
+        args = ['--ros-args', '--params-file', config_file()]
+        if overrides:
+            args += ['--params-file', parameter_file(tmp_path, overrides)]
+        return node_process('hydro_backstepping.controller_node', *args)
+    return start
+
+
+@pytest.fixture
+def start_feed(node_process, test_dir):
+    """Start the sensor_feed process (test/sensor_feed.py): the four sensors at 1 kHz."""
+    def start():
+        path = os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])
+        return node_process('sensor_feed', env={'PYTHONPATH': path})
+    return start
+
+
+@pytest.fixture
+def running(start_controller, start_feed, ros_node):
+    """Start controller and feed; return (controller process, listener) once the law runs."""
+    def start(piston=False, **overrides):
+        listener = Listener(ros_node, piston)
+        process = start_controller(**overrides)
+        listener.wait_matched()
+        start_feed()
+        listener.wait('the first status', lambda: listener.statuses, timeout=15.0)
+        listener.wait_for_state('running')
+        return process, listener
+    return start
+
+
+def set_fault(ros_node, fault, sensors=FEED_SENSORS):
+    """Set the fault of the feed's ``sensors`` ('none' clears it)."""
+    results = set_parameters(ros_node, {f'{sensor}.fault': fault for sensor in sensors}, FEED)
+    assert all(result.successful for result in results), results
+
+
+def test_the_default_config_holds_the_core_defaults():
+    with open(config_file()) as stream:
+        section = yaml.safe_load(stream)['backstepping_controller']['ros__parameters']
+    flat = {}
+    for name, value in section.items():
+        if isinstance(value, dict):
+            flat.update((f'{name}.{field}', inner) for field, inner in value.items())
+        else:
+            flat[name] = value
+    defaults = {spec.name: spec.default for spec in
+                LOOP_SPECS + backstepping_specs(MODEL.load_mass) + reference_specs()}
+    assert set(flat) <= set(defaults)
+    assert flat == {name: defaults[name] for name in flat}
+    assert {type(value) for value in flat.values()} <= {str, int, float}
+    assert isinstance(flat['backstepping.k1'], float)  # read as double, not integer
+
+
+def test_help_prints_usage_and_exits_without_ros():
+    result = subprocess.run([sys.executable, '-m', 'hydro_backstepping.controller_node', '--help'],
+                            capture_output=True, text=True, timeout=30)
+    assert result.returncode == 0, result.stderr
+    assert 'usage: controller_node' in result.stdout
+    assert '--params-file config/default.yaml' in result.stdout
+    assert 'ros2 param set /backstepping_controller' in result.stdout
+
+
+@pytest.mark.parametrize('override, message', [
+    ({'backstepping.k2': -1.0}, 'backstepping.k2 is outside its allowed range [0.001, 100000]'),
+    ({'law': 'fuzzy'}, "law 'fuzzy' is unknown; valid laws are: backstepping, backstepping_paper"),
+    ({'reference.amplitude': 0.2}, 'the reference reaches x_d = -0.05 m, below [0.03, 0.27] m'),
+    ({'control_rate': 5.0}, 'control_rate is outside its allowed range [10, 10000]'),
+    ({'backstepping.alpha': 200}, 'backstepping.alpha must be a floating-point number'),
+])
+def test_invalid_parameters_at_start_up_exit_2_with_one_message(override, message, tmp_path):
+    result = subprocess.run(
+        [sys.executable, '-m', 'hydro_backstepping.controller_node', '--ros-args',
+         '--params-file', str(config_file()),
+         '--params-file', str(parameter_file(tmp_path, override))],
+        capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.startswith('backstepping_controller: invalid parameter: ')
+    assert message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.timeout(90)
+def test_default_config_tracks_the_plant_at_its_rate_and_status_decodes(
+        start_controller, node_process, ros_node):
+    listener = Listener(ros_node)
+    process = start_controller()
+    listener.wait_matched()
+    node_process('hydro_backstepping.plant_node', '--ros-args', '--params-file', config_file())
+    # Wait for 0.5 s of tracking past the first 0.5 s of the reference (a hold of longer than
+    # the stale limit restarts the reference clock, so look at the reference time).
+    listener.wait('0.5 s of tracking', lambda: listener.statuses and decode(
+        listener.statuses[-1].msg)['time'] > 1.0, timeout=30.0)
+    first = listener.statuses[0].time
+    assert {item.msg.data for item in listener.commands if item.time < first - 0.01} <= {0.0}
+    assert tuple(decode(listener.statuses[0].msg)) == STATUS_FIELDS
+    statuses = listener.statuses_since(0.0)
+    assert statuses[0]['time'] < 0.01  # the reference clock starts with the sensors
+    # A 1 kHz steady-clock timer, as the node measures it (the tolerance is for a loaded
+    # machine, not a timing check; the test side may miss samples when it is busy).
+    periods = sorted(status['period'] for status in statuses)
+    assert periods[len(periods) // 2] == pytest.approx(PERIOD, rel=0.25)
+    assert all(later['time'] > earlier['time'] or later['time'] < 2 * PERIOD
+               for earlier, later in zip(statuses, statuses[1:], strict=False))
+    reference = Sine()  # the default reference: 0.05 m, 0.5 Hz about 0.15 m
+    for status in statuses:
+        assert all(math.isfinite(value) for value in status.values())
+        assert status['reference_position'] == pytest.approx(
+            reference.sample(status['time'])[0], abs=1e-12)
+        assert abs(status['force']) <= MODEL.solenoid_force_limit
+        assert status['period'] > 0.0 and status['compute_time'] > 0.0
+        assert 0.0 <= status['sensor_latency'] < 0.1
+    # The loop closes: past the start the piston follows x_d to within a millimetre.
+    errors = [status['tracking_error'] for status in statuses if status['time'] > 0.5]
+    assert math.sqrt(sum(error ** 2 for error in errors) / len(errors)) < 1e-3
+    message, values = listener.wait_for_state('running')
+    assert values['law'] == 'backstepping'
+    assert float(values['achieved_rate']) == pytest.approx(1000.0, rel=0.25)
+    ended = process.terminate()
+    assert (ended.returncode, ended.killed) == (0, False), process.output()
+    assert ended.elapsed < 2.0
+    listener.wait('the final 0 N', lambda: listener.commands[-1].msg.data == 0.0, 2.0)
+
+
+@pytest.mark.timeout(60)
+def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
+        running, ros_node):
+    process, listener = running(**{'reference.kind': 'hold', 'reference.position': 0.15})
+    result = set_parameter(ros_node, 'reference.position', 0.16)
+    assert result.successful, result.reason
+    start = time.monotonic()
+    listener.wait('x_d = 0.16 m', lambda: any(
+        status['reference_position'] == 0.16 for status in listener.statuses_since(start)))
+    # The feed is at rest at x = 0.15 m, so the velocity estimate is zero: r = alpha e (29).
+    status = listener.statuses_since(time.monotonic() - 0.05)[-1]
+    alpha = get_parameter(ros_node, 'backstepping.alpha')
+    assert status['tracking_error'] == pytest.approx(0.01, rel=1e-9)
+    assert status['filtered_error'] == pytest.approx(alpha * 0.01, rel=1e-6)
+    assert set_parameter(ros_node, 'backstepping.alpha', 100.0).successful
+    start = time.monotonic()
+    listener.wait('r = 100 e', lambda: any(
+        status['filtered_error'] == pytest.approx(100.0 * 0.01, rel=1e-6)
+        for status in listener.statuses_since(start)))
+    assert get_parameter(ros_node, 'backstepping.alpha') == 100.0
+
+    rejected = {  # (name, value): what the reason says
+        ('backstepping.k2', -1.0): 'Parameter backstepping.k2 out of range Min: 0.001',
+        ('backstepping.coupling_force', 0.0): 'Parameter backstepping.coupling_force out of '
+                                              'range Min: 1.0',
+        ('law', 'fuzzy'): "law = 'fuzzy' rejected: law 'fuzzy' is unknown; valid laws are: "
+                          'backstepping, backstepping_paper, pid',
+        ('reference.position', 0.29): 'reference.position = 0.29 rejected: reference: the '
+                                      'reference reaches x_d = 0.29 m, above [0.03, 0.27] m',
+        ('reference.kind', 'square'): 'valid kinds are: sine, multisine, point_to_point, hold',
+        ('pid.proportional', -5.0): 'Parameter pid.proportional out of range Min: 0.0',
+        ('control_rate', 500.0): 'read-only parameter: control_rate',
+        ('estimator.piston_bandwidth', 100.0): 'read-only parameter: estimator.piston_bandwidth',
+        ('spool_mass', 0.1): 'read-only parameter: spool_mass',
+    }
+    for (name, value), reason in rejected.items():
+        result = set_parameter(ros_node, name, value)
+        assert not result.successful, (name, value)
+        assert reason in result.reason
+    assert get_parameter(ros_node, 'law') == 'backstepping'
+    assert get_parameter(ros_node, 'reference.position') == 0.16
+    start = time.monotonic()
+    listener.wait('status after the rejections', lambda: len(listener.statuses_since(start)) > 50)
+    assert listener.statuses_since(start)[-1]['filtered_error'] == pytest.approx(1.0, rel=1e-6)
+
+    # A multisine needs its three arrays changed together: one atomic request.
+    changes = {'reference.amplitudes': [0.01, 0.01, 0.01],
+               'reference.frequencies': [0.5, 1.0, 2.0], 'reference.phases': [0.0, 0.0, 0.0]}
+    request = SetParametersAtomically.Request(parameters=[
+        Parameter(name, value=value).to_parameter_msg() for name, value in changes.items()])
+    result = call(ros_node, SetParametersAtomically, f'{NODE}/set_parameters_atomically',
+                  request).result
+    assert result.successful, result.reason
+    assert set_parameter(ros_node, 'reference.kind', 'multisine').successful
+    start = time.monotonic()
+    listener.wait('the multisine', lambda: any(
+        status['reference_position'] != 0.16 for status in listener.statuses_since(start)))
+
+    assert set_parameter(ros_node, 'law', 'pid').successful
+    listener.wait('law pid in diagnostics',
+                  lambda: listener.last_diagnostics()[1].get('law') == 'pid')
+    assert process.poll() is None
+
+
+@pytest.mark.timeout(60)
+def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes_as_a_fresh_start(
+        running, ros_node):
+    process, listener = running(piston=True)
+    listener.wait('0.3 s of control', lambda: len(listener.statuses) >= 300)
+    set_fault(ros_node, 'silent', ['cylinder'])
+    _, values = listener.wait_for_state('holding: stale cylinder/position')
+    assert values['problems'].startswith('cylinder/position stale: last sample')
+    last_sample = listener.pistons[-1].time
+    after_loss = [item for item in listener.statuses if item.time > last_sample]
+    # The law stops within the stale limit (plus what was in flight to this busy test process;
+    # without the limit it would go on for the whole 0.2 s).
+    assert len(after_loss) <= STALE_PERIODS + 10
+    hold_start = time.monotonic()
+    time.sleep(0.2)
+    held = listener.commands_since(hold_start)
+    assert len(held) > 20 and set(held) == {0.0}
+
+    resume = time.monotonic()
+    set_fault(ros_node, 'none', ['cylinder'])
+    listener.wait('status after the resume', lambda: len(listener.statuses_since(resume)) >= 100)
+    resumed = listener.statuses_since(resume)
+    # Restarted from the measured state: the reference clock starts again at zero, so the
+    # resume is the first start once more (same state, same reference time).
+    assert resumed[0]['time'] < 2 * PERIOD
+    started = listener.statuses_since(0.0)[:100]
+    spike = max(abs(status['force']) for status in resumed[:100])
+    assert spike <= max(abs(status['force']) for status in started) + FORCE_TOLERANCE
+    assert listener.wait_for_state('running')[1]['restarts'] != '0'
+
+    set_fault(ros_node, 'silent')
+    listener.wait_for_state('holding: stale spool/position, stale cylinder/position, '
+                            'stale cylinder/piston_pressure, stale cylinder/rod_pressure')
+    set_fault(ros_node, 'none')
+    listener.wait_for_state('running')
+    assert process.poll() is None
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize('sensor, fault, state, problem', [
+    ('cylinder', 'nan', 'holding: invalid cylinder/position',
+     'cylinder/position invalid: value nan m is not finite'),
+    ('piston_pressure', 'out_of_range', 'holding: invalid cylinder/piston_pressure',
+     'cylinder/piston_pressure invalid: value 1e+09 Pa is outside its physical range'),
+    ('rod_pressure', 'backwards', 'holding: invalid cylinder/rod_pressure',
+     'cylinder/rod_pressure invalid: timestamp went backwards by 0.00'),
+    ('spool', 'no_joint', 'holding: invalid spool/position',
+     "spool/position invalid: no joint 'spool' in the message (joints: ['other'])"),
+])
+def test_bad_sensor_input_holds_zero_force_and_resumes(running, ros_node, sensor, fault, state,
+                                                        problem):
+    process, listener = running()
+    set_fault(ros_node, fault, [sensor])
+    _, values = listener.wait_for_state(state)
+    assert values['problems'].startswith(problem)
+    hold_start = time.monotonic()
+    time.sleep(0.1)
+    held = listener.commands_since(hold_start)
+    assert len(held) > 10 and set(held) == {0.0}
+    set_fault(ros_node, 'none', [sensor])
+    listener.wait_for_state('running')
+    assert int(listener.last_diagnostics()[1][f'invalid_samples.{SENSOR_TOPICS[sensor]}']) > 10
+    assert process.poll() is None
+    assert all(math.isfinite(item.msg.data) for item in listener.commands)
+    assert all(all(math.isfinite(value) for value in item.msg.data)
+               for item in listener.statuses)
