@@ -8,8 +8,8 @@ recorder, or one that ``ros2 bag record`` made of the same topics (MCAP or sqlit
 namespace with ``--namespace``).  Writes ``report.json`` and PNG plots into ``--output``
 (default: the folder that holds the bag) and prints a summary.
 
-Time axis: the controller's reference time t (``time`` field of controller/status); the other
-topics are placed on it by their receive times in the bag.
+Time axis: receive times in the bag, 0 at the first controller/status message, for every topic
+(the controller's own ``time`` field starts over when it restarts after stale sensors).
 
 Gains and model: from ``--params-file``, else from the parameter file the trial stored in the
 bag (custom_data ``CUSTOM_DATA_PARAMETERS``), else from the package's default configuration
@@ -63,12 +63,19 @@ STATUS_FIELDS_USED = (
     'time', 'reference_position', 'estimated_position', 'tracking_error', 'lyapunov', 'zeta',
     'pressure_margin', 'spool_margin', 'force', 'fault', 'period', 'compute_time',
     'sensor_latency')
-# Plant diagnostics counters that must not grow during a trial, with what growth means.
-PLANT_ALARMS = {
-    'watchdog_trips': 'plant command watchdog tripped',
-    'rejected_non_finite': 'plant rejected non-finite force commands',
+# Diagnostics counters that must not grow during a trial, per node, with what growth means.
+ALARMS = {
+    PLANT_NODE: {
+        'watchdog_trips': 'plant command watchdog tripped',
+        'rejected_non_finite': 'plant rejected non-finite force commands',
+    },
+    CONTROLLER_NODE: {
+        'holds': 'controller held 0 N for stale or invalid sensors',
+        'restarts': 'controller restarted from the measured state (the reference started over)',
+    },
 }
 FIGURE_SIZE = (10.0, 4.5)  # [in]
+TIME_LABEL = 't [s] from the first controller/status message'
 DPI = 110
 
 
@@ -85,11 +92,13 @@ class Series:
 class TrialRecord:
     """What a trial bag holds, as arrays.
 
+    ``time`` [s] is the receive time of each controller/status message, 0 at the first;
     ``status`` maps each controller/status field to its column; ``signals`` maps the relative
     name of each plant and command topic to a Series; ``diagnostics`` maps a status name to
     its messages as (time, level, message, {key: value}); ``counts`` the messages per topic.
     """
 
+    time: np.ndarray
     status: dict
     signals: dict
     diagnostics: dict
@@ -116,14 +125,16 @@ def _scalar(msgtype, msg):
 
 
 def _status_table(messages, bag):
-    """Columns of controller/status by field name, from (receive_ns, msg) pairs."""
+    """Receive times [ns] and columns by field name of controller/status messages."""
     labels = messages[0][1].layout.dim[0].label.split(',') if messages[0][1].layout.dim else []
     missing = [name for name in STATUS_FIELDS_USED if name not in labels]
     if missing:
         raise ValueError(f'{bag}: controller/status lacks the field(s) {", ".join(missing)} '
                          f'(layout.dim[0].label is {",".join(labels)!r})')
-    rows = np.array([msg.data for _, msg in messages if len(msg.data) == len(labels)])
-    return {name: rows[:, index] for index, name in enumerate(labels)}
+    complete = [(stamp, msg.data) for stamp, msg in messages if len(msg.data) == len(labels)]
+    rows = np.array([data for _, data in complete])
+    received = np.array([stamp for stamp, _ in complete], dtype=np.int64)
+    return received, {name: rows[:, index] for index, name in enumerate(labels)}
 
 
 def _diagnostic_values(status):
@@ -159,8 +170,8 @@ def read_bag(bag, namespace='/'):
         raise ValueError(f'{bag}: no {topic_path(namespace, CONTROLLER_STATUS.name)} messages; '
                          f'the controller did not run its law, or the topic was recorded under '
                          f'another namespace (see --namespace; topics in the bag: {in_bag})')
-    status = _status_table(status_messages, bag)
-    origin = status_messages[0][0] - round(1e9 * status['time'][0])  # [ns] receive time of t=0
+    status_received, status = _status_table(status_messages, bag)
+    origin = status_received[0]
 
     def trial_time(timestamps):
         return (np.asarray(timestamps, dtype=np.int64) - origin) * 1e-9
@@ -183,7 +194,8 @@ def read_bag(bag, namespace='/'):
                 (trial_time([timestamp])[0], int(item.level), item.message,
                  _diagnostic_values(item)))
     counts = {topic.name: len(messages[topic.name]) for topic in TRIAL_TOPICS}
-    return TrialRecord(status, signals, diagnostics, counts, _stored_parameters(bag))
+    return TrialRecord(trial_time(status_received), status, signals, diagnostics, counts,
+                       _stored_parameters(bag))
 
 
 def _stored_parameters(bag):
@@ -299,7 +311,7 @@ def analyse(record, settings):
         ``messages``, ``plant`` and ``controller`` counters, and ``flags``.
     """
     status, model, gains = record.status, settings.model, settings.gains
-    time, error = status['time'], status['tracking_error']
+    time, error = record.time, status['tracking_error']
     flags = []
     settled_after = analysis.transient_end(time, error)
     tracking = dict(analysis.tracking_metrics(time, error, settled_after),
@@ -364,18 +376,21 @@ def analyse(record, settings):
                 flags.append(f'{name}: {unmatched} plant ticks recorded on other sensor topics '
                              f'are missing')
 
-    plant = _counters(record.diagnostics.get(PLANT_NODE, []))
-    for key, meaning in PLANT_ALARMS.items():
-        if plant.get(key, {}).get('during_trial'):
-            flags.append(f'{meaning}: {plant[key]["during_trial"]:g} times during the trial')
-    controller = _counters(record.diagnostics.get(CONTROLLER_NODE, []))
+    counters = {node: _counters(record.diagnostics.get(node, []))
+                for node in (PLANT_NODE, CONTROLLER_NODE)}
+    for node, alarms in ALARMS.items():
+        for key, meaning in alarms.items():
+            if counters[node].get(key, {}).get('during_trial'):
+                flags.append(f'{meaning}: {counters[node][key]["during_trial"]:g} times during '
+                             f'the trial')
     for name, entries in record.diagnostics.items():
         errors = {message for _, level, message, _ in entries if level >= 2}
         flags.extend(f'{name} diagnostics at ERROR: {message}' for message in sorted(errors))
     return _finite({
         'law': settings.law, 'params_source': settings.source,
         'tracking': tracking, 'convergence': convergence, 'conditions': conditions,
-        'timing': timing, 'messages': messages, 'plant': plant, 'controller': controller,
+        'timing': timing, 'messages': messages, 'plant': counters[PLANT_NODE],
+        'controller': counters[CONTROLLER_NODE],
         'flags': flags})
 
 
@@ -398,7 +413,7 @@ def _figure(title, ylabel, span):
     """One time plot over ``span`` = (first, last) [s] of the control run."""
     figure, axes = pyplot.subplots(figsize=FIGURE_SIZE, layout='constrained')
     axes.set_title(title)
-    axes.set_xlabel('t [s] (controller reference time)')
+    axes.set_xlabel(TIME_LABEL)
     axes.set_ylabel(ylabel)
     axes.set_xlim(*span)
     axes.grid(True, alpha=0.3)
@@ -424,7 +439,7 @@ def _save(figure, axes, path):
 def plot(record, settings, results, output):
     """Write the PNG plots into ``output``; returns their paths."""
     status, model = record.status, settings.model
-    time = status['time']
+    time = record.time
     span = (time[0], time[-1])
     signals = record.signals
     error = np.abs(status['tracking_error'])
@@ -492,7 +507,7 @@ def plot(record, settings, results, output):
     current_axes.plot(current.time, current.value, lw=0.8, color='tab:purple',
                       label='coil current i')
     current_axes.set_ylabel('current [A]')
-    current_axes.set_xlabel('t [s] (controller reference time)')
+    current_axes.set_xlabel(TIME_LABEL)
     current_axes.set_xlim(*span)
     for each in (force_axes, current_axes):
         each.grid(True, alpha=0.3)

@@ -1,0 +1,355 @@
+"""Run one closed-loop trial: plant and controller over DDS, a bag of every trial topic, a report.
+
+    scripts/trial                                  # default configuration, 10 s
+    scripts/trial --duration 30 --law backstepping_paper --output trials/paper
+    ros2 run hydro_backstepping trial --params-file my.yaml --no-report
+
+Starts the recorder, then the plant node, waits until the plant publishes (its first start
+compiles the simulation, which can take a minute), then the controller node, and runs for
+``--duration`` seconds of control counted from the controller's first status message.  A line
+per second shows the elapsed time, the controller's current |e|, its loop rate and state, and
+the commands the plant received.  Then it stops the controller (which sends a last 0 N), the
+plant and the recorder, each by SIGINT to its process group, SIGTERM and SIGKILL after
+timeouts, also when the trial itself is interrupted with Ctrl-C, and writes the report.
+
+Every process runs in the output folder's ROS domain: ROS_AUTOMATIC_DISCOVERY_RANGE is
+LOCALHOST unless set, and ROS_DOMAIN_ID, unless set, is the first of 20-100 that no other trial
+or test session on this machine holds (a lock file per id in /tmp).  The output folder (default
+``trials/<timestamp>/``) holds ``params.yaml`` (the parameter file the nodes ran with, the law
+override applied), ``bag/`` (rosbag2, MCAP), ``logs/`` (each process's output and the ROS
+logs), ``report.json`` and the PNG plots.
+"""
+
+import argparse
+import ctypes
+import fcntl
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64MultiArray
+import yaml
+
+from hydro_backstepping.controller import LAWS
+from hydro_backstepping.report import CONTROLLER_NODE, PLANT_NODE, summary_lines, write_report
+from hydro_backstepping.share import config_file
+from hydro_backstepping.topics import CONTROLLER_STATUS, DIAGNOSTICS
+
+DEFAULT_DURATION = 10.0  # [s] of control
+DOMAIN_IDS = range(20, 101)
+DOMAIN_LOCK = '/tmp/hydro_backstepping-ros-domain-{}.lock'  # as the test sessions lock them
+PLANT_START_TIMEOUT = 180.0  # [s] the first start compiles the numba simulation
+CONTROLLER_START_TIMEOUT = 60.0  # [s] until the first controller/status message
+RECORDER_START_TIMEOUT = 30.0  # [s]
+NODE_STOP_TIMEOUTS = (5.0, 3.0)  # [s] after SIGINT, after SIGTERM; then SIGKILL
+RECORDER_STOP_TIMEOUTS = (20.0, 5.0)  # [s] the recorder drains and closes the bag
+PROGRESS_PERIOD = 1.0  # [s]
+EXIT_INTERRUPTED = 130
+
+_PR_SET_PDEATHSIG = 1
+_libc = ctypes.CDLL(None, use_errno=True)
+
+
+def lock_domain_id(domain_ids=DOMAIN_IDS, lock=DOMAIN_LOCK):
+    """Lock the first free ROS domain id; returns (id, open lock file), None when all taken."""
+    for domain_id in domain_ids:
+        lock_file = open(lock.format(domain_id), 'w')
+        try:
+            fcntl.flock(lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock_file.close()
+            continue
+        return domain_id, lock_file
+    return None
+
+
+def trial_parameters(params_file, law=None):
+    """Return the parameter file text the nodes run with: ``params_file``, ``law`` applied."""
+    text = Path(params_file).read_text()
+    if law is None:
+        return text
+    document = yaml.safe_load(text) or {}
+    section = document.setdefault(CONTROLLER_NODE, {}).setdefault('ros__parameters', {})
+    section['law'] = law
+    return yaml.safe_dump(document, sort_keys=False)
+
+
+class Child:
+    """A ``python -m module`` process in its own process group, output in a log file.
+
+    It gets SIGTERM if the trial dies without stopping it (Linux parent-death signal).
+    """
+
+    def __init__(self, name, module, args, log_dir):
+        self.name = name
+        self.log_path = log_dir / f'{name}.log'
+        with open(self.log_path, 'wb') as log:
+            self.process = subprocess.Popen(
+                [sys.executable, '-m', module, *map(str, args)], stdin=subprocess.DEVNULL,
+                stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                env=dict(os.environ, PYTHONUNBUFFERED='1'),
+                preexec_fn=lambda: _libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM))
+        print(f'started {name} (pid {self.process.pid}), log {self.log_path}', flush=True)
+
+    def running(self):
+        """Whether the process has not ended yet."""
+        return self.process.poll() is None
+
+    def log_has(self, text):
+        """Whether ``text`` appears in the process's output so far."""
+        return text in self.log_path.read_text(errors='replace')
+
+    def log_tail(self, lines=15):
+        """Return the last lines of the process's output."""
+        return '\n'.join(self.log_path.read_text(errors='replace').splitlines()[-lines:])
+
+    def stop(self, timeouts=NODE_STOP_TIMEOUTS):
+        """SIGINT the process group, then SIGTERM, then SIGKILL; return how it ended."""
+        for sig, timeout in zip((signal.SIGINT, signal.SIGTERM), timeouts, strict=True):
+            if not self.running():
+                break
+            self._signal(sig)
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                print(f'{self.name} did not stop within {timeout:g} s of {sig.name}', flush=True)
+        if self.running():
+            self._signal(signal.SIGKILL)
+            self.process.wait()
+            return 'killed'
+        self._signal(signal.SIGKILL)  # anything left in its group
+        return f'exit {self.process.returncode}'
+
+    def cpu_time(self):
+        """CPU time [s] the process has used so far (user + system), from /proc."""
+        try:
+            fields = Path(f'/proc/{self.process.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except FileNotFoundError:
+            return float('nan')
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+    def _signal(self, sig):
+        try:
+            os.killpg(self.process.pid, sig)
+        except ProcessLookupError:
+            pass
+
+
+class TrialMonitor(Node):
+    """Watches the trial: the newest controller status and diagnostics of each node."""
+
+    def __init__(self):
+        super().__init__('trial_monitor')
+        self.status_count = 0
+        self.first_status_time = None
+        self._status_bytes = None
+        self.diagnostics = {}
+        self.create_subscription(Float64MultiArray, CONTROLLER_STATUS.name, self._on_status, 10,
+                                 raw=True)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_diagnostics, 10)
+
+    def _on_status(self, data):
+        if self.first_status_time is None:
+            self.first_status_time = time.monotonic()
+        self.status_count += 1
+        self._status_bytes = data
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            self.diagnostics[status.name.lstrip('/')] = (
+                status.message, {item.key: item.value for item in status.values})
+
+    def latest_status(self):
+        """Return the newest controller status as {field: value}, or None."""
+        if self._status_bytes is None:
+            return None
+        msg = deserialize_message(self._status_bytes, Float64MultiArray)
+        return dict(zip(msg.layout.dim[0].label.split(','), msg.data, strict=False))
+
+    def progress(self, elapsed):
+        """One line: elapsed time, |e|, controller rate and state, plant command counters."""
+        status = self.latest_status()
+        error = f'|e| {1e6 * abs(status["tracking_error"]):8.1f} µm' if status else '|e| n/a'
+        message, controller = self.diagnostics.get(CONTROLLER_NODE, ('no diagnostics', {}))
+        _, plant = self.diagnostics.get(PLANT_NODE, ('', {}))
+        return (f'{elapsed:6.1f} s  {error}  controller: {controller.get("achieved_rate", "?")} '
+                f'Hz, {message}  plant: {plant.get("commands_received", "?")} commands, '
+                f'{plant.get("watchdog_trips", "?")} watchdog trips')
+
+
+class Trial:
+    """The processes of one trial and the monitor that watches them."""
+
+    def __init__(self, output, params_path, stop):
+        self.output = output
+        self.params_path = params_path
+        self.bag = output / 'bag'
+        self.log_dir = output / 'logs'
+        self.stop_requested = stop
+        self.children = []
+        self.monitor = TrialMonitor()
+        self.executor = EventsExecutor()
+        self.executor.add_node(self.monitor)
+
+    def start(self, name, module, *args):
+        """Start a child process; returns it."""
+        child = Child(name, module, args, self.log_dir)
+        self.children.append(child)
+        return child
+
+    def wait_for(self, what, condition, timeout, child):
+        """Spin until ``condition()``; False when interrupted; RuntimeError on timeout or exit."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if self.stop_requested.is_set():
+                return False
+            if not child.running():
+                raise RuntimeError(f'{child.name} exited ({child.process.returncode}) while '
+                                   f'waiting for {what}; its log ends with:\n{child.log_tail()}')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'no {what} within {timeout:g} s; {child.name} log ends '
+                                   f'with:\n{child.log_tail()}')
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
+
+    def run(self, duration):
+        """Start everything and run ``duration`` s of control; False when interrupted."""
+        recorder = self.start('recorder', 'hydro_backstepping.recorder', '--output', self.bag,
+                              '--params-file', self.params_path)
+        if not self.wait_for('recorder start', lambda: recorder.log_has('recording'),
+                             RECORDER_START_TIMEOUT, recorder):
+            return False
+        node_args = ('--ros-args', '--params-file', self.params_path)
+        plant = self.start('plant', 'hydro_backstepping.plant_node', *node_args)
+        print('waiting for the plant (its first start compiles the simulation)', flush=True)
+        if not self.wait_for('plant diagnostics', lambda: PLANT_NODE in self.monitor.diagnostics,
+                             PLANT_START_TIMEOUT, plant):
+            return False
+        controller = self.start('controller', 'hydro_backstepping.controller_node', *node_args)
+        if not self.wait_for('controller/status message',
+                             lambda: self.monitor.first_status_time is not None,
+                             CONTROLLER_START_TIMEOUT, controller):
+            return False
+        started = self.monitor.first_status_time
+        cpu_at_start = [child.cpu_time() for child in self.children]
+        next_report = started + PROGRESS_PERIOD
+        while time.monotonic() - started < duration:
+            if self.stop_requested.is_set():
+                return False
+            for child in self.children:
+                if not child.running():
+                    raise RuntimeError(f'{child.name} exited ({child.process.returncode}) '
+                                       f'during the trial; its log ends with:\n'
+                                       f'{child.log_tail()}')
+            self.executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() >= next_report:
+                print(self.monitor.progress(time.monotonic() - started), flush=True)
+                next_report += PROGRESS_PERIOD
+        elapsed = time.monotonic() - started
+        print('CPU during the run: ' + ', '.join(
+            f'{child.name} {100 * (child.cpu_time() - before) / elapsed:.0f} %'
+            for child, before in zip(self.children, cpu_at_start, strict=True))
+            + ' (100 % = one core)', flush=True)
+        return True
+
+    def close(self):
+        """Stop the controller, the plant and the recorder (in that order), then the monitor."""
+        for child in reversed(self.children):
+            timeouts = RECORDER_STOP_TIMEOUTS if child.name == 'recorder' else NODE_STOP_TIMEOUTS
+            print(f'stopped {child.name}: {child.stop(timeouts)}', flush=True)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.monitor.destroy_node()
+
+
+def parse_arguments(args=None):
+    """Command line of the trial runner."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=DEFAULT_DURATION,
+                        help=f'seconds of control (default {DEFAULT_DURATION:g})')
+    parser.add_argument('--params-file', type=Path,
+                        help='ROS 2 parameter file for both nodes (default: config/default.yaml '
+                             'of the installed package, else of the source tree)')
+    parser.add_argument('--output', type=Path,
+                        help='output folder, must not exist (default: trials/<timestamp>)')
+    parser.add_argument('--law', choices=LAWS, help='control law (overrides the parameter file)')
+    parser.add_argument('--no-report', action='store_true', help='record only')
+    options = parser.parse_args(args)
+    if options.duration <= 0.0:
+        parser.error(f'--duration must be positive, got {options.duration:g}')
+    if options.params_file is not None and not options.params_file.is_file():
+        parser.error(f'--params-file {options.params_file} is not a file')
+    if options.output is None:
+        options.output = Path('trials') / time.strftime('%Y%m%d-%H%M%S')
+    if options.output.exists():
+        parser.error(f'--output {options.output} exists already; choose a new folder')
+    return options
+
+
+def main(args=None):
+    """Run a trial from the command line; returns the exit code (130 when interrupted)."""
+    options = parse_arguments(args)
+    output = options.output.resolve()
+    (output / 'logs').mkdir(parents=True)
+    params_path = output / 'params.yaml'
+    params_path.write_text(trial_parameters(options.params_file or config_file(), options.law))
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_LOG_DIR', str(output / 'logs'))
+    domain_lock = None
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        locked = lock_domain_id()
+        if locked is None:
+            print(f'every ROS domain id in {DOMAIN_IDS.start}-{DOMAIN_IDS.stop - 1} is in use; '
+                  f'set ROS_DOMAIN_ID to choose one', file=sys.stderr)
+            return 1
+        domain_id, domain_lock = locked
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+    print(f'trial in {output}: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, discovery '
+          f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, {options.duration:g} s', flush=True)
+
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    trial = None
+    try:
+        trial = Trial(output, params_path, stop)
+        completed = trial.run(options.duration)
+    except RuntimeError as error:
+        print(f'trial failed: {error}', file=sys.stderr, flush=True)
+        completed = None
+    finally:
+        if trial is not None:
+            trial.close()
+        rclpy.try_shutdown()
+        if domain_lock is not None:
+            domain_lock.close()
+    if completed is False:
+        print('interrupted: every process stopped', flush=True)
+    print(f'bag: {output / "bag"}', flush=True)
+    if completed is None:
+        return 1
+    if options.no_report:
+        return 0 if completed else EXIT_INTERRUPTED
+    try:
+        results = write_report(output / 'bag', output)
+    except ValueError as error:
+        print(f'no report: {error}', file=sys.stderr)
+        return 1
+    print('\n'.join(summary_lines(results)))
+    plots = ', '.join(Path(path).name for path in results['plots'])
+    print(f'report: {output / "report.json"}, plots: {plots}')
+    return 0 if completed else EXIT_INTERRUPTED
+
+
+if __name__ == '__main__':
+    sys.exit(main())
