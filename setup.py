@@ -26,6 +26,9 @@ setup(
         'console_scripts': [
             'plant_node = hydro_backstepping.plant_node:main',
             'controller_node = hydro_backstepping.controller_node:main',
+            'recorder = hydro_backstepping.recorder:main',
+            'report = hydro_backstepping.report:main',
+            'trial = hydro_backstepping.trial:main',
         ],
     },
 )
