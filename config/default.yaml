@@ -70,6 +70,7 @@ backstepping_controller:
     law: backstepping  # runtime; backstepping | backstepping_paper | pid
     control_rate: 1000.0  # [Hz] steady-clock timer of the loop and the force command
     stale_periods: 5  # a sensor sample older than this many periods holds the loop at 0 N
+    restart_periods: 200  # a longer hold restarts the controller, a shorter one resumes in place
     backstepping:
       alpha: 250.0  # [1/s] runtime; (29) r = e-dot + alpha e
       k1: 5000.0  # [N*s/m] runtime; (35) r decays at k1 / mL = 250 1/s

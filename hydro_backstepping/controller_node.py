@@ -10,15 +10,18 @@ newest sample of each sensor topic in a :class:`~hydro_backstepping.sensor_watch
 and a steady-clock timer runs one control step per period and publishes the force command.
 The reference clock starts once every sensor has been heard from.  While a sensor is missing,
 stale or invalid the node commands 0 N and says which sensor and why; after a hold longer than
-the stale limit the controller restarts from the measured state (see sensor_watch).
+``restart_periods`` the controller restarts from the measured state, after a shorter one it
+resumes in place (:mod:`~hydro_backstepping.sensor_watch` says why).
 
 Parameters (``ros2 param describe`` gives unit and range): the shared model (``/**``),
 ``law``, ``control_rate``, ``stale_periods``, ``backstepping.*``, ``pid.*``, ``reference.*`` and
 ``estimator.*``.  ``law``, ``backstepping.*``, ``pid.*`` and ``reference.*`` can be changed while
 running: a change is validated by building the new gains or reference whole, applied by
 swapping it in between two steps, or rejected with the reason.  The model, ``control_rate``,
-``stale_periods`` and ``estimator.*`` are read-only.  Only the fields of the active
-``reference.kind`` are checked; the others are checked when the kind changes to theirs.
+``stale_periods``, ``restart_periods`` and ``estimator.*`` are read-only.  Only the fields of
+the active ``reference.kind`` are checked; the others are checked when the kind changes to
+theirs, and arrays that must agree in length (a multisine's) change together in one
+``set_parameters_atomically`` request.  Doubles take doubles: ``300.0``, not ``300``.
 
 Published: ``solenoid/force_command`` (Float64, N), ``controller/status`` (Float64MultiArray,
 the fields of ``STATUS_FIELDS`` in ``layout.dim[0].label``, only on steps where the law ran) and
@@ -75,7 +78,10 @@ examples:
   ros2 param set /backstepping_controller law pid
 """
 
-# Fields of controller/status: ControllerStatus, then the node's timing of the step [s].
+# Fields of controller/status: ControllerStatus, then the node's timing of the step [s]:
+# period = time since the previous tick, compute_time = from the tick to the command published
+# (sensor check, estimator, law), sensor_latency = from the receipt of the newest of the four
+# samples used to the command published.
 TIMING_FIELDS = ('period', 'compute_time', 'sensor_latency')
 STATUS_FIELDS = ControllerStatus._fields + TIMING_FIELDS
 
@@ -93,6 +99,10 @@ LOOP_SPECS = (
     ParameterSpec('stale_periods', 5, '', (1, 1000),
                   'A sensor sample older than this many control periods is stale: the loop '
                   'holds 0 N.', read_only=True),
+    ParameterSpec('restart_periods', 200, '', (0, 1000000),
+                  'A hold longer than this many control periods ends in a controller restart '
+                  '(reference clock from zero, estimator from the measurement); a shorter one '
+                  'resumes in place.', read_only=True),
 )
 
 # from_rates defaults: what the backstepping.* parameters default to.
@@ -195,7 +205,8 @@ class ControllerNode(Node):
         self.controller = TrackingController(self.model, law, backstepping_gains, pid_gains,
                                              reference, estimator, self.period)
         stale_limit = loop['stale_periods'] * self.period
-        self.watch = SensorWatch(sensor_channels(self.model), stale_limit, stale_limit)
+        self.watch = SensorWatch(sensor_channels(self.model), stale_limit,
+                                 loop['restart_periods'] * self.period)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -235,9 +246,10 @@ class ControllerNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.period, self._control_step, clock=steady)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
+        required = [channel.name for channel in self.watch.channels.values() if channel.required]
         self.get_logger().info(
             f'{self.controller.law} law at {loop["control_rate"]:g} Hz, stale after '
-            f'{1e3 * stale_limit:g} ms; waiting for {", ".join(self.watch.channels)}')
+            f'{1e3 * stale_limit:g} ms; waiting for {", ".join(required)}')
 
     # Parameters ------------------------------------------------------------------------------
 
@@ -374,9 +386,11 @@ class ControllerNode(Node):
         piston_pressure = watch.usable(topics.PISTON_PRESSURE.name, now)
         rod_pressure = watch.usable(topics.ROD_PRESSURE.name, now)
         current = watch.usable(topics.SOLENOID_CURRENT.name, now)
-        measurement = Measurement(x.value, z.value, piston_pressure.value, rod_pressure.value,
-                                  current.value if current is not None else None,
-                                  x.velocity, z.velocity)
+        measurement = Measurement(
+            piston_position=x.value, spool_position=z.value,
+            piston_pressure=piston_pressure.value, rod_pressure=rod_pressure.value,
+            coil_current=None if current is None else current.value,  # not used by the law
+            piston_velocity=x.velocity, spool_velocity=z.velocity)
         status = self.controller.step(now, measurement)
         self.publish_command(status.force)
         published = time.monotonic()

@@ -9,13 +9,18 @@ usable when
 - its newest sample is invalid: a non-finite value or velocity, a value outside the sensor's
   physical range (:func:`sensor_channels`), or a timestamp earlier than the previous sample's.
 
-While any required sensor is not usable the loop holds (0 N).  Resuming: a hold longer than
-``restart_after`` ends with ``restart`` set, and the controller then restarts its reference
-clock and estimator from the measured state.  The reason is the transient: after a long loss
-the reference has moved on and the estimator's state is old, so the first errors grow with the
-length of the loss; after a restart they are those of a start from rest at the measured state,
-bounded by the start-up transient whatever the loss lasted.  A short hold (a single invalid
-sample) resumes without a restart: the state has barely moved in that time.
+While any required sensor is not usable the loop holds (0 N: the spring centres the spool and
+the cylinder stops).  Resuming: a hold longer than ``restart_after`` ends with ``restart`` set,
+and the controller then restarts (reference clock from t = 0, estimator re-seeded from the
+measurement); a shorter hold resumes in place.  Either transient is bounded, and the command
+is limited to +-F_max, but they grow differently.  In place, the error is how far the
+reference moved on during the hold plus the estimator catching up: it grows with the length
+of the loss.  After a restart, the error is the distance from the measured position to
+x_d(0), whatever the loss lasted.  ``python -m benchmarks.resume_after_loss`` measures both
+on the default 0.05 m sine: for losses up to about 0.2 s resuming in place gives the smaller
+error at every phase tested except where the piston happens to sit at x_d(0) (100 ms lost:
+max |e| 2.5-15 mm in place, 0.3-50 mm after a restart), so the node restarts only after
+longer holds.
 
 Timestamps are compared only with the same sensor's previous timestamp, never with this
 machine's clock, so the plant may run on another host.  Receive times are this process's

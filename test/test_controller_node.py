@@ -36,7 +36,7 @@ from hydro_backstepping.share import config_file
 
 MODEL = ModelParameters()
 PERIOD = 1e-3  # [s] default control period
-STALE_PERIODS = 5  # default
+STALE_PERIODS, RESTART_PERIODS = 5, 200  # defaults
 NODE, FEED = '/backstepping_controller', '/sensor_feed'
 FEED_SENSORS = ('spool', 'cylinder', 'piston_pressure', 'rod_pressure')
 SENSOR_TOPICS = {'spool': 'spool/position', 'cylinder': 'cylinder/position',
@@ -339,34 +339,45 @@ def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
 
 
 @pytest.mark.timeout(60)
-def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes_as_a_fresh_start(
-        running, ros_node):
+def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_node):
     process, listener = running(piston=True)
     listener.wait('0.3 s of control', lambda: len(listener.statuses) >= 300)
+
+    # A short loss resumes in place: the reference clock runs on through the hold.
+    before = listener.statuses_since(0.0)[-1]['time']
+    lost = time.monotonic()
+    set_fault(ros_node, 'silent', ['cylinder'])
+    listener.wait('the hold', lambda: 0.0 in listener.commands_since(lost))
+    resume = time.monotonic()
+    set_fault(ros_node, 'none', ['cylinder'])
+    listener.wait('status after the resume', lambda: len(listener.statuses_since(resume)) >= 20)
+    resumed = listener.statuses_since(resume)[0]['time']
+    assert before < resumed < before + RESTART_PERIODS * PERIOD
+
+    # A long one restarts the controller from the measured state.
     set_fault(ros_node, 'silent', ['cylinder'])
     _, values = listener.wait_for_state('holding: stale cylinder/position')
     assert values['problems'].startswith('cylinder/position stale: last sample')
     last_sample = listener.pistons[-1].time
     after_loss = [item for item in listener.statuses if item.time > last_sample]
     # The law stops within the stale limit (plus what was in flight to this busy test process;
-    # without the limit it would go on for the whole 0.2 s).
+    # without the limit it would go on for the whole hold).
     assert len(after_loss) <= STALE_PERIODS + 10
     hold_start = time.monotonic()
-    time.sleep(0.2)
+    time.sleep(1.5 * RESTART_PERIODS * PERIOD)
     held = listener.commands_since(hold_start)
     assert len(held) > 20 and set(held) == {0.0}
-
     resume = time.monotonic()
     set_fault(ros_node, 'none', ['cylinder'])
     listener.wait('status after the resume', lambda: len(listener.statuses_since(resume)) >= 100)
     resumed = listener.statuses_since(resume)
-    # Restarted from the measured state: the reference clock starts again at zero, so the
-    # resume is the first start once more (same state, same reference time).
+    # The reference clock starts again at zero: the resume is the first start once more (the
+    # feed holds the state of the first start), and so is its force.
     assert resumed[0]['time'] < 2 * PERIOD
     started = listener.statuses_since(0.0)[:100]
     spike = max(abs(status['force']) for status in resumed[:100])
     assert spike <= max(abs(status['force']) for status in started) + FORCE_TOLERANCE
-    assert listener.wait_for_state('running')[1]['restarts'] != '0'
+    assert listener.wait_for_state('running')[1]['restarts'] == '1'
 
     set_fault(ros_node, 'silent')
     listener.wait_for_state('holding: stale spool/position, stale cylinder/position, '

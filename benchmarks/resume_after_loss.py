@@ -1,0 +1,70 @@
+"""Resuming after a sensor loss: in place, or with a controller restart, as the node can.
+
+While a sensor is lost the controller node commands 0 N and skips the law (the spring centres
+the spool, the cylinder stops); when the sensor returns it either resumes in place (reference
+clock running on, estimator continuing from its last update) or restarts the controller
+(reference clock back to t = 0, estimator re-seeded from the measurement at rest).  This runs
+both on the offline simulator (default scenario: true plant, realistic sensors, 0.05 m /
+0.5 Hz sine about 0.15 m, 1 kHz) for losses of several lengths starting at three phases of
+the sine, and prints the tracking error and the force over the second after the resume.
+
+Run ``python -m benchmarks.resume_after_loss``.
+"""
+
+import math
+
+from benchmarks.report import print_table
+from hydro_backstepping.simulation import Scenario
+
+LOSS_STARTS = {2.0: 'peak velocity, x_d = offset', 2.25: 'mid', 2.5: 'reversal, x_d at its peak'}
+LOSS_LENGTHS = (6, 10, 20, 50, 100, 200, 500)  # [ms]
+AFTER = 1.0  # [s] window after the resume
+
+
+def after_loss(loss_start, loss_length, restart):
+    """Max and RMS tracking error [m], max |u| [N] and the saturated share over AFTER."""
+    scenario = Scenario()
+    controller, plant, sensors = scenario.build()
+    period = controller.period
+    first = round(loss_start / period)
+    resume = first + round(loss_length / period)
+    errors, forces = [], []
+    for k in range(resume + round(AFTER / period)):
+        state = plant.state
+        measurement = sensors.measure(state)
+        if first <= k < resume:
+            controller.hold()
+            force = 0.0
+        else:
+            if k == resume and restart:
+                controller.restart()
+            status = controller.step(k * period, measurement)
+            force = status.force
+            if k >= resume:
+                errors.append(status.reference_position - state.piston_position)
+                forces.append(abs(force))
+        plant.advance(force, period)
+    limit = scenario.model.solenoid_force_limit
+    return (max(abs(error) for error in errors),
+            math.sqrt(sum(error ** 2 for error in errors) / len(errors)),
+            max(forces), sum(force >= 0.999 * limit for force in forces) / len(forces))
+
+
+def main():
+    """Print one table per loss start."""
+    for loss_start, phase in LOSS_STARTS.items():
+        rows = []
+        for loss_length in LOSS_LENGTHS:
+            for restart in (False, True):
+                peak, rms, force, saturated = after_loss(loss_start, loss_length * 1e-3,
+                                                         restart)
+                rows.append([f'{loss_length}', 'restart' if restart else 'in place',
+                             f'{1e3 * peak:.3f}', f'{1e3 * rms:.3f}', f'{force:.1f}',
+                             f'{100 * saturated:.1f}'])
+        print_table(f'loss from t = {loss_start} s ({phase}); the second after the resume',
+                    ['loss [ms]', 'resume', 'max |e| [mm]', 'rms e [mm]', 'max |u| [N]',
+                     'saturated [%]'], rows)
+
+
+if __name__ == '__main__':
+    main()
