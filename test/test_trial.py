@@ -1,0 +1,245 @@
+"""The trial over real DDS in separate processes, its cleanup, and the launch file.
+
+Convergence bound.  The offline simulator (hydro_backstepping.simulation, default scenario:
+true plant, realistic sensors, 1 kHz sampled control) tracks the default 50 mm, 0.5 Hz sine
+with an RMS error after the transient of 7.4 um when each command acts at once, 9.7 um (max
+32 um) when it acts one period late, which is what DDS adds when the sensor-to-command latency
+stays under a period, and about 0.94 mm with faults when it acts two periods late (the loop is
+near instability there).  SETTLED_RMS_BOUND = 100 um sits an order of magnitude from both: it
+passes a loop that converged and tracks with at most occasional late commands, and fails one
+that has lost the one-period timing.
+"""
+
+import ast
+from collections import Counter
+import inspect
+import json
+import math
+import os
+from pathlib import Path
+import re
+import signal
+import time
+
+from mcap.reader import make_reader
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message
+from ros_harness import NodeProcess
+from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64MultiArray
+import yaml
+
+from hydro_backstepping import analysis
+from hydro_backstepping.recorder import Recorder
+from hydro_backstepping.share import SOURCE_ROOT
+from hydro_backstepping.topics import TRIAL_TOPICS
+from hydro_backstepping.trial import lock_domain_id, parse_arguments, trial_parameters
+
+SETTLED_RMS_BOUND = 100e-6  # [m], see the module docstring
+STAMPED_TOPICS = {'/spool/position': JointState, '/cylinder/position': JointState,
+                  '/cylinder/piston_pressure': FluidPressure,
+                  '/cylinder/rod_pressure': FluidPressure}
+LAUNCH_FILE = SOURCE_ROOT / 'launch' / 'trial.launch.py'
+
+
+def started_pids(trial):
+    """Process ids of the children the trial announced (``started NAME (pid N)``)."""
+    return {name: int(pid) for name, pid in
+            re.findall(r'started (\w+) \(pid (\d+)\)', trial.stdout_path.read_text())}
+
+
+def is_running(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def wait_for_output(process, text, timeout):
+    deadline = time.monotonic() + timeout
+    while text not in process.stdout_path.read_text():
+        assert process.poll() is None, process.output()
+        assert time.monotonic() < deadline, f'no {text!r} within {timeout} s\n{process.output()}'
+        time.sleep(0.1)
+
+
+def read_mcap(bag):
+    """Messages per topic through the mcap library: [(log_time, data), ...]."""
+    messages = {}
+    with open(bag / 'bag.mcap', 'rb') as stream:
+        for _, channel, message in make_reader(stream).iter_messages():
+            messages.setdefault(channel.topic, []).append((message.log_time, message.data))
+    return messages
+
+
+@pytest.fixture(scope='module')
+def short_trial(tmp_path_factory):
+    """Run ``trial --duration 4`` on the default configuration; return (process, folder)."""
+    folder = tmp_path_factory.mktemp('trial')
+    output = folder / 'run'
+    process = NodeProcess('hydro_backstepping.trial', '--duration', 4, '--output', output,
+                          log_dir=folder, name='trial').start()
+    try:
+        process.process.wait(240.0)
+    finally:
+        process.terminate()
+    return process, output
+
+
+@pytest.mark.timeout(300)
+def test_short_trial_converges_and_its_bag_reads_back_complete(short_trial):
+    """Plant, controller and recorder as separate processes over DDS for 4 s of control.
+
+    The bag reads back with rosbags and with the mcap reader, both counting the same messages
+    on every trial topic; the four stamped sensor topics hold the same plant ticks (nothing
+    lost on one of them) and the recorder saw no middleware loss.  After the transient the
+    tracking error stays under SETTLED_RMS_BOUND.
+    """
+    process, output = short_trial
+    assert process.process.returncode == 0, process.output()
+    bag = output / 'bag'
+    with Reader(bag) as reader:
+        rosbags_counts = Counter()
+        for connection, _, _ in reader.messages():
+            rosbags_counts[connection.topic] += 1
+        listed = {c.topic: c.msgcount for c in reader.connections}
+    mcap = read_mcap(bag)
+    mcap_counts = {topic: len(messages) for topic, messages in mcap.items()}
+    expected_topics = {f'/{t.name}' for t in TRIAL_TOPICS}
+    assert set(mcap_counts) == set(rosbags_counts) == expected_topics
+    assert mcap_counts == dict(rosbags_counts) == listed
+    assert all(count > 0 for count in mcap_counts.values()), mcap_counts
+
+    stamps = {}
+    for topic, msg_type in STAMPED_TOPICS.items():
+        headers = [deserialize_message(data, msg_type).header.stamp for _, data in mcap[topic]]
+        stamps[topic] = np.array([s.sec * 1_000_000_000 + s.nanosec for s in headers])
+    assert analysis.unmatched_stamps(stamps) == dict.fromkeys(STAMPED_TOPICS, 0)
+    recorder_summary = json.loads(
+        (output / 'logs' / 'recorder.log').read_text().strip().splitlines()[-1])
+    assert recorder_summary['lost'] == {}
+    assert recorder_summary['counts'] == listed
+
+    report = json.loads((output / 'report.json').read_text())
+    assert report['tracking']['duration'] > 3.0
+    assert report['tracking']['rms_settled'] < SETTLED_RMS_BOUND, \
+        (report['tracking'], report['flags'], process.output())
+
+
+@pytest.mark.timeout(300)
+def test_report_of_the_recorded_trial_has_the_rms_of_the_recorded_arrays(short_trial):
+    """RMS of e from controller/status, decoded with rclpy from the mcap file, is the report's."""
+    _, output = short_trial
+    rows = [deserialize_message(data, Float64MultiArray) for _, data in
+            read_mcap(output / 'bag')['/controller/status']]
+    fields = rows[0].layout.dim[0].label.split(',')
+    error = np.array([row.data[fields.index('tracking_error')] for row in rows])
+    report = json.loads((output / 'report.json').read_text())
+    assert report['tracking']['rms'] == pytest.approx(math.sqrt(np.mean(error ** 2)), rel=1e-12)
+    assert report['tracking']['max'] == pytest.approx(np.max(np.abs(error)), rel=1e-12)
+    assert report['params_source'] == 'stored in the bag'
+    for plot in report['plots']:
+        assert Path(plot).parent == output and Path(plot).stat().st_size > 10_000
+
+
+@pytest.mark.timeout(300)
+def test_ctrl_c_stops_every_process_and_keeps_a_readable_bag(node_process, tmp_path):
+    """SIGINT to the trial during the run: every child ends, the bag closes, a report follows."""
+    output = tmp_path / 'run'
+    trial = node_process('hydro_backstepping.trial', '--duration', 60, '--output', output,
+                         name='trial')
+    wait_for_output(trial, ' s  |e|', timeout=240.0)  # the first progress line
+    children = started_pids(trial)
+    assert set(children) == {'recorder', 'plant', 'controller'}
+    assert all(is_running(pid) for pid in children.values())
+    ended = trial.terminate(signal.SIGINT, timeout=60.0)
+    assert (ended.returncode, ended.killed) == (130, False), trial.output()
+    assert not any(is_running(pid) for pid in children.values()), children
+    stdout = trial.stdout_path.read_text()
+    for name in children:
+        assert f'stopped {name}: exit 0' in stdout, stdout
+    with Reader(output / 'bag') as reader:
+        assert reader.message_count > 0
+    assert (output / 'report.json').is_file()
+
+
+def test_law_override_lands_in_the_controller_section(tmp_path):
+    source = SOURCE_ROOT / 'config' / 'default.yaml'
+    assert trial_parameters(source) == source.read_text()
+    document = yaml.safe_load(trial_parameters(source, 'pid'))
+    assert document['backstepping_controller']['ros__parameters']['law'] == 'pid'
+    original = yaml.safe_load(source.read_text())
+    assert document['/**'] == original['/**']
+    assert document['hydraulic_plant'] == original['hydraulic_plant']
+
+
+def test_domain_ids_are_locked_one_trial_each(tmp_path):
+    lock = str(tmp_path / 'domain-{}.lock')
+    first, first_file = lock_domain_id(range(7, 10), lock)
+    second, second_file = lock_domain_id(range(7, 10), lock)
+    assert (first, second) == (7, 8)
+    first_file.close()
+    assert lock_domain_id(range(7, 10), lock)[0] == 7
+    second_file.close()
+
+
+def test_arguments_are_checked(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        parse_arguments(['--output', str(tmp_path)])  # exists
+    assert 'exists already' in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        parse_arguments(['--duration', '-1'])
+    assert '--duration must be positive' in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        parse_arguments(['--law', 'fuzzy'])
+    options = parse_arguments(['--output', str(tmp_path / 'new'), '--law', 'pid'])
+    assert (options.duration, options.law, options.no_report) == (10.0, 'pid', False)
+
+
+def _launch_tree():
+    source = LAUNCH_FILE.read_text()
+    compile(source, str(LAUNCH_FILE), 'exec')
+    return ast.parse(source)
+
+
+def _calls(tree, name):
+    return [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+            and getattr(node.func, 'id', getattr(node.func, 'attr', None)) == name]
+
+
+def test_launch_file_defines_generate_launch_description():
+    tree = _launch_tree()
+    functions = [node.name for node in tree.body if isinstance(node, ast.FunctionDef)]
+    assert functions == ['generate_launch_description']
+
+
+def test_launch_file_records_the_recorders_topics_with_ros2_bag_record():
+    """ros2 bag record -s mcap gets [t.name for t in TRIAL_TOPICS], the recorder's default."""
+    tree = _launch_tree()
+    imports = {(node.module, alias.name) for node in ast.walk(tree)
+               if isinstance(node, ast.ImportFrom) for alias in node.names}
+    assert ('hydro_backstepping.topics', 'TRIAL_TOPICS') in imports
+    (record,) = _calls(tree, 'ExecuteProcess')
+    command = next(k.value for k in record.keywords if k.arg == 'cmd')
+    words = [e.value for e in command.elts if isinstance(e, ast.Constant)]
+    assert words[:5] == ['ros2', 'bag', 'record', '-s', 'mcap']
+    (topics,) = [e.value for e in command.elts if isinstance(e, ast.Starred)]
+    assert ast.unparse(topics) == '[topic.name for topic in TRIAL_TOPICS]'
+    assert inspect.signature(Recorder).parameters['topics'].default is TRIAL_TOPICS
+
+
+def test_launch_file_starts_both_nodes_with_the_parameter_file():
+    tree = _launch_tree()
+    nodes = {}
+    for call in _calls(tree, 'Node'):
+        keywords = {k.arg: k.value for k in call.keywords}
+        nodes[keywords['name'].value] = (keywords['executable'].value,
+                                         ast.unparse(keywords['parameters']))
+    assert nodes == {'hydraulic_plant': ('plant_node', '[params_file]'),
+                     'backstepping_controller': ('controller_node', '[params_file]')}
+    setup = (SOURCE_ROOT / 'setup.py').read_text()
+    for executable, _ in nodes.values():
+        assert f"'{executable} = hydro_backstepping." in setup
