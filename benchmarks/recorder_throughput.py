@@ -1,0 +1,119 @@
+"""Recorder throughput: messages published on every trial topic against messages in the bag.
+
+    python -m benchmarks.recorder_throughput                     # 8 topics x 1 kHz for 10 s
+    python -m benchmarks.recorder_throughput --rates 1000 2000 4000 --seconds 5
+
+For each rate the recorder runs as its own process; this process publishes indexed messages of
+the trial types on every trial topic at that rate (reliable, keep last 1000), waits until the
+recorder acknowledged them, stops it with SIGINT and reads the bag.  Printed per rate: the
+messages per second offered, published and recorded, what the middleware reported lost, the
+recorder's CPU use (one core = 100 %), its callback time and peak writer backlog, the bag size.
+Uses ROS_DOMAIN_ID if set, else a free one; discovery stays on this host.
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+import tempfile
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64, Float64MultiArray
+
+from hydro_backstepping.topics import TRIAL_TOPICS
+from hydro_backstepping.trial import Child, lock_domain_id
+
+MESSAGE_CLASSES = {
+    'sensor_msgs/msg/JointState': JointState,
+    'sensor_msgs/msg/FluidPressure': FluidPressure,
+    'std_msgs/msg/Float64': Float64,
+    'std_msgs/msg/Float64MultiArray': Float64MultiArray,
+    'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray,
+}
+PUBLISHER_DEPTH = 1000
+
+
+def sample_message(msgtype):
+    """Return a message of the size the nodes publish (22 status fields, one joint)."""
+    msg = MESSAGE_CLASSES[msgtype]()
+    if msgtype.endswith('JointState'):
+        msg.name, msg.position = ['cylinder'], [0.15]
+    elif msgtype.endswith('Float64MultiArray'):
+        msg.data = [0.0] * 22
+    return msg
+
+
+def run_rate(node, rate, seconds, folder):
+    """Record ``seconds`` at ``rate`` [Hz] per topic; returns a dict of the numbers."""
+    bag = folder / f'bag-{rate:g}'
+    recorder = Child(f'recorder-{rate:g}', 'hydro_backstepping.recorder', ['--output', bag],
+                     folder)
+    publishers = [node.create_publisher(MESSAGE_CLASSES[t.type], t.name, PUBLISHER_DEPTH)
+                  for t in TRIAL_TOPICS]
+    messages = [sample_message(t.type) for t in TRIAL_TOPICS]
+    deadline = time.monotonic() + 30.0
+    while not (all(p.get_subscription_count() for p in publishers)
+               and all(recorder.log_has(f'matched /{t.name}:') for t in TRIAL_TOPICS)):
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'the recorder did not match within 30 s:\n{recorder.log_tail()}')
+        time.sleep(0.01)
+    cpu_before = recorder.cpu_time()
+    count = round(rate * seconds)
+    start = time.monotonic()
+    for index in range(count):
+        time.sleep(max(0.0, start + index / rate - time.monotonic()))
+        for publisher, msg in zip(publishers, messages, strict=True):
+            publisher.publish(msg)
+    published_for = time.monotonic() - start
+    for publisher in publishers:
+        publisher.wait_for_all_acked(Duration(seconds=10.0))
+    cpu = recorder.cpu_time() - cpu_before
+    recorder.stop((20.0, 5.0))
+    for publisher in publishers:
+        node.destroy_publisher(publisher)
+    summary = json.loads(recorder.log_path.read_text().strip().splitlines()[-1])
+    with Reader(bag) as reader:
+        recorded = reader.message_count
+    total = count * len(TRIAL_TOPICS)
+    return {
+        'rate_per_topic': rate, 'topics': len(TRIAL_TOPICS), 'seconds': round(published_for, 3),
+        'offered_per_second': rate * len(TRIAL_TOPICS),
+        'published_per_second': round(total / published_for),
+        'published': total, 'recorded': recorded, 'lost': summary['lost'],
+        'recorder_cpu_percent': round(100.0 * cpu / published_for, 1),
+        'mean_callback_us': summary['mean_callback_us'], 'peak_backlog': summary['peak_backlog'],
+        'bag_megabytes': round(sum(p.stat().st_size for p in bag.iterdir()) / 1e6, 2),
+    }
+
+
+def main(args=None):
+    """Run the rates given on the command line and print one JSON line each."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--rates', type=float, nargs='+', default=[1000.0],
+                        help='messages per second per topic (default 1000)')
+    parser.add_argument('--seconds', type=float, default=10.0, help='per rate (default 10)')
+    options = parser.parse_args(args)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        domain_id, _lock = lock_domain_id()
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+    rclpy.init()
+    node = Node('recorder_benchmark')
+    try:
+        with tempfile.TemporaryDirectory(prefix='recorder-benchmark-') as folder:
+            for rate in options.rates:
+                print(json.dumps(run_rate(node, rate, options.seconds, Path(folder))),
+                      flush=True)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
