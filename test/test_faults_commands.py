@@ -1,0 +1,224 @@
+"""Bad force commands to the plant node over real DDS: values, bursts, rivals, a killed sender.
+
+Adds to test_plant_node.py (NaN/Inf with the watchdog already engaged, +1e12, the watchdog of a
+stopped rate publisher): subnormal and -1e12 values, NaN between valid commands, a burst, two
+publishers, a sender killed with SIGKILL and one that comes back, each with its reaction time.
+"""
+
+import math
+import os
+import time
+
+from fault_support import Tape, diagnostics_topic, reaction, status_values, wait_for
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64
+from test_plant_node import start_plant
+
+from hydro_backstepping.parameters import ModelParameters
+
+MODEL = ModelParameters()
+AMPERE_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant
+CURRENT_LIMIT = MODEL.solenoid_force_limit * AMPERE_PER_NEWTON  # [A]
+COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
+# Command received -> current seen: the watchdog time, one sensor period, the current lag and
+# delivery to a busy test process; the limit is generous for a loaded 2-core machine.
+WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s]
+DISCOVERY_LIMIT = 2.0  # [s] a new participant found by the plant, a loaded machine
+CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+SENSORS = {'x': ('cylinder/position', JointState, 10),
+           'z': ('spool/position', JointState, 10),
+           'pp': ('cylinder/piston_pressure', FluidPressure, 10),
+           'pr': ('cylinder/rod_pressure', FluidPressure, 10)}
+
+
+@pytest.fixture
+def plant(node_process, ros_node, tmp_path):
+    """Start the default plant; return it and a tape of its current, commands, diagnostics."""
+    process = start_plant(node_process, ros_node, tmp_path)
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10),
+                           'command': ('solenoid/force_command', Float64, COMMAND_QOS),
+                           'diagnostics': diagnostics_topic()})
+    wait_for('the plant current', lambda: tape['current'], 10.0)
+    return process, tape
+
+
+def plant_values(tape, since):
+    """Key/values of the first plant diagnostics received after ``since`` [s]."""
+    item = tape.wait_first('diagnostics', lambda msg: status_values(msg, 'hydraulic_plant'),
+                           since, 'plant diagnostics')
+    return status_values(item.msg, 'hydraulic_plant')[0]
+
+
+def current_near(amperes):
+    return lambda msg: abs(msg.data - amperes) < CURRENT_NOISE
+
+
+def start_talker(node_process, test_dir, value):
+    path = os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])
+    return node_process('force_talker', '--value', value, env={'PYTHONPATH': path})
+
+
+def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
+        plant, node_process, ros_node, test_dir):
+    process, tape = plant
+    force = 20.0  # [N]
+    talker = start_talker(node_process, test_dir, force)
+    start = time.monotonic()
+    tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON), start,
+                    'the commanded current', timeout=15.0)
+    talker.kill()  # SIGKILL: no last message, no goodbye to DDS
+    killed = time.monotonic()
+    last_command = tape['command'][-1].time
+    dropped = tape.wait_first('current', current_near(0.0), killed, 'the current at 0 A')
+    reaction('commands stop (SIGKILL) -> coil current 0 A', dropped.time - last_command,
+             WATCHDOG_LIMIT)
+    tripped = tape.wait_first(
+        'diagnostics', lambda msg: (status_values(msg, 'hydraulic_plant') or ({},))[0].get(
+            'watchdog_active') == 'true', killed, 'watchdog_active in diagnostics')
+    reaction('commands stop (SIGKILL) -> watchdog_active in diagnostics',
+             tripped.time - last_command, WATCHDOG_LIMIT + 0.1)  # 10 Hz diagnostics
+    values, level = status_values(tripped.msg, 'hydraulic_plant')
+    assert values['watchdog_trips'] == '1' and level == b'\x01'
+    assert float(values['applied_force_command [N]']) == 0.0
+
+    talker = start_talker(node_process, test_dir, -force)
+    back = time.monotonic()
+    first = tape.wait_first('command', lambda msg: msg.data == -force, back,
+                            'the new sender', timeout=15.0)
+    resumed = tape.wait_first('current', current_near(-force * AMPERE_PER_NEWTON), first.time,
+                              'the current of the new sender')
+    # A new sender process is a new DDS participant: the plant discovers it on its own time,
+    # which dominates (the test side may match it first).
+    reaction('commands come back (new sender process) -> commanded current',
+             resumed.time - first.time, DISCOVERY_LIMIT)
+    values = plant_values(tape, resumed.time)
+    assert values['watchdog_active'] == 'false' and values['watchdog_trips'] == '1'
+    assert values['rejected_non_finite'] == '0' and values['limited'] == '0'
+    assert process.poll() is None
+
+
+def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_watchdog(
+        plant, ros_node):
+    process, tape = plant
+    force = 15.0
+    sequence = [force, math.nan, math.inf, -math.inf]
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
+                                  lambda index: Float64(data=sequence[index % 4]),
+                                  COMMAND_QOS) as mixed:
+        start = time.monotonic()
+        settled = tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON), start,
+                                  'the current of the valid commands')
+        wait_for('0.3 s of mixed commands', lambda: time.monotonic() > settled.time + 0.3, 2.0)
+        values = plant_values(tape, time.monotonic())
+    currents = [item.msg.data for item in tape.since('current', settled.time)
+                if item.time < settled.time + 0.3]
+    assert len(currents) > 200
+    assert max(abs(current - force * AMPERE_PER_NEWTON) for current in currents) < CURRENT_NOISE
+    rejected = int(values['rejected_non_finite'])
+    assert 0.5 * 0.75 * mixed.count <= rejected <= 0.75 * mixed.count + 3
+    assert values['watchdog_trips'] == '0'  # every fourth command valid: 4 ms < 20 ms
+
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
+                                  lambda index: Float64(data=math.nan), COMMAND_QOS):
+        start = time.monotonic()
+        dropped = tape.wait_first('current', current_near(0.0), start, 'the current at 0 A')
+        last_valid = max(item.time for item in tape['command'] if item.msg.data == force)
+        reaction('only NaN commands -> coil current 0 A (watchdog)', dropped.time - last_valid,
+                 WATCHDOG_LIMIT)
+        values = plant_values(tape, dropped.time)
+    assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
+    assert int(values['rejected_non_finite']) > rejected
+    assert process.poll() is None
+
+
+@pytest.mark.parametrize('value, current', [
+    (5e-324, 0.0),  # the smallest subnormal: accepted as it is, no force
+    (-1e12, -CURRENT_LIMIT),  # limited to -F_max
+    (-1e-300, 0.0),
+])
+def test_subnormal_and_huge_negative_commands_are_applied_as_finite_limited_forces(
+        plant, ros_node, value, current):
+    process, tape = plant
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
+                                  lambda index: Float64(data=value), COMMAND_QOS):
+        start = time.monotonic()
+        wait_for('commands counted', lambda: int(plant_values(
+            tape, time.monotonic())['commands_received']) > 50, 5.0)
+        settled = tape.wait_first('current', current_near(current), start, 'the current')
+        values = plant_values(tape, settled.time)
+    assert values['rejected_non_finite'] == '0' and values['watchdog_active'] == 'false'
+    assert int(values['limited']) == (int(values['commands_received'])
+                                      if abs(value) > MODEL.solenoid_force_limit else 0)
+    assert math.isfinite(float(values['applied_force_command [N]']))
+    assert abs(float(values['applied_force_command [N]'])) <= MODEL.solenoid_force_limit
+    assert process.poll() is None
+
+
+def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_it_saw(
+        plant, ros_node):
+    process, tape = plant
+    force = 10.0
+    bad = [math.nan, math.inf, -math.inf, 1e12, -1e12, 5e-324, 3e300, -7.0]
+    sensors = Tape(ros_node, SENSORS)
+    sensors.wait_matched()
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
+                                  lambda index: Float64(data=force), COMMAND_QOS):
+        tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON), time.monotonic(),
+                        'the current before the burst')
+        before = plant_values(tape, time.monotonic())
+        burst = ros_node.node.create_publisher(Float64, 'solenoid/force_command', COMMAND_QOS)
+        messages = [Float64(data=bad[index % len(bad)]) for index in range(10000)]
+        burst_start = time.monotonic()
+        for message in messages:
+            burst.publish(message)
+        burst_end = time.monotonic()
+        print(f'burst of 10000 commands published in {1e3 * (burst_end - burst_start):.1f} ms')
+        recovered = tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON),
+                                    burst_end, 'the current after the burst')
+        # The burst holds this process's GIL: the 1 kHz sender pauses for as long.
+        reaction('burst of 10000 commands -> current of the valid sender again',
+                 recovered.time - burst_end, 0.5)
+        after = plant_values(tape, recovered.time + 1.0)
+    received = int(after['commands_received']) - int(before['commands_received'])
+    rejected = int(after['rejected_non_finite']) - int(before['rejected_non_finite'])
+    limited = int(after['limited']) - int(before['limited'])
+    assert 0 < rejected <= 3 * 10000 // len(bad)
+    assert limited <= 3 * 10000 // len(bad) + received - rejected
+    assert received <= 10000 + 1000 * (time.monotonic() - burst_start) + 100
+    assert float(after['achieved_rate [Hz]']) == pytest.approx(1000.0, rel=0.25)
+    for key in ('x', 'z', 'pp', 'pr'):
+        readings = sensors.since(key, burst_start)
+        assert len(readings) > 500, key
+        for item in readings:
+            value = (item.msg.position[0] if hasattr(item.msg, 'position')
+                     else item.msg.fluid_pressure)
+            assert math.isfinite(value), (key, value)
+    assert process.poll() is None
+
+
+def test_two_senders_at_once_last_one_received_wins_and_both_are_counted(plant, ros_node):
+    process, tape = plant
+    forces = (12.0, -12.0)
+    start = time.monotonic()
+    first = ros_node.publish_at_rate('solenoid/force_command', Float64, 500.0,
+                                     lambda index: Float64(data=forces[0]), COMMAND_QOS)
+    second = ros_node.publish_at_rate('solenoid/force_command', Float64, 500.0,
+                                      lambda index: Float64(data=forces[1]), COMMAND_QOS)
+    with first, second:
+        wait_for('0.5 s of two senders', lambda: time.monotonic() > start + 0.5, 2.0)
+        values = plant_values(tape, time.monotonic())
+    currents = [item.msg.data for item in tape.since('current', start + 0.1)
+                if item.time < start + 0.5]
+    bound = abs(forces[0]) * AMPERE_PER_NEWTON + CURRENT_NOISE
+    assert all(math.isfinite(current) and abs(current) <= bound for current in currents)
+    assert values['watchdog_active'] == 'false'
+    assert int(values['commands_received']) > 0.5 * (first.count + second.count)
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
+                                  lambda index: Float64(data=forces[1]), COMMAND_QOS):
+        alone = time.monotonic()
+        tape.wait_first('current', current_near(forces[1] * AMPERE_PER_NEWTON), alone,
+                        'the current of the one sender left')
+    assert process.poll() is None
