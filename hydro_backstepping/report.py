@@ -530,10 +530,12 @@ def plot(record, settings, results, output):
     period_axes.axvline(1e3 * settings.control_period, color='k', ls='--', label='nominal')
     period_axes.set_xlabel('period between control steps [ms]')
     period_axes.set_ylabel('steps')
-    latency_axes.hist(1e6 * status['sensor_latency'], bins=100, log=True, color='tab:orange',
+    latency, compute_time = 1e6 * status['sensor_latency'], 1e6 * status['compute_time']
+    bins = np.histogram_bin_edges(np.concatenate([latency, compute_time]), bins=100)
+    latency_axes.hist(latency, bins=bins, log=True, color='tab:orange',
                       label='sensor to command latency')
-    latency_axes.hist(1e6 * status['compute_time'], bins=100, log=True, color='tab:green',
-                      alpha=0.7, label='step compute time')
+    latency_axes.hist(compute_time, bins=bins, log=True, color='tab:green', alpha=0.7,
+                      label='step compute time')
     latency_axes.set_xlabel('time [µs]')
     for each in (period_axes, latency_axes):
         each.grid(True, alpha=0.3)
