@@ -1,0 +1,144 @@
+"""Sensor faults at the controller node over real DDS, each with its measured reaction time.
+
+Adds to test_controller_node.py (which checks the hold, the named sensor and the restart after a
+long loss): how long each fault takes to reach a 0 N command, how long the law takes to run
+again once the data is good, and that the in-place resume has no force spike.  The controller
+runs on the default configuration holding x_d = 0.15 m against ``sensor_feed`` (the state at
+rest at x = 0.15 m), so the force before a fault and after the resume is the holding force.
+"""
+
+import math
+import os
+import time
+
+from fault_support import Tape, reaction, wait_for
+import pytest
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64
+from test_controller_node import FEED_SENSORS, QOS, SENSOR_TOPICS, Listener, set_fault
+
+from hydro_backstepping.share import config_file
+
+STALE_LIMIT = 5e-3  # [s] stale_periods 5 at 1 kHz, the default
+# A fault seen by this process -> the 0 N seen by it: the stale limit (silence only), a control
+# period, two deliveries, and the scheduling of a loaded 2-core machine.
+HOLD_LIMIT = STALE_LIMIT + 0.05  # [s]
+RESUME_LIMIT = 0.05  # [s] good data seen -> the law's first status seen
+FORCE_TOLERANCE = 0.05  # [N] beyond the largest holding force before the fault (~0.01 N)
+HOLD = {'reference.kind': 'hold', 'reference.position': 0.15}
+
+
+@pytest.fixture
+def holding(node_process, ros_node, tmp_path, test_dir):
+    """Start the controller holding x = 0.15 m and the sensor feed; return a listener, a tape."""
+    listener = Listener(ros_node)
+    overrides = tmp_path / 'controller.yaml'
+    overrides.write_text('backstepping_controller:\n  ros__parameters:\n'
+                         + ''.join(f'    {name}: {value}\n' for name, value in HOLD.items()))
+    node_process('hydro_backstepping.controller_node', '--ros-args', '--params-file',
+                 config_file(), '--params-file', overrides, name='controller')
+    listener.wait_matched()
+    path = os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])
+    node_process('sensor_feed', env={'PYTHONPATH': path}, name='feed')
+    tape = Tape(ros_node, {sensor: (SENSOR_TOPICS[sensor], FluidPressure if 'pressure' in sensor
+                                    else JointState, QOS) for sensor in FEED_SENSORS})
+    tape.wait_matched()
+    listener.wait('1000 statuses', lambda: len(listener.statuses) >= 1000, timeout=20.0)
+    return listener, tape
+
+
+def value_of(msg):
+    return msg.fluid_pressure if isinstance(msg, FluidPressure) else msg.position[0]
+
+
+def stamp_of(msg):
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def is_faulty(fault, msg, previous):
+    """Whether ``msg`` (after ``previous``) carries ``fault`` as sensor_feed makes it."""
+    if fault == 'nan':
+        return math.isnan(value_of(msg))
+    if fault == 'out_of_range':
+        return value_of(msg) == 1e9
+    return stamp_of(msg) < stamp_of(previous)  # backwards
+
+
+def fault_onset(tape, sensors, fault, set_at):
+    """Receive time of the first faulty sample, or of the last sample before a silence."""
+    if fault == 'silent':
+        return min(tape[sensor][-1].time for sensor in sensors)  # the first one stale
+    items = tape.since(sensors[0], set_at - 0.05)
+    return next(item.time for previous, item in zip(items, items[1:], strict=False)
+                if item.time >= set_at - 0.01 and is_faulty(fault, item.msg, previous.msg))
+
+
+def first_zero(listener, since):
+    """Receive time of the first 0 N command at or after ``since``."""
+    wait_for('a 0 N command', lambda: 0.0 in listener.commands_since(since), 5.0)
+    return next(item.time for item in listener.commands if item.time >= since
+                and item.msg.data == 0.0)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize('sensors, fault, problem', [
+    (['cylinder'], 'silent', 'cylinder/position stale: last sample'),
+    (list(FEED_SENSORS), 'silent', 'spool/position stale: last sample'),
+    (['cylinder'], 'nan', 'cylinder/position invalid: value nan m is not finite'),
+    (['piston_pressure'], 'out_of_range', 'cylinder/piston_pressure invalid: value 1e+09 Pa'),
+    (['spool'], 'backwards', 'spool/position invalid: timestamp went backwards'),
+], ids=['cylinder-stops', 'all-stop', 'cylinder-nan',
+        'piston-pressure-out-of-range', 'spool-stamps-backwards'])
+def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_without_a_spike(
+        holding, ros_node, sensors, fault, problem):
+    listener, tape = holding
+    before = time.monotonic()
+    holding_forces = [status['force'] for status in listener.statuses_since(before - 1.0)]
+    assert len(holding_forces) > 10
+    set_at = time.monotonic()
+    set_fault(ros_node, fault, sensors)
+    listener.wait('the named problem', lambda: listener.last_diagnostics()[1].get(
+        'problems', '').startswith(problem))
+    onset = fault_onset(tape, sensors, fault, set_at)
+    zero_at = first_zero(listener, onset)
+    name = f'{"all sensors" if len(sensors) > 1 else SENSOR_TOPICS[sensors[0]]} {fault}'
+    reaction(f'{name} -> 0 N command', zero_at - onset, HOLD_LIMIT)
+    held = time.monotonic()
+    wait_for('0.1 s of hold', lambda: time.monotonic() > held + 0.1, 1.0)
+    commands = listener.commands_since(held)
+    assert len(commands) > 50 and set(commands) == {0.0}
+    assert not listener.statuses_since(zero_at + 0.02)  # the law does not run
+
+    cleared = time.monotonic()
+    set_fault(ros_node, 'none', sensors)
+    listener.wait('the law again', lambda: listener.statuses_since(cleared), 5.0)
+    resumed_at = listener.statuses[bisect_index(listener.statuses, cleared)].time
+    good = min(max(item.time for item in tape[sensor] if item.time < resumed_at)
+               for sensor in sensors)
+    reaction(f'{name} cleared -> control law runs', resumed_at - good, RESUME_LIMIT)
+    listener.wait('0.2 s of control', lambda: len(listener.statuses_since(resumed_at)) > 200)
+    resumed = listener.statuses_since(resumed_at)[:200]
+    spike = max(abs(status['force']) for status in resumed)
+    print(f'{name}: largest |u| after the resume {spike:.3f} N, before the fault '
+          f'{max(map(abs, holding_forces)):.3f} N')
+    assert spike <= max(map(abs, holding_forces)) + FORCE_TOLERANCE
+    assert all(math.isfinite(item.msg.data) for item in listener.commands)
+    listener.wait_for_state('running')
+
+
+def bisect_index(items, start):
+    return next(index for index, item in enumerate(items) if item.time >= start)
+
+
+def test_the_current_sensor_alone_never_holds_the_loop(holding, ros_node):
+    listener, _ = holding
+    start = time.monotonic()
+    with ros_node.publish_at_rate('solenoid/current', Float64, 1000.0,
+                                  lambda index: Float64(data=math.nan), QOS):
+        listener.wait('invalid current samples counted', lambda: int(
+            listener.last_diagnostics()[1].get('invalid_samples.solenoid/current', 0)) > 50)
+    problems = [status.values for item in listener.diagnostics if item.time > start
+                for status in item.msg.status if status.name == 'backstepping_controller']
+    assert problems and not any('solenoid/current' in value.value for values in problems
+                                for value in values if value.key == 'problems')
+    assert len(listener.statuses_since(start)) > 100  # the law ran throughout
