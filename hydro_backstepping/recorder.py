@@ -3,18 +3,21 @@
     ros2 run hydro_backstepping recorder --output trials/now/bag [--params-file config.yaml]
     python -m hydro_backstepping.recorder --output BAG --duration 10
 
-Every topic of ``topics.TRIAL_TOPICS`` is subscribed at start with ``raw=True``, reliable
-(what the package's nodes publish; a best-effort publisher makes the recorder resubscribe that
-topic best effort) and with a history of ``HISTORY_DEPTH`` messages, so a second of backlog
-at 1 kHz is held rather than overwritten.  Subscribing before the nodes start means their
-first messages are recorded too.  The callbacks only stamp the serialized message
-with its receive time and put it on a queue; a writer thread hands the queue to
-``rosbags.rosbag2.Writer``, so writing never delays the executor.  Message definitions and
-RIHS01 type hashes come from the rosbags Jazzy typestore (the hashes Jazzy's typesupport
-advertises), so ``ros2 bag info`` and ``ros2 bag play`` on Jazzy accept the bag; each topic's
-offered QoS is read from its publishers at its first message.  A line
-``matched TOPIC: N publisher(s)`` on stdout says a subscription has matched its publishers:
-from then on, nothing they publish is missed.
+Every topic of ``topics.TRIAL_TOPICS`` is subscribed at start (so the nodes' first messages
+are recorded too) with ``raw=True``, reliable (what the package's nodes publish; a best-effort
+publisher makes the recorder resubscribe that topic best effort) and keep-all, so a message
+not yet taken is never overwritten however far the executor falls behind (keep-last 1000 lost
+whole blocks of a topic, unreported, on an overloaded machine).  The callbacks only stamp the
+serialized message with its receive time and put it on a queue; a writer thread hands the
+queue to ``rosbags.rosbag2.Writer``, so writing never delays the executor.  Message
+definitions and RIHS01 type hashes come from the rosbags Jazzy typestore (the hashes Jazzy's
+typesupport advertises), so ``ros2 bag info`` and ``ros2 bag play`` on Jazzy accept the bag;
+each topic's offered QoS is read from its publishers at its first message.
+
+stdout: ``matched TOPIC: N publisher(s)`` when a subscription matches a publisher, and at the
+end one JSON line: messages written per topic, what the middleware reported lost per topic (a
+sample the recorder missed that its publisher no longer held for resending, or one published
+before the subscription matched), the peak writer backlog and the mean callback time.
 
 ``--params-file`` stores the parameter file of the trial in the bag's ``custom_data``
 (key ``CUSTOM_DATA_PARAMETERS``), so the report knows the gains the nodes ran with.
@@ -57,7 +60,6 @@ from rosbags.typesys import Stores, get_typestore
 
 from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
 
-HISTORY_DEPTH = 1000  # [messages] subscription history: 1 s of backlog at 1 kHz
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
 WRITER_POLL = 0.1  # [s] how long the writer thread waits for a message before checking stop
 DRAIN_QUIET = 0.1  # [s] on stop, spin until no message arrived for this long ...
@@ -165,8 +167,8 @@ class Recorder(Node):
         topic = self._topics[name]
         self._subscriptions_by_topic[name] = self.create_subscription(
             _message_class(topic.type), name, self._make_callback(name),
-            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
-                       reliability=reliability, durability=DurabilityPolicy.VOLATILE),
+            QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=reliability,
+                       durability=DurabilityPolicy.VOLATILE),
             raw=True, event_callbacks=SubscriptionEventCallbacks(
                 message_lost=self._make_lost_callback(name),
                 matched=self._make_matched_callback(name),
