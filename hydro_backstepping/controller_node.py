@@ -46,7 +46,6 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
@@ -62,6 +61,8 @@ from hydro_backstepping.ros_parameters import (
     build,
     declare,
     declare_model_parameters,
+    non_ros_arguments,
+    reject_unknown,
     specs_from,
     startup_failure,
 )
@@ -201,6 +202,7 @@ class ControllerNode(Node):
         estimator = build(EstimatorOptions, _section(
             declare(self, _prefixed('estimator', specs_from(EstimatorOptions, read_only=True))),
             'estimator'))
+        reject_unknown(self)
         law, backstepping_gains, pid_gains, reference = self._runtime_config(values)
         self.controller = TrackingController(self.model, law, backstepping_gains, pid_gains,
                                              reference, estimator, self.period)
@@ -489,7 +491,7 @@ def main(args=None):
     parser = argparse.ArgumentParser(
         prog='controller_node', description=DESCRIPTION, epilog=USAGE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.parse_args(remove_ros_args(args)[1:])
+    parser.parse_args(non_ros_arguments(NODE_NAME, args)[1:])
     # Own signal handlers: rclpy's would shut the context down before the final 0 N is sent.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()

@@ -26,7 +26,6 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
@@ -40,7 +39,9 @@ from hydro_backstepping.ros_parameters import (
     build,
     declare,
     declare_model_parameters,
+    non_ros_arguments,
     parameter_errors,
+    reject_unknown,
     specs_from,
     startup_failure,
 )
@@ -102,6 +103,7 @@ class PlantNode(Node):
         with parameter_errors():
             rest = PlantState.at_rest(model, settings['initial_piston_position'])
         pressures = declare(self, initial_pressure_specs(rest))
+        reject_unknown(self)
         with parameter_errors():
             self._plant = HydraulicPlant(model, options, rest._replace(
                 piston_pressure=pressures['initial_piston_pressure'],
@@ -307,7 +309,7 @@ def parse_arguments(argv):
         epilog='Parameters: the shared model section (/**) and the hydraulic_plant section '
                'of config/default.yaml; `ros2 param describe /hydraulic_plant <name>` shows '
                'the unit and allowed range of each.')
-    parser.parse_args(remove_ros_args(argv)[1:])
+    parser.parse_args(non_ros_arguments(NODE_NAME, argv)[1:])
 
 
 def main(args=None):

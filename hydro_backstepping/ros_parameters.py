@@ -10,11 +10,13 @@ message on stderr and exit code 2 with :func:`startup_failure`.
 """
 
 from contextlib import contextmanager
+import difflib
 import sys
 from typing import NamedTuple, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.utilities import remove_ros_args
 
 from hydro_backstepping.parameters import ModelParameters, parameter_table
 
@@ -119,6 +121,38 @@ def build(cls, values):
 def declare_model_parameters(node):
     """Declare the shared model section (read-only) and return it as ModelParameters."""
     return build(ModelParameters, declare(node, MODEL_SPECS))
+
+
+def reject_unknown(node):
+    """Raise InvalidParameterError for a start-up value of a parameter ``node`` never declared.
+
+    rclpy keeps such values (a misspelt name in a parameter file, ``-p``) without a word; a
+    node calls this after its last ``declare`` so that a typo cannot leave a default in force.
+    """
+    # rclpy has no public accessor for the overrides given to this node.
+    unknown = sorted(set(node._parameter_overrides) - set(node._parameters))
+    if unknown:
+        declared = list(node._parameters)
+        names = ', '.join(
+            name + ''.join(f' (did you mean {match}?)'
+                           for match in difflib.get_close_matches(name, declared, n=1))
+            for name in unknown)
+        raise InvalidParameterError(
+            f'unknown parameter(s) {names} for node {node.get_name()}; '
+            f'`ros2 param list` on a running node shows the declared ones')
+
+
+def non_ros_arguments(node_name, argv):
+    """Return ``argv`` without its ROS arguments; exit 2 with one line when they do not parse.
+
+    A malformed parameter file (YAML syntax) fails here, inside rcl, before any node exists.
+    """
+    try:
+        return remove_ros_args(argv)
+    except RuntimeError as error:  # rclpy's RCLInvalidROSArgsError
+        print(f'{node_name}: invalid ROS arguments (a malformed parameter file?): {error}',
+              file=sys.stderr)
+        sys.exit(STARTUP_EXIT_CODE)
 
 
 def startup_failure(node_name, error, stream=None):
