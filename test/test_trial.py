@@ -94,9 +94,11 @@ def test_short_trial_converges_and_its_bag_reads_back_complete(short_trial):
     """Plant, controller and recorder as separate processes over DDS for 4 s of control.
 
     The bag reads back with rosbags and with the mcap reader, both counting the same messages
-    on every trial topic; the four stamped sensor topics hold the same plant ticks (nothing
-    lost on one of them) and the recorder saw no middleware loss.  After the transient the
-    tracking error stays under SETTLED_RMS_BOUND.
+    on every trial topic as metadata.yaml and the recorder; the four stamped sensor topics hold
+    the same plant ticks, so none lost a message the others got.  (The recorder's "lost"
+    count is not asserted: Fast DDS also counts there what a node published before the
+    recorder's subscription matched it.)  After the transient the tracking error stays under
+    SETTLED_RMS_BOUND.
     """
     process, output = short_trial
     assert process.process.returncode == 0, process.output()
@@ -120,7 +122,6 @@ def test_short_trial_converges_and_its_bag_reads_back_complete(short_trial):
     assert analysis.unmatched_stamps(stamps) == dict.fromkeys(STAMPED_TOPICS, 0)
     recorder_summary = json.loads(
         (output / 'logs' / 'recorder.log').read_text().strip().splitlines()[-1])
-    assert recorder_summary['lost'] == {}
     assert recorder_summary['counts'] == listed
 
     report = json.loads((output / 'report.json').read_text())
