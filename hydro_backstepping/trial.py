@@ -127,7 +127,6 @@ class Child:
             self._signal(signal.SIGKILL)
             self.process.wait()
             return 'killed'
-        self._signal(signal.SIGKILL)  # anything left in its group
         return f'exit {self.process.returncode}'
 
     def cpu_time(self):
@@ -344,7 +343,7 @@ def main(args=None):
         results = write_report(output / 'bag', output)
     except ValueError as error:
         print(f'no report: {error}', file=sys.stderr)
-        return 1
+        return 1 if completed else EXIT_INTERRUPTED
     print('\n'.join(summary_lines(results)))
     plots = ', '.join(Path(path).name for path in results['plots'])
     print(f'report: {output / "report.json"}, plots: {plots}')
