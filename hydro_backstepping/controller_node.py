@@ -86,8 +86,11 @@ examples:
 TIMING_FIELDS = ('period', 'compute_time', 'sensor_latency')
 STATUS_FIELDS = ControllerStatus._fields + TIMING_FIELDS
 
-# Reliable, keep-last 10: measured lossless at 1 kHz on this machine (best effort loses samples
-# at depth 1 to 5); a reliable publisher also serves best-effort readers and the bag recorder.
+# Reliable, keep-last 10, as the plant's sensor topics.  Four topics at 1 kHz between two
+# processes here lost nothing at depth 10, reliable or best effort, and 0.4-7 % at depths 1
+# and 5 (the reader's history overwritten before the executor took the samples).  A reliable
+# writer also serves best-effort readers (the plant's command subscription) and lets the bag
+# recorder lose nothing.
 QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                  reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_PERIOD = 0.2  # [s]
@@ -241,6 +244,8 @@ class ControllerNode(Node):
         self._restarts = 0
         self._non_finite_outputs = 0
         self._fault_counts = dict.fromkeys(FAULT_NAMES, 0)
+        self._last_fault = 0
+        self._faults_reported = 0  # fault steps counted by the previous diagnostics
         self._problems = ()
         self._logged = {}  # log key -> steady time of its last message [s]
         self._diagnostics_window = (time.monotonic(), 0)
@@ -401,7 +406,13 @@ class ControllerNode(Node):
                      rod_pressure.receive_time)
         self._compute_times[self._steps % len(self._compute_times)] = compute_time
         self._steps += 1
-        self._fault_counts[int(status.fault)] += 1
+        fault = int(status.fault)
+        self._fault_counts[fault] += 1
+        if fault:
+            self._last_fault = fault
+            if self._log_due('fault'):
+                self.get_logger().warning(f'law fault: {FAULT_NAMES[fault]} '
+                                          f'({self._fault_counts[fault]} steps so far)')
         values = [*status, period, compute_time, published - newest]
         for index, value in enumerate(values):
             if not math.isfinite(value):
@@ -472,9 +483,12 @@ class ControllerNode(Node):
                       for name, count in watch.invalid_samples.items())
         values.update((f'faults.{code}', count) for code, count in self._fault_counts.items()
                       if code)
-        faulty = any(self._fault_counts[code] for code in self._fault_counts if code)
-        level = DiagnosticStatus.OK if watch.state == RUNNING and not faulty \
-            else DiagnosticStatus.WARN
+        values['last_fault'] = FAULT_NAMES[self._last_fault]
+        faults = self._steps - self._fault_counts[0]
+        # WARN while holding, waiting, or when the law faulted since the previous message.
+        level = DiagnosticStatus.OK if watch.state == RUNNING and faults == \
+            self._faults_reported else DiagnosticStatus.WARN
+        self._faults_reported = faults
         status = DiagnosticStatus(
             level=level, name=NODE_NAME, message=self.state_text(),
             hardware_id='hydro_backstepping',
