@@ -8,10 +8,15 @@ Laws (``LAWS``): ``backstepping`` (weighted, the default), ``backstepping_paper`
 one, as printed) and ``pid`` (the baseline).  Whatever the law, the backstepping errors are
 evaluated for monitoring with the configured backstepping gains.
 
-Safety: a state outside the model's domain (a pressure at PT or PS, condition (27), or zeta
-(49) not positive) makes the law undefined; the step then commands 0 N, which lets the spring
-centre the spool so the cylinder holds, and says why in ``fault``.  The force is limited to the
-solenoid's +-F_max.
+Safety.  The true plant can push a chamber pressure past PS or PT for a while (a spool that
+shuts on a moving load intensifies the rod side), where condition (27) fails and the square
+roots of the model are undefined.  The law then runs on the pressures moved back inside the
+span by ``PRESSURE_GUARD`` and the step reports ``FAULT_CONDITION_27``: the loop keeps
+steering the pressures back instead of letting go of a moving load.  Where the law cannot be
+evaluated at all (a non-finite measurement, the piston outside the cylinder, zeta (49) not
+positive, a non-finite result) the step commands 0 N, which lets the spring centre the spool
+so the cylinder holds, and says why in ``fault``.  The force is limited to the solenoid's
++-F_max.
 """
 
 import math
@@ -25,14 +30,19 @@ from hydro_backstepping.pid import PositionPid
 
 LAWS = ('backstepping', 'backstepping_paper', 'pid')
 
-FAULT_NONE, FAULT_DOMAIN, FAULT_ZETA, FAULT_NON_FINITE, FAULT_BAD_MEASUREMENT = range(5)
+(FAULT_NONE, FAULT_DOMAIN, FAULT_ZETA, FAULT_NON_FINITE, FAULT_BAD_MEASUREMENT,
+ FAULT_CONDITION_27) = range(6)
 FAULT_NAMES = {
     FAULT_NONE: 'none',
-    FAULT_DOMAIN: 'state outside the model domain (condition 27 or stroke): commanding 0 N',
+    FAULT_DOMAIN: 'piston outside the cylinder (16): commanding 0 N',
     FAULT_ZETA: 'zeta (49) not positive: the law is singular, commanding 0 N',
     FAULT_NON_FINITE: 'the law gave a non-finite force: commanding 0 N',
     FAULT_BAD_MEASUREMENT: 'a non-finite measurement: commanding 0 N, estimator kept',
+    FAULT_CONDITION_27: 'a pressure outside (PT, PS), condition (27): law on clipped pressures',
 }
+# Faults after which the step commands 0 N; FAULT_CONDITION_27 only flags the step.
+REFUSING_FAULTS = frozenset((FAULT_DOMAIN, FAULT_ZETA, FAULT_NON_FINITE, FAULT_BAD_MEASUREMENT))
+PRESSURE_GUARD = 0.01  # fraction of PS - PT kept between a clipped pressure and PT or PS
 
 
 class ControllerStatus(NamedTuple):
@@ -119,6 +129,17 @@ class TrackingController:
         """Record that the last command was overridden by 0 N (e.g. stale sensors)."""
         self._applied_force = 0.0
 
+    def _inside_condition_27(self, state):
+        """Return ``state``, or a copy with its pressures moved PRESSURE_GUARD inside (27)."""
+        model = self.model
+        guard = PRESSURE_GUARD * (model.supply_pressure - model.tank_pressure)
+        low, high = model.tank_pressure + guard, model.supply_pressure - guard
+        piston_pressure, rod_pressure = state.piston_pressure, state.rod_pressure
+        if low <= piston_pressure <= high and low <= rod_pressure <= high:
+            return state
+        return state._replace(piston_pressure=min(max(piston_pressure, low), high),
+                              rod_pressure=min(max(rod_pressure, low), high))
+
     def _refuse(self, now, fault):
         """Command 0 N without touching the estimator; report the last good estimate."""
         self._applied_force = 0.0
@@ -165,10 +186,11 @@ class TrackingController:
         state = self._estimator.update(measurement, self._applied_force)
         self._last_state = state
         model = self.model
-        fault = FAULT_NONE
+        law_state = self._inside_condition_27(state)
+        fault = FAULT_NONE if law_state is state else FAULT_CONDITION_27
         try:
-            check_domain(model, state)
-            errors = evaluate_law(model, self._law_gains, state, reference)
+            check_domain(model, law_state)
+            errors = evaluate_law(model, self._law_gains, law_state, reference)
             if not errors.zeta > 0.0:
                 fault = FAULT_ZETA
         except ModelDomainError:
@@ -177,7 +199,7 @@ class TrackingController:
             # The baseline needs positions only; the model's domain matters to monitoring.
             fault = FAULT_NONE
             law_force = self._pid.update(state, reference)
-        elif fault:
+        elif fault in REFUSING_FAULTS:
             law_force = 0.0
         else:
             law_force = errors.force

@@ -7,6 +7,7 @@ import pytest
 from hydro_backstepping.backstepping import BacksteppingGains
 from hydro_backstepping.controller import (
     FAULT_BAD_MEASUREMENT,
+    FAULT_CONDITION_27,
     FAULT_DOMAIN,
     FAULT_NONE,
     LAWS,
@@ -60,21 +61,39 @@ def test_large_error_saturates_at_the_solenoid_limit():
 
 
 @pytest.mark.parametrize('measurement, fault', [
-    (AT_REST._replace(piston_pressure=MODEL.supply_pressure + 1.0), FAULT_DOMAIN),
-    (AT_REST._replace(rod_pressure=MODEL.tank_pressure), FAULT_DOMAIN),
+    (AT_REST._replace(piston_position=MODEL.cylinder_length + 0.01), FAULT_DOMAIN),
     (AT_REST._replace(piston_position=float('nan')), FAULT_BAD_MEASUREMENT),
     (AT_REST._replace(piston_pressure=float('inf')), FAULT_BAD_MEASUREMENT),
     (AT_REST._replace(spool_velocity=float('-inf')), FAULT_BAD_MEASUREMENT),
 ])
 def test_states_outside_the_model_domain_command_zero(measurement, fault):
-    """Outside condition (27) or with non-finite data the step holds 0 N and flags the fault."""
+    """Outside the cylinder or with non-finite data the step holds 0 N and flags the fault."""
     controller = _controller()
     controller.step(0.0, AT_REST)
-    status = controller.step(1e-3, measurement)
+    for k in range(1, 21):  # the estimate follows a wrong encoder within a few periods
+        status = controller.step(k * 1e-3, measurement)
+        if status.fault:
+            break
     assert status.force == 0.0 and status.fault == fault
     assert all(math.isfinite(value) for value in status)
-    recovered = controller.step(2e-3, AT_REST)
+    controller.restart()
+    recovered = controller.step(0.03, AT_REST)
     assert recovered.fault == FAULT_NONE and all(math.isfinite(v) for v in recovered)
+
+
+@pytest.mark.parametrize('pressures', [
+    dict(piston_pressure=MODEL.supply_pressure + 2.0e6),
+    dict(rod_pressure=MODEL.tank_pressure - 1.0e5),
+    dict(piston_pressure=MODEL.supply_pressure, rod_pressure=MODEL.supply_pressure),
+])
+def test_pressures_outside_condition_27_are_flagged_and_steered(pressures):
+    """Past PS or PT the law runs on pressures clipped inside (27) and the step says so."""
+    controller = _controller(reference=Hold(0.15))
+    controller.step(0.0, AT_REST)
+    status = controller.step(1e-3, AT_REST._replace(**pressures))
+    assert status.fault == FAULT_CONDITION_27 and status.pressure_margin <= 0.0
+    assert all(math.isfinite(value) for value in status)
+    assert status.force == status.law_force != 0.0
 
 
 def test_configure_swaps_law_and_gains_whole():
