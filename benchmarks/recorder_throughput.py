@@ -2,12 +2,14 @@
 
     python -m benchmarks.recorder_throughput                     # 8 topics x 1 kHz for 10 s
     python -m benchmarks.recorder_throughput --rates 1000 2000 4000 --seconds 5
+    python -m benchmarks.recorder_throughput --publisher-depth 10 --seconds 60
 
-For each rate the recorder runs as its own process; this process publishes indexed messages of
-the trial types on every trial topic at that rate (reliable, keep last 1000), waits until the
-recorder acknowledged them, stops it with SIGINT and reads the bag.  Printed per rate: the
-messages per second offered, published and recorded, what the middleware reported lost, the
-recorder's CPU use (one core = 100 %), its callback time and peak writer backlog, the bag size.
+For each rate the recorder runs as its own process; this process publishes messages of the
+trial types (sizes as the nodes publish them) on every trial topic at that rate (reliable,
+keep last ``--publisher-depth``), waits until the recorder acknowledged them, stops it with
+SIGINT and reads the bag.  Printed per rate: the messages per second offered, published and
+recorded, what the middleware reported lost, the recorder's CPU use (one core = 100 %), its
+callback time and peak writer backlog, the bag size.
 Uses ROS_DOMAIN_ID if set, else a free one; discovery stays on this host.
 """
 
@@ -36,7 +38,6 @@ MESSAGE_CLASSES = {
     'std_msgs/msg/Float64MultiArray': Float64MultiArray,
     'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray,
 }
-PUBLISHER_DEPTH = 1000
 
 
 def sample_message(msgtype):
@@ -49,12 +50,12 @@ def sample_message(msgtype):
     return msg
 
 
-def run_rate(node, rate, seconds, folder):
-    """Record ``seconds`` at ``rate`` [Hz] per topic; returns a dict of the numbers."""
+def run_rate(node, rate, seconds, depth, folder):
+    """Record ``seconds`` at ``rate`` [Hz] per topic, publisher history ``depth``; the numbers."""
     bag = folder / f'bag-{rate:g}'
     recorder = Child(f'recorder-{rate:g}', 'hydro_backstepping.recorder', ['--output', bag],
                      folder)
-    publishers = [node.create_publisher(MESSAGE_CLASSES[t.type], t.name, PUBLISHER_DEPTH)
+    publishers = [node.create_publisher(MESSAGE_CLASSES[t.type], t.name, depth)
                   for t in TRIAL_TOPICS]
     messages = [sample_message(t.type) for t in TRIAL_TOPICS]
     deadline = time.monotonic() + 30.0
@@ -82,7 +83,8 @@ def run_rate(node, rate, seconds, folder):
         recorded = reader.message_count
     total = count * len(TRIAL_TOPICS)
     return {
-        'rate_per_topic': rate, 'topics': len(TRIAL_TOPICS), 'seconds': round(published_for, 3),
+        'rate_per_topic': rate, 'topics': len(TRIAL_TOPICS), 'publisher_depth': depth,
+        'seconds': round(published_for, 3),
         'offered_per_second': rate * len(TRIAL_TOPICS),
         'published_per_second': round(total / published_for),
         'published': total, 'recorded': recorded, 'lost': summary['lost'],
@@ -98,6 +100,8 @@ def main(args=None):
     parser.add_argument('--rates', type=float, nargs='+', default=[1000.0],
                         help='messages per second per topic (default 1000)')
     parser.add_argument('--seconds', type=float, default=10.0, help='per rate (default 10)')
+    parser.add_argument('--publisher-depth', type=int, default=1000,
+                        help='keep-last history of the publishers (default 1000; the nodes: 10)')
     options = parser.parse_args(args)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if 'ROS_DOMAIN_ID' not in os.environ:
@@ -108,8 +112,8 @@ def main(args=None):
     try:
         with tempfile.TemporaryDirectory(prefix='recorder-benchmark-') as folder:
             for rate in options.rates:
-                print(json.dumps(run_rate(node, rate, options.seconds, Path(folder))),
-                      flush=True)
+                print(json.dumps(run_rate(node, rate, options.seconds, options.publisher_depth,
+                                          Path(folder))), flush=True)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
