@@ -1,0 +1,254 @@
+"""Every parameter at and just beyond its range, wrong types, unknown names, bad parameter files.
+
+In process, for every parameter of both nodes (the tables the nodes declare from): the value at
+each limit is accepted, the value just beyond it is rejected naming the parameter and range, at
+start-up (``declare``) and at runtime (``set_parameters``: rejected, value unchanged), and so
+does the core validator of the option class behind it.  Over real processes, a representative
+subset: start-up ends with exit code 2 and one line; a running node rejects a change with the
+reason and keeps its value.
+"""
+
+import math
+import subprocess
+import sys
+
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.srv import GetParameters
+import rclpy
+import rclpy.exceptions
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from test_controller_node import call, set_parameter
+from test_plant_node import start_plant
+import yaml
+
+from hydro_backstepping import controller_node, plant_node
+from hydro_backstepping.estimation import EstimatorOptions
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.pid import PidGains
+from hydro_backstepping.plant import PlantOptions, PlantState
+from hydro_backstepping.ros_parameters import (
+    MODEL_SPECS,
+    InvalidParameterError,
+    declare,
+    reject_unknown,
+    specs_from,
+)
+from hydro_backstepping.sensors import SensorOptions
+from hydro_backstepping.share import config_file
+
+MODEL = ModelParameters()
+# (group, specs, the core class validating them or None, prefix of the names in that class)
+GROUPS = [
+    ('model', MODEL_SPECS, ModelParameters, ''),
+    ('plant', plant_node.PLANT_SPECS, PlantOptions, ''),
+    ('sensors', plant_node.SENSOR_SPECS, SensorOptions, ''),
+    ('plant node', plant_node.NODE_SPECS + plant_node.initial_pressure_specs(
+        PlantState.at_rest(MODEL)), None, ''),
+    ('controller loop', controller_node.LOOP_SPECS, None, ''),
+    ('backstepping', controller_node.backstepping_specs(MODEL.load_mass), None, ''),
+    ('pid', tuple(spec._replace(name=f'pid.{spec.name}') for spec in specs_from(PidGains)),
+     PidGains, 'pid.'),
+    ('estimator', tuple(spec._replace(name=f'estimator.{spec.name}')
+                        for spec in specs_from(EstimatorOptions)), EstimatorOptions,
+     'estimator.'),
+]
+RANGED = [(group, spec, cls, prefix) for group, specs, cls, prefix in GROUPS for spec in specs
+          if spec.allowed is not None]
+TYPED = [(group, spec) for group, specs, _, _ in GROUPS for spec in specs]
+
+
+def limits(spec):
+    """(limit, value just beyond it, side) for each finite limit of ``spec``.
+
+    Just beyond: 1e-5 of the span or of the limit past it.  rclpy accepts a double within
+    ``Node.PARAM_REL_TOL`` (1e-6, relative) of a limit as on it; the core validators do not.
+    """
+    low, high = spec.allowed
+    if isinstance(spec.default, int) and not isinstance(spec.default, bool):
+        return [(low, low - 1, 'low'), (high, high + 1, 'high')]
+    step = 1e-5 * (high - low) if math.isfinite(high - low) else 1e-5 * max(abs(low), 1.0)
+    return [(limit, limit + sign * max(step, 1e-5 * abs(limit)), side)
+            for limit, sign, side in ((low, -1.0, 'low'), (high, 1.0, 'high'))
+            if math.isfinite(limit)]
+
+
+CASES = [pytest.param(spec, cls, prefix, limit, beyond, id=f'{spec.name}-{side}')
+         for group, spec, cls, prefix in RANGED for limit, beyond, side in limits(spec)]
+
+
+@pytest.fixture(scope='module')
+def make_node():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    nodes = []
+
+    def make(**overrides):
+        node = Node('parameter_faults', context=context, parameter_overrides=[
+            Parameter(name, value=value) for name, value in overrides.items()])
+        nodes.append(node)
+        return node
+
+    yield make
+    for node in nodes:
+        node.destroy_node()
+    context.try_shutdown()
+
+
+def test_every_group_has_ranged_parameters_and_every_ranged_one_is_checked():
+    assert {group for group, *_ in RANGED} == {group for group, *_ in GROUPS}
+    assert len(CASES) >= 2 * len(RANGED) - sum(
+        not math.isfinite(bound) for _, spec, _, _ in RANGED for bound in spec.allowed)
+
+
+@pytest.mark.parametrize('spec, cls, prefix, limit, beyond', CASES)
+def test_at_the_limit_accepted_just_beyond_rejected_at_start_and_at_runtime(
+        make_node, spec, cls, prefix, limit, beyond):
+    assert declare(make_node(**{spec.name: limit}), [spec]) == {spec.name: limit}
+    with pytest.raises(InvalidParameterError, match=f'^{spec.name} is outside its allowed '
+                                                    r'range \['):
+        declare(make_node(**{spec.name: beyond}), [spec])
+    node = make_node()
+    declare(node, [spec._replace(read_only=False)])
+    assert node.set_parameters([Parameter(spec.name, value=limit)])[0].successful
+    result = node.set_parameters([Parameter(spec.name, value=beyond)])[0]
+    assert not result.successful and spec.name in result.reason
+    assert node.get_parameter(spec.name).value == limit  # unchanged
+    if cls is not None:  # the core validator agrees
+        field = spec.name.removeprefix(prefix)
+        try:
+            cls(**{field: limit})
+        except ValueError as error:  # only a consistency rule may reject a limit
+            assert 'outside its allowed range' not in str(error)
+        with pytest.raises(ValueError, match=f'{field} = .* is outside its allowed range'):
+            cls(**{field: beyond})
+
+
+def wrong_type(default):
+    if isinstance(default, bool):
+        return 1
+    if isinstance(default, int):
+        return float(default)
+    if isinstance(default, float):
+        return round(default) if math.isfinite(default) else 1
+    return 1.5  # strings and arrays
+
+
+@pytest.mark.parametrize('spec', [pytest.param(spec, id=spec.name) for _, spec in TYPED])
+def test_a_value_of_the_wrong_type_is_rejected_naming_the_type(make_node, spec):
+    with pytest.raises(InvalidParameterError, match=f'^{spec.name} must be '):
+        declare(make_node(**{spec.name: wrong_type(spec.default)}), [spec])
+    node = make_node()
+    declare(node, [spec._replace(read_only=False)])
+    result = node.set_parameters([Parameter(spec.name, value=wrong_type(spec.default))])[0]
+    assert not result.successful
+    assert node.get_parameter(spec.name).value == spec.default
+
+
+def test_an_unknown_name_is_rejected_with_the_closest_declared_one(make_node):
+    specs = plant_node.NODE_SPECS
+    node = make_node(comand_timeout=0.1)
+    declare(node, specs)
+    with pytest.raises(InvalidParameterError, match=r'unknown parameter\(s\) comand_timeout '
+                                                    r'\(did you mean command_timeout\?\)'):
+        reject_unknown(node)
+    spelt_right = make_node(command_timeout=0.1)
+    declare(spelt_right, specs)
+    reject_unknown(spelt_right)  # no error
+    with pytest.raises(rclpy.exceptions.ParameterNotDeclaredException):
+        spelt_right.set_parameters([Parameter('comand_timeout', value=0.1)])
+
+
+# Over real processes ------------------------------------------------------------------------
+
+MODEL_CONTRADICTIONS = {'supply_pressure': 1.0e6, 'tank_pressure': 2.0e6}
+# (node, file content, the message).  A value of another type than the same parameter's in an
+# earlier parameter file is dropped by rcl without a word (the earlier value stays): the
+# wrong-type cases therefore come as the only parameter file.
+START_CASES = [
+    ('plant', {'/**': MODEL_CONTRADICTIONS}, 'supply_pressure (1e+06 Pa) must be above'),
+    ('controller', {'/**': MODEL_CONTRADICTIONS}, 'supply_pressure (1e+06 Pa) must be above'),
+    ('controller', {'/**': {'rod_side_area': 2.0e-3}}, 'must be smaller than piston_area'),
+    ('plant', {'hydraulic_plant': {'command_timeout': 9.0e-4}},
+     'command_timeout is outside its allowed range [0.001, 10] s'),
+    ('controller', {'backstepping_controller': {'stale_periods': 1001}},
+     'stale_periods is outside its allowed range [1, 1000]'),
+    ('controller', {'backstepping_controller': {'stale_periods': 5.0}},
+     'stale_periods must be an integer'),
+    ('plant', {'hydraulic_plant': {'sensor_rate': 1000}},
+     'sensor_rate must be a floating-point number'),
+    ('plant', {'hydraulic_plant': {'watchdog_timeout': 0.05}},
+     'unknown parameter(s) watchdog_timeout'),
+    ('controller', {'backstepping_controller': {'backstepping.k5': 1.0}},
+     'unknown parameter(s) backstepping.k5'),
+    ('plant', 'hydraulic_plant:\n  ros__parameters:\n    command_timeout: [0.05\n',
+     "invalid ROS arguments (a malformed parameter file?): Failed to parse ROS arguments: "
+     "Couldn't parse params file"),
+    ('controller', 'backstepping_controller:\n  ros__parameters:\n  law: pid\n   x: 1\n',
+     "invalid ROS arguments (a malformed parameter file?): Failed to parse ROS arguments: "
+     "Couldn't parse params file"),
+]
+NODES = {'plant': ('hydro_backstepping.plant_node', 'hydraulic_plant'),
+         'controller': ('hydro_backstepping.controller_node', 'backstepping_controller')}
+
+
+@pytest.mark.parametrize('node, content, message', START_CASES)
+def test_a_bad_parameter_file_ends_the_start_with_one_line_and_exit_2(
+        tmp_path, node, content, message):
+    module, name = NODES[node]
+    override = tmp_path / 'override.yaml'
+    override.write_text(content if isinstance(content, str) else yaml.safe_dump(
+        {section: {'ros__parameters': values} for section, values in content.items()}))
+    files = [] if 'must be a' in message else ['--params-file', str(config_file())]
+    result = subprocess.run([sys.executable, '-m', module, '--ros-args', *files,
+                             '--params-file', str(override)],
+                            capture_output=True, text=True, timeout=60)
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2, result.stderr
+    assert len(lines) == 1 and lines[0].startswith(f'{name}: invalid ')
+    assert message in lines[0]
+
+
+def get_parameter(test_node, name, node='/backstepping_controller'):
+    response = call(test_node, GetParameters, f'{node}/get_parameters',
+                    GetParameters.Request(names=[name]))
+    return Parameter.from_parameter_msg(ParameterMsg(name=name, value=response.values[0])).value
+
+
+@pytest.mark.timeout(60)
+def test_the_running_plant_rejects_bad_changes_with_a_reason_and_keeps_its_value(
+        node_process, ros_node, tmp_path):
+    start_plant(node_process, ros_node, tmp_path)
+    node = '/hydraulic_plant'
+    for value, reason in [(10.001, 'out of range'), (1, 'wrong parameter type'),
+                          (-math.inf, 'out of range'), (math.nan, 'out of range')]:
+        result = set_parameter(ros_node, 'command_timeout', value, node)
+        assert not result.successful and reason in result.reason.lower().replace('_', ' ')
+        assert get_parameter(ros_node, 'command_timeout', node) == 0.02
+    # rclpy's reason does not name the parameter ('... undeclared parameter(s): []').
+    result = set_parameter(ros_node, 'command_timeot', 0.05, node)
+    assert not result.successful and 'undeclared parameter' in result.reason
+    assert set_parameter(ros_node, 'command_timeout', 10.0, node).successful  # the limit
+    assert get_parameter(ros_node, 'command_timeout', node) == 10.0
+
+
+@pytest.mark.timeout(60)
+def test_the_running_controller_rejects_bad_changes_with_a_reason_and_keeps_its_value(
+        node_process, ros_node):
+    process = node_process('hydro_backstepping.controller_node', '--ros-args', '--params-file',
+                           config_file())
+    ros_node.wait_for_publishers('solenoid/force_command', timeout=20.0)
+    default = get_parameter(ros_node, 'backstepping.k2')
+    for name, value, reason in [
+            ('backstepping.k2', 1.0001e5, 'out of range'),
+            ('backstepping.k2', 300, 'wrong parameter type'),
+            ('backstepping.k2', math.nan, 'out of range'),
+            ('backstepping.k5', 300.0, 'undeclared parameter'),
+            ('stale_periods', 1001, 'read-only')]:
+        result = set_parameter(ros_node, name, value)
+        assert not result.successful, (name, value)
+        assert reason in result.reason.lower().replace('_', ' '), result.reason
+    assert get_parameter(ros_node, 'backstepping.k2') == default
+    assert get_parameter(ros_node, 'stale_periods') == 5
+    assert process.poll() is None
