@@ -90,15 +90,14 @@ def short_trial(tmp_path_factory):
 
 
 @pytest.mark.timeout(300)
-def test_short_trial_converges_and_its_bag_reads_back_complete(short_trial):
+def test_short_trial_bag_reads_back_complete(short_trial):
     """Plant, controller and recorder as separate processes over DDS for 4 s of control.
 
     The bag reads back with rosbags and with the mcap reader, both counting the same messages
     on every trial topic as metadata.yaml and the recorder; the four stamped sensor topics hold
     the same plant ticks, so none lost a message the others got.  (The recorder's "lost"
     count is not asserted: Fast DDS also counts there what a node published before the
-    recorder's subscription matched it.)  After the transient the tracking error stays under
-    SETTLED_RMS_BOUND.
+    recorder's subscription matched it.)
     """
     process, output = short_trial
     assert process.process.returncode == 0, process.output()
@@ -124,10 +123,16 @@ def test_short_trial_converges_and_its_bag_reads_back_complete(short_trial):
         (output / 'logs' / 'recorder.log').read_text().strip().splitlines()[-1])
     assert recorder_summary['counts'] == listed
 
+
+@pytest.mark.timeout(300)
+def test_short_trial_converges(short_trial):
+    """After the transient the tracking error stays under SETTLED_RMS_BOUND (module docstring)."""
+    process, output = short_trial
+    assert process.process.returncode == 0, process.output()
     report = json.loads((output / 'report.json').read_text())
     assert report['tracking']['duration'] > 3.0
     assert report['tracking']['rms_settled'] < SETTLED_RMS_BOUND, \
-        (report['tracking'], report['flags'], process.output())
+        (report['tracking'], report['timing'], report['flags'])
 
 
 @pytest.mark.timeout(300)
