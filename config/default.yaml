@@ -72,11 +72,11 @@ backstepping_controller:
     stale_periods: 5  # a sensor sample older than this many periods holds the loop at 0 N
     restart_periods: 200  # a longer hold restarts the controller, a shorter one resumes in place
     backstepping:
-      alpha: 250.0  # [1/s] runtime; (29) r = e-dot + alpha e
-      k1: 5000.0  # [N*s/m] runtime; (35) r decays at k1 / mL = 250 1/s
-      k2: 250.0  # [1/s] runtime; (39) force error eta_f
-      k3: 250.0  # [1/s] runtime; (51) spool-function error eta_z
-      k4: 250.0  # [1/s] runtime; (56) spool-velocity error eta_1
+      alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
+      k1: 3000.0  # [N*s/m] runtime; (35) r decays at k1 / mL = 150 1/s
+      k2: 150.0  # [1/s] runtime; (39) force error eta_f
+      k3: 150.0  # [1/s] runtime; (51) spool-function error eta_z
+      k4: 150.0  # [1/s] runtime; (56) spool-velocity error eta_1
       coupling_force: 500.0  # [rad/s] runtime; w1 -> c_f = 1 / (mL w1^2)
       coupling_spool: 500.0  # [rad/s] runtime; w2 -> c_z = c_f / w2^2
       coupling_velocity: 500.0  # [rad/s] runtime; w3 -> c_1 = c_z (beta_e zeta0)^2 / w3^2

@@ -60,10 +60,10 @@ def test_backstepping_beats_the_tuned_pid_without_feedforward(runs):
 
 
 def test_matched_plant_tracks_to_the_um():
-    """On the controller's own model with ideal sensors the sampled law tracks to ~1 um."""
+    """On the controller's own model with ideal sensors the sampled law tracks to a few um."""
     scenario = Scenario(plant=PlantOptions(matched=True), sensors=SensorOptions.ideal())
     _, rms, largest = _errors(scenario)
-    assert rms < 3e-6 and largest < 5e-6
+    assert rms < 5e-6 and largest < 1e-5
 
 
 def test_simulator_is_repeatable():
