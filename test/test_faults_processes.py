@@ -1,0 +1,148 @@
+"""Signals to the nodes mid-trial and a controller restart, over real DDS in separate processes.
+
+Adds to test_plant_node / test_controller_node (SIGINT of an idle node), test_recorder (SIGTERM
+and SIGKILL of the recorder) and test_trial (Ctrl-C of the whole trial): SIGINT and SIGTERM to
+each node while the loop runs and the recorder records, what the other node does about it, and
+the controller killed and started again mid-trial.
+"""
+
+import math
+import signal
+import time
+
+from fault_support import Tape, reaction, wait_for
+import pytest
+from rosbags.rosbag2 import Reader
+from std_msgs.msg import Float64
+from test_controller_node import QOS, Listener, decode
+
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.share import config_file
+from hydro_backstepping.topics import TRIAL_TOPICS
+
+MODEL = ModelParameters()
+PARAMS = ('--ros-args', '--params-file', config_file())
+STOP_LIMIT = 2.0  # [s] from the signal to the exit of a node
+# [s] the recorder drains what its subscriptions hold first (the trial allows it 20 s)
+RECORDER_STOP_LIMIT = 20.0
+STALE_LIMIT = 5e-3  # [s] the controller's default
+WATCHDOG_LIMIT = 0.02 + 0.08  # [s] the plant's default timeout and delivery on a busy machine
+AMPERE_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant
+
+
+def wait_tracking(listener, seconds, timeout=40.0):
+    """Wait until the controller has run the law for ``seconds`` of reference time."""
+    listener.wait(f'{seconds} s of tracking', lambda: listener.statuses and decode(
+        listener.statuses[-1].msg)['time'] > seconds, timeout)
+
+
+@pytest.fixture
+def trial(node_process, ros_node, tmp_path):
+    """Start recorder, plant and controller on the default configuration; wait for the law."""
+    bag = tmp_path / 'bag'
+    recorder = node_process('hydro_backstepping.recorder', '--output', bag, name='recorder')
+    wait_for('the recorder', lambda: 'matched' in recorder.stdout_path.read_text()
+             or recorder.poll() is not None or ros_node.node.count_subscribers(
+                 'controller/status') > 0, 30.0)
+    listener = Listener(ros_node)
+    plant = node_process('hydro_backstepping.plant_node', *PARAMS, name='plant')
+    ros_node.wait_for_publishers('solenoid/current', timeout=30.0)
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, QOS)})
+    wait_for('the coil current', lambda: tape['current'], 10.0)
+    controller = node_process('hydro_backstepping.controller_node', *PARAMS, name='controller')
+    listener.wait_matched(30.0)
+    wait_tracking(listener, 1.0)
+    return {'recorder': recorder, 'plant': plant, 'controller': controller, 'bag': bag,
+            'listener': listener, 'tape': tape}
+
+
+def read_bag(bag):
+    """Message count per topic of a closed bag, read with rosbags."""
+    with Reader(bag) as reader:
+        return {connection.topic: connection.msgcount for connection in reader.connections}
+
+
+def stop(process, sig, limit=STOP_LIMIT):
+    ended = process.terminate(sig, timeout=limit + 3.0)
+    assert ended.returncode == 0 and not ended.killed, process.output()
+    assert 'Traceback' not in process.stderr_path.read_text()
+    reaction(f'{signal.Signals(sig).name} to {process.name} mid-trial -> exit 0',
+             ended.elapsed, limit)
+
+
+def stop_recorder_and_read(trial, sig):
+    """Stop the recorder; return the message count per topic of its closed bag."""
+    stop(trial['recorder'], sig, RECORDER_STOP_LIMIT)
+    counts = read_bag(trial['bag'])
+    print(f'bag: {counts}')
+    assert {f'/{topic.name}' for topic in TRIAL_TOPICS} <= set(counts)
+    # Not asserted: that every topic has messages.  Here the recorder, started first as the
+    # trial starts it, at times records none of a node started after it (sensors or
+    # controller topics); test_trial checks completeness of a whole trial.
+    return counts
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_controller_stopped_mid_trial_sends_0_n_and_the_plant_holds(trial, sig):
+    listener, tape = trial['listener'], trial['tape']
+    stop(trial['controller'], sig)
+    assert listener.commands[-1].msg.data == 0.0  # the last word is 0 N
+    stopped = time.monotonic()
+    dropped = tape.wait_first('current', lambda msg: abs(msg.data) < 0.01, stopped - 0.1,
+                              'the coil current at 0 A')
+    print(f'coil current at 0 A {1e3 * (dropped.time - listener.commands[-1].time):.1f} ms after '
+          'the last command')
+    stop(trial['plant'], sig)
+    stop_recorder_and_read(trial, sig)
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_plant_stopped_mid_trial_the_controller_holds_0_n_within_its_stale_limit(trial, sig):
+    listener = trial['listener']
+    stop(trial['plant'], sig)
+    last_sample = max(item.time for item in trial['tape']['current'])
+    held = listener.wait_for_state('holding: stale spool/position, stale cylinder/position, '
+                                   'stale cylinder/piston_pressure, stale cylinder/rod_pressure')
+    assert held[1]['problems'].startswith('spool/position stale: last sample')
+    zero = next(item.time for item in listener.commands
+                if item.time > last_sample and item.msg.data == 0.0)
+    reaction('plant stops -> controller commands 0 N', zero - last_sample, STALE_LIMIT + 0.05)
+    stop(trial['controller'], sig)
+    stop_recorder_and_read(trial, sig)
+
+
+@pytest.mark.timeout(120)
+def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transient(
+        trial, node_process):
+    listener, tape = trial['listener'], trial['tape']
+    trial['controller'].kill()  # SIGKILL: no last 0 N
+    killed = time.monotonic()
+    last_command = listener.commands[-1].time
+    dropped = tape.wait_first('current', lambda msg: abs(msg.data) < 0.01, killed,
+                              'the coil current at 0 A')
+    reaction('controller SIGKILL -> plant watchdog, coil current 0 A',
+             dropped.time - last_command, WATCHDOG_LIMIT)
+    restarted = time.monotonic()
+    node_process('hydro_backstepping.controller_node', *PARAMS, name='controller-2')
+    listener.wait('the restarted controller', lambda: listener.statuses_since(restarted), 30.0)
+    first = listener.statuses[-1]
+    # A fresh start: the reference clock from zero (this process may discover the new
+    # controller's status publisher a while after the controller starts).
+    assert decode(first.msg)['time'] < first.time - restarted
+    listener.wait('3 s of tracking after the restart', lambda: listener.statuses_since(
+        restarted)[-1]['time'] > 3.0, 20.0)
+    statuses = listener.statuses_since(restarted)
+    errors = [abs(status['tracking_error']) for status in statuses]
+    forces = [status['force'] for status in statuses]
+    assert all(math.isfinite(value) for value in errors + forces)
+    assert max(map(abs, forces)) <= MODEL.solenoid_force_limit
+    # The piston held where the first controller left it, within the stroke of the sine.
+    assert max(errors) < 0.1
+    unsettled = [status['time'] for status in statuses
+                 if abs(status['tracking_error']) >= 1e-3]
+    settled = max(unsettled, default=0.0)
+    print(f'restart transient: max |e| {1e3 * max(errors):.2f} mm, |e| < 1 mm after '
+          f'{1e3 * settled:.0f} ms of reference time')
+    assert settled < 2.5
