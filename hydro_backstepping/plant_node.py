@@ -68,7 +68,8 @@ PRESSURE_RANGE = (-1.0e5, 1.0e8)
 SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
                  (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
                  (topics.SOLENOID_CURRENT, Float64))
-SENSOR_QOS = QoSProfile(depth=10)  # reliable: every subscriber and recorder matches
+# Reliable, so every subscriber and recorder matches; the history lets a recorder catch up.
+SENSOR_QOS = QoSProfile(depth=topics.PUBLISHER_HISTORY)
 # Best effort matches reliable and best-effort publishers alike; the next command replaces a
 # lost one a period later, and the watchdog covers a silence.
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
