@@ -13,7 +13,6 @@ Every wait has a deadline: a test that would hang fails with what was seen inste
 
 from collections import namedtuple
 import ctypes
-import fcntl
 import itertools
 import os
 from pathlib import Path
@@ -28,8 +27,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
-DOMAIN_LOCK_DIR = Path('/tmp')
-DOMAIN_RANGE = range(20, 101)
+from hydro_backstepping.trial import DOMAIN_IDS, DOMAIN_LOCK, lock_domain_id
+
 SHM_DIR = Path('/dev/shm')
 SHM_PATTERNS = ('fastrtps_*', 'sem.fastrtps_*')
 
@@ -43,25 +42,23 @@ _PR_SET_PDEATHSIG = 1
 _libc = ctypes.CDLL(None, use_errno=True)
 
 
-def allocate_domain_id(lock_dir=DOMAIN_LOCK_DIR, domain_ids=DOMAIN_RANGE):
+def allocate_domain_id(domain_ids=DOMAIN_IDS):
     """Lock the first free ROS domain id in ``domain_ids`` for as long as this process lives.
+
+    The lock files are the ones trials take (:func:`hydro_backstepping.trial.lock_domain_id`),
+    so a test session and a trial never share a domain.
 
     Returns
     -------
     (int, file)
         The domain id and the open lock file; closing the file releases the id.
     """
-    for domain_id in domain_ids:
-        lock_file = open(lock_dir / f'hydro_backstepping-ros-domain-{domain_id}.lock', 'w')
-        try:
-            fcntl.flock(lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            lock_file.close()
-            continue
-        return domain_id, lock_file
-    raise RuntimeError(f'every ROS domain id in {domain_ids.start}..{domain_ids.stop - 1} is '
-                       f'locked by another test session (lock files '
-                       f'{lock_dir}/hydro_backstepping-ros-domain-*.lock); wait for one to end')
+    locked = lock_domain_id(domain_ids)
+    if locked is None:
+        raise RuntimeError(f'every ROS domain id in {domain_ids.start}..{domain_ids.stop - 1} is '
+                           f'locked by another test session or trial (lock files '
+                           f'{DOMAIN_LOCK.format("*")}); wait for one to end')
+    return locked
 
 
 def _die_with_parent(parent_pid):

@@ -6,7 +6,6 @@ import signal
 
 import pytest
 from ros_harness import (
-    DOMAIN_RANGE,
     TestNode,
     allocate_domain_id,
     remove_orphaned_shm,
@@ -14,6 +13,8 @@ from ros_harness import (
     shm_files_in_use,
 )
 from std_msgs.msg import Float64
+
+from hydro_backstepping.trial import DOMAIN_IDS
 
 
 @pytest.fixture
@@ -34,7 +35,7 @@ def shm_files_of(pid):
 def test_session_holds_its_own_domain(ros_domain_id):
     assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
-    assert ros_domain_id in DOMAIN_RANGE
+    assert ros_domain_id in DOMAIN_IDS
     with pytest.raises(RuntimeError, match='locked by another test session'):
         allocate_domain_id(domain_ids=range(ros_domain_id, ros_domain_id + 1))
     other_id, lock_file = allocate_domain_id()
