@@ -44,6 +44,12 @@ from hydro_backstepping.model import (
     valve_force,
 )
 
+DEFAULT_ALPHA = 150.0  # [1/s], see BacksteppingGains.from_rates
+DEFAULT_RATES = (150.0, 150.0, 150.0, 150.0)  # [1/s] k1/mL, k2, k3, k4
+DEFAULT_COUPLING = (500.0, 500.0, 500.0)  # [rad/s] w1, w2, w3
+GAIN_PARAMETERS = ('alpha', 'k1', 'k2', 'k3', 'k4', 'coupling_force', 'coupling_spool',
+                   'coupling_velocity')
+
 
 def _gain(unit, doc):
     return field(metadata={'unit': unit, 'doc': doc})
@@ -85,8 +91,28 @@ class BacksteppingGains:
         return self.paper(self.alpha, self.k1, self.k2, self.k3, self.k4)
 
     @classmethod
-    def from_rates(cls, model, alpha=150.0, rates=(150.0, 150.0, 150.0, 150.0),
-                   coupling=(500.0, 500.0, 500.0), zeta=None):
+    def from_parameters(cls, model, **values):
+        """Gains from the controller's ``backstepping.*`` parameters, by their short names.
+
+        ``alpha``, ``k2``..``k4`` [1/s], ``k1`` [N*s/m] and ``coupling_force``,
+        ``coupling_spool``, ``coupling_velocity`` [rad/s]; a missing one takes the default of
+        :meth:`from_rates` (k1 = mL times the first rate).  Unknown names are errors.
+        """
+        unknown = sorted(set(values) - set(GAIN_PARAMETERS))
+        if unknown:
+            raise ValueError(f'unknown backstepping parameter(s) {", ".join(unknown)}; valid '
+                             f'names are: {", ".join(GAIN_PARAMETERS)}')
+        given = {**dict(zip(GAIN_PARAMETERS, (
+            DEFAULT_ALPHA, DEFAULT_RATES[0] * model.load_mass, *DEFAULT_RATES[1:],
+            *DEFAULT_COUPLING), strict=True)), **values}
+        return cls.from_rates(
+            model, given['alpha'],
+            (given['k1'] / model.load_mass, given['k2'], given['k3'], given['k4']),
+            (given['coupling_force'], given['coupling_spool'], given['coupling_velocity']))
+
+    @classmethod
+    def from_rates(cls, model, alpha=DEFAULT_ALPHA, rates=DEFAULT_RATES,
+                   coupling=DEFAULT_COUPLING, zeta=None):
         """Gains from the rates [1/s] each error should decay at, weights from couplings.
 
         ``rates`` are k1/mL, k2, k3, k4.  ``coupling`` = (w1, w2, w3) [rad/s] sets the weights

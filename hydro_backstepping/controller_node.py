@@ -29,7 +29,6 @@ the fields of ``STATUS_FIELDS`` in ``layout.dim[0].label``, only on steps where 
 """
 
 import argparse
-import inspect
 import math
 import signal
 import sys
@@ -50,7 +49,12 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
 from hydro_backstepping import topics
-from hydro_backstepping.backstepping import BacksteppingGains
+from hydro_backstepping.backstepping import (
+    DEFAULT_ALPHA,
+    DEFAULT_COUPLING,
+    DEFAULT_RATES,
+    BacksteppingGains,
+)
 from hydro_backstepping.controller import FAULT_NAMES, LAWS, ControllerStatus, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
 from hydro_backstepping.pid import PidGains
@@ -111,11 +115,6 @@ LOOP_SPECS = (
                   'resumes in place.', read_only=True),
 )
 
-# from_rates defaults: what the backstepping.* parameters default to.
-_FROM_RATES = inspect.signature(BacksteppingGains.from_rates).parameters
-_ALPHA = _FROM_RATES['alpha'].default
-_RATES = _FROM_RATES['rates'].default
-_COUPLING = _FROM_RATES['coupling'].default
 
 
 def backstepping_specs(load_mass):
@@ -123,21 +122,21 @@ def backstepping_specs(load_mass):
     rate = (1e-3, 1e5)
     coupling = (1.0, 1e5)
     return (
-        ParameterSpec('backstepping.alpha', _ALPHA, '1/s', rate,
+        ParameterSpec('backstepping.alpha', DEFAULT_ALPHA, '1/s', rate,
                       'alpha of (29): r = e-dot + alpha e.'),
-        ParameterSpec('backstepping.k1', _RATES[0] * load_mass, 'N*s/m', (1e-3, 1e9),
+        ParameterSpec('backstepping.k1', DEFAULT_RATES[0] * load_mass, 'N*s/m', (1e-3, 1e9),
                       'k1 of (35): the filtered error r decays at k1 / mL.'),
-        ParameterSpec('backstepping.k2', _RATES[1], '1/s', rate,
+        ParameterSpec('backstepping.k2', DEFAULT_RATES[1], '1/s', rate,
                       'k2 of (39): rate of the force error eta_f.'),
-        ParameterSpec('backstepping.k3', _RATES[2], '1/s', rate,
+        ParameterSpec('backstepping.k3', DEFAULT_RATES[2], '1/s', rate,
                       'k3 of (51): rate of the spool-function error eta_z.'),
-        ParameterSpec('backstepping.k4', _RATES[3], '1/s', rate,
+        ParameterSpec('backstepping.k4', DEFAULT_RATES[3], '1/s', rate,
                       'k4 of (56): rate of the spool-velocity error eta_1.'),
-        ParameterSpec('backstepping.coupling_force', _COUPLING[0], 'rad/s', coupling,
+        ParameterSpec('backstepping.coupling_force', DEFAULT_COUPLING[0], 'rad/s', coupling,
                       'w1: weight c_f = 1 / (mL w1^2) of eta_f in V (weighted law only).'),
-        ParameterSpec('backstepping.coupling_spool', _COUPLING[1], 'rad/s', coupling,
+        ParameterSpec('backstepping.coupling_spool', DEFAULT_COUPLING[1], 'rad/s', coupling,
                       'w2: weight c_z = c_f / w2^2 of eta_z in V (weighted law only).'),
-        ParameterSpec('backstepping.coupling_velocity', _COUPLING[2], 'rad/s', coupling,
+        ParameterSpec('backstepping.coupling_velocity', DEFAULT_COUPLING[2], 'rad/s', coupling,
                       'w3: weight c_1 = c_z (beta_e zeta0)^2 / w3^2 of eta_1 in V '
                       '(weighted law only).'),
     )
@@ -269,13 +268,9 @@ class ControllerNode(Node):
         if law not in LAWS:
             raise InvalidParameterError(f'law {law!r} is unknown; valid laws are: '
                                         f'{", ".join(LAWS)}')
-        gains = _section(values, 'backstepping')
-        mass = self.model.load_mass
         try:
-            backstepping_gains = BacksteppingGains.from_rates(
-                self.model, gains['alpha'],
-                (gains['k1'] / mass, gains['k2'], gains['k3'], gains['k4']),
-                (gains['coupling_force'], gains['coupling_spool'], gains['coupling_velocity']))
+            backstepping_gains = BacksteppingGains.from_parameters(
+                self.model, **_section(values, 'backstepping'))
         except ValueError as error:
             raise InvalidParameterError(f'backstepping: {error}') from None
         pid_gains = build(PidGains, _section(values, 'pid'))

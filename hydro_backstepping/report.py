@@ -24,7 +24,6 @@ convergence slower than Theorem 1's rate, an empty topic.
 
 import argparse
 from dataclasses import dataclass
-import inspect
 import json
 import math
 from pathlib import Path
@@ -235,25 +234,11 @@ def node_parameters(document, node_name):
 
 
 def backstepping_gains(model, values):
-    """Gains the controller node builds from its ``backstepping.*`` parameters.
-
-    Missing parameters take the node's defaults, which are those of
-    :meth:`BacksteppingGains.from_rates` (k1 defaults to the first rate times mL).
-    """
-    defaults = inspect.signature(BacksteppingGains.from_rates).parameters
-    alpha = defaults['alpha'].default
-    rates = defaults['rates'].default
-    coupling = defaults['coupling'].default
-
-    def get(name, default):
-        return float(values.get(f'backstepping.{name}', default))
-
-    return BacksteppingGains.from_rates(
-        model, get('alpha', alpha),
-        (get('k1', rates[0] * model.load_mass) / model.load_mass, get('k2', rates[1]),
-         get('k3', rates[2]), get('k4', rates[3])),
-        (get('coupling_force', coupling[0]), get('coupling_spool', coupling[1]),
-         get('coupling_velocity', coupling[2])))
+    """Gains the controller node builds from the ``backstepping.*`` entries of ``values``."""
+    prefix = 'backstepping.'
+    return BacksteppingGains.from_parameters(model, **{
+        name[len(prefix):]: float(value) for name, value in values.items()
+        if name.startswith(prefix)})
 
 
 @dataclass(frozen=True)

@@ -202,3 +202,14 @@ def test_default_weights_follow_the_documented_scaling():
     assert gains.velocity_weight == pytest.approx(
         gains.spool_weight * (1e9 * 5.0) ** 2 / 400.0 ** 2)
     assert gains.k1 == pytest.approx(200.0 * MODEL.load_mass)
+
+
+def test_gains_from_node_parameters():
+    """from_parameters maps the node's names (k1 in N*s/m) and refuses unknown ones."""
+    assert BacksteppingGains.from_parameters(MODEL) == BacksteppingGains.from_rates(MODEL)
+    given = BacksteppingGains.from_parameters(MODEL, k1=3000.0, k4=90.0, coupling_spool=150.0)
+    assert given == BacksteppingGains.from_rates(
+        MODEL, rates=(3000.0 / MODEL.load_mass, 150.0, 150.0, 90.0),
+        coupling=(500.0, 150.0, 500.0))
+    with pytest.raises(ValueError, match='unknown backstepping parameter.*k5'):
+        BacksteppingGains.from_parameters(MODEL, k5=1.0)
