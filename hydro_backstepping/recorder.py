@@ -5,11 +5,15 @@
 
 Every topic of ``topics.TRIAL_TOPICS`` is subscribed at start (so the nodes' first messages
 are recorded too) with ``raw=True``, reliable (what the package's nodes publish; a best-effort
-publisher makes the recorder resubscribe that topic best effort) and keep-all, so a message
-not yet taken is never overwritten however far the executor falls behind (keep-last 1000 lost
-whole blocks of a topic, unreported, on an overloaded machine).  The callbacks only stamp the
-serialized message with its receive time and put it on a queue; a writer thread hands the
-queue to ``rosbags.rosbag2.Writer``, so writing never delays the executor.  Message
+publisher makes the recorder resubscribe that topic best effort) and keep-last with a deep
+history (``SUBSCRIPTION_HISTORY``, 20 s at 1 kHz), so a message not yet taken is not
+overwritten however far the executor falls behind (keep-last 1000 lost whole blocks of a
+topic, unreported, on an overloaded machine).  Not keep-all, whose depth the middleware
+reports as 0: an EventsExecutor is told how many samples wait clipped to that depth in some
+RMW implementations, and Fast DDS bounds keep-all by resource limits of its own instead.
+The callbacks only stamp the serialized message with its receive time and put it on a
+queue; a writer thread hands the queue to ``rosbags.rosbag2.Writer``, so writing never delays
+the executor.  Message
 definitions and RIHS01 type hashes come from the rosbags Jazzy typestore (the hashes Jazzy's
 typesupport advertises), so ``ros2 bag info`` and ``ros2 bag play`` on Jazzy accept the bag;
 each topic's offered QoS is read from its publishers at its first message.
@@ -61,6 +65,7 @@ from rosbags.typesys import Stores, get_typestore
 from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
 
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
+SUBSCRIPTION_HISTORY = 20000  # samples per topic held until the executor takes them
 WRITER_POLL = 0.1  # [s] how long the writer thread waits for a message before checking stop
 DRAIN_QUIET = 0.1  # [s] on stop, spin until no message arrived for this long ...
 DRAIN_LIMIT = 2.0  # [s] ... but no longer than this
@@ -167,8 +172,8 @@ class Recorder(Node):
         topic = self._topics[name]
         self._subscriptions_by_topic[name] = self.create_subscription(
             _message_class(topic.type), name, self._make_callback(name),
-            QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=reliability,
-                       durability=DurabilityPolicy.VOLATILE),
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_HISTORY,
+                       reliability=reliability, durability=DurabilityPolicy.VOLATILE),
             raw=True, event_callbacks=SubscriptionEventCallbacks(
                 message_lost=self._make_lost_callback(name),
                 matched=self._make_matched_callback(name),
