@@ -1,32 +1,40 @@
-"""Run the benchmarks: ``python -m benchmarks tracking|speed|all [options]``.
+"""Run the benchmarks: ``python -m benchmarks NAME [options]``, ``NAME --help`` for its options.
 
-``all`` runs both with their default outputs and passes ``--quick`` and ``--jobs`` on.
+``all`` runs every benchmark with its default output; ``--quick`` is passed on to those that
+have a quick mode.
 """
 
 import sys
 
-from benchmarks import simulator_speed, tracking
+from benchmarks import realtime, recorder_throughput, resume_after_loss, simulator_speed, tracking
 
-USAGE = 'usage: python -m benchmarks {tracking,speed,all} [--quick] [options]'
+BENCHMARKS = {
+    'tracking': tracking.main,  # offline: the laws against each other, cases and rates
+    'speed': simulator_speed.main,  # offline: simulator real-time factor and its profile
+    'realtime': realtime.main,  # over DDS: the control loop at 1 and 2 kHz, bag completeness
+    'recorder': recorder_throughput.main,  # over DDS: the recorder at full rate
+    'resume': resume_after_loss.main,  # offline: resuming after a sensor loss
+}
+QUICK = ('tracking', 'speed', 'realtime')
+USAGE = f'usage: python -m benchmarks {{{",".join([*BENCHMARKS, "all"])}}} [options]'
 
 
 def main(argv=None):
     """Dispatch to the benchmark named by the first argument."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if not argv or argv[0] not in ('tracking', 'speed', 'all'):
+    if not argv or argv[0] not in (*BENCHMARKS, 'all'):
         sys.exit(f'{USAGE}\nname a benchmark first; `python -m benchmarks tracking --help` '
                  'lists its options')
     name, options = argv[0], argv[1:]
-    if name == 'tracking':
-        tracking.main(options)
-    elif name == 'speed':
-        simulator_speed.main(options)
-    else:
-        if any(option.startswith('--output') for option in options):
-            sys.exit('`all` writes each benchmark to its default output; run `tracking` and '
-                     '`speed` one by one to choose the paths')
-        simulator_speed.main(['--quick'] if '--quick' in options else [])
-        tracking.main(options)
+    if name != 'all':
+        BENCHMARKS[name](options)
+        return
+    if any(option.startswith('--output') for option in options):
+        sys.exit('`all` writes each benchmark to its default output; run them one by one to '
+                 'choose the paths')
+    quick = '--quick' in options
+    for benchmark, run in BENCHMARKS.items():
+        run(['--quick'] if quick and benchmark in QUICK else [])
 
 
 if __name__ == '__main__':

@@ -1,8 +1,8 @@
 """Recorder throughput: messages published on every trial topic against messages in the bag.
 
-    python -m benchmarks.recorder_throughput                     # 8 topics x 1 kHz for 10 s
-    python -m benchmarks.recorder_throughput --rates 1000 2000 4000 --seconds 5
-    python -m benchmarks.recorder_throughput --publisher-depth 10 --seconds 60
+    python -m benchmarks recorder                     # 8 topics x 1 kHz for 10 s
+    python -m benchmarks recorder --rates 1000 2000 4000 --seconds 5
+    python -m benchmarks recorder --publisher-depth 10 --seconds 60
 
 For each rate the recorder runs as its own process; this process publishes messages of the
 trial types (sizes as the nodes publish them) on every trial topic at that rate (reliable,

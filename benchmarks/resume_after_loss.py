@@ -8,9 +8,10 @@ both on the offline simulator (default scenario: true plant, realistic sensors, 
 0.5 Hz sine about 0.15 m, 1 kHz) for losses of several lengths starting at three phases of
 the sine, and prints the tracking error and the force over the second after the resume.
 
-Run ``python -m benchmarks.resume_after_loss``.
+Run ``python -m benchmarks resume``.
 """
 
+import argparse
 import math
 
 from benchmarks.report import print_table
@@ -50,8 +51,9 @@ def after_loss(loss_start, loss_length, restart):
             max(forces), sum(force >= 0.999 * limit for force in forces) / len(forces))
 
 
-def main():
-    """Print one table per loss start."""
+def main(argv=None):
+    """Print one table per loss start (no options)."""
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
     for loss_start, phase in LOSS_STARTS.items():
         rows = []
         for loss_length in LOSS_LENGTHS:

@@ -16,7 +16,7 @@ measurement); a shorter hold resumes in place.  Either transient is bounded, and
 is limited to +-F_max, but they grow differently.  In place, the error is how far the
 reference moved on during the hold plus the estimator catching up: it grows with the length
 of the loss.  After a restart, the error is the distance from the measured position to
-x_d(0), whatever the loss lasted.  ``python -m benchmarks.resume_after_loss`` measures both
+x_d(0), whatever the loss lasted.  ``python -m benchmarks resume`` measures both
 on the default 0.05 m sine: for losses up to about 0.2 s resuming in place gives the smaller
 error at every phase tested except where the piston happens to sit at x_d(0) (100 ms lost:
 max |e| 2.5-15 mm in place, 0.3-50 mm after a restart), so the node restarts only after

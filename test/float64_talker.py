@@ -1,6 +1,7 @@
-"""A node publishing std_msgs/Float64 0, 1, 2, ... at a fixed rate, for the harness tests.
+"""A node publishing std_msgs/Float64 at a fixed rate: its count 0, 1, 2, ... or one value.
 
 Usage: python -m float64_talker --topic harness/float64 --rate 100 [--ignore-sigterm]
+       python -m float64_talker --topic solenoid/force_command --rate 1000 --value 20.0
 """
 
 import argparse
@@ -14,17 +15,19 @@ from std_msgs.msg import Float64
 
 
 class Float64Talker(Node):
-    """Publishes its message count as Float64 on ``topic`` at ``rate`` [Hz]."""
+    """Publishes ``value``, or its message count, as Float64 on ``topic`` at ``rate`` [Hz]."""
 
-    def __init__(self, topic, rate):
+    def __init__(self, topic, rate, value=None):
         super().__init__('float64_talker')
         self.count = 0
+        self.value = value
         self.publisher = self.create_publisher(Float64, topic, 10)
         self.timer = self.create_timer(1.0 / rate, self.publish_count)
 
     def publish_count(self):
-        """Publish the number of messages sent before this one."""
-        self.publisher.publish(Float64(data=float(self.count)))
+        """Publish the value, or the number of messages sent before this one."""
+        self.publisher.publish(Float64(data=float(self.count if self.value is None
+                                                  else self.value)))
         self.count += 1
 
 
@@ -33,6 +36,7 @@ def main(args=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--topic', default='harness/float64')
     parser.add_argument('--rate', type=float, default=100.0, help='[Hz]')
+    parser.add_argument('--value', type=float, help='publish this value instead of the count')
     parser.add_argument('--ignore-sigterm', action='store_true',
                         help='ignore SIGTERM, as a hung node would')
     options = parser.parse_args(args)
@@ -40,7 +44,7 @@ def main(args=None):
     if options.ignore_sigterm:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
-        node = Float64Talker(options.topic, options.rate)
+        node = Float64Talker(options.topic, options.rate, options.value)
         executor = EventsExecutor()
         executor.add_node(node)
         print(f'publishing {options.topic} at {options.rate:g} Hz', flush=True)

@@ -60,4 +60,12 @@ def test_speed_quick_writes_timings_and_profile(tmp_path):
 
 def test_dispatch_rejects_an_unknown_benchmark():
     result = benchmark_process('speeed')
-    assert result.returncode != 0 and 'tracking,speed,all' in result.stderr
+    names = 'tracking,speed,realtime,recorder,resume,all'
+    assert result.returncode != 0 and names in result.stderr
+
+
+def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
+    report = run_benchmark('realtime', tmp_path / 'realtime.json')
+    timing = report['rates']['1000']['timing']
+    assert timing['rate'] > 0 and {'p50', 'p99', 'max'} <= timing['sensor_latency'].keys()
+    assert set(report['rates']['1000']['cpu_percent']) == {'recorder', 'plant', 'controller'}

@@ -25,7 +25,7 @@ COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
 # Command received -> current seen: the watchdog time, one sensor period, the current lag and
 # delivery to a busy test process; the limit is generous for a loaded 2-core machine.
 WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s]
-DISCOVERY_LIMIT = 2.0  # [s] a new participant found by the plant, a loaded machine
+DISCOVERY_LIMIT = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
 CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 SENSORS = {'x': ('cylinder/position', JointState, 10),
@@ -58,7 +58,8 @@ def current_near(amperes):
 
 def start_talker(node_process, test_dir, value):
     path = os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])
-    return node_process('force_talker', '--value', value, env={'PYTHONPATH': path})
+    return node_process('float64_talker', '--topic', 'solenoid/force_command', '--rate', 1000,
+                        '--value', value, env={'PYTHONPATH': path})
 
 
 def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
@@ -67,6 +68,8 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
     force = 20.0  # [N]
     talker = start_talker(node_process, test_dir, force)
     start = time.monotonic()
+    tape.wait_first('command', lambda msg: msg.data == force, start, 'the sender on the tape',
+                    timeout=15.0)
     tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON), start,
                     'the commanded current', timeout=15.0)
     talker.kill()  # SIGKILL: no last message, no goodbye to DDS

@@ -158,7 +158,9 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
     stopped = last_sent[0]
     after = current_after(ros_node, 0.4)
     dropped = next(item.time for item in after if abs(item.msg.data) < 0.05)
-    assert timeout - 0.005 < dropped - stopped < timeout + 0.08
+    # The upper slack covers the delivery of the current to this process, which a busy 2-core
+    # machine holds up by 0.1 s at times; test_command_gate.py times the watchdog itself.
+    assert timeout - 0.005 < dropped - stopped < timeout + 0.2
     values, level = diagnostics(ros_node)
     assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
     assert level == b'\x01'  # WARN while holding 0 N
