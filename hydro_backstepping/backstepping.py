@@ -183,43 +183,44 @@ def model_signals(model, state):
     """
     x, v, piston_pressure, rod_pressure, z, w = state
     mass, beta = model.load_mass, model.bulk_modulus
+    piston_area, rod_area = model.piston_area, model.rod_side_area
+    damping, stiffness = model.load_damping, model.load_stiffness
+    internal_leakage, external_leakage = model.internal_leakage, model.external_leakage
     rod_length = model.cylinder_length - x
     flow = smooth_flow(model, z, piston_pressure, rod_pressure)
     gain = spool_gain(model, x, flow)
-    pp_rate, pr_rate = pressure_rates(model, state, flow)
-    np_flow, nr_flow = leakage_flows(model, v, piston_pressure, rod_pressure)
+    np_flow, nr_flow = leakage = leakage_flows(model, v, piston_pressure, rod_pressure)
+    pp_rate, pr_rate = pressure_rates(model, state, flow, leakage)
 
     force = valve_force(model, piston_pressure, rod_pressure)  # (11)
-    force_rate = model.piston_area * pp_rate - model.rod_side_area * pr_rate  # (38)
+    force_rate = piston_area * pp_rate - rod_area * pr_rate  # (38)
     load = load_force(model, x, v)  # (10)
     acceleration = (force - load) / mass  # (9)
-    load_rate = model.load_damping * acceleration + model.load_stiffness * v
+    load_rate = damping * acceleration + stiffness * v
     jerk = (force_rate - load_rate) / mass
 
     # (21)-(22) differentiated: displacement and leakage flow rates
-    internal_rate = model.internal_leakage * (pp_rate - pr_rate)
-    np_rate = -model.piston_area * acceleration - internal_rate \
-        - model.external_leakage * pp_rate
-    nr_rate = model.rod_side_area * acceleration + internal_rate \
-        - model.external_leakage * pr_rate
+    internal_rate = internal_leakage * (pp_rate - pr_rate)
+    np_rate = -piston_area * acceleration - internal_rate - external_leakage * pp_rate
+    nr_rate = rod_area * acceleration + internal_rate - external_leakage * pr_rate
     # (71)-(72): chamber pressure accelerations
     piston_flow_rate = flow.piston_dz * w + flow.piston_dp * pp_rate
     rod_flow_rate = flow.rod_dz * w + flow.rod_dp * pr_rate
-    pp_accel = (beta / (model.piston_area * x)
+    pp_accel = (beta / (piston_area * x)
                 * (model.piston_flow_gain * (piston_flow_rate * z + flow.piston * w) + np_rate)
                 - pp_rate * v / x)  # (71)
-    pr_accel = (beta / (model.rod_side_area * rod_length)
+    pr_accel = (beta / (rod_area * rod_length)
                 * (-model.rod_flow_gain * (rod_flow_rate * z + flow.rod * w) + nr_rate)
                 + pr_rate * v / rod_length)  # (72)
-    force_accel = model.piston_area * pp_accel - model.rod_side_area * pr_accel
-    load_accel = model.load_damping * jerk + model.load_stiffness * acceleration
+    force_accel = piston_area * pp_accel - rod_area * pr_accel
+    load_accel = damping * jerk + stiffness * acceleration
     snap = (force_accel - load_accel) / mass
-    load_jerk = model.load_damping * snap + model.load_stiffness * jerk
+    load_jerk = damping * snap + stiffness * jerk
 
     # H: the part of F-dot not driven by the spool, F-dot = H + beta_e g z (38)
-    internal_accel = model.internal_leakage * (pp_accel - pr_accel)
-    np_accel = -model.piston_area * jerk - internal_accel - model.external_leakage * pp_accel
-    nr_accel = model.rod_side_area * jerk + internal_accel - model.external_leakage * pr_accel
+    internal_accel = internal_leakage * (pp_accel - pr_accel)
+    np_accel = -piston_area * jerk - internal_accel - external_leakage * pp_accel
+    nr_accel = rod_area * jerk + internal_accel - external_leakage * pr_accel
     chamber = beta * (np_flow / x - nr_flow / rod_length)
     chamber_rate = beta * (np_rate / x - np_flow * v / x ** 2
                            - nr_rate / rod_length - nr_flow * v / rod_length ** 2)

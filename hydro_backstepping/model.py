@@ -132,12 +132,15 @@ def leakage_flows(model, piston_velocity, piston_pressure, rod_pressure):
     return piston_side, rod_side
 
 
-def pressure_rates(model, state, flow=None):
-    """Return dPP/dt, dPR/dt of the smooth model, eqs. (17)-(18) [Pa/s]."""
+def pressure_rates(model, state, flow=None, leakage=None):
+    """Return dPP/dt, dPR/dt of the smooth model, eqs. (17)-(18) [Pa/s].
+
+    ``flow`` (SmoothFlow) and ``leakage`` (NP, NR) are computed from ``state`` unless given.
+    """
     x, v, piston_pressure, rod_pressure, z, _ = state
     if flow is None:
         flow = smooth_flow(model, z, piston_pressure, rod_pressure)
-    np_flow, nr_flow = leakage_flows(model, v, piston_pressure, rod_pressure)
+    np_flow, nr_flow = leakage or leakage_flows(model, v, piston_pressure, rod_pressure)
     piston_rate = (model.bulk_modulus / (model.piston_area * x)
                    * (model.piston_flow_gain * flow.piston * z + np_flow))  # (17)
     rod_rate = (model.bulk_modulus / (model.rod_side_area * (model.cylinder_length - x))
