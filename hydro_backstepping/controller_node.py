@@ -40,6 +40,7 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -100,6 +101,7 @@ QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
 PUBLISHER_QOS = QoSProfile(depth=topics.PUBLISHER_HISTORY, history=HistoryPolicy.KEEP_LAST,
                            reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_PERIOD = 0.2  # [s]
+FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 LOG_THROTTLE = 1.0  # [s] between repeated warnings of one kind
 
 LOOP_SPECS = (
@@ -427,6 +429,15 @@ class ControllerNode(Node):
         self._command.data = force
         self._command_publisher.publish(self._command)
 
+    def publish_final_zero(self):
+        """Publish 0 N and wait (bounded) until the subscribers acknowledged it.
+
+        Destroying the publisher right after publishing can drop the sample: the plant would
+        then hold the last force until its watchdog, instead of 0 N at once.
+        """
+        self.publish_command(0.0)
+        self._command_publisher.wait_for_all_acked(Duration(seconds=FINAL_COMMAND_WAIT))
+
     def _warn_hold(self, verdict):
         what = '; '.join(f'{name} {reason}' for name, reason in verdict.problems)
         if verdict.state == WAITING:
@@ -523,7 +534,7 @@ def main(args=None):
     finally:
         if node is not None:
             if rclpy.ok():
-                node.publish_command(0.0)
+                node.publish_final_zero()
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

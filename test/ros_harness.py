@@ -12,6 +12,7 @@ Every wait has a deadline: a test that would hang fails with what was seen inste
 """
 
 from collections import namedtuple
+from contextlib import contextmanager
 import ctypes
 import itertools
 import os
@@ -26,6 +27,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from hydro_backstepping.trial import DOMAIN_IDS, DOMAIN_LOCK, lock_domain_id
 
@@ -360,3 +362,28 @@ class TestNode:
         Returns a ``RatePublisher``; ``stop()`` it (or use it as a context manager).
         """
         return RatePublisher(self.node, topic, msg_type, rate_hz, make_msg, qos)
+
+
+@contextmanager
+def parameter_nodes(name):
+    """Yield ``make(**overrides)``: nodes with parameter overrides, in a context of their own.
+
+    For tests of parameter declaration and validation without a separate process; every node
+    made is destroyed and the context shut down at the end.
+    """
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    nodes = []
+
+    def make(**overrides):
+        node = Node(name, context=context, parameter_overrides=[
+            Parameter(key, value=value) for key, value in overrides.items()])
+        nodes.append(node)
+        return node
+
+    try:
+        yield make
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        context.try_shutdown()

@@ -17,8 +17,8 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters
 import rclpy
 import rclpy.exceptions
-from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_harness import parameter_nodes
 from test_controller_node import call, set_parameter
 from test_plant_node import start_plant
 import yaml
@@ -80,20 +80,8 @@ CASES = [pytest.param(spec, cls, prefix, limit, beyond, id=f'{spec.name}-{side}'
 
 @pytest.fixture(scope='module')
 def make_node():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    nodes = []
-
-    def make(**overrides):
-        node = Node('parameter_faults', context=context, parameter_overrides=[
-            Parameter(name, value=value) for name, value in overrides.items()])
-        nodes.append(node)
-        return node
-
-    yield make
-    for node in nodes:
-        node.destroy_node()
-    context.try_shutdown()
+    with parameter_nodes('parameter_faults') as make:
+        yield make
 
 
 def test_every_group_has_ranged_parameters_and_every_ranged_one_is_checked():

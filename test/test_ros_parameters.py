@@ -3,9 +3,7 @@
 import io
 
 import pytest
-import rclpy
-from rclpy.node import Node
-from rclpy.parameter import Parameter
+from ros_harness import parameter_nodes
 
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.ros_parameters import (
@@ -22,20 +20,8 @@ from hydro_backstepping.sensors import SensorOptions
 
 @pytest.fixture
 def make_node():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    nodes = []
-
-    def make(**overrides):
-        node = Node('parameter_test', context=context, parameter_overrides=[
-            Parameter(name, value=value) for name, value in overrides.items()])
-        nodes.append(node)
-        return node
-
-    yield make
-    for node in nodes:
-        node.destroy_node()
-    context.try_shutdown()
+    with parameter_nodes('parameter_test') as make:
+        yield make
 
 
 def test_model_section_is_declared_read_only_with_unit_and_range(make_node):
