@@ -91,15 +91,13 @@ examples:
 TIMING_FIELDS = ('period', 'compute_time', 'sensor_latency')
 STATUS_FIELDS = ControllerStatus._fields + TIMING_FIELDS
 
-# Subscriptions: reliable, keep-last 10.  Four topics at 1 kHz between two processes here
-# lost nothing at depth 10, reliable or best effort, and 0.4-7 % at depths 1 and 5 (the
-# reader's history overwritten before the executor took the samples).  A reliable writer also
-# serves best-effort readers (the plant's command subscription).
+# Reliable, keep-last 10, as the plant's sensor topics.  Four topics at 1 kHz between two
+# processes here lost nothing at depth 10, reliable or best effort, and 0.4-7 % at depths 1
+# and 5 (the reader's history overwritten before the executor took the samples).  A reliable
+# writer also serves best-effort readers (the plant's command subscription) and lets the bag
+# recorder lose nothing.
 QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                  reliability=ReliabilityPolicy.RELIABLE)
-# Publishers keep a longer history, so a recorder that falls behind loses nothing.
-PUBLISHER_QOS = QoSProfile(depth=topics.PUBLISHER_HISTORY, history=HistoryPolicy.KEEP_LAST,
-                           reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 LOG_THROTTLE = 1.0  # [s] between repeated warnings of one kind
@@ -218,12 +216,11 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self._command_publisher = self.create_publisher(Float64, topics.FORCE_COMMAND.name,
-                                                         PUBLISHER_QOS)
+        self._command_publisher = self.create_publisher(Float64, topics.FORCE_COMMAND.name, QOS)
         self._status_publisher = self.create_publisher(
-            Float64MultiArray, topics.CONTROLLER_STATUS.name, PUBLISHER_QOS)
+            Float64MultiArray, topics.CONTROLLER_STATUS.name, QOS)
         self._diagnostics_publisher = self.create_publisher(
-            DiagnosticArray, topics.DIAGNOSTICS.name, PUBLISHER_QOS)
+            DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
         self._command = Float64()
         self._status = Float64MultiArray()
         self._status.layout.dim = [MultiArrayDimension(

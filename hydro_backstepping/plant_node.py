@@ -68,8 +68,10 @@ PRESSURE_RANGE = (-1.0e5, 1.0e8)
 SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
                  (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
                  (topics.SOLENOID_CURRENT, Float64))
-# Reliable, so every subscriber and recorder matches; the history lets a recorder catch up.
-SENSOR_QOS = QoSProfile(depth=topics.PUBLISHER_HISTORY)
+# Reliable, so every subscriber and recorder matches.  Keep-last 10 also bounds how old a sample
+# the middleware still repairs for a reader that fell behind: with 1000 kept, readers received
+# repairs up to a second late (the controller must get the newest sample, not an old one).
+SENSOR_QOS = QoSProfile(depth=10)
 # Best effort matches reliable and best-effort publishers alike; the next command replaces a
 # lost one a period later, and the watchdog covers a silence.
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)

@@ -48,8 +48,3 @@ CONTRACT_TOPICS = (SPOOL_POSITION, CYLINDER_POSITION, PISTON_PRESSURE, ROD_PRESS
 TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, DIAGNOSTICS)
 
 CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.parameters'  # rosbag2 custom_data key
-
-# History kept by every publisher of a trial topic (reliable, keep-last).  A recorder that
-# falls behind for a moment gets the samples resent from this history: with 10 kept, a 60 s
-# trial on a busy 2-core machine lost 6.9 % of its messages; with 1000 kept, none.
-PUBLISHER_HISTORY = 1000
