@@ -25,6 +25,9 @@ COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
 # Command received -> current seen: the watchdog time, one sensor period, the current lag and
 # delivery to a busy test process; the limit is generous for a loaded 2-core machine.
 WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s]
+# Diagnostics (10 Hz) are for people; the coil current is the safety reaction, timed above.
+# Right after a participant is killed the plant's diagnostics were seen up to 1 s late.
+DIAGNOSTICS_LIMIT = 2.0  # [s]
 DISCOVERY_LIMIT = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
 CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -72,19 +75,22 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
                     timeout=15.0)
     tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON), start,
                     'the commanded current', timeout=15.0)
+    trips_before = int(plant_values(tape, time.monotonic())['watchdog_trips'])
     talker.kill()  # SIGKILL: no last message, no goodbye to DDS
-    killed = time.monotonic()
-    last_command = tape['command'][-1].time
+    killed = time.monotonic()  # the sender published until here (this tape's best-effort
+    # copy of its commands can miss the last ones on a busy machine)
     dropped = tape.wait_first('current', current_near(0.0), killed, 'the current at 0 A')
-    reaction('commands stop (SIGKILL) -> coil current 0 A', dropped.time - last_command,
+    reaction('commands stop (SIGKILL) -> coil current 0 A', dropped.time - killed,
              WATCHDOG_LIMIT)
     tripped = tape.wait_first(
         'diagnostics', lambda msg: (status_values(msg, 'hydraulic_plant') or ({},))[0].get(
             'watchdog_active') == 'true', killed, 'watchdog_active in diagnostics')
     reaction('commands stop (SIGKILL) -> watchdog_active in diagnostics',
-             tripped.time - last_command, WATCHDOG_LIMIT + 0.1)  # 10 Hz diagnostics
+             tripped.time - killed, DIAGNOSTICS_LIMIT)
     values, level = status_values(tripped.msg, 'hydraulic_plant')
-    assert values['watchdog_trips'] == '1' and level == b'\x01'
+    # At least the one trip of the kill: a 1 kHz Python sender on a busy machine can pause for
+    # more than 20 ms now and then, which the watchdog counts as well.
+    assert int(values['watchdog_trips']) >= trips_before + 1 and level == b'\x01'
     assert float(values['applied_force_command [N]']) == 0.0
 
     talker = start_talker(node_process, test_dir, -force)
@@ -98,7 +104,8 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
     reaction('commands come back (new sender process) -> commanded current',
              resumed.time - first.time, DISCOVERY_LIMIT)
     values = plant_values(tape, resumed.time)
-    assert values['watchdog_active'] == 'false' and values['watchdog_trips'] == '1'
+    assert values['watchdog_active'] == 'false'
+    assert int(values['watchdog_trips']) >= trips_before + 1
     assert values['rejected_non_finite'] == '0' and values['limited'] == '0'
     assert process.poll() is None
 

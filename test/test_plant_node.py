@@ -7,6 +7,7 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
@@ -132,9 +133,14 @@ def test_matched_mode_publishes_true_velocities(node_process, ros_node, tmp_path
     for topic in ('cylinder/position', 'spool/position'):
         msg = ros_node.collect(topic, JointState, count=5)[-1].msg
         assert len(msg.velocity) == 1 and math.isfinite(msg.velocity[0])
-    pressure = ros_node.collect('cylinder/piston_pressure', FluidPressure, count=5)
-    values = {item.msg.fluid_pressure for item in pressure}
-    assert max(values) - min(values) < 1e3  # ideal sensors: no 10 kPa noise
+    pressure = ros_node.collect('cylinder/piston_pressure', FluidPressure, count=10)
+    stamps = [item.msg.header.stamp for item in pressure]
+    times = np.array([stamp.sec + 1e-9 * stamp.nanosec for stamp in stamps])
+    values = np.array([item.msg.fluid_pressure for item in pressure])
+    # Ideal sensors: the pressure drifts smoothly (leakage; the stamps jitter a little against
+    # the simulated time), with none of the 10 kPa noise of the default transducers.
+    residual = values - np.polyval(np.polyfit(times - times[0], values, 2), times - times[0])
+    assert np.max(np.abs(residual)) < 1e3
 
 
 def current_after(ros_node, duration):
