@@ -65,7 +65,13 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as folder:
         for rate in rates:
             print(f'trial at {rate:g} Hz for {duration:g} s ...', flush=True)
-            report, cpu = run_trial(rate, duration, Path(folder))
+            try:
+                report, cpu = run_trial(rate, duration, Path(folder))
+            except RuntimeError as failure:
+                print(failure, flush=True)
+                results[f'{rate:g}'] = {'failed': str(failure).splitlines()[0]}
+                timing_rows.append([f'{rate:g}', 'trial failed'] + [''] * 6)
+                continue
             timing = report['timing']
             results[f'{rate:g}'] = {'timing': timing, 'cpu_percent': cpu,
                                     'messages': report['messages'],
