@@ -20,29 +20,19 @@ from pathlib import Path
 import tempfile
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosbags.rosbag2 import Reader
-from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Float64, Float64MultiArray
 
+from hydro_backstepping.recorder import message_class
 from hydro_backstepping.topics import TRIAL_TOPICS
 from hydro_backstepping.trial import Child, lock_domain_id
-
-MESSAGE_CLASSES = {
-    'sensor_msgs/msg/JointState': JointState,
-    'sensor_msgs/msg/FluidPressure': FluidPressure,
-    'std_msgs/msg/Float64': Float64,
-    'std_msgs/msg/Float64MultiArray': Float64MultiArray,
-    'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray,
-}
 
 
 def sample_message(msgtype):
     """Return a message of the size the nodes publish (22 status fields, one joint)."""
-    msg = MESSAGE_CLASSES[msgtype]()
+    msg = message_class(msgtype)()
     if msgtype.endswith('JointState'):
         msg.name, msg.position = ['cylinder'], [0.15]
     elif msgtype.endswith('Float64MultiArray'):
@@ -55,7 +45,7 @@ def run_rate(node, rate, seconds, depth, folder):
     bag = folder / f'bag-{rate:g}'
     recorder = Child(f'recorder-{rate:g}', 'hydro_backstepping.recorder', ['--output', bag],
                      folder)
-    publishers = [node.create_publisher(MESSAGE_CLASSES[t.type], t.name, depth)
+    publishers = [node.create_publisher(message_class(t.type), t.name, depth)
                   for t in TRIAL_TOPICS]
     messages = [sample_message(t.type) for t in TRIAL_TOPICS]
     deadline = time.monotonic() + 30.0

@@ -171,7 +171,7 @@ class Recorder(Node):
     def _subscribe(self, name, reliability):
         topic = self._topics[name]
         self._subscriptions_by_topic[name] = self.create_subscription(
-            _message_class(topic.type), name, self._make_callback(name),
+            message_class(topic.type), name, self._make_callback(name),
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_HISTORY,
                        reliability=reliability, durability=DurabilityPolicy.VOLATILE),
             raw=True, event_callbacks=SubscriptionEventCallbacks(
@@ -248,7 +248,7 @@ def drain(executor, recorder, quiet=DRAIN_QUIET, limit=DRAIN_LIMIT):
             quiet_since = time.monotonic()
 
 
-def _message_class(msgtype):
+def message_class(msgtype):
     """Return the rclpy message class of 'package/msg/Type'."""
     package, _, name = msgtype.split('/')
     return getattr(importlib.import_module(f'{package}.msg'), name)

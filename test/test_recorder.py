@@ -5,7 +5,6 @@ import json
 import signal
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 import pytest
@@ -13,23 +12,16 @@ from rclpy.duration import Duration, Infinite
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import QosDurability, QosHistory, QosReliability, QosTime
 from rosbags.rosbag2 import Reader
-from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64
 import yaml
 
 from hydro_backstepping.recorder import (
     TYPESTORE,
     bag_qos,
+    message_class,
 )
 from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
 
-MESSAGE_CLASSES = {
-    'sensor_msgs/msg/JointState': JointState,
-    'sensor_msgs/msg/FluidPressure': FluidPressure,
-    'std_msgs/msg/Float64': Float64,
-    'std_msgs/msg/Float64MultiArray': Float64MultiArray,
-    'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray,
-}
 # Publisher history: reliable, keep last 1000 (1 s at 1 kHz).  A subscriber the scheduler
 # starves gets what it missed resent from this history; with 10 it has only 10 ms to catch up.
 PUBLISHER_DEPTH = 1000
@@ -37,7 +29,7 @@ PUBLISHER_DEPTH = 1000
 
 def indexed_message(msgtype, index):
     """Return a message of ``msgtype`` that carries ``index`` (read back by ``message_index``)."""
-    msg = MESSAGE_CLASSES[msgtype]()
+    msg = message_class(msgtype)()
     if msgtype.endswith('JointState'):
         msg.name, msg.position = ['cylinder'], [float(index)]
     elif msgtype.endswith('FluidPressure'):
@@ -74,7 +66,7 @@ def publish_indexed(ros_node, recorder, topics, count, rate_hz=1000.0):
     recorder printed that its subscription matched the publisher.  Returns once the recorder
     acknowledged every message, with the number published per topic name.
     """
-    publishers = [ros_node.node.create_publisher(MESSAGE_CLASSES[t.type], t.name, PUBLISHER_DEPTH)
+    publishers = [ros_node.node.create_publisher(message_class(t.type), t.name, PUBLISHER_DEPTH)
                   for t in topics]
     expected = {f'matched /{t.name}:' for t in topics}
     deadline = time.monotonic() + 10.0
