@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 from hydro_backstepping.model import (
     check_domain,
+    guarded_pressure_span,
     leakage_flows,
     load_force,
     pressure_rates,
@@ -152,9 +153,21 @@ def operating_point_zeta(model):
 
 
 def holding_pressures(model, level=0.5):
-    """Chamber pressures with PP AP - PR AR = FL, PP at ``level`` of the way from PT to PS."""
+    """Chamber pressures with PP AP - PR AR = FL, PP at ``level`` of the way from PT to PS.
+
+    Where the balance puts PR outside the guarded span of (27) (``guarded_pressure_span``),
+    PR stays at the nearer end of it and PP follows from the balance; a load beyond what the
+    cylinder can hold (``ModelParameters.holding_force_range``) gets the guarded pair that
+    pushes hardest against it.
+    """
+    low, high = guarded_pressure_span(model)
     piston_pressure = model.tank_pressure + level * (model.supply_pressure - model.tank_pressure)
     rod_pressure = (piston_pressure * model.piston_area - model.load_force) / model.rod_side_area
+    if not low <= rod_pressure <= high:
+        rod_pressure = min(max(rod_pressure, low), high)
+        piston_pressure = min(max(
+            (model.load_force + rod_pressure * model.rod_side_area) / model.piston_area, low),
+            high)
     return piston_pressure, rod_pressure
 
 

@@ -11,7 +11,7 @@ evaluated for monitoring with the configured backstepping gains.
 Safety.  The true plant can push a chamber pressure past PS or PT for a while (a spool that
 shuts on a moving load intensifies the rod side), where condition (27) fails and the square
 roots of the model are undefined.  The law then runs on the pressures moved back inside the
-span by ``PRESSURE_GUARD`` and the step reports ``FAULT_CONDITION_27``: the loop keeps
+span by ``model.PRESSURE_GUARD`` and the step reports ``FAULT_CONDITION_27``: the loop keeps
 steering the pressures back instead of letting go of a moving load.  Where the law cannot be
 evaluated at all (a non-finite measurement, the piston outside the cylinder, zeta (49) not
 positive, a non-finite result) the step commands 0 N, which lets the spring centre the spool
@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 from hydro_backstepping.backstepping import evaluate_law
 from hydro_backstepping.estimation import StateEstimator
-from hydro_backstepping.model import ModelDomainError, check_domain
+from hydro_backstepping.model import ModelDomainError, check_domain, guarded_pressure_span
 from hydro_backstepping.monitoring import pressure_margin, spool_margin
 from hydro_backstepping.pid import PositionPid
 
@@ -42,7 +42,6 @@ FAULT_NAMES = {
 }
 # Faults after which the step commands 0 N; FAULT_CONDITION_27 only flags the step.
 REFUSING_FAULTS = frozenset((FAULT_DOMAIN, FAULT_ZETA, FAULT_NON_FINITE, FAULT_BAD_MEASUREMENT))
-PRESSURE_GUARD = 0.01  # fraction of PS - PT kept between a clipped pressure and PT or PS
 
 
 class ControllerStatus(NamedTuple):
@@ -131,9 +130,7 @@ class TrackingController:
 
     def _inside_condition_27(self, state):
         """Return ``state``, or a copy with its pressures moved PRESSURE_GUARD inside (27)."""
-        model = self.model
-        guard = PRESSURE_GUARD * (model.supply_pressure - model.tank_pressure)
-        low, high = model.tank_pressure + guard, model.supply_pressure - guard
+        low, high = guarded_pressure_span(self.model)
         piston_pressure, rod_pressure = state.piston_pressure, state.rod_pressure
         if low <= piston_pressure <= high and low <= rod_pressure <= high:
             return state

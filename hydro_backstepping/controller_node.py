@@ -59,7 +59,12 @@ from hydro_backstepping.backstepping import (
 from hydro_backstepping.controller import FAULT_NAMES, LAWS, ControllerStatus, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
 from hydro_backstepping.pid import PidGains
-from hydro_backstepping.reference import REFERENCE_KINDS, make_reference, within_stroke
+from hydro_backstepping.reference import (
+    REFERENCE_KINDS,
+    make_reference,
+    within_stroke,
+    within_valve_speed,
+)
 from hydro_backstepping.ros_parameters import (
     InvalidParameterError,
     ParameterSpec,
@@ -255,6 +260,7 @@ class ControllerNode(Node):
         self.create_timer(self.period, self._control_step, clock=steady)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         required = [channel.name for channel in self.watch.channels.values() if channel.required]
+        self._warn_beyond_physics(reference)
         self.get_logger().info(
             f'{self.controller.law} law at {loop["control_rate"]:g} Hz, stale after '
             f'{1e3 * stale_limit:g} ms; waiting for {", ".join(required)}')
@@ -316,6 +322,20 @@ class ControllerNode(Node):
         self.controller.configure(law, backstepping_gains, pid_gains, reference)
         self.get_logger().info('applied ' + ', '.join(
             f'{parameter.name} = {parameter.value!r}' for parameter in parameters))
+        self._warn_beyond_physics(reference)
+
+    def _warn_beyond_physics(self, reference):
+        """Warn once of a load the cylinder cannot hold or a reference the valve cannot follow.
+
+        Neither is refused: the trial then shows the physics at its limits, which the status
+        (conditions (27), (59), the force limit) and the report flag.
+        """
+        load = next(filter(None, map(self.model.unholdable_load, reference.position_range())),
+                    '')
+        speed = within_valve_speed(reference, self.model)
+        for problem in (load, '' if speed else speed.reason):
+            if problem:
+                self.get_logger().warning(problem)
 
     # Sensors ---------------------------------------------------------------------------------
 

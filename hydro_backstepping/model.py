@@ -15,6 +15,8 @@ derivative.
 from math import exp, isfinite, sqrt
 from typing import NamedTuple
 
+PRESSURE_GUARD = 0.01  # fraction of PS - PT kept between a guarded pressure and PT or PS
+
 
 class ModelDomainError(ValueError):
     """A state outside the model's domain: x not in (0, L) or a pressure not in (PT, PS)."""
@@ -48,6 +50,12 @@ def check_domain(model, state):
             raise ModelDomainError(
                 f'{name} pressure {pressure:.6g} Pa is outside (PT, PS) = '
                 f'({model.tank_pressure:g}, {model.supply_pressure:g}) Pa, condition (27)')
+
+
+def guarded_pressure_span(model):
+    """Return (PT + d, PS - d) [Pa], d = PRESSURE_GUARD (PS - PT): (27) with a margin."""
+    guard = PRESSURE_GUARD * (model.supply_pressure - model.tank_pressure)
+    return model.tank_pressure + guard, model.supply_pressure - guard
 
 
 def _logistic(model, spool_position):

@@ -11,6 +11,7 @@ per metering edge) driving a 1.5 in bore, 5/8 in rod cylinder with a 0.25 m stro
 """
 
 from dataclasses import dataclass, fields, replace
+import math
 
 from hydro_backstepping.specs import check_ranges, spec
 
@@ -114,6 +115,38 @@ class ModelParameters:
     def stroke_limits(self):
         """Lowest and highest piston position x [m] (Remark 3, eq. 16)."""
         return self.dead_length, self.cylinder_length - self.dead_length
+
+    @property
+    def holding_force_range(self):
+        """Lowest and highest load [N] the cylinder holds at rest with PT <= PP, PR <= PS (8).
+
+        PT AP - PS AR (pulling the rod out) to PS AP - PT AR (pushing it in); a load FL + kL x
+        outside it moves the piston to an end stop whatever the valve does.
+        """
+        return (self.tank_pressure * self.piston_area - self.supply_pressure * self.rod_side_area,
+                self.supply_pressure * self.piston_area - self.tank_pressure * self.rod_side_area)
+
+    @property
+    def valve_speed_limits(self):
+        """Piston speeds [m/s] out and in with the spool at its stop and PS - PT across one edge.
+
+        kP z_max sqrt(PS - PT) / AP and kR z_max sqrt(PS - PT) / AR from (12)-(15): bounds no
+        load or flow through the other edge can raise.
+        """
+        flow_root = self.spool_travel_limit * math.sqrt(self.supply_pressure - self.tank_pressure)
+        return (self.piston_flow_gain * flow_root / self.piston_area,
+                self.rod_flow_gain * flow_root / self.rod_side_area)
+
+    def unholdable_load(self, piston_position):
+        """Return why the load cannot be held at ``piston_position`` [m], or '' if it can."""
+        held = self.load_force + self.load_stiffness * piston_position
+        low, high = self.holding_force_range
+        if low <= held <= high:
+            return ''
+        return (f'the load FL + kL x = {held:g} N at x = {piston_position:g} m is beyond what '
+                f'the cylinder can hold, [{low:g}, {high:g}] N from PT and PS: the piston will '
+                f'be pushed to its {"low" if held > high else "high"} end stop and condition '
+                f'(27) will fail; lower load_force or raise supply_pressure')
 
     def with_changes(self, **changes):
         """Return a validated copy with some fields replaced."""

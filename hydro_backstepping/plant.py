@@ -126,7 +126,10 @@ class PlantState(NamedTuple):
         These are the pressures the chambers settle to while the piston creeps out with the
         valve opened a crack: Q_P = AP x' and Q_R = AR x' through (14)-(15) give
         (PS - PP) / (PR - PT) = (kR AP / (kP AR))^2, and (8) at rest gives
-        PP AP - PR AR = FL + kL x.  With the defaults PP = 2.699 MPa, PR = 3.054 MPa.
+        PP AP - PR AR = FL + kL x.  With the defaults PP = 2.699 MPa, PR = 3.054 MPa.  A load
+        beyond ``model.holding_force_range`` cannot be at rest: the chambers then start at the
+        pressures that push hardest against it (PS and PT) and the load drives the piston to an
+        end stop (see ``ModelParameters.unholdable_load``).
 
         Parameters
         ----------
@@ -141,7 +144,7 @@ class PlantState(NamedTuple):
         Raises
         ------
         ValueError
-            If the position is outside the stroke or the load needs pressures outside [PT, PS].
+            If the position is outside the stroke.
         """
         low, high = model.stroke_limits
         x = 0.5 * (low + high) if piston_position is None else piston_position
@@ -155,12 +158,11 @@ class PlantState(NamedTuple):
                          + ratio * model.tank_pressure)
                         / (ratio + model.rod_side_area / model.piston_area))
         piston_pressure = (held + rod_pressure * model.rod_side_area) / model.piston_area
-        for name, pressure in (('piston', piston_pressure), ('rod', rod_pressure)):
-            if not model.tank_pressure <= pressure <= model.supply_pressure:
-                raise ValueError(
-                    f'the load {held:g} N needs a {name} pressure of {pressure:g} Pa, outside '
-                    f'[tank_pressure, supply_pressure]; lower load_force or raise '
-                    f'supply_pressure')
+        low, high = model.holding_force_range
+        if held > high:
+            piston_pressure, rod_pressure = model.supply_pressure, model.tank_pressure
+        elif held < low:
+            piston_pressure, rod_pressure = model.tank_pressure, model.supply_pressure
         return cls(x, 0.0, piston_pressure, rod_pressure, 0.0, 0.0, 0.0)
 
 

@@ -149,6 +149,9 @@ class PlantNode(Node):
                           clock=self._steady)
         self.add_on_set_parameters_callback(self._validate_change)
         self.add_post_set_parameters_callback(self._apply_change)
+        unholdable = model.unholdable_load(rest.piston_position)
+        if unholdable:
+            self.get_logger().warning(unholdable)
         self.get_logger().info(
             f'simulating the {"matched model" if self._matched else "true plant"} at '
             f'{settings["sensor_rate"]:g} Hz from x = {rest.piston_position:g} m; '

@@ -26,7 +26,8 @@ Joined to constant holds it gives a C^5 reference; the sixth derivative jumps at
 
 ``sample(t)`` takes a few microseconds (plain ``math`` floats), once per control step.
 ``position_range()`` and ``max_abs_derivatives()`` give the envelope for feasibility checks
-(stroke, peak velocity against what the valve can pass); ``within_stroke`` checks the stroke.
+(stroke, peak velocity against what the valve can pass): ``within_stroke`` and
+``within_valve_speed`` check them.
 """
 
 from dataclasses import dataclass, field
@@ -419,8 +420,8 @@ def make_reference(kind, **parameters):
 
 
 @dataclass(frozen=True)
-class StrokeCheck:
-    """Outcome of ``within_stroke``: true when the reference fits, else ``reason`` says why."""
+class ReferenceCheck:
+    """Outcome of a feasibility check: true when the reference fits, else ``reason`` says why."""
 
     ok: bool
     reason: str
@@ -443,7 +444,7 @@ def within_stroke(reference, model, margin=0.005):
 
     Returns
     -------
-    StrokeCheck
+    ReferenceCheck
         Truthy when ``stroke_low + margin <= x_d <= stroke_high - margin`` for all t; else its
         ``reason`` names the violated value and the allowed interval.
 
@@ -455,7 +456,30 @@ def within_stroke(reference, model, margin=0.005):
     allowed = (f'[{allowed_low:g}, {allowed_high:g}] m (stroke [{stroke_low:g}, '
                f'{stroke_high:g}] m less a margin of {margin:g} m)')
     if lowest < allowed_low:
-        return StrokeCheck(False, f'the reference reaches x_d = {lowest:g} m, below {allowed}')
+        return ReferenceCheck(False, f'the reference reaches x_d = {lowest:g} m, below {allowed}')
     if highest > allowed_high:
-        return StrokeCheck(False, f'the reference reaches x_d = {highest:g} m, above {allowed}')
-    return StrokeCheck(True, f'x_d stays in [{lowest:g}, {highest:g}] m, inside {allowed}')
+        return ReferenceCheck(False, f'the reference reaches x_d = {highest:g} m, above {allowed}')
+    return ReferenceCheck(True, f'x_d stays in [{lowest:g}, {highest:g}] m, inside {allowed}')
+
+
+def within_valve_speed(reference, model):
+    """Check that the reference's peak speed is one the valve can deliver at all.
+
+    The bound is ``model.valve_speed_limits``: the spool at its stop with the whole of PS - PT
+    across one metering edge.  A reference beyond it cannot be followed whatever the gains;
+    below it, the load and the other edge's drop can still make it unreachable.
+
+    Returns
+    -------
+    ReferenceCheck
+    """
+    extend, retract = model.valve_speed_limits
+    peak = reference.max_abs_derivatives()[1]
+    limit = min(extend, retract)
+    if peak > limit:
+        return ReferenceCheck(False, (
+            f'the reference moves at up to {peak:.3g} m/s, faster than the valve can drive the '
+            f'piston ({extend:.3g} m/s out, {retract:.3g} m/s in at full opening): expect the '
+            f'force command at its limit and a large tracking error'))
+    return ReferenceCheck(True, f'peak speed {peak:.3g} m/s within the valve limit '
+                                f'{limit:.3g} m/s')

@@ -17,12 +17,14 @@ bag (custom_data ``CUSTOM_DATA_PARAMETERS``), else from the package's default co
 defaults.  A gain changed with ``ros2 param set`` during the run is not seen.
 
 Flags (``flags`` in the JSON) name every condition that was violated: (27) pressures inside
-(PT, PS), zeta (49) positive, (59) gamma |z| <= 1 (sufficient only), controller faults,
-missed control periods, plant watchdog trips and rejected commands, diagnostics at ERROR, a
-convergence slower than Theorem 1's rate, an empty topic.
+(PT, PS), zeta (49) positive, (59) gamma |z| <= 1 (sufficient only), the law asking more than
+the solenoid force limit, controller faults, missed control periods, plant watchdog trips and
+rejected commands, diagnostics at ERROR, a convergence slower than Theorem 1's rate, an empty
+topic.
 """
 
 import argparse
+from contextlib import closing
 from dataclasses import dataclass
 import json
 import math
@@ -30,7 +32,7 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
-from rosbags.rosbag2 import Reader
+from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.typesys import Stores, get_typestore
 import yaml
 
@@ -60,7 +62,7 @@ PLANT_NODE, CONTROLLER_NODE = 'hydraulic_plant', 'backstepping_controller'
 BACKSTEPPING_LAWS = ('backstepping', 'backstepping_paper')
 STATUS_FIELDS_USED = (
     'time', 'reference_position', 'estimated_position', 'tracking_error', 'lyapunov', 'zeta',
-    'pressure_margin', 'spool_margin', 'force', 'fault', 'period', 'compute_time',
+    'pressure_margin', 'spool_margin', 'law_force', 'force', 'fault', 'period', 'compute_time',
     'sensor_latency')
 # Diagnostics counters that must not grow during a trial, per node, with what growth means.
 ALARMS = {
@@ -146,12 +148,19 @@ def read_bag(bag, namespace='/'):
     Raises
     ------
     ValueError
-        When a topic has an unexpected type or controller/status is missing or incomplete.
+        When there is no readable bag at ``bag``, a topic has an unexpected type or
+        controller/status is missing or incomplete.
     """
     bag = Path(bag)
     wanted = {topic_path(namespace, topic.name): topic for topic in TRIAL_TOPICS}
     messages = {topic.name: [] for topic in TRIAL_TOPICS}
-    with Reader(bag) as reader:
+    try:
+        reader = Reader(bag)
+        reader.open()
+    except (OSError, ReaderError) as error:
+        raise ValueError(f'{bag} is not a readable rosbag2 bag ({error}); if a recorder wrote '
+                         f'it, its log says why not') from None
+    with closing(reader):
         in_bag = sorted({c.topic for c in reader.connections})
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection in connections:
@@ -330,6 +339,7 @@ def analyse(record, settings):
         'spool_margin_min': float(np.min(status['spool_margin'][measured], initial=math.inf)),
         'spool_margin_violated_fraction': float(np.mean(status['spool_margin'][measured] < 0.0)),
         'zeta_min': float(np.min(status['zeta'][evaluated], initial=math.inf)),
+        'force_limited_fraction': float(np.mean(status['law_force'] != status['force'])),
         'fault_steps': faults,
     }
     if conditions['pressure_margin_min'] <= 0.0:
@@ -342,6 +352,10 @@ def analyse(record, settings):
         flags.append(f'condition (59) gamma |z| <= 1 violated on '
                      f'{100 * conditions["spool_margin_violated_fraction"]:.3g} % of the steps '
                      f'(min margin {conditions["spool_margin_min"]:.3g}; sufficient only)')
+    if conditions['force_limited_fraction'] > 0.0:
+        flags.append(f'the law asked for more than the solenoid force limit on '
+                     f'{100 * conditions["force_limited_fraction"]:.3g} % of the steps: the '
+                     f'reference or the load asks more than the valve can deliver')
     flags.extend(f'controller fault on {count} steps: {name}' for name, count in faults.items())
 
     timing = analysis.loop_timing(status['period'][1:], status['compute_time'],

@@ -342,7 +342,7 @@ def main(args=None):
     try:
         results = write_report(output / 'bag', output)
     except ValueError as error:
-        print(f'no report: {error}', file=sys.stderr)
+        print(f'no report: {error}; the logs are in {output / "logs"}', file=sys.stderr)
         return 1 if completed else EXIT_INTERRUPTED
     print('\n'.join(summary_lines(results)))
     plots = ', '.join(Path(path).name for path in results['plots'])

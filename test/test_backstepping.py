@@ -1,7 +1,9 @@
 """The backstepping law: hand-written derivatives, the paper's printed forms, bad input."""
 
+from dataclasses import astuple
 import math
 
+from hypothesis import given, settings, strategies
 from law_checks import ComplexStep, PolynomialReference, assert_close, random_states
 import numpy as np
 import pytest
@@ -11,6 +13,7 @@ from hydro_backstepping.backstepping import (
     backstepping_law,
     evaluate_law,
     force_step,
+    holding_pressures,
     model_signals,
     piston_step,
     spool_step,
@@ -18,6 +21,7 @@ from hydro_backstepping.backstepping import (
 from hydro_backstepping.model import (
     ModelDomainError,
     ModelState,
+    guarded_pressure_span,
     leakage_flows,
     model_vector_field,
     smooth_flow,
@@ -213,3 +217,20 @@ def test_gains_from_node_parameters():
         coupling=(500.0, 150.0, 500.0))
     with pytest.raises(ValueError, match='unknown backstepping parameter.*k5'):
         BacksteppingGains.from_parameters(MODEL, k5=1.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(strategies.floats(-1e6, 1e6))
+def test_holding_pressures_stay_inside_27_and_hold_every_load_the_cylinder_can(load):
+    """PP AP - PR AR = FL inside the guarded span where it can be; gains exist for any load."""
+    model = MODEL.with_changes(load_force=load)
+    piston_pressure, rod_pressure = holding_pressures(model)
+    low, high = guarded_pressure_span(model)
+    assert low <= piston_pressure <= high and low <= rod_pressure <= high
+    reach = (high - low) * (MODEL.piston_area + MODEL.rod_side_area)
+    holdable_low = low * MODEL.piston_area - high * MODEL.rod_side_area
+    if holdable_low <= load <= holdable_low + reach:
+        held = piston_pressure * MODEL.piston_area - rod_pressure * MODEL.rod_side_area
+        assert held == pytest.approx(load, rel=1e-12, abs=1e-6)
+    gains = BacksteppingGains.from_rates(model)
+    assert all(math.isfinite(value) and value > 0.0 for value in astuple(gains))

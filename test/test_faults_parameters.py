@@ -158,6 +158,10 @@ START_CASES = [
     ('plant', {'/**': MODEL_CONTRADICTIONS}, 'supply_pressure (1e+06 Pa) must be above'),
     ('controller', {'/**': MODEL_CONTRADICTIONS}, 'supply_pressure (1e+06 Pa) must be above'),
     ('controller', {'/**': {'rod_side_area': 2.0e-3}}, 'must be smaller than piston_area'),
+    ('plant', {'hydraulic_plant': {'initial_piston_position': 0.29}},
+     'initial piston position 0.29 m is outside the stroke [0.025, 0.275] m'),
+    ('controller', {'backstepping_controller': {'reference.offset': 0.25}},
+     'the reference reaches x_d = 0.3 m, above [0.03, 0.27] m'),
     ('plant', {'hydraulic_plant': {'command_timeout': 9.0e-4}},
      'command_timeout is outside its allowed range [0.001, 10] s'),
     ('controller', {'backstepping_controller': {'stale_periods': 1001}},
@@ -233,6 +237,7 @@ def test_the_running_controller_rejects_bad_changes_with_a_reason_and_keeps_its_
             ('backstepping.k2', 300, 'wrong parameter type'),
             ('backstepping.k2', math.nan, 'out of range'),
             ('backstepping.k5', 300.0, 'undeclared parameter'),
+            ('reference.offset', 0.26, 'the reference reaches x d = 0.31 m, above'),
             ('stale_periods', 1001, 'read-only')]:
         result = set_parameter(ros_node, name, value)
         assert not result.successful, (name, value)

@@ -206,6 +206,29 @@ def test_a_pulled_closed_cylinder_cavitates_but_stays_finite():
     assert states[:, [PP, PR]].min() >= OPTIONS.cavitation_pressure
 
 
+@pytest.mark.parametrize('load', [9000.0, -7500.0])
+def test_a_load_beyond_the_cylinder_wins_against_the_open_valve_into_an_end_stop(load):
+    model = MODEL.with_changes(load_force=load)
+    low, high = model.holding_force_range
+    assert not low <= load <= high and 'end stop' in model.unholdable_load(0.15)
+    start = PlantState.at_rest(model)
+    pushing_in = load > 0.0
+    expected = ((MODEL.supply_pressure, MODEL.tank_pressure) if pushing_in
+                else (MODEL.tank_pressure, MODEL.supply_pressure))
+    assert (start.piston_pressure, start.rod_pressure) == expected
+    against = MODEL.solenoid_force_limit if pushing_in else -MODEL.solenoid_force_limit
+    states = run(HydraulicPlant(model, OPTIONS, start), against, 1.0)  # valve fully open
+    assert np.all(np.isfinite(states))
+    stroke_low, stroke_high = MODEL.stroke_limits
+    stop = stroke_low if pushing_in else stroke_high
+    # The stop carries what the chambers cannot: the load less PS on one side, PT on the other.
+    depth = (abs(load) - (high if pushing_in else -low)) / OPTIONS.end_stop_stiffness
+    assert states[-100:, X] == pytest.approx(stop + (-depth if pushing_in else depth),
+                                             rel=0.0, abs=0.05 * depth)
+    assert np.abs(states[-100:, V]).max() < 1e-4
+    assert states[:, [PP, PR]].min() >= OPTIONS.cavitation_pressure
+
+
 def test_current_follows_its_first_order_lag_exactly():
     plant = HydraulicPlant(MODEL, OPTIONS)
     tau = OPTIONS.current_time_constant
@@ -313,5 +336,3 @@ def test_options_are_validated():
         PlantOptions(matched=1)
     with pytest.raises(ValueError, match='outside the stroke'):
         PlantState.at_rest(MODEL, 0.29)
-    with pytest.raises(ValueError, match='lower load_force'):
-        PlantState.at_rest(MODEL.with_changes(load_force=9000.0))

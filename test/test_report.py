@@ -44,6 +44,9 @@ def status_rows(duration=3.0):
         spool_margin=0.5 - 0.7 * np.abs(np.sin(2.0 * math.pi * time)),  # below 0 at times
         force=5.0 * np.sin(time), period=np.full_like(time, PERIOD),
         compute_time=np.full_like(time, 60e-6), sensor_latency=np.full_like(time, 300e-6))
+    columns['law_force'] = columns['force'].copy()
+    columns['law_force'][2000:2003] = 80.0  # three steps beyond the 60 N limit
+    columns['force'][2000:2003] = 60.0
     columns['fault'][[1000, 1001]] = FAULT_DOMAIN
     columns['period'][[500, 1500, 2500]] = 2.2e-3  # three missed periods
     return columns
@@ -180,6 +183,7 @@ def test_flags_name_every_violation_and_nothing_else(trial):
     flags = results['flags']
     expected = [
         'condition (59)',  # the spool margin dips below 0
+        'the law asked for more than the solenoid force limit on 0.1 % of the steps',
         f'controller fault on 2 steps: {FAULT_NAMES[FAULT_DOMAIN]}',
         '3 control periods missed',
         'cylinder/piston_pressure: 2 plant ticks',
@@ -192,6 +196,7 @@ def test_flags_name_every_violation_and_nothing_else(trial):
     assert conditions['pressure_margin_min'] == pytest.approx(0.3)  # sin >= 0 on [0, 3 s)
     assert conditions['spool_margin_min'] == pytest.approx(0.5 - 0.7, abs=1e-6)
     assert conditions['zeta_min'] == pytest.approx(0.8)
+    assert conditions['force_limited_fraction'] == pytest.approx(3 / 3000)
     assert results['controller']['late_periods'] == {'last': 3.0, 'during_trial': 3.0}
     assert results['plant']['commands_received']['last'] == 2900.0
 
@@ -260,6 +265,18 @@ def test_missing_status_topic_is_an_error_that_names_the_namespace(tmp_path, col
     assert ended.value.code == 1
     error = capsys.readouterr().err
     assert 'no /controller/status messages' in error and '--namespace' in error
+
+
+@pytest.mark.parametrize('make', [lambda bag: bag.mkdir(), lambda bag: bag.write_text('bag')],
+                         ids=['empty folder', 'a file'])
+def test_no_readable_bag_is_an_error_that_says_so(tmp_path, make, capsys):
+    bag = tmp_path / 'bag'
+    make(bag)
+    with pytest.raises(SystemExit) as ended:
+        main([str(bag)])
+    assert ended.value.code == 1
+    error = capsys.readouterr().err
+    assert f'{bag} is not a readable rosbag2 bag' in error and 'Traceback' not in error
 
 
 def test_node_parameters_merge_the_wildcard_section_then_the_node_section():

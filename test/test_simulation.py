@@ -9,9 +9,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from hydro_backstepping.controller import FAULT_CONDITION_27
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.pid import PidGains, feedforward_gains
 from hydro_backstepping.plant import PlantOptions
+from hydro_backstepping.reference import Sine, within_valve_speed
 from hydro_backstepping.sensors import SensorOptions
 from hydro_backstepping.simulation import Scenario
 
@@ -72,3 +74,33 @@ def test_simulator_is_repeatable():
     second = Scenario().run(0.3)
     assert np.array_equal(first.plant, second.plant)
     assert np.array_equal(first.status, second.status)
+
+
+@pytest.mark.parametrize('load', [9000.0, -7500.0])
+def test_a_load_beyond_the_cylinder_is_flagged_as_27_and_nothing_goes_non_finite(load):
+    """The load wins into an end stop; the law runs on guarded pressures and says (27)."""
+    model = ModelParameters(load_force=load)
+    trajectory = Scenario(model=model).run(3.0)
+    assert np.all(np.isfinite(trajectory.plant)) and np.all(np.isfinite(trajectory.status))
+    low, high = model.stroke_limits
+    x = trajectory.plant_signal('piston_position')
+    assert abs(x[-1] - (low if load > 0.0 else high)) < 1e-5  # in the end stop
+    from_the_stop = x - x[-1] < 1e-5 if load > 0.0 else x[-1] - x < 1e-5
+    faults = trajectory.status_signal('fault')[from_the_stop]
+    assert np.all(faults == FAULT_CONDITION_27)
+    assert np.abs(trajectory.status_signal('force')).max() <= model.solenoid_force_limit
+
+
+def test_a_reference_faster_than_the_valve_saturates_the_force_and_stays_finite():
+    """A 2 Hz, 50 mm sine asks 0.63 m/s of a valve that gives about 0.5: the force limits."""
+    model = ModelParameters()
+    reference = Sine(frequency=2.0)
+    assert not within_valve_speed(reference, model)
+    trajectory = Scenario(reference=reference).run(2.0)
+    assert np.all(np.isfinite(trajectory.plant)) and np.all(np.isfinite(trajectory.status))
+    force, law_force = (trajectory.status_signal(name) for name in ('force', 'law_force'))
+    assert np.abs(force).max() == model.solenoid_force_limit
+    assert np.mean(law_force != force) > 0.05
+    low, high = model.stroke_limits
+    x = trajectory.plant_signal('piston_position')
+    assert low < x.min() and x.max() < high
