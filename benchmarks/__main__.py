@@ -1,12 +1,18 @@
 """Run the benchmarks: ``python -m benchmarks NAME [options]``, ``NAME --help`` for its options.
 
-``all`` runs every benchmark with its default output; ``--quick`` is passed on to those that
-have a quick mode.
+``all`` runs every benchmark with its default output; ``--quick`` is passed on to each.
 """
 
 import sys
 
-from benchmarks import realtime, recorder_throughput, resume_after_loss, simulator_speed, tracking
+from benchmarks import (
+    realtime,
+    recorder_throughput,
+    resume_after_loss,
+    simulator_speed,
+    soak,
+    tracking,
+)
 
 BENCHMARKS = {
     'tracking': tracking.main,  # offline: the laws against each other, cases and rates
@@ -14,8 +20,8 @@ BENCHMARKS = {
     'realtime': realtime.main,  # over DDS: the control loop at 1 and 2 kHz, bag completeness
     'recorder': recorder_throughput.main,  # over DDS: the recorder at full rate
     'resume': resume_after_loss.main,  # offline: resuming after a sensor loss
+    'soak': soak.main,  # over DDS: a 10 minute trial, memory and timing over time
 }
-QUICK = ('tracking', 'speed', 'realtime')
 USAGE = f'usage: python -m benchmarks {{{",".join([*BENCHMARKS, "all"])}}} [options]'
 
 
@@ -32,9 +38,8 @@ def main(argv=None):
     if any(option.startswith('--output') for option in options):
         sys.exit('`all` writes each benchmark to its default output; run them one by one to '
                  'choose the paths')
-    quick = '--quick' in options
-    for benchmark, run in BENCHMARKS.items():
-        run(['--quick'] if quick and benchmark in QUICK else [])
+    for run in BENCHMARKS.values():
+        run(['--quick'] if '--quick' in options else [])
 
 
 if __name__ == '__main__':

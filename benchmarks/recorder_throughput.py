@@ -3,13 +3,14 @@
     python -m benchmarks recorder                     # 8 topics x 1 kHz for 10 s
     python -m benchmarks recorder --rates 1000 2000 4000 --seconds 5
     python -m benchmarks recorder --publisher-depth 10 --seconds 60
+    python -m benchmarks recorder --quick            # 2 s, the smoke test's
 
 For each rate the recorder runs as its own process; this process publishes messages of the
 trial types (sizes as the nodes publish them) on every trial topic at that rate (reliable,
 keep last ``--publisher-depth``), waits until the recorder acknowledged them, stops it with
 SIGINT and reads the bag.  Printed per rate: the messages per second offered, published and
 recorded, what the middleware reported lost, the recorder's CPU use (one core = 100 %), its
-callback time and peak writer backlog, the bag size.
+callback time and peak writer backlog, the bag size; the JSON goes to ``--output``.
 Uses ROS_DOMAIN_ID if set, else a free one; discovery stays on this host.
 """
 
@@ -25,9 +26,12 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rosbags.rosbag2 import Reader
 
+from benchmarks.report import print_table, write_json
 from hydro_backstepping.recorder import message_class
 from hydro_backstepping.topics import TRIAL_TOPICS
 from hydro_backstepping.trial import Child, lock_domain_id
+
+DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'recorder.json'
 
 
 def sample_message(msgtype):
@@ -85,28 +89,42 @@ def run_rate(node, rate, seconds, depth, folder):
 
 
 def main(args=None):
-    """Run the rates given on the command line and print one JSON line each."""
+    """Run the rates given on the command line; print a table and write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rates', type=float, nargs='+', default=[1000.0],
                         help='messages per second per topic (default 1000)')
     parser.add_argument('--seconds', type=float, default=10.0, help='per rate (default 10)')
     parser.add_argument('--publisher-depth', type=int, default=1000,
                         help='keep-last history of the publishers (default 1000; the nodes: 10)')
+    parser.add_argument('--quick', action='store_true', help='2 s at 1 kHz, for the smoke test')
+    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
     options = parser.parse_args(args)
+    rates, seconds = ([1000.0], 2.0) if options.quick else (options.rates, options.seconds)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if 'ROS_DOMAIN_ID' not in os.environ:
         domain_id, _lock = lock_domain_id()
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     rclpy.init()
     node = Node('recorder_benchmark')
+    results = []
     try:
         with tempfile.TemporaryDirectory(prefix='recorder-benchmark-') as folder:
-            for rate in options.rates:
-                print(json.dumps(run_rate(node, rate, options.seconds, options.publisher_depth,
-                                          Path(folder))), flush=True)
+            for rate in rates:
+                print(f'recording {seconds:g} s at {rate:g} Hz per topic ...', flush=True)
+                results.append(run_rate(node, rate, seconds, options.publisher_depth,
+                                        Path(folder)))
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+    print_table(f'Recorder at full rate, {len(TRIAL_TOPICS)} topics, publishers keep last '
+                f'{options.publisher_depth}',
+                ['Hz per topic', 'published', 'recorded', 'lost', 'CPU % of a core',
+                 'callback us', 'peak backlog', 'bag MB'],
+                [[f'{r["rate_per_topic"]:g}', r['published'], r['recorded'], r['lost'],
+                  r['recorder_cpu_percent'], r['mean_callback_us'], r['peak_backlog'],
+                  r['bag_megabytes']] for r in results])
+    write_json({'benchmark': 'recorder', 'quick': options.quick, 'rates': results},
+               options.output)
 
 
 if __name__ == '__main__':

@@ -8,14 +8,17 @@ both on the offline simulator (default scenario: true plant, realistic sensors, 
 0.5 Hz sine about 0.15 m, 1 kHz) for losses of several lengths starting at three phases of
 the sine, and prints the tracking error and the force over the second after the resume.
 
-Run ``python -m benchmarks resume``.
+Run ``python -m benchmarks resume [--quick] [--output FILE]``.
 """
 
 import argparse
 import math
+from pathlib import Path
 
-from benchmarks.report import print_table
+from benchmarks.report import print_table, write_json
 from hydro_backstepping.simulation import Scenario
+
+DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'resume.json'
 
 LOSS_STARTS = {2.0: 'peak velocity, x_d = offset', 2.25: 'mid', 2.5: 'reversal, x_d at its peak'}
 LOSS_LENGTHS = (6, 10, 20, 50, 100, 200, 500)  # [ms]
@@ -52,20 +55,32 @@ def after_loss(loss_start, loss_length, restart):
 
 
 def main(argv=None):
-    """Print one table per loss start (no options)."""
-    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
-    for loss_start, phase in LOSS_STARTS.items():
+    """Print one table per loss start and write the JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true',
+                        help='one loss start, losses of 6 and 200 ms, for the smoke test')
+    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
+    options = parser.parse_args(argv)
+    starts = dict(list(LOSS_STARTS.items())[:1]) if options.quick else LOSS_STARTS
+    lengths = (LOSS_LENGTHS[0], 200) if options.quick else LOSS_LENGTHS
+    results = []
+    for loss_start, phase in starts.items():
         rows = []
-        for loss_length in LOSS_LENGTHS:
+        for loss_length in lengths:
             for restart in (False, True):
                 peak, rms, force, saturated = after_loss(loss_start, loss_length * 1e-3,
                                                          restart)
+                results.append({'loss_start_s': loss_start, 'loss_ms': loss_length,
+                                'restart': restart, 'max_error_m': peak, 'rms_error_m': rms,
+                                'max_force_n': force, 'saturated_fraction': saturated})
                 rows.append([f'{loss_length}', 'restart' if restart else 'in place',
                              f'{1e3 * peak:.3f}', f'{1e3 * rms:.3f}', f'{force:.1f}',
                              f'{100 * saturated:.1f}'])
         print_table(f'loss from t = {loss_start} s ({phase}); the second after the resume',
                     ['loss [ms]', 'resume', 'max |e| [mm]', 'rms e [mm]', 'max |u| [N]',
                      'saturated [%]'], rows)
+    write_json({'benchmark': 'resume', 'quick': options.quick, 'losses': results},
+               options.output)
 
 
 if __name__ == '__main__':

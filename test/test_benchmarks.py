@@ -69,3 +69,26 @@ def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
     timing = report['rates']['1000']['timing']
     assert timing['rate'] > 0 and {'p50', 'p99', 'max'} <= timing['sensor_latency'].keys()
     assert set(report['rates']['1000']['cpu_percent']) == {'recorder', 'plant', 'controller'}
+
+
+def test_recorder_quick_records_every_topic(tmp_path):
+    report = run_benchmark('recorder', tmp_path / 'recorder.json')
+    (rate,) = report['rates']
+    assert rate['published'] == 2000 * rate['topics'] and rate['recorded'] > 0
+
+
+def test_resume_quick_writes_both_ways_of_resuming(tmp_path):
+    report = run_benchmark('resume', tmp_path / 'resume.json')
+    assert {(loss['loss_ms'], loss['restart']) for loss in report['losses']} == {
+        (6, False), (6, True), (200, False), (200, True)}
+    assert all(math.isfinite(loss['max_error_m']) for loss in report['losses'])
+
+
+def test_soak_quick_keeps_the_memory_of_every_process_flat(tmp_path):
+    """The short soak: 20 s at 1 kHz; no process may grow by more than 20 MB (not a timing)."""
+    report = run_benchmark('soak', tmp_path / 'soak.json')
+    assert len(report['windows']) == 4
+    assert set(report['memory_bytes']) == {'recorder', 'plant', 'controller'}
+    for name, memory in report['memory_bytes'].items():
+        print(f'{name}: {memory["start"] / 1e6:.1f} -> {memory["end"] / 1e6:.1f} MB')
+        assert memory['end'] - memory['start'] < 20e6, name
