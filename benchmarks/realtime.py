@@ -1,16 +1,19 @@
-"""The real-time loop over DDS: trials at 1 and 2 kHz, timing, CPU and bag completeness.
+"""The real-time loop over DDS: trials at 1 and 2 kHz under each executor, timing, CPU, bags.
 
-    PYTHONPATH=. python -m benchmarks realtime [--rates 1000 2000] [--duration 60] [--quick]
+    PYTHONPATH=. python -m benchmarks realtime [--rates 1000 2000] [--duration 60]
+        [--executors events single-threaded] [--quick]
 
-Each rate runs a full trial (``hydro_backstepping.trial``: recorder, plant and controller as
-separate processes over DDS) with the plant's sensor rate and the control rate both set to it,
-and reads the trial's report: achieved control rate, missed periods (longer than 1.5 periods),
-period jitter, sensor-to-command latency and step compute time (p50/p99/max), CPU per process,
-and per topic the messages recorded and the plant ticks missing on a sensor topic that the
-others recorded.
+Each rate and executor runs a full trial (``hydro_backstepping.trial``: recorder, plant and
+controller as separate processes over DDS, both nodes spinning in that rclpy executor) with the
+plant's sensor rate and the control rate both set to the rate, and reads the trial's report:
+achieved control rate, missed periods (longer than 1.5 periods), period jitter,
+sensor-to-command latency and step compute time (p50/p99/max), CPU per process, and per topic
+the messages recorded and the plant ticks missing on a sensor topic that the others recorded.
+The cases run one after the other in one invocation, so their numbers compare.
 """
 
 import argparse
+import itertools
 import json
 from pathlib import Path
 import re
@@ -21,26 +24,28 @@ import tempfile
 import yaml
 
 from benchmarks.report import print_table, write_json
+from hydro_backstepping.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.share import config_file
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'realtime.json'
 CPU_LINE = re.compile(r'CPU during the run: (.*)')
 
 
-def run_trial(rate, duration, folder):
+def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR):
     """Run one trial at ``rate`` [Hz]; return its report and the CPU share of each process."""
     document = yaml.safe_load(config_file().read_text())
     document['hydraulic_plant']['ros__parameters']['sensor_rate'] = float(rate)
     document['backstepping_controller']['ros__parameters']['control_rate'] = float(rate)
     params = folder / f'params-{rate:g}.yaml'
     params.write_text(yaml.safe_dump(document, sort_keys=False))
-    output = folder / f'trial-{rate:g}'
+    output = folder / f'trial-{rate:g}-{executor}'
     finished = subprocess.run(
         [sys.executable, '-m', 'hydro_backstepping.trial', '--duration', str(duration),
-         '--params-file', str(params), '--output', str(output)],
+         '--params-file', str(params), '--output', str(output), '--executor', executor],
         capture_output=True, text=True, timeout=duration + 300.0)
     if finished.returncode != 0:
-        raise RuntimeError(f'trial at {rate:g} Hz failed:\n{finished.stdout}\n{finished.stderr}')
+        raise RuntimeError(f'trial at {rate:g} Hz, {executor} executor, failed:\n'
+                           f'{finished.stdout}\n{finished.stderr}')
     cpu = {}
     match = CPU_LINE.search(finished.stdout)
     if match:
@@ -57,27 +62,32 @@ def main(argv=None):
                         help='control and sensor rates [Hz] (default 1000 2000)')
     parser.add_argument('--duration', type=float, default=60.0,
                         help='seconds of control per rate (default 60)')
-    parser.add_argument('--quick', action='store_true', help='3 s at 1 kHz, for the smoke test')
+    parser.add_argument('--executors', nargs='+', choices=EXECUTORS, default=list(EXECUTORS),
+                        help='rclpy executors of both nodes, each run at every rate '
+                             '(default: all)')
+    parser.add_argument('--quick', action='store_true',
+                        help='3 s at 1 kHz per executor, for the smoke test')
     parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
     options = parser.parse_args(argv)
     rates, duration = ([1000.0], 3.0) if options.quick else (options.rates, options.duration)
-    timing_rows, message_rows, results = [], [], {}
+    timing_rows, message_rows, results = [], [], []
     with tempfile.TemporaryDirectory() as folder:
-        for rate in rates:
-            print(f'trial at {rate:g} Hz for {duration:g} s ...', flush=True)
+        for rate, executor in itertools.product(rates, options.executors):
+            print(f'trial at {rate:g} Hz, {executor} executor, for {duration:g} s ...',
+                  flush=True)
+            case = {'rate': rate, 'executor': executor}
             try:
-                report, cpu = run_trial(rate, duration, Path(folder))
+                report, cpu = run_trial(rate, duration, Path(folder), executor)
             except RuntimeError as failure:
                 print(failure, flush=True)
-                results[f'{rate:g}'] = {'failed': str(failure).splitlines()[0]}
-                timing_rows.append([f'{rate:g}', 'trial failed'] + [''] * 6)
+                results.append(dict(case, failed=str(failure).splitlines()[0]))
+                timing_rows.append([f'{rate:g}', executor, 'trial failed'] + [''] * 6)
                 continue
             timing = report['timing']
-            results[f'{rate:g}'] = {'timing': timing, 'cpu_percent': cpu,
-                                    'messages': report['messages'],
-                                    'tracking': report['tracking']}
+            results.append(dict(case, timing=timing, cpu_percent=cpu,
+                                messages=report['messages'], tracking=report['tracking']))
             timing_rows.append([
-                f'{rate:g}', f'{timing["rate"]:.1f}', timing['missed_periods'],
+                f'{rate:g}', executor, f'{timing["rate"]:.1f}', timing['missed_periods'],
                 f'{timing["jitter"] * 1e6:.0f}',
                 '/'.join(f'{timing["sensor_latency"][q] * 1e6:.0f}'
                          for q in ('p50', 'p99', 'max')),
@@ -85,14 +95,16 @@ def main(argv=None):
                 ' '.join(f'{name} {share:g}' for name, share in cpu.items()),
                 f'{report["tracking"]["rms_settled"] * 1e6:.0f}'])
             for topic, counts in report['messages'].items():
-                message_rows.append([f'{rate:g}', topic, counts['count'],
+                message_rows.append([f'{rate:g}', executor, topic, counts['count'],
                                      counts.get('unmatched_stamps', '')])
-    print_table(f'Control loop over DDS, {duration:g} s per rate',
-                ['rate Hz', 'achieved Hz', 'missed', 'jitter us', 'latency p50/p99/max us',
-                 'step p50/p99 us', 'CPU % of a core', 'settled RMS um'], timing_rows)
-    print_table('Messages recorded per topic', ['rate Hz', 'topic', 'recorded', 'ticks missing'],
-                message_rows)
-    write_json({'duration': duration, 'rates': results}, options.output)
+    print_table(f'Control loop over DDS, {duration:g} s per case',
+                ['rate Hz', 'executor', 'achieved Hz', 'missed', 'jitter us',
+                 'latency p50/p99/max us', 'step p50/p99 us', 'CPU % of a core',
+                 'settled RMS um'], timing_rows)
+    print_table('Messages recorded per topic',
+                ['rate Hz', 'executor', 'topic', 'recorded', 'ticks missing'], message_rows)
+    write_json({'benchmark': 'realtime', 'quick': options.quick, 'duration': duration,
+                'cases': results}, options.output)
 
 
 if __name__ == '__main__':

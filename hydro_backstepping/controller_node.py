@@ -42,7 +42,6 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -58,6 +57,7 @@ from hydro_backstepping.backstepping import (
 )
 from hydro_backstepping.controller import FAULT_NAMES, LAWS, ControllerStatus, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
+from hydro_backstepping.executors import EXECUTORS, add_executor_argument
 from hydro_backstepping.pid import PidGains
 from hydro_backstepping.reference import (
     REFERENCE_KINDS,
@@ -531,7 +531,8 @@ def main(args=None):
     parser = argparse.ArgumentParser(
         prog='controller_node', description=DESCRIPTION, epilog=USAGE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.parse_args(non_ros_arguments(NODE_NAME, args)[1:])
+    add_executor_argument(parser)
+    options = parser.parse_args(non_ros_arguments(NODE_NAME, args)[1:])
     # Own signal handlers: rclpy's would shut the context down before the final 0 N is sent.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
@@ -540,7 +541,7 @@ def main(args=None):
     node = None
     try:
         node = ControllerNode()
-        executor = EventsExecutor()
+        executor = EXECUTORS[options.executor]()
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)

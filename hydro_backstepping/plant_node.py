@@ -22,7 +22,6 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -31,6 +30,7 @@ from std_msgs.msg import Float64
 
 from hydro_backstepping import topics
 from hydro_backstepping.command_gate import CommandGate
+from hydro_backstepping.executors import EXECUTORS, add_executor_argument
 from hydro_backstepping.model import ModelDomainError
 from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
 from hydro_backstepping.ros_parameters import (
@@ -305,7 +305,7 @@ def _text(value):
 
 
 def parse_arguments(argv):
-    """Parse the non-ROS command line arguments (``--help``); exit 0 after printing help."""
+    """Parse the non-ROS command line arguments; exit 0 after printing ``--help``."""
     parser = argparse.ArgumentParser(
         prog='plant_node', usage=USAGE,
         description='Simulated proportional valve, cylinder and load (node hydraulic_plant): '
@@ -315,7 +315,8 @@ def parse_arguments(argv):
         epilog='Parameters: the shared model section (/**) and the hydraulic_plant section '
                'of config/default.yaml; `ros2 param describe /hydraulic_plant <name>` shows '
                'the unit and allowed range of each.')
-    parser.parse_args(non_ros_arguments(NODE_NAME, argv)[1:])
+    add_executor_argument(parser)
+    return parser.parse_args(non_ros_arguments(NODE_NAME, argv)[1:])
 
 
 def main(args=None):
@@ -326,7 +327,7 @@ def main(args=None):
     context that is already gone.
     """
     argv = sys.argv if args is None else args
-    parse_arguments(argv)
+    options = parse_arguments(argv)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
@@ -336,7 +337,7 @@ def main(args=None):
             node = PlantNode()
         except InvalidParameterError as error:
             return startup_failure(NODE_NAME, error)
-        executor = EventsExecutor()
+        executor = EXECUTORS[options.executor]()
         executor.add_node(node)
         try:
             while rclpy.ok() and not stop.is_set():

@@ -11,6 +11,7 @@ per second shows the elapsed time, the controller's current |e|, its loop rate a
 the commands the plant received.  Then it stops the controller (which sends a last 0 N), the
 plant and the recorder, each by SIGINT to its process group, SIGTERM and SIGKILL after
 timeouts, also when the trial itself is interrupted with Ctrl-C, and writes the report.
+``--executor`` chooses the rclpy executor both nodes spin in.
 
 Every process runs in the output folder's ROS domain: ROS_AUTOMATIC_DISCOVERY_RANGE is
 LOCALHOST unless set, and ROS_DOMAIN_ID, unless set, is the first of 20-100 that no other trial
@@ -41,6 +42,7 @@ from std_msgs.msg import Float64MultiArray
 import yaml
 
 from hydro_backstepping.controller import LAWS
+from hydro_backstepping.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.report import CONTROLLER_NODE, PLANT_NODE, summary_lines, write_report
 from hydro_backstepping.share import config_file
 from hydro_backstepping.topics import CONTROLLER_STATUS, DIAGNOSTICS
@@ -189,9 +191,10 @@ class TrialMonitor(Node):
 class Trial:
     """The processes of one trial and the monitor that watches them."""
 
-    def __init__(self, output, params_path, stop):
+    def __init__(self, output, params_path, stop, executor=DEFAULT_EXECUTOR):
         self.output = output
         self.params_path = params_path
+        self.node_executor = executor
         self.bag = output / 'bag'
         self.log_dir = output / 'logs'
         self.stop_requested = stop
@@ -228,7 +231,8 @@ class Trial:
         if not self.wait_for('recorder start', lambda: recorder.log_has('recording'),
                              RECORDER_START_TIMEOUT, recorder):
             return False
-        node_args = ('--ros-args', '--params-file', self.params_path)
+        node_args = ('--executor', self.node_executor, '--ros-args', '--params-file',
+                     self.params_path)
         plant = self.start('plant', 'hydro_backstepping.plant_node', *node_args)
         print('waiting for the plant (its first start compiles the simulation)', flush=True)
         if not self.wait_for('plant diagnostics', lambda: PLANT_NODE in self.monitor.diagnostics,
@@ -282,6 +286,9 @@ def parse_arguments(args=None):
                         help='output folder, must not exist (default: trials/<timestamp>)')
     parser.add_argument('--law', choices=LAWS, help='control law (overrides the parameter file)')
     parser.add_argument('--no-report', action='store_true', help='record only')
+    parser.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR,
+                        help=f'rclpy executor of the plant and the controller (default '
+                             f'{DEFAULT_EXECUTOR})')
     options = parser.parse_args(args)
     if options.duration <= 0.0:
         parser.error(f'--duration must be positive, got {options.duration:g}')
@@ -321,7 +328,7 @@ def main(args=None):
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     trial = None
     try:
-        trial = Trial(output, params_path, stop)
+        trial = Trial(output, params_path, stop, options.executor)
         completed = trial.run(options.duration)
     except RuntimeError as error:
         print(f'trial failed: {error}', file=sys.stderr, flush=True)

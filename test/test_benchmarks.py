@@ -66,9 +66,12 @@ def test_dispatch_rejects_an_unknown_benchmark():
 
 def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
     report = run_benchmark('realtime', tmp_path / 'realtime.json')
-    timing = report['rates']['1000']['timing']
-    assert timing['rate'] > 0 and {'p50', 'p99', 'max'} <= timing['sensor_latency'].keys()
-    assert set(report['rates']['1000']['cpu_percent']) == {'recorder', 'plant', 'controller'}
+    assert [(case['rate'], case['executor']) for case in report['cases']] == [
+        (1000.0, 'events'), (1000.0, 'single-threaded')]
+    for case in report['cases']:
+        timing = case['timing']
+        assert timing['rate'] > 0 and {'p50', 'p99', 'max'} <= timing['sensor_latency'].keys()
+        assert set(case['cpu_percent']) == {'recorder', 'plant', 'controller'}
 
 
 def test_recorder_quick_records_every_topic(tmp_path):

@@ -1,0 +1,18 @@
+"""The rclpy executors a node can spin in, chosen on its command line (``--executor``).
+
+``events`` (rclpy.experimental.EventsExecutor, the default) dispatches from a C++ event queue;
+``single-threaded`` is rclpy's SingleThreadedExecutor, which waits on a wait set rebuilt in
+Python for every callback.  The real-time benchmark runs the loop under each, side by side.
+"""
+
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+
+EXECUTORS = {'events': EventsExecutor, 'single-threaded': SingleThreadedExecutor}
+DEFAULT_EXECUTOR = 'events'
+
+
+def add_executor_argument(parser):
+    """Add ``--executor {events,single-threaded}`` to an argparse parser."""
+    parser.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR,
+                        help=f'rclpy executor to spin in (default {DEFAULT_EXECUTOR})')
