@@ -81,9 +81,9 @@ def simulate(controller, plant, sensors, duration, command_delay=0, progress=Non
     steps = int(round(duration / period))
     pending = [0.0] * command_delay
     times = np.arange(steps) * period
-    plant_rows = np.empty((steps, len(PlantState._fields)))
-    measured_rows = np.empty((steps, 5))
-    status_rows = np.empty((steps, len(ControllerStatus._fields)))
+    # Flat lists of floats, stacked at the end: rows kept as tuples would keep the garbage
+    # collector busy (about 1 us a step), numpy row assignment costs more.
+    plant_values, measured_values, status_values = [], [], []
     report_every = max(1, int(round(1.0 / period)))
     started = wall_clock.perf_counter()
     for k in range(steps):
@@ -92,13 +92,20 @@ def simulate(controller, plant, sensors, duration, command_delay=0, progress=Non
         status = controller.step(k * period, measurement)  # a float: numpy scalars are slow
         pending.append(status.force)
         plant.advance(pending.pop(0), period)
-        plant_rows[k] = state
-        measured_rows[k] = measurement[:5]
-        status_rows[k] = status
+        plant_values.extend(state)
+        measured_values.extend(measurement[:5])
+        status_values.extend(status)
         if progress is not None and k % report_every == report_every - 1:
             progress((k + 1) / steps)
-    return Trajectory(times, plant_rows, measured_rows, status_rows,
-                      wall_clock.perf_counter() - started)
+    return Trajectory(times, _table(plant_values, len(PlantState._fields)),
+                      _table(measured_values, 5),
+                      _table(status_values, len(ControllerStatus._fields)),
+                      wall_clock.perf_counter() - started)  # stacking the rows counts too
+
+
+def _table(values, width):
+    """Return a flat list of floats, ``width`` per row, as a (rows, width) array."""
+    return np.array(values, dtype=float).reshape(-1, width)
 
 
 @dataclass(frozen=True)
