@@ -277,14 +277,24 @@ class PistonStep(NamedTuple):
 def piston_step(model, gains, signals, reference):
     """Desired valve force (35) and its first three time derivatives (40), (53), (75)."""
     alpha, mass, k1 = gains.alpha, model.load_mass, gains.k1
-    error = tuple([x_d - x for x_d, x in zip(reference[:5], signals.piston, strict=True)])  # (28)
-    filtered = tuple([e_rate + alpha * e
-                      for e, e_rate in zip(error[:4], error[1:], strict=True)])  # (29)
-    desired = tuple([
-        mass * (x_d + alpha * e_rate) + load + k1 * r
-        for x_d, e_rate, load, r in zip(reference[2:], error[1:], signals.load, filtered,
-                                        strict=True)])  # (35) and its derivatives (40), (53), (75)
-    return PistonStep(error, filtered, desired)
+    x_d, x_d_rate, x_d_accel, x_d_jerk, x_d_snap, x_d_crackle = reference  # x_d ... x_d^(5)
+    x, v, acceleration, jerk, snap = signals.piston
+    load, load_rate, load_accel, load_jerk = signals.load
+    e = x_d - x  # (28)
+    e_rate = x_d_rate - v
+    e_accel = x_d_accel - acceleration
+    e_jerk = x_d_jerk - jerk
+    e_snap = x_d_snap - snap
+    r = e_rate + alpha * e  # (29)
+    r_rate = e_accel + alpha * e_rate
+    r_accel = e_jerk + alpha * e_accel
+    r_jerk = e_snap + alpha * e_jerk
+    force_d = mass * (x_d_accel + alpha * e_rate) + load + k1 * r  # (35)
+    force_d_rate = mass * (x_d_jerk + alpha * e_accel) + load_rate + k1 * r_rate  # (40)
+    force_d_accel = mass * (x_d_snap + alpha * e_jerk) + load_accel + k1 * r_accel  # (53)
+    force_d_jerk = mass * (x_d_crackle + alpha * e_snap) + load_jerk + k1 * r_jerk  # (75)
+    return PistonStep((e, e_rate, e_accel, e_jerk, e_snap), (r, r_rate, r_accel, r_jerk),
+                      (force_d, force_d_rate, force_d_accel, force_d_jerk))
 
 
 class ForceStep(NamedTuple):
@@ -296,15 +306,18 @@ class ForceStep(NamedTuple):
 
 def force_step(gains, signals, piston):
     """Desired spool function f_d (39) and its derivatives (52), (74)."""
-    desired_force, filtered = piston.desired_force, piston.filtered_error
     k2, force_weight = gains.k2, gains.force_weight
-    force_error = tuple([f_d - f for f_d, f in zip(desired_force[:3], signals.force,
-                                                   strict=True)])  # (30)
-    desired = tuple([
-        f_d_rate - chamber + k2 * eta_f + r / force_weight
-        for f_d_rate, chamber, eta_f, r in zip(desired_force[1:], signals.chamber, force_error,
-                                               filtered[:3], strict=True)])  # (39), (52), (74)
-    return ForceStep(force_error, desired)
+    force_d, force_d_rate, force_d_accel, force_d_jerk = piston.desired_force
+    force, force_rate, force_accel = signals.force
+    chamber, chamber_rate, chamber_accel = signals.chamber
+    r, r_rate, r_accel, _ = piston.filtered_error
+    eta_f = force_d - force  # (30)
+    eta_f_rate = force_d_rate - force_rate
+    eta_f_accel = force_d_accel - force_accel
+    f_d = force_d_rate - chamber + k2 * eta_f + r / force_weight  # (39)
+    f_d_rate = force_d_accel - chamber_rate + k2 * eta_f_rate + r_rate / force_weight  # (52)
+    f_d_accel = force_d_jerk - chamber_accel + k2 * eta_f_accel + r_accel / force_weight  # (74)
+    return ForceStep((eta_f, eta_f_rate, eta_f_accel), (f_d, f_d_rate, f_d_accel))
 
 
 class SpoolStep(NamedTuple):
