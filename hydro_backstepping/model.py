@@ -115,19 +115,15 @@ def smooth_flow(model, spool_position, piston_pressure, rod_pressure):
     dd_rod_to_tank = -0.25 / rod_to_tank ** 3
     dd_supply_to_rod = -0.25 / supply_to_rod ** 3
     return SmoothFlow(
-        piston=piston,
-        rod=rod,
-        piston_dz=(beta1 + 1.0) * slope,
-        rod_dz=-(beta3 + 1.0) * slope,
-        piston_dp=d_piston_to_tank * (1.0 - sigma) + d_supply_to_piston * sigma,
-        rod_dp=d_rod_to_tank * sigma + d_supply_to_rod * sigma_rod,
-        piston_dzz=(beta1 + 1.0) * curvature,
-        rod_dzz=-(beta3 + 1.0) * curvature,
-        piston_dzp=(d_supply_to_piston - d_piston_to_tank) * slope,
-        rod_dzp=-(d_supply_to_rod - d_rod_to_tank) * slope,
-        piston_dpp=dd_piston_to_tank * (1.0 - sigma) + dd_supply_to_piston * sigma,
-        rod_dpp=dd_rod_to_tank * sigma + dd_supply_to_rod * sigma_rod,
-    )
+        piston, rod,  # (19), (20)
+        (beta1 + 1.0) * slope, -(beta3 + 1.0) * slope,  # d/dz
+        d_piston_to_tank * (1.0 - sigma) + d_supply_to_piston * sigma,  # d fsP / d PP
+        d_rod_to_tank * sigma + d_supply_to_rod * sigma_rod,  # d fsR / d PR
+        (beta1 + 1.0) * curvature, -(beta3 + 1.0) * curvature,  # d2/dz2
+        (d_supply_to_piston - d_piston_to_tank) * slope,  # d2 fsP / dz dPP
+        -(d_supply_to_rod - d_rod_to_tank) * slope,  # d2 fsR / dz dPR
+        dd_piston_to_tank * (1.0 - sigma) + dd_supply_to_piston * sigma,  # d2 fsP / d PP2
+        dd_rod_to_tank * sigma + dd_supply_to_rod * sigma_rod)  # d2 fsR / d PR2
 
 
 def leakage_flows(model, piston_velocity, piston_pressure, rod_pressure):
@@ -202,20 +198,22 @@ def spool_gain(model, piston_position, flow):
     kp, kr = model.piston_flow_gain, model.rod_flow_gain
     x = piston_position
     rod_length = model.cylinder_length - x
-    value = kp * flow.piston / x + kr * flow.rod / rod_length  # (32)
-    g_x = -kp * flow.piston / x ** 2 + kr * flow.rod / rod_length ** 2  # (44)
-    g_z = kp * flow.piston_dz / x + kr * flow.rod_dz / rod_length  # (45)
-    g_pp = kp * flow.piston_dp / x  # (46)
-    g_pr = kr * flow.rod_dp / rod_length  # (47)
-    g_xx = 2.0 * kp * flow.piston / x ** 3 + 2.0 * kr * flow.rod / rod_length ** 3
-    g_xz = -kp * flow.piston_dz / x ** 2 + kr * flow.rod_dz / rod_length ** 2
-    g_xp = -kp * flow.piston_dp / x ** 2
-    g_xr = kr * flow.rod_dp / rod_length ** 2
-    g_zz = kp * flow.piston_dzz / x + kr * flow.rod_dzz / rod_length
-    g_zp = kp * flow.piston_dzp / x
-    g_zr = kr * flow.rod_dzp / rod_length
-    g_pp2 = kp * flow.piston_dpp / x
-    g_rr2 = kr * flow.rod_dpp / rod_length
+    (piston, rod, piston_dz, rod_dz, piston_dp, rod_dp, piston_dzz, rod_dzz, piston_dzp, rod_dzp,
+     piston_dpp, rod_dpp) = flow
+    value = kp * piston / x + kr * rod / rod_length  # (32)
+    g_x = -kp * piston / x ** 2 + kr * rod / rod_length ** 2  # (44)
+    g_z = kp * piston_dz / x + kr * rod_dz / rod_length  # (45)
+    g_pp = kp * piston_dp / x  # (46)
+    g_pr = kr * rod_dp / rod_length  # (47)
+    g_xx = 2.0 * kp * piston / x ** 3 + 2.0 * kr * rod / rod_length ** 3
+    g_xz = -kp * piston_dz / x ** 2 + kr * rod_dz / rod_length ** 2
+    g_xp = -kp * piston_dp / x ** 2
+    g_xr = kr * rod_dp / rod_length ** 2
+    g_zz = kp * piston_dzz / x + kr * rod_dzz / rod_length
+    g_zp = kp * piston_dzp / x
+    g_zr = kr * rod_dzp / rod_length
+    g_pp2 = kp * piston_dpp / x
+    g_rr2 = kr * rod_dpp / rod_length
     hessian = ((g_xx, g_xz, g_xp, g_xr),
                (g_xz, g_zz, g_zp, g_zr),
                (g_xp, g_zp, g_pp2, 0.0),
