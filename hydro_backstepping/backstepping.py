@@ -245,8 +245,13 @@ def model_signals(model, state):
 
     # (43), (49)-(50), (76)-(77): g-dot, zeta, xi and their rates; q = (x, z, PP, PR)
     gx, gz, gp, gr = gain.gradient
-    hx, hz, hp, hr = (row[0] * v + row[1] * w + row[2] * pp_rate + row[3] * pr_rate
-                      for row in gain.hessian)  # H q-dot = d(grad g)/dt: (78)-(81)
+    # H q-dot = d(grad g)/dt: (78)-(81)
+    (hxx, hxz, hxp, hxr), (hzx, hzz, hzp, hzr), (hpx, hpz, hpp, hpr), (hrx, hrz, hrp, hrr) = \
+        gain.hessian
+    hx = hxx * v + hxz * w + hxp * pp_rate + hxr * pr_rate
+    hz = hzx * v + hzz * w + hzp * pp_rate + hzr * pr_rate
+    hp = hpx * v + hpz * w + hpp * pp_rate + hpr * pr_rate
+    hr = hrx * v + hrz * w + hrp * pp_rate + hrr * pr_rate
     gain_rate = gx * v + gz * w + gp * pp_rate + gr * pr_rate  # (43)
     zeta = gz * z + gain.value  # (49)
     zeta_rate = hz * z + gz * w + gain_rate  # (76)
@@ -254,16 +259,9 @@ def model_signals(model, state):
     xi_rate = (hx * v + gx * acceleration + hp * pp_rate + gp * pp_accel
                + hr * pr_rate + gr * pr_accel)  # (77)
     return ModelSignals(
-        force=(force, force_rate, force_accel),
-        load=(load, load_rate, load_accel, load_jerk),
-        piston=(x, v, acceleration, jerk, snap),
-        pressure_rates=(pp_rate, pr_rate),
-        pressure_accelerations=(pp_accel, pr_accel),
-        chamber=(chamber, chamber_rate, chamber_accel),
-        spool_gain=gain.value,
-        zeta=(zeta, zeta_rate),
-        xi=(xi, xi_rate),
-    )
+        (force, force_rate, force_accel), (load, load_rate, load_accel, load_jerk),
+        (x, v, acceleration, jerk, snap), (pp_rate, pr_rate), (pp_accel, pr_accel),
+        (chamber, chamber_rate, chamber_accel), gain.value, (zeta, zeta_rate), (xi, xi_rate))
 
 
 class PistonStep(NamedTuple):
