@@ -56,6 +56,7 @@ RECORDER_START_TIMEOUT = 30.0  # [s]
 NODE_STOP_TIMEOUTS = (5.0, 3.0)  # [s] after SIGINT, after SIGTERM; then SIGKILL
 RECORDER_STOP_TIMEOUTS = (20.0, 5.0)  # [s] the recorder drains and closes the bag
 PROGRESS_PERIOD = 1.0  # [s]
+MAX_DOMAIN_ID = 232  # the highest whose DDS ports fit in 16 bits
 EXIT_INTERRUPTED = 130
 
 _PR_SET_PDEATHSIG = 1
@@ -298,6 +299,11 @@ def parse_arguments(args=None):
         options.output = Path('trials') / time.strftime('%Y%m%d-%H%M%S')
     if options.output.exists():
         parser.error(f'--output {options.output} exists already; choose a new folder')
+    domain_id = os.environ.get('ROS_DOMAIN_ID', '')
+    if domain_id and not (domain_id.isdigit() and int(domain_id) <= MAX_DOMAIN_ID):
+        parser.error(f'ROS_DOMAIN_ID={domain_id} is not a domain id DDS can use: set an integer '
+                     f'in 0-{MAX_DOMAIN_ID} (0-101 is safe on Linux), or unset it and the trial '
+                     f'picks a free one')
     return options
 
 
@@ -311,7 +317,7 @@ def main(args=None):
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_LOG_DIR', str(output / 'logs'))
     domain_lock = None
-    if 'ROS_DOMAIN_ID' not in os.environ:
+    if not os.environ.get('ROS_DOMAIN_ID'):
         locked = lock_domain_id()
         if locked is None:
             print(f'every ROS domain id in {DOMAIN_IDS.start}-{DOMAIN_IDS.stop - 1} is in use; '

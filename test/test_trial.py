@@ -207,6 +207,17 @@ def test_arguments_are_checked(tmp_path, capsys):
     assert (options.duration, options.law, options.no_report) == (10.0, 'pid', False)
 
 
+@pytest.mark.parametrize('domain_id', ['233', '-1', 'seven'])
+def test_a_domain_id_dds_cannot_use_is_refused_before_anything_starts(
+        tmp_path, capsys, monkeypatch, domain_id):
+    monkeypatch.setenv('ROS_DOMAIN_ID', domain_id)
+    with pytest.raises(SystemExit) as ended:
+        parse_arguments(['--output', str(tmp_path / 'new')])
+    assert ended.value.code == 2
+    assert f'ROS_DOMAIN_ID={domain_id} is not a domain id DDS can use' in (
+        capsys.readouterr().err)
+
+
 def _launch_tree():
     source = LAUNCH_FILE.read_text()
     compile(source, str(LAUNCH_FILE), 'exec')
