@@ -1,7 +1,8 @@
 """Speed of the offline simulator and of the pieces of one control period.
 
 - real-time factor of :class:`~hydro_backstepping.simulation.Scenario` defaults (weighted
-  backstepping at 1 kHz on the true plant with realistic sensors) over ``duration``;
+  backstepping at 1 kHz on the true plant with realistic sensors) over ``duration``, the
+  median of five runs and their range (timing on a shared machine swings between runs);
 - time per call [us], best of several ``timeit`` repeats, of the law (``evaluate_law`` at
   mid stroke, holding pressures, on the reference at t = 2.3 s), a full controller step, the
   true plant's ``advance`` over 1 ms (compiled, and the same functions uncompiled through
@@ -126,22 +127,27 @@ def profile_summary(duration, count=10):
 
 def run(quick=False, output=DEFAULT_OUTPUT):
     """Run the speed benchmark, print its tables and write its JSON; return the results."""
-    duration = 0.5 if quick else 10.0
-    trajectory = Scenario().run(duration)
+    duration, runs = (0.5, 1) if quick else (10.0, 5)
+    trajectories = sorted((Scenario().run(duration) for _ in range(runs)),
+                          key=lambda trajectory: trajectory.wall_time)
+    trajectory = trajectories[len(trajectories) // 2]  # the median run
+    factors = [simulated.real_time_factor for simulated in trajectories]
     timings = component_timings(quick)
     profile, profiled_time = profile_summary(0.2 if quick else 2.0)
     step_time = trajectory.wall_time / len(trajectory.time) * 1e6
     report = {
         'benchmark': 'simulator_speed', 'quick': quick, 'simulated_s': duration,
         'wall_time_s': trajectory.wall_time, 'real_time_factor': trajectory.real_time_factor,
+        'real_time_factors': factors,
         'simulated_step_us': step_time, 'component_us': timings,
         'numba_speedup': (timings['true plant advance 1 ms (py_func)']
                           / timings['true plant advance 1 ms (numba)']),
         'profile_top': profile, 'profiled_s': profiled_time,
     }
-    print(f'\nSimulator: {duration:g} s simulated in {trajectory.wall_time:.2f} s, '
-          f'real-time factor {trajectory.real_time_factor:.2f}, '
-          f'{step_time:.0f} us per simulated 1 ms step')
+    print(f'\nSimulator, median of {runs} runs: {duration:g} s simulated in '
+          f'{trajectory.wall_time:.2f} s, real-time factor {trajectory.real_time_factor:.2f} '
+          f'(runs {min(factors):.2f}-{max(factors):.2f}), {step_time:.0f} us per simulated '
+          f'1 ms step')
     print_table('Time per call (best of repeats)', ['piece', 'us', '% of 1 ms',
                                                      '% of a simulated step'],
                 [[name, f'{value:.1f}', f'{value / (PERIOD * 1e6) * 100:.1f}',
