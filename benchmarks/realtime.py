@@ -44,7 +44,8 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR):
          '--params-file', str(params), '--output', str(output), '--executor', executor],
         capture_output=True, text=True, timeout=duration + 300.0)
     if finished.returncode != 0:
-        raise RuntimeError(f'trial at {rate:g} Hz, {executor} executor, failed:\n'
+        reason = (finished.stderr.strip().splitlines() or ['no message'])[-1]
+        raise RuntimeError(f'trial at {rate:g} Hz, {executor} executor, failed: {reason}\n'
                            f'{finished.stdout}\n{finished.stderr}')
     cpu = {}
     match = CPU_LINE.search(finished.stdout)
