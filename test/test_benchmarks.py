@@ -7,6 +7,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+from benchmarks.__main__ import BENCHMARKS
 from benchmarks.tracking import LAW_VARIANTS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -60,8 +61,9 @@ def test_speed_quick_writes_timings_and_profile(tmp_path):
 
 def test_dispatch_rejects_an_unknown_benchmark():
     result = benchmark_process('speeed')
-    names = 'tracking,speed,realtime,recorder,resume,all'
-    assert result.returncode != 0 and names in result.stderr
+    names = ','.join([*BENCHMARKS, 'all'])
+    assert result.returncode != 0 and f'{{{names}}}' in result.stderr
+    assert {'tracking', 'speed', 'realtime', 'recorder', 'resume', 'soak'} == set(BENCHMARKS)
 
 
 def test_realtime_quick_runs_a_trial_over_dds(tmp_path):

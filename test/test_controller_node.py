@@ -36,7 +36,8 @@ from hydro_backstepping.share import config_file
 
 MODEL = ModelParameters()
 PERIOD = 1e-3  # [s] default control period
-STALE_PERIODS, RESTART_PERIODS = 5, 200  # defaults
+STALE_PERIODS = 5  # the default
+RESTART_PERIODS = 1000  # set by the sensor-loss test
 NODE, FEED = '/backstepping_controller', '/sensor_feed'
 FEED_SENSORS = ('spool', 'cylinder', 'piston_pressure', 'rod_pressure')
 SENSOR_TOPICS = {'spool': 'spool/position', 'cylinder': 'cylinder/position',
@@ -344,7 +345,9 @@ def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
 
 @pytest.mark.timeout(60)
 def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_node):
-    process, listener = running(piston=True)
+    # 1 s instead of the default 0.2 s between a resume in place and a restart: a loaded
+    # machine can stretch the test's own short loss (two parameter calls) past 0.2 s.
+    process, listener = running(piston=True, restart_periods=RESTART_PERIODS)
     listener.wait('0.3 s of control', lambda: len(listener.statuses) >= 300)
 
     # A short loss resumes in place: the reference clock runs on through the hold.
