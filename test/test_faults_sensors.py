@@ -137,8 +137,10 @@ def test_the_current_sensor_alone_never_holds_the_loop(holding, ros_node):
                                   lambda index: Float64(data=math.nan), QOS):
         listener.wait('invalid current samples counted', lambda: int(
             listener.last_diagnostics()[1].get('invalid_samples.solenoid/current', 0)) > 50)
+        # The law runs on: 100 statuses while the NaN go on (this process may get them late).
+        listener.wait('100 statuses during the NaN', lambda: len(
+            listener.statuses_since(start)) > 100)
     problems = [status.values for item in listener.diagnostics if item.time > start
                 for status in item.msg.status if status.name == 'backstepping_controller']
     assert problems and not any('solenoid/current' in value.value for values in problems
                                 for value in values if value.key == 'problems')
-    assert len(listener.statuses_since(start)) > 100  # the law ran throughout
