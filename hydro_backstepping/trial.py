@@ -5,10 +5,10 @@
     ros2 run hydro_backstepping trial --params-file my.yaml --no-report
 
 Starts the recorder, then the plant node, waits until the plant publishes (its first start
-compiles the simulation, which can take a minute), then the controller node, and runs for
-``--duration`` seconds of control counted from the controller's first status message.  A line
-per second shows the elapsed time, the controller's current |e|, its loop rate and state, and
-the commands the plant received.  Then it stops the controller (which sends a last 0 N), the
+compiles the simulation, which can take a minute) and the recorder has matched its topics,
+then the controller node, and runs for ``--duration`` seconds of control counted from when the
+recorder has matched the controller's topics too.  A line per second shows the elapsed time,
+the controller's current |e|, its loop rate and state, and the commands the plant received.  Then it stops the controller (which sends a last 0 N), the
 plant and the recorder, each by SIGINT to its process group, SIGTERM and SIGKILL after
 timeouts, also when the trial itself is interrupted with Ctrl-C, and writes the report.
 ``--executor`` chooses the rclpy executor both nodes spin in.
@@ -45,7 +45,7 @@ from hydro_backstepping.controller import LAWS
 from hydro_backstepping.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.report import CONTROLLER_NODE, PLANT_NODE, summary_lines, write_report
 from hydro_backstepping.share import config_file
-from hydro_backstepping.topics import CONTROLLER_STATUS, DIAGNOSTICS
+from hydro_backstepping.topics import CONTROLLER_STATUS, DIAGNOSTICS, TRIAL_TOPICS
 
 DEFAULT_DURATION = 10.0  # [s] of control
 DOMAIN_IDS = range(20, 101)
@@ -53,6 +53,7 @@ DOMAIN_LOCK = '/tmp/hydro_backstepping-ros-domain-{}.lock'  # as the test sessio
 PLANT_START_TIMEOUT = 180.0  # [s] the first start compiles the numba simulation
 CONTROLLER_START_TIMEOUT = 60.0  # [s] until the first controller/status message
 RECORDER_START_TIMEOUT = 30.0  # [s]
+RECORDER_MATCH_TIMEOUT = 30.0  # [s] until the recorder matched a node's publishers
 NODE_STOP_TIMEOUTS = (5.0, 3.0)  # [s] after SIGINT, after SIGTERM; then SIGKILL
 RECORDER_STOP_TIMEOUTS = (20.0, 5.0)  # [s] the recorder drains and closes the bag
 PROGRESS_PERIOD = 1.0  # [s]
@@ -147,6 +148,12 @@ class Child:
             pass
 
 
+def recorder_matched(recorder, node_name):
+    """Whether the recorder's log reports a match for every trial topic ``node_name`` publishes."""
+    return all(recorder.log_has(f'matched /{topic.name}:') for topic in TRIAL_TOPICS
+               if topic.publisher == node_name)
+
+
 class TrialMonitor(Node):
     """Watches the trial: the newest controller status and diagnostics of each node."""
 
@@ -239,12 +246,23 @@ class Trial:
         if not self.wait_for('plant diagnostics', lambda: PLANT_NODE in self.monitor.diagnostics,
                              PLANT_START_TIMEOUT, plant):
             return False
+        if not self.wait_for("the recorder to match the plant's topics",
+                             lambda: recorder_matched(recorder, PLANT_NODE),
+                             RECORDER_MATCH_TIMEOUT, recorder):
+            return False
         controller = self.start('controller', 'hydro_backstepping.controller_node', *node_args)
         if not self.wait_for('controller/status message',
                              lambda: self.monitor.first_status_time is not None,
                              CONTROLLER_START_TIMEOUT, controller):
             return False
-        started = self.monitor.first_status_time
+        # Each participant discovers a new one in its own time: the recorder may match the
+        # controller after this monitor does, and what the controller publishes before that
+        # is not in the bag.  The trial's time counts from then.
+        if not self.wait_for("the recorder to match the controller's topics",
+                             lambda: recorder_matched(recorder, CONTROLLER_NODE),
+                             RECORDER_MATCH_TIMEOUT, recorder):
+            return False
+        started = time.monotonic()
         cpu_at_start = [child.cpu_time() for child in self.children]
         next_report = started + PROGRESS_PERIOD
         while time.monotonic() - started < duration:
