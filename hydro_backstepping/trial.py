@@ -8,9 +8,10 @@ Starts the recorder, then the plant node, waits until the plant publishes (its f
 compiles the simulation, which can take a minute) and the recorder has matched its topics,
 then the controller node, and runs for ``--duration`` seconds of control counted from when the
 recorder has matched the controller's topics too.  A line per second shows the elapsed time,
-the controller's current |e|, its loop rate and state, and the commands the plant received.  Then it stops the controller (which sends a last 0 N), the
-plant and the recorder, each by SIGINT to its process group, SIGTERM and SIGKILL after
-timeouts, also when the trial itself is interrupted with Ctrl-C, and writes the report.
+the controller's current |e|, its loop rate and state, and the commands the plant received.
+Then it stops the controller (which sends a last 0 N), the plant and the recorder, each by
+SIGINT to its process group, SIGTERM and SIGKILL after timeouts, also when the trial itself is
+interrupted with Ctrl-C, and writes the report.
 ``--executor`` chooses the rclpy executor both nodes spin in.
 
 Every process runs in the output folder's ROS domain: ROS_AUTOMATIC_DISCOVERY_RANGE is
