@@ -325,7 +325,7 @@ class ControllerNode(Node):
         self._warn_beyond_physics(reference)
 
     def _warn_beyond_physics(self, reference):
-        """Warn once of a load the cylinder cannot hold or a reference the valve cannot follow.
+        """Warn of a load the cylinder cannot hold or a reference the valve cannot follow.
 
         Neither is refused: the trial then shows the physics at its limits, which the status
         (conditions (27), (59), the force limit) and the report flag.
