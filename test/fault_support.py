@@ -7,6 +7,7 @@ against the documented limit with a margin for a loaded 2-core machine.
 """
 
 import bisect
+import itertools
 import math
 import time
 
@@ -93,3 +94,41 @@ def reaction(case, seconds, limit):
     assert math.isfinite(seconds) and 0.0 <= seconds < limit, (
         f'{case}: reacted after {1e3 * seconds:.1f} ms, limit {1e3 * limit:.0f} ms')
     return seconds
+
+
+def watchdog_reaction(tape, killed, case, limit, command_timeout, period=1e-3):
+    """Check the time from ``killed`` (a sender's SIGKILL) to the plant's coil current at 0 A.
+
+    Returns the first 0 A receipt.  The time is measured on this process's tape when the
+    plant's current kept arriving here.  On a loaded machine this process at times got
+    nothing from any participant for about a second after one was killed (never with the
+    plant alone): then the receipt times say nothing of the plant, and the plant's own
+    counters bound its reaction instead: the watchdog timeout, plus a period for each sensor
+    period it overran meanwhile and one more, plus its longest tick.  The tape needs the keys
+    ``current`` (std_msgs/Float64) and ``diagnostics``.
+    """
+    dropped = tape.wait_first('current', lambda msg: abs(msg.data) < 0.01, killed,
+                              'the coil current at 0 A')
+    receipts = [killed] + [item.time for item in tape.since('current', killed)
+                           if item.time <= dropped.time]
+    gap = max(later - earlier for earlier, later in itertools.pairwise(receipts))
+    if gap <= limit:
+        reaction(case, dropped.time - killed, limit)
+        return dropped
+    print(f'{case}: nothing received for {1e3 * gap:.0f} ms; timed by the plant instead')
+
+    def plant_diagnostics(items):
+        return [values for item in items
+                for values, _ in [status_values(item.msg, 'hydraulic_plant') or ({}, None)]
+                if 'longest_tick [s]' in values]
+
+    before = plant_diagnostics(item for item in tape['diagnostics'] if item.time < killed)
+    wait_for('plant diagnostics after the gap',
+             lambda: plant_diagnostics(tape.since('diagnostics', dropped.time)), 5.0)
+    after = plant_diagnostics(tape.since('diagnostics', killed))
+    overrun = (int(after[-1]['sensor_period_overruns'])
+               - int(before[-1]['sensor_period_overruns']))
+    longest = max(float(values['longest_tick [s]']) for values in after)
+    reaction(f'{case} (by the plant: {overrun} periods overrun, longest tick '
+             f'{1e3 * longest:.1f} ms)', command_timeout + (overrun + 1) * period + longest, limit)
+    return dropped

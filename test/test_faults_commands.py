@@ -9,7 +9,14 @@ import math
 import os
 import time
 
-from fault_support import Tape, diagnostics_topic, reaction, status_values, wait_for
+from fault_support import (
+    Tape,
+    diagnostics_topic,
+    reaction,
+    status_values,
+    wait_for,
+    watchdog_reaction,
+)
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure, JointState
@@ -79,9 +86,8 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
     talker.kill()  # SIGKILL: no last message, no goodbye to DDS
     killed = time.monotonic()  # the sender published until here (this tape's best-effort
     # copy of its commands can miss the last ones on a busy machine)
-    dropped = tape.wait_first('current', current_near(0.0), killed, 'the current at 0 A')
-    reaction('commands stop (SIGKILL) -> coil current 0 A', dropped.time - killed,
-             WATCHDOG_LIMIT)
+    watchdog_reaction(tape, killed, 'commands stop (SIGKILL) -> coil current 0 A',
+                      WATCHDOG_LIMIT, COMMAND_TIMEOUT)
     tripped = tape.wait_first(
         'diagnostics', lambda msg: (status_values(msg, 'hydraulic_plant') or ({},))[0].get(
             'watchdog_active') == 'true', killed, 'watchdog_active in diagnostics')

@@ -12,14 +12,14 @@ import json
 import math
 import time
 
-from fault_support import Tape, reaction, wait_for
+from fault_support import Tape, diagnostics_topic, reaction, wait_for, watchdog_reaction
 import numpy as np
 import pytest
 from ros_harness import NodeProcess
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
-from test_faults_commands import CURRENT_NOISE, WATCHDOG_LIMIT, start_talker
+from test_faults_commands import COMMAND_TIMEOUT, WATCHDOG_LIMIT, start_talker
 from test_plant_node import start_plant
 import yaml
 
@@ -74,7 +74,8 @@ def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_command
     tape = Tape(ros_node, {'x': ('cylinder/position', JointState, 10),
                            'pp': ('cylinder/piston_pressure', FluidPressure, 10),
                            'pr': ('cylinder/rod_pressure', FluidPressure, 10),
-                           'current': ('solenoid/current', Float64, 10)})
+                           'current': ('solenoid/current', Float64, 10),
+                           'diagnostics': diagnostics_topic()})
     tape.wait_matched()
     started = time.monotonic()
     talker = start_talker(node_process, test_dir, force)
@@ -97,16 +98,15 @@ def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_command
 
     talker.kill()
     killed = time.monotonic()
-    centred = tape.wait_first('current', lambda msg: abs(msg.data) < CURRENT_NOISE, killed,
-                              'the coil current back to 0 A', timeout=5.0)
-    reaction('end-stop commands stop -> 0 A', centred.time - killed, WATCHDOG_LIMIT)
-    wait_for('1 s of hold', lambda: tape['x'][-1].time > centred.time + 1.0, 10.0)
+    centred = watchdog_reaction(tape, killed, 'end-stop commands stop -> 0 A', WATCHDOG_LIMIT,
+                                COMMAND_TIMEOUT).time
+    wait_for('1 s of hold', lambda: tape['x'][-1].time > centred + 1.0, 10.0)
     # The spool rings through centre as its spring returns it (damping ratio 0.32): the other
     # edge opens for a few ms and lets the piston off the stop (7 and 87 um offline, up to
     # 223 um here); then the centred valve holds it, creeping no faster than the seal leaks.
-    hold = [item.msg.position[0] for item in tape.since('x', centred.time)]
+    hold = [item.msg.position[0] for item in tape.since('x', centred)]
     assert max(abs(x - stop) for x in hold) < HOLD_OFFSET
-    still = tape.since('x', centred.time + 0.5)
+    still = tape.since('x', centred + 0.5)
     creep = abs(still[-1].msg.position[0] - still[0].msg.position[0]) / (
         still[-1].time - still[0].time)
     print(f'creep after the hold: {1e6 * creep:.1f} um/s')

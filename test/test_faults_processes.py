@@ -10,7 +10,7 @@ import math
 import signal
 import time
 
-from fault_support import Tape, reaction, wait_for
+from fault_support import Tape, diagnostics_topic, reaction, wait_for, watchdog_reaction
 import pytest
 from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64
@@ -26,7 +26,8 @@ STOP_LIMIT = 2.0  # [s] from the signal to the exit of a node
 # [s] the recorder drains what its subscriptions hold first (the trial allows it 20 s)
 RECORDER_STOP_LIMIT = 20.0
 STALE_LIMIT = 5e-3  # [s] the controller's default
-WATCHDOG_LIMIT = 0.02 + 0.08  # [s] the plant's default timeout and delivery on a busy machine
+COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
+WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s] and delivery on a busy machine
 AMPERE_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant
 
 
@@ -47,7 +48,8 @@ def trial(node_process, ros_node, tmp_path):
     listener = Listener(ros_node)
     plant = node_process('hydro_backstepping.plant_node', *PARAMS, name='plant')
     ros_node.wait_for_publishers('solenoid/current', timeout=30.0)
-    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, QOS)})
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, QOS),
+                           'diagnostics': diagnostics_topic()})
     wait_for('the coil current', lambda: tape['current'], 10.0)
     controller = node_process('hydro_backstepping.controller_node', *PARAMS, name='controller')
     listener.wait_matched(30.0)
@@ -119,11 +121,8 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     listener, tape = trial['listener'], trial['tape']
     trial['controller'].kill()  # SIGKILL: no last 0 N
     killed = time.monotonic()
-    last_command = listener.commands[-1].time
-    dropped = tape.wait_first('current', lambda msg: abs(msg.data) < 0.01, killed,
-                              'the coil current at 0 A')
-    reaction('controller SIGKILL -> plant watchdog, coil current 0 A',
-             dropped.time - last_command, WATCHDOG_LIMIT)
+    watchdog_reaction(tape, killed, 'controller SIGKILL -> plant watchdog, coil current 0 A',
+                      WATCHDOG_LIMIT, COMMAND_TIMEOUT)
     restarted = time.monotonic()
     node_process('hydro_backstepping.controller_node', *PARAMS, name='controller-2')
     listener.wait('the restarted controller', lambda: listener.statuses_since(restarted), 30.0)
