@@ -4,11 +4,12 @@
 
 Runs ``hydro_backstepping.trial`` on the default configuration (recorder, plant and controller
 as separate processes over DDS) and samples the resident memory (VmRSS) of each of its
-processes every ``--sample-period`` seconds while the loop runs.  Afterwards it reads the bag's
-``controller/status`` and prints per window of ``--window`` seconds the achieved control rate,
-missed periods, sensor-to-command latency p50/p99/max, step time p99 and the RMS tracking
-error, so a slow drift in any of them shows; then each process's RSS at the start and the end
-of the loop.  ``--quick`` (20 s, 5 s windows) is the smoke test's.
+processes every ``--sample-period`` seconds while the loop runs.  Afterwards it reads the bag
+once, writes the trial's report from it and prints, per window of ``--window`` seconds of
+``controller/status``, the achieved control rate, missed periods, sensor-to-command latency
+p50/p99/max, step time p99 and the RMS tracking error, so a slow drift in any of them shows;
+then each process's RSS at the start and the end of the loop.  ``--quick`` (20 s, 5 s
+windows) is the smoke test's.
 """
 
 import argparse
@@ -24,12 +25,11 @@ import numpy as np
 
 from benchmarks.report import print_table, write_json
 from hydro_backstepping import analysis
-from hydro_backstepping.report import read_bag
+from hydro_backstepping.report import read_bag, report_record, summary_lines
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'soak.json'
 STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
 PROGRESS = re.compile(r'^\s*\d+\.\d s  \|e\|')  # the trial's once-a-second line
-CONTROL_PERIOD = 1e-3  # [s] the default configuration's
 
 
 def resident_memory(pid):
@@ -86,8 +86,11 @@ class TrialWatch:
         return self._process.wait()
 
 
-def windows(record, width):
-    """Return the timing and tracking of the control loop per window of ``width`` seconds."""
+def windows(record, width, control_period):
+    """Return the timing and tracking of the loop per window of ``width`` seconds.
+
+    ``control_period`` [s] is the configured one, which late periods are counted against.
+    """
     status, elapsed = record.status, record.time
     rows = []
     for start in np.arange(0.0, elapsed[-1] - 0.5 * width, width):
@@ -95,7 +98,7 @@ def windows(record, width):
         if np.count_nonzero(inside) < 2:
             continue
         timing = analysis.loop_timing(status['period'][inside], status['compute_time'][inside],
-                                      status['sensor_latency'][inside], CONTROL_PERIOD)
+                                      status['sensor_latency'][inside], control_period)
         error = status['tracking_error'][inside]
         rows.append({'start': float(start), 'steps': int(np.count_nonzero(inside)),
                      'timing': timing, 'rms_error': float(np.sqrt(np.mean(error ** 2)))})
@@ -119,16 +122,20 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as folder:
         trial = Path(folder) / 'trial'
         print(f'soak trial: {duration:g} s at 1 kHz ...', flush=True)
+        # The report is written here, from the one reading of the bag the windows need too.
         process = subprocess.Popen(
             [sys.executable, '-m', 'hydro_backstepping.trial', '--duration', str(duration),
-             '--output', str(trial)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True)
+             '--output', str(trial), '--no-report'], stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True)
         watch = TrialWatch(process, sample_period)
         returncode = watch.wait(duration + 600.0)
         if returncode != 0 or len(watch.samples) < 2:
             sys.exit(f'the soak trial failed (exit {returncode}); its output is above')
+        print('reading the bag ...', flush=True)
         record = read_bag(trial / 'bag')
-    rows = windows(record, width)
+        report = report_record(record, trial / 'bag', trial)
+    print('\n'.join(summary_lines(report)))
+    rows = windows(record, width, report['timing']['nominal_period'])
     (_, first), (_, last) = watch.samples[0], watch.samples[-1]
     memory = {name: {'start': first.get(name), 'end': last.get(name)} for name in watch.pids}
     print_table(f'Control loop over {duration:g} s, by window of {width:g} s',

@@ -544,10 +544,14 @@ def plot(record, settings, results, output):
 
 def write_report(bag, output=None, params_file=None, namespace='/'):
     """Read ``bag``, analyse it, write report.json and the plots; return the results dict."""
+    return report_record(read_bag(bag, namespace), bag, output, params_file)
+
+
+def report_record(record, bag, output=None, params_file=None):
+    """:func:`write_report` for a TrialRecord already read from ``bag``."""
     bag = Path(bag)
     output = Path(output) if output is not None else bag.resolve().parent
     output.mkdir(parents=True, exist_ok=True)
-    record = read_bag(bag, namespace)
     if params_file is not None:
         settings = trial_settings(Path(params_file).read_text(), str(params_file))
     elif record.parameters_text is not None:
