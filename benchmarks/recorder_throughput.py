@@ -27,7 +27,6 @@ from rclpy.node import Node
 from rosbags.rosbag2 import Reader
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping.middleware import use_local_middleware
 from hydro_backstepping.recorder import message_class
 from hydro_backstepping.topics import TRIAL_TOPICS
 from hydro_backstepping.trial import Child, lock_domain_id
@@ -101,7 +100,7 @@ def main(args=None):
     parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
     options = parser.parse_args(args)
     rates, seconds = ([1000.0], 2.0) if options.quick else (options.rates, options.seconds)
-    use_local_middleware()
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if 'ROS_DOMAIN_ID' not in os.environ:
         domain_id, _lock = lock_domain_id()
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)

@@ -14,13 +14,12 @@ SIGINT to its process group, SIGTERM and SIGKILL after timeouts, also when the t
 interrupted with Ctrl-C, and writes the report.
 ``--executor`` chooses the rclpy executor both nodes spin in.
 
-Every process runs in the output folder's ROS domain, with the middleware defaults of
-:mod:`hydro_backstepping.middleware` (localhost discovery, Fast DDS over UDPv4) where the
-environment does not set them.  ROS_DOMAIN_ID, unless set, is the first of 20-100 that no
-other trial or test session on this machine holds (a lock file per id in /tmp).  The output
-folder (default ``trials/<timestamp>/``) holds ``params.yaml`` (the parameter file the nodes
-ran with, the law override applied), ``bag/`` (rosbag2, MCAP), ``logs/`` (each process's
-output and the ROS logs), ``report.json`` and the PNG plots.
+Every process runs in the output folder's ROS domain: ROS_AUTOMATIC_DISCOVERY_RANGE is
+LOCALHOST unless set, and ROS_DOMAIN_ID, unless set, is the first of 20-100 that no other trial
+or test session on this machine holds (a lock file per id in /tmp).  The output folder (default
+``trials/<timestamp>/``) holds ``params.yaml`` (the parameter file the nodes ran with, the law
+override applied), ``bag/`` (rosbag2, MCAP), ``logs/`` (each process's output and the ROS
+logs), ``report.json`` and the PNG plots.
 """
 
 import argparse
@@ -45,7 +44,6 @@ import yaml
 
 from hydro_backstepping.controller import LAWS
 from hydro_backstepping.executors import DEFAULT_EXECUTOR, EXECUTORS
-from hydro_backstepping.middleware import use_local_middleware
 from hydro_backstepping.report import CONTROLLER_NODE, PLANT_NODE, summary_lines, write_report
 from hydro_backstepping.share import config_file
 from hydro_backstepping.topics import CONTROLLER_STATUS, DIAGNOSTICS, TRIAL_TOPICS
@@ -335,7 +333,7 @@ def main(args=None):
     (output / 'logs').mkdir(parents=True)
     params_path = output / 'params.yaml'
     params_path.write_text(trial_parameters(options.params_file or config_file(), options.law))
-    use_local_middleware()
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_LOG_DIR', str(output / 'logs'))
     domain_lock = None
     if not os.environ.get('ROS_DOMAIN_ID'):
@@ -347,8 +345,7 @@ def main(args=None):
         domain_id, domain_lock = locked
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     print(f'trial in {output}: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, discovery '
-          f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, Fast DDS transports '
-          f'{os.environ["FASTDDS_BUILTIN_TRANSPORTS"]}, {options.duration:g} s', flush=True)
+          f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, {options.duration:g} s', flush=True)
 
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):

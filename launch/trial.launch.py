@@ -11,25 +11,16 @@ the installed package), ``ros2 bag record -s mcap`` records the topics of
 after ``duration`` seconds.  The report then reads the bag; give it the parameter file, since
 ``ros2 bag record`` does not store it.  Without this launch file, ``scripts/trial`` (or
 ``ros2 run hydro_backstepping trial``) runs the same trial with the package's own recorder.
-Every process gets the middleware defaults of ``hydro_backstepping.middleware`` (localhost
-discovery, Fast DDS over UDPv4) unless the environment sets them.
 """
 
 import os  # noqa: I001  (ruff counts the launch/ folder of this repository as package launch)
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import (
-    DeclareLaunchArgument,
-    ExecuteProcess,
-    SetEnvironmentVariable,
-    Shutdown,
-    TimerAction,
-)
-from launch.substitutions import EnvironmentVariable, LaunchConfiguration
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, Shutdown, TimerAction
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from hydro_backstepping.middleware import LOCAL_MIDDLEWARE
 from hydro_backstepping.topics import TRIAL_TOPICS
 
 
@@ -45,8 +36,6 @@ def generate_launch_description():
                               description='bag directory to create (must not exist)'),
         DeclareLaunchArgument('duration', default_value='10.0',
                               description='seconds until the launch shuts down'),
-        *[SetEnvironmentVariable(name, EnvironmentVariable(name, default_value=value))
-          for name, value in LOCAL_MIDDLEWARE.items()],
         ExecuteProcess(
             cmd=['ros2', 'bag', 'record', '-s', 'mcap', '-o', LaunchConfiguration('bag'),
                  *[topic.name for topic in TRIAL_TOPICS]],

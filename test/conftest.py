@@ -1,10 +1,9 @@
-"""Session setup for tests over real DDS: own domain id, the tools' middleware, cleanup.
+"""Session setup for tests over real DDS: own domain id, localhost discovery, cleanup.
 
-At session start this process locks a free ROS domain id and exports it with the middleware
-settings of the package's tools (hydro_backstepping.middleware: localhost discovery, Fast DDS
-over UDPv4), so rclpy nodes in the tests and every child process use them. At the end every
-child still running is killed and the Fast DDS shared-memory files left behind by dead
-processes are removed.
+At session start this process locks a free ROS domain id and exports it with
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so rclpy nodes in the tests and every child process
+use it. At the end every child still running is killed and the Fast DDS shared-memory files
+left behind by dead processes are removed.
 
 Fixtures: ``ros_domain_id``, ``node_process`` (start ``python -m module`` nodes) and
 ``ros_node`` (an in-process test node); see ros_harness.py.
@@ -18,8 +17,6 @@ import tempfile
 import pytest
 from ros_harness import NodeProcess, TestNode, allocate_domain_id, remove_orphaned_shm, shm_files
 
-from hydro_backstepping.middleware import LOCAL_MIDDLEWARE
-
 _session = {}
 
 
@@ -28,7 +25,7 @@ def pytest_configure(config):
     _session.update(domain_id=domain_id, lock_file=lock_file, shm_before=shm_files(),
                     log_dir=tempfile.mkdtemp(prefix='hydro_backstepping-ros-log-'))
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-    os.environ.update(LOCAL_MIDDLEWARE)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ['ROS_LOG_DIR'] = _session['log_dir']
 
 
@@ -43,7 +40,8 @@ def pytest_unconfigure(config):
 
 
 def pytest_report_header(config):
-    return ' '.join(f'{name}={os.environ[name]}' for name in ('ROS_DOMAIN_ID', *LOCAL_MIDDLEWARE))
+    return (f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]} '
+            f'ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
 
 
 @pytest.hookimpl(hookwrapper=True)

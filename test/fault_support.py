@@ -83,13 +83,6 @@ def status_values(msg, name):
     return None
 
 
-def plant_diagnostics(items):
-    """Key/values of the plant's status in each taped DiagnosticArray of ``items``."""
-    return [values for item in items
-            for values, _ in [status_values(item.msg, 'hydraulic_plant') or ({}, None)]
-            if 'longest_tick [s]' in values]
-
-
 def diagnostics_topic():
     """Tape entry of the diagnostics topic."""
     return ('diagnostics', DiagnosticArray, DIAGNOSTICS_QOS)
@@ -123,6 +116,12 @@ def watchdog_reaction(tape, killed, case, limit, command_timeout, period=1e-3):
         reaction(case, dropped.time - killed, limit)
         return dropped
     print(f'{case}: nothing received for {1e3 * gap:.0f} ms; timed by the plant instead')
+
+    def plant_diagnostics(items):
+        return [values for item in items
+                for values, _ in [status_values(item.msg, 'hydraulic_plant') or ({}, None)]
+                if 'longest_tick [s]' in values]
+
     before = plant_diagnostics(item for item in tape['diagnostics'] if item.time < killed)
     wait_for('plant diagnostics after the gap',
              lambda: plant_diagnostics(tape.since('diagnostics', dropped.time)), 5.0)

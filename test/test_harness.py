@@ -14,7 +14,6 @@ from ros_harness import (
 )
 from std_msgs.msg import Float64
 
-from hydro_backstepping.middleware import LOCAL_MIDDLEWARE
 from hydro_backstepping.trial import DOMAIN_IDS
 
 
@@ -35,7 +34,7 @@ def shm_files_of(pid):
 
 def test_session_holds_its_own_domain(ros_domain_id):
     assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
-    assert all(os.environ[name] == value for name, value in LOCAL_MIDDLEWARE.items())
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert ros_domain_id in DOMAIN_IDS
     with pytest.raises(RuntimeError, match='locked by another test session'):
         allocate_domain_id(domain_ids=range(ros_domain_id, ros_domain_id + 1))

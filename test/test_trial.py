@@ -34,7 +34,6 @@ from std_msgs.msg import Float64MultiArray
 import yaml
 
 from hydro_backstepping import analysis
-from hydro_backstepping.middleware import use_local_middleware
 from hydro_backstepping.recorder import Recorder
 from hydro_backstepping.share import SOURCE_ROOT
 from hydro_backstepping.topics import TRIAL_TOPICS
@@ -185,16 +184,6 @@ def test_law_override_lands_in_the_controller_section(tmp_path):
     assert document['hydraulic_plant'] == original['hydraulic_plant']
 
 
-def test_middleware_defaults_keep_what_the_environment_sets():
-    environ = {'FASTDDS_BUILTIN_TRANSPORTS': 'SHM'}
-    use_local_middleware(environ)
-    assert environ == {'FASTDDS_BUILTIN_TRANSPORTS': 'SHM',
-                       'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-    use_local_middleware(environ := {})
-    assert environ == {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4',
-                       'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-
-
 def test_domain_ids_are_locked_one_trial_each(tmp_path):
     lock = str(tmp_path / 'domain-{}.lock')
     first, first_file = lock_domain_id(range(7, 10), lock)
@@ -259,15 +248,6 @@ def test_launch_file_records_the_recorders_topics_with_ros2_bag_record():
     (topics,) = [e.value for e in command.elts if isinstance(e, ast.Starred)]
     assert ast.unparse(topics) == '[topic.name for topic in TRIAL_TOPICS]'
     assert inspect.signature(Recorder).parameters['topics'].default is TRIAL_TOPICS
-
-
-def test_launch_file_sets_the_middleware_defaults_before_it_starts_a_process():
-    tree = _launch_tree()
-    (description,) = _calls(tree, 'LaunchDescription')
-    actions = [ast.unparse(action) for action in description.args[0].elts]
-    assert actions[3] == ('*[SetEnvironmentVariable(name, EnvironmentVariable(name, '
-                          'default_value=value)) for name, value in LOCAL_MIDDLEWARE.items()]')
-    assert actions[4].startswith('ExecuteProcess(')
 
 
 def test_launch_file_starts_both_nodes_with_the_parameter_file():
