@@ -1,4 +1,4 @@
-"""Files the package installs into its share directory (the YAML configurations)."""
+"""Files the package installs into its share directory: configurations, the Fast DDS profile."""
 
 from pathlib import Path
 

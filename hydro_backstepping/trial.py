@@ -50,6 +50,8 @@ from hydro_backstepping.topics import CONTROLLER_STATUS, DIAGNOSTICS, TRIAL_TOPI
 
 DEFAULT_DURATION = 10.0  # [s] of control
 DOMAIN_IDS = range(20, 101)
+# Fast DDS 2.14 (Jazzy's) loads the XML profile this names, e.g. config/fastdds_loopback.xml.
+FAST_DDS_PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 DOMAIN_LOCK = '/tmp/hydro_backstepping-ros-domain-{}.lock'  # as the test sessions lock them
 PLANT_START_TIMEOUT = 180.0  # [s] the first start compiles the numba simulation
 CONTROLLER_START_TIMEOUT = 60.0  # [s] until the first controller/status message
@@ -345,7 +347,9 @@ def main(args=None):
         domain_id, domain_lock = locked
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     print(f'trial in {output}: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, discovery '
-          f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, {options.duration:g} s', flush=True)
+          f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, Fast DDS profile '
+          f'{os.environ.get(FAST_DDS_PROFILE_VARIABLE) or "none"}, {options.duration:g} s',
+          flush=True)
 
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
