@@ -83,6 +83,13 @@ def status_values(msg, name):
     return None
 
 
+def plant_diagnostics(items):
+    """Key/values of the plant's status in each taped DiagnosticArray of ``items``."""
+    return [values for item in items
+            for values, _ in [status_values(item.msg, 'hydraulic_plant') or ({}, None)]
+            if 'longest_tick [s]' in values]
+
+
 def diagnostics_topic():
     """Tape entry of the diagnostics topic."""
     return ('diagnostics', DiagnosticArray, DIAGNOSTICS_QOS)
@@ -101,11 +108,12 @@ def watchdog_reaction(tape, killed, case, limit, command_timeout, period=1e-3):
 
     Returns the first 0 A receipt.  The time is measured on this process's tape when the
     plant's current kept arriving here.  On a loaded machine this process at times got
-    nothing from any participant for about a second after one was killed (never with the
-    plant alone): then the receipt times say nothing of the plant, and the plant's own
-    counters bound its reaction instead: the watchdog timeout, plus a period for each sensor
-    period it overran meanwhile and one more, plus its longest tick.  The tape needs the keys
-    ``current`` (std_msgs/Float64) and ``diagnostics``.
+    nothing for about a second after a participant was killed: then the receipt times say
+    nothing of the plant, and the plant's own counters bound its reaction instead: the
+    watchdog timeout, plus a period for each sensor period it overran meanwhile and one more,
+    plus its longest tick.  (A plant whose publish() blocked on the dead participant's
+    shared-memory port, README "Topics over UDP loopback", fails that bound.)  The tape needs
+    the keys ``current`` (std_msgs/Float64) and ``diagnostics``.
     """
     dropped = tape.wait_first('current', lambda msg: abs(msg.data) < 0.01, killed,
                               'the coil current at 0 A')
@@ -116,12 +124,6 @@ def watchdog_reaction(tape, killed, case, limit, command_timeout, period=1e-3):
         reaction(case, dropped.time - killed, limit)
         return dropped
     print(f'{case}: nothing received for {1e3 * gap:.0f} ms; timed by the plant instead')
-
-    def plant_diagnostics(items):
-        return [values for item in items
-                for values, _ in [status_values(item.msg, 'hydraulic_plant') or ({}, None)]
-                if 'longest_tick [s]' in values]
-
     before = plant_diagnostics(item for item in tape['diagnostics'] if item.time < killed)
     wait_for('plant diagnostics after the gap',
              lambda: plant_diagnostics(tape.since('diagnostics', dropped.time)), 5.0)

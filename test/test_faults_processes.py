@@ -7,10 +7,18 @@ the controller killed and started again mid-trial.
 """
 
 import math
+from pathlib import Path
 import signal
 import time
 
-from fault_support import Tape, diagnostics_topic, reaction, wait_for, watchdog_reaction
+from fault_support import (
+    Tape,
+    diagnostics_topic,
+    plant_diagnostics,
+    reaction,
+    wait_for,
+    watchdog_reaction,
+)
 import pytest
 from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64
@@ -19,6 +27,7 @@ from test_controller_node import QOS, Listener, decode
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.share import config_file
 from hydro_backstepping.topics import TRIAL_TOPICS
+from hydro_backstepping.trial import FAST_DDS_PROFILE_VARIABLE
 
 MODEL = ModelParameters()
 PARAMS = ('--ros-args', '--params-file', config_file())
@@ -28,6 +37,11 @@ RECORDER_STOP_LIMIT = 20.0
 STALE_LIMIT = 5e-3  # [s] the controller's default
 COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
 WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s] and delivery on a busy machine
+# The controller loads the loopback profile: a controller killed while its topics use shared
+# memory can leave a port lock that blocks the plant's publish() for 1-4.4 s (README, "Topics
+# over UDP loopback"); with the profile the plant's longest tick stayed within 33 ms.
+CONTROLLER_ENV = {FAST_DDS_PROFILE_VARIABLE: str(config_file('fastdds_loopback.xml'))}
+LONGEST_TICK_LIMIT = 0.5  # [s] around a SIGKILL of the controller
 AMPERE_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant
 
 
@@ -51,7 +65,8 @@ def trial(node_process, ros_node, tmp_path):
     tape = Tape(ros_node, {'current': ('solenoid/current', Float64, QOS),
                            'diagnostics': diagnostics_topic()})
     wait_for('the coil current', lambda: tape['current'], 10.0)
-    controller = node_process('hydro_backstepping.controller_node', *PARAMS, name='controller')
+    controller = node_process('hydro_backstepping.controller_node', *PARAMS, env=CONTROLLER_ENV,
+                              name='controller')
     listener.wait_matched(30.0)
     wait_tracking(listener, 1.0)
     return {'recorder': recorder, 'plant': plant, 'controller': controller, 'bag': bag,
@@ -124,7 +139,8 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     watchdog_reaction(tape, killed, 'controller SIGKILL -> plant watchdog, coil current 0 A',
                       WATCHDOG_LIMIT, COMMAND_TIMEOUT)
     restarted = time.monotonic()
-    node_process('hydro_backstepping.controller_node', *PARAMS, name='controller-2')
+    node_process('hydro_backstepping.controller_node', *PARAMS, env=CONTROLLER_ENV,
+                 name='controller-2')
     listener.wait('the restarted controller', lambda: listener.statuses_since(restarted), 30.0)
     first = listener.statuses[-1]
     # A fresh start: the reference clock from zero (this process may discover the new
@@ -146,3 +162,27 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     # Tracking again: 1.1-5.5 mm RMS measured on this 2-core machine under the test suite's
     # load, against 35 mm for a loop that does not close (the reference alone).
     assert rms < 10e-3
+    longest = max(float(values['longest_tick [s]'])
+                  for values in plant_diagnostics(tape.since('diagnostics', killed)))
+    print(f'plant: longest tick {1e3 * longest:.1f} ms from the kill to 3 s after the restart')
+    assert longest < LONGEST_TICK_LIMIT
+
+
+def udp_datagrams_received():
+    """Return the UDP datagrams this machine has received (/proc/net/snmp, InDatagrams)."""
+    header, values = [line.split() for line in Path('/proc/net/snmp').read_text().splitlines()
+                      if line.startswith('Udp:')][:2]
+    return int(values[header.index('InDatagrams')])
+
+
+@pytest.mark.timeout(120)
+def test_the_controller_with_the_loopback_profile_takes_the_sensors_over_udp(trial):
+    """Over shared memory this machine receives about one UDP datagram a second (discovery).
+
+    With the profile, each sensor sample to the controller is a datagram: 5 topics at 1 kHz.
+    """
+    before = udp_datagrams_received()
+    time.sleep(1.0)
+    datagrams = udp_datagrams_received() - before
+    print(f'{datagrams} UDP datagrams received in 1 s of the trial')
+    assert datagrams > 2000
