@@ -24,6 +24,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64
 from test_controller_node import QOS, Listener, decode
+from test_faults_commands import COMMAND_TIMEOUT, WATCHDOG_LIMIT
 
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.share import config_file
@@ -36,8 +37,6 @@ STOP_LIMIT = 2.0  # [s] from the signal to the exit of a node
 # [s] the recorder drains what its subscriptions hold first (the trial allows it 20 s)
 RECORDER_STOP_LIMIT = 20.0
 STALE_LIMIT = 5e-3  # [s] the controller's default
-COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
-WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s] and delivery on a busy machine
 # The trial's controller, the one the restart test kills, loads the loopback profile: killed
 # while its topics use shared memory, it can leave a port lock that blocks the plant's
 # publish() for 1-4.4 s (README, "Topics over UDP loopback"); with the profile the plant's
@@ -45,7 +44,6 @@ WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s] and delivery on a busy machine
 CONTROLLER_ENV = {FAST_DDS_PROFILE_VARIABLE: str(config_file('fastdds_loopback.xml'))}
 LONGEST_TICK_LIMIT = 0.5  # [s] around a SIGKILL of the controller
 MEDIAN_ERROR_LIMIT = 5e-3  # [m] after the restart, see the restart test
-AMPERE_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant
 
 
 def wait_tracking(listener, seconds, timeout=40.0):
