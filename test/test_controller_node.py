@@ -111,21 +111,29 @@ def decode(msg):
     return dict(zip(labels, msg.data, strict=True))
 
 
-def call(test_node, service_type, service, request, timeout=5.0):
+def call(test_node, service_type, service, request, timeout=5.0, attempts=5):
     """Call a service from the test node and return the response.
 
     The client is made once per service and test node and kept, so that later calls take
-    milliseconds, not a discovery.
+    milliseconds, not a discovery.  A server that has not yet matched the client's response
+    reader drops its answer (rmw_fastrtps waits 100 ms for the match, then logs "client will
+    not receive response"), which on a loaded machine happens to the first request after
+    discovery; so a request left unanswered is sent again, up to ``attempts`` times within
+    ``timeout``, and the first answer to any of them is returned.  The parameter services
+    called here are idempotent.
     """
     clients = vars(test_node).setdefault('service_clients', {})
     if service not in clients:
         clients[service] = test_node.node.create_client(service_type, service)
         assert clients[service].wait_for_service(timeout_sec=timeout), f'no {service}'
-    future = clients[service].call_async(request)
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    assert done.wait(timeout), f'no answer from {service} within {timeout} s'
-    return future.result()
+    answered = threading.Event()
+    futures = []
+    for _ in range(attempts):
+        futures.append(clients[service].call_async(request))
+        futures[-1].add_done_callback(lambda _: answered.set())
+        if answered.wait(timeout / attempts):
+            return next(future.result() for future in futures if future.done())
+    raise AssertionError(f'no answer from {service} to {attempts} requests in {timeout} s')
 
 
 def set_parameters(test_node, changes, node=NODE):
