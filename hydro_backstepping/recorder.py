@@ -22,6 +22,11 @@ stdout: ``matched TOPIC: N publisher(s)`` when a subscription matches a publishe
 end one JSON line: messages written per topic, what the middleware reported lost per topic (a
 sample the recorder missed that its publisher no longer held for resending, or one published
 before the subscription matched), the peak writer backlog and the mean callback time.
+A recorder not scheduled for longer than about 70 ms loses samples so: over shared memory its
+port holds 512 messages (70 ms of the trial topics' 7000 a second) and the nodes keep 10 of a
+topic for resending.  Paused (SIGSTOP) three times for 0.2 s mid-trial, it reported 375-377
+lost per sensor topic, and the bag's sensor stamps have three gaps of 125-130 ms: the same
+samples.
 
 ``--params-file`` stores the parameter file of the trial in the bag's ``custom_data``
 (key ``CUSTOM_DATA_PARAMETERS``), so the report knows the gains the nodes ran with.

@@ -96,10 +96,13 @@ def test_short_trial_bag_reads_back_complete(short_trial):
     """Plant, controller and recorder as separate processes over DDS for 4 s of control.
 
     The bag reads back with rosbags and with the mcap reader, both counting the same messages
-    on every trial topic as metadata.yaml and the recorder; the four stamped sensor topics hold
-    the same plant ticks, so none lost a message the others got.  (The recorder's "lost"
-    count is not asserted: Fast DDS also counts there what a node published before the
-    recorder's subscription matched it.)
+    on every trial topic as metadata.yaml and the recorder; a plant tick recorded on one of
+    the four stamped sensor topics is missing from another only as far as the middleware
+    reported that topic's samples lost, so nothing is lost silently.  (A recorder not
+    scheduled for about 70 ms on a loaded machine overflows its shared-memory port and loses
+    samples its publishers no longer hold; see ``hydro_backstepping.recorder``.  The lost count
+    also holds what a node published before the recorder's subscription matched it, so it
+    bounds the missing ticks and is not equated with them.)
     """
     process, output = short_trial
     assert process.process.returncode == 0, process.output()
@@ -120,10 +123,12 @@ def test_short_trial_bag_reads_back_complete(short_trial):
     for topic, msg_type in STAMPED_TOPICS.items():
         headers = [deserialize_message(data, msg_type).header.stamp for _, data in mcap[topic]]
         stamps[topic] = np.array([s.sec * 1_000_000_000 + s.nanosec for s in headers])
-    assert analysis.unmatched_stamps(stamps) == dict.fromkeys(STAMPED_TOPICS, 0)
     recorder_summary = json.loads(
         (output / 'logs' / 'recorder.log').read_text().strip().splitlines()[-1])
     assert recorder_summary['counts'] == listed
+    missing = analysis.unmatched_stamps(stamps)
+    assert all(missing[topic] <= recorder_summary['lost'].get(topic, 0) for topic in missing), \
+        (missing, recorder_summary['lost'])
 
 
 @pytest.mark.timeout(300)
