@@ -24,6 +24,7 @@ STALE_LIMIT = 5e-3  # [s] stale_periods 5 at 1 kHz, the default
 # period, two deliveries, and the scheduling of a loaded 2-core machine.
 HOLD_LIMIT = STALE_LIMIT + 0.05  # [s]
 RESUME_LIMIT = 0.05  # [s] good data seen -> the law's first status seen
+HELD_COMMANDS = 100  # 0.1 s at 1 kHz
 FORCE_TOLERANCE = 0.05  # [N] beyond the largest holding force before the fault (~0.01 N)
 HOLD = {'reference.kind': 'hold', 'reference.position': 0.15}
 
@@ -104,9 +105,11 @@ def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_withou
     name = f'{"all sensors" if len(sensors) > 1 else SENSOR_TOPICS[sensors[0]]} {fault}'
     reaction(f'{name} -> 0 N command', zero_at - onset, HOLD_LIMIT)
     held = time.monotonic()
-    wait_for('0.1 s of hold', lambda: time.monotonic() > held + 0.1, 1.0)
-    commands = listener.commands_since(held)
-    assert len(commands) > 50 and set(commands) == {0.0}
+    # The hold goes on at the control rate (test_controller_node checks the rate): the next
+    # HELD_COMMANDS commands are all 0 N, however late this process receives them.
+    wait_for(f'{HELD_COMMANDS} commands', lambda: len(
+        listener.commands_since(held)) >= HELD_COMMANDS, 2.0)
+    assert set(listener.commands_since(held)) == {0.0}
     assert not listener.statuses_since(zero_at + 0.02)  # the law does not run
 
     cleared = time.monotonic()
