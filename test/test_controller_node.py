@@ -6,6 +6,7 @@ at rest at x = 0.15 m, with faults on demand); the test side records what the no
 """
 
 import bisect
+import itertools
 import math
 import os
 import subprocess
@@ -43,10 +44,14 @@ FEED_SENSORS = ('spool', 'cylinder', 'piston_pressure', 'rod_pressure')
 SENSOR_TOPICS = {'spool': 'spool/position', 'cylinder': 'cylinder/position',
                  'piston_pressure': 'cylinder/piston_pressure',
                  'rod_pressure': 'cylinder/rod_pressure'}
-# Stated limit of the resume transient [N]: the largest force over the 100 steps after a
-# restart may exceed that after the first start by this much (a busy machine's late periods
-# disturb the estimator); resuming in place after the same hold saturates at 60 N here.
-FORCE_TOLERANCE = 10.0
+# The restart transient is compared with the first start over the same reference time: the
+# sine's force grows from 0.02 N at 0.1 s to 20 N at 0.37 s, so a count of statuses, which a
+# busy machine's late periods stretch over more reference time, is no measure.
+RESTART_WINDOW = 0.1  # [s] of reference time after the first start and after the restart
+# Stated limit of the restart transient [N]: over RESTART_WINDOW the largest force after a
+# restart may exceed that after the first start by this much (late periods change the law's
+# filter states a little); resuming in place after the same hold saturates at 60 N here.
+FORCE_TOLERANCE = 1.0
 
 
 class Listener:
@@ -385,14 +390,17 @@ def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_
     assert len(held) > 20 and set(held) == {0.0}
     resume = time.monotonic()
     set_fault(ros_node, 'none', ['cylinder'])
-    listener.wait('status after the resume', lambda: len(listener.statuses_since(resume)) >= 100)
+    listener.wait(f'{RESTART_WINDOW} s of control after the resume', lambda: any(
+        status['time'] > RESTART_WINDOW for status in listener.statuses_since(resume)))
     resumed = listener.statuses_since(resume)
     # The reference clock starts again at zero: the resume is the first start once more (the
     # feed holds the state of the first start), and so is its force.
     assert resumed[0]['time'] < 2 * PERIOD
-    started = listener.statuses_since(0.0)[:100]
-    spike = max(abs(status['force']) for status in resumed[:100])
-    assert spike <= max(abs(status['force']) for status in started) + FORCE_TOLERANCE
+    started, restarted = (
+        [abs(status['force']) for status in itertools.takewhile(
+            lambda status: status['time'] <= RESTART_WINDOW, statuses)]
+        for statuses in (listener.statuses_since(0.0), resumed))
+    assert max(restarted) <= max(started) + FORCE_TOLERANCE, (max(restarted), max(started))
     assert listener.wait_for_state('running')[1]['restarts'] == '1'
 
     set_fault(ros_node, 'silent')
