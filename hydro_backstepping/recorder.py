@@ -26,7 +26,9 @@ A recorder not scheduled for longer than about 70 ms loses samples so: over shar
 port holds 512 messages (70 ms of the trial topics' 7000 a second) and the nodes keep 10 of a
 topic for resending.  Paused (SIGSTOP) three times for 0.2 s mid-trial, it reported 375-377
 lost per sensor topic, and the bag's sensor stamps have three gaps of 125-130 ms: the same
-samples.
+samples.  Stopped while it holds its port's lock, it makes the publishers wait instead: the
+plant published nothing for the whole pause in 2 of 23 pauses (README, "Topics over UDP
+loopback").
 
 ``--params-file`` stores the parameter file of the trial in the bag's ``custom_data``
 (key ``CUSTOM_DATA_PARAMETERS``), so the report knows the gains the nodes ran with.

@@ -2,11 +2,13 @@
 
 Adds to test_plant_node / test_controller_node (SIGINT of an idle node), test_recorder (SIGTERM
 and SIGKILL of the recorder) and test_trial (Ctrl-C of the whole trial): SIGINT and SIGTERM to
-each node while the loop runs and the recorder records, what the other node does about it, and
-the controller killed and started again mid-trial.
+each node while the loop runs and the recorder records, what the other node does about it, the
+controller killed and started again mid-trial, and the recorder paused.
 """
 
+import json
 import math
+import os
 from pathlib import Path
 import signal
 import statistics
@@ -21,14 +23,16 @@ from fault_support import (
     watchdog_reaction,
 )
 import pytest
+from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from test_controller_node import QOS, Listener, decode
 from test_faults_commands import COMMAND_TIMEOUT, WATCHDOG_LIMIT
 
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.share import config_file
-from hydro_backstepping.topics import TRIAL_TOPICS
+from hydro_backstepping.topics import SPOOL_POSITION, TRIAL_TOPICS
 from hydro_backstepping.trial import FAST_DDS_PROFILE_VARIABLE
 
 MODEL = ModelParameters()
@@ -44,6 +48,7 @@ STALE_LIMIT = 5e-3  # [s] the controller's default
 CONTROLLER_ENV = {FAST_DDS_PROFILE_VARIABLE: str(config_file('fastdds_loopback.xml'))}
 LONGEST_TICK_LIMIT = 0.5  # [s] around a SIGKILL of the controller
 MEDIAN_ERROR_LIMIT = 5e-3  # [m] after the restart, see the restart test
+PAUSE = 0.3  # [s] the recorder stopped (SIGSTOP), as an overloaded machine can leave it
 
 
 def wait_tracking(listener, seconds, timeout=40.0):
@@ -169,6 +174,58 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
                   for values in plant_diagnostics(tape.since('diagnostics', killed)))
     print(f'plant: longest tick {1e3 * longest:.1f} ms from the kill to 3 s after the restart')
     assert longest < LONGEST_TICK_LIMIT
+
+
+def spool_stamps(bag):
+    """Header stamps [ns] of the spool position samples in ``bag``."""
+    with Reader(bag) as reader:
+        connections = [c for c in reader.connections if c.topic == f'/{SPOOL_POSITION.name}']
+        return [nanoseconds(deserialize_message(data, JointState).header.stamp)
+                for _, _, data in reader.messages(connections=connections)]
+
+
+def nanoseconds(stamp):
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+@pytest.mark.timeout(120)
+def test_a_recorder_paused_mid_trial_loses_only_what_it_reports_or_stalls_the_plant_safely(
+        trial, ros_node):
+    """A recorder not scheduled for longer than about 70 ms loses samples (recorder module).
+
+    Paused PAUSE, it loses what overflows its shared-memory port.  This process takes the
+    spool position too: of its samples, those between the bag's first and last are in the bag
+    but for some that the recorder reported lost.  Or, stopped while it held that port's lock,
+    it makes the plant's publish() wait: then nothing is lost, the plant publishes nothing for
+    the pause and the controller holds 0 N for stale sensors (1 of 11 pauses here).  Either
+    way the loop runs on after the pause.
+    """
+    recorder, listener = trial['recorder'], trial['listener']
+    tape = Tape(ros_node, {'spool': (SPOOL_POSITION.name, JointState, QOS)})
+    tape.wait_matched()
+    wait_for('1000 spool samples', lambda: len(tape['spool']) > 1000, 10.0)
+    paused = time.monotonic()
+    os.killpg(recorder.pid, signal.SIGSTOP)
+    time.sleep(PAUSE)
+    os.killpg(recorder.pid, signal.SIGCONT)
+    resumed = time.monotonic()
+    listener.wait('1 s of control after the pause', lambda: len(
+        listener.statuses_since(resumed)) > 1000, 20.0)
+    assert trial['plant'].poll() is None and trial['controller'].poll() is None
+    stop(recorder, signal.SIGINT, RECORDER_STOP_LIMIT)
+    lost = json.loads(recorder.stdout_path.read_text().strip().splitlines()[-1])['lost']
+    recorded = spool_stamps(trial['bag'])
+    seen = [nanoseconds(item.msg.header.stamp) for item in tape['spool']]
+    missing = len({stamp for stamp in seen if recorded[0] <= stamp <= recorded[-1]}
+                  - set(recorded))
+    reported = lost.get(f'/{SPOOL_POSITION.name}', 0)
+    gap = max(later - earlier for earlier, later in zip(recorded, recorded[1:], strict=False))
+    print(f'recorder paused {PAUSE} s: {missing} spool samples missing from the bag, '
+          f'{reported} reported lost; longest gap in the bag {gap / 1e9:.3f} s')
+    if missing == reported == 0:  # the bag's gap is the plant's silence
+        assert gap / 1e9 > PAUSE / 2 and 0.0 in listener.commands_since(paused)
+    else:
+        assert 0 < missing <= reported
 
 
 def udp_datagrams_received():
