@@ -197,7 +197,7 @@ def test_a_recorder_paused_mid_trial_loses_only_what_it_reports_or_stalls_the_pl
     spool position too: of its samples, those between the bag's first and last are in the bag
     but for some that the recorder reported lost.  Or, stopped while it held that port's lock,
     it makes the plant's publish() wait: then nothing is lost, the plant publishes nothing for
-    the pause and the controller holds 0 N for stale sensors (1 of 11 pauses here).  Either
+    the pause and the controller holds 0 N for stale sensors (2 of 23 pauses here).  Either
     way the loop runs on after the pause.
     """
     recorder, listener = trial['recorder'], trial['listener']
@@ -208,9 +208,9 @@ def test_a_recorder_paused_mid_trial_loses_only_what_it_reports_or_stalls_the_pl
     os.killpg(recorder.pid, signal.SIGSTOP)
     time.sleep(PAUSE)
     os.killpg(recorder.pid, signal.SIGCONT)
-    resumed = time.monotonic()
-    listener.wait('1 s of control after the pause', lambda: len(
-        listener.statuses_since(resumed)) > 1000, 20.0)
+    statuses = len(listener.statuses)
+    listener.wait('1 s of control after the pause',
+                  lambda: len(listener.statuses) > statuses + 1000, 20.0)
     assert trial['plant'].poll() is None and trial['controller'].poll() is None
     stop(recorder, signal.SIGINT, RECORDER_STOP_LIMIT)
     lost = json.loads(recorder.stdout_path.read_text().strip().splitlines()[-1])['lost']
