@@ -179,7 +179,7 @@ def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros
     """
     bag = tmp_path / 'bag'
     recorder = start_recorder(node_process, bag)
-    publish_indexed(ros_node, recorder, TRIAL_TOPICS, 4000)
+    published = publish_indexed(ros_node, recorder, TRIAL_TOPICS, 4000)
     time.sleep(0.5)
     recorder.kill()
     assert not (bag / 'metadata.yaml').exists()
@@ -197,6 +197,8 @@ def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros
         except Exception as truncated:  # the stream ends inside the chunk being written
             assert stream.tell() > 0, truncated
     counts = Counter({topic: len(values) for topic, values in indices.items()})
+    print(f'after SIGKILL: {sum(counts.values())} of {sum(published.values())} messages read '
+          f'back, {min(counts.values())}-{max(counts.values())} per topic')
     assert set(counts) == {f'/{t.name}' for t in TRIAL_TOPICS}
     assert sum(counts.values()) > 8 * 1000
     for topic, values in indices.items():
