@@ -429,9 +429,9 @@ def test_bad_sensor_input_holds_zero_force_and_resumes(running, ros_node, sensor
     _, values = listener.wait_for_state(state)
     assert values['problems'].startswith(problem)
     hold_start = time.monotonic()
-    time.sleep(0.1)
-    held = listener.commands_since(hold_start)
-    assert len(held) > 10 and set(held) == {0.0}
+    listener.wait('100 commands in the hold', lambda: len(
+        listener.commands_since(hold_start)) >= 100)
+    assert set(listener.commands_since(hold_start)) == {0.0}
     set_fault(ros_node, 'none', [sensor])
     listener.wait_for_state('running')
     assert int(listener.last_diagnostics()[1][f'invalid_samples.{SENSOR_TOPICS[sensor]}']) > 10
