@@ -6,7 +6,6 @@ each node while the loop runs and the recorder records, what the other node does
 controller killed and started again mid-trial, and the recorder paused.
 """
 
-import json
 import math
 import os
 from pathlib import Path
@@ -23,13 +22,14 @@ from fault_support import (
     watchdog_reaction,
 )
 import pytest
-from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from test_controller_node import QOS, Listener, decode
 from test_faults_commands import COMMAND_TIMEOUT, WATCHDOG_LIMIT
+from test_recorder import summary
 
+from hydro_backstepping import report
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.share import config_file
 from hydro_backstepping.topics import SPOOL_POSITION, TRIAL_TOPICS
@@ -176,14 +176,6 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     assert longest < LONGEST_TICK_LIMIT
 
 
-def spool_stamps(bag):
-    """Header stamps [ns] of the spool position samples in ``bag``."""
-    with Reader(bag) as reader:
-        connections = [c for c in reader.connections if c.topic == f'/{SPOOL_POSITION.name}']
-        return [nanoseconds(deserialize_message(data, JointState).header.stamp)
-                for _, _, data in reader.messages(connections=connections)]
-
-
 def nanoseconds(stamp):
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
@@ -213,8 +205,8 @@ def test_a_recorder_paused_mid_trial_loses_only_what_it_reports_or_stalls_the_pl
                   lambda: len(listener.statuses) > statuses + 1000, 20.0)
     assert trial['plant'].poll() is None and trial['controller'].poll() is None
     stop(recorder, signal.SIGINT, RECORDER_STOP_LIMIT)
-    lost = json.loads(recorder.stdout_path.read_text().strip().splitlines()[-1])['lost']
-    recorded = spool_stamps(trial['bag'])
+    lost = summary(recorder)['lost']
+    recorded = report.read_bag(trial['bag']).signals[SPOOL_POSITION.name].stamp.tolist()
     seen = [nanoseconds(item.msg.header.stamp) for item in tape['spool']]
     missing = len({stamp for stamp in seen if recorded[0] <= stamp <= recorded[-1]}
                   - set(recorded))
