@@ -89,6 +89,12 @@ class Listener:
         first = bisect.bisect_left(self.commands, start, key=lambda item: item.time)
         return [item.msg.data for item in self.commands[first:]]
 
+    def next_commands(self, start, count, timeout=10.0):
+        """Wait until ``count`` commands came since ``start``; return all that came since."""
+        self.wait(f'{count} commands', lambda: len(self.commands_since(start)) >= count,
+                  timeout)
+        return self.commands_since(start)
+
     def statuses_since(self, start):
         first = bisect.bisect_left(self.statuses, start, key=lambda item: item.time)
         return [decode(item.msg) for item in self.statuses[first:]]
@@ -428,10 +434,7 @@ def test_bad_sensor_input_holds_zero_force_and_resumes(running, ros_node, sensor
     set_fault(ros_node, fault, [sensor])
     _, values = listener.wait_for_state(state)
     assert values['problems'].startswith(problem)
-    hold_start = time.monotonic()
-    listener.wait('100 commands in the hold', lambda: len(
-        listener.commands_since(hold_start)) >= 100)
-    assert set(listener.commands_since(hold_start)) == {0.0}
+    assert set(listener.next_commands(time.monotonic(), 100)) == {0.0}
     set_fault(ros_node, 'none', [sensor])
     listener.wait_for_state('running')
     assert int(listener.last_diagnostics()[1][f'invalid_samples.{SENSOR_TOPICS[sensor]}']) > 10

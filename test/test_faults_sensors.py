@@ -104,12 +104,9 @@ def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_withou
     zero_at = first_zero(listener, onset)
     name = f'{"all sensors" if len(sensors) > 1 else SENSOR_TOPICS[sensors[0]]} {fault}'
     reaction(f'{name} -> 0 N command', zero_at - onset, HOLD_LIMIT)
-    held = time.monotonic()
     # The hold goes on at the control rate (test_controller_node checks the rate): the next
     # HELD_COMMANDS commands are all 0 N, however late this process receives them.
-    wait_for(f'{HELD_COMMANDS} commands', lambda: len(
-        listener.commands_since(held)) >= HELD_COMMANDS, 2.0)
-    assert set(listener.commands_since(held)) == {0.0}
+    assert set(listener.next_commands(time.monotonic(), HELD_COMMANDS, 2.0)) == {0.0}
     assert not listener.statuses_since(zero_at + 0.02)  # the law does not run
 
     cleared = time.monotonic()
