@@ -1,5 +1,6 @@
 # Default trial: the valve, cylinder and load of the paper, tracked on a sine about mid stroke.
-# The model section (/**) is read by both nodes so the plant and the controller share one model.
+# The model section (/**) is read by both nodes so the plant and the controller share one model
+# and one clock.
 /**:
   ros__parameters:
     spool_mass: 0.05  # [kg] ms
@@ -24,6 +25,12 @@
     external_leakage: 1.0e-14  # [m^3/(s*Pa)] Cep
     supply_pressure: 7.171e+6  # [Pa] PS
     tank_pressure: 0.0  # [Pa] PT
+    # The rig's clocks. wall: steady-clock timers, as hardware runs (a node started by hand).
+    # lockstep: the plant is the clock, advancing once each command arrived (the trial's
+    # default, scripts/trial --time-mode); the control rate is then sensor_rate / N.
+    time_mode: wall
+    sensor_rate: 1000.0  # [Hz] sensor topics; the physics advances one period per tick
+    control_rate: 1000.0  # [Hz] the control loop and the force command
 
 # The simulated hardware (node hydraulic_plant): how the true plant departs from the model, its
 # sensors, rates, watchdog and initial state. Read-only unless marked "runtime".
@@ -54,10 +61,10 @@ hydraulic_plant:
     current_noise: 1.0e-3  # [A] runtime; standard deviation
     measure_velocities: false  # runtime; also publish the true velocities
     seed: 1  # noise generator seed: the same seed repeats the same noise
-    sensor_rate: 1000.0  # [Hz] sensor topics; the physics advances one period per tick
     diagnostics_rate: 10.0  # [Hz]
     command_timeout: 0.02  # [s] runtime; watchdog: no valid command for this long gives 0 N
     initial_piston_position: 0.15  # [m] at rest, valve centred
+    lockstep_timeout: 2.0  # [s] of wall time without a command before the plant runs free
     # initial_piston_pressure and initial_rod_pressure default to the pressures that hold the
     # load at rest (2.699e+6 and 3.054e+6 Pa with this model); set them to start elsewhere.
 
@@ -68,7 +75,6 @@ hydraulic_plant:
 backstepping_controller:
   ros__parameters:
     law: backstepping  # runtime; backstepping | backstepping_paper | pid
-    control_rate: 1000.0  # [Hz] steady-clock timer of the loop and the force command
     stale_periods: 5  # a sensor sample older than this many periods holds the loop at 0 N
     restart_periods: 200  # a longer hold restarts the controller, a shorter one resumes in place
     backstepping:

@@ -55,7 +55,15 @@ from hydro_backstepping.backstepping import (
     DEFAULT_RATES,
     BacksteppingGains,
 )
-from hydro_backstepping.controller import FAULT_NAMES, LAWS, ControllerStatus, TrackingController
+from hydro_backstepping.control_loop import (
+    COIL_CURRENT,
+    RESTART_PERIODS,
+    STALE_PERIODS,
+    STATUS_FIELDS,
+    ControlLoop,
+    seconds,
+)
+from hydro_backstepping.controller import FAULT_NAMES, LAWS, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
 from hydro_backstepping.executors import EXECUTORS, add_executor_argument
 from hydro_backstepping.pid import PidGains
@@ -70,6 +78,7 @@ from hydro_backstepping.ros_parameters import (
     ParameterSpec,
     build,
     declare,
+    declare_clock_parameters,
     declare_model_parameters,
     non_ros_arguments,
     reject_unknown,
@@ -77,7 +86,6 @@ from hydro_backstepping.ros_parameters import (
     startup_failure,
 )
 from hydro_backstepping.sensor_watch import RUNNING, WAITING, SensorWatch, sensor_channels
-from hydro_backstepping.sensors import Measurement
 
 NODE_NAME = 'backstepping_controller'
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '
@@ -89,13 +97,6 @@ examples:
   ros2 param set /backstepping_controller law pid
 """
 
-# Fields of controller/status: ControllerStatus, then the node's timing of the step [s]:
-# period = time since the previous tick, compute_time = from the tick to the command published
-# (sensor check, estimator, law), sensor_latency = from the receipt of the newest of the four
-# samples used to the command published.
-TIMING_FIELDS = ('period', 'compute_time', 'sensor_latency')
-STATUS_FIELDS = ControllerStatus._fields + TIMING_FIELDS
-
 # Reliable, keep-last 10, as the plant's sensor topics.  Four topics at 1 kHz between two
 # processes here lost nothing at depth 10, reliable or best effort, and 0.4-7 % at depths 1
 # and 5 (the reader's history overwritten before the executor took the samples).  A reliable
@@ -103,18 +104,22 @@ STATUS_FIELDS = ControllerStatus._fields + TIMING_FIELDS
 # recorder lose nothing.
 QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                  reliability=ReliabilityPolicy.RELIABLE)
+# Lockstep: the plant waits for every command, so no sample is ever dropped for a newer one, and
+# the writers keep 5 s of simulated time at 1 kHz for a reader that fell behind (a recorder).
+LOCKSTEP_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
+                          reliability=ReliabilityPolicy.RELIABLE)
+LOCKSTEP_POLL = 0.01  # [s] steady-clock check for a tick waiting for subscribers to match
+MATCH_LIMIT = 5.0  # [s] longest wait for the graph's subscribers to match before answering
 DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 LOG_THROTTLE = 1.0  # [s] between repeated warnings of one kind
 
 LOOP_SPECS = (
     ParameterSpec('law', LAWS[0], '', None, f'Control law: one of {", ".join(LAWS)}.'),
-    ParameterSpec('control_rate', 1000.0, 'Hz', (10.0, 1e4),
-                  'Rate of the control loop and the force command.', read_only=True),
-    ParameterSpec('stale_periods', 5, '', (1, 1000),
+    ParameterSpec('stale_periods', STALE_PERIODS, '', (1, 1000),
                   'A sensor sample older than this many control periods is stale: the loop '
                   'holds 0 N.', read_only=True),
-    ParameterSpec('restart_periods', 200, '', (0, 1000000),
+    ParameterSpec('restart_periods', RESTART_PERIODS, '', (0, 1000000),
                   'A hold longer than this many control periods ends in a controller restart '
                   '(reference clock from zero, estimator from the measurement); a shorter one '
                   'resumes in place.', read_only=True),
@@ -197,107 +202,136 @@ def _section(values, prefix):
     return {name[start:]: value for name, value in values.items() if name.startswith(prefix + '.')}
 
 
+def runtime_config(model, values):
+    """Build law, gains and reference from parameter values; InvalidParameterError if bad.
+
+    ``values`` holds ``law``, ``backstepping.*``, ``pid.*`` and ``reference.*`` (all of them:
+    the declared defaults where a file gives none).  The offline twin of a trial builds its
+    controller with this too.
+    """
+    law = values['law']
+    if law not in LAWS:
+        raise InvalidParameterError(f'law {law!r} is unknown; valid laws are: '
+                                    f'{", ".join(LAWS)}')
+    try:
+        backstepping_gains = BacksteppingGains.from_parameters(
+            model, **_section(values, 'backstepping'))
+    except ValueError as error:
+        raise InvalidParameterError(f'backstepping: {error}') from None
+    pid_gains = build(PidGains, _section(values, 'pid'))
+    return law, backstepping_gains, pid_gains, _reference(model, values)
+
+
+def _reference(model, values):
+    kind = values['reference.kind']
+    if kind not in REFERENCE_KINDS:
+        raise InvalidParameterError(f'reference.kind {kind!r} is unknown; valid kinds are: '
+                                    f'{", ".join(REFERENCE_KINDS)}')
+    fields = {name: values[f'reference.{name}'] for name in _reference_fields(kind)}
+    fields = {name: tuple(value) if not isinstance(value, float) else value
+              for name, value in fields.items()}
+    try:
+        reference = make_reference(kind, **fields)
+    except ValueError as error:
+        raise InvalidParameterError(f'reference: {error}') from None
+    check = within_stroke(reference, model)
+    if not check:
+        raise InvalidParameterError(f'reference: {check.reason}')
+    return reference
+
+
+def runtime_specs(model):
+    """Parameters that change while running: backstepping, PID and reference."""
+    return (backstepping_specs(model.load_mass) + _prefixed('pid', specs_from(PidGains))
+            + reference_specs())
+
+
+def estimator_specs():
+    """Parameters of the state estimator (read-only)."""
+    return _prefixed('estimator', specs_from(EstimatorOptions, read_only=True))
+
+
 class ControllerNode(Node):
-    """Sensor topics in, ``solenoid/force_command`` out at ``control_rate`` on a steady clock."""
+    """Sensor topics in, ``solenoid/force_command`` out once per control period.
+
+    In ``wall`` mode a steady-clock timer runs the period; in ``lockstep`` the complete set of
+    samples of a control tick does (each stamped with the tick's simulated time), and the
+    command also goes out stamped with that tick on ``solenoid/force_command_stamped``.
+    """
 
     def __init__(self):
         super().__init__(NODE_NAME)
         self.model = declare_model_parameters(self)
+        self.clock = declare_clock_parameters(self)
         loop = declare(self, LOOP_SPECS)
-        self.period = 1.0 / loop['control_rate']
-        self._runtime_specs = (backstepping_specs(self.model.load_mass)
-                               + _prefixed('pid', specs_from(PidGains)) + reference_specs())
+        self.period = self.clock.control_period
+        self._runtime_specs = runtime_specs(self.model)
         values = dict(loop, **declare(self, self._runtime_specs))
-        estimator = build(EstimatorOptions, _section(
-            declare(self, _prefixed('estimator', specs_from(EstimatorOptions, read_only=True))),
-            'estimator'))
+        estimator = build(EstimatorOptions, _section(declare(self, estimator_specs()),
+                                                     'estimator'))
         reject_unknown(self)
-        law, backstepping_gains, pid_gains, reference = self._runtime_config(values)
-        self.controller = TrackingController(self.model, law, backstepping_gains, pid_gains,
-                                             reference, estimator, self.period)
+        law, backstepping_gains, pid_gains, reference = runtime_config(self.model, values)
+        controller = TrackingController(self.model, law, backstepping_gains, pid_gains,
+                                        reference, estimator, self.period)
         stale_limit = loop['stale_periods'] * self.period
-        self.watch = SensorWatch(sensor_channels(self.model), stale_limit,
-                                 loop['restart_periods'] * self.period)
+        self.loop = ControlLoop(controller, SensorWatch(
+            sensor_channels(self.model), stale_limit, loop['restart_periods'] * self.period),
+            statistics_window=max(1, round(1.0 / self.period)))
+        self.controller, self.watch = controller, self.loop.watch
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self._command_publisher = self.create_publisher(Float64, topics.FORCE_COMMAND.name, QOS)
+        # Subscriptions first: a plant in lockstep starts once it sees the command publisher,
+        # and by then it has seen these readers too.
+        lockstep = self.clock.lockstep
+        for topic, joint in ((topics.SPOOL_POSITION, 'spool'),
+                             (topics.CYLINDER_POSITION, 'cylinder')):
+            self.create_subscription(
+                JointState, topic.name,
+                lambda msg, name=topic.name, joint=joint: self._on_joint_state(name, joint, msg),
+                LOCKSTEP_QOS if lockstep else QOS)
+        for topic in (topics.PISTON_PRESSURE, topics.ROD_PRESSURE):
+            self.create_subscription(
+                FluidPressure, topic.name,
+                lambda msg, name=topic.name: self._on_fluid_pressure(name, msg),
+                LOCKSTEP_QOS if lockstep else QOS)
+        self.create_subscription(Float64, topics.SOLENOID_CURRENT.name, self._on_current,
+                                 LOCKSTEP_QOS if lockstep else QOS)
+        qos = LOCKSTEP_QOS if lockstep else QOS
+        self._command_publisher = self.create_publisher(Float64, topics.FORCE_COMMAND.name, qos)
         self._status_publisher = self.create_publisher(
-            Float64MultiArray, topics.CONTROLLER_STATUS.name, QOS)
+            Float64MultiArray, topics.CONTROLLER_STATUS.name, qos)
         self._diagnostics_publisher = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
         self._command = Float64()
         self._status = Float64MultiArray()
         self._status.layout.dim = [MultiArrayDimension(
             label=','.join(STATUS_FIELDS), size=len(STATUS_FIELDS), stride=len(STATUS_FIELDS))]
-        for topic, joint in ((topics.SPOOL_POSITION, 'spool'),
-                             (topics.CYLINDER_POSITION, 'cylinder')):
-            self.create_subscription(
-                JointState, topic.name,
-                lambda msg, name=topic.name, joint=joint: self._on_joint_state(name, joint, msg),
-                QOS)
-        for topic in (topics.PISTON_PRESSURE, topics.ROD_PRESSURE):
-            self.create_subscription(
-                FluidPressure, topic.name,
-                lambda msg, name=topic.name: self._on_fluid_pressure(name, msg), QOS)
-        self.create_subscription(Float64, topics.SOLENOID_CURRENT.name, self._on_current, QOS)
+        self._stamped_publisher = None
+        if lockstep:
+            self._stamped_publisher = self.create_publisher(
+                JointState, topics.FORCE_COMMAND_STAMPED.name, LOCKSTEP_QOS)
+            self._stamped = JointState(name=['spool'], effort=[0.0])
+            self._handshake = LockstepAnswers(self, round(1e9 * self.period))
 
-        # Loop statistics: compute times of the last second, counters since the start.
-        self._compute_times = np.zeros(max(1, round(loop['control_rate'])))
-        self._steps = 0
-        self._ticks = 0
-        self._late_periods = 0
-        self._restarts = 0
-        self._non_finite_outputs = 0
-        self._fault_counts = dict.fromkeys(FAULT_NAMES, 0)
-        self._last_fault = 0
-        self._faults_reported = 0  # fault steps counted by the previous diagnostics
         self._problems = ()
+        self._faults_reported = 0  # fault steps counted by the previous diagnostics
         self._logged = {}  # log key -> steady time of its last message [s]
-        self._diagnostics_window = (time.monotonic(), 0)
-        self._last_tick = None
+        self._diagnostics_window = (None, 0)  # (loop time, ticks) of the previous diagnostics
+        self._last_now = None  # loop time of the latest period [s]
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(self.period, self._control_step, clock=steady)
+        if lockstep:
+            self.create_timer(LOCKSTEP_POLL, self._handshake.poll, clock=steady)
+        else:
+            self.create_timer(self.period, self._wall_step, clock=steady)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         required = [channel.name for channel in self.watch.channels.values() if channel.required]
         self._warn_beyond_physics(reference)
         self.get_logger().info(
-            f'{self.controller.law} law at {loop["control_rate"]:g} Hz, stale after '
-            f'{1e3 * stale_limit:g} ms; waiting for {", ".join(required)}')
+            f'{self.controller.law} law at {1.0 / self.period:g} Hz ({self.clock.time_mode}), '
+            f'stale after {1e3 * stale_limit:g} ms; waiting for {", ".join(required)}')
 
     # Parameters ------------------------------------------------------------------------------
-
-    def _runtime_config(self, values):
-        """Build law, gains and reference from parameter values; InvalidParameterError if bad."""
-        law = values['law']
-        if law not in LAWS:
-            raise InvalidParameterError(f'law {law!r} is unknown; valid laws are: '
-                                        f'{", ".join(LAWS)}')
-        try:
-            backstepping_gains = BacksteppingGains.from_parameters(
-                self.model, **_section(values, 'backstepping'))
-        except ValueError as error:
-            raise InvalidParameterError(f'backstepping: {error}') from None
-        pid_gains = build(PidGains, _section(values, 'pid'))
-        reference = self._reference(values)
-        return law, backstepping_gains, pid_gains, reference
-
-    def _reference(self, values):
-        kind = values['reference.kind']
-        if kind not in REFERENCE_KINDS:
-            raise InvalidParameterError(f'reference.kind {kind!r} is unknown; valid kinds are: '
-                                        f'{", ".join(REFERENCE_KINDS)}')
-        fields = {name: values[f'reference.{name}'] for name in _reference_fields(kind)}
-        fields = {name: tuple(value) if not isinstance(value, float) else value
-                  for name, value in fields.items()}
-        try:
-            reference = make_reference(kind, **fields)
-        except ValueError as error:
-            raise InvalidParameterError(f'reference: {error}') from None
-        check = within_stroke(reference, self.model)
-        if not check:
-            raise InvalidParameterError(f'reference: {check.reason}')
-        return reference
 
     def _current_values(self):
         names = ['law'] + [spec.name for spec in self._runtime_specs]
@@ -310,14 +344,14 @@ class ControllerNode(Node):
         changed = ', '.join(f'{parameter.name} = {parameter.value!r}'
                             for parameter in parameters)
         try:
-            self._runtime_config(values)
+            runtime_config(self.model, values)
         except InvalidParameterError as error:
             return SetParametersResult(successful=False, reason=f'{changed} rejected: {error}')
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters):
         """Swap the validated law, gains and reference in whole, between two control steps."""
-        law, backstepping_gains, pid_gains, reference = self._runtime_config(
+        law, backstepping_gains, pid_gains, reference = runtime_config(self.model,
             self._current_values())
         self.controller.configure(law, backstepping_gains, pid_gains, reference)
         self.get_logger().info('applied ' + ', '.join(
@@ -354,103 +388,85 @@ class ControllerNode(Node):
         if reason is not None and self._log_due(name):
             self.get_logger().warning(f'{name}: invalid sample: {reason}')
 
+    def _receipt(self, stamp):
+        """Receive time of a sample [s]: its stamp in lockstep, this steady clock in wall."""
+        return stamp if self._stamped_publisher is not None else time.monotonic()
+
     def _on_joint_state(self, name, joint, msg):
-        receive_time = time.monotonic()
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = seconds(stamp_ns)
         if joint not in msg.name:
-            self._warn_invalid(name, self.watch.reject(
-                name, f'no joint {joint!r} in the message (joints: {list(msg.name)})'))
-            return
-        index = msg.name.index(joint)
-        if index >= len(msg.position):
-            self._warn_invalid(name, self.watch.reject(name, f'joint {joint!r} has no position'))
-            return
-        velocity = msg.velocity[index] if index < len(msg.velocity) else None
-        self._warn_invalid(name, self.watch.update(name, receive_time, stamp,
-                                                   msg.position[index], velocity))
+            reason = self.loop.reject(
+                name, f'no joint {joint!r} in the message (joints: {list(msg.name)})')
+        else:
+            index = msg.name.index(joint)
+            if index >= len(msg.position):
+                reason = self.loop.reject(name, f'joint {joint!r} has no position')
+            else:
+                velocity = msg.velocity[index] if index < len(msg.velocity) else None
+                reason = self.loop.sample(name, self._receipt(stamp), stamp,
+                                          msg.position[index], velocity)
+        self._warn_invalid(name, reason)
+        if self._stamped_publisher is not None:
+            self._handshake.received(name, stamp_ns)
 
     def _on_fluid_pressure(self, name, msg):
-        receive_time = time.monotonic()
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        self._warn_invalid(name, self.watch.update(name, receive_time, stamp,
-                                                   msg.fluid_pressure))
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = seconds(stamp_ns)
+        self._warn_invalid(name, self.loop.sample(name, self._receipt(stamp), stamp,
+                                                  msg.fluid_pressure))
+        if self._stamped_publisher is not None:
+            self._handshake.received(name, stamp_ns)
 
     def _on_current(self, msg):
-        receive_time = time.monotonic()  # Float64 has no header: stamped on receipt
-        name = topics.SOLENOID_CURRENT.name
-        self._warn_invalid(name, self.watch.update(name, receive_time, receive_time, msg.data))
+        # Float64 has no header: stamped on receipt, in lockstep at the newest tick seen.
+        now = time.monotonic() if self._stamped_publisher is None else self._handshake.newest
+        self._warn_invalid(COIL_CURRENT, self.loop.sample(COIL_CURRENT, now, now, msg.data))
 
     # Control loop ----------------------------------------------------------------------------
 
-    def _control_step(self):
-        """Run one period: the law when every sensor is usable, else hold 0 N."""
-        now = time.monotonic()
-        period = self.period if self._last_tick is None else now - self._last_tick
-        self._last_tick = now
-        self._ticks += 1
-        if period > 1.5 * self.period:
-            self._late_periods += 1
-        verdict = self.watch.poll(now)
+    def _wall_step(self):
+        self.control_step(time.monotonic())
+
+    def control_step(self, now, stamp=None):
+        """Run the period that starts at ``now`` [s]; in lockstep ``stamp`` is its tick [ns]."""
+        self._last_now = now
+        output = self.loop.step(now)
+        verdict = output.verdict
         self._problems = verdict.problems
-        if verdict.state != RUNNING:
-            self.controller.hold()
-            self.publish_command(0.0)
+        self.publish_command(output.force, stamp)
+        if output.status is None:
             self._warn_hold(verdict)
             return
-        if verdict.restart:
-            self.controller.restart()
-            self._restarts += 1
         if verdict.changed:
             self.get_logger().info(
                 'all sensors usable: running' + (', controller restarted from the measured '
                                                  'state' if verdict.restart else ''))
-        watch = self.watch
-        x = watch.usable(topics.CYLINDER_POSITION.name, now)
-        z = watch.usable(topics.SPOOL_POSITION.name, now)
-        piston_pressure = watch.usable(topics.PISTON_PRESSURE.name, now)
-        rod_pressure = watch.usable(topics.ROD_PRESSURE.name, now)
-        current = watch.usable(topics.SOLENOID_CURRENT.name, now)
-        measurement = Measurement(
-            piston_position=x.value, spool_position=z.value,
-            piston_pressure=piston_pressure.value, rod_pressure=rod_pressure.value,
-            coil_current=None if current is None else current.value,  # not used by the law
-            piston_velocity=x.velocity, spool_velocity=z.velocity)
-        status = self.controller.step(now, measurement)
-        self.publish_command(status.force)
-        published = time.monotonic()
-        compute_time = published - now
-        newest = max(x.receive_time, z.receive_time, piston_pressure.receive_time,
-                     rod_pressure.receive_time)
-        self._compute_times[self._steps % len(self._compute_times)] = compute_time
-        self._steps += 1
-        fault = int(status.fault)
-        self._fault_counts[fault] += 1
-        if fault:
-            self._last_fault = fault
-            if self._log_due('fault'):
-                self.get_logger().warning(f'law fault: {FAULT_NAMES[fault]} '
-                                          f'({self._fault_counts[fault]} steps so far)')
-        values = [*status, period, compute_time, published - newest]
-        for index, value in enumerate(values):
-            if not math.isfinite(value):
-                values[index] = 0.0
-                self._non_finite_outputs += 1
-        self._status.data = values
+        fault = self.loop.last_fault if int(output.status[STATUS_FIELDS.index('fault')]) else 0
+        if fault and self._log_due('fault'):
+            self.get_logger().warning(f'law fault: {FAULT_NAMES[fault]} '
+                                      f'({self.loop.fault_counts[fault]} steps so far)')
+        self._status.data = output.status
         self._status_publisher.publish(self._status)
 
-    def publish_command(self, force):
-        """Publish the solenoid force command [N]; a non-finite force is sent as 0 N."""
-        if not math.isfinite(force):
-            force = 0.0
-            self._non_finite_outputs += 1
+    def publish_command(self, force, stamp=None):
+        """Publish the solenoid force command [N] (non-finite: 0 N); stamped in lockstep."""
+        force = self.loop.finite(force)
         self._command.data = force
         self._command_publisher.publish(self._command)
+        if stamp is not None:
+            self._stamped.header.stamp.sec, self._stamped.header.stamp.nanosec = divmod(
+                stamp, 1_000_000_000)
+            self._stamped.effort[0] = force
+            self._stamped_publisher.publish(self._stamped)
 
     def publish_final_zero(self):
         """Publish 0 N and wait (bounded) until the subscribers acknowledged it.
 
         Destroying the publisher right after publishing can drop the sample: the plant would
-        then hold the last force until its watchdog, instead of 0 N at once.
+        then hold the last force until its watchdog, instead of 0 N at once.  In lockstep the
+        plant takes stamped commands only, so it runs on without this controller once its
+        lockstep timeout has passed.
         """
         self.publish_command(0.0)
         self._command_publisher.wait_for_all_acked(Duration(seconds=FINAL_COMMAND_WAIT))
@@ -461,8 +477,8 @@ class ControllerNode(Node):
             if self._log_due('waiting'):
                 self.get_logger().info(f'waiting for sensors, commanding 0 N: {what}')
         elif verdict.changed:
-            self._logged['holding'] = time.monotonic()
-            self.get_logger().warning(f'holding at 0 N: {what}')
+            if self._log_due('holding'):
+                self.get_logger().warning(f'holding at 0 N: {what}')
         elif self._log_due('holding'):
             self.get_logger().warning(f'still holding at 0 N: {what}')
 
@@ -483,34 +499,36 @@ class ControllerNode(Node):
                                        for name, reason in self._problems)
 
     def _publish_diagnostics(self):
-        now = time.monotonic()
-        start, ticks = self._diagnostics_window
-        self._diagnostics_window = (now, self._ticks)
-        recent = self._compute_times[:min(self._steps, len(self._compute_times))]
+        loop, watch = self.loop, self.watch
+        now, ticks = self._last_now, loop.ticks
+        start, start_ticks = self._diagnostics_window
+        self._diagnostics_window = (now, ticks)
+        recent = loop.recent_compute_times()
         p50, p99 = np.percentile(recent, (50, 99)) if len(recent) else (0.0, 0.0)
-        watch = self.watch
         values = {
             'state': watch.state,
             'law': self.controller.law,
+            'time_mode': self.clock.time_mode,
             'control_rate': 1.0 / self.period,
-            'achieved_rate': (self._ticks - ticks) / (now - start),
+            'achieved_rate': (ticks - start_ticks) / (now - start)
+            if start is not None and now > start else 0.0,
             'compute_time_p50': p50,
             'compute_time_p99': p99,
-            'steps': self._steps,
-            'late_periods': self._late_periods,
+            'steps': loop.steps,
+            'late_periods': loop.late_periods,
             'holds': watch.hold_events,
-            'restarts': self._restarts,
-            'non_finite_outputs': self._non_finite_outputs,
+            'restarts': loop.restarts,
+            'non_finite_outputs': loop.non_finite_outputs,
             'problems': '; '.join(f'{name} {reason}' for name, reason in self._problems),
         }
         values.update((f'stale_events.{name}', count)
                       for name, count in watch.stale_events.items())
         values.update((f'invalid_samples.{name}', count)
                       for name, count in watch.invalid_samples.items())
-        values.update((f'faults.{code}', count) for code, count in self._fault_counts.items()
+        values.update((f'faults.{code}', count) for code, count in loop.fault_counts.items()
                       if code)
-        values['last_fault'] = FAULT_NAMES[self._last_fault]
-        faults = self._steps - self._fault_counts[0]
+        values['last_fault'] = FAULT_NAMES[loop.last_fault]
+        faults = loop.steps - loop.fault_counts[0]
         # WARN while holding, waiting, or when the law faulted since the previous message.
         level = DiagnosticStatus.OK if watch.state == RUNNING and faults == \
             self._faults_reported else DiagnosticStatus.WARN
@@ -523,6 +541,71 @@ class ControllerNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_publisher.publish(array)
+
+
+class LockstepAnswers:
+    """The controller's side of lockstep: one answer per control tick, from that tick's samples.
+
+    A control tick is answered once the four stamped sensors (both positions, both pressures)
+    have each delivered their sample of it, valid or not, and every subscriber the graph knows
+    of the command, stamped command and status topics has matched (so the first commands reach
+    the recorder too).  Samples of a tick that was answered already (the plant sends them again
+    when the answer is late) make the node send the stamped answer again: the plant takes it
+    once.  The coil current carries no stamp and is not part of the set (the law does not use
+    it).
+    """
+
+    REQUIRED = (topics.CYLINDER_POSITION.name, topics.SPOOL_POSITION.name,
+                topics.PISTON_PRESSURE.name, topics.ROD_PRESSURE.name)
+
+    def __init__(self, node, control_period_ns):
+        self._node = node
+        self._control_period_ns = control_period_ns
+        self._stamps = dict.fromkeys(self.REQUIRED)
+        self._answered = None  # tick of the latest answer [ns]
+        self._pending = None  # complete tick waiting for the subscribers to match [ns]
+        self._ready = False
+        self._ready_since = None
+        self.newest = 0.0  # simulated time of the newest complete tick [s]
+
+    def received(self, name, stamp_ns):
+        """Note that sensor ``name`` delivered its sample of tick ``stamp_ns`` [ns]."""
+        self._stamps[name] = stamp_ns
+        if stamp_ns % self._control_period_ns or any(
+                stamp != stamp_ns for stamp in self._stamps.values()):
+            return
+        if stamp_ns == self._answered:
+            if name == self.REQUIRED[0]:
+                self._node._stamped_publisher.publish(self._node._stamped)
+            return
+        if self._answered is not None and stamp_ns < self._answered:
+            return
+        self._pending = stamp_ns
+        self.poll()
+
+    def poll(self):
+        """Answer the pending tick once the subscribers matched (steady timer and samples)."""
+        if self._pending is None or not self._subscribers_matched():
+            return
+        stamp_ns, self._pending = self._pending, None
+        self._answered = stamp_ns
+        self.newest = seconds(stamp_ns)
+        self._node.control_step(self.newest, stamp_ns)
+
+    def _subscribers_matched(self):
+        if self._ready:
+            return True
+        node = self._node
+        publishers = (node._command_publisher, node._stamped_publisher, node._status_publisher)
+        matched = all(publisher.get_subscription_count() >= max(
+            1 if publisher is node._stamped_publisher else 0,
+            node.count_subscribers(publisher.topic_name)) for publisher in publishers)
+        now = time.monotonic()
+        self._ready_since = self._ready_since or now
+        # A reader whose QoS does not match never matches: do not wait for it for ever.
+        self._ready = matched or now - self._ready_since > MATCH_LIMIT
+        return self._ready
+
 
 
 def main(args=None):

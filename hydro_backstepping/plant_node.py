@@ -4,11 +4,17 @@
     ros2 param set /hydraulic_plant command_timeout 0.05
     ros2 topic echo /diagnostics
 
-Every sensor period (``sensor_rate``, on the steady clock) the node advances the true plant
-(:mod:`hydro_backstepping.plant`) by one period under the gated force command
-(:mod:`hydro_backstepping.command_gate`) and publishes what the sensors read
+``time_mode: wall``: every sensor period (``sensor_rate``, on the steady clock) the node
+advances the true plant (:mod:`hydro_backstepping.plant`) by one period under the gated force
+command (:mod:`hydro_backstepping.command_gate`) and publishes what the sensors read
 (:mod:`hydro_backstepping.sensors`).  A late tick advances by the elapsed whole periods and
 counts the periods it missed as overruns, so simulated time keeps up with the steady clock.
+
+``time_mode: lockstep``: the node is the rig's clock (:mod:`hydro_backstepping.lockstep`).  It
+publishes ``/clock`` and samples stamped with simulated time, and advances a control tick only
+once the stamped command that answers it arrived on ``solenoid/force_command_stamped``; plain
+Float64 commands are not taken in lockstep.  No answer within ``lockstep_timeout`` of wall
+time: it runs free under the watchdog until a controller answers again.
 """
 
 import argparse
@@ -16,6 +22,7 @@ import math
 import signal
 import sys
 import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
@@ -25,12 +32,16 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
 from hydro_backstepping import topics
 from hydro_backstepping.command_gate import CommandGate
+from hydro_backstepping.control_loop import seconds
 from hydro_backstepping.executors import EXECUTORS, add_executor_argument
+from hydro_backstepping.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
 from hydro_backstepping.model import ModelDomainError
 from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
 from hydro_backstepping.ros_parameters import (
@@ -38,6 +49,7 @@ from hydro_backstepping.ros_parameters import (
     ParameterSpec,
     build,
     declare,
+    declare_clock_parameters,
     declare_model_parameters,
     non_ros_arguments,
     parameter_errors,
@@ -54,14 +66,15 @@ PLANT_SPECS = specs_from(PlantOptions, read_only=True)
 SENSOR_SPECS = tuple(spec._replace(read_only=spec.name == 'seed')
                      for spec in specs_from(SensorOptions))
 NODE_SPECS = (
-    ParameterSpec('sensor_rate', 1000.0, 'Hz', (10.0, 10000.0),
-                  'Rate of the sensor topics; the physics advances one period per tick.', True),
     ParameterSpec('diagnostics_rate', 10.0, 'Hz', (0.1, 100.0),
                   'Rate of the diagnostics topic.', True),
     ParameterSpec('command_timeout', 0.02, 's', (1.0e-3, 10.0),
                   'Watchdog: no valid force command for this long gives 0 N.'),
     ParameterSpec('initial_piston_position', 0.15, 'm', (0.0, 10.0),
                   'x at start, at rest with the valve centred; must lie in the stroke.', True),
+    ParameterSpec('lockstep_timeout', 2.0, 's', (0.05, 3600.0),
+                  'Lockstep: wall time without the awaited command after which the plant runs '
+                  'free under the watchdog until a controller answers again.', True),
 )
 PRESSURE_RANGE = (-1.0e5, 1.0e8)
 
@@ -75,7 +88,42 @@ SENSOR_QOS = QoSProfile(depth=10)
 # Best effort matches reliable and best-effort publishers alike; the next command replaces a
 # lost one a period later, and the watchdog covers a silence.
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+# Lockstep: no reader needs the newest sample first, so the writers keep 5 s of simulated time
+# at 1 kHz for repairs: a reader that fell behind (a recorder starved of CPU) still gets every
+# sample.
+LOCKSTEP_SENSOR_QOS = QoSProfile(depth=5000)
+LOCKSTEP_COMMAND_QOS = QoSProfile(depth=100)
+CLOCK_QOS = QoSProfile(depth=1)
+LOCKSTEP_RESEND = 0.5  # [s] wall time before the samples of an unanswered tick go out again
+MATCH_LIMIT = 5.0  # [s] longest wait at t = 0 for the graph's sensor readers to match
+START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
 LOG_THROTTLE = 1.0  # [s]
+
+
+def simulated_rig(model, options, sensor_options, initial_position, pressures=None):
+    """Return the true plant and its sensors as the node builds them from its parameters.
+
+    Parameters
+    ----------
+    model : ModelParameters
+    options : PlantOptions
+    sensor_options : SensorOptions
+        Replaced by ideal sensors (same seed) in matched mode.
+    initial_position : float
+        x at rest at start [m].
+    pressures : dict, optional
+        ``piston_pressure`` and ``rod_pressure`` at start [Pa] (default: holding the load).
+
+    Returns
+    -------
+    (HydraulicPlant, SensorModel)
+    """
+    with parameter_errors():
+        state = PlantState.at_rest(model, initial_position)._replace(**(pressures or {}))
+        plant = HydraulicPlant(model, options, state)
+    if options.matched:
+        sensor_options = SensorOptions.ideal(seed=sensor_options.seed)
+    return plant, SensorModel(sensor_options)
 
 
 def initial_pressure_specs(rest):
@@ -99,6 +147,7 @@ class PlantNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
         model = declare_model_parameters(self)
+        clock = declare_clock_parameters(self)
         options = build(PlantOptions, declare(self, PLANT_SPECS))
         self._sensor_values = declare(self, SENSOR_SPECS)
         sensor_options = build(SensorOptions, self._sensor_values)
@@ -107,44 +156,58 @@ class PlantNode(Node):
             rest = PlantState.at_rest(model, settings['initial_piston_position'])
         pressures = declare(self, initial_pressure_specs(rest))
         reject_unknown(self)
-        with parameter_errors():
-            self._plant = HydraulicPlant(model, options, rest._replace(
-                piston_pressure=pressures['initial_piston_pressure'],
-                rod_pressure=pressures['initial_rod_pressure']))
+        self._plant, self._sensors = simulated_rig(
+            model, options, sensor_options, rest.piston_position,
+            {'piston_pressure': pressures['initial_piston_pressure'],
+             'rod_pressure': pressures['initial_rod_pressure']})
         self._matched = options.matched
-        if self._matched:
-            sensor_options = SensorOptions.ideal(seed=sensor_options.seed)
-        self._sensors = SensorModel(sensor_options)
         self._gate = CommandGate(model.solenoid_force_limit, settings['command_timeout'])
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._period = 1.0 / settings['sensor_rate']
+        self._period = clock.sensor_period
         self._period_ns = round(1e9 * self._period)
         self._periods_done = None  # sensor periods simulated, counted from the first tick
         self._overruns = 0
         self._fault = None
         self._force = 0.0
         self._watchdog_was_active = True
-        self._rate_window = (0, self._steady.now().nanoseconds)  # (ticks, steady time)
+        self._started_ns = self._steady.now().nanoseconds
+        self._rate_window = (0, self._started_ns)  # (ticks, steady time)
         self._ticks = 0
         self._achieved_rate = math.nan
         self._tick_time_max = 0.0  # [s] longest tick since the last diagnostics
 
-        self._sensor_publishers = tuple(self.create_publisher(msg_type, topic.name, SENSOR_QOS)
-                                 for topic, msg_type in SENSOR_TOPICS)
+        sensor_qos = LOCKSTEP_SENSOR_QOS if clock.lockstep else SENSOR_QOS
+        self._sensor_publishers = tuple(self.create_publisher(msg_type, topic.name, sensor_qos)
+                                        for topic, msg_type in SENSOR_TOPICS)
         # Reused every tick: publish() serialises at once.
         self._messages = (JointState(name=['spool'], position=[0.0]),
                           JointState(name=['cylinder'], position=[0.0]),
                           FluidPressure(), FluidPressure(), Float64())
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name,
                                                   SENSOR_QOS)
-        self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
-                                 COMMAND_QOS)
-
-        self._tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
-        # The timer fires on the grid origin + k periods: tick k is due at that time.
-        self._grid_origin_ns = (self._steady.now().nanoseconds
-                                + self._tick_timer.time_until_next_call() - self._period_ns)
+        self._lockstep = None
+        if clock.lockstep:
+            self._lockstep = Lockstep(self._period_ns, clock.control_every,
+                                      settings['lockstep_timeout'], LOCKSTEP_RESEND)
+            self._clock_publisher = self.create_publisher(ClockMessage, topics.CLOCK.name,
+                                                          CLOCK_QOS)
+            self._clock_message = ClockMessage()
+            self._started = False
+            self._waiting_since = None  # steady time a command publisher appeared [s]
+            self._matched_since = None  # steady time since every sensor reader matched [s]
+            self._timeouts_logged = 0
+            self._stamped_commands = self.create_subscription(
+                JointState, topics.FORCE_COMMAND_STAMPED.name, self._on_stamped_command,
+                LOCKSTEP_COMMAND_QOS)
+            self.create_timer(self._period, self._lockstep_poll, clock=self._steady)
+        else:
+            self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
+                                     COMMAND_QOS)
+            tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
+            # The timer fires on the grid origin + k periods: tick k is due at that time.
+            self._grid_origin_ns = (self._steady.now().nanoseconds
+                                    + tick_timer.time_until_next_call() - self._period_ns)
         self.create_timer(1.0 / settings['diagnostics_rate'], self._publish_diagnostics,
                           clock=self._steady)
         self.add_on_set_parameters_callback(self._validate_change)
@@ -154,21 +217,126 @@ class PlantNode(Node):
             self.get_logger().warning(unholdable)
         self.get_logger().info(
             f'simulating the {"matched model" if self._matched else "true plant"} at '
-            f'{settings["sensor_rate"]:g} Hz from x = {rest.piston_position:g} m; '
-            f'watchdog {1e3 * self._gate.timeout:g} ms')
+            f'{1.0 / self._period:g} Hz ({clock.time_mode}) from x = '
+            f'{rest.piston_position:g} m; watchdog {1e3 * self._gate.timeout:g} ms'
+            + ('; waiting for a controller at t = 0' if clock.lockstep else ''))
 
     def _on_command(self, msg):
-        outcome = self._gate.receive(msg.data, self._steady.now().nanoseconds * 1e-9)
+        self._receive(msg.data, self._steady.now().nanoseconds * 1e-9)
+
+    def _receive(self, force, now):
+        """Hand a command [N] that arrived at ``now`` [s] to the gate; log what it did."""
+        outcome = self._gate.receive(force, now)
         counters = self._gate.counters
         if outcome == CommandGate.REJECTED:
             self.get_logger().warning(
-                f'rejected non-finite force command {msg.data!r} N '
+                f'rejected non-finite force command {force!r} N '
                 f'({counters.rejected_non_finite} so far); the previous command stays',
                 throttle_duration_sec=LOG_THROTTLE)
         elif outcome == CommandGate.LIMITED:
             self.get_logger().warning(
-                f'limited force command {msg.data:g} N to {self._gate.latest:g} N '
+                f'limited force command {force:g} N to {self._gate.latest:g} N '
                 f'({counters.limited} so far)', throttle_duration_sec=LOG_THROTTLE)
+
+    # Lockstep --------------------------------------------------------------------------------
+
+    def _on_stamped_command(self, msg):
+        lock = self._lockstep
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        verdict = lock.answer(stamp_ns)
+        if verdict == TAKE or verdict == RESUME:
+            force = msg.effort[0] if len(msg.effort) else math.nan
+            self._receive(force, seconds(lock.time_ns))
+        if verdict == TAKE:
+            self._advance_lockstep()
+        elif verdict == RESUME:
+            self.get_logger().info(f'a controller answers at t = {seconds(lock.time_ns):.3f} s: '
+                                   f'lockstep resumes')
+            if lock.is_control_tick():
+                self._publish_tick(resend=True)
+            else:
+                self._advance_lockstep()
+
+    def _advance_lockstep(self):
+        """Integrate and publish sensor ticks until one waits for its command."""
+        lock = self._lockstep
+        while self._advance_one():
+            self._publish_tick()
+            if lock.awaiting or lock.free_running:
+                return
+
+    def _advance_one(self):
+        """Integrate one sensor period under the gate's command; False after a model fault."""
+        lock = self._lockstep
+        self._force = self._gate.command(seconds(lock.time_ns))
+        self._log_watchdog()
+        if self._fault is not None:
+            return False
+        try:
+            self._plant.advance(self._force, self._period)
+        except ModelDomainError as error:
+            self._fault = str(error)
+            self.get_logger().error(f'{self._fault}; sensor topics stop')
+            return False
+        lock.advanced()
+        self._ticks += 1
+        return True
+
+    def _publish_tick(self, resend=False):
+        """Publish the samples of the current tick (measured once) and ``/clock``."""
+        lock = self._lockstep
+        stamp = Time(nanoseconds=lock.time_ns).to_msg()
+        if resend:
+            self._publish_messages()
+        else:
+            self._publish_measurement(self._sensors.measure(self._plant.state), stamp)
+        self._clock_message.clock = stamp
+        self._clock_publisher.publish(self._clock_message)
+        lock.published(time.monotonic())
+
+    def _lockstep_poll(self):
+        """Steady-clock check: start at t = 0, resend an unanswered tick, or run free."""
+        lock = self._lockstep
+        if not self._started:
+            if self._ready_to_start():
+                self._started = True
+                self._publish_tick()
+            return
+        action = lock.poll(time.monotonic())
+        if action == RESEND:
+            self._publish_tick(resend=True)
+        elif action == RUN_FREE:
+            if lock.timeouts != self._timeouts_logged:
+                self._timeouts_logged = lock.timeouts
+                self.get_logger().warning(
+                    f'lockstep: no command for t = {seconds(lock.time_ns):.3f} s within '
+                    f'{lock.timeout:g} s: running free under the watchdog until a controller '
+                    f'answers (timeout {lock.timeouts})', throttle_duration_sec=LOG_THROTTLE)
+            if self._advance_one():
+                self._publish_tick()
+
+    def _ready_to_start(self):
+        """Whether a controller is there and every sensor reader the graph knows has matched.
+
+        Both for START_SETTLE: a participant that joined a moment ago may not have shown all
+        its readers yet.  A reader that never matches (an incompatible QoS) is waited for
+        MATCH_LIMIT at most.
+        """
+        now = time.monotonic()
+        matched = self._stamped_commands.get_publisher_count() > 0 and all(
+            publisher.get_subscription_count() >= self.count_subscribers(publisher.topic_name)
+            for publisher in self._sensor_publishers)
+        if self._stamped_commands.get_publisher_count() == 0:
+            self._waiting_since = None
+            return False
+        self._waiting_since = self._waiting_since or now
+        if not matched:
+            self._matched_since = None
+            return now - self._waiting_since > MATCH_LIMIT
+        self._matched_since = self._matched_since or now
+        return now - self._matched_since > START_SETTLE
+
+    # Wall clock ------------------------------------------------------------------------------
 
     def _tick(self):
         now_ns = self._steady.now().nanoseconds
@@ -189,7 +357,8 @@ class PlantNode(Node):
             self._fault = str(error)
             self.get_logger().error(f'{self._fault}; sensor topics stop')
             return
-        self._publish_measurement(self._sensors.measure(self._plant.state))
+        self._publish_measurement(self._sensors.measure(self._plant.state),
+                                  self.get_clock().now().to_msg())
         self._tick_time_max = max(self._tick_time_max,
                                   (self._steady.now().nanoseconds - now_ns) * 1e-9)
 
@@ -205,8 +374,7 @@ class PlantNode(Node):
                                    throttle_duration_sec=LOG_THROTTLE)
         self._watchdog_was_active = active
 
-    def _publish_measurement(self, measurement):
-        stamp = self.get_clock().now().to_msg()
+    def _publish_measurement(self, measurement, stamp):
         spool, cylinder, piston, rod, current = self._messages
         spool.position[0] = measurement.spool_position
         cylinder.position[0] = measurement.piston_position
@@ -221,6 +389,9 @@ class PlantNode(Node):
         current.data = measurement.coil_current
         for msg in (spool, cylinder, piston, rod):
             msg.header.stamp = stamp
+        self._publish_messages()
+
+    def _publish_messages(self):
         for publisher, msg in zip(self._sensor_publishers, self._messages, strict=True):
             publisher.publish(msg)
 
@@ -232,8 +403,15 @@ class PlantNode(Node):
         self._rate_window = (self._ticks, now_ns)
         counters = self._gate.counters
         state = self._plant.state
+        lock = self._lockstep
         if self._fault is not None:
             level, message = DiagnosticStatus.ERROR, self._fault
+        elif lock is not None and not self._started:
+            level, message = DiagnosticStatus.OK, 'lockstep: waiting for a controller at t = 0'
+        elif lock is not None and lock.free_running:
+            level = DiagnosticStatus.WARN
+            message = (f'lockstep: no command within {lock.timeout:g} s, running free under '
+                       f'the watchdog')
         elif self._gate.watchdog_active:
             level = DiagnosticStatus.WARN
             message = (f'watchdog active: no valid force command within '
@@ -249,9 +427,11 @@ class PlantNode(Node):
             'applied_force_command [N]': self._force,
             'sensor_period_overruns': self._overruns,
             'achieved_rate [Hz]': self._achieved_rate,
+            'real_time_factor': self._achieved_rate * self._period,
             'longest_tick [s]': self._tick_time_max,
             'matched': self._matched,
             'simulated_time [s]': self._plant.time,
+            'wall_time [s]': (now_ns - self._started_ns) * 1e-9,
             'piston_position [m]': state.piston_position,
             'piston_velocity [m/s]': state.piston_velocity,
             'piston_pressure [Pa]': state.piston_pressure,
@@ -260,6 +440,12 @@ class PlantNode(Node):
             'spool_velocity [m/s]': state.spool_velocity,
             'coil_current [A]': state.coil_current,
         }
+        if lock is not None:
+            values.update({'lockstep_answers': lock.answers,
+                           'lockstep_ignored_answers': lock.ignored_answers,
+                           'lockstep_resends': lock.resends,
+                           'lockstep_timeouts': lock.timeouts,
+                           'lockstep_free_running': lock.free_running})
         self._tick_time_max = 0.0
         status = DiagnosticStatus(
             level=level, name=NODE_NAME, message=message,

@@ -56,6 +56,7 @@ import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import (
@@ -161,8 +162,10 @@ class Recorder(Node):
     subscription is then made again as best effort.
     """
 
-    def __init__(self, bag, topics=TRIAL_TOPICS):
-        super().__init__('trial_recorder')
+    def __init__(self, bag, topics=TRIAL_TOPICS, use_sim_time=False):
+        super().__init__('trial_recorder', parameter_overrides=[
+            Parameter('use_sim_time', Parameter.Type.BOOL, use_sim_time)])
+        self._use_sim_time = use_sim_time
         self.bag = bag
         self.lost = {}
         self.callback_time = 0.0  # [s] total time spent in message callbacks
@@ -208,6 +211,11 @@ class Recorder(Node):
 
     def _make_callback(self, name):
         put, clock = self.bag.put, time.time_ns
+        if self._use_sim_time:
+            ros_clock = self.get_clock()
+
+            def clock():
+                return ros_clock.now().nanoseconds
 
         def on_message(data):
             started = time.perf_counter()
@@ -269,6 +277,9 @@ def main(args=None):
     parser.add_argument('--params-file', type=Path,
                         help='parameter file of the trial, stored in the bag metadata')
     parser.add_argument('--duration', type=float, help='stop after this many seconds')
+    parser.add_argument('--use-sim-time', action='store_true',
+                        help='log times from /clock (a lockstep trial), as ros2 bag record '
+                             '--use-sim-time')
     options, ros_args = parser.parse_known_args(args)
     custom_data = {}
     if options.params_file is not None:
@@ -278,7 +289,7 @@ def main(args=None):
         signal.signal(signum, lambda *_: stop.set())
     rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     bag = BagWriter(options.output, custom_data)
-    recorder = Recorder(bag)
+    recorder = Recorder(bag, use_sim_time=options.use_sim_time)
     executor = EventsExecutor()
     executor.add_node(recorder)
     started = time.monotonic()

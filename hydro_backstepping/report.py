@@ -39,12 +39,15 @@ import yaml
 from hydro_backstepping import analysis
 from hydro_backstepping.backstepping import BacksteppingGains
 from hydro_backstepping.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
+from hydro_backstepping.controller_node import NODE_NAME as CONTROLLER_NODE
 from hydro_backstepping.monitoring import (
     convergence_rate,
     tracking_error_bound,
     tracking_error_rate,
 )
 from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.plant_node import NODE_NAME as PLANT_NODE
+from hydro_backstepping.ros_parameters import LOCKSTEP, WALL
 from hydro_backstepping.share import config_file
 from hydro_backstepping.topics import (
     CONTROLLER_STATUS,
@@ -53,12 +56,12 @@ from hydro_backstepping.topics import (
     FORCE_COMMAND,
     TRIAL_TOPICS,
 )
+from hydro_backstepping.twin import node_parameters, offline_twin
 
 matplotlib.use('Agg')
 from matplotlib import pyplot  # noqa: E402  (after choosing the file-only backend)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-PLANT_NODE, CONTROLLER_NODE = 'hydraulic_plant', 'backstepping_controller'
 BACKSTEPPING_LAWS = ('backstepping', 'backstepping_paper')
 STATUS_FIELDS_USED = (
     'time', 'reference_position', 'estimated_position', 'tracking_error', 'lyapunov', 'zeta',
@@ -215,33 +218,6 @@ def _stored_parameters(bag):
     return (information.get('custom_data') or {}).get(CUSTOM_DATA_PARAMETERS)
 
 
-def _flatten(section, prefix=''):
-    """Nested ros__parameters dicts to dotted names, as ROS declares them."""
-    flat = {}
-    for key, value in section.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f'{prefix}{key}.'))
-        else:
-            flat[f'{prefix}{key}'] = value
-    return flat
-
-
-def node_parameters(document, node_name):
-    """Parameters a ROS 2 parameter file gives ``node_name``: the ``/**`` section, then its own.
-
-    Parameters
-    ----------
-    document : dict
-        The parsed YAML of a ``--params-file``.
-    node_name : str
-        Node name without namespace, e.g. 'backstepping_controller'.
-    """
-    values = {}
-    for key in ('/**', f'/**/{node_name}', node_name, f'/{node_name}'):
-        values.update(_flatten((document.get(key) or {}).get('ros__parameters') or {}))
-    return values
-
-
 def backstepping_gains(model, values):
     """Gains the controller node builds from the ``backstepping.*`` entries of ``values``."""
     prefix = 'backstepping.'
@@ -252,13 +228,15 @@ def backstepping_gains(model, values):
 
 @dataclass(frozen=True)
 class TrialSettings:
-    """Model, law, gains and period of the controller; where they were read from."""
+    """Model, law, gains, period and time mode of the trial; where they were read from."""
 
     model: ModelParameters
     law: str
     gains: BacksteppingGains
     control_period: float  # [s]
     source: str
+    time_mode: str = WALL
+    text: str = ''  # the parameter file
 
 
 def trial_settings(parameters_text, source):
@@ -273,7 +251,7 @@ def trial_settings(parameters_text, source):
     if law == 'backstepping_paper':
         gains = gains.paper_form()
     return TrialSettings(model, law, gains, 1.0 / float(controller.get('control_rate', 1000.0)),
-                         source)
+                         source, controller.get('time_mode', WALL), parameters_text)
 
 
 def _finite(value):
@@ -560,10 +538,35 @@ def report_record(record, bag, output=None, params_file=None):
         default = config_file()
         settings = trial_settings(default.read_text(), f'{default} (default configuration)')
     results = analyse(record, settings)
+    results.update(_finite(time_base(record, settings)))
     results['bag'] = str(bag)
     results['plots'] = [str(path) for path in plot(record, settings, results, output)]
     (output / 'report.json').write_text(json.dumps(results, indent=2) + '\n')
     return results
+
+
+def real_time_factor(record):
+    """Return simulated seconds per wall second over the trial, from the plant diagnostics."""
+    entries = [(float(values['simulated_time [s]']), float(values['wall_time [s]']))
+               for _, _, _, values in record.diagnostics.get(PLANT_NODE, [])
+               if 'wall_time [s]' in values and float(values['simulated_time [s]']) > 0.0]
+    if len(entries) < 2 or entries[-1][1] <= entries[0][1]:
+        return None
+    return (entries[-1][0] - entries[0][0]) / (entries[-1][1] - entries[0][1])
+
+
+def time_base(record, settings):
+    """``time_mode``, ``real_time_factor`` and, in lockstep, the ``offline_twin`` comparison.
+
+    A lockstep trial must equal the offline simulation of its parameter file step for step;
+    in wall mode the twin's values are None (the loop there runs on the machine's timing).
+    """
+    twin = {'steps': None, 'max_force_difference': None, 'max_error_difference': None}
+    if settings.time_mode == LOCKSTEP:
+        comparison = offline_twin(settings.text, record.status)
+        twin = {key: comparison[key] for key in twin}
+    return {'time_mode': settings.time_mode, 'real_time_factor': real_time_factor(record),
+            'offline_twin': twin}
 
 
 def summary_lines(results):
@@ -597,6 +600,14 @@ def summary_lines(results):
         f'latency p50/p99/max {times(timing["sensor_latency"])} µs; step '
         f'{times(timing["compute_time"])} µs',
     ]
+    twin = results['offline_twin']
+    factor = results['real_time_factor']
+    lines.append(f'time: {results["time_mode"]}, real-time factor '
+                 f'{"n/a" if factor is None else f"{factor:.3g}"}' + (
+                     f'; offline twin: {twin["steps"]} steps, max difference '
+                     f'{twin["max_force_difference"]:.3g} N in force, '
+                     f'{twin["max_error_difference"]:.3g} m in tracking error'
+                     if twin['steps'] is not None else ''))
     lines += [f'FLAG: {flag}' for flag in results['flags']] or ['no flags']
     return lines
 

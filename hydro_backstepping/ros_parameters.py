@@ -16,8 +16,10 @@ from typing import NamedTuple, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
+from hydro_backstepping.control_loop import control_ratio
 from hydro_backstepping.parameters import ModelParameters, parameter_table
 
 STARTUP_EXIT_CODE = 2
@@ -65,6 +67,69 @@ def specs_from(cls, read_only=False):
 
 
 MODEL_SPECS = specs_from(ModelParameters, read_only=True)
+
+LOCKSTEP, WALL = 'lockstep', 'wall'
+TIME_MODES = (LOCKSTEP, WALL)
+# The rig's clocks, in the shared section (/**) with the model: both nodes must agree on them.
+CLOCK_SPECS = (
+    ParameterSpec('time_mode', WALL, '', None,
+                  'What drives the loop: lockstep (the plant is the clock: simulated time, '
+                  'physics advanced once the command for each control period arrived) or wall '
+                  '(steady-clock timers, as hardware runs).', read_only=True),
+    ParameterSpec('sensor_rate', 1000.0, 'Hz', (10.0, 1e4),
+                  'Rate of the sensor topics; the physics advances one period per tick.', True),
+    ParameterSpec('control_rate', 1000.0, 'Hz', (10.0, 1e4),
+                  'Rate of the control loop and the force command; in lockstep sensor_rate '
+                  'or sensor_rate / N.', True),
+)
+
+
+class RigClock(NamedTuple):
+    """The clock parameters of both nodes, checked."""
+
+    time_mode: str  # LOCKSTEP or WALL
+    sensor_period: float  # [s]
+    control_period: float  # [s]
+    control_every: int  # sensor periods per control period (1 in wall mode unless a multiple)
+
+    @property
+    def lockstep(self):
+        """Whether the rig runs in simulated time."""
+        return self.time_mode == LOCKSTEP
+
+
+def rig_clock(values):
+    """Check the CLOCK_SPECS values ``{name: value}``; return the RigClock.
+
+    Raises
+    ------
+    InvalidParameterError
+        For an unknown time mode, or in lockstep a control period that is not a whole
+        multiple of the sensor period.
+    """
+    time_mode = values['time_mode']
+    if time_mode not in TIME_MODES:
+        raise InvalidParameterError(f'time_mode {time_mode!r} is unknown; valid time modes '
+                                    f'are: {", ".join(TIME_MODES)}')
+    sensor_period, control_period = 1.0 / values['sensor_rate'], 1.0 / values['control_rate']
+    try:
+        control_every = control_ratio(control_period, sensor_period)
+    except ValueError as error:
+        if time_mode == LOCKSTEP:
+            raise InvalidParameterError(f'time_mode lockstep: {error}') from None
+        control_every = 1
+    return RigClock(time_mode, sensor_period, control_period, control_every)
+
+
+def declare_clock_parameters(node):
+    """Declare the shared clock parameters (read-only); return the RigClock.
+
+    In lockstep this also turns on ``use_sim_time``: the node's clock follows ``/clock``.
+    """
+    clock = rig_clock(declare(node, CLOCK_SPECS))
+    if clock.lockstep:
+        node.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+    return clock
 
 
 def _type_hint(default):

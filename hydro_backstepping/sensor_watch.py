@@ -133,6 +133,9 @@ class SensorWatch:
         Transitions from RUNNING to HOLDING.
     stale_events, invalid_samples : dict of str to int
         Per sensor: transitions from fresh to stale seen by :meth:`poll`; invalid samples.
+    samples : dict of str to Sample
+        Per sensor: the newest valid sample, or None.  While the state is RUNNING every
+        required sensor's is usable.
     """
 
     def __init__(self, channels, stale_limit, restart_after):
@@ -147,7 +150,7 @@ class SensorWatch:
         self.hold_events = 0
         self.stale_events = dict.fromkeys(self.channels, 0)
         self.invalid_samples = dict.fromkeys(self.channels, 0)
-        self._samples = dict.fromkeys(self.channels)
+        self.samples = dict.fromkeys(self.channels)
         self._invalid_reason = dict.fromkeys(self.channels)
         self._last_stamp = dict.fromkeys(self.channels)
         self._stale = dict.fromkeys(self.channels, False)
@@ -183,7 +186,7 @@ class SensorWatch:
             return self.reject(name, f'timestamp {stamp!r} s is not finite')
         if previous_stamp is not None and stamp < previous_stamp:
             return self.reject(name, f'timestamp went backwards by {previous_stamp - stamp:.6g} s')
-        self._samples[name] = Sample(value, velocity, stamp, receive_time)
+        self.samples[name] = Sample(value, velocity, stamp, receive_time)
         self._invalid_reason[name] = None
         return None
 
@@ -195,7 +198,7 @@ class SensorWatch:
 
     def problem(self, name, now):
         """Why sensor ``name`` is not usable at steady time ``now`` [s], or None when it is."""
-        sample = self._samples[name]
+        sample = self.samples[name]
         reason = self._invalid_reason[name]
         if reason is None and sample is None:
             return 'no sample received yet'
@@ -209,20 +212,21 @@ class SensorWatch:
 
     def usable(self, name, now):
         """Return the newest sample of sensor ``name`` when usable at ``now`` [s], else None."""
-        return self._samples[name] if self.problem(name, now) is None else None
+        return self.samples[name] if self.problem(name, now) is None else None
 
     def poll(self, now):
-        """Decide whether the loop runs at steady time ``now`` [s]; see :class:`Verdict`."""
+        """Decide whether the loop runs at ``now`` [s]; see :class:`Verdict`."""
         problems = []
         for name, channel in self.channels.items():
-            sample = self._samples[name]
+            sample = self.samples[name]
             stale = sample is not None and now - sample.receive_time > self.stale_limit
-            if stale and not self._stale[name]:
-                self.stale_events[name] += 1
-            self._stale[name] = stale
-            reason = self.problem(name, now)
-            if reason is not None and channel.required:
-                problems.append((name, reason))
+            if stale != self._stale[name]:
+                self._stale[name] = stale
+                if stale:
+                    self.stale_events[name] += 1
+            if channel.required and (stale or sample is None
+                                     or self._invalid_reason[name] is not None):
+                problems.append((name, self.problem(name, now)))
         previous = self.state
         restart = False
         if problems:

@@ -15,6 +15,16 @@ import time as wall_clock
 import numpy as np
 
 from hydro_backstepping.backstepping import BacksteppingGains
+from hydro_backstepping.control_loop import (
+    COIL_CURRENT,
+    PISTON_POSITION,
+    PISTON_PRESSURE,
+    ROD_PRESSURE,
+    SPOOL_POSITION,
+    ControlLoop,
+    control_ratio,
+    seconds,
+)
 from hydro_backstepping.controller import ControllerStatus, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
 from hydro_backstepping.parameters import ModelParameters
@@ -58,8 +68,14 @@ class Trajectory:
         return (self.time[-1] + self.time[1] - self.time[0]) / self.wall_time
 
 
-def simulate(controller, plant, sensors, duration, command_delay=0, progress=None):
+def simulate(controller, plant, sensors, duration, command_delay=0, progress=None,
+             sensor_period=None, loop=None):
     """Run a closed loop for ``duration`` [s] at the controller's period.
+
+    The controller runs inside a :class:`~hydro_backstepping.control_loop.ControlLoop`, the
+    object the controller node runs, fed every sensor period with samples stamped and received
+    at the tick's time, and stepped every control period: the same calls, with the same
+    floats, as a node in ``lockstep`` receives.
 
     Parameters
     ----------
@@ -69,37 +85,61 @@ def simulate(controller, plant, sensors, duration, command_delay=0, progress=Non
     duration : float
         Simulated time [s].
     command_delay : int
-        Whole periods between a sample and the command computed from it taking effect.
+        Whole control periods between a sample and the command computed from it taking effect.
     progress : callable, optional
         Called as ``progress(fraction_done)`` about every simulated second.
+    sensor_period : float, optional
+        Sensor period [s]: the plant advances and the sensors sample once per sensor period;
+        the control period must be a whole multiple of it.  Default: the control period.
+    loop : ControlLoop, optional
+        The loop around ``controller`` (default: stale and restart limits of the node's
+        defaults).
 
     Returns
     -------
     Trajectory
+        One row per control period.
     """
     period = controller.period
+    sensor_period = period if sensor_period is None else sensor_period
+    sensor_period_ns = round(1e9 * sensor_period)
+    control_every = control_ratio(period, sensor_period)
+    loop = loop or ControlLoop.around(controller)
     steps = int(round(duration / period))
     pending = [0.0] * command_delay
     times = np.arange(steps) * period
     # Flat lists of floats, stacked at the end: rows kept as tuples would keep the garbage
     # collector busy (about 1 us a step), numpy row assignment costs more.
     plant_values, measured_values, status_values = [], [], []
+    status_width = len(ControllerStatus._fields)
     report_every = max(1, int(round(1.0 / period)))
+    sample = loop.sample
     started = wall_clock.perf_counter()
-    for k in range(steps):
+    for tick in range(steps * control_every):
+        now = seconds(tick * sensor_period_ns)
         state = plant.state
         measurement = sensors.measure(state)
-        status = controller.step(k * period, measurement)  # a float: numpy scalars are slow
-        pending.append(status.force)
-        plant.advance(pending.pop(0), period)
-        plant_values.extend(state)
-        measured_values.extend(measurement[:5])
-        status_values.extend(status)
-        if progress is not None and k % report_every == report_every - 1:
-            progress((k + 1) / steps)
+        sample(PISTON_POSITION, now, now, measurement.piston_position,
+               measurement.piston_velocity)
+        sample(SPOOL_POSITION, now, now, measurement.spool_position,
+               measurement.spool_velocity)
+        sample(PISTON_PRESSURE, now, now, measurement.piston_pressure)
+        sample(ROD_PRESSURE, now, now, measurement.rod_pressure)
+        sample(COIL_CURRENT, now, now, measurement.coil_current)
+        if tick % control_every == 0:
+            output = loop.step(now)
+            pending.append(output.force)
+            plant_values.extend(state)
+            measured_values.extend(measurement[:5])
+            status_values.extend(output.status[:status_width] if output.status is not None
+                                 else (np.nan,) * status_width)
+            k = tick // control_every
+            if progress is not None and k % report_every == report_every - 1:
+                progress((k + 1) / steps)
+            force = pending.pop(0)
+        plant.advance(force, sensor_period)
     return Trajectory(times, _table(plant_values, len(PlantState._fields)),
-                      _table(measured_values, 5),
-                      _table(status_values, len(ControllerStatus._fields)),
+                      _table(measured_values, 5), _table(status_values, status_width),
                       wall_clock.perf_counter() - started)  # stacking the rows counts too
 
 

@@ -1,6 +1,7 @@
 """Topic names and message types of the package: the contract and what a trial records.
 
-Names are relative, so a namespace or a remapping moves them all.  Types are spelled as
+Names are relative, so a namespace or a remapping moves them all; only ``/clock`` sits at the
+root, where ROS time looks for it (two rigs in one domain remap it).  Types are spelled as
 rosbag2 stores them (``package/msg/Type``).  The recorder, the launch file's
 ``ros2 bag record`` and the report all take their topic list from ``TRIAL_TOPICS``.  A trial
 bag also carries the trial's parameter file in its metadata under ``CUSTOM_DATA_PARAMETERS``.
@@ -36,6 +37,12 @@ SOLENOID_CURRENT = Topic(
 FORCE_COMMAND = Topic(
     'solenoid/force_command', 'std_msgs/msg/Float64', 'backstepping_controller',
     'solenoid force command u [N]')
+FORCE_COMMAND_STAMPED = Topic(
+    'solenoid/force_command_stamped', 'sensor_msgs/msg/JointState', 'backstepping_controller',
+    'lockstep only: joint spool, effort u [N], stamped with the sensor tick it answers')
+CLOCK = Topic(
+    '/clock', 'rosgraph_msgs/msg/Clock', 'hydraulic_plant',
+    'lockstep only: the simulated time of the newest sensor tick')
 CONTROLLER_STATUS = Topic(
     'controller/status', 'std_msgs/msg/Float64MultiArray', 'backstepping_controller',
     'one control step: layout.dim[0].label holds the comma-separated field names')

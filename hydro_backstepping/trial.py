@@ -45,6 +45,7 @@ import yaml
 from hydro_backstepping.controller import LAWS
 from hydro_backstepping.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.report import CONTROLLER_NODE, PLANT_NODE, summary_lines, write_report
+from hydro_backstepping.ros_parameters import LOCKSTEP, TIME_MODES
 from hydro_backstepping.share import config_file
 from hydro_backstepping.topics import CONTROLLER_STATUS, DIAGNOSTICS, TRIAL_TOPICS
 
@@ -80,14 +81,20 @@ def lock_domain_id(domain_ids=DOMAIN_IDS, lock=DOMAIN_LOCK):
     return None
 
 
-def trial_parameters(params_file, law=None):
-    """Return the parameter file text the nodes run with: ``params_file``, ``law`` applied."""
+def trial_parameters(params_file, law=None, time_mode=None):
+    """Return the parameter file text the nodes run with: ``params_file``, overrides applied.
+
+    ``law`` goes into the controller's section, ``time_mode`` into the shared one (``/**``).
+    """
     text = Path(params_file).read_text()
-    if law is None:
+    if law is None and time_mode is None:
         return text
     document = yaml.safe_load(text) or {}
-    section = document.setdefault(CONTROLLER_NODE, {}).setdefault('ros__parameters', {})
-    section['law'] = law
+    if law is not None:
+        document.setdefault(CONTROLLER_NODE, {}).setdefault('ros__parameters', {})['law'] = law
+    if time_mode is not None:
+        document.setdefault('/**', {}).setdefault('ros__parameters', {})['time_mode'] = \
+            time_mode
     return yaml.safe_dump(document, sort_keys=False)
 
 
@@ -188,12 +195,22 @@ class TrialMonitor(Node):
         msg = deserialize_message(self._status_bytes, Float64MultiArray)
         return dict(zip(msg.layout.dim[0].label.split(','), msg.data, strict=False))
 
-    def progress(self, elapsed):
-        """One line: elapsed time, |e|, controller rate and state, plant command counters."""
+    def simulated_time(self):
+        """Return the reference time [s] of the newest controller status (0 before any)."""
+        status = self.latest_status()
+        return 0.0 if status is None else status['time']
+
+    def progress(self, elapsed, lockstep=False):
+        """One line: time, |e|, controller rate and state, plant counters (or speed)."""
         status = self.latest_status()
         error = f'|e| {1e6 * abs(status["tracking_error"]):8.1f} µm' if status else '|e| n/a'
         message, controller = self.diagnostics.get(CONTROLLER_NODE, ('no diagnostics', {}))
         _, plant = self.diagnostics.get(PLANT_NODE, ('', {}))
+        if lockstep:
+            return (f'{self.simulated_time():6.1f} s simulated in {elapsed:5.1f} s  {error}  '
+                    f'controller: {message}  plant: real-time factor '
+                    f'{plant.get("real_time_factor", "?")}, '
+                    f'{plant.get("lockstep_timeouts", "?")} lockstep timeouts')
         return (f'{elapsed:6.1f} s  {error}  controller: {controller.get("achieved_rate", "?")} '
                 f'Hz, {message}  plant: {plant.get("commands_received", "?")} commands, '
                 f'{plant.get("watchdog_trips", "?")} watchdog trips')
@@ -202,8 +219,10 @@ class TrialMonitor(Node):
 class Trial:
     """The processes of one trial and the monitor that watches them."""
 
-    def __init__(self, output, params_path, stop, executor=DEFAULT_EXECUTOR):
+    def __init__(self, output, params_path, stop, executor=DEFAULT_EXECUTOR,
+                 time_mode=LOCKSTEP):
         self.output = output
+        self.time_mode = time_mode
         self.params_path = params_path
         self.node_executor = executor
         self.bag = output / 'bag'
@@ -236,15 +255,23 @@ class Trial:
         return True
 
     def run(self, duration):
-        """Start everything and run ``duration`` s of control; False when interrupted."""
+        """Start everything and run ``duration`` s of control; False when interrupted.
+
+        In lockstep the controller starts before the plant (the plant is the clock: nothing
+        happens until it starts) and the duration is simulated time; in wall mode the plant
+        starts first and the duration is wall time from when the recorder matched the
+        controller.
+        """
+        lockstep = self.time_mode == LOCKSTEP
         recorder = self.start('recorder', 'hydro_backstepping.recorder', '--output', self.bag,
-                              '--params-file', self.params_path)
+                              '--params-file', self.params_path,
+                              *(('--use-sim-time',) if lockstep else ()))
         if not self.wait_for('recorder start', lambda: recorder.log_has('recording'),
                              RECORDER_START_TIMEOUT, recorder):
             return False
-        node_args = ('--executor', self.node_executor, '--ros-args', '--params-file',
-                     self.params_path)
-        plant = self.start('plant', 'hydro_backstepping.plant_node', *node_args)
+        if lockstep and not self._start_controller(recorder):
+            return False
+        plant = self.start('plant', 'hydro_backstepping.plant_node', *self._node_args())
         print('waiting for the plant (its first start compiles the simulation)', flush=True)
         if not self.wait_for('plant diagnostics', lambda: PLANT_NODE in self.monitor.diagnostics,
                              PLANT_START_TIMEOUT, plant):
@@ -253,22 +280,22 @@ class Trial:
                              lambda: recorder_matched(recorder, PLANT_NODE),
                              RECORDER_MATCH_TIMEOUT, recorder):
             return False
-        controller = self.start('controller', 'hydro_backstepping.controller_node', *node_args)
+        if not lockstep and not self._start_controller(recorder):
+            return False
+        controller = next(child for child in self.children if child.name == 'controller')
         if not self.wait_for('controller/status message',
                              lambda: self.monitor.first_status_time is not None,
                              CONTROLLER_START_TIMEOUT, controller):
             return False
-        # Each participant discovers a new one in its own time: the recorder may match the
-        # controller after this monitor does, and what the controller publishes before that
-        # is not in the bag.  The trial's time counts from then.
-        if not self.wait_for("the recorder to match the controller's topics",
-                             lambda: recorder_matched(recorder, CONTROLLER_NODE),
-                             RECORDER_MATCH_TIMEOUT, recorder):
-            return False
         started = time.monotonic()
         cpu_at_start = [child.cpu_time() for child in self.children]
         next_report = started + PROGRESS_PERIOD
-        while time.monotonic() - started < duration:
+
+        def done():
+            if lockstep:
+                return self.monitor.simulated_time() >= duration
+            return time.monotonic() - started >= duration
+        while not done():
             if self.stop_requested.is_set():
                 return False
             for child in self.children:
@@ -278,14 +305,28 @@ class Trial:
                                        f'{child.log_tail()}')
             self.executor.spin_once(timeout_sec=0.05)
             if time.monotonic() >= next_report:
-                print(self.monitor.progress(time.monotonic() - started), flush=True)
+                print(self.monitor.progress(time.monotonic() - started, lockstep), flush=True)
                 next_report += PROGRESS_PERIOD
         elapsed = time.monotonic() - started
         print('CPU during the run: ' + ', '.join(
             f'{child.name} {100 * (child.cpu_time() - before) / elapsed:.0f} %'
             for child, before in zip(self.children, cpu_at_start, strict=True))
-            + ' (100 % = one core)', flush=True)
+            + f' (100 % = one core) over {elapsed:.1f} s', flush=True)
         return True
+
+    def _node_args(self):
+        return ('--executor', self.node_executor, '--ros-args', '--params-file',
+                self.params_path)
+
+    def _start_controller(self, recorder):
+        """Start the controller; wait until the recorder matched its topics."""
+        self.start('controller', 'hydro_backstepping.controller_node', *self._node_args())
+        # Each participant discovers a new one in its own time: the recorder may match the
+        # controller after this monitor does, and what the controller publishes before that
+        # is not in the bag.
+        return self.wait_for("the recorder to match the controller's topics",
+                             lambda: recorder_matched(recorder, CONTROLLER_NODE),
+                             RECORDER_MATCH_TIMEOUT, recorder)
 
     def close(self):
         """Stop the controller, the plant and the recorder (in that order), then the monitor."""
@@ -300,13 +341,18 @@ def parse_arguments(args=None):
     """Command line of the trial runner."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--duration', type=float, default=DEFAULT_DURATION,
-                        help=f'seconds of control (default {DEFAULT_DURATION:g})')
+                        help=f'seconds of control, simulated in lockstep (default '
+                             f'{DEFAULT_DURATION:g})')
     parser.add_argument('--params-file', type=Path,
                         help='ROS 2 parameter file for both nodes (default: config/default.yaml '
                              'of the installed package, else of the source tree)')
     parser.add_argument('--output', type=Path,
                         help='output folder, must not exist (default: trials/<timestamp>)')
     parser.add_argument('--law', choices=LAWS, help='control law (overrides the parameter file)')
+    parser.add_argument('--time-mode', choices=TIME_MODES, default=LOCKSTEP,
+                        help='lockstep: simulated time, the plant waits for every command (the '
+                             'result does not depend on the machine); wall: steady-clock '
+                             f'timers, as hardware (default {LOCKSTEP})')
     parser.add_argument('--no-report', action='store_true', help='record only')
     parser.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR,
                         help=f'rclpy executor of the plant and the controller (default '
@@ -334,7 +380,8 @@ def main(args=None):
     output = options.output.resolve()
     (output / 'logs').mkdir(parents=True)
     params_path = output / 'params.yaml'
-    params_path.write_text(trial_parameters(options.params_file or config_file(), options.law))
+    params_path.write_text(trial_parameters(options.params_file or config_file(), options.law,
+                                            options.time_mode))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_LOG_DIR', str(output / 'logs'))
     domain_lock = None
@@ -348,7 +395,8 @@ def main(args=None):
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     print(f'trial in {output}: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, discovery '
           f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, Fast DDS profile '
-          f'{os.environ.get(FAST_DDS_PROFILE_VARIABLE) or "none"}, {options.duration:g} s',
+          f'{os.environ.get(FAST_DDS_PROFILE_VARIABLE) or "none"}, {options.duration:g} s '
+          f'({options.time_mode})',
           flush=True)
 
     stop = threading.Event()
@@ -357,7 +405,7 @@ def main(args=None):
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     trial = None
     try:
-        trial = Trial(output, params_path, stop, options.executor)
+        trial = Trial(output, params_path, stop, options.executor, options.time_mode)
         completed = trial.run(options.duration)
     except RuntimeError as error:
         print(f'trial failed: {error}', file=sys.stderr, flush=True)

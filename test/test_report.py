@@ -170,8 +170,7 @@ def test_transient_fit_and_theorem_rate_from_the_stored_parameters(trial, column
     _, results = trial
     convergence = results['convergence']
     assert convergence['fitted_rate'] == pytest.approx(DECAY_RATE, rel=0.1)
-    model = ModelParameters.from_mapping(
-        yaml.safe_load(config_file().read_text())['/**']['ros__parameters'])
+    model = default_model()
     gains = BacksteppingGains.from_rates(model, alpha=30.0)
     assert convergence['theorem_rate'] == tracking_error_rate(model, gains) == 30.0
     assert results['params_source'] == 'stored in the bag'
@@ -248,12 +247,19 @@ def test_a_bag_as_ros2_bag_record_makes_it(tmp_path, columns, storage, capsys):
     assert 'tracking error: RMS' in capsys.readouterr().out
 
 
+def default_model():
+    """Return the model of the default configuration's shared section (not its clock)."""
+    shared = yaml.safe_load(config_file().read_text())['/**']['ros__parameters']
+    return ModelParameters.from_mapping(
+        {name: value for name, value in shared.items()
+         if name in ModelParameters.__dataclass_fields__})
+
+
 def test_without_stored_or_given_parameters_the_default_configuration_is_used(tmp_path, columns):
     bag = write_trial_bag(tmp_path / 'bag', columns)
     results = write_report(bag, tmp_path / 'out')
     assert results['params_source'].endswith('(default configuration)')
-    model = ModelParameters.from_mapping(
-        yaml.safe_load(config_file().read_text())['/**']['ros__parameters'])
+    model = default_model()
     assert results['convergence']['theorem_rate'] == tracking_error_rate(
         model, BacksteppingGains.from_rates(model))
 

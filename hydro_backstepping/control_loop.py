@@ -1,0 +1,187 @@
+"""The controller's loop, driven by an explicit time: samples in, one command per period out.
+
+:class:`ControlLoop` is what the controller node runs and what the offline simulation runs: it
+keeps the newest sample of each sensor in a
+:class:`~hydro_backstepping.sensor_watch.SensorWatch`, decides each period whether the law may
+run, steps the :class:`~hydro_backstepping.controller.TrackingController` and keeps the loop's
+statistics.  It
+never reads a clock for its decisions: every call says what time it is, in the clock of the
+caller (the steady clock in ``wall`` mode, simulated time in ``lockstep`` and offline), so the
+same sequence of calls gives the same commands on any machine.  Only ``compute_time`` in the
+status is measured, on the performance counter.
+
+Status (``STATUS_FIELDS``): the :class:`~hydro_backstepping.controller.ControllerStatus` of the
+step, then ``period`` (time since the previous step), ``compute_time`` (from the call to the
+force) and ``sensor_latency`` (from the receipt of the newest of the four samples used to the
+step), all in seconds.  Non-finite values are sent as 0 and counted.
+"""
+
+import math
+import time
+from typing import NamedTuple, Optional
+
+from hydro_backstepping.controller import FAULT_NAMES, ControllerStatus
+from hydro_backstepping.sensor_watch import RUNNING, SensorWatch, sensor_channels
+from hydro_backstepping.sensors import Measurement
+
+TIMING_FIELDS = ('period', 'compute_time', 'sensor_latency')
+STATUS_FIELDS = ControllerStatus._fields + TIMING_FIELDS
+
+# Channel names of the measurement the law takes, as the sensor topics name them.
+PISTON_POSITION, SPOOL_POSITION = 'cylinder/position', 'spool/position'
+PISTON_PRESSURE, ROD_PRESSURE = 'cylinder/piston_pressure', 'cylinder/rod_pressure'
+COIL_CURRENT = 'solenoid/current'
+LATE_PERIOD = 1.5  # a step more than this many periods after the previous one is late
+STALE_PERIODS = 5  # default: a sample older than this many periods is stale
+RESTART_PERIODS = 200  # default: a longer hold restarts the controller
+
+
+def seconds(nanoseconds):
+    """Time [s] of an integer time in ns, as ``sec + 1e-9 nanosec`` of a ROS stamp gives it.
+
+    The offline loop converts its tick times with this too, so that it computes with the very
+    same floats as a node that reads them from message stamps.
+    """
+    sec, nanosec = divmod(nanoseconds, 1_000_000_000)
+    return sec + 1e-9 * nanosec
+
+
+def control_ratio(control_period, sensor_period):
+    """Sensor periods per control period; ValueError unless a whole number of them.
+
+    Parameters
+    ----------
+    control_period, sensor_period : float
+        [s]
+
+    Returns
+    -------
+    int
+    """
+    ratio = round(control_period / sensor_period)
+    if ratio < 1 or round(1e9 * control_period) != ratio * round(1e9 * sensor_period):
+        raise ValueError(
+            f'the control period ({1e3 * control_period:g} ms) must be the sensor period '
+            f'({1e3 * sensor_period:g} ms) or a whole multiple of it: choose control_rate = '
+            f'sensor_rate / N')
+    return ratio
+
+
+class LoopOutput(NamedTuple):
+    """What one period gives: the command, the status of the step, the verdict on the sensors."""
+
+    force: float  # [N] to publish, finite, 0 while holding
+    status: Optional[list]  # STATUS_FIELDS values when the law ran, else None
+    verdict: object  # sensor_watch.Verdict
+
+
+class ControlLoop:
+    """Sensor bookkeeping, hold/resume decision and the controller step of one period.
+
+    Parameters
+    ----------
+    controller : TrackingController
+    watch : SensorWatch
+        Its stale and restart limits are in the clock of the times passed to :meth:`step`.
+    statistics_window : int
+        Compute times kept for the percentiles of the diagnostics (the last this many steps).
+
+    Attributes
+    ----------
+    ticks, steps, late_periods, restarts, non_finite_outputs : int
+        Periods run, periods where the law ran, late periods, restarts after a long hold,
+        non-finite values replaced by 0 in the output.
+    fault_counts : dict of int to int
+        Steps per fault code of the controller.
+    last_fault : int
+        The most recent non-zero fault code (0 when none so far).
+    compute_times : list of float
+        Compute time [s] of the last ``statistics_window`` steps (a ring).
+    """
+
+    def __init__(self, controller, watch, statistics_window=1000):
+        self.controller = controller
+        self.watch = watch
+        self.period = controller.period
+        self.ticks = 0
+        self.steps = 0
+        self.late_periods = 0
+        self.restarts = 0
+        self.non_finite_outputs = 0
+        self.fault_counts = dict.fromkeys(FAULT_NAMES, 0)
+        self.last_fault = 0
+        self.compute_times = [0.0] * max(1, statistics_window)
+        self._last_step = None
+
+    @classmethod
+    def around(cls, controller, stale_periods=STALE_PERIODS, restart_periods=RESTART_PERIODS):
+        """Return the loop around ``controller``: its model's sensors, limits in periods."""
+        period = controller.period
+        return cls(controller, SensorWatch(sensor_channels(controller.model),
+                                           stale_periods * period, restart_periods * period))
+
+    def sample(self, name, receive_time, stamp, value, velocity=None):
+        """Take a sample of sensor ``name``; return why it is invalid, or None when valid."""
+        return self.watch.update(name, receive_time, stamp, value, velocity)
+
+    def reject(self, name, reason):
+        """Mark sensor ``name`` invalid until its next valid sample; return ``reason``."""
+        return self.watch.reject(name, reason)
+
+    def recent_compute_times(self):
+        """Compute times [s] of the steps in the window, oldest first not guaranteed."""
+        return self.compute_times[:min(self.steps, len(self.compute_times))]
+
+    def step(self, now):
+        """Run the period that starts at ``now`` [s]: the law when every sensor is usable.
+
+        Returns
+        -------
+        LoopOutput
+        """
+        started = time.perf_counter()
+        period = self.period if self._last_step is None else now - self._last_step
+        self._last_step = now
+        self.ticks += 1
+        if period > LATE_PERIOD * self.period:
+            self.late_periods += 1
+        watch = self.watch
+        verdict = watch.poll(now)
+        if verdict.state != RUNNING:
+            self.controller.hold()
+            return LoopOutput(0.0, None, verdict)
+        if verdict.restart:
+            self.controller.restart()
+            self.restarts += 1
+        samples = watch.samples  # RUNNING: every required sample is usable
+        x, z = samples[PISTON_POSITION], samples[SPOOL_POSITION]
+        piston_pressure, rod_pressure = samples[PISTON_PRESSURE], samples[ROD_PRESSURE]
+        current = watch.usable(COIL_CURRENT, now)
+        measurement = Measurement(
+            x.value, z.value, piston_pressure.value, rod_pressure.value,
+            None if current is None else current.value,  # not used by the law
+            x.velocity, z.velocity)
+        status = self.controller.step(now, measurement)
+        compute_time = time.perf_counter() - started
+        newest = max(x.receive_time, z.receive_time, piston_pressure.receive_time,
+                     rod_pressure.receive_time)
+        self.compute_times[self.steps % len(self.compute_times)] = compute_time
+        self.steps += 1
+        fault = int(status.fault)
+        self.fault_counts[fault] += 1
+        if fault:
+            self.last_fault = fault
+        values = [*status, period, compute_time, now - newest]
+        if not all(map(math.isfinite, values)):
+            for index, value in enumerate(values):
+                if not math.isfinite(value):
+                    values[index] = 0.0
+                    self.non_finite_outputs += 1
+        return LoopOutput(self.finite(status.force), values, verdict)
+
+    def finite(self, force):
+        """Return ``force`` [N], or 0 N (counted) when it is not finite."""
+        if math.isfinite(force):
+            return force
+        self.non_finite_outputs += 1
+        return 0.0

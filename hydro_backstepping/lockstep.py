@@ -1,0 +1,127 @@
+"""The plant's side of lockstep: which tick waits for which command, and what to do without one.
+
+In ``lockstep`` the plant is the clock of the rig.  It publishes the samples of sensor tick k,
+stamped with the simulated time t_k = k T, and integrates [t_k, t_k+1] only once the command
+that answers t_k has arrived.  Only control ticks wait: with a control period of N sensor
+periods, ticks k = 0, N, 2N, ... wait and the ones between advance at once under the held
+command, as a zero-order hold does.
+
+A command names the tick it answers by its stamp (``solenoid/force_command_stamped``), so the
+handshake survives lost, late and repeated messages:
+
+- an answer to the awaited tick advances the plant; any other answer is ignored (counted);
+- while the answer is missing, the samples of the awaited tick are sent again every
+  ``resend_after`` of wall time (a controller that missed them, or started late, answers then;
+  one that already answered sends its answer again, which the plant takes once);
+- once the plant has been answered at least once, no answer for ``timeout`` of wall time means
+  the controller is gone: the plant runs free, one sensor period per tick of its steady timer,
+  under the command gate's watchdog (which counts simulated time), until a controller answers
+  again; then it waits for the answer to its newest tick and the lockstep goes on.
+
+Before the first answer the plant waits at t = 0 however long it takes, sending its first
+samples again: a simulator paused until its controller is there.  :class:`Lockstep` is that
+bookkeeping with the wall time passed in, so it is tested without a clock or a middleware.
+"""
+
+WAIT, RESEND, RUN_FREE = 'wait', 'resend', 'run free'  # what poll() asks for
+TAKE, IGNORE, RESUME = 'take', 'ignore', 'resume'  # what answer() makes of a command
+
+
+class Lockstep:
+    """Tick counter and handshake state of a plant in lockstep.
+
+    Parameters
+    ----------
+    sensor_period_ns : int
+        Sensor period T [ns].
+    control_every : int
+        Sensor periods per control period, >= 1.
+    timeout : float
+        Wall time [s] without the awaited answer after which the plant runs free.
+    resend_after : float
+        Wall time [s] after which the samples of an unanswered tick are sent again.
+
+    Attributes
+    ----------
+    tick : int
+        The sensor tick whose samples were published last.
+    awaiting : bool
+        Whether that tick waits for its command.
+    free_running : bool
+        Whether the plant advances on its own timer (no controller answered in time).
+    answers, ignored_answers, timeouts, resends : int
+        Answers taken, answers ignored (another tick's, or repeated), times the plant began to
+        run free, resends of a tick's samples.
+    """
+
+    def __init__(self, sensor_period_ns, control_every, timeout, resend_after):
+        if control_every < 1:
+            raise ValueError(f'control_every must be >= 1, got {control_every!r}')
+        self.sensor_period_ns = sensor_period_ns
+        self.control_every = control_every
+        self.timeout = timeout
+        self.resend_after = resend_after
+        self.tick = 0
+        self.awaiting = False
+        self.free_running = False
+        self.answers = 0
+        self.ignored_answers = 0
+        self.timeouts = 0
+        self.resends = 0
+        self._published_at = None  # wall time [s] the awaited tick was first published
+        self._sent_at = None  # wall time [s] its samples were last sent
+
+    @property
+    def time_ns(self):
+        """Simulated time of the current tick [ns]."""
+        return self.tick * self.sensor_period_ns
+
+    def is_control_tick(self, tick=None):
+        """Whether sensor tick ``tick`` (default: the current one) waits for a command."""
+        return (self.tick if tick is None else tick) % self.control_every == 0
+
+    def published(self, wall):
+        """Record that the samples of the current tick went out at wall time ``wall`` [s]."""
+        self._sent_at = wall
+        if not self.awaiting:
+            self._published_at = wall
+        self.awaiting = not self.free_running and self.is_control_tick()
+
+    def advanced(self):
+        """Record that the plant integrated one sensor period: the next tick is current."""
+        self.tick += 1
+        self.awaiting = False
+
+    def answer(self, stamp_ns):
+        """Judge a command stamped ``stamp_ns`` [ns]: TAKE, IGNORE or RESUME.
+
+        TAKE: it answers the awaited tick; apply it and advance.  IGNORE: it answers another
+        tick, or the awaited one again.  RESUME: a controller answered during a free run; the
+        plant advances to its next control tick (if the current one is not) and waits there.
+        """
+        if self.free_running:
+            self.free_running = False
+            self.ignored_answers += 1
+            return RESUME
+        if self.awaiting and stamp_ns == self.time_ns:
+            self.awaiting = False
+            self.answers += 1
+            return TAKE
+        self.ignored_answers += 1
+        return IGNORE
+
+    def poll(self, wall):
+        """Say what the plant should do at wall time ``wall`` [s]: WAIT, RESEND or RUN_FREE."""
+        if self.free_running:
+            return RUN_FREE
+        if not self.awaiting:
+            return WAIT
+        if self.answers and wall - self._published_at > self.timeout:
+            self.free_running = True
+            self.awaiting = False
+            self.timeouts += 1
+            return RUN_FREE
+        if wall - self._sent_at > self.resend_after:
+            self.resends += 1
+            return RESEND
+        return WAIT

@@ -1,0 +1,132 @@
+"""The offline twin of a trial: the same configuration run by the offline simulation, compared.
+
+A trial in ``lockstep`` is the sampled closed loop itself, so the offline simulation of the
+same parameter file (same model, plant, sensors and seed, same law, gains and reference, same
+control and sensor periods) must give the same command and the same tracking error at every
+control step.  :func:`offline_twin` builds that simulation from the parameter file the trial
+ran with, the way the two nodes build theirs (their parameter declarations give every
+default), runs it and compares it with the bag's ``controller/status``.
+"""
+
+import numpy as np
+import yaml
+
+from hydro_backstepping.control_loop import ControlLoop
+from hydro_backstepping.controller import ControllerStatus, TrackingController
+from hydro_backstepping.controller_node import (
+    LOOP_SPECS,
+    _section,
+    estimator_specs,
+    runtime_config,
+    runtime_specs,
+)
+from hydro_backstepping.controller_node import NODE_NAME as CONTROLLER_NODE
+from hydro_backstepping.estimation import EstimatorOptions
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.plant import PlantOptions, PlantState
+from hydro_backstepping.plant_node import NODE_NAME as PLANT_NODE
+from hydro_backstepping.plant_node import (
+    NODE_SPECS,
+    PLANT_SPECS,
+    SENSOR_SPECS,
+    simulated_rig,
+)
+from hydro_backstepping.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
+from hydro_backstepping.sensor_watch import SensorWatch, sensor_channels
+from hydro_backstepping.sensors import SensorOptions
+from hydro_backstepping.simulation import simulate
+
+COMPARED = ('force', 'tracking_error')  # status fields compared step by step
+
+
+def node_parameters(document, node_name):
+    """Parameters a ROS 2 parameter file gives ``node_name``: the ``/**`` section, then its own.
+
+    Parameters
+    ----------
+    document : dict
+        The parsed YAML of a ``--params-file``.
+    node_name : str
+        Node name without namespace, e.g. 'backstepping_controller'.
+    """
+    values = {}
+    for key in ('/**', f'/**/{node_name}', node_name, f'/{node_name}'):
+        values.update(_flatten((document.get(key) or {}).get('ros__parameters') or {}))
+    return values
+
+
+def _flatten(section, prefix=''):
+    """Nested ros__parameters dicts to dotted names, as ROS declares them."""
+    flat = {}
+    for key, value in section.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f'{prefix}{key}.'))
+        else:
+            flat[f'{prefix}{key}'] = value
+    return flat
+
+
+def _declared(specs, given):
+    """Values of ``specs`` as a node declares them: the file's value, else the default."""
+    return {spec.name: given.get(spec.name, spec.default) for spec in specs}
+
+
+def build_twin(parameters_text):
+    """Return (loop, plant, sensors, sensor_period) of the trial this parameter file runs."""
+    document = yaml.safe_load(parameters_text) or {}
+    plant_values = node_parameters(document, PLANT_NODE)
+    controller_values = node_parameters(document, CONTROLLER_NODE)
+    model = build(ModelParameters, _declared(MODEL_SPECS, controller_values))
+    clock = rig_clock(_declared(CLOCK_SPECS, controller_values))
+    settings = _declared(NODE_SPECS, plant_values)
+    rest = PlantState.at_rest(model, settings['initial_piston_position'])
+    pressures = {'piston_pressure': plant_values.get('initial_piston_pressure',
+                                                     rest.piston_pressure),
+                 'rod_pressure': plant_values.get('initial_rod_pressure', rest.rod_pressure)}
+    plant, sensors = simulated_rig(
+        model, build(PlantOptions, _declared(PLANT_SPECS, plant_values)),
+        build(SensorOptions, _declared(SENSOR_SPECS, plant_values)),
+        rest.piston_position, pressures)
+    loop_values = _declared(LOOP_SPECS, controller_values)
+    values = dict(loop_values, **_declared(runtime_specs(model), controller_values))
+    law, backstepping_gains, pid_gains, reference = runtime_config(model, values)
+    estimator = build(EstimatorOptions, _section(
+        _declared(estimator_specs(), controller_values), 'estimator'))
+    period = clock.control_period
+    controller = TrackingController(model, law, backstepping_gains, pid_gains, reference,
+                                    estimator, period)
+    loop = ControlLoop(controller, SensorWatch(
+        sensor_channels(model), loop_values['stale_periods'] * period,
+        loop_values['restart_periods'] * period))
+    return loop, plant, sensors, clock.sensor_period
+
+
+def offline_twin(parameters_text, status):
+    """Run the offline twin for as many control steps as ``status`` has; compare.
+
+    Parameters
+    ----------
+    parameters_text : str
+        The parameter file the trial ran with.
+    status : dict of str to ndarray
+        The trial's controller/status columns; each row is matched to the twin's step by its
+        ``time`` (a step missing from the bag is not compared).
+
+    Returns
+    -------
+    dict
+        ``steps`` compared, and ``max_force_difference`` [N], ``max_error_difference`` [m];
+        the twin under ``trajectory``.
+    """
+    loop, plant, sensors, sensor_period = build_twin(parameters_text)
+    rows = np.rint(np.asarray(status['time']) / loop.period).astype(int)
+    trajectory = simulate(loop.controller, plant, sensors, (rows.max() + 1) * loop.period,
+                          sensor_period=sensor_period, loop=loop)
+    differences = {}
+    for name in COMPARED:
+        twin = trajectory.status[rows, ControllerStatus._fields.index(name)]
+        differences[name] = float(np.max(np.abs(twin - status[name])))
+    return {'steps': len(rows),
+            'max_force_difference': differences['force'],
+            'max_error_difference': differences['tracking_error'],
+            'trajectory': trajectory}
