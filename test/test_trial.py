@@ -237,7 +237,7 @@ def _calls(tree, name):
 def test_launch_file_defines_generate_launch_description():
     tree = _launch_tree()
     functions = [node.name for node in tree.body if isinstance(node, ast.FunctionDef)]
-    assert functions == ['generate_launch_description']
+    assert 'generate_launch_description' in functions
 
 
 def test_launch_file_records_the_recorders_topics_with_ros2_bag_record():
@@ -246,11 +246,14 @@ def test_launch_file_records_the_recorders_topics_with_ros2_bag_record():
     imports = {(node.module, alias.name) for node in ast.walk(tree)
                if isinstance(node, ast.ImportFrom) for alias in node.names}
     assert ('hydro_backstepping.topics', 'TRIAL_TOPICS') in imports
-    (record,) = _calls(tree, 'ExecuteProcess')
-    command = next(k.value for k in record.keywords if k.arg == 'cmd')
+    commands = [node.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
+                and [ast.unparse(target) for target in node.targets] == ['command']]
+    package, command = commands
     words = [e.value for e in command.elts if isinstance(e, ast.Constant)]
     assert words[:5] == ['ros2', 'bag', 'record', '-s', 'mcap']
-    (topics,) = [e.value for e in command.elts if isinstance(e, ast.Starred)]
+    assert [e.value for e in package.elts[:4]] == ['ros2', 'run', 'hydro_backstepping',
+                                                   'recorder']
+    topics = [e.value for e in command.elts if isinstance(e, ast.Starred)][-1]
     assert ast.unparse(topics) == '[topic.name for topic in TRIAL_TOPICS]'
     assert inspect.signature(Recorder).parameters['topics'].default is TRIAL_TOPICS
 
@@ -262,8 +265,9 @@ def test_launch_file_starts_both_nodes_with_the_parameter_file():
         keywords = {k.arg: k.value for k in call.keywords}
         nodes[keywords['name'].value] = (keywords['executable'].value,
                                          ast.unparse(keywords['parameters']))
-    assert nodes == {'hydraulic_plant': ('plant_node', '[params_file]'),
-                     'backstepping_controller': ('controller_node', '[params_file]')}
+    parameters = "[params_file, {'time_mode': time_mode}]"
+    assert nodes == {'hydraulic_plant': ('plant_node', parameters),
+                     'backstepping_controller': ('controller_node', parameters)}
     setup = (SOURCE_ROOT / 'setup.py').read_text()
     for executable, _ in nodes.values():
         assert f"'{executable} = hydro_backstepping." in setup

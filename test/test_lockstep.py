@@ -1,0 +1,238 @@
+"""Lockstep: the plant's handshake, the core control loop on a fake clock, and trials over DDS.
+
+A lockstep trial is the sampled closed loop itself: every command and tracking error in its
+bag equals, bit for bit, the offline simulation of the same parameter file (the report's
+offline twin), whatever the machine's speed or load; only the wall time changes.
+"""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from ros_harness import NodeProcess
+
+from hydro_backstepping.control_loop import (
+    PISTON_POSITION,
+    PISTON_PRESSURE,
+    ROD_PRESSURE,
+    SPOOL_POSITION,
+    ControlLoop,
+    control_ratio,
+    seconds,
+)
+from hydro_backstepping.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
+from hydro_backstepping.report import read_bag
+from hydro_backstepping.sensor_watch import HOLDING, RUNNING, WAITING
+from hydro_backstepping.simulation import Scenario
+
+PERIOD_NS = 1_000_000
+
+
+# The plant's handshake ----------------------------------------------------------------------
+
+def test_a_control_tick_waits_for_the_answer_stamped_with_it():
+    lock = Lockstep(PERIOD_NS, control_every=1, timeout=2.0, resend_after=0.5)
+    lock.published(wall=0.0)
+    assert lock.awaiting and lock.poll(0.1) == WAIT
+    assert lock.answer(PERIOD_NS) == IGNORE  # another tick's answer
+    assert lock.answer(0) == TAKE
+    assert lock.answer(0) == IGNORE  # the same answer again
+    lock.advanced()
+    assert (lock.tick, lock.time_ns, lock.awaiting) == (1, PERIOD_NS, False)
+    assert (lock.answers, lock.ignored_answers) == (1, 2)
+
+
+def test_ticks_between_control_ticks_do_not_wait():
+    lock = Lockstep(PERIOD_NS, control_every=2, timeout=2.0, resend_after=0.5)
+    waits = []
+    for _ in range(6):
+        lock.published(wall=0.0)
+        waits.append(lock.awaiting)
+        lock.advanced()
+    assert waits == [True, False] * 3
+
+
+def test_an_unanswered_tick_is_sent_again_and_never_times_out_before_the_first_answer():
+    lock = Lockstep(PERIOD_NS, control_every=1, timeout=2.0, resend_after=0.5)
+    lock.published(wall=0.0)
+    assert lock.poll(0.4) == WAIT
+    assert lock.poll(0.6) == RESEND
+    lock.published(wall=0.6)
+    assert lock.poll(100.0) == RESEND  # paused at t = 0 until a controller answers
+    assert (lock.timeouts, lock.resends, lock.free_running) == (0, 2, False)
+
+
+def test_no_answer_within_the_timeout_runs_free_until_a_controller_answers():
+    lock = Lockstep(PERIOD_NS, control_every=1, timeout=2.0, resend_after=0.5)
+    lock.published(wall=0.0)
+    assert lock.answer(0) == TAKE
+    lock.advanced()
+    lock.published(wall=1.0)
+    lock.published(wall=2.0)  # a resend keeps the time the tick was first published
+    assert lock.poll(3.1) == RUN_FREE
+    assert (lock.timeouts, lock.free_running, lock.awaiting) == (1, True, False)
+    lock.advanced()
+    lock.published(wall=3.2)
+    assert not lock.awaiting and lock.poll(3.3) == RUN_FREE
+    assert lock.answer(0) == RESUME  # any answer ends the free run
+    lock.published(wall=3.4)
+    assert lock.awaiting and lock.answer(lock.time_ns) == TAKE
+
+
+def test_the_control_period_is_a_whole_number_of_sensor_periods():
+    assert control_ratio(1e-3, 1e-3) == 1
+    assert control_ratio(2e-3, 1e-3) == 2
+    for control, sensor in ((1.5e-3, 1e-3), (0.5e-3, 1e-3)):
+        with pytest.raises(ValueError, match='whole multiple'):
+            control_ratio(control, sensor)
+
+
+def test_stamp_seconds_are_the_floats_a_ros_stamp_gives():
+    for nanoseconds in (0, 1, 999_999_999, 1_000_000_000, 12_345_678_901):
+        sec, nanosec = divmod(nanoseconds, 1_000_000_000)
+        assert seconds(nanoseconds) == sec + 1e-9 * nanosec
+
+
+# The control loop on a fake clock ------------------------------------------------------------
+
+def feed(loop, now, measurement, skip=()):
+    """Give the loop one sample of every sensor at ``now`` [s], except those in ``skip``."""
+    for name, value in ((PISTON_POSITION, measurement.piston_position),
+                        (SPOOL_POSITION, measurement.spool_position),
+                        (PISTON_PRESSURE, measurement.piston_pressure),
+                        (ROD_PRESSURE, measurement.rod_pressure)):
+        if name not in skip:
+            loop.sample(name, now, now, value)
+
+
+@pytest.fixture
+def rig():
+    controller, plant, sensors = Scenario().build()
+    return ControlLoop.around(controller), plant, sensors
+
+
+def test_the_loop_waits_for_every_sensor_then_runs_the_law(rig):
+    loop, plant, sensors = rig
+    measurement = sensors.measure(plant.state)
+    feed(loop, 0.0, measurement, skip=(ROD_PRESSURE,))
+    output = loop.step(0.0)
+    assert (output.force, output.status, output.verdict.state) == (0.0, None, WAITING)
+    assert output.verdict.problems == ((ROD_PRESSURE, 'no sample received yet'),)
+    feed(loop, 1e-3, measurement)
+    output = loop.step(1e-3)
+    assert output.verdict.state == RUNNING and output.status is not None
+    assert output.status[0] == 0.0  # the reference clock starts at the first running step
+    assert (loop.ticks, loop.steps) == (2, 1)
+
+
+def test_a_stale_sensor_holds_zero_newtons_and_a_short_hold_resumes_in_place(rig):
+    loop, plant, sensors = rig
+    period = loop.period
+    measurement = sensors.measure(plant.state)
+    for k in range(10):
+        feed(loop, k * period, measurement)
+        assert loop.step(k * period).verdict.state == RUNNING
+    for k in range(10, 20):  # the encoder stops
+        feed(loop, k * period, measurement, skip=(PISTON_POSITION,))
+        output = loop.step(k * period)
+    assert output.force == 0.0 and output.verdict.state == HOLDING
+    assert output.verdict.problems[0][1].startswith('stale: last sample')
+    assert loop.watch.hold_events == 1
+    feed(loop, 20 * period, measurement)
+    output = loop.step(20 * period)
+    assert output.verdict.state == RUNNING and not output.verdict.restart
+    assert output.status[0] == pytest.approx(20 * period)  # the reference time ran on
+
+
+def test_a_long_hold_restarts_the_reference_clock(rig):
+    loop, plant, sensors = rig
+    period = loop.period
+    measurement = sensors.measure(plant.state)
+    feed(loop, 0.0, measurement)
+    loop.step(0.0)
+    loop.sample(PISTON_POSITION, period, period, float('nan'))
+    assert loop.step(period).verdict.problems[0][1].startswith('invalid: value nan')
+    later = 500 * period  # longer than the 200 periods of RESTART_PERIODS
+    feed(loop, later, measurement)
+    output = loop.step(later)
+    assert output.verdict.restart and loop.restarts == 1
+    assert output.status[0] == 0.0
+
+
+def test_late_periods_are_counted_in_the_clock_of_the_caller(rig):
+    loop, plant, sensors = rig
+    measurement = sensors.measure(plant.state)
+    for now in (0.0, 1e-3, 2e-3, 4e-3):
+        feed(loop, now, measurement)
+        loop.step(now)
+    assert loop.late_periods == 1
+
+
+# Lockstep trials over DDS ---------------------------------------------------------------------
+
+def busy_loops(count, seconds_limit=600):
+    """Start ``count`` bounded CPU hogs; the caller terminates them."""
+    code = (f'import time\nend = time.monotonic() + {seconds_limit}\n'
+            f'while time.monotonic() < end: pass')
+    return [subprocess.Popen([sys.executable, '-c', code]) for _ in range(count)]
+
+
+def run_trial(folder, name, *arguments):
+    """Run a lockstep trial of 10 s; return its report and the record of its bag."""
+    output = folder / name
+    process = NodeProcess('hydro_backstepping.trial', '--duration', 10, '--output', output,
+                          *arguments, log_dir=folder, name=name).start()
+    try:
+        assert process.process.wait(600.0) == 0, process.output()
+    finally:
+        process.terminate()
+    return json.loads((output / 'report.json').read_text()), read_bag(output / 'bag')
+
+
+def assert_complete(record, steps):
+    """Every control step in controller/status, every sensor tick on every stamped topic."""
+    ticks = np.rint(record.status['time'] / 1e-3)
+    assert np.array_equal(ticks, np.arange(len(ticks)))
+    assert len(ticks) >= steps
+    for name, series in record.signals.items():
+        if series.stamp is not None:
+            assert np.array_equal(series.stamp, np.arange(len(series.stamp)) * 1_000_000), name
+            assert len(series.stamp) >= steps, name
+
+
+@pytest.fixture(scope='module')
+def lockstep_trials(tmp_path_factory):
+    folder = tmp_path_factory.mktemp('lockstep')
+    quiet = run_trial(folder, 'quiet')
+    hogs = busy_loops(2)
+    try:
+        loaded = run_trial(folder, 'loaded')
+    finally:
+        for hog in hogs:
+            hog.kill()
+    return quiet, loaded, run_trial(folder, 'pid', '--law', 'pid')
+
+
+@pytest.mark.timeout(1800)
+@pytest.mark.parametrize('which', [0, 2], ids=['backstepping', 'pid'])
+def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, which):
+    report, record = lockstep_trials[which]
+    assert report['time_mode'] == 'lockstep'
+    twin = report['offline_twin']
+    assert twin['steps'] >= 10_000
+    assert twin['max_force_difference'] == 0.0
+    assert twin['max_error_difference'] == 0.0
+    assert_complete(record, 10_000)
+    assert report['real_time_factor'] > 0.0
+    assert report['tracking']['rms_settled'] < 50e-6  # about 8 um offline (backstepping)
+
+
+@pytest.mark.timeout(1800)
+def test_two_cpu_hogs_change_nothing_but_the_wall_time(lockstep_trials):
+    (_, quiet), (loaded_report, loaded), _ = lockstep_trials
+    assert loaded_report['offline_twin']['max_force_difference'] == 0.0
+    steps = min(len(quiet.status['time']), len(loaded.status['time']))
+    for field in ('force', 'tracking_error', 'lyapunov'):
+        assert np.array_equal(quiet.status[field][:steps], loaded.status[field][:steps]), field
