@@ -34,14 +34,14 @@ CPU_LINE = re.compile(r'CPU during the run: (.*)')
 def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR):
     """Run one trial at ``rate`` [Hz]; return its report and the CPU share of each process."""
     document = yaml.safe_load(config_file().read_text())
-    document['hydraulic_plant']['ros__parameters']['sensor_rate'] = float(rate)
-    document['backstepping_controller']['ros__parameters']['control_rate'] = float(rate)
+    document['/**']['ros__parameters'].update(sensor_rate=float(rate), control_rate=float(rate))
     params = folder / f'params-{rate:g}.yaml'
     params.write_text(yaml.safe_dump(document, sort_keys=False))
     output = folder / f'trial-{rate:g}-{executor}'
     finished = subprocess.run(
         [sys.executable, '-m', 'hydro_backstepping.trial', '--duration', str(duration),
-         '--params-file', str(params), '--output', str(output), '--executor', executor],
+         '--params-file', str(params), '--output', str(output), '--executor', executor,
+         '--time-mode', 'wall'],
         capture_output=True, text=True, timeout=duration + 300.0)
     if finished.returncode != 0:
         reason = (finished.stderr.strip().splitlines() or ['no message'])[-1]

@@ -16,6 +16,14 @@ import math
 from pathlib import Path
 
 from benchmarks.report import print_table, write_json
+from hydro_backstepping.control_loop import (
+    PISTON_POSITION,
+    PISTON_PRESSURE,
+    ROD_PRESSURE,
+    SPOOL_POSITION,
+    STATUS_FIELDS,
+    ControlLoop,
+)
 from hydro_backstepping.simulation import Scenario
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'resume.json'
@@ -26,28 +34,35 @@ AFTER = 1.0  # [s] window after the resume
 
 
 def after_loss(loss_start, loss_length, restart):
-    """Max and RMS tracking error [m], max |u| [N] and the saturated share over AFTER."""
+    """Max and RMS tracking error [m], max |u| [N] and the saturated share over AFTER.
+
+    The controller runs in the node's ControlLoop, on simulated time: the encoder's samples
+    stop for ``loss_length``, the loop holds 0 N once they are stale, and on their return it
+    resumes in place or (``restart``) restarts the controller.
+    """
     scenario = Scenario()
     controller, plant, sensors = scenario.build()
+    loop = ControlLoop.around(controller, restart_periods=0 if restart else 10 ** 9)
     period = controller.period
     first = round(loss_start / period)
     resume = first + round(loss_length / period)
     errors, forces = [], []
     for k in range(resume + round(AFTER / period)):
+        now = k * period
         state = plant.state
         measurement = sensors.measure(state)
-        if first <= k < resume:
-            controller.hold()
-            force = 0.0
-        else:
-            if k == resume and restart:
-                controller.restart()
-            status = controller.step(k * period, measurement)
-            force = status.force
-            if k >= resume:
-                errors.append(status.reference_position - state.piston_position)
-                forces.append(abs(force))
-        plant.advance(force, period)
+        for name, value in ((SPOOL_POSITION, measurement.spool_position),
+                            (PISTON_PRESSURE, measurement.piston_pressure),
+                            (ROD_PRESSURE, measurement.rod_pressure)):
+            loop.sample(name, now, now, value)
+        if not first <= k < resume:
+            loop.sample(PISTON_POSITION, now, now, measurement.piston_position)
+        output = loop.step(now)
+        if k >= resume:
+            errors.append(output.status[STATUS_FIELDS.index('reference_position')]
+                          - state.piston_position)
+            forces.append(abs(output.force))
+        plant.advance(output.force, period)
     limit = scenario.model.solenoid_force_limit
     return (max(abs(error) for error in errors),
             math.sqrt(sum(error ** 2 for error in errors) / len(errors)),

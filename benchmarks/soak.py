@@ -125,7 +125,7 @@ def main(argv=None):
         # The report is written here, from the one reading of the bag the windows need too.
         process = subprocess.Popen(
             [sys.executable, '-m', 'hydro_backstepping.trial', '--duration', str(duration),
-             '--output', str(trial), '--no-report'], stdout=subprocess.PIPE,
+             '--output', str(trial), '--no-report', '--time-mode', 'wall'], stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True)
         watch = TrialWatch(process, sample_period)
         returncode = watch.wait(duration + 600.0)

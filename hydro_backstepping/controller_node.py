@@ -110,6 +110,7 @@ LOCKSTEP_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
                           reliability=ReliabilityPolicy.RELIABLE)
 LOCKSTEP_POLL = 0.01  # [s] steady-clock check for a tick waiting for subscribers to match
 MATCH_LIMIT = 5.0  # [s] longest wait for the graph's subscribers to match before answering
+PLANT_SILENCE = 2.0  # [s] lockstep: no sample for this long is reported on diagnostics
 DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 LOG_THROTTLE = 1.0  # [s] between repeated warnings of one kind
@@ -491,6 +492,10 @@ class ControllerNode(Node):
         ``invalid <sensor>``).
         """
         state = self.watch.state
+        silence = self._handshake.silence() if self._stamped_publisher is not None else 0.0
+        if silence > PLANT_SILENCE:
+            return (f'lockstep: no samples for {silence:.1f} s, waiting for the plant '
+                    f'(the clock of the rig)')
         if state == RUNNING:
             return 'running'
         if state == WAITING:
@@ -530,11 +535,12 @@ class ControllerNode(Node):
         values['last_fault'] = FAULT_NAMES[loop.last_fault]
         faults = loop.steps - loop.fault_counts[0]
         # WARN while holding, waiting, or when the law faulted since the previous message.
-        level = DiagnosticStatus.OK if watch.state == RUNNING and faults == \
+        message = self.state_text()
+        level = DiagnosticStatus.OK if message == 'running' and faults == \
             self._faults_reported else DiagnosticStatus.WARN
         self._faults_reported = faults
         status = DiagnosticStatus(
-            level=level, name=NODE_NAME, message=self.state_text(),
+            level=level, name=NODE_NAME, message=message,
             hardware_id='hydro_backstepping',
             values=[KeyValue(key=key, value=f'{value:.6g}' if isinstance(value, float)
                              else str(value)) for key, value in values.items()])
@@ -567,10 +573,16 @@ class LockstepAnswers:
         self._ready = False
         self._ready_since = None
         self.newest = 0.0  # simulated time of the newest complete tick [s]
+        self._last_sample = None  # steady time of the newest sample [s]
+
+    def silence(self):
+        """Steady time [s] since the newest sample (0 before the first)."""
+        return 0.0 if self._last_sample is None else time.monotonic() - self._last_sample
 
     def received(self, name, stamp_ns):
         """Note that sensor ``name`` delivered its sample of tick ``stamp_ns`` [ns]."""
         self._stamps[name] = stamp_ns
+        self._last_sample = time.monotonic()
         if stamp_ns % self._control_period_ns or any(
                 stamp != stamp_ns for stamp in self._stamps.values()):
             return
