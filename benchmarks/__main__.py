@@ -6,6 +6,7 @@
 import sys
 
 from benchmarks import (
+    lockstep,
     realtime,
     recorder_throughput,
     resume_after_loss,
@@ -18,6 +19,7 @@ BENCHMARKS = {
     'tracking': tracking.main,  # offline: the laws against each other, cases and rates
     'speed': simulator_speed.main,  # offline: simulator real-time factor and its profile
     'realtime': realtime.main,  # over DDS: the control loop at 1 and 2 kHz, bag completeness
+    'lockstep': lockstep.main,  # over DDS: simulated time's speed, the offline twin
     'recorder': recorder_throughput.main,  # over DDS: the recorder at full rate
     'resume': resume_after_loss.main,  # offline: resuming after a sensor loss
     'soak': soak.main,  # over DDS: a 10 minute trial, memory and timing over time

@@ -20,6 +20,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import time
 
 import yaml
 
@@ -31,22 +32,31 @@ DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'realtime.json'
 CPU_LINE = re.compile(r'CPU during the run: (.*)')
 
 
-def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR):
-    """Run one trial at ``rate`` [Hz]; return its report and the CPU share of each process."""
+def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall',
+              control_rate=None):
+    """Run one trial at sensor ``rate`` [Hz]; return its report and each process's CPU share.
+
+    ``control_rate`` [Hz] defaults to ``rate``; ``time_mode`` is the trial's.
+    """
+    control_rate = rate if control_rate is None else control_rate
     document = yaml.safe_load(config_file().read_text())
-    document['/**']['ros__parameters'].update(sensor_rate=float(rate), control_rate=float(rate))
-    params = folder / f'params-{rate:g}.yaml'
+    document['/**']['ros__parameters'].update(sensor_rate=float(rate),
+                                              control_rate=float(control_rate))
+    name = f'{rate:g}-{control_rate:g}-{executor}-{time_mode}'
+    params = folder / f'params-{name}.yaml'
     params.write_text(yaml.safe_dump(document, sort_keys=False))
-    output = folder / f'trial-{rate:g}-{executor}'
+    output = folder / f'trial-{name}'
+    started = time.monotonic()
     finished = subprocess.run(
         [sys.executable, '-m', 'hydro_backstepping.trial', '--duration', str(duration),
          '--params-file', str(params), '--output', str(output), '--executor', executor,
-         '--time-mode', 'wall'],
-        capture_output=True, text=True, timeout=duration + 300.0)
+         '--time-mode', time_mode],
+        capture_output=True, text=True, timeout=20 * duration + 300.0)
     if finished.returncode != 0:
         reason = (finished.stderr.strip().splitlines() or ['no message'])[-1]
         raise RuntimeError(f'trial at {rate:g} Hz, {executor} executor, failed: {reason}\n'
                            f'{finished.stdout}\n{finished.stderr}')
+    print(f'  {time.monotonic() - started:.0f} s', flush=True)
     cpu = {}
     match = CPU_LINE.search(finished.stdout)
     if match:

@@ -63,7 +63,8 @@ def test_dispatch_rejects_an_unknown_benchmark():
     result = benchmark_process('speeed')
     names = ','.join([*BENCHMARKS, 'all'])
     assert result.returncode != 0 and f'{{{names}}}' in result.stderr
-    assert {'tracking', 'speed', 'realtime', 'recorder', 'resume', 'soak'} == set(BENCHMARKS)
+    assert {'tracking', 'speed', 'realtime', 'lockstep', 'recorder', 'resume',
+            'soak'} == set(BENCHMARKS)
 
 
 def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
@@ -74,6 +75,15 @@ def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
         timing = case['timing']
         assert timing['rate'] > 0 and {'p50', 'p99', 'max'} <= timing['sensor_latency'].keys()
         assert set(case['cpu_percent']) == {'recorder', 'plant', 'controller'}
+
+
+def test_lockstep_quick_runs_a_trial_that_equals_its_twin(tmp_path):
+    report = run_benchmark('lockstep', tmp_path / 'lockstep.json')
+    (case,) = report['cases']
+    assert (case['sensor_rate'], case['control_rate']) == (1000.0, 1000.0)
+    assert case['real_time_factor'] > 0.0
+    assert case['offline_twin']['max_force_difference'] == 0.0
+    assert set(case['cpu_percent']) == {'recorder', 'plant', 'controller'}
 
 
 def test_recorder_quick_records_every_topic(tmp_path):

@@ -29,6 +29,7 @@ from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.pid import PidGains
 from hydro_backstepping.plant import PlantOptions, PlantState
 from hydro_backstepping.ros_parameters import (
+    CLOCK_SPECS,
     MODEL_SPECS,
     InvalidParameterError,
     declare,
@@ -42,6 +43,7 @@ MODEL = ModelParameters()
 # (group, specs, the core class validating them or None, prefix of the names in that class)
 GROUPS = [
     ('model', MODEL_SPECS, ModelParameters, ''),
+    ('clock', CLOCK_SPECS, None, ''),
     ('plant', plant_node.PLANT_SPECS, PlantOptions, ''),
     ('sensors', plant_node.SENSOR_SPECS, SensorOptions, ''),
     ('plant node', plant_node.NODE_SPECS + plant_node.initial_pressure_specs(
@@ -168,8 +170,16 @@ START_CASES = [
      'stale_periods is outside its allowed range [1, 1000]'),
     ('controller', {'backstepping_controller': {'stale_periods': 5.0}},
      'stale_periods must be an integer'),
-    ('plant', {'hydraulic_plant': {'sensor_rate': 1000}},
+    ('plant', {'/**': {'sensor_rate': 1000}},
      'sensor_rate must be a floating-point number'),
+    ('plant', {'/**': {'time_mode': 'lockstep', 'control_rate': 300.0}},
+     'time_mode lockstep: the control period (3.33333 ms) must be the sensor period (1 ms) '
+     'or a whole multiple of it: choose control_rate = sensor_rate / N'),
+    ('controller', {'/**': {'time_mode': 'lockstep', 'control_rate': 2000.0}},
+     'time_mode lockstep: the control period (0.5 ms) must be the sensor period (1 ms) '
+     'or a whole multiple of it: choose control_rate = sensor_rate / N'),
+    ('controller', {'/**': {'time_mode': 'simulated'}},
+     "time_mode 'simulated' is unknown; valid time modes are: lockstep, wall"),
     ('plant', {'hydraulic_plant': {'watchdog_timeout': 0.05}},
      'unknown parameter(s) watchdog_timeout'),
     ('controller', {'backstepping_controller': {'backstepping.k5': 1.0}},

@@ -8,16 +8,22 @@ offline twin), whatever the machine's speed or load; only the wall time changes.
 import json
 import subprocess
 import sys
+import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
-from ros_harness import NodeProcess
+from ros_harness import NodeProcess, TestNode
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64, Float64MultiArray
+import yaml
 
 from hydro_backstepping.control_loop import (
     PISTON_POSITION,
     PISTON_PRESSURE,
     ROD_PRESSURE,
     SPOOL_POSITION,
+    STATUS_FIELDS,
     ControlLoop,
     control_ratio,
     seconds,
@@ -25,6 +31,7 @@ from hydro_backstepping.control_loop import (
 from hydro_backstepping.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
 from hydro_backstepping.report import read_bag
 from hydro_backstepping.sensor_watch import HOLDING, RUNNING, WAITING
+from hydro_backstepping.share import config_file
 from hydro_backstepping.simulation import Scenario
 
 PERIOD_NS = 1_000_000
@@ -236,3 +243,103 @@ def test_two_cpu_hogs_change_nothing_but_the_wall_time(lockstep_trials):
     steps = min(len(quiet.status['time']), len(loaded.status['time']))
     for field in ('force', 'tracking_error', 'lyapunov'):
         assert np.array_equal(quiet.status[field][:steps], loaded.status[field][:steps]), field
+
+
+# Faults in lockstep over DDS ------------------------------------------------------------------
+
+def lockstep_parameters(folder, **plant):
+    """Write the default configuration in lockstep, plant parameters overridden; its path."""
+    document = yaml.safe_load(config_file().read_text())
+    document['/**']['ros__parameters']['time_mode'] = 'lockstep'
+    document['hydraulic_plant']['ros__parameters'].update(plant)
+    path = folder / 'lockstep.yaml'
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+def start_node(module, params, folder, name, *ros_args):
+    return NodeProcess(module, '--ros-args', '--params-file', params, *ros_args,
+                       log_dir=folder, name=name).start()
+
+
+class Diagnostics:
+    """The newest diagnostics values of each node, as a test node receives them."""
+
+    def __init__(self, test_node, topic='diagnostics'):
+        self.latest = {}
+        test_node.node.create_subscription(DiagnosticArray, topic, self._on_message, 10)
+
+    def _on_message(self, msg):
+        for status in msg.status:
+            self.latest[status.name] = {item.key: item.value for item in status.values}
+
+    def value(self, node, key, default=None):
+        return self.latest.get(node, {}).get(key, default)
+
+    def wait(self, what, condition, timeout=60.0):
+        deadline = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < deadline, f'no {what} within {timeout} s: {self.latest}'
+            time.sleep(0.05)
+
+
+@pytest.mark.timeout(300)
+def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(tmp_path):
+    """SIGKILL of the controller: the plant runs free under the watchdog, then locks again.
+
+    A plain Float64 publisher of 60 N beside the controller all along is not taken in
+    lockstep: the plant's answers come from the stamped topic only.
+    """
+    params = lockstep_parameters(tmp_path, lockstep_timeout=0.5)
+    plant = start_node('hydro_backstepping.plant_node', params, tmp_path, 'plant')
+    controller = start_node('hydro_backstepping.controller_node', params, tmp_path, 'controller')
+    with TestNode('lockstep_watcher') as test_node:
+        diagnostics = Diagnostics(test_node)
+        with test_node.publish_at_rate('solenoid/force_command', Float64, 100.0,
+                                       lambda _: Float64(data=60.0)):
+            diagnostics.wait('1000 lockstep answers', lambda: int(diagnostics.value(
+                'hydraulic_plant', 'lockstep_answers', 0)) >= 1000)
+            assert diagnostics.value('hydraulic_plant', 'watchdog_trips') == '0'
+            status = test_node.collect('controller/status', Float64MultiArray, count=50,
+                                       timeout=30.0)
+            errors = [abs(item.msg.data[STATUS_FIELDS.index('tracking_error')])
+                      for item in status]
+            assert max(errors) < 1e-4, max(errors)  # 60 N from the plain topic would show
+            controller.kill()
+            diagnostics.wait('the plant running free', lambda: diagnostics.value(
+                'hydraulic_plant', 'lockstep_free_running') == 'true')
+            assert int(diagnostics.value('hydraulic_plant', 'lockstep_timeouts')) == 1
+            diagnostics.wait('the watchdog', lambda: diagnostics.value(
+                'hydraulic_plant', 'watchdog_active') == 'true')
+            answers = int(diagnostics.value('hydraulic_plant', 'lockstep_answers'))
+            start_node('hydro_backstepping.controller_node', params, tmp_path, 'controller 2')
+            diagnostics.wait('lockstep with the new controller', lambda: int(diagnostics.value(
+                'hydraulic_plant', 'lockstep_answers')) > answers + 500
+                and diagnostics.value('hydraulic_plant', 'lockstep_free_running') == 'false')
+    assert plant.terminate().returncode == 0, plant.output()
+
+
+@pytest.mark.timeout(300)
+def test_two_rigs_in_one_domain_each_keep_their_own_clock(tmp_path):
+    """Two lockstep rigs under their own namespaces and remapped clocks: no crosstalk."""
+    params = lockstep_parameters(tmp_path)
+    rigs = ('rig1', 'rig2')
+    processes = [start_node(f'hydro_backstepping.{module}', params, tmp_path, f'{rig} {module}',
+                            '-r', f'__ns:=/{rig}', '-r', f'/clock:=/{rig}/clock')
+                 for rig in rigs for module in ('controller_node', 'plant_node')]
+    with TestNode('rigs_watcher') as test_node:
+        watchers = {rig: Diagnostics(test_node, f'/{rig}/diagnostics') for rig in rigs}
+        for rig, diagnostics in watchers.items():
+            diagnostics.wait(f'{rig} running', lambda d=diagnostics: int(d.value(
+                'hydraulic_plant', 'lockstep_answers', 0)) >= 1000)
+        clocks = {rig: test_node.collect(f'/{rig}/clock', Clock, count=20, timeout=30.0)
+                  for rig in rigs}
+        assert test_node.node.count_publishers('/clock') == 0
+    for rig, diagnostics in watchers.items():
+        assert diagnostics.value('hydraulic_plant', 'lockstep_ignored_answers') == '0', rig
+        assert diagnostics.value('hydraulic_plant', 'watchdog_trips') == '0', rig
+        stamps = [item.msg.clock.sec * 1_000_000_000 + item.msg.clock.nanosec
+                  for item in clocks[rig]]
+        assert all(b - a > 0 for a, b in zip(stamps, stamps[1:], strict=False)), (rig, stamps)
+    for process in processes:
+        assert process.terminate().returncode == 0, process.output()

@@ -20,7 +20,7 @@ import yaml
 from hydro_backstepping import plant_node
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.plant import PlantState
-from hydro_backstepping.ros_parameters import MODEL_SPECS
+from hydro_backstepping.ros_parameters import CLOCK_SPECS, MODEL_SPECS
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'default.yaml'
 MODULE = 'hydro_backstepping.plant_node'
@@ -63,7 +63,10 @@ def test_yaml_section_holds_every_plant_parameter_with_its_default():
     assert {name: type(value) for name, value in section.items()} == {
         spec.name: type(spec.default) for spec in specs}
     assert section == {spec.name: spec.default for spec in specs}
-    assert set(config['/**']['ros__parameters']) == {spec.name for spec in MODEL_SPECS}
+    shared = config['/**']['ros__parameters']
+    assert set(shared) == {spec.name for spec in MODEL_SPECS + CLOCK_SPECS}
+    assert {spec.name: shared[spec.name] for spec in CLOCK_SPECS} == {
+        spec.name: spec.default for spec in CLOCK_SPECS}  # wall: a node started by hand
 
 
 def test_help_prints_the_usage_and_exits_without_ros():
