@@ -65,7 +65,7 @@ from hydro_backstepping.control_loop import (
 )
 from hydro_backstepping.controller import FAULT_NAMES, LAWS, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
-from hydro_backstepping.executors import EXECUTORS, add_executor_argument
+from hydro_backstepping.executors import add_executor_argument, loop_executor
 from hydro_backstepping.pid import PidGains
 from hydro_backstepping.reference import (
     REFERENCE_KINDS,
@@ -636,7 +636,7 @@ def main(args=None):
     node = None
     try:
         node = ControllerNode()
-        executor = EXECUTORS[options.executor]()
+        executor = loop_executor(options.executor)
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)

@@ -5,6 +5,8 @@
 Python for every callback.  The real-time benchmark runs the loop under each, side by side.
 """
 
+import gc
+
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 
@@ -16,3 +18,14 @@ def add_executor_argument(parser):
     """Add ``--executor {events,single-threaded}`` to an argparse parser."""
     parser.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR,
                         help=f'rclpy executor to spin in (default {DEFAULT_EXECUTOR})')
+
+
+def loop_executor(name):
+    """Return a new executor of kind ``name``, after freezing the objects made so far.
+
+    ``gc.freeze()`` moves every object that exists at the end of a node's start-up (numba,
+    numpy and rclpy make a large heap) out of the cyclic garbage collector's generations, so
+    the collections during the loop traverse only what the loop itself allocates.
+    """
+    gc.freeze()
+    return EXECUTORS[name]()

@@ -40,7 +40,7 @@ from std_msgs.msg import Float64
 from hydro_backstepping import topics
 from hydro_backstepping.command_gate import CommandGate
 from hydro_backstepping.control_loop import seconds
-from hydro_backstepping.executors import EXECUTORS, add_executor_argument
+from hydro_backstepping.executors import add_executor_argument, loop_executor
 from hydro_backstepping.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
 from hydro_backstepping.model import ModelDomainError
 from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
@@ -95,6 +95,7 @@ LOCKSTEP_SENSOR_QOS = QoSProfile(depth=5000)
 LOCKSTEP_COMMAND_QOS = QoSProfile(depth=100)
 CLOCK_QOS = QoSProfile(depth=1)
 LOCKSTEP_RESEND = 0.5  # [s] wall time before the samples of an unanswered tick go out again
+LOCKSTEP_POLL = 0.01  # [s] steady-clock period of the lockstep checks
 MATCH_LIMIT = 5.0  # [s] longest wait at t = 0 for the graph's sensor readers to match
 START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
 LOG_THROTTLE = 1.0  # [s]
@@ -196,11 +197,13 @@ class PlantNode(Node):
             self._started = False
             self._waiting_since = None  # steady time a command publisher appeared [s]
             self._matched_since = None  # steady time since every sensor reader matched [s]
-            self._timeouts_logged = 0
             self._stamped_commands = self.create_subscription(
                 JointState, topics.FORCE_COMMAND_STAMPED.name, self._on_stamped_command,
                 LOCKSTEP_COMMAND_QOS)
-            self.create_timer(self._period, self._lockstep_poll, clock=self._steady)
+            self.create_timer(LOCKSTEP_POLL, self._lockstep_poll, clock=self._steady)
+            self._free_run_timer = self.create_timer(self._period, self._free_run_tick,
+                                                     clock=self._steady)
+            self._free_run_timer.cancel()  # runs only while no controller answers
         else:
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
                                      COMMAND_QOS)
@@ -295,7 +298,7 @@ class PlantNode(Node):
         lock.published(time.monotonic())
 
     def _lockstep_poll(self):
-        """Steady-clock check: start at t = 0, resend an unanswered tick, or run free."""
+        """Steady-clock check: start at t = 0, resend an unanswered tick, or begin to run free."""
         lock = self._lockstep
         if not self._started:
             if self._ready_to_start():
@@ -305,15 +308,19 @@ class PlantNode(Node):
         action = lock.poll(time.monotonic())
         if action == RESEND:
             self._publish_tick(resend=True)
-        elif action == RUN_FREE:
-            if lock.timeouts != self._timeouts_logged:
-                self._timeouts_logged = lock.timeouts
-                self.get_logger().warning(
-                    f'lockstep: no command for t = {seconds(lock.time_ns):.3f} s within '
-                    f'{lock.timeout:g} s: running free under the watchdog until a controller '
-                    f'answers (timeout {lock.timeouts})', throttle_duration_sec=LOG_THROTTLE)
-            if self._advance_one():
-                self._publish_tick()
+        elif action == RUN_FREE and self._free_run_timer.is_canceled():
+            self.get_logger().warning(
+                f'lockstep: no command for t = {seconds(lock.time_ns):.3f} s within '
+                f'{lock.timeout:g} s: running free under the watchdog until a controller '
+                f'answers (timeout {lock.timeouts})', throttle_duration_sec=LOG_THROTTLE)
+            self._free_run_timer.reset()
+
+    def _free_run_tick(self):
+        """One sensor period on the steady clock while no controller answers."""
+        if not self._lockstep.free_running:
+            self._free_run_timer.cancel()
+        elif self._advance_one():
+            self._publish_tick()
 
     def _ready_to_start(self):
         """Whether a controller is there and every sensor reader the graph knows has matched.
@@ -523,7 +530,7 @@ def main(args=None):
             node = PlantNode()
         except InvalidParameterError as error:
             return startup_failure(NODE_NAME, error)
-        executor = EXECUTORS[options.executor]()
+        executor = loop_executor(options.executor)
         executor.add_node(node)
         try:
             while rclpy.ok() and not stop.is_set():
