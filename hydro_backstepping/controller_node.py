@@ -43,7 +43,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
@@ -104,10 +104,14 @@ examples:
 # recorder lose nothing.
 QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                  reliability=ReliabilityPolicy.RELIABLE)
-# Lockstep: the plant waits for every command, so no sample is ever dropped for a newer one, and
-# the writers keep 5 s of simulated time at 1 kHz for a reader that fell behind (a recorder).
+# Lockstep: the plant waits for every command, so no sample is ever dropped for a newer one.
+# The writers keep 5 s of simulated time at 1 kHz, durable, as the plant's (a recorder that fell
+# behind or matched late gets everything); the readers take what comes from when they match.
 LOCKSTEP_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
-                          reliability=ReliabilityPolicy.RELIABLE)
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LOCKSTEP_READER_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                                 reliability=ReliabilityPolicy.RELIABLE)
 LOCKSTEP_POLL = 0.01  # [s] steady-clock check for a tick waiting for subscribers to match
 MATCH_LIMIT = 5.0  # [s] longest wait for the graph's subscribers to match before answering
 PLANT_SILENCE = 2.0  # [s] lockstep: no sample for this long is reported on diagnostics
@@ -290,14 +294,14 @@ class ControllerNode(Node):
             self.create_subscription(
                 JointState, topic.name,
                 lambda msg, name=topic.name, joint=joint: self._on_joint_state(name, joint, msg),
-                LOCKSTEP_QOS if lockstep else QOS)
+                LOCKSTEP_READER_QOS if lockstep else QOS)
         for topic in (topics.PISTON_PRESSURE, topics.ROD_PRESSURE):
             self.create_subscription(
                 FluidPressure, topic.name,
                 lambda msg, name=topic.name: self._on_fluid_pressure(name, msg),
-                LOCKSTEP_QOS if lockstep else QOS)
+                LOCKSTEP_READER_QOS if lockstep else QOS)
         self.create_subscription(Float64, topics.SOLENOID_CURRENT.name, self._on_current,
-                                 LOCKSTEP_QOS if lockstep else QOS)
+                                 LOCKSTEP_READER_QOS if lockstep else QOS)
         qos = LOCKSTEP_QOS if lockstep else QOS
         self._command_publisher = self.create_publisher(Float64, topics.FORCE_COMMAND.name, qos)
         self._status_publisher = self.create_publisher(

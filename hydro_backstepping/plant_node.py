@@ -30,7 +30,7 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMessage
@@ -89,9 +89,10 @@ SENSOR_QOS = QoSProfile(depth=10)
 # lost one a period later, and the watchdog covers a silence.
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 # Lockstep: no reader needs the newest sample first, so the writers keep 5 s of simulated time
-# at 1 kHz for repairs: a reader that fell behind (a recorder starved of CPU) still gets every
-# sample.
-LOCKSTEP_SENSOR_QOS = QoSProfile(depth=5000)
+# at 1 kHz, durable: a reader that fell behind (a recorder starved of CPU) gets every sample
+# repaired, and a durable reader that matched late (a recorder on a loaded machine) gets them
+# from t = 0.
+LOCKSTEP_SENSOR_QOS = QoSProfile(depth=5000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LOCKSTEP_COMMAND_QOS = QoSProfile(depth=100)
 CLOCK_QOS = QoSProfile(depth=1)
 LOCKSTEP_RESEND = 0.5  # [s] wall time before the samples of an unanswered tick go out again

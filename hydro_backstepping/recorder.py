@@ -49,6 +49,7 @@ import json
 from pathlib import Path
 import queue
 import signal
+import struct
 import threading
 import time
 
@@ -56,7 +57,6 @@ import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import (
@@ -70,7 +70,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
+from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
 
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
 SUBSCRIPTION_HISTORY = 20000  # samples per topic held until the executor takes them
@@ -78,6 +78,9 @@ WRITER_POLL = 0.1  # [s] how long the writer thread waits for a message before c
 DRAIN_QUIET = 0.1  # [s] on stop, spin until no message arrived for this long ...
 DRAIN_LIMIT = 2.0  # [s] ... but no longer than this
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+STAMPED_TYPES = frozenset(('sensor_msgs/msg/JointState', 'sensor_msgs/msg/FluidPressure',
+                           'diagnostic_msgs/msg/DiagnosticArray'))  # std_msgs/Header first
+_STAMP = struct.Struct('<iI')  # builtin_interfaces/Time after the 4-byte CDR header
 
 
 def bag_qos(profile):
@@ -162,10 +165,10 @@ class Recorder(Node):
     subscription is then made again as best effort.
     """
 
-    def __init__(self, bag, topics=TRIAL_TOPICS, use_sim_time=False):
-        super().__init__('trial_recorder', parameter_overrides=[
-            Parameter('use_sim_time', Parameter.Type.BOOL, use_sim_time)])
-        self._use_sim_time = use_sim_time
+    def __init__(self, bag, topics=TRIAL_TOPICS, simulated_time=False):
+        super().__init__('trial_recorder')
+        self._simulated_time = simulated_time
+        self._newest_stamp = 0  # [ns] newest header stamp seen, in simulated time
         self.bag = bag
         self.lost = {}
         self.callback_time = 0.0  # [s] total time spent in message callbacks
@@ -180,10 +183,15 @@ class Recorder(Node):
 
     def _subscribe(self, name, reliability):
         topic = self._topics[name]
+        # In simulated time the trial topics are durable (but diagnostics): from t = 0 even if
+        # this recorder matches their writers late.
+        durable = self._simulated_time and topic.type != DIAGNOSTICS.type
         self._subscriptions_by_topic[name] = self.create_subscription(
             message_class(topic.type), name, self._make_callback(name),
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_HISTORY,
-                       reliability=reliability, durability=DurabilityPolicy.VOLATILE),
+                       reliability=reliability,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
+                       else DurabilityPolicy.VOLATILE),
             raw=True, event_callbacks=SubscriptionEventCallbacks(
                 message_lost=self._make_lost_callback(name),
                 matched=self._make_matched_callback(name),
@@ -210,16 +218,24 @@ class Recorder(Node):
         return connection
 
     def _make_callback(self, name):
-        put, clock = self.bag.put, time.time_ns
-        if self._use_sim_time:
-            ros_clock = self.get_clock()
+        put, wall_clock = self.bag.put, time.time_ns
+        if self._simulated_time:
+            stamped = self._topics[name].type in STAMPED_TYPES
 
-            def clock():
-                return ros_clock.now().nanoseconds
+            def clock(data):
+                # The header stamp (the first field) of a stamped message, else the newest
+                # stamp seen: the simulated time of the tick, whatever the delivery order.
+                if stamped and data[1] == 1:  # CDR little-endian encapsulation
+                    sec, nanosec = _STAMP.unpack_from(data, 4)
+                    self._newest_stamp = max(self._newest_stamp, sec * 1_000_000_000 + nanosec)
+                return self._newest_stamp
+        else:
+            def clock(_):
+                return wall_clock()
 
         def on_message(data):
             started = time.perf_counter()
-            put(self._connections.get(name) or self._connection(name), clock(), data)
+            put(self._connections.get(name) or self._connection(name), clock(data), data)
             self.callback_time += time.perf_counter() - started
             self.callback_count += 1
         return on_message
@@ -277,9 +293,9 @@ def main(args=None):
     parser.add_argument('--params-file', type=Path,
                         help='parameter file of the trial, stored in the bag metadata')
     parser.add_argument('--duration', type=float, help='stop after this many seconds')
-    parser.add_argument('--use-sim-time', action='store_true',
-                        help='log times from /clock (a lockstep trial), as ros2 bag record '
-                             '--use-sim-time')
+    parser.add_argument('--simulated-time', action='store_true',
+                        help='log times in simulated time (a lockstep trial): the header stamp '
+                             'of a stamped message, else the newest stamp seen')
     options, ros_args = parser.parse_known_args(args)
     custom_data = {}
     if options.params_file is not None:
@@ -289,7 +305,7 @@ def main(args=None):
         signal.signal(signum, lambda *_: stop.set())
     rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     bag = BagWriter(options.output, custom_data)
-    recorder = Recorder(bag, use_sim_time=options.use_sim_time)
+    recorder = Recorder(bag, simulated_time=options.simulated_time)
     executor = EventsExecutor()
     executor.add_node(recorder)
     started = time.monotonic()

@@ -265,7 +265,7 @@ class Trial:
         lockstep = self.time_mode == LOCKSTEP
         recorder = self.start('recorder', 'hydro_backstepping.recorder', '--output', self.bag,
                               '--params-file', self.params_path,
-                              *(('--use-sim-time',) if lockstep else ()))
+                              *(('--simulated-time',) if lockstep else ()))
         if not self.wait_for('recorder start', lambda: recorder.log_has('recording'),
                              RECORDER_START_TIMEOUT, recorder):
             return False

@@ -45,16 +45,16 @@ def _recorder(context):
     """Return the chosen recorder, and a shutdown with the reason should it end early."""
     kind = LaunchConfiguration('record').perform(context)
     bag = LaunchConfiguration('bag').perform(context)
-    sim_time = ['--use-sim-time'] if LaunchConfiguration('time_mode').perform(
-        context) == 'lockstep' else []
+    lockstep = LaunchConfiguration('time_mode').perform(context) == 'lockstep'
     if kind == 'none':
         return []
     if kind == 'package':
         command = ['ros2', 'run', 'hydro_backstepping', 'recorder', '--output', bag,
                    '--params-file', LaunchConfiguration('params_file').perform(context),
-                   *sim_time]
+                   *(['--simulated-time'] if lockstep else [])]
     else:
-        command = ['ros2', 'bag', 'record', '-s', 'mcap', '-o', bag, *sim_time,
+        command = ['ros2', 'bag', 'record', '-s', 'mcap', '-o', bag,
+                   *(['--use-sim-time'] if lockstep else []),
                    *[topic.name for topic in TRIAL_TOPICS]]
     recorder = ExecuteProcess(cmd=command, output='screen')
     return [recorder, RegisterEventHandler(OnProcessExit(target_action=recorder, on_exit=[

@@ -257,9 +257,8 @@ def lockstep_parameters(folder, **plant):
     return path
 
 
-def start_node(module, params, folder, name, *ros_args):
-    return NodeProcess(module, '--ros-args', '--params-file', params, *ros_args,
-                       log_dir=folder, name=name).start()
+def start_node(node_process, module, params, name, *ros_args):
+    return node_process(module, '--ros-args', '--params-file', params, *ros_args, name=name)
 
 
 class Diagnostics:
@@ -284,15 +283,17 @@ class Diagnostics:
 
 
 @pytest.mark.timeout(300)
-def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(tmp_path):
+def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(
+        node_process, tmp_path):
     """SIGKILL of the controller: the plant runs free under the watchdog, then locks again.
 
     A plain Float64 publisher of 60 N beside the controller all along is not taken in
     lockstep: the plant's answers come from the stamped topic only.
     """
     params = lockstep_parameters(tmp_path, lockstep_timeout=0.5)
-    plant = start_node('hydro_backstepping.plant_node', params, tmp_path, 'plant')
-    controller = start_node('hydro_backstepping.controller_node', params, tmp_path, 'controller')
+    plant = start_node(node_process, 'hydro_backstepping.plant_node', params, 'plant')
+    controller = start_node(node_process, 'hydro_backstepping.controller_node', params,
+                            'controller')
     with TestNode('lockstep_watcher') as test_node:
         diagnostics = Diagnostics(test_node)
         with test_node.publish_at_rate('solenoid/force_command', Float64, 100.0,
@@ -312,7 +313,8 @@ def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(
             diagnostics.wait('the watchdog', lambda: diagnostics.value(
                 'hydraulic_plant', 'watchdog_active') == 'true')
             answers = int(diagnostics.value('hydraulic_plant', 'lockstep_answers'))
-            start_node('hydro_backstepping.controller_node', params, tmp_path, 'controller 2')
+            start_node(node_process, 'hydro_backstepping.controller_node', params,
+                       'controller 2')
             diagnostics.wait('lockstep with the new controller', lambda: int(diagnostics.value(
                 'hydraulic_plant', 'lockstep_answers')) > answers + 500
                 and diagnostics.value('hydraulic_plant', 'lockstep_free_running') == 'false')
@@ -320,12 +322,13 @@ def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(
 
 
 @pytest.mark.timeout(300)
-def test_two_rigs_in_one_domain_each_keep_their_own_clock(tmp_path):
+def test_two_rigs_in_one_domain_each_keep_their_own_clock(node_process, tmp_path):
     """Two lockstep rigs under their own namespaces and remapped clocks: no crosstalk."""
     params = lockstep_parameters(tmp_path)
     rigs = ('rig1', 'rig2')
-    processes = [start_node(f'hydro_backstepping.{module}', params, tmp_path, f'{rig} {module}',
-                            '-r', f'__ns:=/{rig}', '-r', f'/clock:=/{rig}/clock')
+    processes = [start_node(node_process, f'hydro_backstepping.{module}', params,
+                            f'{rig} {module}', '-r', f'__ns:=/{rig}',
+                            '-r', f'/clock:=/{rig}/clock')
                  for rig in rigs for module in ('controller_node', 'plant_node')]
     with TestNode('rigs_watcher') as test_node:
         watchers = {rig: Diagnostics(test_node, f'/{rig}/diagnostics') for rig in rigs}
