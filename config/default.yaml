@@ -64,7 +64,7 @@ hydraulic_plant:
     diagnostics_rate: 10.0  # [Hz]
     command_timeout: 0.02  # [s] runtime; watchdog: no valid command for this long gives 0 N
     initial_piston_position: 0.15  # [m] at rest, valve centred
-    lockstep_timeout: 2.0  # [s] of wall time without a command before the plant runs free
+    lockstep_timeout: 10.0  # [s] of wall time without a command before the plant runs free
     # initial_piston_pressure and initial_rod_pressure default to the pressures that hold the
     # load at rest (2.699e+6 and 3.054e+6 Pa with this model); set them to start elsewhere.
 

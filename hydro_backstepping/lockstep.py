@@ -11,16 +11,21 @@ handshake survives lost, late and repeated messages:
 
 - an answer to the awaited tick advances the plant; any other answer is ignored (counted);
 - while the answer is missing, the samples of the awaited tick are sent again every
-  ``resend_after`` of wall time (a controller that missed them, or started late, answers then;
-  one that already answered sends its answer again, which the plant takes once);
+  ``resend_after`` of wall time.  A controller that started or matched late answers then, and
+  one that missed a sample gets it: the topics are reliable, but the middleware repairs a lost
+  sample only at its next heartbeat, which can be seconds away, and every tick waits.  A
+  controller that already answered sends its answer again, which the plant takes once;
 - once the plant has been answered at least once, no answer for ``timeout`` of wall time means
   the controller is gone: the plant runs free, one sensor period per tick of its steady timer,
   under the command gate's watchdog (which counts simulated time), until a controller answers
   again; then it waits for the answer to its newest tick and the lockstep goes on.
 
-Before the first answer the plant waits at t = 0 however long it takes, sending its first
-samples again: a simulator paused until its controller is there.  :class:`Lockstep` is that
-bookkeeping with the wall time passed in, so it is tested without a clock or a middleware.
+Before the first answer the plant waits at t = 0 however long it takes: a simulator paused
+until its controller is there.  A stall of the whole loop longer than ``timeout`` (a stopped
+process that holds a shared-memory port's lock can block its peers' ``publish()``) also makes
+the plant run free; it is counted, and the trial's report then shows it differs from its twin.
+:class:`Lockstep` is that bookkeeping with the wall time passed in, so it is tested without a
+clock or a middleware.
 """
 
 WAIT, RESEND, RUN_FREE = 'wait', 'resend', 'run free'  # what poll() asks for

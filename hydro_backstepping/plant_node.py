@@ -72,7 +72,7 @@ NODE_SPECS = (
                   'Watchdog: no valid force command for this long gives 0 N.'),
     ParameterSpec('initial_piston_position', 0.15, 'm', (0.0, 10.0),
                   'x at start, at rest with the valve centred; must lie in the stroke.', True),
-    ParameterSpec('lockstep_timeout', 2.0, 's', (0.05, 3600.0),
+    ParameterSpec('lockstep_timeout', 10.0, 's', (0.05, 3600.0),
                   'Lockstep: wall time without the awaited command after which the plant runs '
                   'free under the watchdog until a controller answers again.', True),
 )

@@ -71,6 +71,8 @@ STATUS_FIELDS_USED = (
 ALARMS = {
     PLANT_NODE: {
         'watchdog_trips': 'plant command watchdog tripped',
+        'lockstep_timeouts': 'lockstep: no command within lockstep_timeout, the plant ran free '
+                             '(from then on the trial is not its offline twin)',
         'rejected_non_finite': 'plant rejected non-finite force commands',
     },
     CONTROLLER_NODE: {

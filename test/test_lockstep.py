@@ -6,6 +6,9 @@ offline twin), whatever the machine's speed or load; only the wall time changes.
 """
 
 import json
+import os
+import re
+import signal
 import subprocess
 import sys
 import time
@@ -31,7 +34,7 @@ from hydro_backstepping.control_loop import (
 from hydro_backstepping.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
 from hydro_backstepping.report import read_bag
 from hydro_backstepping.sensor_watch import HOLDING, RUNNING, WAITING
-from hydro_backstepping.share import config_file
+from hydro_backstepping.share import SOURCE_ROOT, config_file
 from hydro_backstepping.simulation import Scenario
 
 PERIOD_NS = 1_000_000
@@ -69,6 +72,12 @@ def test_an_unanswered_tick_is_sent_again_and_never_times_out_before_the_first_a
     lock.published(wall=0.6)
     assert lock.poll(100.0) == RESEND  # paused at t = 0 until a controller answers
     assert (lock.timeouts, lock.resends, lock.free_running) == (0, 2, False)
+    assert lock.answer(0) == TAKE
+    lock.advanced()
+    lock.published(wall=101.0)
+    assert lock.poll(101.6) == RESEND  # a later tick too: a sample may have been lost
+    lock.published(wall=101.6)
+    assert lock.poll(103.1) == RUN_FREE  # 2 s after it was first published
 
 
 def test_no_answer_within_the_timeout_runs_free_until_a_controller_answers():
@@ -199,14 +208,19 @@ def run_trial(folder, name, *arguments):
 
 
 def assert_complete(record, steps):
-    """Every control step in controller/status, every sensor tick on every stamped topic."""
+    """Every control step in controller/status, every sensor tick on every stamped topic.
+
+    A tick the plant sent again (its answer was late) is in the bag twice, in order.
+    """
     ticks = np.rint(record.status['time'] / 1e-3)
     assert np.array_equal(ticks, np.arange(len(ticks)))
     assert len(ticks) >= steps
     for name, series in record.signals.items():
         if series.stamp is not None:
-            assert np.array_equal(series.stamp, np.arange(len(series.stamp)) * 1_000_000), name
-            assert len(series.stamp) >= steps, name
+            assert np.all(np.diff(series.stamp) >= 0), name
+            stamps = np.unique(series.stamp)
+            assert np.array_equal(stamps, np.arange(len(stamps)) * 1_000_000), name
+            assert len(stamps) >= steps, name
 
 
 @pytest.fixture(scope='module')
@@ -346,3 +360,33 @@ def test_two_rigs_in_one_domain_each_keep_their_own_clock(node_process, tmp_path
         assert all(b - a > 0 for a, b in zip(stamps, stamps[1:], strict=False)), (rig, stamps)
     for process in processes:
         assert process.terminate().returncode == 0, process.output()
+
+
+@pytest.mark.timeout(600)
+def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
+    """The recorder stopped (SIGSTOP) for 1 s, three times, in a lockstep trial: nothing lost.
+
+    Its publishers keep 5 s of samples for repairs and the plant waits for the controller
+    only, so the loop runs on and the recorder catches up when it runs again.
+    """
+    output = tmp_path / 'run'
+    # Over UDP (the loopback profile): stopped over shared memory, the recorder could stop its
+    # peers' publish() on its port's lock for longer than the lockstep timeout (README).
+    profile = SOURCE_ROOT / 'config' / 'fastdds_loopback.xml'
+    trial = node_process('hydro_backstepping.trial', '--duration', 8, '--output', output,
+                         name='trial', env={'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)})
+    deadline = time.monotonic() + 240.0
+    while ' simulated in ' not in trial.stdout_path.read_text():
+        assert trial.poll() is None and time.monotonic() < deadline, trial.output()
+        time.sleep(0.1)
+    recorder = int(re.search(r'started recorder \(pid (\d+)\)',
+                             trial.stdout_path.read_text()).group(1))
+    for _ in range(3):
+        os.kill(recorder, signal.SIGSTOP)
+        time.sleep(1.0)
+        os.kill(recorder, signal.SIGCONT)
+        time.sleep(0.5)
+    assert trial.process.wait(300.0) == 0, trial.output()
+    report = json.loads((output / 'report.json').read_text())
+    assert report['offline_twin']['max_force_difference'] == 0.0
+    assert_complete(read_bag(output / 'bag'), 8000)
