@@ -227,7 +227,9 @@ class Recorder(Node):
                 # stamp seen: the simulated time of the tick, whatever the delivery order.
                 if stamped and data[1] == 1:  # CDR little-endian encapsulation
                     sec, nanosec = _STAMP.unpack_from(data, 4)
-                    self._newest_stamp = max(self._newest_stamp, sec * 1_000_000_000 + nanosec)
+                    stamp = sec * 1_000_000_000 + nanosec
+                    self._newest_stamp = max(self._newest_stamp, stamp)
+                    return stamp
                 return self._newest_stamp
         else:
             def clock(_):

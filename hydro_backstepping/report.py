@@ -25,7 +25,7 @@ topic.
 
 import argparse
 from contextlib import closing
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import json
 import math
 from pathlib import Path
@@ -539,12 +539,31 @@ def report_record(record, bag, output=None, params_file=None):
     else:
         default = config_file()
         settings = trial_settings(default.read_text(), f'{default} (default configuration)')
+    if settings.time_mode == LOCKSTEP:
+        record = in_simulated_time(record)
     results = analyse(record, settings)
     results.update(_finite(time_base(record, settings)))
     results['bag'] = str(bag)
     results['plots'] = [str(path) for path in plot(record, settings, results, output)]
     (output / 'report.json').write_text(json.dumps(results, indent=2) + '\n')
     return results
+
+
+def in_simulated_time(record):
+    """Return the record of a lockstep trial on simulated time, 0 at the first status.
+
+    Each status is placed at its reference time (the tick it answers, the reference clock
+    having started at t = 0) and each stamped sample at its stamp, exactly, whatever order and
+    delay they reached the recorder with; unstamped topics keep their log times.  A record
+    whose reference clock started over (a controller restart) is returned as it is.
+    """
+    ticks = record.status['time']
+    if len(ticks) < 2 or np.any(np.diff(ticks) <= 0.0):
+        return record
+    origin = ticks[0]
+    signals = {name: series if series.stamp is None else replace(
+        series, time=series.stamp * 1e-9 - origin) for name, series in record.signals.items()}
+    return replace(record, time=ticks - origin, signals=signals)
 
 
 def real_time_factor(record):

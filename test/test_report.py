@@ -9,12 +9,16 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 import yaml
 
 from hydro_backstepping.backstepping import BacksteppingGains
-from hydro_backstepping.controller import FAULT_DOMAIN, FAULT_NAMES, ControllerStatus
+from hydro_backstepping.control_loop import STATUS_FIELDS
+from hydro_backstepping.controller import FAULT_DOMAIN, FAULT_NAMES
 from hydro_backstepping.monitoring import tracking_error_rate
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.report import (
     TYPESTORE,
+    Series,
+    TrialRecord,
     backstepping_gains,
+    in_simulated_time,
     main,
     node_parameters,
     read_bag,
@@ -23,7 +27,6 @@ from hydro_backstepping.report import (
 from hydro_backstepping.share import config_file
 from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
 
-STATUS_FIELDS = ControllerStatus._fields + ('period', 'compute_time', 'sensor_latency')
 PERIOD = 1e-3  # [s]
 START_NS = 1_700_000_000_000_000_000  # receive time of the first status message [ns]
 DECAY_RATE = 40.0  # [1/s] of the synthetic transient
@@ -311,3 +314,20 @@ def test_backstepping_gains_default_to_from_rates_and_take_each_given_parameter(
     assert given.k1 == 3000.0 and given.k4 == 90.0
     assert given.spool_weight == pytest.approx(default.force_weight / 150.0 ** 2, rel=1e-12)
     assert (given.alpha, given.k2, given.k3) == (default.alpha, default.k2, default.k3)
+
+
+def test_a_lockstep_record_is_put_on_simulated_time_by_its_stamps():
+    """Log times that lag (a recorder that caught up) do not move a sample off its tick."""
+    ticks = np.arange(5) * 1e-3
+    lagging = np.array([0.0, 0.0, 0.3, 0.3, 0.301])  # log times [s]
+    stamped = Series(lagging, np.zeros(5), np.arange(5) * 1_000_000)
+    unstamped = Series(lagging, np.zeros(5))
+    record = TrialRecord(lagging, {'time': ticks}, {'stamped': stamped, 'current': unstamped},
+                         {}, {})
+    simulated = in_simulated_time(record)
+    assert np.array_equal(simulated.time, ticks)
+    assert np.allclose(simulated.signals['stamped'].time, ticks, rtol=0.0, atol=1e-15)
+    assert simulated.signals['current'] is unstamped
+    restarted = TrialRecord(lagging, {'time': np.array([0.0, 1e-3, 0.0, 1e-3, 2e-3])}, {}, {},
+                            {})
+    assert in_simulated_time(restarted) is restarted
