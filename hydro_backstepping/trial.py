@@ -207,9 +207,10 @@ class TrialMonitor(Node):
         message, controller = self.diagnostics.get(CONTROLLER_NODE, ('no diagnostics', {}))
         _, plant = self.diagnostics.get(PLANT_NODE, ('', {}))
         if lockstep:
+            factor = plant.get('real_time_factor')
             return (f'{self.simulated_time():6.1f} s simulated in {elapsed:5.1f} s  {error}  '
-                    f'controller: {message}  plant: real-time factor '
-                    f'{plant.get("real_time_factor", "?")}, '
+                    f'controller: {message}  plant: '
+                    f'{"?" if factor is None else f"{float(factor):.2f}"} x real time, '
                     f'{plant.get("lockstep_timeouts", "?")} lockstep timeouts')
         return (f'{elapsed:6.1f} s  {error}  controller: {controller.get("achieved_rate", "?")} '
                 f'Hz, {message}  plant: {plant.get("commands_received", "?")} commands, '
