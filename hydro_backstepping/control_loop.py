@@ -185,3 +185,59 @@ class ControlLoop:
             return force
         self.non_finite_outputs += 1
         return 0.0
+
+
+class OverrunWatch:
+    """Tell when a loop on the wall clock does not hold its rate.
+
+    Every ``window`` seconds it compares the periods the loop ran with the ones it should
+    have: more than ``late_share`` of them late or missing means this machine does not hold
+    the rate, and :meth:`update` returns a one-line message with the measured rate and what to
+    do instead.
+
+    Parameters
+    ----------
+    period : float
+        Control period [s].
+    window : float
+        Length of a judged window [s].
+    late_share : float
+        Share of late or missing periods that counts as an overrun.
+    """
+
+    def __init__(self, period, window=1.0, late_share=0.05):
+        self.period = period
+        self.window = window
+        self.late_share = late_share
+        self.overloaded = False
+        self._start = None  # (time [s], ticks, late periods) at the start of the window
+
+    def update(self, now, ticks, late_periods):
+        """Judge the window ending at ``now`` [s]; return the message of an overrun, or None.
+
+        Parameters
+        ----------
+        now : float
+            Steady time [s].
+        ticks, late_periods : int
+            The loop's counters so far (:class:`ControlLoop`).
+        """
+        if self._start is None:
+            self._start = (now, ticks, late_periods)
+            return None
+        start, start_ticks, start_late = self._start
+        elapsed = now - start
+        if elapsed < self.window:
+            return None
+        self._start = (now, ticks, late_periods)
+        expected = elapsed / self.period
+        ran = ticks - start_ticks
+        late = max(late_periods - start_late, expected - ran)
+        self.overloaded = late > self.late_share * expected
+        if not self.overloaded:
+            return None
+        rate = ran / elapsed
+        return (f'this machine does not hold {1.0 / self.period:g} Hz in wall mode: '
+                f'{rate:.0f} Hz achieved, {100.0 * late / expected:.0f} % of the periods late '
+                f'or missed over the last {elapsed:.1f} s; run in lockstep (time_mode: lockstep, '
+                f"the trial's default) or at a rate it holds (control_rate <= {rate:.0f} Hz)")

@@ -61,6 +61,7 @@ from hydro_backstepping.control_loop import (
     STALE_PERIODS,
     STATUS_FIELDS,
     ControlLoop,
+    OverrunWatch,
     seconds,
 )
 from hydro_backstepping.controller import FAULT_NAMES, LAWS, TrackingController
@@ -118,6 +119,7 @@ PLANT_SILENCE = 2.0  # [s] lockstep: no sample for this long is reported on diag
 DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 LOG_THROTTLE = 1.0  # [s] between repeated warnings of one kind
+OVERRUN_THROTTLE = 10.0  # [s] between repeated warnings that the machine does not hold the rate
 
 LOOP_SPECS = (
     ParameterSpec('law', LAWS[0], '', None, f'Control law: one of {", ".join(LAWS)}.'),
@@ -320,6 +322,8 @@ class ControllerNode(Node):
             self._handshake = LockstepAnswers(self, round(1e9 * self.period))
 
         self._problems = ()
+        self._overrun = None if lockstep else OverrunWatch(self.period)
+        self._overload = ''  # the overrun message while the loop does not hold its rate
         self._faults_reported = 0  # fault steps counted by the previous diagnostics
         self._logged = {}  # log key -> steady time of its last message [s]
         self._diagnostics_window = (None, 0)  # (loop time, ticks) of the previous diagnostics
@@ -378,13 +382,13 @@ class ControllerNode(Node):
 
     # Sensors ---------------------------------------------------------------------------------
 
-    def _log_due(self, key):
-        """Whether a message of kind ``key`` may be logged now: once per LOG_THROTTLE.
+    def _log_due(self, key, throttle=LOG_THROTTLE):
+        """Whether a message of kind ``key`` may be logged now: once per ``throttle`` [s].
 
         rclpy's own ``throttle_duration_sec`` costs about 0.2 ms a call, too much at 1 kHz.
         """
         now = time.monotonic()
-        if now - self._logged.get(key, -math.inf) < LOG_THROTTLE:
+        if now - self._logged.get(key, -math.inf) < throttle:
             return False
         self._logged[key] = now
         return True
@@ -507,7 +511,20 @@ class ControllerNode(Node):
         return 'holding: ' + ', '.join(f'{reason.split(":")[0]} {name}'
                                        for name, reason in self._problems)
 
+    def _judge_overrun(self):
+        """In wall mode: say once a while when this machine does not hold the control rate."""
+        if self._overrun is None:
+            return
+        message = self._overrun.update(time.monotonic(), self.loop.ticks, self.loop.late_periods)
+        if message is not None:
+            self._overload = message
+            if self._log_due('overrun', OVERRUN_THROTTLE):
+                self.get_logger().warning(message)
+        elif not self._overrun.overloaded:
+            self._overload = ''
+
     def _publish_diagnostics(self):
+        self._judge_overrun()
         loop, watch = self.loop, self.watch
         now, ticks = self._last_now, loop.ticks
         start, start_ticks = self._diagnostics_window
@@ -529,6 +546,7 @@ class ControllerNode(Node):
             'restarts': loop.restarts,
             'non_finite_outputs': loop.non_finite_outputs,
             'problems': '; '.join(f'{name} {reason}' for name, reason in self._problems),
+            'overload': self._overload,
         }
         values.update((f'stale_events.{name}', count)
                       for name, count in watch.stale_events.items())
@@ -541,7 +559,7 @@ class ControllerNode(Node):
         # WARN while holding, waiting, or when the law faulted since the previous message.
         message = self.state_text()
         level = DiagnosticStatus.OK if message == 'running' and faults == \
-            self._faults_reported else DiagnosticStatus.WARN
+            self._faults_reported and not self._overload else DiagnosticStatus.WARN
         self._faults_reported = faults
         status = DiagnosticStatus(
             level=level, name=NODE_NAME, message=message,

@@ -195,6 +195,10 @@ class TrialMonitor(Node):
         msg = deserialize_message(self._status_bytes, Float64MultiArray)
         return dict(zip(msg.layout.dim[0].label.split(','), msg.data, strict=False))
 
+    def overload(self):
+        """Return the controller's message that this machine does not hold its rate, or ''."""
+        return self.diagnostics.get(CONTROLLER_NODE, ('', {}))[1].get('overload', '')
+
     def simulated_time(self):
         """Return the reference time [s] of the newest controller status (0 before any)."""
         status = self.latest_status()
@@ -291,6 +295,7 @@ class Trial:
         started = time.monotonic()
         cpu_at_start = [child.cpu_time() for child in self.children]
         next_report = started + PROGRESS_PERIOD
+        overload_said = False
 
         def done():
             if lockstep:
@@ -308,6 +313,10 @@ class Trial:
             if time.monotonic() >= next_report:
                 print(self.monitor.progress(time.monotonic() - started, lockstep), flush=True)
                 next_report += PROGRESS_PERIOD
+                overload = self.monitor.overload()
+                if overload and not overload_said:
+                    print(f'controller: {overload}', flush=True)
+                overload_said = overload_said or bool(overload)
         elapsed = time.monotonic() - started
         print('CPU during the run: ' + ', '.join(
             f'{child.name} {100 * (child.cpu_time() - before) / elapsed:.0f} %'

@@ -28,6 +28,7 @@ from hydro_backstepping.control_loop import (
     SPOOL_POSITION,
     STATUS_FIELDS,
     ControlLoop,
+    OverrunWatch,
     control_ratio,
     seconds,
 )
@@ -390,3 +391,18 @@ def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
     report = json.loads((output / 'report.json').read_text())
     assert report['offline_twin']['max_force_difference'] == 0.0
     assert_complete(read_bag(output / 'bag'), 8000)
+
+
+# Wall mode: a machine that cannot hold the rate says so --------------------------------------
+
+def test_a_sustained_overrun_is_told_in_one_line_with_the_rate_achieved():
+    watch = OverrunWatch(period=1e-3, window=1.0, late_share=0.05)
+    assert watch.update(0.0, ticks=0, late_periods=0) is None
+    assert watch.update(1.0, ticks=990, late_periods=10) is None  # 1 % late: holds
+    assert watch.update(1.5, ticks=1490, late_periods=10) is None  # the window is not over
+    message = watch.update(2.0, ticks=1600, late_periods=60)  # 610 periods in 1 s
+    assert message.startswith('this machine does not hold 1000 Hz in wall mode: 610 Hz '
+                              'achieved, 39 % of the periods late or missed')
+    assert 'lockstep' in message and 'control_rate <= 610 Hz' in message
+    assert watch.overloaded
+    assert watch.update(3.0, ticks=2600, late_periods=60) is None and not watch.overloaded
