@@ -112,6 +112,11 @@ class ControlLoop:
         self.last_fault = 0
         self.compute_times = [0.0] * max(1, statistics_window)
         self._last_step = None
+        # sample(name, receive_time, stamp, value, velocity=None): take a sample of a sensor;
+        # return why it is invalid, or None.  reject(name, reason): mark it invalid until its
+        # next valid sample.  The watch's own methods, bound here: called five times a period.
+        self.sample = watch.update
+        self.reject = watch.reject
 
     @classmethod
     def around(cls, controller, stale_periods=STALE_PERIODS, restart_periods=RESTART_PERIODS):
@@ -119,14 +124,6 @@ class ControlLoop:
         period = controller.period
         return cls(controller, SensorWatch(sensor_channels(controller.model),
                                            stale_periods * period, restart_periods * period))
-
-    def sample(self, name, receive_time, stamp, value, velocity=None):
-        """Take a sample of sensor ``name``; return why it is invalid, or None when valid."""
-        return self.watch.update(name, receive_time, stamp, value, velocity)
-
-    def reject(self, name, reason):
-        """Mark sensor ``name`` invalid until its next valid sample; return ``reason``."""
-        return self.watch.reject(name, reason)
 
     def recent_compute_times(self):
         """Compute times [s] of the steps in the window, oldest first not guaranteed."""
