@@ -10,7 +10,7 @@ approximation leaves out:
 - Spool, eqs. (4)-(6): ms z'' = F_g - bs z' - ks z + F_flow, with the flow force of eq. (7)
   optional (steady jet term and transient damping-length term; the term in d(dp)/dt is
   neglected, as Merritt does) and stops at +-z_max.
-- Cylinder, eq. (8): mL x'' = PP AP - PR AR - bL x' - kL x - FL + F_stop, with end stops at
+- Cylinder, eq. (8): mL x'' = PP AP - PR AR - bL x' - kL x - FL - F_fr + F_stop, with end stops at
   the stroke limits of Remark 3.  Spool and end stops are stiff springs with a damper that
   grows linearly over the first ``stop_transition_depth`` (so the force is continuous at
   contact) and that push only, never pull.  The oil column of the dead length
@@ -22,6 +22,10 @@ approximation leaves out:
   whenever PP -> PS); below ``laminar_pressure_drop`` it blends into laminar flow as in
   Simscape's orifice, Q = k z dp / (dp^2 + dp_lam^2)^(1/4), whose slope at 0 is k z / sqrt(dp_lam).
   A chamber cannot fall below the cavitation pressure: the oil releases its air and boils there.
+- What only the plant knows (:class:`PlantTruth`): its flow gains, bulk modulus, load mass,
+  damping and force and its leakages may differ from the shared model by factors, and the
+  piston may carry friction (:class:`PistonFriction`: viscous, Coulomb and Stribeck, smooth
+  through zero velocity).  Both are off by default: the plant is then the shared model.
 
 Integration: classic Runge-Kutta 4 at a fixed step, compiled with numba over a packed
 parameter vector.  With the defaults the fastest modes are the laminar orifice at the dead
@@ -40,7 +44,7 @@ A *matched* plant is exactly the controller's model instead: it integrates
 no stops, no current lag, u applied directly) with RK4 in plain Python.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import IntEnum
 import math
 from typing import NamedTuple
@@ -105,6 +109,96 @@ class PlantOptions:
     def __post_init__(self):
         """Reject values outside their ranges."""
         check_ranges(self)
+
+
+@dataclass(frozen=True)
+class PlantTruth:
+    """How the true plant departs from the shared model: one factor per parameter.
+
+    The controller knows only the shared model (the YAML ``/**`` section); the plant multiplies
+    these of its parameters by the factors below.  All factors one (the default) is a plant
+    whose valve, cylinder and load are the model's.
+    """
+
+    piston_flow_gain: float = spec(
+        1.0, '', 0.1, 10.0, 'True kP over the model kP (piston-side metering edges).')
+    rod_flow_gain: float = spec(
+        1.0, '', 0.1, 10.0, 'True kR over the model kR (rod-side metering edges).')
+    bulk_modulus: float = spec(
+        1.0, '', 0.1, 10.0, 'True beta_e over the model beta_e (entrained air, hoses).')
+    load_mass: float = spec(
+        1.0, '', 0.1, 10.0, 'True mL over the model mL.')
+    load_damping: float = spec(
+        1.0, '', 0.0, 10.0, 'True bL over the model bL.')
+    load_force: float = spec(
+        1.0, '', -10.0, 10.0, 'True FL over the model FL (negative: the load pulls).')
+    internal_leakage: float = spec(
+        1.0, '', 0.0, 1.0e3, 'True Cip over the model Cip (a worn piston seal leaks more).')
+    external_leakage: float = spec(
+        1.0, '', 0.0, 1.0e3, 'True Cep over the model Cep.')
+
+    def __post_init__(self):
+        """Reject values outside their ranges."""
+        check_ranges(self)
+
+    def apply(self, model):
+        """Return the true plant's parameters: ``model`` with each factor applied.
+
+        Parameters
+        ----------
+        model : ModelParameters
+            The shared model, as the controller knows it.
+
+        Returns
+        -------
+        ModelParameters
+            Validated, so a factor that takes a parameter out of its range is an error.
+        """
+        return model.with_changes(**{f.name: getattr(model, f.name) * getattr(self, f.name)
+                                     for f in fields(self)})
+
+
+@dataclass(frozen=True)
+class PistonFriction:
+    """Friction of the piston and rod seals beyond the model's viscous bL, off by default.
+
+    F_fr(v) = b_v v + (F_C + (F_S - F_C) exp(-(v / v_S)^2)) tanh(v / v_t): viscous, Coulomb
+    F_C and the Stribeck peak towards the breakaway force F_S at low speed, smooth through
+    v = 0 over the smoothing velocity v_t (a stick-slip model would need a switching state).
+    Sliding fast (|v| >> v_S, v_t) it is F_C sign(v) + b_v v; at v = 0 it is 0, and a net
+    force F below F_C moves the piston at the creep speed v_t artanh(F / F_C) (v_t << v_S).
+    """
+
+    viscous: float = spec(
+        0.0, 'N*s/m', 0.0, 1.0e6, 'b_v: viscous friction beyond the model bL.')
+    coulomb: float = spec(
+        0.0, 'N', 0.0, 1.0e5, 'F_C: sliding (Coulomb) friction of the seals; 0: none.')
+    breakaway: float = spec(
+        0.0, 'N', 0.0, 1.0e5,
+        'F_S: peak friction near rest (Stribeck); 0 or at least coulomb; 0: no peak.')
+    stribeck_velocity: float = spec(
+        1.0e-2, 'm/s', 1.0e-5, 1.0, 'v_S: speed over which friction falls from F_S to F_C.')
+    smoothing_velocity: float = spec(
+        1.0e-3, 'm/s', 1.0e-4, 0.1,
+        'v_t: friction builds up over this speed through zero; the RK4 step needs '
+        'F_S / (v_t mL) < 1e5 1/s.')
+
+    def __post_init__(self):
+        """Reject values outside their ranges and a breakaway force below the Coulomb one."""
+        check_ranges(self)
+        if self.breakaway != 0.0 and self.breakaway < self.coulomb:
+            raise ValueError(f'breakaway ({self.breakaway:g} N) must be 0 (no Stribeck peak) '
+                             f'or at least coulomb ({self.coulomb:g} N)')
+
+    @property
+    def stribeck_excess(self):
+        """F_S - F_C [N], the height of the Stribeck peak (0 without one)."""
+        return max(0.0, self.breakaway - self.coulomb) if self.breakaway else 0.0
+
+    def force(self, velocity):
+        """Return F_fr [N] at piston velocity ``velocity`` [m/s], opposing the motion."""
+        return _friction(velocity, self.viscous, self.coulomb, self.stribeck_excess,
+                         self.stribeck_velocity, self.smoothing_velocity)
 
 
 class PlantState(NamedTuple):
@@ -202,15 +296,23 @@ class _Packed(IntEnum):
     FLOW_DAMPING_GAIN = 30
     MINIMUM_CHAMBER_LENGTH = 31
     STOP_TRANSITION = 32
+    FRICTION_VISCOUS = 33
+    FRICTION_COULOMB = 34
+    FRICTION_STRIBECK_EXCESS = 35
+    FRICTION_STRIBECK_VELOCITY = 36
+    FRICTION_SMOOTHING_VELOCITY = 37
 
 
-def pack_parameters(model, options):
+def pack_parameters(model, options, friction=None):
     """Return the float64 vector the compiled right-hand side reads, from model and options.
 
     Parameters
     ----------
     model : ModelParameters
+        The true plant's parameters (``PlantTruth.apply`` of the shared model).
     options : PlantOptions
+    friction : PistonFriction, optional
+        None: no friction beyond bL.
 
     Returns
     -------
@@ -218,6 +320,7 @@ def pack_parameters(model, options):
         Indexed by ``_Packed``.
     """
     low, high = model.stroke_limits
+    friction = PistonFriction() if friction is None else friction
     # kP = Cd w sqrt(2 / rho), so Cd w = kP sqrt(rho / 2) per metering edge, eq. (7).
     orifice_width = math.sqrt(0.5 * options.fluid_density) if options.flow_force else 0.0
     values = {
@@ -256,6 +359,11 @@ def pack_parameters(model, options):
                                     * math.sqrt(2.0 * options.fluid_density)),
         _Packed.MINIMUM_CHAMBER_LENGTH: 0.5 * model.dead_length,
         _Packed.STOP_TRANSITION: options.stop_transition_depth,
+        _Packed.FRICTION_VISCOUS: friction.viscous,
+        _Packed.FRICTION_COULOMB: friction.coulomb,
+        _Packed.FRICTION_STRIBECK_EXCESS: friction.stribeck_excess,
+        _Packed.FRICTION_STRIBECK_VELOCITY: friction.stribeck_velocity,
+        _Packed.FRICTION_SMOOTHING_VELOCITY: friction.smoothing_velocity,
     }
     packed = np.empty(len(_Packed))
     for index, value in values.items():
@@ -264,6 +372,15 @@ def pack_parameters(model, options):
 
 
 _jit = numba.njit(cache=True, nogil=True)
+
+
+@_jit
+def _friction(velocity, viscous, coulomb, stribeck_excess, stribeck_velocity, smoothing):
+    """Return the seal friction F_fr [N] of :class:`PistonFriction` at piston velocity [m/s]."""
+    if coulomb == 0.0 and stribeck_excess == 0.0:
+        return viscous * velocity  # no exp and tanh in every stage of the default plant
+    stribeck = stribeck_excess * math.exp(-(velocity / stribeck_velocity) ** 2)
+    return viscous * velocity + (coulomb + stribeck) * math.tanh(velocity / smoothing)
 
 
 @_jit
@@ -369,6 +486,10 @@ def _derivatives(y, force_command, p, out):
                     - rod_pressure * p[_Packed.ROD_SIDE_AREA]
                     - p[_Packed.LOAD_DAMPING] * v - p[_Packed.LOAD_STIFFNESS] * x
                     - p[_Packed.LOAD_FORCE]
+                    - _friction(v, p[_Packed.FRICTION_VISCOUS], p[_Packed.FRICTION_COULOMB],
+                                p[_Packed.FRICTION_STRIBECK_EXCESS],
+                                p[_Packed.FRICTION_STRIBECK_VELOCITY],
+                                p[_Packed.FRICTION_SMOOTHING_VELOCITY])
                     + _stop_force(x, v, p[_Packed.STROKE_LOW], p[_Packed.STROKE_HIGH],
                                   p[_Packed.END_STOP_STIFFNESS], p[_Packed.END_STOP_DAMPING],
                                   p[_Packed.STOP_TRANSITION]))
@@ -499,13 +620,27 @@ class HydraulicPlant:
     options : PlantOptions, optional
         Departures from the model and integration settings.
     state : PlantState, optional
-        Initial state; :meth:`PlantState.at_rest` at mid stroke if not given.
+        Initial state; :meth:`PlantState.at_rest` of the true plant at mid stroke if not given.
+    truth : PlantTruth, optional
+        Factors by which the true plant departs from ``model``; none if not given.
+    friction : PistonFriction, optional
+        Seal friction of the piston; none if not given.
+
+    A matched plant is the controller's model: it takes neither truth nor friction.
     """
 
-    def __init__(self, model, options=None, state=None):
+    def __init__(self, model, options=None, state=None, truth=None, friction=None):
         self._model = model
         self._options = PlantOptions() if options is None else options
-        initial = PlantState.at_rest(model) if state is None else PlantState(*state)
+        self._truth = PlantTruth() if truth is None else truth
+        self._friction = PistonFriction() if friction is None else friction
+        if self._options.matched and (self._truth != PlantTruth()
+                                      or self._friction != PistonFriction()):
+            raise ValueError('a matched plant is the controller model: it takes no truth '
+                             'factors and no friction')
+        self._true_model = self._truth.apply(model)
+        initial = (PlantState.at_rest(self._true_model) if state is None
+                   else PlantState(*state))
         if not all(math.isfinite(value) for value in initial):
             raise ValueError(f'initial state must be finite, got {initial}')
         if self._options.cavitation_pressure > model.tank_pressure:
@@ -513,7 +648,7 @@ class HydraulicPlant:
                 f'cavitation_pressure ({self._options.cavitation_pressure:g} Pa) must not be '
                 f'above tank_pressure ({model.tank_pressure:g} Pa)')
         self._state = np.array(initial, dtype=float)
-        self._packed = pack_parameters(model, self._options)
+        self._packed = pack_parameters(self._true_model, self._options, self._friction)
         self._time = 0.0
         if self._options.matched:
             self._step = self._options.matched_integration_step
@@ -525,6 +660,16 @@ class HydraulicPlant:
     def model(self):
         """Physical parameters (ModelParameters)."""
         return self._model
+
+    @property
+    def true_model(self):
+        """Parameters of the true plant: ``model`` with the truth factors (ModelParameters)."""
+        return self._true_model
+
+    @property
+    def friction(self):
+        """Seal friction of the piston (PistonFriction)."""
+        return self._friction
 
     @property
     def options(self):
