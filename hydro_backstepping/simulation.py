@@ -19,7 +19,13 @@ from hydro_backstepping.controller import ControllerStatus, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.pid import PidGains
-from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
+from hydro_backstepping.plant import (
+    HydraulicPlant,
+    PistonFriction,
+    PlantOptions,
+    PlantState,
+    PlantTruth,
+)
 from hydro_backstepping.reference import Sine
 from hydro_backstepping.sensors import SensorModel, SensorOptions
 
@@ -112,8 +118,9 @@ def _table(values, width):
 class Scenario:
     """Everything one offline trial needs, with the package defaults.
 
-    ``model`` is the true plant; ``controller_model`` what the controller believes (the same
-    unless a robustness study perturbs it).
+    ``model`` is the shared model; ``controller_model`` what the controller believes (the
+    same unless a study perturbs it); the true plant is ``model`` with the factors of
+    ``truth`` and the seal ``friction`` (none by default), which only the plant knows.
     """
 
     model: ModelParameters = ModelParameters()
@@ -124,6 +131,8 @@ class Scenario:
     reference: object = Sine()
     estimator: EstimatorOptions = EstimatorOptions()
     plant: PlantOptions = PlantOptions()
+    truth: PlantTruth = PlantTruth()
+    friction: PistonFriction = PistonFriction()
     sensors: SensorOptions = SensorOptions()
     control_period: float = 1.0e-3
     command_delay: int = 0
@@ -134,8 +143,8 @@ class Scenario:
         gains = self.backstepping_gains or BacksteppingGains.from_rates(believed)
         controller = TrackingController(believed, self.law, gains, self.pid_gains,
                                         self.reference, self.estimator, self.control_period)
-        start = PlantState.at_rest(self.model, self.reference.sample(0.0)[0])
-        plant = HydraulicPlant(self.model, self.plant, start)
+        start = PlantState.at_rest(self.truth.apply(self.model), self.reference.sample(0.0)[0])
+        plant = HydraulicPlant(self.model, self.plant, start, self.truth, self.friction)
         return controller, plant, SensorModel(self.sensors)
 
     def run(self, duration, progress=None):
