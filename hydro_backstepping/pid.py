@@ -48,10 +48,12 @@ times them give 0.52 and 0.45 um), and Ka anywhere in [0, 0.1] N*s^2/m changes i
 5 %, so :func:`feedforward_gains` is the tuned feedforward: 0.39 um RMS (3.0 um max; 0.85 and
 0.79 um at half and double feedback gains, 0.77 um with the extra delay).  One symmetric Kv
 (a = 0) gives 0.62 um.  ``PidGains()`` is the PID without feedforward;
-``replace(PidGains(), **feedforward_gains(model))`` the PID with it.
+``PidGains(model_feedforward=True)`` the PID with it, derived from the model it runs with
+(any cylinder: Kv, a and Ka then follow from :func:`feedforward_gains`, and the three typed
+fields are ignored); ``replace(PidGains(), **feedforward_gains(model))`` is the same, typed.
 """
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 import math
 
 from hydro_backstepping.specs import check_ranges, spec
@@ -84,6 +86,9 @@ class PidGains:
         'single-rod cylinder.')
     acceleration_feedforward: float = spec(
         0.0, 'N*s^2/m', -1.0e4, 1.0e4, 'Ka: force per m/s^2 of reference acceleration.')
+    model_feedforward: bool = spec(
+        False, '', None, None,
+        'Derive Kv, a and Ka from the model (feedforward_gains) instead of the three fields.')
 
     def __post_init__(self):
         """Reject values outside their ranges."""
@@ -159,6 +164,7 @@ class PositionPid:
             raise ValueError(f'period = {period!r} s must be in (0, 1] s')
         self.period = float(period)
         self._force_limit = model.solenoid_force_limit
+        self._model = model
         self.swap_gains(gains)
         self.reset()
 
@@ -185,11 +191,18 @@ class PositionPid:
                              f'{", ".join(f.name for f in fields(PidGains))}')
         tf = gains.derivative_filter_time
         decay = math.exp(-self.period / tf) if tf > 0.0 else 0.0
-        self._tuned = (gains, decay, min(gains.output_limit, self._force_limit))
+        applied = (replace(gains, **feedforward_gains(self._model)) if gains.model_feedforward
+                   else gains)
+        self._tuned = (gains, decay, min(gains.output_limit, self._force_limit), applied)
+
+    @property
+    def applied_gains(self):
+        """The gains the loop runs with: the model's feedforward in place if asked for."""
+        return self._tuned[3]
 
     def update(self, state, reference):
         """Return the force command u [N] for the current state and reference sample."""
-        gains, decay, limit = self._tuned
+        _, decay, limit, gains = self._tuned
         error = reference[0] - state.piston_position
         previous = error if self._previous_error is None else self._previous_error
         self._previous_error = error
