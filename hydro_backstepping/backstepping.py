@@ -272,9 +272,18 @@ class PistonStep(NamedTuple):
     desired_force: tuple  # F_d, F_d-dot, F_d-ddot, F_d^(3) (35), (40), (53), (75)
 
 
-def piston_step(model, gains, signals, reference):
-    """Desired valve force (35) and its first three time derivatives (40), (53), (75)."""
+def piston_step(model, gains, signals, reference, integral=(0.0, 0.0),
+                compensation=(0.0, 0.0, 0.0, 0.0)):
+    """Desired valve force (35) and its first three time derivatives (40), (53), (75).
+
+    ``integral`` = (kappa [1/s^2], epsilon [m*s]) augments the first step with integral
+    action, r = e-dot + alpha e + kappa epsilon, epsilon-dot = e (the default (0, 0) is the
+    paper's r): F_d then carries mL kappa e and its derivatives, and (36) is unchanged.
+    ``compensation`` is a known force [N] the load is believed to add beyond N (10), with its
+    first three time derivatives; F_d carries it, and (36) gains the error of that belief.
+    """
     alpha, mass, k1 = gains.alpha, model.load_mass, gains.k1
+    kappa, error_integral = integral
     x_d, x_d_rate, x_d_accel, x_d_jerk, x_d_snap, x_d_crackle = reference  # x_d ... x_d^(5)
     x, v, acceleration, jerk, snap = signals.piston
     load, load_rate, load_accel, load_jerk = signals.load
@@ -283,14 +292,19 @@ def piston_step(model, gains, signals, reference):
     e_accel = x_d_accel - acceleration
     e_jerk = x_d_jerk - jerk
     e_snap = x_d_snap - snap
-    r = e_rate + alpha * e  # (29)
-    r_rate = e_accel + alpha * e_rate
-    r_accel = e_jerk + alpha * e_accel
-    r_jerk = e_snap + alpha * e_jerk
-    force_d = mass * (x_d_accel + alpha * e_rate) + load + k1 * r  # (35)
-    force_d_rate = mass * (x_d_jerk + alpha * e_accel) + load_rate + k1 * r_rate  # (40)
-    force_d_accel = mass * (x_d_snap + alpha * e_jerk) + load_accel + k1 * r_accel  # (53)
-    force_d_jerk = mass * (x_d_crackle + alpha * e_snap) + load_jerk + k1 * r_jerk  # (75)
+    r = e_rate + alpha * e + kappa * error_integral  # (29), with integral action
+    r_rate = e_accel + alpha * e_rate + kappa * e
+    r_accel = e_jerk + alpha * e_accel + kappa * e_rate
+    r_jerk = e_snap + alpha * e_jerk + kappa * e_accel
+    extra, extra_rate, extra_accel, extra_jerk = compensation
+    force_d = (mass * (x_d_accel + alpha * e_rate + kappa * e) + load + extra
+               + k1 * r)  # (35)
+    force_d_rate = (mass * (x_d_jerk + alpha * e_accel + kappa * e_rate) + load_rate
+                    + extra_rate + k1 * r_rate)  # (40)
+    force_d_accel = (mass * (x_d_snap + alpha * e_jerk + kappa * e_accel) + load_accel
+                     + extra_accel + k1 * r_accel)  # (53)
+    force_d_jerk = (mass * (x_d_crackle + alpha * e_snap + kappa * e_jerk) + load_jerk
+                    + extra_jerk + k1 * r_jerk)  # (75)
     return PistonStep((e, e_rate, e_accel, e_jerk, e_snap), (r, r_rate, r_accel, r_jerk),
                       (force_d, force_d_rate, force_d_accel, force_d_jerk))
 
@@ -377,10 +391,21 @@ def backstepping_law(model, gains, state, reference):
     return evaluate_law(model, gains, state, reference)
 
 
-def evaluate_law(model, gains, state, reference):
-    """:func:`backstepping_law` without the domain check (also takes complex numbers)."""
+def evaluate_law(model, gains, state, reference, integral=(0.0, 0.0),
+                 compensation=(0.0, 0.0, 0.0, 0.0)):
+    """:func:`backstepping_law` without the domain check (also takes complex numbers).
+
+    ``integral`` = (kappa, epsilon) adds integral action to the first step and
+    ``compensation`` a known load force (:func:`piston_step`); the defaults are the paper's law.
+    """
+    return law_with_signals(model, gains, state, reference, integral, compensation)[0]
+
+
+def law_with_signals(model, gains, state, reference, integral=(0.0, 0.0),
+                     compensation=(0.0, 0.0, 0.0, 0.0)):
+    """:func:`evaluate_law` and the :class:`ModelSignals` it was computed from."""
     signals = model_signals(model, state)
-    piston = piston_step(model, gains, signals, reference)
+    piston = piston_step(model, gains, signals, reference, integral, compensation)
     force = force_step(gains, signals, piston)
     spool = spool_step(model, gains, signals, state, force)
     z, w = state[4], state[5]
@@ -397,4 +422,5 @@ def evaluate_law(model, gains, state, reference):
     lyapunov = 0.5 * (model.load_mass * r ** 2 + gains.force_weight * eta_f ** 2
                       + gains.spool_weight * eta_z ** 2
                       + gains.velocity_weight * eta_1 ** 2)  # (60), weighted
-    return BacksteppingOutput(u, piston.error[0], r, eta_f, eta_z, eta_1, zeta, lyapunov)
+    return (BacksteppingOutput(u, piston.error[0], r, eta_f, eta_z, eta_1, zeta, lyapunov),
+            signals)
