@@ -5,7 +5,14 @@ monitoring of Theorem 1's conditions.  The controller node and the offline simul
 this same object, so what is tuned offline is what runs over DDS.
 
 Laws (``LAWS``): ``backstepping`` (weighted, the default), ``backstepping_paper`` (all weights
-one, as printed) and ``pid`` (the baseline).  Whatever the law, the backstepping errors are
+one, as printed), ``pid`` (the baseline), and the extensions of
+:mod:`hydro_backstepping.extensions`: ``backstepping_integral`` (integral action in the first
+step), ``backstepping_adaptive`` (that, with online estimates of the flow-gain ratio, the load
+force and a friction force) and ``backstepping_observer`` (the integral and the flow-gain
+ratio, with the load force from the piston observer's disturbance estimate).  The extended
+laws integrate their memory once per period (forward Euler); the integral holds while the
+force is limited and the error would deepen the limit (clamping, as the PID), and every
+estimate holds on a step that commands 0 N.  Whatever the law, the backstepping errors are
 evaluated for monitoring with the configured backstepping gains.
 
 Safety.  The true plant can push a chamber pressure past PS or PT for a while (a spool that
@@ -24,11 +31,17 @@ from typing import NamedTuple
 
 from hydro_backstepping.backstepping import evaluate_law
 from hydro_backstepping.estimation import StateEstimator
+from hydro_backstepping.extensions import (
+    EXTENDED_LAWS,
+    ExtensionGains,
+    extended_law,
+    initial_estimates,
+)
 from hydro_backstepping.model import ModelDomainError, check_domain, guarded_pressure_span
 from hydro_backstepping.monitoring import pressure_margin, spool_margin
 from hydro_backstepping.pid import PositionPid
 
-LAWS = ('backstepping', 'backstepping_paper', 'pid')
+LAWS = ('backstepping', 'backstepping_paper', 'pid', *EXTENDED_LAWS)
 
 (FAULT_NONE, FAULT_DOMAIN, FAULT_ZETA, FAULT_NON_FINITE, FAULT_BAD_MEASUREMENT,
  FAULT_CONDITION_27) = range(6)
@@ -84,10 +97,12 @@ class TrackingController:
     estimator_options : EstimatorOptions
     period : float
         Control period T [s].
+    extension_gains : ExtensionGains, optional
+        Gains of the extended laws; the defaults if not given.
     """
 
     def __init__(self, model, law, backstepping_gains, pid_gains, reference,
-                 estimator_options, period):
+                 estimator_options, period, extension_gains=None):
         if law not in LAWS:
             raise ValueError(f'unknown law {law!r}; valid laws are: {", ".join(LAWS)}')
         self.model = model
@@ -101,6 +116,8 @@ class TrackingController:
         self._applied_force = 0.0
         self._last_state = None
         self._law_gains = self._gains_of_law()
+        self._extension_gains = ExtensionGains() if extension_gains is None else extension_gains
+        self._estimates = initial_estimates(model)
 
     def _gains_of_law(self):
         """Gains the law evaluates with: the paper form drops every weight to one."""
@@ -114,6 +131,11 @@ class TrackingController:
         return self._law
 
     @property
+    def estimates(self):
+        """Memory of the extended laws (Estimates: integral of e, FL-hat, theta-hat, Fc-hat)."""
+        return self._estimates
+
+    @property
     def started(self):
         """Whether the reference clock runs."""
         return self._start_time is not None
@@ -123,6 +145,7 @@ class TrackingController:
         self._start_time = None
         self._applied_force = 0.0
         self._pid.reset()
+        self._estimates = initial_estimates(self.model)
 
     def hold(self):
         """Record that the last command was overridden by 0 N (e.g. stale sensors)."""
@@ -147,14 +170,18 @@ class TrackingController:
         return ControllerStatus(elapsed, reference[0], reference[1], reference[2], x, v, w,
                                 reference[0] - x, *(0.0,) * 8, 0.0, 0.0, float(fault))
 
-    def configure(self, law=None, backstepping_gains=None, pid_gains=None, reference=None):
+    def configure(self, law=None, backstepping_gains=None, pid_gains=None, reference=None,
+                  extension_gains=None):
         """Swap the law, gains or reference whole; a running loop never sees half a change."""
         if law is not None:
             if law not in LAWS:
                 raise ValueError(f'unknown law {law!r}; valid laws are: {", ".join(LAWS)}')
             if law != self._law:
                 self._pid.reset()
+                self._estimates = initial_estimates(self.model)
             self._law = law
+        if extension_gains is not None:
+            self._extension_gains = extension_gains
         if backstepping_gains is not None:
             self._backstepping_gains = backstepping_gains
         self._law_gains = self._gains_of_law()
@@ -162,6 +189,31 @@ class TrackingController:
             self._pid.swap_gains(pid_gains)
         if reference is not None:
             self._reference = reference
+
+    def _observed(self, estimates):
+        """Return the estimates with FL-hat = FL - mL d-hat from the piston observer."""
+        if self._law != 'backstepping_observer':
+            return estimates
+        model = self.model
+        return estimates._replace(load_force=model.load_force - model.load_mass
+                                  * self._estimator.disturbances[0])
+
+    def _advance_estimates(self, rates, law_force, limit):
+        """One forward-Euler period of the extended laws' memory, with clamping anti-windup."""
+        period, estimates = self.period, self._estimates
+        deepens = ((law_force > limit and rates.error_integral > 0.0)
+                   or (law_force < -limit and rates.error_integral < 0.0))
+        integral = estimates.error_integral + (0.0 if deepens else period * rates.error_integral)
+        extension, model = self._extension_gains, self.model
+        bound = extension.load_force_bound
+        load_force = min(max(estimates.load_force + period * rates.load_force,
+                             model.load_force - bound), model.load_force + bound)
+        flow_ratio = min(max(estimates.flow_ratio + period * rates.flow_ratio,
+                             extension.flow_ratio_min), extension.flow_ratio_max)
+        friction = min(max(estimates.friction + period * rates.friction, 0.0),
+                       extension.friction_bound)
+        self._estimates = estimates._replace(error_integral=integral, load_force=load_force,
+                                             flow_ratio=flow_ratio, friction=friction)
 
     def step(self, now, measurement):
         """Compute the force command for a measurement taken at steady time ``now`` [s].
@@ -185,9 +237,15 @@ class TrackingController:
         model = self.model
         law_state = self._inside_condition_27(state)
         fault = FAULT_NONE if law_state is state else FAULT_CONDITION_27
+        extended = self._law in EXTENDED_LAWS
         try:
             check_domain(model, law_state)
-            errors = evaluate_law(model, self._law_gains, law_state, reference)
+            if extended:
+                errors, rates = extended_law(
+                    model, self._law_gains, self._extension_gains, law_state, reference,
+                    self._observed(self._estimates), self._law)
+            else:
+                errors = evaluate_law(model, self._law_gains, law_state, reference)
             if not errors.zeta > 0.0:
                 fault = FAULT_ZETA
         except ModelDomainError:
@@ -205,6 +263,8 @@ class TrackingController:
         limit = model.solenoid_force_limit
         force = min(max(law_force, -limit), limit)
         self._applied_force = force
+        if extended and fault not in REFUSING_FAULTS:
+            self._advance_estimates(rates, law_force, limit)
         if errors is None:
             r = eta_f = eta_z = eta_1 = zeta = lyapunov = 0.0
         else:

@@ -17,6 +17,7 @@ import numpy as np
 from hydro_backstepping.backstepping import BacksteppingGains
 from hydro_backstepping.controller import ControllerStatus, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
+from hydro_backstepping.extensions import ExtensionGains
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.pid import PidGains
 from hydro_backstepping.plant import (
@@ -128,6 +129,7 @@ class Scenario:
     law: str = 'backstepping'
     backstepping_gains: BacksteppingGains = None
     pid_gains: PidGains = PidGains()
+    extension_gains: ExtensionGains = ExtensionGains()
     reference: object = Sine()
     estimator: EstimatorOptions = EstimatorOptions()
     plant: PlantOptions = PlantOptions()
@@ -142,7 +144,8 @@ class Scenario:
         believed = self.controller_model or self.model
         gains = self.backstepping_gains or BacksteppingGains.from_rates(believed)
         controller = TrackingController(believed, self.law, gains, self.pid_gains,
-                                        self.reference, self.estimator, self.control_period)
+                                        self.reference, self.estimator, self.control_period,
+                                        self.extension_gains)
         start = PlantState.at_rest(self.truth.apply(self.model), self.reference.sample(0.0)[0])
         plant = HydraulicPlant(self.model, self.plant, start, self.truth, self.friction)
         return controller, plant, SensorModel(self.sensors)

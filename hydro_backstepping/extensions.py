@@ -1,0 +1,203 @@
+"""Extensions of the paper's law for a plant that departs from the model: integral, adaptive.
+
+Both keep the four design steps of :mod:`hydro_backstepping.backstepping` and the weighted
+Lyapunov function V = 1/2 mL r^2 + 1/2 c_f eta_f^2 + 1/2 c_z eta_z^2 + 1/2 c_1 eta_1^2.
+
+Integral action (``backstepping_integral``).  The first step filters the error through
+r = e-dot + alpha e + kappa epsilon with epsilon-dot = e (29 augmented): F_d (35) gains
+mL kappa e and its derivatives, and the closed loop (36), (41), (54), (57) and V-dot (63) are
+exactly the paper's.  r -> 0 now means e = r s / (s^2 + alpha s + kappa): a load force the
+model has wrong, or any error that is slow against sqrt(kappa), no longer leaves an offset in
+e, because the integral takes it up (epsilon settles, e goes to zero).  Assumption: s^2 +
+alpha s + kappa is Hurwitz, which kappa > 0 and alpha > 0 ensure; the bound (58) then holds
+for r, and e follows r through that filter.
+
+Adaptive backstepping (``backstepping_adaptive``), in the manner of Yao, Bu, Reedy and Chiu
+(IEEE/ASME TMech 2000): the true plant's flow gains are theta kP, theta kR with an unknown
+ratio theta, and its load force FL is unknown; the law runs on the model with the estimates
+theta-hat, FL-hat (:class:`AdaptedModel`) and the integral action above.  Then
+
+    mL r-dot   = eta_f - k1 r - FL-tilde                                (36)
+    eta_f-dot  = eta_z - k2 eta_f - r / c_f + theta-tilde beta_e g0 z   (41)
+
+with FL-tilde = FL-hat - FL, theta-tilde = theta-hat - theta and g0 the spool gain (32) of the
+model's own flow gains (F-dot = H + theta beta_e g0 z, (38)).  With
+V_a = V + FL-tilde^2 / (2 Gamma_L) + theta-tilde^2 / (2 Gamma_q) the updates
+
+    FL-hat-dot    = Proj(Gamma_L r)
+    theta-hat-dot = Proj(-Gamma_q c_f eta_f beta_e g0 z)
+
+cancel both terms in V_a-dot; the projection keeps each estimate inside its known bounds
+(``flow_ratio_min..max``, FL +- ``load_force_bound``) and only removes a term of V_a-dot that is
+negative on the boundary, so V_a-dot <= -k1 r^2 - k2 c_f eta_f^2 - ... .  What the design
+leaves out: the upper steps differentiate F_d and f_d along the model with the estimates held
+constant (certainty equivalence, as Yao's adaptive robust control does for the terms it
+cannot compute); a tuning-function design would add the rates of the estimates and the
+regressors of theta-tilde in (54), (57).  There V_a-dot picks up terms proportional to
+theta-tilde and to the estimates' rates, which the projection bounds and the strong k3, k4
+dominate: the errors are then uniformly ultimately bounded, and exactly (63) again once the
+estimates stop moving at the truth.  With both rates zero it is the integral law.
+"""
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from hydro_backstepping import model as model_functions
+from hydro_backstepping.backstepping import evaluate_law, law_with_signals
+from hydro_backstepping.specs import check_ranges, spec
+
+EXTENDED_LAWS = ('backstepping_integral', 'backstepping_adaptive', 'backstepping_observer')
+
+
+@dataclass(frozen=True)
+class ExtensionGains:
+    """Gains of the integral, adaptive and observer laws; swapped whole, like the others."""
+
+    integral: float = spec(
+        1.0e4, '1/s^2', 0.0, 1.0e8,
+        'kappa: r = e-dot + alpha e + kappa integral(e); s^2 + alpha s + kappa sets how fast '
+        'the integral takes up an offset.')
+    flow_ratio_rate: float = spec(
+        0.1, '1/J', 0.0, 1.0e3,
+        'Gamma_q: theta-hat-dot = -Gamma_q c_f eta_f beta_e g0 z (adaptive, observer).')
+    flow_ratio_min: float = spec(
+        0.5, '', 0.05, 1.0, 'Lowest true flow gain over the model flow gain (projection).')
+    flow_ratio_max: float = spec(
+        2.0, '', 1.0, 20.0, 'Highest true flow gain over the model flow gain (projection).')
+    load_force_rate: float = spec(
+        1.0e3, 'N/m', 0.0, 1.0e9, 'Gamma_L: FL-hat-dot = Gamma_L r (adaptive).')
+    load_force_bound: float = spec(
+        2.0e3, 'N', 0.0, 1.0e6, 'FL-hat stays within FL +- this bound (projection).')
+    friction_rate: float = spec(
+        1.0e4, 'N/m', 0.0, 1.0e9,
+        'Gamma_c: Fc-hat-dot = Gamma_c r S(x_d-dot) (adaptive).')
+    friction_bound: float = spec(
+        1.0e3, 'N', 0.0, 1.0e5, 'Fc-hat stays within [0, this bound] (projection).')
+    friction_velocity: float = spec(
+        2.0e-3, 'm/s', 1.0e-5, 1.0,
+        'v_c of the friction shape S(v) = tanh(v / v_c), evaluated at the reference velocity.')
+
+    def __post_init__(self):
+        """Reject values outside their ranges."""
+        check_ranges(self)
+
+
+class AdaptedModel:
+    """The controller's model with its flow gains times theta-hat and its load force FL-hat.
+
+    A read-only view: every other parameter is the model's (no copy, no validation per step).
+    """
+
+    def __init__(self, model, flow_ratio, load_force):
+        self._model = model
+        self.piston_flow_gain = model.piston_flow_gain * flow_ratio
+        self.rod_flow_gain = model.rod_flow_gain * flow_ratio
+        self.load_force = load_force
+
+    def __getattr__(self, name):
+        return getattr(self._model, name)
+
+
+class Estimates(NamedTuple):
+    """The memory of the extended laws."""
+
+    error_integral: float  # epsilon = integral of e [m*s]
+    load_force: float  # FL-hat [N]
+    flow_ratio: float  # theta-hat [-]
+    friction: float  # Fc-hat [N]
+
+
+def initial_estimates(model):
+    """Estimates at the start: no integral, the model's FL and flow gains, no friction."""
+    return Estimates(0.0, model.load_force, 1.0, 0.0)
+
+
+def friction_shape(reference, velocity):
+    """S = tanh(x_d-dot / v_c) and its first three time derivatives along the reference.
+
+    Parameters
+    ----------
+    reference : sequence of 6 floats
+        x_d [m] and its first five derivatives.
+    velocity : float
+        v_c [m/s].
+
+    Returns
+    -------
+    tuple of 4 float
+        S [-], S-dot [1/s], S-ddot [1/s^2], S^(3) [1/s^3].
+    """
+    y1, y2, y3, y4 = (value / velocity for value in reference[1:5])
+    shape, slope = _tanh(y1)  # S and dS/dy
+    curvature = -2.0 * shape * slope  # d2S/dy2
+    third = -2.0 * slope * (slope - 2.0 * shape * shape)  # d3S/dy3
+    return (shape, slope * y2, curvature * y2 * y2 + slope * y3,
+            third * y2 ** 3 + 3.0 * curvature * y2 * y3 + slope * y4)
+
+
+def _tanh(value):
+    """Return tanh and 1 - tanh^2 (without cancellation), through the model module's exp.
+
+    Complex steps pass through it, as through the model.
+    """
+    decay = model_functions.exp(-2.0 * value if value.real >= 0.0 else 2.0 * value)
+    magnitude = (1.0 - decay) / (1.0 + decay)
+    slope = 4.0 * decay / (1.0 + decay) ** 2
+    return (magnitude if value.real >= 0.0 else -magnitude), slope
+
+
+def _project(value, rate, low, high):
+    """Proj: the rate, or 0 where it would push ``value`` out of [low, high]."""
+    if (value >= high and rate > 0.0) or (value <= low and rate < 0.0):
+        return 0.0
+    return rate
+
+
+def extended_law(model, gains, extension, state, reference, estimates, law):
+    """Evaluate an extended law and the rates of its memory.
+
+    Parameters
+    ----------
+    model : ModelParameters
+        The controller's model.
+    gains : BacksteppingGains
+    extension : ExtensionGains
+    state : ModelState
+    reference : sequence of 6 floats
+        x_d [m] and its first five derivatives.
+    estimates : Estimates
+        For ``backstepping_observer`` the caller puts the observer's load force in.
+    law : str
+        One of ``EXTENDED_LAWS``.
+
+    Returns
+    -------
+    tuple
+        (BacksteppingOutput, Estimates of the time derivatives [m, N/s, 1/s, N/s]); the
+        memory a law does not use has rate 0.
+    """
+    integral = (extension.integral, estimates.error_integral)
+    if law == 'backstepping_integral':
+        output = evaluate_law(model, gains, state, reference, integral)
+        return output, Estimates(output.tracking_error, 0.0, 0.0, 0.0)
+    law_model = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
+    adaptive = law == 'backstepping_adaptive'
+    shape = friction_shape(reference, extension.friction_velocity)
+    compensation = (tuple(estimates.friction * value for value in shape) if adaptive
+                    else (0.0, 0.0, 0.0, 0.0))
+    output, signals = law_with_signals(law_model, gains, state, reference, integral,
+                                       compensation)
+    model_gain = signals.spool_gain / estimates.flow_ratio  # g0 of (32): the model's kP, kR
+    flow_rate = -(extension.flow_ratio_rate * gains.force_weight * output.force_error
+                  * model.bulk_modulus * model_gain * state[4])
+    r = output.filtered_error
+    load_bound = extension.load_force_bound
+    return output, Estimates(
+        output.tracking_error,
+        _project(estimates.load_force, extension.load_force_rate * r,
+                 model.load_force - load_bound, model.load_force + load_bound)
+        if adaptive else 0.0,
+        _project(estimates.flow_ratio, flow_rate, extension.flow_ratio_min,
+                 extension.flow_ratio_max),
+        _project(estimates.friction, extension.friction_rate * r * shape[0], 0.0,
+                 extension.friction_bound) if adaptive else 0.0)
