@@ -9,6 +9,7 @@ from benchmarks import (
     realtime,
     recorder_throughput,
     resume_after_loss,
+    robustness,
     simulator_speed,
     soak,
     tracking,
@@ -16,6 +17,7 @@ from benchmarks import (
 
 BENCHMARKS = {
     'tracking': tracking.main,  # offline: the laws against each other, cases and rates
+    'robustness': robustness.main,  # offline: every law on plants the model gets wrong
     'speed': simulator_speed.main,  # offline: simulator real-time factor and its profile
     'realtime': realtime.main,  # over DDS: the control loop at 1 and 2 kHz, bag completeness
     'recorder': recorder_throughput.main,  # over DDS: the recorder at full rate

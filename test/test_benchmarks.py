@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 from benchmarks.__main__ import BENCHMARKS
+from benchmarks.robustness import BASE_LAWS, KNOBS, QUICK_CASES
 from benchmarks.tracking import LAW_VARIANTS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -46,6 +47,20 @@ def test_tracking_quick_writes_every_law(tmp_path):
     assert report['lowest_tracking_rate_hz'] in (None, sweep[0]['rate_hz'])
 
 
+def test_robustness_quick_writes_every_law_of_every_case(tmp_path):
+    report = run_benchmark('robustness', tmp_path / 'robustness.json')
+    assert report['benchmark'] == 'robustness' and report['quick'] is True
+    assert [case['name'] for case in report['cases']] == list(QUICK_CASES)
+    for case in report['cases']:
+        assert set(BASE_LAWS) | {f'{law}_tuned' for law in KNOBS} == set(case['laws'])
+        for law, result in case['laws'].items():
+            assert {'rms_um', 'max_um', 'limited_fraction', 'min_pressure_margin',
+                    'diverged'} <= result.keys(), law
+            if not result['diverged']:
+                assert 0.0 < result['rms_um'] <= result['max_um'], law
+    assert report['ratios']['nominal']['best_law'].startswith('backstepping')
+
+
 def test_speed_quick_writes_timings_and_profile(tmp_path):
     report = run_benchmark('speed', tmp_path / 'speed.json')
     assert report['benchmark'] == 'simulator_speed' and report['quick'] is True
@@ -63,7 +78,8 @@ def test_dispatch_rejects_an_unknown_benchmark():
     result = benchmark_process('speeed')
     names = ','.join([*BENCHMARKS, 'all'])
     assert result.returncode != 0 and f'{{{names}}}' in result.stderr
-    assert {'tracking', 'speed', 'realtime', 'recorder', 'resume', 'soak'} == set(BENCHMARKS)
+    assert {'tracking', 'robustness', 'speed', 'realtime', 'recorder', 'resume',
+            'soak'} == set(BENCHMARKS)
 
 
 def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
