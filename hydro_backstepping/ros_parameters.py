@@ -58,9 +58,13 @@ class ParameterSpec(NamedTuple):
         return descriptor
 
 
-def specs_from(cls, read_only=False):
-    """Return a ParameterSpec for every field of the dataclass ``cls``."""
-    return tuple(ParameterSpec(name, default, unit, allowed, doc, read_only)
+def specs_from(cls, read_only=False, prefix=''):
+    """Return a ParameterSpec for every field of the dataclass ``cls``.
+
+    With a ``prefix`` the parameters are named ``<prefix>.<field>`` (a YAML subsection).
+    """
+    start = f'{prefix}.' if prefix else ''
+    return tuple(ParameterSpec(start + name, default, unit, allowed, doc, read_only)
                  for name, default, unit, allowed, doc in parameter_table(cls))
 
 
@@ -112,8 +116,13 @@ def parameter_errors():
         raise InvalidParameterError(str(error)) from None
 
 
-def build(cls, values):
-    """Return ``cls(**values)``, its validation error raised as InvalidParameterError."""
+def build(cls, values, prefix=''):
+    """Return ``cls(**values)``, its validation error raised as InvalidParameterError.
+
+    With a ``prefix`` the names in ``values`` are ``<prefix>.<field>`` (see :func:`specs_from`).
+    """
+    if prefix:
+        values = {name.removeprefix(f'{prefix}.'): value for name, value in values.items()}
     with parameter_errors():
         return cls(**values)
 
