@@ -60,6 +60,24 @@ hydraulic_plant:
     initial_piston_position: 0.15  # [m] at rest, valve centred
     # initial_piston_pressure and initial_rod_pressure default to the pressures that hold the
     # load at rest (2.699e+6 and 3.054e+6 Pa with this model); set them to start elsewhere.
+    # What only the plant knows (read-only; these defaults change nothing): factors by which the
+    # true plant departs from the shared model (PlantTruth), and piston seal friction
+    # (PistonFriction, off). Uncomment and edit to give the controller a wrong model:
+    # truth:
+    #   piston_flow_gain: 1.0  # true kP / model kP
+    #   rod_flow_gain: 1.0  # true kR / model kR
+    #   bulk_modulus: 1.0  # true beta_e / model beta_e
+    #   load_mass: 1.0  # true mL / model mL
+    #   load_damping: 1.0  # true bL / model bL
+    #   load_force: 1.0  # true FL / model FL
+    #   internal_leakage: 1.0  # true Cip / model Cip
+    #   external_leakage: 1.0  # true Cep / model Cep
+    # friction:
+    #   viscous: 0.0  # [N*s/m] beyond bL
+    #   coulomb: 0.0  # [N] sliding friction F_C
+    #   breakaway: 0.0  # [N] Stribeck peak F_S near rest; 0 or at least coulomb
+    #   stribeck_velocity: 1.0e-2  # [m/s] v_S
+    #   smoothing_velocity: 1.0e-3  # [m/s] v_t: friction builds up over this speed through 0
 
 # The controller (node backstepping_controller). "runtime": `ros2 param set` works while it
 # runs (validated; a rejected change says why); the rest is read at start-up. Gains default to
@@ -67,7 +85,8 @@ hydraulic_plant:
 # core defaults unless set here (`ros2 param describe` gives every unit and range).
 backstepping_controller:
   ros__parameters:
-    law: backstepping  # runtime; backstepping | backstepping_paper | pid
+    law: backstepping  # runtime; backstepping | backstepping_paper | pid | backstepping_integral
+    # | backstepping_adaptive | backstepping_observer (gains: extension.*, ExtensionGains)
     control_rate: 1000.0  # [Hz] steady-clock timer of the loop and the force command
     stale_periods: 5  # a sensor sample older than this many periods holds the loop at 0 N
     restart_periods: 200  # a longer hold restarts the controller, a shorter one resumes in place
