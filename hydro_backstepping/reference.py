@@ -30,7 +30,7 @@ Joined to constant holds it gives a C^5 reference; the sixth derivative jumps at
 ``within_valve_speed`` check them.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import itertools
 import math
 
@@ -462,11 +462,33 @@ def within_stroke(reference, model, margin=0.005):
     return ReferenceCheck(True, f'x_d stays in [{lowest:g}, {highest:g}] m, inside {allowed}')
 
 
+RAMP_SPEED_SAMPLES = 2001  # samples of x_d-dot over a fade-in ramp (peak_speed)
+
+
+def peak_speed(reference):
+    """Return the largest |x_d-dot| [m/s] the reference reaches, not a bound on it.
+
+    ``max_abs_derivatives`` bounds a ramped sine's speed by Leibniz's rule, which adds the
+    ramp's own rate to the sine's peak: a fade-in that never speeds the reference up beyond its
+    steady peak would still count.  Here the steady part is the reference without its ramp
+    (exact for a sine; for a multi-sine the sum of its components' peaks, which incommensurate
+    frequencies approach) and the ramp itself is sampled.
+    """
+    ramp_time = getattr(reference, 'ramp_time', 0.0)
+    if ramp_time <= 0.0:
+        return reference.max_abs_derivatives()[1]
+    steady = replace(reference, ramp_time=0.0).max_abs_derivatives()[1]
+    during = max(abs(reference.sample(ramp_time * k / (RAMP_SPEED_SAMPLES - 1))[1])
+                 for k in range(RAMP_SPEED_SAMPLES))
+    return max(steady, during)
+
+
 def within_valve_speed(reference, model):
     """Check that the reference's peak speed is one the valve can deliver at all.
 
-    The bound is ``model.valve_speed_limits``: the spool at its stop with the whole of PS - PT
-    across one metering edge.  A reference beyond it cannot be followed whatever the gains;
+    The peak is :func:`peak_speed`, what the reference reaches (its fade-in included); the bound
+    is ``model.valve_speed_limits``: the spool at its stop with the whole of PS - PT across one
+    metering edge.  A reference beyond it cannot be followed whatever the gains;
     below it, the load and the other edge's drop can still make it unreachable.
 
     Returns
@@ -474,7 +496,7 @@ def within_valve_speed(reference, model):
     ReferenceCheck
     """
     extend, retract = model.valve_speed_limits
-    peak = reference.max_abs_derivatives()[1]
+    peak = peak_speed(reference)
     limit = min(extend, retract)
     if peak > limit:
         return ReferenceCheck(False, (
