@@ -1,7 +1,8 @@
-"""Extensions of the paper's law for a plant that departs from the model: integral, adaptive.
+"""Extensions of the paper's law for a plant that departs from the model.
 
-Both keep the four design steps of :mod:`hydro_backstepping.backstepping` and the weighted
-Lyapunov function V = 1/2 mL r^2 + 1/2 c_f eta_f^2 + 1/2 c_z eta_z^2 + 1/2 c_1 eta_1^2.
+Integral, adaptive and disturbance-observer laws.  All keep the four design steps of
+:mod:`hydro_backstepping.backstepping` and the weighted Lyapunov function
+V = 1/2 mL r^2 + 1/2 c_f eta_f^2 + 1/2 c_z eta_z^2 + 1/2 c_1 eta_1^2.
 
 Integral action (``backstepping_integral``).  The first step filters the error through
 r = e-dot + alpha e + kappa epsilon with epsilon-dot = e (29 augmented): F_d (35) gains
@@ -14,29 +15,39 @@ for r, and e follows r through that filter.
 
 Adaptive backstepping (``backstepping_adaptive``), in the manner of Yao, Bu, Reedy and Chiu
 (IEEE/ASME TMech 2000): the true plant's flow gains are theta kP, theta kR with an unknown
-ratio theta, and its load force FL is unknown; the law runs on the model with the estimates
-theta-hat, FL-hat (:class:`AdaptedModel`) and the integral action above.  Then
+ratio theta, its load force FL is unknown and the seals add a friction Fc S; the law runs on
+the model with the estimates theta-hat, FL-hat (:class:`AdaptedModel`), with Fc-hat S added to
+F_d as a known force (S = tanh(x_d-dot / v_c) of the reference, so its derivatives are exact:
+desired compensation) and with the integral action above.  Then
 
-    mL r-dot   = eta_f - k1 r - FL-tilde                                (36)
+    mL r-dot   = eta_f - k1 r - FL-tilde - Fc-tilde S                   (36)
     eta_f-dot  = eta_z - k2 eta_f - r / c_f + theta-tilde beta_e g0 z   (41)
 
-with FL-tilde = FL-hat - FL, theta-tilde = theta-hat - theta and g0 the spool gain (32) of the
-model's own flow gains (F-dot = H + theta beta_e g0 z, (38)).  With
-V_a = V + FL-tilde^2 / (2 Gamma_L) + theta-tilde^2 / (2 Gamma_q) the updates
+with FL-tilde = FL-hat - FL (and so on) and g0 the spool gain (32) of the model's own flow
+gains (F-dot = H + theta beta_e g0 z, (38)); (41) holds as written while FL-hat and Fc-hat are
+right (otherwise their errors enter it through F_d-dot too).  With V_a = V + FL-tilde^2 /
+(2 Gamma_L) + Fc-tilde^2 / (2 Gamma_c) + theta-tilde^2 / (2 Gamma_q) the updates
 
     FL-hat-dot    = Proj(Gamma_L r)
+    Fc-hat-dot    = Proj(Gamma_c r S)
     theta-hat-dot = Proj(-Gamma_q c_f eta_f beta_e g0 z)
 
-cancel both terms in V_a-dot; the projection keeps each estimate inside its known bounds
-(``flow_ratio_min..max``, FL +- ``load_force_bound``) and only removes a term of V_a-dot that is
-negative on the boundary, so V_a-dot <= -k1 r^2 - k2 c_f eta_f^2 - ... .  What the design
-leaves out: the upper steps differentiate F_d and f_d along the model with the estimates held
-constant (certainty equivalence, as Yao's adaptive robust control does for the terms it
-cannot compute); a tuning-function design would add the rates of the estimates and the
-regressors of theta-tilde in (54), (57).  There V_a-dot picks up terms proportional to
-theta-tilde and to the estimates' rates, which the projection bounds and the strong k3, k4
-dominate: the errors are then uniformly ultimately bounded, and exactly (63) again once the
-estimates stop moving at the truth.  With both rates zero it is the integral law.
+cancel those terms in V_a-dot; the projection keeps each estimate inside its known bounds
+(``flow_ratio_min..max``, FL +- ``load_force_bound``, [0, ``friction_bound``]) and only adds
+terms that are never positive.  What the design leaves out: the upper steps differentiate F_d
+and f_d along the model with the estimates held constant (certainty equivalence, as Yao's
+adaptive robust control does for the terms it cannot compute); a tuning-function design would
+add the rates of the estimates and the regressors of the parameter errors to (41), (54), (57).
+There V_a-dot picks up terms proportional to the parameter errors and the estimates' rates,
+which the projection bounds and the feedback dominates: the errors are then uniformly
+ultimately bounded, and obey (63) again once the estimates stop at the truth.  With every rate
+zero it is the integral law.
+
+Disturbance observer (``backstepping_observer``): the integral law with the theta-hat update,
+and FL-hat = FL - mL d-hat from the piston observer's disturbance estimate d-hat
+(:mod:`hydro_backstepping.estimation`), which takes up a wrong load force and friction at the
+observer's bandwidth rather than at an adaptation rate.  The proof is the adaptive law's with
+FL-tilde the observer's error, bounded by the observer's own convergence.
 """
 
 from dataclasses import dataclass
