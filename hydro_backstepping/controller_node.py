@@ -58,6 +58,7 @@ from hydro_backstepping.backstepping import (
 from hydro_backstepping.controller import FAULT_NAMES, LAWS, ControllerStatus, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
 from hydro_backstepping.executors import EXECUTORS, add_executor_argument
+from hydro_backstepping.extensions import ExtensionGains
 from hydro_backstepping.pid import PidGains
 from hydro_backstepping.reference import (
     REFERENCE_KINDS,
@@ -206,15 +207,16 @@ class ControllerNode(Node):
         loop = declare(self, LOOP_SPECS)
         self.period = 1.0 / loop['control_rate']
         self._runtime_specs = (backstepping_specs(self.model.load_mass)
-                               + _prefixed('pid', specs_from(PidGains)) + reference_specs())
+                               + _prefixed('pid', specs_from(PidGains)) + reference_specs()
+                               + _prefixed('extension', specs_from(ExtensionGains)))
         values = dict(loop, **declare(self, self._runtime_specs))
         estimator = build(EstimatorOptions, _section(
             declare(self, _prefixed('estimator', specs_from(EstimatorOptions, read_only=True))),
             'estimator'))
         reject_unknown(self)
-        law, backstepping_gains, pid_gains, reference = self._runtime_config(values)
+        law, backstepping_gains, pid_gains, reference, extension = self._runtime_config(values)
         self.controller = TrackingController(self.model, law, backstepping_gains, pid_gains,
-                                             reference, estimator, self.period)
+                                             reference, estimator, self.period, extension)
         stale_limit = loop['stale_periods'] * self.period
         self.watch = SensorWatch(sensor_channels(self.model), stale_limit,
                                  loop['restart_periods'] * self.period)
@@ -280,7 +282,8 @@ class ControllerNode(Node):
             raise InvalidParameterError(f'backstepping: {error}') from None
         pid_gains = build(PidGains, _section(values, 'pid'))
         reference = self._reference(values)
-        return law, backstepping_gains, pid_gains, reference
+        extension = build(ExtensionGains, _section(values, 'extension'))
+        return law, backstepping_gains, pid_gains, reference, extension
 
     def _reference(self, values):
         kind = values['reference.kind']
@@ -317,9 +320,9 @@ class ControllerNode(Node):
 
     def _apply_parameters(self, parameters):
         """Swap the validated law, gains and reference in whole, between two control steps."""
-        law, backstepping_gains, pid_gains, reference = self._runtime_config(
+        law, backstepping_gains, pid_gains, reference, extension = self._runtime_config(
             self._current_values())
-        self.controller.configure(law, backstepping_gains, pid_gains, reference)
+        self.controller.configure(law, backstepping_gains, pid_gains, reference, extension)
         self.get_logger().info('applied ' + ', '.join(
             f'{parameter.name} = {parameter.value!r}' for parameter in parameters))
         self._warn_beyond_physics(reference)
