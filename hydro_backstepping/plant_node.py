@@ -32,7 +32,13 @@ from hydro_backstepping import topics
 from hydro_backstepping.command_gate import CommandGate
 from hydro_backstepping.executors import EXECUTORS, add_executor_argument
 from hydro_backstepping.model import ModelDomainError
-from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
+from hydro_backstepping.plant import (
+    HydraulicPlant,
+    PistonFriction,
+    PlantOptions,
+    PlantState,
+    PlantTruth,
+)
 from hydro_backstepping.ros_parameters import (
     InvalidParameterError,
     ParameterSpec,
@@ -51,6 +57,8 @@ NODE_NAME = 'hydraulic_plant'
 USAGE = 'ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml'
 
 PLANT_SPECS = specs_from(PlantOptions, read_only=True)
+TRUTH_SPECS = specs_from(PlantTruth, read_only=True, prefix='truth')
+FRICTION_SPECS = specs_from(PistonFriction, read_only=True, prefix='friction')
 SENSOR_SPECS = tuple(spec._replace(read_only=spec.name == 'seed')
                      for spec in specs_from(SensorOptions))
 NODE_SPECS = (
@@ -100,17 +108,19 @@ class PlantNode(Node):
         super().__init__(NODE_NAME)
         model = declare_model_parameters(self)
         options = build(PlantOptions, declare(self, PLANT_SPECS))
+        truth = build(PlantTruth, declare(self, TRUTH_SPECS), prefix='truth')
+        friction = build(PistonFriction, declare(self, FRICTION_SPECS), prefix='friction')
         self._sensor_values = declare(self, SENSOR_SPECS)
         sensor_options = build(SensorOptions, self._sensor_values)
         settings = declare(self, NODE_SPECS)
         with parameter_errors():
-            rest = PlantState.at_rest(model, settings['initial_piston_position'])
+            rest = PlantState.at_rest(truth.apply(model), settings['initial_piston_position'])
         pressures = declare(self, initial_pressure_specs(rest))
         reject_unknown(self)
         with parameter_errors():
             self._plant = HydraulicPlant(model, options, rest._replace(
                 piston_pressure=pressures['initial_piston_pressure'],
-                rod_pressure=pressures['initial_rod_pressure']))
+                rod_pressure=pressures['initial_rod_pressure']), truth, friction)
         self._matched = options.matched
         if self._matched:
             sensor_options = SensorOptions.ideal(seed=sensor_options.seed)
