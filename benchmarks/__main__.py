@@ -10,6 +10,7 @@ from benchmarks import (
     realtime,
     recorder_throughput,
     resume_after_loss,
+    robustness,
     simulator_speed,
     soak,
     tracking,
@@ -17,6 +18,7 @@ from benchmarks import (
 
 BENCHMARKS = {
     'tracking': tracking.main,  # offline: the laws against each other, cases and rates
+    'robustness': robustness.main,  # offline: every law on plants the model gets wrong
     'speed': simulator_speed.main,  # offline: simulator real-time factor and its profile
     'realtime': realtime.main,  # over DDS: the control loop at 1 and 2 kHz, bag completeness
     'lockstep': lockstep.main,  # over DDS: simulated time's speed, the offline twin

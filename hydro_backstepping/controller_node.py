@@ -67,6 +67,7 @@ from hydro_backstepping.control_loop import (
 from hydro_backstepping.controller import FAULT_NAMES, LAWS, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
 from hydro_backstepping.executors import add_executor_argument, loop_executor
+from hydro_backstepping.extensions import ExtensionGains
 from hydro_backstepping.pid import PidGains
 from hydro_backstepping.reference import (
     REFERENCE_KINDS,
@@ -210,11 +211,11 @@ def _section(values, prefix):
 
 
 def runtime_config(model, values):
-    """Build law, gains and reference from parameter values; InvalidParameterError if bad.
+    """Build law, gains, reference and extension gains; InvalidParameterError if bad.
 
-    ``values`` holds ``law``, ``backstepping.*``, ``pid.*`` and ``reference.*`` (all of them:
-    the declared defaults where a file gives none).  The offline twin of a trial builds its
-    controller with this too.
+    ``values`` holds ``law``, ``backstepping.*``, ``pid.*``, ``reference.*`` and
+    ``extension.*`` (all of them: the declared defaults where a file gives none).  The offline
+    twin of a trial builds its controller with this too.
     """
     law = values['law']
     if law not in LAWS:
@@ -226,7 +227,8 @@ def runtime_config(model, values):
     except ValueError as error:
         raise InvalidParameterError(f'backstepping: {error}') from None
     pid_gains = build(PidGains, _section(values, 'pid'))
-    return law, backstepping_gains, pid_gains, _reference(model, values)
+    extension = build(ExtensionGains, _section(values, 'extension'))
+    return law, backstepping_gains, pid_gains, _reference(model, values), extension
 
 
 def _reference(model, values):
@@ -248,9 +250,9 @@ def _reference(model, values):
 
 
 def runtime_specs(model):
-    """Parameters that change while running: backstepping, PID and reference."""
+    """Parameters that change while running: backstepping, PID, reference and extensions."""
     return (backstepping_specs(model.load_mass) + _prefixed('pid', specs_from(PidGains))
-            + reference_specs())
+            + reference_specs() + _prefixed('extension', specs_from(ExtensionGains)))
 
 
 def estimator_specs():
@@ -277,9 +279,10 @@ class ControllerNode(Node):
         estimator = build(EstimatorOptions, _section(declare(self, estimator_specs()),
                                                      'estimator'))
         reject_unknown(self)
-        law, backstepping_gains, pid_gains, reference = runtime_config(self.model, values)
+        law, backstepping_gains, pid_gains, reference, extension = runtime_config(self.model,
+                                                                                   values)
         controller = TrackingController(self.model, law, backstepping_gains, pid_gains,
-                                        reference, estimator, self.period)
+                                        reference, estimator, self.period, extension)
         stale_limit = loop['stale_periods'] * self.period
         self.loop = ControlLoop(controller, SensorWatch(
             sensor_channels(self.model), stale_limit, loop['restart_periods'] * self.period),
@@ -363,9 +366,9 @@ class ControllerNode(Node):
 
     def _apply_parameters(self, parameters):
         """Swap the validated law, gains and reference in whole, between two control steps."""
-        law, backstepping_gains, pid_gains, reference = runtime_config(self.model,
+        law, backstepping_gains, pid_gains, reference, extension = runtime_config(self.model,
             self._current_values())
-        self.controller.configure(law, backstepping_gains, pid_gains, reference)
+        self.controller.configure(law, backstepping_gains, pid_gains, reference, extension)
         self.get_logger().info('applied ' + ', '.join(
             f'{parameter.name} = {parameter.value!r}' for parameter in parameters))
         self._warn_beyond_physics(reference)

@@ -43,7 +43,13 @@ from hydro_backstepping.control_loop import seconds
 from hydro_backstepping.executors import add_executor_argument, loop_executor
 from hydro_backstepping.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
 from hydro_backstepping.model import ModelDomainError
-from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
+from hydro_backstepping.plant import (
+    HydraulicPlant,
+    PistonFriction,
+    PlantOptions,
+    PlantState,
+    PlantTruth,
+)
 from hydro_backstepping.ros_parameters import (
     InvalidParameterError,
     ParameterSpec,
@@ -63,6 +69,8 @@ NODE_NAME = 'hydraulic_plant'
 USAGE = 'ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml'
 
 PLANT_SPECS = specs_from(PlantOptions, read_only=True)
+TRUTH_SPECS = specs_from(PlantTruth, read_only=True, prefix='truth')
+FRICTION_SPECS = specs_from(PistonFriction, read_only=True, prefix='friction')
 SENSOR_SPECS = tuple(spec._replace(read_only=spec.name == 'seed')
                      for spec in specs_from(SensorOptions))
 NODE_SPECS = (
@@ -102,27 +110,35 @@ START_SETTLE = 0.5  # [s] a controller is there and every reader matched for thi
 LOG_THROTTLE = 1.0  # [s]
 
 
-def simulated_rig(model, options, sensor_options, initial_position, pressures=None):
+def simulated_rig(model, options, sensor_options, initial_position, pressures=None,
+                  truth=None, friction=None):
     """Return the true plant and its sensors as the node builds them from its parameters.
 
     Parameters
     ----------
     model : ModelParameters
+        The shared model.
     options : PlantOptions
     sensor_options : SensorOptions
         Replaced by ideal sensors (same seed) in matched mode.
     initial_position : float
         x at rest at start [m].
     pressures : dict, optional
-        ``piston_pressure`` and ``rod_pressure`` at start [Pa] (default: holding the load).
+        ``piston_pressure`` and ``rod_pressure`` at start [Pa] (default: holding the true load).
+    truth : PlantTruth, optional
+        How the true plant departs from ``model`` (default: not at all).
+    friction : PistonFriction, optional
+        Piston friction (default: none).
 
     Returns
     -------
     (HydraulicPlant, SensorModel)
     """
+    truth = PlantTruth() if truth is None else truth
     with parameter_errors():
-        state = PlantState.at_rest(model, initial_position)._replace(**(pressures or {}))
-        plant = HydraulicPlant(model, options, state)
+        state = PlantState.at_rest(truth.apply(model), initial_position)._replace(
+            **(pressures or {}))
+        plant = HydraulicPlant(model, options, state, truth, friction)
     if options.matched:
         sensor_options = SensorOptions.ideal(seed=sensor_options.seed)
     return plant, SensorModel(sensor_options)
@@ -151,17 +167,19 @@ class PlantNode(Node):
         model = declare_model_parameters(self)
         clock = declare_clock_parameters(self)
         options = build(PlantOptions, declare(self, PLANT_SPECS))
+        truth = build(PlantTruth, declare(self, TRUTH_SPECS), prefix='truth')
+        friction = build(PistonFriction, declare(self, FRICTION_SPECS), prefix='friction')
         self._sensor_values = declare(self, SENSOR_SPECS)
         sensor_options = build(SensorOptions, self._sensor_values)
         settings = declare(self, NODE_SPECS)
         with parameter_errors():
-            rest = PlantState.at_rest(model, settings['initial_piston_position'])
+            rest = PlantState.at_rest(truth.apply(model), settings['initial_piston_position'])
         pressures = declare(self, initial_pressure_specs(rest))
         reject_unknown(self)
         self._plant, self._sensors = simulated_rig(
             model, options, sensor_options, rest.piston_position,
             {'piston_pressure': pressures['initial_piston_pressure'],
-             'rod_pressure': pressures['initial_rod_pressure']})
+             'rod_pressure': pressures['initial_rod_pressure']}, truth, friction)
         self._matched = options.matched
         self._gate = CommandGate(model.solenoid_force_limit, settings['command_timeout'])
 

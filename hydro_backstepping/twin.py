@@ -23,14 +23,16 @@ from hydro_backstepping.controller_node import (
 from hydro_backstepping.controller_node import NODE_NAME as CONTROLLER_NODE
 from hydro_backstepping.estimation import EstimatorOptions
 from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.plant import PlantOptions, PlantState
-from hydro_backstepping.plant_node import NODE_NAME as PLANT_NODE
+from hydro_backstepping.plant import PistonFriction, PlantOptions, PlantTruth
 from hydro_backstepping.plant_node import (
+    FRICTION_SPECS,
     NODE_SPECS,
     PLANT_SPECS,
     SENSOR_SPECS,
+    TRUTH_SPECS,
     simulated_rig,
 )
+from hydro_backstepping.plant_node import NODE_NAME as PLANT_NODE
 from hydro_backstepping.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
 from hydro_backstepping.sensor_watch import SensorWatch, sensor_channels
 from hydro_backstepping.sensors import SensorOptions
@@ -79,22 +81,23 @@ def build_twin(parameters_text):
     model = build(ModelParameters, _declared(MODEL_SPECS, controller_values))
     clock = rig_clock(_declared(CLOCK_SPECS, controller_values))
     settings = _declared(NODE_SPECS, plant_values)
-    rest = PlantState.at_rest(model, settings['initial_piston_position'])
-    pressures = {'piston_pressure': plant_values.get('initial_piston_pressure',
-                                                     rest.piston_pressure),
-                 'rod_pressure': plant_values.get('initial_rod_pressure', rest.rod_pressure)}
+    pressures = {name: plant_values[f'initial_{name}']
+                 for name in ('piston_pressure', 'rod_pressure')
+                 if f'initial_{name}' in plant_values}  # else: holding the true load
+    truth = build(PlantTruth, _declared(TRUTH_SPECS, plant_values), prefix='truth')
     plant, sensors = simulated_rig(
         model, build(PlantOptions, _declared(PLANT_SPECS, plant_values)),
         build(SensorOptions, _declared(SENSOR_SPECS, plant_values)),
-        rest.piston_position, pressures)
+        settings['initial_piston_position'], pressures, truth,
+        build(PistonFriction, _declared(FRICTION_SPECS, plant_values), prefix='friction'))
     loop_values = _declared(LOOP_SPECS, controller_values)
     values = dict(loop_values, **_declared(runtime_specs(model), controller_values))
-    law, backstepping_gains, pid_gains, reference = runtime_config(model, values)
+    law, backstepping_gains, pid_gains, reference, extension = runtime_config(model, values)
     estimator = build(EstimatorOptions, _section(
         _declared(estimator_specs(), controller_values), 'estimator'))
     period = clock.control_period
     controller = TrackingController(model, law, backstepping_gains, pid_gains, reference,
-                                    estimator, period)
+                                    estimator, period, extension)
     loop = ControlLoop(controller, SensorWatch(
         sensor_channels(model), loop_values['stale_periods'] * period,
         loop_values['restart_periods'] * period))
