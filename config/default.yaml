@@ -98,7 +98,8 @@ backstepping_controller:
     restart_periods: 200  # a longer hold restarts the controller, a shorter one resumes in place
     backstepping:
       alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
-      k1: 3000.0  # [N*s/m] runtime; (35) r decays at k1 / mL = 150 1/s
+      # k1 [N*s/m] runtime; (35) r decays at k1 / mL: by default 150 1/s times the load mass
+      # (3000 N*s/m for 20 kg), the gain the offline simulator uses too. Set it here to fix it.
       k2: 150.0  # [1/s] runtime; (39) force error eta_f
       k3: 150.0  # [1/s] runtime; (51) spool-function error eta_z
       k4: 150.0  # [1/s] runtime; (56) spool-velocity error eta_1

@@ -117,6 +117,7 @@ LOCKSTEP_READER_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
 LOCKSTEP_POLL = 0.01  # [s] steady-clock check for a tick waiting for subscribers to match
 MATCH_LIMIT = 5.0  # [s] longest wait for the graph's subscribers to match before answering
 PLANT_SILENCE = 2.0  # [s] lockstep: no sample for this long is reported on diagnostics
+START_ERROR = 5e-3  # [m] a larger tracking error at the reference's start is warned of
 DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 LOG_THROTTLE = 1.0  # [s] between repeated warnings of one kind
@@ -461,8 +462,20 @@ class ControllerNode(Node):
         if fault and self._log_due('fault'):
             self.get_logger().warning(f'law fault: {FAULT_NAMES[fault]} '
                                       f'({self.loop.fault_counts[fault]} steps so far)')
+        if output.status[0] == 0.0:  # the reference clock starts (again)
+            self._warn_start_error(output.status)
         self._status.data = output.status
         self._status_publisher.publish(self._status)
+
+    def _warn_start_error(self, status):
+        """Warn when the piston starts far from x_d(0): the law's first move is then violent."""
+        error = status[STATUS_FIELDS.index('tracking_error')]
+        if abs(error) > START_ERROR:
+            self.get_logger().warning(
+                f'the piston starts {1e3 * abs(error):.1f} mm from the reference start x_d(0) = '
+                f'{status[STATUS_FIELDS.index("reference_position")]:.4g} m: the law closes that '
+                f'gap at up to the force limit, with a large transient; start the plant there '
+                f'(initial_piston_position) or move the reference (reference.offset)')
 
     def publish_command(self, force, stamp=None):
         """Publish the solenoid force command [N] (non-finite: 0 N); stamped in lockstep."""

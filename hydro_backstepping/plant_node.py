@@ -144,6 +144,17 @@ def simulated_rig(model, options, sensor_options, initial_position, pressures=No
     return plant, SensorModel(sensor_options)
 
 
+def transducer_range_problem(model, sensor_options):
+    """Say why the pressure transducers cannot read the whole span PT..PS, or return ''."""
+    low, high = sensor_options.pressure_range_low, sensor_options.pressure_range_high
+    if high <= model.supply_pressure or low > model.tank_pressure:
+        return (f'the pressure transducers read [{low:g}, {high:g}] Pa, not the whole span '
+                f'[PT, PS] = [{model.tank_pressure:g}, {model.supply_pressure:g}] Pa: readings '
+                f'saturate, and the law runs on the saturated values (pressure_range_low, '
+                f'pressure_range_high)')
+    return ''
+
+
 def initial_pressure_specs(rest):
     """Parameters of the initial chamber pressures; defaults hold the load at rest."""
     doc = 'at start; the default holds the load at rest (PlantState.at_rest).'
@@ -234,9 +245,10 @@ class PlantNode(Node):
                           clock=self._steady)
         self.add_on_set_parameters_callback(self._validate_change)
         self.add_post_set_parameters_callback(self._apply_change)
-        unholdable = model.unholdable_load(rest.piston_position)
-        if unholdable:
-            self.get_logger().warning(unholdable)
+        for problem in (model.unholdable_load(rest.piston_position),
+                        transducer_range_problem(model, sensor_options)):
+            if problem:
+                self.get_logger().warning(problem)
         self.get_logger().info(
             f'simulating the {"matched model" if self._matched else "true plant"} at '
             f'{1.0 / self._period:g} Hz ({clock.time_mode}) from x = '

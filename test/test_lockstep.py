@@ -33,8 +33,11 @@ from hydro_backstepping.control_loop import (
     seconds,
 )
 from hydro_backstepping.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.plant_node import transducer_range_problem
 from hydro_backstepping.report import read_bag
 from hydro_backstepping.sensor_watch import HOLDING, RUNNING, WAITING
+from hydro_backstepping.sensors import SensorOptions
 from hydro_backstepping.share import SOURCE_ROOT, config_file
 from hydro_backstepping.simulation import Scenario
 
@@ -406,3 +409,27 @@ def test_a_sustained_overrun_is_told_in_one_line_with_the_rate_achieved():
     assert 'lockstep' in message and 'control_rate <= 610 Hz' in message
     assert watch.overloaded
     assert watch.update(3.0, ticks=2600, late_periods=60) is None and not watch.overloaded
+
+
+# What a user trying another rig runs into ------------------------------------------------------
+
+def test_transducers_that_cannot_read_the_supply_pressure_are_warned_of():
+    model = ModelParameters()
+    assert transducer_range_problem(model, SensorOptions()) == ''
+    problem = transducer_range_problem(model, SensorOptions(pressure_range_high=7.0e6))
+    assert problem.startswith('the pressure transducers read [0, 7e+06] Pa, not the whole span')
+
+
+@pytest.mark.timeout(300)
+def test_a_piston_far_from_the_reference_start_is_warned_of(node_process, tmp_path):
+    """The plant 100 mm from x_d(0): the controller says so at its first step (in lockstep)."""
+    params = lockstep_parameters(tmp_path, initial_piston_position=0.25)
+    start_node(node_process, 'hydro_backstepping.plant_node', params, 'plant')
+    controller = start_node(node_process, 'hydro_backstepping.controller_node', params,
+                            'controller')
+    deadline = time.monotonic() + 120.0
+    while 'the piston starts' not in controller.output():
+        assert controller.poll() is None and time.monotonic() < deadline, controller.output()
+        time.sleep(0.1)
+    assert 'the piston starts 100.0 mm from the reference start x_d(0) = 0.15 m' in \
+        controller.output()
