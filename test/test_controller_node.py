@@ -226,7 +226,7 @@ def test_the_default_config_holds_the_core_defaults():
     assert set(flat) <= set(defaults)
     assert flat == {name: defaults[name] for name in flat}
     assert {type(value) for value in flat.values()} <= {str, int, float}
-    assert isinstance(flat['backstepping.k1'], float)  # read as double, not integer
+    assert 'backstepping.k1' not in flat  # its default follows the load mass
 
 
 def test_help_prints_usage_and_exits_without_ros():
