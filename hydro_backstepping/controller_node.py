@@ -46,7 +46,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64, Float64MultiArray
 
 from hydro_backstepping import topics
 from hydro_backstepping.backstepping import (
@@ -88,6 +88,7 @@ from hydro_backstepping.ros_parameters import (
     startup_failure,
 )
 from hydro_backstepping.sensor_watch import RUNNING, WAITING, SensorWatch, sensor_channels
+from hydro_backstepping.status import status_message
 
 NODE_NAME = 'backstepping_controller'
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '
@@ -315,9 +316,7 @@ class ControllerNode(Node):
         self._diagnostics_publisher = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
         self._command = Float64()
-        self._status = Float64MultiArray()
-        self._status.layout.dim = [MultiArrayDimension(
-            label=','.join(STATUS_FIELDS), size=len(STATUS_FIELDS), stride=len(STATUS_FIELDS))]
+        self._status = status_message()
         self._stamped_publisher = None
         if lockstep:
             self._stamped_publisher = self.create_publisher(

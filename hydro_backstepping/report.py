@@ -49,6 +49,7 @@ from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.plant_node import NODE_NAME as PLANT_NODE
 from hydro_backstepping.ros_parameters import LOCKSTEP, WALL
 from hydro_backstepping.share import config_file
+from hydro_backstepping.status import field_names
 from hydro_backstepping.topics import (
     CONTROLLER_STATUS,
     CUSTOM_DATA_PARAMETERS,
@@ -132,7 +133,7 @@ def _scalar(msgtype, msg):
 
 def _status_table(messages, bag):
     """Receive times [ns] and columns by field name of controller/status messages."""
-    labels = messages[0][1].layout.dim[0].label.split(',') if messages[0][1].layout.dim else []
+    labels = field_names(messages[0][1])
     missing = [name for name in STATUS_FIELDS_USED if name not in labels]
     if missing:
         raise ValueError(f'{bag}: controller/status lacks the field(s) {", ".join(missing)} '

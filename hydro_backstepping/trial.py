@@ -47,6 +47,7 @@ from hydro_backstepping.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.report import CONTROLLER_NODE, PLANT_NODE, summary_lines, write_report
 from hydro_backstepping.ros_parameters import LOCKSTEP, TIME_MODES
 from hydro_backstepping.share import config_file
+from hydro_backstepping.status import decode
 from hydro_backstepping.topics import CONTROLLER_STATUS, DIAGNOSTICS, TRIAL_TOPICS
 
 DEFAULT_DURATION = 10.0  # [s] of control
@@ -192,8 +193,7 @@ class TrialMonitor(Node):
         """Return the newest controller status as {field: value}, or None."""
         if self._status_bytes is None:
             return None
-        msg = deserialize_message(self._status_bytes, Float64MultiArray)
-        return dict(zip(msg.layout.dim[0].label.split(','), msg.data, strict=False))
+        return decode(deserialize_message(self._status_bytes, Float64MultiArray))
 
     def overload(self):
         """Return the controller's message that this machine does not hold its rate, or ''."""

@@ -26,7 +26,6 @@ from hydro_backstepping.control_loop import (
     PISTON_PRESSURE,
     ROD_PRESSURE,
     SPOOL_POSITION,
-    STATUS_FIELDS,
     ControlLoop,
     OverrunWatch,
     control_ratio,
@@ -40,6 +39,7 @@ from hydro_backstepping.sensor_watch import HOLDING, RUNNING, WAITING
 from hydro_backstepping.sensors import SensorOptions
 from hydro_backstepping.share import SOURCE_ROOT, config_file
 from hydro_backstepping.simulation import Scenario
+from hydro_backstepping.status import decode
 
 PERIOD_NS = 1_000_000
 
@@ -321,8 +321,7 @@ def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(
             assert diagnostics.value('hydraulic_plant', 'watchdog_trips') == '0'
             status = test_node.collect('controller/status', Float64MultiArray, count=50,
                                        timeout=30.0)
-            errors = [abs(item.msg.data[STATUS_FIELDS.index('tracking_error')])
-                      for item in status]
+            errors = [abs(decode(item.msg)['tracking_error']) for item in status]
             assert max(errors) < 1e-4, max(errors)  # 60 N from the plain topic would show
             controller.kill()
             diagnostics.wait('the plant running free', lambda: diagnostics.value(

@@ -36,6 +36,7 @@ import yaml
 from hydro_backstepping import analysis
 from hydro_backstepping.recorder import Recorder
 from hydro_backstepping.share import SOURCE_ROOT
+from hydro_backstepping.status import decode
 from hydro_backstepping.topics import TRIAL_TOPICS
 from hydro_backstepping.trial import lock_domain_id, parse_arguments, trial_parameters
 
@@ -146,10 +147,8 @@ def test_short_trial_converges(short_trial):
 def test_report_of_the_recorded_trial_has_the_rms_of_the_recorded_arrays(short_trial):
     """RMS of e from controller/status, decoded with rclpy from the mcap file, is the report's."""
     _, output = short_trial
-    rows = [deserialize_message(data, Float64MultiArray) for _, data in
-            read_mcap(output / 'bag')['/controller/status']]
-    fields = rows[0].layout.dim[0].label.split(',')
-    error = np.array([row.data[fields.index('tracking_error')] for row in rows])
+    error = np.array([decode(deserialize_message(data, Float64MultiArray))['tracking_error']
+                      for _, data in read_mcap(output / 'bag')['/controller/status']])
     report = json.loads((output / 'report.json').read_text())
     assert report['tracking']['rms'] == pytest.approx(math.sqrt(np.mean(error ** 2)), rel=1e-12)
     assert report['tracking']['max'] == pytest.approx(np.max(np.abs(error)), rel=1e-12)

@@ -1,0 +1,32 @@
+"""The ``controller/status`` message: one control step's values, named in its layout.
+
+A ``std_msgs/Float64MultiArray`` whose ``layout.dim[0].label`` holds the comma-separated names
+of ``control_loop.STATUS_FIELDS`` and whose ``data`` holds one value per name.  The controller
+encodes it here and every reader (the trial's monitor, the report, the tests) decodes it
+here, by the names, so a reader never depends on the order of the fields.
+"""
+
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from hydro_backstepping.control_loop import STATUS_FIELDS
+
+
+def status_message(fields=STATUS_FIELDS):
+    """Return an empty status message whose layout names ``fields``."""
+    message = Float64MultiArray()
+    message.layout.dim = [MultiArrayDimension(label=','.join(fields), size=len(fields),
+                                              stride=len(fields))]
+    return message
+
+
+def field_names(message):
+    """Return the field names a status message declares (an empty list for none).
+
+    ``message`` is any Float64MultiArray: an rclpy message or one deserialized by rosbags.
+    """
+    return message.layout.dim[0].label.split(',') if message.layout.dim else []
+
+
+def decode(message):
+    """Return the values of a status message by field name, ``{name: value}``."""
+    return dict(zip(field_names(message), message.data, strict=False))
