@@ -6,16 +6,22 @@ use it. At the end every child still running is killed and the Fast DDS shared-m
 left behind by dead processes are removed.
 
 Fixtures: ``ros_domain_id``, ``node_process`` (start ``python -m module`` nodes) and
-``ros_node`` (an in-process test node); see ros_harness.py.
+``ros_node`` (an in-process test node); see support/ros_harness.py.
 """
 
 import os
-from pathlib import Path
 import shutil
 import tempfile
 
 import pytest
-from ros_harness import NodeProcess, TestNode, allocate_domain_id, remove_orphaned_shm, shm_files
+
+from support.ros_harness import (
+    NodeProcess,
+    TestNode,
+    allocate_domain_id,
+    remove_orphaned_shm,
+    shm_files,
+)
 
 _session = {}
 
@@ -86,8 +92,3 @@ def ros_node():
     with TestNode('test_node') as node:
         yield node
 
-
-@pytest.fixture(scope='session')
-def test_dir():
-    """This folder: put it on a child's PYTHONPATH to run the helper modules here."""
-    return Path(__file__).resolve().parent

@@ -4,7 +4,6 @@ from dataclasses import astuple
 import math
 
 from hypothesis import given, settings, strategies
-from law_checks import ComplexStep, PolynomialReference, assert_close, random_states
 import numpy as np
 import pytest
 
@@ -28,6 +27,8 @@ from hydro_backstepping.model import (
     spool_gain,
 )
 from hydro_backstepping.parameters import ModelParameters
+
+from support.law_checks import ComplexStep, PolynomialReference, assert_close, random_states
 
 MODEL = ModelParameters()
 WEIGHTED = BacksteppingGains.from_rates(MODEL)

@@ -3,21 +3,19 @@
 import json
 import math
 import os
-from pathlib import Path
 import subprocess
 import sys
 
 from benchmarks.__main__ import BENCHMARKS
 from benchmarks.tracking import LAW_VARIANTS
 
-REPO = Path(__file__).resolve().parents[1]
+from support.paths import REPO, python_path
 
 
 def benchmark_process(*arguments):
     """Run ``python -m benchmarks <arguments>`` from the repository root."""
-    path = os.pathsep.join(filter(None, (str(REPO), os.environ.get('PYTHONPATH'))))
     return subprocess.run([sys.executable, '-m', 'benchmarks', *arguments], cwd=REPO,
-                          env={**os.environ, 'PYTHONPATH': path}, capture_output=True,
+                          env={**os.environ, 'PYTHONPATH': python_path(REPO)}, capture_output=True,
                           text=True, timeout=240)
 
 

@@ -5,7 +5,6 @@ integrator.  Along the trajectory the closed-loop error equations (36), (41), (5
 hold, V must fall as (63) says and |e| must stay under the corrected bound (58).
 """
 
-from law_checks import ComplexStep
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -15,6 +14,8 @@ from hydro_backstepping.model import ModelState, model_vector_field
 from hydro_backstepping.monitoring import tracking_error_bound
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.reference import Sine
+
+from support.law_checks import ComplexStep
 
 MODEL = ModelParameters()
 GAINS = BacksteppingGains.from_rates(MODEL)

@@ -5,28 +5,19 @@ against ``sensor_feed`` (a process publishing the four sensor topics at 1 kHz fr
 at rest at x = 0.15 m, with faults on demand); the test side records what the node publishes.
 """
 
-import bisect
 import itertools
 import math
-import os
 import subprocess
 import sys
-import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 import pytest
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
+from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
-from ros_harness import Received
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
 import yaml
 
 from hydro_backstepping.controller_node import (
     LOOP_SPECS,
-    QOS,
     STATUS_FIELDS,
     backstepping_specs,
     reference_specs,
@@ -35,15 +26,16 @@ from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.reference import Sine
 from hydro_backstepping.share import config_file
 
+from support import nodes
+from support.listener import Listener, decode
+from support.nodes import SENSOR_TOPICS, set_fault
+from support.services import call, get_parameter, set_parameter
+
 MODEL = ModelParameters()
 PERIOD = 1e-3  # [s] default control period
 STALE_PERIODS = 5  # the default
 RESTART_PERIODS = 1000  # set by the sensor-loss test
-NODE, FEED = '/backstepping_controller', '/sensor_feed'
-FEED_SENSORS = ('spool', 'cylinder', 'piston_pressure', 'rod_pressure')
-SENSOR_TOPICS = {'spool': 'spool/position', 'cylinder': 'cylinder/position',
-                 'piston_pressure': 'cylinder/piston_pressure',
-                 'rod_pressure': 'cylinder/rod_pressure'}
+NODE = '/backstepping_controller'
 # The restart transient is compared with the first start over the same reference time: the
 # sine's force grows from 0.02 N at 0.1 s to 20 N at 0.37 s, so a count of statuses, which a
 # busy machine's late periods stretch over more reference time, is no measure.
@@ -52,117 +44,6 @@ RESTART_WINDOW = 0.1  # [s] of reference time after the first start and after th
 # restart may exceed that after the first start by this much (late periods change the law's
 # filter states a little); resuming in place after the same hold saturates at 60 N here.
 FORCE_TOLERANCE = 1.0
-
-
-class Listener:
-    """Keep everything the controller publishes, with receive times (time.monotonic())."""
-
-    def __init__(self, test_node, piston=False):
-        self.commands, self.statuses, self.diagnostics, self.pistons = [], [], [], []
-        self._subscriptions = []
-        node = test_node.node
-        topics = [('solenoid/force_command', Float64, self.commands),
-                  ('controller/status', Float64MultiArray, self.statuses),
-                  ('diagnostics', DiagnosticArray, self.diagnostics)]
-        if piston:  # also the piston position sensor
-            topics.append(('cylinder/position', JointState, self.pistons))
-        for topic, msg_type, store in topics:
-            self._subscriptions.append(node.create_subscription(
-                msg_type, topic, lambda msg, store=store: store.append(
-                    Received(time.monotonic(), msg)), QOS))
-
-    def wait_matched(self, timeout=15.0):
-        """Wait until command, status and diagnostics subscriptions match the controller."""
-        self.wait('the controller to match the subscriptions', lambda: all(
-            subscription.get_publisher_count() > 0 for subscription in self._subscriptions[:3]),
-            timeout)
-
-    def wait(self, what, condition, timeout=10.0):
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'waited {timeout} s for {what}; last diagnostics: '
-                                   f'{self.last_diagnostics()}')
-            time.sleep(0.01)
-
-    def commands_since(self, start):
-        first = bisect.bisect_left(self.commands, start, key=lambda item: item.time)
-        return [item.msg.data for item in self.commands[first:]]
-
-    def next_commands(self, start, count, timeout=10.0):
-        """Wait until ``count`` commands came since ``start``; return all that came since."""
-        self.wait(f'{count} commands', lambda: len(self.commands_since(start)) >= count,
-                  timeout)
-        return self.commands_since(start)
-
-    def statuses_since(self, start):
-        first = bisect.bisect_left(self.statuses, start, key=lambda item: item.time)
-        return [decode(item.msg) for item in self.statuses[first:]]
-
-    def last_diagnostics(self):
-        """Message and values of the newest backstepping_controller diagnostic status."""
-        for item in reversed(self.diagnostics):
-            for status in item.msg.status:
-                if status.name == 'backstepping_controller':
-                    return status.message, {kv.key: kv.value for kv in status.values}
-        return None, {}
-
-    def wait_for_state(self, state, timeout=5.0):
-        """Wait for diagnostics saying ``state`` exactly; return (message, values)."""
-        self.wait(f'diagnostics state {state!r}',
-                  lambda: self.last_diagnostics()[0] == state, timeout)
-        return self.last_diagnostics()
-
-
-def decode(msg):
-    """Status as {field: value}, read from the layout alone."""
-    dimension = msg.layout.dim[0]
-    labels = dimension.label.split(',')
-    assert dimension.size == dimension.stride == len(labels) == len(msg.data)
-    return dict(zip(labels, msg.data, strict=True))
-
-
-def call(test_node, service_type, service, request, timeout=5.0, attempts=5):
-    """Call a service from the test node and return the response.
-
-    The client is made once per service and test node and kept, so that later calls take
-    milliseconds, not a discovery.  A server that has not yet matched the client's response
-    reader drops its answer (rmw_fastrtps waits 100 ms for the match, then logs "client will
-    not receive response"), which on a loaded machine happens to the first request after
-    discovery; so a request left unanswered is sent again, up to ``attempts`` times within
-    ``timeout``, and the first answer to any of them is returned.  The parameter services
-    called here are idempotent.
-    """
-    clients = vars(test_node).setdefault('service_clients', {})
-    if service not in clients:
-        clients[service] = test_node.node.create_client(service_type, service)
-        assert clients[service].wait_for_service(timeout_sec=timeout), f'no {service}'
-    answered = threading.Event()
-    futures = []
-    for _ in range(attempts):
-        futures.append(clients[service].call_async(request))
-        futures[-1].add_done_callback(lambda _: answered.set())
-        if answered.wait(timeout / attempts):
-            return next(future.result() for future in futures if future.done())
-    raise AssertionError(f'no answer from {service} to {attempts} requests in {timeout} s')
-
-
-def set_parameters(test_node, changes, node=NODE):
-    """Set parameters of ``node`` in one request; return the SetParametersResult of each."""
-    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()
-                                                for name, value in changes.items()])
-    return call(test_node, SetParameters, f'{node}/set_parameters', request).results
-
-
-def set_parameter(test_node, name, value, node=NODE):
-    """Set one parameter of ``node``; return its SetParametersResult."""
-    return set_parameters(test_node, {name: value}, node)[0]
-
-
-def get_parameter(test_node, name):
-    request = GetParameters.Request(names=[name])
-    response = call(test_node, GetParameters, f'{NODE}/get_parameters', request)
-    return Parameter.from_parameter_msg(ParameterMsg(name=name, value=response.values[0])).value
 
 
 def parameter_file(directory, values):
@@ -184,12 +65,9 @@ def start_controller(node_process, tmp_path):
 
 
 @pytest.fixture
-def start_feed(node_process, test_dir):
-    """Start the sensor_feed process (test/sensor_feed.py): the four sensors at 1 kHz."""
-    def start():
-        path = os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])
-        return node_process('sensor_feed', env={'PYTHONPATH': path})
-    return start
+def start_feed(node_process):
+    """Start the sensor_feed process (support/sensor_feed.py): the four sensors at 1 kHz."""
+    return lambda: nodes.start_feed(node_process)
 
 
 @pytest.fixture
@@ -204,12 +82,6 @@ def running(start_controller, start_feed, ros_node):
         listener.wait_for_state('running')
         return process, listener
     return start
-
-
-def set_fault(ros_node, fault, sensors=FEED_SENSORS):
-    """Set the fault of the feed's ``sensors`` ('none' clears it)."""
-    results = set_parameters(ros_node, {f'{sensor}.fault': fault for sensor in sensors}, FEED)
-    assert all(result.successful for result in results), results
 
 
 def test_the_default_config_holds_the_core_defaults():

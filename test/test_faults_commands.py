@@ -6,10 +6,18 @@ publishers, a sender killed with SIGKILL and one that comes back, each with its 
 """
 
 import math
-import os
 import time
 
-from fault_support import (
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64
+
+from hydro_backstepping.parameters import ModelParameters
+
+from support.fault_support import (
+    COMMAND_TIMEOUT,
+    WATCHDOG_LIMIT,
     Tape,
     diagnostics_topic,
     reaction,
@@ -17,21 +25,11 @@ from fault_support import (
     wait_for,
     watchdog_reaction,
 )
-import pytest
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Float64
-from test_plant_node import start_plant
-
-from hydro_backstepping.parameters import ModelParameters
+from support.nodes import start_plant, start_talker
 
 MODEL = ModelParameters()
 AMPERE_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant
 CURRENT_LIMIT = MODEL.solenoid_force_limit * AMPERE_PER_NEWTON  # [A]
-COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
-# Command received -> current seen: the watchdog time, one sensor period, the current lag and
-# delivery to a busy test process; the limit is generous for a loaded 2-core machine.
-WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s]
 # Diagnostics (10 Hz) are for people; the coil current is the safety reaction, timed above.
 # Right after a participant is killed the plant's diagnostics were seen up to 1 s late.
 DIAGNOSTICS_LIMIT = 2.0  # [s]
@@ -66,17 +64,11 @@ def current_near(amperes):
     return lambda msg: abs(msg.data - amperes) < CURRENT_NOISE
 
 
-def start_talker(node_process, test_dir, value):
-    path = os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])
-    return node_process('float64_talker', '--topic', 'solenoid/force_command', '--rate', 1000,
-                        '--value', value, env={'PYTHONPATH': path})
-
-
 def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
-        plant, node_process, ros_node, test_dir):
+        plant, node_process, ros_node):
     process, tape = plant
     force = 20.0  # [N]
-    talker = start_talker(node_process, test_dir, force)
+    talker = start_talker(node_process, force)
     start = time.monotonic()
     tape.wait_first('command', lambda msg: msg.data == force, start, 'the sender on the tape',
                     timeout=15.0)
@@ -99,7 +91,7 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
     assert int(values['watchdog_trips']) >= trips_before + 1 and level == b'\x01'
     assert float(values['applied_force_command [N]']) == 0.0
 
-    talker = start_talker(node_process, test_dir, -force)
+    talker = start_talker(node_process, -force)
     back = time.monotonic()
     first = tape.wait_first('command', lambda msg: msg.data == -force, back,
                             'the new sender', timeout=15.0)

@@ -13,14 +13,9 @@ import subprocess
 import sys
 
 import pytest
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import GetParameters
 import rclpy
 import rclpy.exceptions
 from rclpy.parameter import Parameter
-from ros_harness import parameter_nodes
-from test_controller_node import call, set_parameter
-from test_plant_node import start_plant
 import yaml
 
 from hydro_backstepping import controller_node, plant_node
@@ -37,6 +32,10 @@ from hydro_backstepping.ros_parameters import (
 )
 from hydro_backstepping.sensors import SensorOptions
 from hydro_backstepping.share import config_file
+
+from support.nodes import start_plant
+from support.ros_harness import parameter_nodes
+from support.services import get_parameter, set_parameter
 
 MODEL = ModelParameters()
 # (group, specs, the core class validating them or None, prefix of the names in that class)
@@ -200,12 +199,6 @@ def test_a_bad_parameter_file_ends_the_start_with_one_line_and_exit_2(
     assert result.returncode == 2, result.stderr
     assert len(lines) == 1 and lines[0].startswith(f'{name}: invalid ')
     assert message in lines[0]
-
-
-def get_parameter(test_node, name, node='/backstepping_controller'):
-    response = call(test_node, GetParameters, f'{node}/get_parameters',
-                    GetParameters.Request(names=[name]))
-    return Parameter.from_parameter_msg(ParameterMsg(name=name, value=response.values[0])).value
 
 
 @pytest.mark.timeout(60)

@@ -12,21 +12,29 @@ import json
 import math
 import time
 
-from fault_support import Tape, diagnostics_topic, reaction, wait_for, watchdog_reaction
 import numpy as np
 import pytest
-from ros_harness import NodeProcess
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
-from test_faults_commands import COMMAND_TIMEOUT, WATCHDOG_LIMIT, start_talker
-from test_plant_node import start_plant
 import yaml
 
 from hydro_backstepping.controller import FAULT_CONDITION_27, FAULT_NAMES
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.report import TYPESTORE
 from hydro_backstepping.share import config_file
+
+from support.fault_support import (
+    COMMAND_TIMEOUT,
+    WATCHDOG_LIMIT,
+    Tape,
+    diagnostics_topic,
+    reaction,
+    wait_for,
+    watchdog_reaction,
+)
+from support.nodes import start_plant, start_talker
+from support.ros_harness import NodeProcess
 
 MODEL = ModelParameters()
 STROKE_LOW, STROKE_HIGH = MODEL.stroke_limits
@@ -69,7 +77,7 @@ def non_finite_messages(bag):
                                          (-MODEL.solenoid_force_limit, STROKE_LOW)],
                          ids=['extend', 'retract'])
 def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_commands_stop(
-        node_process, ros_node, tmp_path, test_dir, force, stop):
+        node_process, ros_node, tmp_path, force, stop):
     start_plant(node_process, ros_node, tmp_path)
     tape = Tape(ros_node, {'x': ('cylinder/position', JointState, 10),
                            'pp': ('cylinder/piston_pressure', FluidPressure, 10),
@@ -78,7 +86,7 @@ def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_command
                            'diagnostics': diagnostics_topic()})
     tape.wait_matched()
     started = time.monotonic()
-    talker = start_talker(node_process, test_dir, force)
+    talker = start_talker(node_process, force)
     arrived = tape.wait_first('x', lambda msg: abs(msg.position[0] - stop) < STOP_DEPTH,
                               started, f'the piston at its end stop {stop:g} m', timeout=10.0)
     # From the sender's start: its discovery takes most of it.

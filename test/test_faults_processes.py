@@ -13,7 +13,21 @@ import signal
 import statistics
 import time
 
-from fault_support import (
+import pytest
+from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from hydro_backstepping import report
+from hydro_backstepping.controller_node import QOS
+from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.share import config_file
+from hydro_backstepping.topics import SPOOL_POSITION, TRIAL_TOPICS
+from hydro_backstepping.trial import FAST_DDS_PROFILE_VARIABLE
+
+from support.fault_support import (
+    COMMAND_TIMEOUT,
+    WATCHDOG_LIMIT,
     Tape,
     diagnostics_topic,
     plant_diagnostics,
@@ -21,19 +35,8 @@ from fault_support import (
     wait_for,
     watchdog_reaction,
 )
-import pytest
-from rosbags.rosbag2 import Reader
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
-from test_controller_node import QOS, Listener, decode
-from test_faults_commands import COMMAND_TIMEOUT, WATCHDOG_LIMIT
-from test_recorder import summary
-
-from hydro_backstepping import report
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.share import config_file
-from hydro_backstepping.topics import SPOOL_POSITION, TRIAL_TOPICS
-from hydro_backstepping.trial import FAST_DDS_PROFILE_VARIABLE
+from support.listener import Listener, decode
+from support.nodes import recorder_summary
 
 MODEL = ModelParameters()
 PARAMS = ('--ros-args', '--params-file', config_file())
@@ -205,7 +208,7 @@ def test_a_recorder_paused_mid_trial_loses_only_what_it_reports_or_stalls_the_pl
                   lambda: len(listener.statuses) > statuses + 1000, 20.0)
     assert trial['plant'].poll() is None and trial['controller'].poll() is None
     stop(recorder, signal.SIGINT, RECORDER_STOP_LIMIT)
-    lost = summary(recorder)['lost']
+    lost = recorder_summary(recorder)['lost']
     recorded = report.read_bag(trial['bag']).signals[SPOOL_POSITION.name].stamp.tolist()
     seen = [nanoseconds(item.msg.header.stamp) for item in tape['spool']]
     missing = len({stamp for stamp in seen if recorded[0] <= stamp <= recorded[-1]}

@@ -8,16 +8,18 @@ rest at x = 0.15 m), so the force before a fault and after the resume is the hol
 """
 
 import math
-import os
 import time
 
-from fault_support import Tape, reaction, wait_for
 import pytest
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
-from test_controller_node import FEED_SENSORS, QOS, SENSOR_TOPICS, Listener, set_fault
 
+from hydro_backstepping.controller_node import QOS
 from hydro_backstepping.share import config_file
+
+from support.fault_support import Tape, reaction, wait_for
+from support.listener import Listener
+from support.nodes import FEED_SENSORS, SENSOR_TOPICS, set_fault, start_feed
 
 STALE_LIMIT = 5e-3  # [s] stale_periods 5 at 1 kHz, the default
 # A fault seen by this process -> the 0 N seen by it: the stale limit (silence only), a control
@@ -30,7 +32,7 @@ HOLD = {'reference.kind': 'hold', 'reference.position': 0.15}
 
 
 @pytest.fixture
-def holding(node_process, ros_node, tmp_path, test_dir):
+def holding(node_process, ros_node, tmp_path):
     """Start the controller holding x = 0.15 m and the sensor feed; return a listener, a tape."""
     listener = Listener(ros_node)
     overrides = tmp_path / 'controller.yaml'
@@ -39,8 +41,7 @@ def holding(node_process, ros_node, tmp_path, test_dir):
     node_process('hydro_backstepping.controller_node', '--ros-args', '--params-file',
                  config_file(), '--params-file', overrides, name='controller')
     listener.wait_matched()
-    path = os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])
-    node_process('sensor_feed', env={'PYTHONPATH': path}, name='feed')
+    start_feed(node_process, name='feed')
     tape = Tape(ros_node, {sensor: (SENSOR_TOPICS[sensor], FluidPressure if 'pressure' in sensor
                                     else JointState, QOS) for sensor in FEED_SENSORS})
     tape.wait_matched()

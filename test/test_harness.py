@@ -5,22 +5,17 @@ from pathlib import Path
 import signal
 
 import pytest
-from ros_harness import (
+from std_msgs.msg import Float64
+
+from hydro_backstepping.trial import DOMAIN_IDS
+
+from support.ros_harness import (
     TestNode,
     allocate_domain_id,
     remove_orphaned_shm,
     shm_family,
     shm_files_in_use,
 )
-from std_msgs.msg import Float64
-
-from hydro_backstepping.trial import DOMAIN_IDS
-
-
-@pytest.fixture
-def talker_env(test_dir):
-    """Environment that lets a child run ``python -m float64_talker`` from test/."""
-    return {'PYTHONPATH': os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])}
 
 
 def shm_files_of(pid):
@@ -44,8 +39,8 @@ def test_session_holds_its_own_domain(ros_domain_id):
 
 
 def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
-        node_process, ros_node, talker_env):
-    talker = node_process('float64_talker', '--rate', 100, env=talker_env)
+        node_process, ros_node):
+    talker = node_process('support.float64_talker', '--rate', 100)
     assert ros_node.wait_for_publishers('harness/float64', timeout=15.0) == 1
     received = ros_node.collect('harness/float64', Float64, count=100)
 
@@ -63,15 +58,15 @@ def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
     assert 'publishing harness/float64 at 100 Hz' in talker.stdout_path.read_text()
 
 
-def test_publisher_on_another_domain_is_not_seen(node_process, ros_node, talker_env):
+def test_publisher_on_another_domain_is_not_seen(node_process, ros_node):
     other_id, lock_file = allocate_domain_id()
     with lock_file, TestNode('other_domain_node', domain_id=other_id) as other_node:
-        node_process('float64_talker', '--topic', 'harness/other_domain',
-                     env=dict(talker_env, ROS_DOMAIN_ID=str(other_id)))
+        node_process('support.float64_talker', '--topic', 'harness/other_domain',
+                     env={'ROS_DOMAIN_ID': str(other_id)})
         assert other_node.wait_for_publishers('harness/other_domain', timeout=15.0) == 1
         assert len(other_node.collect('harness/other_domain', Float64, count=5)) == 5
         # A talker on this session's domain, started later, is discovered here ...
-        node_process('float64_talker', '--topic', 'harness/this_domain', env=talker_env)
+        node_process('support.float64_talker', '--topic', 'harness/this_domain')
         assert ros_node.wait_for_publishers('harness/this_domain', timeout=15.0) == 1
         # ... and the one on the other domain, running all along, is not.
         assert ros_node.node.count_publishers('harness/other_domain') == 0
@@ -96,9 +91,9 @@ def test_collect_times_out_when_nothing_publishes(ros_node):
 
 
 def test_process_ignoring_sigterm_is_killed_and_its_shared_memory_removed(
-        node_process, ros_node, talker_env):
-    talker = node_process('float64_talker', '--ignore-sigterm', '--topic', 'harness/stubborn',
-                          env=talker_env)
+        node_process, ros_node):
+    talker = node_process('support.float64_talker', '--ignore-sigterm', '--topic',
+                          'harness/stubborn')
     ros_node.wait_for_publishers('harness/stubborn', timeout=15.0)
     held = {path for path in shm_files_of(talker.pid) if path.name.startswith('fastrtps_')}
     assert held, 'the talker uses no Fast DDS shared memory: nothing to clean up here'

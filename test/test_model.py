@@ -2,7 +2,6 @@
 
 import math
 
-from law_checks import ComplexStep, assert_close, random_states
 import numpy as np
 import pytest
 
@@ -15,6 +14,8 @@ from hydro_backstepping.model import (
     spool_gain,
 )
 from hydro_backstepping.parameters import ModelParameters
+
+from support.law_checks import ComplexStep, assert_close, random_states
 
 MODEL = ModelParameters()
 

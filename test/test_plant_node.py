@@ -22,6 +22,8 @@ from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.plant import PlantState
 from hydro_backstepping.ros_parameters import MODEL_SPECS
 
+from support.nodes import start_plant
+
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'default.yaml'
 MODULE = 'hydro_backstepping.plant_node'
 PARAMS = ('--ros-args', '--params-file', CONFIG)
@@ -31,20 +33,6 @@ COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 SENSORS = [('spool/position', JointState), ('cylinder/position', JointState),
            ('cylinder/piston_pressure', FluidPressure), ('cylinder/rod_pressure', FluidPressure),
            ('solenoid/current', Float64)]
-
-
-def start_plant(node_process, ros_node, tmp_path, **settings):
-    """Start the plant on the default configuration with ``settings`` in its own section.
-
-    A node's section beats ``-p`` (which applies to every node, like ``/**``), so settings go
-    in a second parameter file.
-    """
-    override = tmp_path / 'plant.yaml'
-    override.write_text(yaml.safe_dump({'hydraulic_plant': {'ros__parameters': settings}}))
-    process = node_process(MODULE, *PARAMS, '--params-file', override, name='plant')
-    ros_node.wait_for_publishers('solenoid/current', timeout=20.0)
-    ros_node.wait_for_subscribers('solenoid/force_command', timeout=5.0)
-    return process
 
 
 def diagnostics(ros_node):

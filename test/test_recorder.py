@@ -1,7 +1,6 @@
 """The recorder over real DDS: nothing lost at 1 kHz per topic, a Jazzy bag, clean endings."""
 
 from collections import Counter, defaultdict
-import json
 import signal
 import time
 
@@ -21,6 +20,8 @@ from hydro_backstepping.recorder import (
     message_class,
 )
 from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
+
+from support.nodes import recorder_summary
 
 # Publisher history: reliable, keep last 1000 (1 s at 1 kHz).  A subscriber the scheduler
 # starves gets what it missed resent from this history; with 10 it has only 10 ms to catch up.
@@ -95,11 +96,6 @@ def read_indices(bag):
     return indices
 
 
-def summary(recorder):
-    """Return the JSON line the recorder prints when it ends."""
-    return json.loads(recorder.stdout_path.read_text().strip().splitlines()[-1])
-
-
 @pytest.mark.timeout(120)
 def test_every_message_published_at_1khz_on_every_topic_is_recorded_in_order(
         node_process, ros_node, tmp_path):
@@ -119,7 +115,7 @@ def test_every_message_published_at_1khz_on_every_topic_is_recorded_in_order(
         f'missing indices {missing}\n{recorder.output()}'
     for topic, values in indices.items():
         assert values == list(range(5000)), f'{topic} reordered or duplicated'
-    report = summary(recorder)
+    report = recorder_summary(recorder)
     assert report['counts'] == published
     assert report['lost'] == {}
 

@@ -3,7 +3,6 @@
 import io
 
 import pytest
-from ros_harness import parameter_nodes
 
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.ros_parameters import (
@@ -16,6 +15,8 @@ from hydro_backstepping.ros_parameters import (
     startup_failure,
 )
 from hydro_backstepping.sensors import SensorOptions
+
+from support.ros_harness import parameter_nodes
 
 
 @pytest.fixture

@@ -27,7 +27,6 @@ from mcap.reader import make_reader
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
-from ros_harness import NodeProcess
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64MultiArray
@@ -38,6 +37,8 @@ from hydro_backstepping.recorder import Recorder
 from hydro_backstepping.share import SOURCE_ROOT
 from hydro_backstepping.topics import TRIAL_TOPICS
 from hydro_backstepping.trial import lock_domain_id, parse_arguments, trial_parameters
+
+from support.ros_harness import NodeProcess
 
 SETTLED_RMS_BOUND = 1e-3  # [m], see the module docstring
 STAMPED_TOPICS = {'/spool/position': JointState, '/cylinder/position': JointState,

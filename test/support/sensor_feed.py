@@ -1,6 +1,6 @@
 """A node publishing the controller's four sensor topics at a fixed rate, with faults on demand.
 
-    python -m sensor_feed [--rate 1000]
+    python -m support.sensor_feed [--rate 1000]
 
 Each topic carries a constant value: the default model at rest at x = 0.15 m, spool centred,
 the chamber pressures that hold the load.  Parameters per sensor (``spool``, ``cylinder``,

@@ -31,6 +31,8 @@ from rclpy.parameter import Parameter
 
 from hydro_backstepping.trial import DOMAIN_IDS, DOMAIN_LOCK, lock_domain_id
 
+from support.paths import TEST_DIR, python_path
+
 SHM_DIR = Path('/dev/shm')
 SHM_PATTERNS = ('fastrtps_*', 'sem.fastrtps_*')
 
@@ -74,7 +76,8 @@ class NodeProcess:
     """``python -m module args`` in its own process group, with stdout and stderr in files.
 
     The child gets this process's environment (so the session's ROS_DOMAIN_ID and discovery
-    range) updated with ``env``, and is killed when this process dies. Use it as a context
+    range) with the test folder on its PYTHONPATH (so ``support.<feed>`` runs), updated with
+    ``env``, and is killed when this process dies. Use it as a context
     manager, or call ``terminate`` and ``kill``; every instance is also killed by
     ``kill_all`` at the end of the session.
     """
@@ -88,7 +91,8 @@ class NodeProcess:
         self.name = name or f'{module.rsplit(".", 1)[-1]}-{next(self._names)}'
         self.stdout_path = Path(log_dir) / f'{self.name}.stdout'
         self.stderr_path = Path(log_dir) / f'{self.name}.stderr'
-        self.env = dict(os.environ, PYTHONUNBUFFERED='1', **(env or {}))
+        self.env = dict(os.environ, PYTHONUNBUFFERED='1', PYTHONPATH=python_path(TEST_DIR),
+                        **(env or {}))
         self.process = None
 
     def start(self):

@@ -1,7 +1,7 @@
 """A node publishing std_msgs/Float64 at a fixed rate: its count 0, 1, 2, ... or one value.
 
-Usage: python -m float64_talker --topic harness/float64 --rate 100 [--ignore-sigterm]
-       python -m float64_talker --topic solenoid/force_command --rate 1000 --value 20.0
+Usage: python -m support.float64_talker --topic harness/float64 --rate 100 [--ignore-sigterm]
+       python -m support.float64_talker --topic solenoid/force_command --rate 1000 --value 20
 """
 
 import argparse

@@ -12,9 +12,14 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ros_harness import Received
+
+from support.ros_harness import Received
 
 DIAGNOSTICS_QOS = 10
+COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
+# Command received -> current seen: the watchdog time, one sensor period, the current lag and
+# delivery to a busy test process; the limit is generous for a loaded 2-core machine.
+WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s]
 
 
 class Tape:

@@ -1,0 +1,83 @@
+"""What the controller node publishes, kept with receive times, and its status decoded."""
+
+import bisect
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+
+from hydro_backstepping.controller_node import QOS
+
+from support.ros_harness import Received
+
+
+class Listener:
+    """Keep everything the controller publishes, with receive times (time.monotonic())."""
+
+    def __init__(self, test_node, piston=False):
+        self.commands, self.statuses, self.diagnostics, self.pistons = [], [], [], []
+        self._subscriptions = []
+        node = test_node.node
+        topics = [('solenoid/force_command', Float64, self.commands),
+                  ('controller/status', Float64MultiArray, self.statuses),
+                  ('diagnostics', DiagnosticArray, self.diagnostics)]
+        if piston:  # also the piston position sensor
+            topics.append(('cylinder/position', JointState, self.pistons))
+        for topic, msg_type, store in topics:
+            self._subscriptions.append(node.create_subscription(
+                msg_type, topic, lambda msg, store=store: store.append(
+                    Received(time.monotonic(), msg)), QOS))
+
+    def wait_matched(self, timeout=15.0):
+        """Wait until command, status and diagnostics subscriptions match the controller."""
+        self.wait('the controller to match the subscriptions', lambda: all(
+            subscription.get_publisher_count() > 0 for subscription in self._subscriptions[:3]),
+            timeout)
+
+    def wait(self, what, condition, timeout=10.0):
+        """Poll ``condition``; TimeoutError with the last diagnostics after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'waited {timeout} s for {what}; last diagnostics: '
+                                   f'{self.last_diagnostics()}')
+            time.sleep(0.01)
+
+    def commands_since(self, start):
+        """Return the force commands received at or after ``start`` [s]."""
+        first = bisect.bisect_left(self.commands, start, key=lambda item: item.time)
+        return [item.msg.data for item in self.commands[first:]]
+
+    def next_commands(self, start, count, timeout=10.0):
+        """Wait until ``count`` commands came since ``start``; return all that came since."""
+        self.wait(f'{count} commands', lambda: len(self.commands_since(start)) >= count,
+                  timeout)
+        return self.commands_since(start)
+
+    def statuses_since(self, start):
+        """Return the statuses received at or after ``start`` [s], decoded."""
+        first = bisect.bisect_left(self.statuses, start, key=lambda item: item.time)
+        return [decode(item.msg) for item in self.statuses[first:]]
+
+    def last_diagnostics(self):
+        """Message and values of the newest backstepping_controller diagnostic status."""
+        for item in reversed(self.diagnostics):
+            for status in item.msg.status:
+                if status.name == 'backstepping_controller':
+                    return status.message, {kv.key: kv.value for kv in status.values}
+        return None, {}
+
+    def wait_for_state(self, state, timeout=5.0):
+        """Wait for diagnostics saying ``state`` exactly; return (message, values)."""
+        self.wait(f'diagnostics state {state!r}',
+                  lambda: self.last_diagnostics()[0] == state, timeout)
+        return self.last_diagnostics()
+
+
+def decode(msg):
+    """Status as {field: value}, read from the layout alone."""
+    dimension = msg.layout.dim[0]
+    labels = dimension.label.split(',')
+    assert dimension.size == dimension.stride == len(labels) == len(msg.data)
+    return dict(zip(labels, msg.data, strict=True))

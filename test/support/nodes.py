@@ -1,0 +1,60 @@
+"""Start the package's nodes and the feeds as processes; read what they print.
+
+Each ``start_*`` takes the ``node_process`` fixture (conftest.py), which stops what it started
+at the end of the test.  The feeds run from this package (``python -m support.<feed>``): every
+child process gets the test folder on its PYTHONPATH (``ros_harness.NodeProcess``).
+"""
+
+import json
+
+import yaml
+
+from hydro_backstepping.share import config_file
+
+from support.services import set_parameters
+
+PLANT_MODULE = 'hydro_backstepping.plant_node'
+CONTROLLER_MODULE = 'hydro_backstepping.controller_node'
+FEED = '/sensor_feed'  # the node name of support/sensor_feed.py
+FEED_SENSORS = ('spool', 'cylinder', 'piston_pressure', 'rod_pressure')
+SENSOR_TOPICS = {'spool': 'spool/position', 'cylinder': 'cylinder/position',
+                 'piston_pressure': 'cylinder/piston_pressure',
+                 'rod_pressure': 'cylinder/rod_pressure'}
+
+
+def start_plant(node_process, ros_node, tmp_path, **settings):
+    """Start the plant on the default configuration with ``settings`` in its own section.
+
+    A node's section beats ``-p`` (which applies to every node, like ``/**``), so settings go
+    in a second parameter file.  Returns once the test node has discovered the plant's current
+    publisher and its command subscription.
+    """
+    override = tmp_path / 'plant.yaml'
+    override.write_text(yaml.safe_dump({'hydraulic_plant': {'ros__parameters': settings}}))
+    process = node_process(PLANT_MODULE, '--ros-args', '--params-file', config_file(),
+                           '--params-file', override, name='plant')
+    ros_node.wait_for_publishers('solenoid/current', timeout=20.0)
+    ros_node.wait_for_subscribers('solenoid/force_command', timeout=5.0)
+    return process
+
+
+def start_talker(node_process, value):
+    """Start a process sending the force command ``value`` [N] at 1 kHz."""
+    return node_process('support.float64_talker', '--topic', 'solenoid/force_command',
+                        '--rate', 1000, '--value', value)
+
+
+def start_feed(node_process, name=None):
+    """Start support/sensor_feed.py: the four sensors at 1 kHz, faults on demand."""
+    return node_process('support.sensor_feed', name=name)
+
+
+def set_fault(ros_node, fault, sensors=FEED_SENSORS):
+    """Set the fault of the feed's ``sensors`` ('none' clears it)."""
+    results = set_parameters(ros_node, {f'{sensor}.fault': fault for sensor in sensors}, FEED)
+    assert all(result.successful for result in results), results
+
+
+def recorder_summary(recorder):
+    """Return the JSON line the recorder prints when it ends."""
+    return json.loads(recorder.stdout_path.read_text().strip().splitlines()[-1])
