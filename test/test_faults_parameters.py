@@ -78,9 +78,17 @@ CASES = [pytest.param(spec, cls, prefix, limit, beyond, id=f'{spec.name}-{side}'
 
 
 @pytest.fixture(scope='module')
-def make_node():
-    with parameter_nodes('parameter_faults') as make:
-        yield make
+def parameter_context():
+    """One context for the module's nodes: an rclpy context takes a while to start."""
+    with parameter_nodes('parameter_faults') as nodes:
+        yield nodes
+
+
+@pytest.fixture
+def make_node(parameter_context):
+    """Make nodes with overrides; the test's nodes are destroyed when it ends."""
+    yield parameter_context.make
+    parameter_context.destroy_nodes()
 
 
 def test_every_group_has_ranged_parameters_and_every_ranged_one_is_checked():
@@ -184,6 +192,7 @@ NODES = {'plant': ('hydro_backstepping.plant_node', 'hydraulic_plant'),
          'controller': ('hydro_backstepping.controller_node', 'backstepping_controller')}
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize('node, content, message', START_CASES)
 def test_a_bad_parameter_file_ends_the_start_with_one_line_and_exit_2(
         tmp_path, node, content, message):

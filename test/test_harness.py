@@ -3,6 +3,7 @@
 import os
 from pathlib import Path
 import signal
+import threading
 
 import pytest
 from std_msgs.msg import Float64
@@ -10,11 +11,13 @@ from std_msgs.msg import Float64
 from hydro_backstepping.trial import DOMAIN_IDS
 
 from support.ros_harness import (
+    TeardownTimeoutError,
     TestNode,
     allocate_domain_id,
     remove_orphaned_shm,
     shm_family,
     shm_files_in_use,
+    within,
 )
 
 
@@ -108,3 +111,19 @@ def test_process_ignoring_sigterm_is_killed_and_its_shared_memory_removed(
     assert not any(path.exists() for path in removed)
     for kept in held - removed:  # a live process (the test node) still uses these
         assert shm_family(kept) in families_in_use
+
+
+def test_a_teardown_call_that_does_not_return_is_abandoned_with_an_error_naming_it():
+    release = threading.Event()
+    try:
+        with pytest.raises(TeardownTimeoutError,
+                           match=r'^destroy_node\(\) of stuck did not return within 0.1 s'):
+            within(0.1, 'destroy_node() of stuck', release.wait)
+    finally:
+        release.set()  # let the abandoned thread end
+
+
+def test_a_teardown_call_in_time_gives_its_value_or_its_error():
+    assert within(5.0, 'a sum', sum, [1, 2]) == 3
+    with pytest.raises(ZeroDivisionError):
+        within(5.0, 'a division', divmod, 1, 0)

@@ -6,9 +6,13 @@
   files, stops it with a signal and a deadline, and kills it hard when that passes.
 - ``TestNode`` is an rclpy node in its own context, spun by an EventsExecutor in a background
   thread, with waits that poll the ROS graph (never blind sleeps) and hard timeouts.
+- ``parameter_nodes`` makes nodes without services for tests of parameter declaration.
 - ``remove_orphaned_shm`` deletes the Fast DDS shared-memory files that no live process uses.
 
-Every wait has a deadline: a test that would hang fails with what was seen instead.
+Every wait has a deadline: a test that would hang fails with what was seen instead.  So does
+every teardown: rclpy's ``destroy_node`` and context shutdown run through ``within``, which
+abandons a call that does not return (seen once on a slow machine: ``destroy_service``) and
+fails that one test with a ``TeardownTimeoutError`` naming it, so the run goes on.
 """
 
 from collections import namedtuple
@@ -43,7 +47,37 @@ Received = namedtuple('Received', 'time msg')
 Received.__doc__ = """A message and its receive time (time.monotonic(), seconds)."""
 
 _PR_SET_PDEATHSIG = 1
+TEARDOWN_TIMEOUT = 10.0  # [s] for one node's destruction or one context's shutdown
 _libc = ctypes.CDLL(None, use_errno=True)
+
+
+class TeardownTimeoutError(TimeoutError):
+    """A teardown call did not return in time; it was abandoned, still running."""
+
+
+def within(seconds, what, function, *args):
+    """Return ``function(*args)``, run in a daemon thread, if it returns within ``seconds``.
+
+    Raises ``TeardownTimeoutError`` naming ``what`` otherwise; the call is abandoned (its thread
+    goes on, and whatever it holds is leaked for the rest of the session).  An exception of
+    the call is raised here.
+    """
+    outcome = {}
+
+    def run():
+        try:
+            outcome['value'] = function(*args)
+        except BaseException as error:  # noqa: B036 -- handed to the caller
+            outcome['error'] = error
+
+    thread = threading.Thread(target=run, name=f'teardown: {what}', daemon=True)
+    thread.start()
+    thread.join(seconds)
+    if thread.is_alive():
+        raise TeardownTimeoutError(f'{what} did not return within {seconds} s; abandoned')
+    if 'error' in outcome:
+        raise outcome['error']
+    return outcome.get('value')
 
 
 def allocate_domain_id(domain_ids=DOMAIN_IDS):
@@ -293,9 +327,10 @@ class TestNode:
         if self._thread.is_alive():
             raise RuntimeError(f'the spin thread of {self.node.get_name()} did not stop '
                                f'within {timeout} s')
-        self.executor.shutdown(timeout_sec=timeout)
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        name = self.node.get_name()
+        within(timeout, f'the executor shutdown of {name}', self.executor.shutdown, timeout)
+        within(TEARDOWN_TIMEOUT, f'destroy_node() of {name}', self.node.destroy_node)
+        within(TEARDOWN_TIMEOUT, f'the context shutdown of {name}', self.context.try_shutdown)
         if self._spin_error is not None:
             raise RuntimeError('a callback of the test node raised') from self._spin_error
 
@@ -368,26 +403,54 @@ class TestNode:
         return RatePublisher(self.node, topic, msg_type, rate_hz, make_msg, qos)
 
 
-@contextmanager
-def parameter_nodes(name):
-    """Yield ``make(**overrides)``: nodes with parameter overrides, in a context of their own.
+class ParameterNodes:
+    """Make nodes with parameter overrides in a context of their own; destroy them in time.
 
-    For tests of parameter declaration and validation without a separate process; every node
-    made is destroyed and the context shut down at the end.
+    ``make(**overrides)`` (or calling the object) returns a new node.  The nodes have no
+    services, no rosout and no type description service: tests of declaration and validation
+    call ``declare`` and ``set_parameters`` on them directly, and every entity less is one
+    less to destroy (a ``destroy_service`` that never returned once hung a whole run).
     """
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    nodes = []
 
-    def make(**overrides):
-        node = Node(name, context=context, parameter_overrides=[
-            Parameter(key, value=value) for key, value in overrides.items()])
-        nodes.append(node)
+    def __init__(self, name):
+        self.name = name
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.nodes = []
+
+    def make(self, **overrides):
+        """Return a new node with ``overrides`` as its start-up parameter values."""
+        node = Node(self.name, context=self.context, start_parameter_services=False,
+                    enable_rosout=False, parameter_overrides=[
+                        Parameter('start_type_description_service', value=False),
+                        *(Parameter(key, value=value) for key, value in overrides.items())])
+        self.nodes.append(node)
         return node
 
+    __call__ = make
+
+    def destroy_nodes(self):
+        """Destroy every node made so far, each within ``TEARDOWN_TIMEOUT``."""
+        while self.nodes:
+            node = self.nodes.pop()
+            within(TEARDOWN_TIMEOUT, f'destroy_node() of {self.name}', node.destroy_node)
+
+    def close(self):
+        """Destroy the nodes, then shut the context down, each within its deadline."""
+        self.destroy_nodes()
+        within(TEARDOWN_TIMEOUT, f'the context shutdown of {self.name}',
+               self.context.try_shutdown)
+
+
+@contextmanager
+def parameter_nodes(name):
+    """Yield a ``ParameterNodes``; at the end every node is destroyed and the context shut.
+
+    Call it to make a node: ``make(**overrides)``.  For tests of parameter declaration and
+    validation without a separate process.
+    """
+    nodes = ParameterNodes(name)
     try:
-        yield make
+        yield nodes
     finally:
-        for node in nodes:
-            node.destroy_node()
-        context.try_shutdown()
+        nodes.close()
