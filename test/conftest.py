@@ -7,10 +7,23 @@ left behind by dead processes are removed.
 
 Fixtures: ``ros_domain_id``, ``node_process`` (start ``python -m module`` nodes) and
 ``ros_node`` (an in-process test node); see support/ros_harness.py.
+
+Markers (pytest.ini): a test that uses ``node_process`` or ``ros_node`` is marked ``dds`` here;
+one that starts a node process otherwise carries the mark itself, and a test not marked
+``dds`` that starts one (``python -m hydro_backstepping.*``, ``support.*`` or ``benchmarks``)
+fails, so the everyday loop ``-m "not dds and not slow"`` never waits on DDS.
+
+Deadlines: pytest-timeout's signal method fails a test that runs past its timeout in the
+test's own thread, and the run goes on.  A call that never returns to Python (a hang inside
+rclpy or DDS) cannot be interrupted that way: ``BACKSTOP`` seconds after the test's timeout
+faulthandler prints every thread's stack and ends the run.
 """
 
+import faulthandler
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 
 import pytest
@@ -23,6 +36,9 @@ from support.ros_harness import (
     shm_files,
 )
 
+DDS_FIXTURES = frozenset({'node_process', 'ros_node'})
+BACKSTOP = 60.0  # [s] after a test's timeout
+NODE_MODULES = ('hydro_backstepping.', 'support.', 'benchmarks')
 _session = {}
 
 
@@ -48,6 +64,53 @@ def pytest_unconfigure(config):
 def pytest_report_header(config):
     return (f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]} '
             f'ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark ``dds`` every test that uses a DDS fixture, directly or through another one."""
+    for item in items:
+        if DDS_FIXTURES & set(getattr(item, 'fixturenames', ())):
+            item.add_marker(pytest.mark.dds)
+
+
+def _timeout(item):
+    marker = item.get_closest_marker('timeout')
+    if marker is not None and marker.args:
+        return float(marker.args[0])
+    return float(item.config.getini('timeout') or 0.0)
+
+
+class _GuardedPopen(subprocess.Popen):
+    """Popen that refuses to start a node process in a test not marked ``dds``."""
+
+    test_id = None
+
+    def __init__(self, args, *rest, **kwargs):
+        words = [str(word) for word in (args if isinstance(args, (list, tuple)) else [args])]
+        if (self.test_id is not None and len(words) > 2 and words[0] == sys.executable
+                and words[1] == '-m' and words[2].startswith(NODE_MODULES)):
+            raise AssertionError(f'{self.test_id} starts `python -m {words[2]}` but is not '
+                                 f'marked dds: add @pytest.mark.dds')
+        super().__init__(args, *rest, **kwargs)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Arm the backstop for the test; guard process starts in tests not marked ``dds``."""
+    timeout = _timeout(item)
+    if timeout > 0:
+        faulthandler.dump_traceback_later(timeout + BACKSTOP, exit=True)
+    guarded = item.get_closest_marker('dds') is None
+    if guarded:
+        _GuardedPopen.test_id = item.nodeid
+        subprocess.Popen = _GuardedPopen
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        if guarded:
+            subprocess.Popen = _GuardedPopen.__mro__[1]
+            _GuardedPopen.test_id = None
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -6,10 +6,15 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from benchmarks.__main__ import BENCHMARKS
 from benchmarks.tracking import LAW_VARIANTS
 
 from support.paths import REPO, python_path
+
+# Each starts `python -m benchmarks`; some run the nodes over DDS.
+pytestmark = [pytest.mark.slow, pytest.mark.dds, pytest.mark.timeout(300)]
 
 
 def benchmark_process(*arguments):

@@ -76,6 +76,8 @@ def test_package_xml_is_format_3_and_valid():
     catkin_pkg.package.parse_package(REPO / 'package.xml')
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(300)
 def test_colcon_detects_an_ament_python_package(workspace):
     root, env = workspace
     listed = run([COLCON, '--log-base', 'log', 'list', '--base-paths', 'src'], timeout=60,
@@ -83,6 +85,8 @@ def test_colcon_detects_an_ament_python_package(workspace):
     assert listed.split() == [PACKAGE, f'src/{PACKAGE}', '(ros.ament_python)']
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(300)
 def test_ament_index_finds_the_installed_package(install):
     found = json.loads(in_sourced_workspace(install, (
         'import json, ament_index_python as index, hydro_backstepping\n'
@@ -95,6 +99,7 @@ def test_ament_index_finds_the_installed_package(install):
     assert prefix in module.parents, 'the installed package must be imported, not the source'
 
 
+@pytest.mark.slow
 def test_share_holds_package_xml_config_and_launch_files(install):
     share = install / PACKAGE / 'share' / PACKAGE
     assert (share / 'package.xml').read_bytes() == (REPO / 'package.xml').read_bytes()
@@ -109,6 +114,8 @@ def test_share_holds_package_xml_config_and_launch_files(install):
             assert installed.read_bytes() == (REPO / relative).read_bytes()
 
 
+@pytest.mark.slow
+@pytest.mark.dds
 def test_every_declared_executable_is_installed_and_answers_help(install):
     prefix = install / PACKAGE
     site_packages = prefix / 'lib' / f'python{sys.version_info.major}.{sys.version_info.minor}'

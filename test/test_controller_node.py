@@ -101,6 +101,7 @@ def test_the_default_config_holds_the_core_defaults():
     assert isinstance(flat['backstepping.k1'], float)  # read as double, not integer
 
 
+@pytest.mark.dds
 def test_help_prints_usage_and_exits_without_ros():
     result = subprocess.run([sys.executable, '-m', 'hydro_backstepping.controller_node', '--help'],
                             capture_output=True, text=True, timeout=30)
@@ -110,6 +111,7 @@ def test_help_prints_usage_and_exits_without_ros():
     assert 'ros2 param set /backstepping_controller' in result.stdout
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize('override, message', [
     ({'backstepping.k2': -1.0}, 'backstepping.k2 is outside its allowed range [0.001, 100000]'),
     ({'law': 'fuzzy'}, "law 'fuzzy' is unknown; valid laws are: backstepping, backstepping_paper"),

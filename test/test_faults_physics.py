@@ -157,6 +157,8 @@ def run_trial(tmp_path, plant_section=None, controller_section=None, model_secti
     return report, process.output() + logs
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_a_load_beyond_the_cylinder_is_warned_of_flagged_as_27_and_nothing_is_non_finite(
         tmp_path):
@@ -169,6 +171,8 @@ def test_a_load_beyond_the_cylinder_is_warned_of_flagged_as_27_and_nothing_is_no
     assert report['conditions']['fault_steps'][FAULT_NAMES[FAULT_CONDITION_27]] > 1000
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_a_reference_faster_than_the_valve_is_warned_of_and_flagged_at_the_force_limit(
         tmp_path):

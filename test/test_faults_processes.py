@@ -38,6 +38,9 @@ from support.fault_support import (
 from support.listener import Listener, decode
 from support.nodes import recorder_summary
 
+# Each test runs a whole loop (recorder, plant, controller) by hand.
+pytestmark = pytest.mark.slow
+
 MODEL = ModelParameters()
 PARAMS = ('--ros-args', '--params-file', config_file())
 STOP_LIMIT = 2.0  # [s] from the signal to the exit of a node

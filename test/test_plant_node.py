@@ -54,6 +54,7 @@ def test_yaml_section_holds_every_plant_parameter_with_its_default():
     assert set(config['/**']['ros__parameters']) == {spec.name for spec in MODEL_SPECS}
 
 
+@pytest.mark.dds
 def test_help_prints_the_usage_and_exits_without_ros():
     result = subprocess.run([sys.executable, '-m', MODULE, '--help'], capture_output=True,
                             text=True, timeout=60)
@@ -62,6 +63,7 @@ def test_help_prints_the_usage_and_exits_without_ros():
     assert '[INFO]' not in result.stdout + result.stderr
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize('setting, message', [
     ('spool_mass: 100.0', 'spool_mass is outside its allowed range [0.0001, 10] kg'),
     ('sensor_rate: 1000', 'sensor_rate must be a floating-point number'),

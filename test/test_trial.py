@@ -92,6 +92,8 @@ def short_trial(tmp_path_factory):
     return process, output
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_short_trial_bag_reads_back_complete(short_trial):
     """Plant, controller and recorder as separate processes over DDS for 4 s of control.
@@ -132,6 +134,8 @@ def test_short_trial_bag_reads_back_complete(short_trial):
         (missing, recorder_summary['lost'])
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_short_trial_converges(short_trial):
     """After the transient the tracking error stays under SETTLED_RMS_BOUND (module docstring)."""
@@ -143,6 +147,8 @@ def test_short_trial_converges(short_trial):
         (report['tracking'], report['timing'], report['flags'])
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_report_of_the_recorded_trial_has_the_rms_of_the_recorded_arrays(short_trial):
     """RMS of e from controller/status, decoded with rclpy from the mcap file, is the report's."""
@@ -159,6 +165,7 @@ def test_report_of_the_recorded_trial_has_the_rms_of_the_recorded_arrays(short_t
         assert Path(plot).parent == output and Path(plot).stat().st_size > 10_000
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_ctrl_c_stops_every_process_and_keeps_a_readable_bag(node_process, tmp_path):
     """SIGINT to the trial during the run: every child ends, the bag closes, a report follows."""
