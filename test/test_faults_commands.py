@@ -22,10 +22,10 @@ from support.fault_support import (
     diagnostics_topic,
     reaction,
     status_values,
-    wait_for,
     watchdog_reaction,
 )
 from support.nodes import start_plant, start_talker
+from support.polling import wait_for
 
 MODEL = ModelParameters()
 AMPERE_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant

@@ -30,10 +30,10 @@ from support.fault_support import (
     Tape,
     diagnostics_topic,
     reaction,
-    wait_for,
     watchdog_reaction,
 )
 from support.nodes import start_plant, start_talker
+from support.polling import wait_for
 from support.ros_harness import NodeProcess
 
 MODEL = ModelParameters()

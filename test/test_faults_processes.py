@@ -32,11 +32,11 @@ from support.fault_support import (
     diagnostics_topic,
     plant_diagnostics,
     reaction,
-    wait_for,
     watchdog_reaction,
 )
 from support.listener import Listener, decode
 from support.nodes import recorder_summary
+from support.polling import wait_for
 
 # Each test runs a whole loop (recorder, plant, controller) by hand.
 pytestmark = pytest.mark.slow

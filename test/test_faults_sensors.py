@@ -17,9 +17,10 @@ from std_msgs.msg import Float64
 from hydro_backstepping.controller_node import QOS
 from hydro_backstepping.share import config_file
 
-from support.fault_support import Tape, reaction, wait_for
+from support.fault_support import Tape, reaction
 from support.listener import Listener
 from support.nodes import FEED_SENSORS, SENSOR_TOPICS, set_fault, start_feed
+from support.polling import wait_for
 
 STALE_LIMIT = 5e-3  # [s] stale_periods 5 at 1 kHz, the default
 # A fault seen by this process -> the 0 N seen by it: the stale limit (silence only), a control

@@ -23,6 +23,7 @@ from hydro_backstepping.plant import PlantState
 from hydro_backstepping.ros_parameters import MODEL_SPECS
 
 from support.nodes import start_plant
+from support.polling import wait_for
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'default.yaml'
 MODULE = 'hydro_backstepping.plant_node'
@@ -197,10 +198,7 @@ def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_
 
 
 def wait_future(future, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while not future.done():
-        assert time.monotonic() < deadline, 'no answer from the parameter service'
-        time.sleep(0.01)
+    wait_for('an answer from the parameter service', future.done, timeout)
     return future.result()
 
 

@@ -22,6 +22,7 @@ from hydro_backstepping.recorder import (
 from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
 
 from support.nodes import recorder_summary
+from support.polling import wait_for
 
 # Publisher history: reliable, keep last 1000 (1 s at 1 kHz).  A subscriber the scheduler
 # starves gets what it missed resent from this history; with 10 it has only 10 ms to catch up.
@@ -70,12 +71,10 @@ def publish_indexed(ros_node, recorder, topics, count, rate_hz=1000.0):
     publishers = [ros_node.node.create_publisher(message_class(t.type), t.name, PUBLISHER_DEPTH)
                   for t in topics]
     expected = {f'matched /{t.name}:' for t in topics}
-    deadline = time.monotonic() + 10.0
-    while not (all(p.get_subscription_count() > 0 for p in publishers)
-               and all(line in recorder.stdout_path.read_text() for line in expected)):
-        assert time.monotonic() < deadline, \
-            f'the recorder did not match the publishers within 10 s:\n{recorder.output()}'
-        time.sleep(0.01)
+    wait_for('the recorder to match the publishers', lambda: all(
+        p.get_subscription_count() > 0 for p in publishers) and all(
+        line in recorder.stdout_path.read_text() for line in expected), 10.0,
+        seen=recorder.output)
     start = time.monotonic()
     for index in range(count):
         time.sleep(max(0.0, start + index / rate_hz - time.monotonic()))
@@ -223,10 +222,8 @@ def test_a_best_effort_publisher_is_recorded_after_resubscribing(node_process, r
     recorder = start_recorder(node_process, bag)
     best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     publisher = ros_node.node.create_publisher(Float64, 'solenoid/current', best_effort)
-    deadline = time.monotonic() + 10.0
-    while 'matched /solenoid/current:' not in recorder.stdout_path.read_text():
-        assert time.monotonic() < deadline, recorder.output()
-        time.sleep(0.01)
+    wait_for('the recorder to match the publisher', lambda: 'matched /solenoid/current:' in (
+        recorder.stdout_path.read_text()), 10.0, seen=recorder.output)
     for index in range(200):
         publisher.publish(Float64(data=float(index)))
         time.sleep(1e-3)

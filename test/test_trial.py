@@ -21,7 +21,6 @@ import os
 from pathlib import Path
 import re
 import signal
-import time
 
 from mcap.reader import make_reader
 import numpy as np
@@ -38,6 +37,7 @@ from hydro_backstepping.share import SOURCE_ROOT
 from hydro_backstepping.topics import TRIAL_TOPICS
 from hydro_backstepping.trial import lock_domain_id, parse_arguments, trial_parameters
 
+from support.polling import wait_for
 from support.ros_harness import NodeProcess
 
 SETTLED_RMS_BOUND = 1e-3  # [m], see the module docstring
@@ -62,11 +62,12 @@ def is_running(pid):
 
 
 def wait_for_output(process, text, timeout):
-    deadline = time.monotonic() + timeout
-    while text not in process.stdout_path.read_text():
+    """Wait until ``process`` prints ``text``; fail at once when it ends first."""
+    def printed():
         assert process.poll() is None, process.output()
-        assert time.monotonic() < deadline, f'no {text!r} within {timeout} s\n{process.output()}'
-        time.sleep(0.1)
+        return text in process.stdout_path.read_text()
+
+    wait_for(f'{text!r} from {process.name}', printed, timeout, period=0.1, seen=process.output)
 
 
 def read_mcap(bag):

@@ -13,6 +13,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 
+from support.polling import wait_for
 from support.ros_harness import Received
 
 DIAGNOSTICS_QOS = 10
@@ -69,15 +70,6 @@ class Tape:
 
         wait_for(what, seen, timeout)
         return found[0]
-
-
-def wait_for(what, condition, timeout):
-    """Poll ``condition`` every 5 ms; TimeoutError naming ``what`` after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise TimeoutError(f'waited {timeout} s for {what}')
-        time.sleep(0.005)
 
 
 def status_values(msg, name):

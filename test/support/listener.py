@@ -9,6 +9,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from hydro_backstepping.controller_node import QOS
 
+from support.polling import wait_for
 from support.ros_harness import Received
 
 
@@ -36,13 +37,9 @@ class Listener:
             timeout)
 
     def wait(self, what, condition, timeout=10.0):
-        """Poll ``condition``; TimeoutError with the last diagnostics after ``timeout`` s."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'waited {timeout} s for {what}; last diagnostics: '
-                                   f'{self.last_diagnostics()}')
-            time.sleep(0.01)
+        """Wait for ``condition``; TimeoutError with the last diagnostics after ``timeout`` s."""
+        return wait_for(what, condition, timeout, period=0.01,
+                        seen=lambda: f'last diagnostics: {self.last_diagnostics()}')
 
     def commands_since(self, start):
         """Return the force commands received at or after ``start`` [s]."""

@@ -36,6 +36,7 @@ from rclpy.parameter import Parameter
 from hydro_backstepping.trial import DOMAIN_IDS, DOMAIN_LOCK, lock_domain_id
 
 from support.paths import TEST_DIR, python_path
+from support.polling import wait_for
 
 SHM_DIR = Path('/dev/shm')
 SHM_PATTERNS = ('fastrtps_*', 'sem.fastrtps_*')
@@ -298,7 +299,6 @@ class TestNode:
 
     __test__ = False  # not a pytest test class
     SPIN_PERIOD = 0.05  # [s] spin_once timeout, so the thread sees a stop request quickly
-    POLL_PERIOD = 0.01  # [s] graph polling period of the waits
 
     def __init__(self, name='test_node', domain_id=None):
         self.context = rclpy.Context()
@@ -341,13 +341,9 @@ class TestNode:
         self.close()
 
     def _wait(self, what, condition, timeout):
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                topics = sorted(name for name, _ in self.node.get_topic_names_and_types())
-                raise TimeoutError(f'waited {timeout} s for {what}; topics seen on domain '
-                                   f'{self.context.get_domain_id()}: {topics}')
-            time.sleep(self.POLL_PERIOD)
+        wait_for(what, condition, timeout, period=0.01, seen=lambda: (
+            f'topics seen on domain {self.context.get_domain_id()}: '
+            f'{sorted(name for name, _ in self.node.get_topic_names_and_types())}'))
 
     def wait_for_publishers(self, topic, count=1, timeout=10.0):
         """Wait until at least ``count`` publishers of ``topic`` are discovered; return them."""
