@@ -10,7 +10,6 @@ import time
 
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
 from hydro_backstepping.parameters import ModelParameters
@@ -24,7 +23,7 @@ from support.fault_support import (
     status_values,
     watchdog_reaction,
 )
-from support.nodes import start_plant, start_talker
+from support.nodes import SENSORS, message_type, start_plant, start_talker
 from support.polling import wait_for
 
 MODEL = ModelParameters()
@@ -36,10 +35,7 @@ DIAGNOSTICS_LIMIT = 2.0  # [s]
 DISCOVERY_LIMIT = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
 CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-SENSORS = {'x': ('cylinder/position', JointState, 10),
-           'z': ('spool/position', JointState, 10),
-           'pp': ('cylinder/piston_pressure', FluidPressure, 10),
-           'pr': ('cylinder/rod_pressure', FluidPressure, 10)}
+SENSOR_TAPE = {sensor: (topic.name, message_type(topic), 10) for sensor, topic in SENSORS.items()}
 
 
 @pytest.fixture
@@ -170,7 +166,7 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
     process, tape = plant
     force = 10.0
     bad = [math.nan, math.inf, -math.inf, 1e12, -1e12, 5e-324, 3e300, -7.0]
-    sensors = Tape(ros_node, SENSORS)
+    sensors = Tape(ros_node, SENSOR_TAPE)
     sensors.wait_matched()
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=force), COMMAND_QOS):
@@ -197,7 +193,7 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
     assert limited <= 3 * 10000 // len(bad) + received - rejected
     assert received <= 10000 + 1000 * (time.monotonic() - burst_start) + 100
     assert float(after['achieved_rate [Hz]']) == pytest.approx(1000.0, rel=0.25)
-    for key in ('x', 'z', 'pp', 'pr'):
+    for key in SENSOR_TAPE:
         readings = sensors.since(key, burst_start)
         assert len(readings) > 500, key
         for item in readings:

@@ -11,7 +11,7 @@ import math
 import time
 
 import pytest
-from sensor_msgs.msg import FluidPressure, JointState
+from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Float64
 
 from hydro_backstepping.controller_node import QOS
@@ -19,7 +19,14 @@ from hydro_backstepping.share import config_file
 
 from support.fault_support import Tape, reaction
 from support.listener import Listener
-from support.nodes import FEED_SENSORS, SENSOR_TOPICS, set_fault, start_feed
+from support.nodes import (
+    FEED_SENSORS,
+    SENSOR_TOPICS,
+    SENSORS,
+    message_type,
+    set_fault,
+    start_feed,
+)
 from support.polling import wait_for
 
 STALE_LIMIT = 5e-3  # [s] stale_periods 5 at 1 kHz, the default
@@ -43,8 +50,8 @@ def holding(node_process, ros_node, tmp_path):
                  config_file(), '--params-file', overrides, name='controller')
     listener.wait_matched()
     start_feed(node_process, name='feed')
-    tape = Tape(ros_node, {sensor: (SENSOR_TOPICS[sensor], FluidPressure if 'pressure' in sensor
-                                    else JointState, QOS) for sensor in FEED_SENSORS})
+    tape = Tape(ros_node, {sensor: (topic.name, message_type(topic), QOS)
+                           for sensor, topic in SENSORS.items()})
     tape.wait_matched()
     listener.wait('1000 statuses', lambda: len(listener.statuses) >= 1000, timeout=20.0)
     return listener, tape

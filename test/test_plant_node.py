@@ -22,7 +22,7 @@ from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.plant import PlantState
 from hydro_backstepping.ros_parameters import MODEL_SPECS
 
-from support.nodes import start_plant
+from support.nodes import PLANT_TOPICS, message_type, start_plant
 from support.polling import wait_for
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'default.yaml'
@@ -31,9 +31,7 @@ PARAMS = ('--ros-args', '--params-file', CONFIG)
 MODEL = ModelParameters()
 CURRENT_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant  # [A/N]
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-SENSORS = [('spool/position', JointState), ('cylinder/position', JointState),
-           ('cylinder/piston_pressure', FluidPressure), ('cylinder/rod_pressure', FluidPressure),
-           ('solenoid/current', Float64)]
+SENSORS = [(topic.name, message_type(topic)) for topic in PLANT_TOPICS]
 
 
 def diagnostics(ros_node):

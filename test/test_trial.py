@@ -27,7 +27,6 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
-from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64MultiArray
 import yaml
 
@@ -37,13 +36,12 @@ from hydro_backstepping.share import SOURCE_ROOT
 from hydro_backstepping.topics import TRIAL_TOPICS
 from hydro_backstepping.trial import lock_domain_id, parse_arguments, trial_parameters
 
+from support.nodes import SENSORS, message_type
 from support.polling import wait_for
 from support.ros_harness import NodeProcess
 
 SETTLED_RMS_BOUND = 1e-3  # [m], see the module docstring
-STAMPED_TOPICS = {'/spool/position': JointState, '/cylinder/position': JointState,
-                  '/cylinder/piston_pressure': FluidPressure,
-                  '/cylinder/rod_pressure': FluidPressure}
+STAMPED_TOPICS = {f'/{topic.name}': message_type(topic) for topic in SENSORS.values()}
 LAUNCH_FILE = SOURCE_ROOT / 'launch' / 'trial.launch.py'
 
 

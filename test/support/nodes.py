@@ -9,6 +9,8 @@ import json
 
 import yaml
 
+from hydro_backstepping import topics
+from hydro_backstepping.recorder import message_class
 from hydro_backstepping.share import config_file
 
 from support.services import set_parameters
@@ -16,10 +18,19 @@ from support.services import set_parameters
 PLANT_MODULE = 'hydro_backstepping.plant_node'
 CONTROLLER_MODULE = 'hydro_backstepping.controller_node'
 FEED = '/sensor_feed'  # the node name of support/sensor_feed.py
-FEED_SENSORS = ('spool', 'cylinder', 'piston_pressure', 'rod_pressure')
-SENSOR_TOPICS = {'spool': 'spool/position', 'cylinder': 'cylinder/position',
-                 'piston_pressure': 'cylinder/piston_pressure',
-                 'rod_pressure': 'cylinder/rod_pressure'}
+# The controller's four sensors (the plant's topics, or the feed's), by the feed's name of each.
+SENSORS = {'spool': topics.SPOOL_POSITION, 'cylinder': topics.CYLINDER_POSITION,
+           'piston_pressure': topics.PISTON_PRESSURE, 'rod_pressure': topics.ROD_PRESSURE}
+FEED_SENSORS = tuple(SENSORS)
+SENSOR_TOPICS = {sensor: topic.name for sensor, topic in SENSORS.items()}
+# What the plant publishes of the contract: the four sensors and the coil current.
+PLANT_TOPICS = tuple(topic for topic in topics.CONTRACT_TOPICS
+                     if topic.publisher == 'hydraulic_plant')
+
+
+def message_type(topic):
+    """Return the message class of a ``hydro_backstepping.topics.Topic``."""
+    return message_class(topic.type)
 
 
 def start_plant(node_process, ros_node, tmp_path, **settings):

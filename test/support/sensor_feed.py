@@ -30,15 +30,14 @@ from hydro_backstepping.backstepping import holding_pressures
 from hydro_backstepping.controller_node import QOS
 from hydro_backstepping.parameters import ModelParameters
 
+from support.nodes import SENSOR_TOPICS
+
 FAULTS = ('none', 'silent', 'nan', 'out_of_range', 'backwards', 'no_joint')
 PISTON_PRESSURE, ROD_PRESSURE = holding_pressures(ModelParameters())
 # sensor -> (topic, joint or None for FluidPressure, value at rest)
-SENSORS = {
-    'spool': ('spool/position', 'spool', 0.0),
-    'cylinder': ('cylinder/position', 'cylinder', 0.15),
-    'piston_pressure': ('cylinder/piston_pressure', None, PISTON_PRESSURE),
-    'rod_pressure': ('cylinder/rod_pressure', None, ROD_PRESSURE),
-}
+FED = {sensor: (SENSOR_TOPICS[sensor], joint, value) for sensor, joint, value in (
+    ('spool', 'spool', 0.0), ('cylinder', 'cylinder', 0.15),
+    ('piston_pressure', None, PISTON_PRESSURE), ('rod_pressure', None, ROD_PRESSURE))}
 
 
 class SensorFeed(Node):
@@ -49,7 +48,7 @@ class SensorFeed(Node):
         self._sensor_publishers = {}
         self._settings = {}
         self._backwards_stamp = {}
-        for sensor, (topic, joint, value) in SENSORS.items():
+        for sensor, (topic, joint, value) in FED.items():
             self._settings[f'{sensor}.value'] = self.declare_parameter(
                 f'{sensor}.value', value).value
             self._settings[f'{sensor}.fault'] = self.declare_parameter(
@@ -72,7 +71,7 @@ class SensorFeed(Node):
 
     def _publish(self):
         now = time.time()
-        for sensor, (_, joint, _) in SENSORS.items():
+        for sensor, (_, joint, _) in FED.items():
             fault = self._settings[f'{sensor}.fault']
             if fault == 'silent':
                 continue
