@@ -5,8 +5,9 @@ ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so rclpy nodes in the tests and every c
 use it. At the end every child still running is killed and the Fast DDS shared-memory files
 left behind by dead processes are removed.
 
-Fixtures: ``ros_domain_id``, ``node_process`` (start ``python -m module`` nodes) and
-``ros_node`` (an in-process test node); see support/ros_harness.py.
+Fixtures: ``ros_domain_id``, ``node_process`` (start ``python -m module`` nodes),
+``ros_node`` (an in-process test node); see support/ros_harness.py.  ``machine``: this
+machine's timing, measured once per session for the ``timing`` tests (support/timing.py).
 
 Markers (pytest.ini): a test that uses ``node_process`` or ``ros_node`` is marked ``dds`` here;
 one that starts a node process otherwise carries the mark itself, and a test not marked
@@ -28,6 +29,7 @@ import tempfile
 
 import pytest
 
+from support import timing
 from support.ros_harness import (
     NodeProcess,
     TestNode,
@@ -36,7 +38,7 @@ from support.ros_harness import (
     shm_files,
 )
 
-DDS_FIXTURES = frozenset({'node_process', 'ros_node'})
+DDS_FIXTURES = frozenset({'node_process', 'ros_node', 'machine'})
 BACKSTOP = 60.0  # [s] after a test's timeout
 NODE_MODULES = ('hydro_backstepping.', 'support.', 'benchmarks')
 _session = {}
@@ -67,10 +69,16 @@ def pytest_report_header(config):
 
 
 def pytest_collection_modifyitems(config, items):
-    """Mark ``dds`` every test that uses a DDS fixture, directly or through another one."""
+    """Mark ``dds`` every test that uses a DDS fixture, ``timing`` every one that uses ``machine``.
+
+    Directly or through another fixture.
+    """
     for item in items:
-        if DDS_FIXTURES & set(getattr(item, 'fixturenames', ())):
+        fixtures = set(getattr(item, 'fixturenames', ()))
+        if DDS_FIXTURES & fixtures:
             item.add_marker(pytest.mark.dds)
+        if 'machine' in fixtures:
+            item.add_marker(pytest.mark.timing)
 
 
 def _timeout(item):
@@ -128,6 +136,24 @@ def pytest_runtest_makereport(item, call):
 def ros_domain_id():
     """Return the ROS domain id of this test session (also in os.environ['ROS_DOMAIN_ID'])."""
     return int(os.environ['ROS_DOMAIN_ID'])
+
+
+@pytest.fixture(scope='session')
+def machine(tmp_path_factory):
+    """Return this machine's ``timing.MachineTiming``, measured on first use."""
+    log_dir = tmp_path_factory.mktemp('timing_probe')
+    with TestNode('timing_test_node') as test_node, NodeProcess(
+            'support.timing_probe', log_dir=log_dir, name='timing_probe') as probe:
+        measured = timing.measure(probe, test_node)
+    _session['machine'] = measured
+    print(f'\nmachine timing: {measured}')
+    return measured
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Say what the timing tests' bounds were derived from."""
+    if 'machine' in _session:
+        terminalreporter.write_line(f'timing bounds from this machine: {_session["machine"]}')
 
 
 @pytest.fixture

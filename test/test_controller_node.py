@@ -133,7 +133,7 @@ def test_invalid_parameters_at_start_up_exit_2_with_one_message(override, messag
 
 @pytest.mark.timeout(90)
 def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
-        start_controller, node_process, ros_node):
+        start_controller, node_process, ros_node, machine):
     listener = Listener(ros_node)
     process = start_controller()
     listener.wait_matched()
@@ -149,7 +149,7 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     # A 1 kHz steady-clock timer, as the node measures it.  The tolerance is for a loaded
     # machine (late ticks lengthen periods), not a timing check; it tells 1 kHz from 100 Hz.
     periods = sorted(status['period'] for status in statuses)
-    assert 0.5 * PERIOD < periods[len(periods) // 2] < 2.0 * PERIOD
+    assert 0.5 * PERIOD < periods[len(periods) // 2] < machine.limit(PERIOD, PERIOD)
     assert all(later['time'] > earlier['time'] or later['time'] < 2 * PERIOD
                for earlier, later in zip(statuses, statuses[1:], strict=False))
     reference = Sine()  # the default reference: 0.05 m, 0.5 Hz about 0.15 m
@@ -159,17 +159,19 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
             reference.sample(status['time'])[0], abs=1e-12)
         assert abs(status['force']) <= MODEL.solenoid_force_limit
         assert status['period'] > 0.0 and status['compute_time'] > 0.0
-        assert 0.0 <= status['sensor_latency'] < 0.1
+        assert 0.0 <= status['sensor_latency'] < machine.limit(0.0, 0.1)
     # The status is the plant's state as the law saw it: the estimate follows the measurement.
     assert all(abs(status['estimated_position'] - 0.15) < 0.1 for status in statuses)
     assert any(status['force'] != 0.0 for status in statuses)
     message, values = listener.wait_for_state('running')
     assert values['law'] == 'backstepping' and values['control_rate'] == '1000'
-    assert 500.0 < float(values['achieved_rate']) < 1050.0  # [Hz] 1 kHz, less when busy
+    # [Hz] 1 kHz, less when busy
+    assert machine.rate_floor(1000.0, 0.5) < float(values['achieved_rate']) < 1050.0
     ended = process.terminate()
     assert (ended.returncode, ended.killed) == (0, False), process.output()
-    assert ended.elapsed < 2.0
-    listener.wait('the final 0 N', lambda: listener.commands[-1].msg.data == 0.0, 2.0)
+    assert ended.elapsed < machine.limit(0.0, 2.0)
+    listener.wait('the final 0 N', lambda: listener.commands[-1].msg.data == 0.0,
+                  machine.limit(0.0, 2.0))
 
 
 @pytest.mark.timeout(60)
@@ -237,7 +239,7 @@ def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
 
 
 @pytest.mark.timeout(60)
-def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_node):
+def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_node, machine):
     # 1 s instead of the default 0.2 s between a resume in place and a restart: a loaded
     # machine can stretch the test's own short loss (two parameter calls) past 0.2 s.
     process, listener = running(piston=True, restart_periods=RESTART_PERIODS)
@@ -263,7 +265,7 @@ def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_
     after_loss = [item for item in listener.statuses if item.time > last_sample]
     # The law stops within the stale limit (plus what was in flight to this busy test process;
     # without the limit it would go on for the whole hold).
-    assert len(after_loss) <= STALE_PERIODS + 10
+    assert len(after_loss) <= STALE_PERIODS + machine.limit(0.0, 10 * PERIOD) / PERIOD
     hold_start = time.monotonic()
     time.sleep(1.5 * RESTART_PERIODS * PERIOD)
     held = listener.commands_since(hold_start)

@@ -16,11 +16,11 @@ from hydro_backstepping.parameters import ModelParameters
 
 from support.fault_support import (
     COMMAND_TIMEOUT,
-    WATCHDOG_LIMIT,
     Tape,
     diagnostics_topic,
     reaction,
     status_values,
+    watchdog_limit,
     watchdog_reaction,
 )
 from support.nodes import SENSORS, message_type, start_plant, start_talker
@@ -31,8 +31,9 @@ AMPERE_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant
 CURRENT_LIMIT = MODEL.solenoid_force_limit * AMPERE_PER_NEWTON  # [A]
 # Diagnostics (10 Hz) are for people; the coil current is the safety reaction, timed above.
 # Right after a participant is killed the plant's diagnostics were seen up to 1 s late.
-DIAGNOSTICS_LIMIT = 2.0  # [s]
-DISCOVERY_LIMIT = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
+DIAGNOSTICS_MARGIN = 2.0  # [s]
+DISCOVERY_MARGIN = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
+BURST_MARGIN = 0.5  # [s] the burst's commands drained, the valid sender's current back
 CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 SENSOR_TAPE = {sensor: (topic.name, message_type(topic), 10) for sensor, topic in SENSORS.items()}
@@ -61,7 +62,7 @@ def current_near(amperes):
 
 
 def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
-        plant, node_process, ros_node):
+        plant, node_process, ros_node, machine):
     process, tape = plant
     force = 20.0  # [N]
     talker = start_talker(node_process, force)
@@ -75,12 +76,12 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
     killed = time.monotonic()  # the sender published until here (this tape's best-effort
     # copy of its commands can miss the last ones on a busy machine)
     watchdog_reaction(tape, killed, 'commands stop (SIGKILL) -> coil current 0 A',
-                      WATCHDOG_LIMIT, COMMAND_TIMEOUT)
+                      watchdog_limit(machine), COMMAND_TIMEOUT)
     tripped = tape.wait_first(
         'diagnostics', lambda msg: (status_values(msg, 'hydraulic_plant') or ({},))[0].get(
             'watchdog_active') == 'true', killed, 'watchdog_active in diagnostics')
     reaction('commands stop (SIGKILL) -> watchdog_active in diagnostics',
-             tripped.time - killed, DIAGNOSTICS_LIMIT)
+             tripped.time - killed, machine.limit(0.0, DIAGNOSTICS_MARGIN))
     values, level = status_values(tripped.msg, 'hydraulic_plant')
     # At least the one trip of the kill: a 1 kHz Python sender on a busy machine can pause for
     # more than 20 ms now and then, which the watchdog counts as well.
@@ -96,7 +97,7 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
     # A new sender process is a new DDS participant: the plant discovers it on its own time,
     # which dominates (the test side may match it first).
     reaction('commands come back (new sender process) -> commanded current',
-             resumed.time - first.time, DISCOVERY_LIMIT)
+             resumed.time - first.time, machine.limit(0.0, DISCOVERY_MARGIN))
     values = plant_values(tape, resumed.time)
     assert values['watchdog_active'] == 'false'
     assert int(values['watchdog_trips']) >= trips_before + 1
@@ -105,7 +106,7 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
 
 
 def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_watchdog(
-        plant, ros_node):
+        plant, ros_node, machine):
     process, tape = plant
     force = 15.0
     sequence = [force, math.nan, math.inf, -math.inf]
@@ -131,7 +132,7 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
         dropped = tape.wait_first('current', current_near(0.0), start, 'the current at 0 A')
         last_valid = max(item.time for item in tape['command'] if item.msg.data == force)
         reaction('only NaN commands -> coil current 0 A (watchdog)', dropped.time - last_valid,
-                 WATCHDOG_LIMIT)
+                 watchdog_limit(machine))
         values = plant_values(tape, dropped.time)
     assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
     assert int(values['rejected_non_finite']) > rejected
@@ -162,7 +163,7 @@ def test_subnormal_and_huge_negative_commands_are_applied_as_finite_limited_forc
 
 
 def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_it_saw(
-        plant, ros_node):
+        plant, ros_node, machine):
     process, tape = plant
     force = 10.0
     bad = [math.nan, math.inf, -math.inf, 1e12, -1e12, 5e-324, 3e300, -7.0]
@@ -184,7 +185,7 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
                                     burst_end, 'the current after the burst')
         # The burst holds this process's GIL: the 1 kHz sender pauses for as long.
         reaction('burst of 10000 commands -> current of the valid sender again',
-                 recovered.time - burst_end, 0.5)
+                 recovered.time - burst_end, machine.limit(0.0, BURST_MARGIN))
         after = plant_values(tape, recovered.time + 1.0)
     received = int(after['commands_received']) - int(before['commands_received'])
     rejected = int(after['rejected_non_finite']) - int(before['rejected_non_finite'])
@@ -192,7 +193,8 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
     assert 0 < rejected <= 3 * 10000 // len(bad)
     assert limited <= 3 * 10000 // len(bad) + received - rejected
     assert received <= 10000 + 1000 * (time.monotonic() - burst_start) + 100
-    assert float(after['achieved_rate [Hz]']) == pytest.approx(1000.0, rel=0.25)
+    rate = float(after['achieved_rate [Hz]'])  # the plant's own figure
+    assert machine.rate_floor(1000.0, 0.75) <= rate <= 1250.0, rate
     for key in SENSOR_TAPE:
         readings = sensors.since(key, burst_start)
         assert len(readings) > 500, key

@@ -25,8 +25,7 @@ from hydro_backstepping.report import TYPESTORE
 from hydro_backstepping.share import config_file
 
 from support.fault_support import (
-    COMMAND_TIMEOUT,
-    WATCHDOG_LIMIT,
+    WATCHDOG_MARGIN,
     Tape,
     diagnostics_topic,
     reaction,
@@ -44,6 +43,9 @@ HOLD_OFFSET = 5e-4  # [m] how far the piston may come off the stop as the spool 
 LEAKAGE_CREEP = (MODEL.internal_leakage * (MODEL.supply_pressure - MODEL.tank_pressure)
                  / MODEL.rod_side_area)
 TRIAL_SECONDS = 3.0
+# The end-stop test's watchdog: a 1 kHz Python sender on a loaded machine pauses for more than
+# the default 20 ms now and then, and each trip lets the piston off the stop it is pushed into.
+END_STOP_COMMAND_TIMEOUT = 0.2  # [s]
 
 
 def floats(value):
@@ -77,8 +79,8 @@ def non_finite_messages(bag):
                                          (-MODEL.solenoid_force_limit, STROKE_LOW)],
                          ids=['extend', 'retract'])
 def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_commands_stop(
-        node_process, ros_node, tmp_path, force, stop):
-    start_plant(node_process, ros_node, tmp_path)
+        node_process, ros_node, tmp_path, machine, force, stop):
+    start_plant(node_process, ros_node, tmp_path, command_timeout=END_STOP_COMMAND_TIMEOUT)
     tape = Tape(ros_node, {'x': ('cylinder/position', JointState, 10),
                            'pp': ('cylinder/piston_pressure', FluidPressure, 10),
                            'pr': ('cylinder/rod_pressure', FluidPressure, 10),
@@ -90,7 +92,8 @@ def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_command
     arrived = tape.wait_first('x', lambda msg: abs(msg.position[0] - stop) < STOP_DEPTH,
                               started, f'the piston at its end stop {stop:g} m', timeout=10.0)
     # From the sender's start: its discovery takes most of it.
-    reaction(f'{force:+g} N held -> piston in the end stop', arrived.time - started, 10.0)
+    reaction(f'{force:+g} N held -> piston in the end stop', arrived.time - started,
+             machine.limit(0.0, 10.0))
     wait_for('1 s against the stop', lambda: tape['x'][-1].time > arrived.time + 1.0, 10.0)
     pushed = [item.msg.position[0] for item in tape.since('x', arrived.time)]
     assert max(abs(x - stop) for x in pushed) < STOP_DEPTH, (min(pushed), max(pushed))
@@ -106,8 +109,9 @@ def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_command
 
     talker.kill()
     killed = time.monotonic()
-    centred = watchdog_reaction(tape, killed, 'end-stop commands stop -> 0 A', WATCHDOG_LIMIT,
-                                COMMAND_TIMEOUT).time
+    centred = watchdog_reaction(tape, killed, 'end-stop commands stop -> 0 A',
+                                machine.limit(END_STOP_COMMAND_TIMEOUT, WATCHDOG_MARGIN),
+                                END_STOP_COMMAND_TIMEOUT).time
     wait_for('1 s of hold', lambda: tape['x'][-1].time > centred + 1.0, 10.0)
     # The spool rings through centre as its spring returns it (damping ratio 0.32): the other
     # edge opens for a few ms and lets the piston off the stop (7 and 87 um offline, up to

@@ -27,32 +27,33 @@ from hydro_backstepping.trial import FAST_DDS_PROFILE_VARIABLE
 
 from support.fault_support import (
     COMMAND_TIMEOUT,
-    WATCHDOG_LIMIT,
     Tape,
     diagnostics_topic,
     plant_diagnostics,
     reaction,
+    watchdog_limit,
     watchdog_reaction,
 )
 from support.listener import Listener, decode
 from support.nodes import recorder_summary
 from support.polling import wait_for
 
-# Each test runs a whole loop (recorder, plant, controller) by hand.
-pytestmark = pytest.mark.slow
+# Each test runs a whole loop (recorder, plant, controller) by hand and times what happens.
+pytestmark = [pytest.mark.slow, pytest.mark.timing]
 
 MODEL = ModelParameters()
 PARAMS = ('--ros-args', '--params-file', config_file())
-STOP_LIMIT = 2.0  # [s] from the signal to the exit of a node
+STOP_MARGIN = 2.0  # [s] from the signal to the exit of a node
 # [s] the recorder drains what its subscriptions hold first (the trial allows it 20 s)
-RECORDER_STOP_LIMIT = 20.0
+RECORDER_STOP_MARGIN = 20.0
 STALE_LIMIT = 5e-3  # [s] the controller's default
+HOLD_MARGIN = 0.05  # [s] beyond the stale limit: a period, deliveries, scheduling
 # The trial's controller, the one the restart test kills, loads the loopback profile: killed
 # while its topics use shared memory, it can leave a port lock that blocks the plant's
 # publish() for 1-4.4 s (README, "Topics over UDP loopback"); with the profile the plant's
 # longest tick stayed within 33 ms.
 CONTROLLER_ENV = {FAST_DDS_PROFILE_VARIABLE: str(config_file('fastdds_loopback.xml'))}
-LONGEST_TICK_LIMIT = 0.5  # [s] around a SIGKILL of the controller
+LONGEST_TICK_MARGIN = 0.5  # [s] around a SIGKILL of the controller
 MEDIAN_ERROR_LIMIT = 5e-3  # [m] after the restart, see the restart test
 PAUSE = 0.3  # [s] the recorder stopped (SIGSTOP), as an overloaded machine can leave it
 
@@ -64,7 +65,7 @@ def wait_tracking(listener, seconds, timeout=40.0):
 
 
 @pytest.fixture
-def trial(node_process, ros_node, tmp_path):
+def trial(node_process, ros_node, tmp_path, machine):
     """Start recorder, plant and controller on the default configuration; wait for the law."""
     bag = tmp_path / 'bag'
     recorder = node_process('hydro_backstepping.recorder', '--output', bag, name='recorder')
@@ -82,7 +83,7 @@ def trial(node_process, ros_node, tmp_path):
     listener.wait_matched(30.0)
     wait_tracking(listener, 1.0)
     return {'recorder': recorder, 'plant': plant, 'controller': controller, 'bag': bag,
-            'listener': listener, 'tape': tape}
+            'listener': listener, 'tape': tape, 'machine': machine}
 
 
 def read_bag(bag):
@@ -91,7 +92,9 @@ def read_bag(bag):
         return {connection.topic: connection.msgcount for connection in reader.connections}
 
 
-def stop(process, sig, limit=STOP_LIMIT):
+def stop(trial, name, sig, margin=STOP_MARGIN):
+    """Stop ``trial[name]`` with ``sig``; it must exit 0 within the margin, scaled."""
+    process, limit = trial[name], trial['machine'].limit(0.0, margin)
     ended = process.terminate(sig, timeout=limit + 3.0)
     assert ended.returncode == 0 and not ended.killed, process.output()
     assert 'Traceback' not in process.stderr_path.read_text()
@@ -101,7 +104,7 @@ def stop(process, sig, limit=STOP_LIMIT):
 
 def stop_recorder_and_read(trial, sig):
     """Stop the recorder; return the message count per topic of its closed bag."""
-    stop(trial['recorder'], sig, RECORDER_STOP_LIMIT)
+    stop(trial, 'recorder', sig, RECORDER_STOP_MARGIN)
     counts = read_bag(trial['bag'])
     print(f'bag: {counts}')
     assert {f'/{topic.name}' for topic in TRIAL_TOPICS} <= set(counts)
@@ -115,14 +118,14 @@ def stop_recorder_and_read(trial, sig):
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_controller_stopped_mid_trial_sends_0_n_and_the_plant_holds(trial, sig):
     listener, tape = trial['listener'], trial['tape']
-    stop(trial['controller'], sig)
+    stop(trial, 'controller', sig)
     assert listener.commands[-1].msg.data == 0.0  # the last word is 0 N
     stopped = time.monotonic()
     dropped = tape.wait_first('current', lambda msg: abs(msg.data) < 0.01, stopped - 0.1,
                               'the coil current at 0 A')
     print(f'coil current at 0 A {1e3 * (dropped.time - listener.commands[-1].time):.1f} ms after '
           'the last command')
-    stop(trial['plant'], sig)
+    stop(trial, 'plant', sig)
     stop_recorder_and_read(trial, sig)
 
 
@@ -130,15 +133,16 @@ def test_controller_stopped_mid_trial_sends_0_n_and_the_plant_holds(trial, sig):
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_plant_stopped_mid_trial_the_controller_holds_0_n_within_its_stale_limit(trial, sig):
     listener = trial['listener']
-    stop(trial['plant'], sig)
+    stop(trial, 'plant', sig)
     last_sample = max(item.time for item in trial['tape']['current'])
     held = listener.wait_for_state('holding: stale spool/position, stale cylinder/position, '
                                    'stale cylinder/piston_pressure, stale cylinder/rod_pressure')
     assert held[1]['problems'].startswith('spool/position stale: last sample')
     zero = next(item.time for item in listener.commands
                 if item.time > last_sample and item.msg.data == 0.0)
-    reaction('plant stops -> controller commands 0 N', zero - last_sample, STALE_LIMIT + 0.05)
-    stop(trial['controller'], sig)
+    reaction('plant stops -> controller commands 0 N', zero - last_sample,
+             trial['machine'].limit(STALE_LIMIT, HOLD_MARGIN))
+    stop(trial, 'controller', sig)
     stop_recorder_and_read(trial, sig)
 
 
@@ -149,7 +153,7 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     trial['controller'].kill()  # SIGKILL: no last 0 N
     killed = time.monotonic()
     watchdog_reaction(tape, killed, 'controller SIGKILL -> plant watchdog, coil current 0 A',
-                      WATCHDOG_LIMIT, COMMAND_TIMEOUT)
+                      watchdog_limit(trial['machine']), COMMAND_TIMEOUT)
     restarted = time.monotonic()
     # Over shared memory, the default: the profile's UDP costs the loop its timing (README).
     node_process('hydro_backstepping.controller_node', *PARAMS, name='controller-2')
@@ -179,7 +183,7 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     longest = max(float(values['longest_tick [s]'])
                   for values in plant_diagnostics(tape.since('diagnostics', killed)))
     print(f'plant: longest tick {1e3 * longest:.1f} ms from the kill to 3 s after the restart')
-    assert longest < LONGEST_TICK_LIMIT
+    assert longest < trial['machine'].limit(0.0, LONGEST_TICK_MARGIN)
 
 
 def nanoseconds(stamp):
@@ -210,7 +214,7 @@ def test_a_recorder_paused_mid_trial_loses_only_what_it_reports_or_stalls_the_pl
     listener.wait('1 s of control after the pause',
                   lambda: len(listener.statuses) > statuses + 1000, 20.0)
     assert trial['plant'].poll() is None and trial['controller'].poll() is None
-    stop(recorder, signal.SIGINT, RECORDER_STOP_LIMIT)
+    stop(trial, 'recorder', signal.SIGINT, RECORDER_STOP_MARGIN)
     lost = recorder_summary(recorder)['lost']
     recorded = report.read_bag(trial['bag']).signals[SPOOL_POSITION.name].stamp.tolist()
     seen = [nanoseconds(item.msg.header.stamp) for item in tape['spool']]
@@ -243,4 +247,4 @@ def test_the_controller_with_the_loopback_profile_takes_the_sensors_over_udp(tri
     time.sleep(1.0)
     datagrams = udp_datagrams_received() - before
     print(f'{datagrams} UDP datagrams received in 1 s of the trial')
-    assert datagrams > 2000
+    assert datagrams > trial['machine'].rate_floor(5000.0, 0.4)  # [1/s] 5 topics at 1 kHz

@@ -30,10 +30,11 @@ from support.nodes import (
 from support.polling import wait_for
 
 STALE_LIMIT = 5e-3  # [s] stale_periods 5 at 1 kHz, the default
-# A fault seen by this process -> the 0 N seen by it: the stale limit (silence only), a control
-# period, two deliveries, and the scheduling of a loaded 2-core machine.
-HOLD_LIMIT = STALE_LIMIT + 0.05  # [s]
-RESUME_LIMIT = 0.05  # [s] good data seen -> the law's first status seen
+# A fault seen by this process -> the 0 N seen by it: the stale limit (silence only), then a
+# control period, two deliveries and the scheduling, which the margin covers on a quiet machine.
+HOLD_MARGIN = 0.05  # [s]
+RESUME_MARGIN = 0.05  # [s] good data seen -> the law's first status seen
+STOPPED_MARGIN = 0.02  # [s] after the first 0 N no status may come (the law does not run)
 HELD_COMMANDS = 100  # 0.1 s at 1 kHz
 FORCE_TOLERANCE = 0.05  # [N] beyond the largest holding force before the fault (~0.01 N)
 HOLD = {'reference.kind': 'hold', 'reference.position': 0.15}
@@ -100,7 +101,7 @@ def first_zero(listener, since):
 ], ids=['cylinder-stops', 'all-stop', 'cylinder-nan',
         'piston-pressure-out-of-range', 'spool-stamps-backwards'])
 def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_without_a_spike(
-        holding, ros_node, sensors, fault, problem):
+        holding, ros_node, machine, sensors, fault, problem):
     listener, tape = holding
     before = time.monotonic()
     holding_forces = [status['force'] for status in listener.statuses_since(before - 1.0)]
@@ -112,11 +113,13 @@ def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_withou
     onset = fault_onset(tape, sensors, fault, set_at)
     zero_at = first_zero(listener, onset)
     name = f'{"all sensors" if len(sensors) > 1 else SENSOR_TOPICS[sensors[0]]} {fault}'
-    reaction(f'{name} -> 0 N command', zero_at - onset, HOLD_LIMIT)
+    reaction(f'{name} -> 0 N command', zero_at - onset,
+             machine.limit(STALE_LIMIT, HOLD_MARGIN))
     # The hold goes on at the control rate (test_controller_node checks the rate): the next
     # HELD_COMMANDS commands are all 0 N, however late this process receives them.
     assert set(listener.next_commands(time.monotonic(), HELD_COMMANDS, 2.0)) == {0.0}
-    assert not listener.statuses_since(zero_at + 0.02)  # the law does not run
+    # The law does not run.
+    assert not listener.statuses_since(zero_at + machine.limit(0.0, STOPPED_MARGIN))
 
     cleared = time.monotonic()
     set_fault(ros_node, 'none', sensors)
@@ -124,7 +127,8 @@ def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_withou
     resumed_at = listener.statuses[bisect_index(listener.statuses, cleared)].time
     good = min(max(item.time for item in tape[sensor] if item.time < resumed_at)
                for sensor in sensors)
-    reaction(f'{name} cleared -> control law runs', resumed_at - good, RESUME_LIMIT)
+    reaction(f'{name} cleared -> control law runs', resumed_at - good,
+             machine.limit(0.0, RESUME_MARGIN))
     listener.wait('0.2 s of control', lambda: len(listener.statuses_since(resumed_at)) > 200)
     resumed = listener.statuses_since(resumed_at)[:200]
     spike = max(abs(status['force']) for status in resumed)

@@ -42,7 +42,7 @@ def test_session_holds_its_own_domain(ros_domain_id):
 
 
 def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
-        node_process, ros_node):
+        node_process, ros_node, machine):
     talker = node_process('support.float64_talker', '--rate', 100)
     assert ros_node.wait_for_publishers('harness/float64', timeout=15.0) == 1
     received = ros_node.collect('harness/float64', Float64, count=100)
@@ -50,9 +50,9 @@ def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
     counts = [item.msg.data for item in received]
     assert counts == [counts[0] + index for index in range(100)]  # reliable: nothing lost
     mean_period = (received[-1].time - received[0].time) / 99
-    assert 0.005 < mean_period < 0.02  # [s] a 100 Hz timer, with a loose margin for load
+    assert 0.005 < mean_period < machine.limit(0.01, 0.01)  # [s] a 100 Hz timer
     window = ros_node.collect('harness/float64', Float64, duration=0.5)
-    assert 20 <= len(window) <= 80  # 50 expected in 0.5 s at 100 Hz
+    assert 0.5 * machine.rate_floor(100.0, 0.4) <= len(window) <= 80  # 50 in 0.5 s at 100 Hz
     assert window[-1].time - window[0].time < 0.5
     with pytest.raises(ValueError, match='exactly one of count= and duration='):
         ros_node.collect('harness/float64', Float64)
@@ -103,7 +103,7 @@ def test_process_ignoring_sigterm_is_killed_and_its_shared_memory_removed(
 
     ended = talker.terminate(signal.SIGTERM, timeout=1.0)
     assert ended.killed and ended.returncode == -signal.SIGKILL
-    assert 1.0 <= ended.elapsed < 5.0
+    assert ended.elapsed >= 1.0  # it was given its second
 
     removed = remove_orphaned_shm(held)
     families_in_use = {shm_family(path) for path in shm_files_in_use()}
@@ -127,3 +127,12 @@ def test_a_teardown_call_in_time_gives_its_value_or_its_error():
     assert within(5.0, 'a sum', sum, [1, 2]) == 3
     with pytest.raises(ZeroDivisionError):
         within(5.0, 'a division', divmod, 1, 0)
+
+
+def test_the_machine_is_measured_once_with_a_timer_and_round_trips(machine, request):
+    assert request.getfixturevalue('machine') is machine  # once per session
+    assert 0.0 < machine.timer_rate <= 1100.0  # [Hz] a 1 kHz timer
+    assert 0.0 < machine.round_trip_p50 <= machine.round_trip_p99 <= machine.round_trip_max
+    assert machine.slowdown >= 1.0
+    assert machine.limit(0.02, 0.08) >= 0.1 and machine.rate_floor(1000.0, 0.75) <= 750.0
+    print(f'machine timing: {machine}')

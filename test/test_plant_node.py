@@ -82,14 +82,16 @@ def test_invalid_start_parameters_end_with_one_clear_message(tmp_path, setting, 
     assert message in lines[0]
 
 
-def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node, tmp_path):
+def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node, tmp_path,
+                                                          machine):
     start_plant(node_process, ros_node, tmp_path)
     # One 1 kHz subscription at a time: the test process must keep up with what it checks.
     cylinder = [item.msg for item in ros_node.collect('cylinder/position', JointState,
                                                       duration=2.0)]
     received = {topic: [item.msg for item in ros_node.collect(topic, msg_type, count=100)]
                 for topic, msg_type in SENSORS}
-    assert len(cylinder) >= 1700, f'{len(cylinder)} encoder messages in 2 s'
+    assert len(cylinder) >= 2.0 * machine.rate_floor(1000.0, 0.85), \
+        f'{len(cylinder)} encoder messages in 2 s'
     stamps = [msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec for msg in cylinder]
     # The median spacing: a loaded machine delays some ticks (the mean spacing reached 1.1 ms).
     assert np.median(np.diff(stamps)) == pytest.approx(1e-3, rel=0.1)
@@ -113,10 +115,11 @@ def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node
     assert 2e-4 < max(current) - min(current) < 1e-2
     values, _ = diagnostics(ros_node)
     assert values['watchdog_active'] == 'true' and values['commands_received'] == '0'
-    # A rate, not a tick count: within 25 % of 1 kHz (a loaded machine delays ticks, 907 Hz seen).
-    assert float(values['achieved_rate [Hz]']) == pytest.approx(1000.0, rel=0.25)
+    # A rate, not a tick count: within 25 % of 1 kHz on a quiet machine (907 Hz seen loaded).
+    rate = float(values['achieved_rate [Hz]'])
+    assert machine.rate_floor(1000.0, 0.75) <= rate <= 1250.0, rate
     window = ros_node.collect('diagnostics', DiagnosticArray, duration=1.0)
-    assert 7 <= len(window) <= 12  # 10 Hz
+    assert machine.rate_floor(10.0, 0.7) <= len(window) <= 12  # 10 Hz
 
 
 def test_matched_mode_publishes_true_velocities(node_process, ros_node, tmp_path):
@@ -138,7 +141,8 @@ def current_after(ros_node, duration):
     return ros_node.collect('solenoid/current', Float64, duration=duration)
 
 
-def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node, tmp_path):
+def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node, tmp_path,
+                                                          machine):
     timeout = 0.05
     start_plant(node_process, ros_node, tmp_path, command_timeout=timeout)
     force = 10.0
@@ -157,7 +161,7 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
     dropped = next(item.time for item in after if abs(item.msg.data) < 0.05)
     # The upper slack covers the delivery of the current to this process, which a busy 2-core
     # machine holds up by 0.1 s at times; test_command_gate.py times the watchdog itself.
-    assert timeout - 0.005 < dropped - stopped < timeout + 0.2
+    assert timeout - 0.005 < dropped - stopped < machine.limit(timeout, 0.2)
     values, level = diagnostics(ros_node)
     assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
     assert level == b'\x01'  # WARN while holding 0 N
@@ -226,10 +230,10 @@ def test_runtime_parameter_changes_are_validated(node_process, ros_node, tmp_pat
     assert described.floating_point_range[0].to_value == 10.0
 
 
-def test_sigint_stops_the_node_cleanly_within_2_s(node_process, ros_node, tmp_path):
+def test_sigint_stops_the_node_cleanly_within_2_s(node_process, ros_node, tmp_path, machine):
     plant = start_plant(node_process, ros_node, tmp_path)
     ros_node.collect('solenoid/current', Float64, count=10)
     ended = plant.terminate(timeout=5.0)
     assert ended.returncode == 0 and not ended.killed
-    assert ended.elapsed < 2.0
+    assert ended.elapsed < machine.limit(0.0, 2.0)
     assert 'Traceback' not in plant.stderr_path.read_text()

@@ -135,6 +135,7 @@ def test_short_trial_bag_reads_back_complete(short_trial):
 
 @pytest.mark.dds
 @pytest.mark.slow
+@pytest.mark.timing  # over DDS in wall time the loop's timing sets the error (module docstring)
 @pytest.mark.timeout(300)
 def test_short_trial_converges(short_trial):
     """After the transient the tracking error stays under SETTLED_RMS_BOUND (module docstring)."""

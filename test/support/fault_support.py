@@ -3,7 +3,8 @@
 Every reaction time is measured on the test side's steady clock (``time.monotonic()``) between
 two receipts, so it includes the DDS delivery to this process; each test prints it as
 ``reaction <case>: <ms> ms (limit <ms> ms)``, which ``pytest -rP`` shows, and asserts it
-against the documented limit with a margin for a loaded 2-core machine.
+against the node's own time (a timeout, a stale limit) plus a margin for deliveries and
+scheduling scaled to this machine (``support.timing``, the ``machine`` fixture).
 """
 
 import bisect
@@ -18,9 +19,14 @@ from support.ros_harness import Received
 
 DIAGNOSTICS_QOS = 10
 COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
-# Command received -> current seen: the watchdog time, one sensor period, the current lag and
-# delivery to a busy test process; the limit is generous for a loaded 2-core machine.
-WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s]
+# Command received -> current seen: the watchdog time, then one sensor period, the current lag
+# and the delivery to a busy test process, which the margin covers on a quiet machine.
+WATCHDOG_MARGIN = 0.08  # [s]
+
+
+def watchdog_limit(machine):
+    """Bound of the plant's watchdog reaction as the test side sees it, on ``machine``."""
+    return machine.limit(COMMAND_TIMEOUT, WATCHDOG_MARGIN)
 
 
 class Tape:
