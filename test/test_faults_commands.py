@@ -16,6 +16,7 @@ from hydro_backstepping.parameters import ModelParameters
 
 from support.fault_support import (
     COMMAND_TIMEOUT,
+    WATCHDOG_MARGIN,
     Tape,
     diagnostics_topic,
     reaction,
@@ -34,20 +35,40 @@ CURRENT_LIMIT = MODEL.solenoid_force_limit * AMPERE_PER_NEWTON  # [A]
 DIAGNOSTICS_MARGIN = 2.0  # [s]
 DISCOVERY_MARGIN = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
 BURST_MARGIN = 0.5  # [s] the burst's commands drained, the valid sender's current back
+PATIENT_TIMEOUT = 0.2  # [s] the watchdog of the patient_plant fixture
 CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 SENSOR_TAPE = {sensor: (topic.name, message_type(topic), 10) for sensor, topic in SENSORS.items()}
 
 
 @pytest.fixture
-def plant(node_process, ros_node, tmp_path):
-    """Start the default plant; return it and a tape of its current, commands, diagnostics."""
-    process = start_plant(node_process, ros_node, tmp_path)
-    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10),
-                           'command': ('solenoid/force_command', Float64, COMMAND_QOS),
-                           'diagnostics': diagnostics_topic()})
-    wait_for('the plant current', lambda: tape['current'], 10.0)
-    return process, tape
+def start(node_process, ros_node, tmp_path):
+    """Give ``start(**settings)``: the plant and a tape of its current, commands, diagnostics."""
+    def start(**settings):
+        process = start_plant(node_process, ros_node, tmp_path, **settings)
+        tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10),
+                               'command': ('solenoid/force_command', Float64, COMMAND_QOS),
+                               'diagnostics': diagnostics_topic()})
+        wait_for('the plant current', lambda: tape['current'], 10.0)
+        return process, tape
+    return start
+
+
+@pytest.fixture
+def plant(start):
+    """Start the default plant (its watchdog at COMMAND_TIMEOUT); return it and its tape."""
+    return start()
+
+
+@pytest.fixture
+def patient_plant(start):
+    """Start the plant with its watchdog at PATIENT_TIMEOUT; return it and its tape.
+
+    For the tests of what the plant does with the values it gets: the test node's 1 kHz
+    publisher pauses for more than the default 20 ms now and then on a loaded machine, and a
+    trip there would say nothing of the values.
+    """
+    return start(command_timeout=PATIENT_TIMEOUT)
 
 
 def plant_values(tape, since):
@@ -106,8 +127,8 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
 
 
 def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_watchdog(
-        plant, ros_node, machine):
-    process, tape = plant
+        patient_plant, ros_node, machine):
+    process, tape = patient_plant
     force = 15.0
     sequence = [force, math.nan, math.inf, -math.inf]
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
@@ -124,7 +145,7 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
     assert max(abs(current - force * AMPERE_PER_NEWTON) for current in currents) < CURRENT_NOISE
     rejected = int(values['rejected_non_finite'])
     assert 0.5 * 0.75 * mixed.count <= rejected <= 0.75 * mixed.count + 3
-    assert values['watchdog_trips'] == '0'  # every fourth command valid: 4 ms < 20 ms
+    assert values['watchdog_trips'] == '0'  # every fourth command valid: 4 ms < 200 ms
 
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=math.nan), COMMAND_QOS):
@@ -132,7 +153,7 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
         dropped = tape.wait_first('current', current_near(0.0), start, 'the current at 0 A')
         last_valid = max(item.time for item in tape['command'] if item.msg.data == force)
         reaction('only NaN commands -> coil current 0 A (watchdog)', dropped.time - last_valid,
-                 watchdog_limit(machine))
+                 machine.limit(PATIENT_TIMEOUT, WATCHDOG_MARGIN))
         values = plant_values(tape, dropped.time)
     assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
     assert int(values['rejected_non_finite']) > rejected
@@ -145,8 +166,8 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
     (-1e-300, 0.0),
 ])
 def test_subnormal_and_huge_negative_commands_are_applied_as_finite_limited_forces(
-        plant, ros_node, value, current):
-    process, tape = plant
+        patient_plant, ros_node, value, current):
+    process, tape = patient_plant
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=value), COMMAND_QOS):
         start = time.monotonic()
@@ -163,8 +184,8 @@ def test_subnormal_and_huge_negative_commands_are_applied_as_finite_limited_forc
 
 
 def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_it_saw(
-        plant, ros_node, machine):
-    process, tape = plant
+        patient_plant, ros_node, machine):
+    process, tape = patient_plant
     force = 10.0
     bad = [math.nan, math.inf, -math.inf, 1e12, -1e12, 5e-324, 3e300, -7.0]
     sensors = Tape(ros_node, SENSOR_TAPE)
@@ -205,8 +226,9 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
     assert process.poll() is None
 
 
-def test_two_senders_at_once_last_one_received_wins_and_both_are_counted(plant, ros_node):
-    process, tape = plant
+def test_two_senders_at_once_last_one_received_wins_and_both_are_counted(patient_plant,
+                                                                          ros_node):
+    process, tape = patient_plant
     forces = (12.0, -12.0)
     start = time.monotonic()
     first = ros_node.publish_at_rate('solenoid/force_command', Float64, 500.0,
