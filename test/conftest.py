@@ -1,6 +1,6 @@
 """Session setup for tests over real DDS: own domain id, localhost discovery, cleanup.
 
-At session start this process locks a free ROS domain id and exports it with
+At session start this process reserves a free ROS domain id and exports it with
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so rclpy nodes in the tests and every child process
 use it. At the end every child still running is killed and the Fast DDS shared-memory files
 left behind by dead processes are removed.
@@ -45,8 +45,8 @@ _session = {}
 
 
 def pytest_configure(config):
-    domain_id, lock_file = allocate_domain_id()
-    _session.update(domain_id=domain_id, lock_file=lock_file, shm_before=shm_files(),
+    domain_id, reservation = allocate_domain_id()
+    _session.update(domain_id=domain_id, reservation=reservation, shm_before=shm_files(),
                     log_dir=tempfile.mkdtemp(prefix='hydro_backstepping-ros-log-'))
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -59,7 +59,7 @@ def pytest_unconfigure(config):
     NodeProcess.kill_all()
     remove_orphaned_shm(shm_files() - _session['shm_before'])
     shutil.rmtree(_session['log_dir'], ignore_errors=True)
-    _session.pop('lock_file').close()
+    _session.pop('reservation').close()
     _session.clear()
 
 

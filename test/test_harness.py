@@ -8,7 +8,7 @@ import threading
 import pytest
 from std_msgs.msg import Float64
 
-from hydro_backstepping.trial import DOMAIN_IDS
+from hydro_backstepping.trial import DOMAIN_IDS, lock_domain_id
 
 from support.ros_harness import (
     TeardownTimeoutError,
@@ -34,11 +34,16 @@ def test_session_holds_its_own_domain(ros_domain_id):
     assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert ros_domain_id in DOMAIN_IDS
-    with pytest.raises(RuntimeError, match='locked by another test session'):
+    with pytest.raises(RuntimeError, match='reserved by another test session or trial'):
         allocate_domain_id(domain_ids=range(ros_domain_id, ros_domain_id + 1))
-    other_id, lock_file = allocate_domain_id()
-    with lock_file:
+    other_id, reservation = allocate_domain_id()
+    with reservation:
         assert other_id != ros_domain_id
+        # A trial by hand skips both: its lock file for the id is held.
+        assert lock_domain_id(range(other_id, other_id + 1)) is None
+    locked = lock_domain_id(range(other_id, other_id + 1))  # released
+    assert locked is not None
+    locked[1].close()
 
 
 def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
@@ -62,8 +67,8 @@ def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
 
 
 def test_publisher_on_another_domain_is_not_seen(node_process, ros_node):
-    other_id, lock_file = allocate_domain_id()
-    with lock_file, TestNode('other_domain_node', domain_id=other_id) as other_node:
+    other_id, reservation = allocate_domain_id()
+    with reservation, TestNode('other_domain_node', domain_id=other_id) as other_node:
         node_process('support.float64_talker', '--topic', 'harness/other_domain',
                      env={'ROS_DOMAIN_ID': str(other_id)})
         assert other_node.wait_for_publishers('harness/other_domain', timeout=15.0) == 1
