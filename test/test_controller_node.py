@@ -184,7 +184,7 @@ def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
     listener.wait('x_d = 0.16 m', lambda: any(
         status['reference_position'] == 0.16 for status in listener.statuses_since(start)))
     # The feed is at rest at x = 0.15 m, so the velocity estimate is zero: r = alpha e (29).
-    status = listener.statuses_since(time.monotonic() - 0.05)[-1]
+    status = decode(listener.statuses[-1].msg)  # the newest, after the change
     alpha = get_parameter(ros_node, 'backstepping.alpha')
     assert status['tracking_error'] == pytest.approx(0.01, rel=1e-9)
     assert status['filtered_error'] == pytest.approx(alpha * 0.01, rel=1e-6)
@@ -266,9 +266,11 @@ def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_
     # The law stops within the stale limit (plus what was in flight to this busy test process;
     # without the limit it would go on for the whole hold).
     assert len(after_loss) <= STALE_PERIODS + machine.limit(0.0, 10 * PERIOD) / PERIOD
-    hold_start = time.monotonic()
     time.sleep(1.5 * RESTART_PERIODS * PERIOD)
-    held = listener.commands_since(hold_start)
+    # From the first 0 N: commands of the law sent before the hold can reach this busy process
+    # after the diagnostics that announced it.
+    held = list(itertools.dropwhile(lambda force: force != 0.0,
+                                    listener.commands_since(last_sample)))
     assert len(held) > 20 and set(held) == {0.0}
     resume = time.monotonic()
     set_fault(ros_node, 'none', ['cylinder'])

@@ -36,6 +36,7 @@ DIAGNOSTICS_MARGIN = 2.0  # [s]
 DISCOVERY_MARGIN = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
 BURST_MARGIN = 0.5  # [s] the burst's commands drained, the valid sender's current back
 PATIENT_TIMEOUT = 0.2  # [s] the watchdog of the patient_plant fixture
+MIXED_CURRENTS = 300  # coil currents checked while NaN come between valid commands
 CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 SENSOR_TAPE = {sensor: (topic.name, message_type(topic), 10) for sensor, topic in SENSORS.items()}
@@ -137,11 +138,11 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
         start = time.monotonic()
         settled = tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON), start,
                                   'the current of the valid commands')
-        wait_for('0.3 s of mixed commands', lambda: time.monotonic() > settled.time + 0.3, 2.0)
+        # A count, not a time: a busy test process receives the current in bursts.
+        wait_for(f'{MIXED_CURRENTS} currents during the mixed commands', lambda: len(
+            tape.since('current', settled.time)) >= MIXED_CURRENTS, 30.0)
         values = plant_values(tape, time.monotonic())
-    currents = [item.msg.data for item in tape.since('current', settled.time)
-                if item.time < settled.time + 0.3]
-    assert len(currents) > 200
+    currents = [item.msg.data for item in tape.since('current', settled.time)][:MIXED_CURRENTS]
     assert max(abs(current - force * AMPERE_PER_NEWTON) for current in currents) < CURRENT_NOISE
     rejected = int(values['rejected_non_finite'])
     assert 0.5 * 0.75 * mixed.count <= rejected <= 0.75 * mixed.count + 3
