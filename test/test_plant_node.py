@@ -22,6 +22,7 @@ from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.plant import PlantState
 from hydro_backstepping.ros_parameters import MODEL_SPECS
 
+from support.fault_support import Tape
 from support.nodes import PLANT_TOPICS, message_type, start_plant
 from support.polling import wait_for
 
@@ -163,7 +164,8 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
     # machine holds up by 0.1 s at times; test_command_gate.py times the watchdog itself.
     assert timeout - 0.005 < dropped - stopped < machine.limit(timeout, 0.2)
     values, level = diagnostics(ros_node)
-    assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
+    # At least the trip of the stop: the test's 1 kHz sender can pause past 50 ms when busy.
+    assert values['watchdog_active'] == 'true' and int(values['watchdog_trips']) >= 1
     assert level == b'\x01'  # WARN while holding 0 N
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0, make,
                                   COMMAND_QOS):
@@ -175,22 +177,31 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
 
 def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_node, tmp_path):
     start_plant(node_process, ros_node, tmp_path)
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10)})
+    tape.wait_matched()
     bad = [math.nan, math.inf, -math.inf]
+    limit = MODEL.solenoid_force_limit * CURRENT_PER_NEWTON  # 2.4 A
+    # Counts, not windows of time: the plant first has to match each new publisher.
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=bad[index % 3]), COMMAND_QOS) as sent:
-        during_bad = current_after(ros_node, 0.3)
+        start = time.monotonic()
+        wait_for('100 rejected commands', lambda: int(
+            diagnostics(ros_node)[0]['rejected_non_finite']) >= 100, 30.0)
     rejected = sent.count
+    during_bad = tape.since('current', start)
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=1e12), COMMAND_QOS):
-        during_huge = current_after(ros_node, 0.3)
+        huge = time.monotonic()
+        reached = tape.wait_first('current', lambda msg: abs(msg.data - limit) < 5e-3, huge,
+                                  'the current at the limit', timeout=30.0)
+        wait_for('100 currents at the limit', lambda: len(tape.since('current', reached.time))
+                 >= 100, 30.0)
         values, _ = diagnostics(ros_node)
-    assert all(abs(item.msg.data) < 0.01 for item in during_bad)  # nothing got through
-    readings = [item.msg.data for item in during_huge]
-    limit = MODEL.solenoid_force_limit * CURRENT_PER_NEWTON  # 2.4 A
+    assert len(during_bad) > 10 and all(abs(item.msg.data) < 0.01 for item in during_bad)
+    readings = [item.msg.data for item in tape.since('current', huge)]
     assert all(math.isfinite(reading) and abs(reading) < limit + 0.01 for reading in readings)
-    assert readings[-1] == pytest.approx(limit, abs=5e-3)
     # Commands sent before the plant matched the new publisher are lost; the rest all count.
-    assert 0.5 * rejected <= int(values['rejected_non_finite']) <= rejected
+    assert 100 <= int(values['rejected_non_finite']) <= rejected
     assert int(values['limited']) > 0
     assert int(values['commands_received']) == (int(values['rejected_non_finite'])
                                                 + int(values['limited']))
