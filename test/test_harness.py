@@ -3,6 +3,8 @@
 import os
 from pathlib import Path
 import signal
+import subprocess
+import sys
 import threading
 
 import pytest
@@ -141,3 +143,9 @@ def test_the_machine_is_measured_once_with_a_timer_and_round_trips(machine, requ
     assert machine.slowdown >= 1.0
     assert machine.limit(0.02, 0.08) >= 0.1 and machine.rate_floor(1000.0, 0.75) <= 750.0
     print(f'machine timing: {machine}')
+
+
+def test_a_test_not_marked_dds_cannot_start_a_node_process():
+    with pytest.raises(AssertionError, match='starts `python -m support.float64_talker` but is '
+                                             'not marked dds'):
+        subprocess.run([sys.executable, '-m', 'support.float64_talker', '--help'], timeout=30)
