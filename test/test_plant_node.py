@@ -138,28 +138,32 @@ def test_matched_mode_publishes_true_velocities(node_process, ros_node, tmp_path
     assert np.max(np.abs(residual)) < 1e3
 
 
-def current_after(ros_node, duration):
-    return ros_node.collect('solenoid/current', Float64, duration=duration)
-
-
 def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node, tmp_path,
                                                           machine):
     timeout = 0.05
     start_plant(node_process, ros_node, tmp_path, command_timeout=timeout)
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10)})
+    tape.wait_matched()
     force = 10.0
+    commanded = force * CURRENT_PER_NEWTON  # [A]
     last_sent = []
 
     def make(index):
         last_sent[:] = [time.monotonic()]
         return Float64(data=force)
 
+    def near(amperes, tolerance=5e-3):
+        return lambda msg: abs(msg.data - amperes) < tolerance
+
+    # Waits on what arrives, not windows of time: a test process on one busy core can get no
+    # current at all for 0.3 s.
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0, make,
                                   COMMAND_QOS):
-        held = current_after(ros_node, 0.3)
-    assert held[-1].msg.data == pytest.approx(force * CURRENT_PER_NEWTON, abs=5e-3)
+        tape.wait_first('current', near(commanded), time.monotonic(), 'the commanded current',
+                        timeout=30.0)
     stopped = last_sent[0]
-    after = current_after(ros_node, 0.4)
-    dropped = next(item.time for item in after if abs(item.msg.data) < 0.05)
+    dropped = tape.wait_first('current', near(0.0, 0.05), stopped, 'the current at 0 A',
+                              timeout=10.0).time
     # The upper slack covers the delivery of the current to this process, which a busy 2-core
     # machine holds up by 0.1 s at times; test_command_gate.py times the watchdog itself.
     assert timeout - 0.005 < dropped - stopped < machine.limit(timeout, 0.2)
@@ -169,9 +173,9 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
     assert level == b'\x01'  # WARN while holding 0 N
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0, make,
                                   COMMAND_QOS):
-        resumed = current_after(ros_node, 0.2)
+        tape.wait_first('current', near(commanded), time.monotonic(), 'the current again',
+                        timeout=30.0)
         values, level = diagnostics(ros_node)
-    assert resumed[-1].msg.data == pytest.approx(force * CURRENT_PER_NEWTON, abs=5e-3)
     assert values['watchdog_active'] == 'false' and level == b'\x00'
 
 
