@@ -16,8 +16,9 @@ fails, so the everyday loop ``-m "not dds and not slow"`` never waits on DDS.
 
 Deadlines: pytest-timeout's signal method fails a test that runs past its timeout in the
 test's own thread, and the run goes on.  A call that never returns to Python (a hang inside
-rclpy or DDS) cannot be interrupted that way: ``BACKSTOP`` seconds after the test's timeout
-faulthandler prints every thread's stack and ends the run.
+rclpy or DDS) cannot be interrupted that way: ``BACKSTOP`` seconds after the test's timeout a
+watchdog thread names the test on the terminal, prints every thread's stack and ends the run
+with exit code 3 (and faulthandler does the same 10 s later should the thread not get to run).
 """
 
 import faulthandler
@@ -26,6 +27,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 
 import pytest
 
@@ -40,11 +42,14 @@ from support.ros_harness import (
 
 DDS_FIXTURES = frozenset({'node_process', 'ros_node', 'machine'})
 BACKSTOP = 60.0  # [s] after a test's timeout
+BACKSTOP_EXIT = 3
 NODE_MODULES = ('hydro_backstepping.', 'support.', 'benchmarks')
 _session = {}
 
 
 def pytest_configure(config):
+    # The terminal's stderr (output capture is suspended here): where the backstop writes.
+    _session['stderr'] = os.dup(2)
     domain_id, reservation = allocate_domain_id()
     _session.update(domain_id=domain_id, reservation=reservation, shm_before=shm_files(),
                     log_dir=tempfile.mkdtemp(prefix='hydro_backstepping-ros-log-'))
@@ -60,6 +65,7 @@ def pytest_unconfigure(config):
     remove_orphaned_shm(shm_files() - _session['shm_before'])
     shutil.rmtree(_session['log_dir'], ignore_errors=True)
     _session.pop('reservation').close()
+    os.close(_session.pop('stderr'))
     _session.clear()
 
 
@@ -102,12 +108,29 @@ class _GuardedPopen(subprocess.Popen):
         super().__init__(args, *rest, **kwargs)
 
 
+def _backstop(nodeid, seconds):
+    """End the run: ``nodeid`` has not come back to Python for ``seconds``."""
+    stderr = _session['stderr']
+    os.write(stderr, f'\n\nBACKSTOP: {nodeid} has not returned within {seconds:g} s (its '
+                     f'timeout did not interrupt it: a call that never returns to Python); '
+                     f"every thread's stack follows, then the run ends\n".encode())
+    faulthandler.dump_traceback(file=stderr, all_threads=True)
+    NodeProcess.kill_all()
+    os._exit(BACKSTOP_EXIT)
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     """Arm the backstop for the test; guard process starts in tests not marked ``dds``."""
     timeout = _timeout(item)
+    backstop = None
     if timeout > 0:
-        faulthandler.dump_traceback_later(timeout + BACKSTOP, exit=True)
+        backstop = threading.Timer(timeout + BACKSTOP, _backstop,
+                                   (item.nodeid, timeout + BACKSTOP))
+        backstop.daemon = True
+        backstop.start()
+        faulthandler.dump_traceback_later(timeout + BACKSTOP + 10.0, exit=True,
+                                          file=_session['stderr'])
     guarded = item.get_closest_marker('dds') is None
     if guarded:
         _GuardedPopen.test_id = item.nodeid
@@ -115,7 +138,9 @@ def pytest_runtest_protocol(item, nextitem):
     try:
         yield
     finally:
-        faulthandler.cancel_dump_traceback_later()
+        if backstop is not None:
+            backstop.cancel()
+            faulthandler.cancel_dump_traceback_later()
         if guarded:
             subprocess.Popen = _GuardedPopen.__mro__[1]
             _GuardedPopen.test_id = None
