@@ -5,28 +5,19 @@ against ``sensor_feed`` (a process publishing the four sensor topics at 1 kHz fr
 at rest at x = 0.15 m, with faults on demand); the test side records what the node publishes.
 """
 
-import bisect
 import itertools
 import math
-import os
 import subprocess
 import sys
-import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 import pytest
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
+from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
-from ros_harness import Received
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
 import yaml
 
 from hydro_backstepping.controller_node import (
     LOOP_SPECS,
-    QOS,
     STATUS_FIELDS,
     backstepping_specs,
     reference_specs,
@@ -35,15 +26,15 @@ from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.reference import Sine
 from hydro_backstepping.share import config_file
 
+from support.listener import Listener, decode
+from support.nodes import SENSOR_TOPICS, controller_parameter_file, set_fault
+from support.services import call, get_parameter, set_parameter
+
 MODEL = ModelParameters()
 PERIOD = 1e-3  # [s] default control period
 STALE_PERIODS = 5  # the default
 RESTART_PERIODS = 1000  # set by the sensor-loss test
-NODE, FEED = '/backstepping_controller', '/sensor_feed'
-FEED_SENSORS = ('spool', 'cylinder', 'piston_pressure', 'rod_pressure')
-SENSOR_TOPICS = {'spool': 'spool/position', 'cylinder': 'cylinder/position',
-                 'piston_pressure': 'cylinder/piston_pressure',
-                 'rod_pressure': 'cylinder/rod_pressure'}
+NODE = '/backstepping_controller'
 # The restart transient is compared with the first start over the same reference time: the
 # sine's force grows from 0.02 N at 0.1 s to 20 N at 0.37 s, so a count of statuses, which a
 # busy machine's late periods stretch over more reference time, is no measure.
@@ -52,164 +43,6 @@ RESTART_WINDOW = 0.1  # [s] of reference time after the first start and after th
 # restart may exceed that after the first start by this much (late periods change the law's
 # filter states a little); resuming in place after the same hold saturates at 60 N here.
 FORCE_TOLERANCE = 1.0
-
-
-class Listener:
-    """Keep everything the controller publishes, with receive times (time.monotonic())."""
-
-    def __init__(self, test_node, piston=False):
-        self.commands, self.statuses, self.diagnostics, self.pistons = [], [], [], []
-        self._subscriptions = []
-        node = test_node.node
-        topics = [('solenoid/force_command', Float64, self.commands),
-                  ('controller/status', Float64MultiArray, self.statuses),
-                  ('diagnostics', DiagnosticArray, self.diagnostics)]
-        if piston:  # also the piston position sensor
-            topics.append(('cylinder/position', JointState, self.pistons))
-        for topic, msg_type, store in topics:
-            self._subscriptions.append(node.create_subscription(
-                msg_type, topic, lambda msg, store=store: store.append(
-                    Received(time.monotonic(), msg)), QOS))
-
-    def wait_matched(self, timeout=15.0):
-        """Wait until command, status and diagnostics subscriptions match the controller."""
-        self.wait('the controller to match the subscriptions', lambda: all(
-            subscription.get_publisher_count() > 0 for subscription in self._subscriptions[:3]),
-            timeout)
-
-    def wait(self, what, condition, timeout=10.0):
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'waited {timeout} s for {what}; last diagnostics: '
-                                   f'{self.last_diagnostics()}')
-            time.sleep(0.01)
-
-    def commands_since(self, start):
-        first = bisect.bisect_left(self.commands, start, key=lambda item: item.time)
-        return [item.msg.data for item in self.commands[first:]]
-
-    def next_commands(self, start, count, timeout=10.0):
-        """Wait until ``count`` commands came since ``start``; return all that came since."""
-        self.wait(f'{count} commands', lambda: len(self.commands_since(start)) >= count,
-                  timeout)
-        return self.commands_since(start)
-
-    def statuses_since(self, start):
-        first = bisect.bisect_left(self.statuses, start, key=lambda item: item.time)
-        return [decode(item.msg) for item in self.statuses[first:]]
-
-    def last_diagnostics(self):
-        """Message and values of the newest backstepping_controller diagnostic status."""
-        for item in reversed(self.diagnostics):
-            for status in item.msg.status:
-                if status.name == 'backstepping_controller':
-                    return status.message, {kv.key: kv.value for kv in status.values}
-        return None, {}
-
-    def wait_for_state(self, state, timeout=5.0):
-        """Wait for diagnostics saying ``state`` exactly; return (message, values)."""
-        self.wait(f'diagnostics state {state!r}',
-                  lambda: self.last_diagnostics()[0] == state, timeout)
-        return self.last_diagnostics()
-
-
-def decode(msg):
-    """Status as {field: value}, read from the layout alone."""
-    dimension = msg.layout.dim[0]
-    labels = dimension.label.split(',')
-    assert dimension.size == dimension.stride == len(labels) == len(msg.data)
-    return dict(zip(labels, msg.data, strict=True))
-
-
-def call(test_node, service_type, service, request, timeout=5.0, attempts=5):
-    """Call a service from the test node and return the response.
-
-    The client is made once per service and test node and kept, so that later calls take
-    milliseconds, not a discovery.  A server that has not yet matched the client's response
-    reader drops its answer (rmw_fastrtps waits 100 ms for the match, then logs "client will
-    not receive response"), which on a loaded machine happens to the first request after
-    discovery; so a request left unanswered is sent again, up to ``attempts`` times within
-    ``timeout``, and the first answer to any of them is returned.  The parameter services
-    called here are idempotent.
-    """
-    clients = vars(test_node).setdefault('service_clients', {})
-    if service not in clients:
-        clients[service] = test_node.node.create_client(service_type, service)
-        assert clients[service].wait_for_service(timeout_sec=timeout), f'no {service}'
-    answered = threading.Event()
-    futures = []
-    for _ in range(attempts):
-        futures.append(clients[service].call_async(request))
-        futures[-1].add_done_callback(lambda _: answered.set())
-        if answered.wait(timeout / attempts):
-            return next(future.result() for future in futures if future.done())
-    raise AssertionError(f'no answer from {service} to {attempts} requests in {timeout} s')
-
-
-def set_parameters(test_node, changes, node=NODE):
-    """Set parameters of ``node`` in one request; return the SetParametersResult of each."""
-    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()
-                                                for name, value in changes.items()])
-    return call(test_node, SetParameters, f'{node}/set_parameters', request).results
-
-
-def set_parameter(test_node, name, value, node=NODE):
-    """Set one parameter of ``node``; return its SetParametersResult."""
-    return set_parameters(test_node, {name: value}, node)[0]
-
-
-def get_parameter(test_node, name):
-    request = GetParameters.Request(names=[name])
-    response = call(test_node, GetParameters, f'{NODE}/get_parameters', request)
-    return Parameter.from_parameter_msg(ParameterMsg(name=name, value=response.values[0])).value
-
-
-def parameter_file(directory, values):
-    """Write ``values`` as the backstepping_controller section of a parameter file."""
-    path = directory / 'controller_overrides.yaml'
-    path.write_text(yaml.safe_dump({'backstepping_controller': {'ros__parameters': values}}))
-    return path
-
-
-@pytest.fixture
-def start_controller(node_process, tmp_path):
-    """Start the controller on the default configuration, with ``overrides`` on top."""
-    def start(**overrides):
-        args = ['--ros-args', '--params-file', config_file()]
-        if overrides:
-            args += ['--params-file', parameter_file(tmp_path, overrides)]
-        return node_process('hydro_backstepping.controller_node', *args)
-    return start
-
-
-@pytest.fixture
-def start_feed(node_process, test_dir):
-    """Start the sensor_feed process (test/sensor_feed.py): the four sensors at 1 kHz."""
-    def start():
-        path = os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])
-        return node_process('sensor_feed', env={'PYTHONPATH': path})
-    return start
-
-
-@pytest.fixture
-def running(start_controller, start_feed, ros_node):
-    """Start controller and feed; return (controller process, listener) once the law runs."""
-    def start(piston=False, **overrides):
-        listener = Listener(ros_node, piston)
-        process = start_controller(**overrides)
-        listener.wait_matched()
-        start_feed()
-        listener.wait('the first status', lambda: listener.statuses, timeout=15.0)
-        listener.wait_for_state('running')
-        return process, listener
-    return start
-
-
-def set_fault(ros_node, fault, sensors=FEED_SENSORS):
-    """Set the fault of the feed's ``sensors`` ('none' clears it)."""
-    results = set_parameters(ros_node, {f'{sensor}.fault': fault for sensor in sensors}, FEED)
-    assert all(result.successful for result in results), results
 
 
 def test_the_default_config_holds_the_core_defaults():
@@ -229,6 +62,7 @@ def test_the_default_config_holds_the_core_defaults():
     assert 'backstepping.k1' not in flat  # its default follows the load mass
 
 
+@pytest.mark.dds
 def test_help_prints_usage_and_exits_without_ros():
     result = subprocess.run([sys.executable, '-m', 'hydro_backstepping.controller_node', '--help'],
                             capture_output=True, text=True, timeout=30)
@@ -238,6 +72,7 @@ def test_help_prints_usage_and_exits_without_ros():
     assert 'ros2 param set /backstepping_controller' in result.stdout
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize('override, message', [
     ({'backstepping.k2': -1.0}, 'backstepping.k2 is outside its allowed range [0.001, 100000]'),
     ({'law': 'fuzzy'}, "law 'fuzzy' is unknown; valid laws are: backstepping, backstepping_paper"),
@@ -249,7 +84,7 @@ def test_invalid_parameters_at_start_up_exit_2_with_one_message(override, messag
     result = subprocess.run(
         [sys.executable, '-m', 'hydro_backstepping.controller_node', '--ros-args',
          '--params-file', str(config_file()),
-         '--params-file', str(parameter_file(tmp_path, override))],
+         '--params-file', str(controller_parameter_file(tmp_path, override))],
         capture_output=True, text=True, timeout=30)
     assert result.returncode == 2, result.stderr
     assert result.stderr.startswith('backstepping_controller: invalid parameter: ')
@@ -259,7 +94,7 @@ def test_invalid_parameters_at_start_up_exit_2_with_one_message(override, messag
 
 @pytest.mark.timeout(90)
 def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
-        start_controller, node_process, ros_node):
+        start_controller, node_process, ros_node, machine):
     listener = Listener(ros_node)
     process = start_controller()
     listener.wait_matched()
@@ -275,7 +110,7 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     # A 1 kHz steady-clock timer, as the node measures it.  The tolerance is for a loaded
     # machine (late ticks lengthen periods), not a timing check; it tells 1 kHz from 100 Hz.
     periods = sorted(status['period'] for status in statuses)
-    assert 0.5 * PERIOD < periods[len(periods) // 2] < 2.0 * PERIOD
+    assert 0.5 * PERIOD < periods[len(periods) // 2] < machine.limit(PERIOD, PERIOD)
     assert all(later['time'] > earlier['time'] or later['time'] < 2 * PERIOD
                for earlier, later in zip(statuses, statuses[1:], strict=False))
     reference = Sine()  # the default reference: 0.05 m, 0.5 Hz about 0.15 m
@@ -285,17 +120,19 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
             reference.sample(status['time'])[0], abs=1e-12)
         assert abs(status['force']) <= MODEL.solenoid_force_limit
         assert status['period'] > 0.0 and status['compute_time'] > 0.0
-        assert 0.0 <= status['sensor_latency'] < 0.1
+        assert 0.0 <= status['sensor_latency'] < machine.limit(0.0, 0.1)
     # The status is the plant's state as the law saw it: the estimate follows the measurement.
     assert all(abs(status['estimated_position'] - 0.15) < 0.1 for status in statuses)
     assert any(status['force'] != 0.0 for status in statuses)
     message, values = listener.wait_for_state('running')
     assert values['law'] == 'backstepping' and values['control_rate'] == '1000'
-    assert 500.0 < float(values['achieved_rate']) < 1050.0  # [Hz] 1 kHz, less when busy
+    # [Hz] 1 kHz, less when busy
+    assert machine.rate_floor(1000.0, 0.5) < float(values['achieved_rate']) < 1050.0
     ended = process.terminate()
     assert (ended.returncode, ended.killed) == (0, False), process.output()
-    assert ended.elapsed < 2.0
-    listener.wait('the final 0 N', lambda: listener.commands[-1].msg.data == 0.0, 2.0)
+    assert ended.elapsed < machine.limit(0.0, 2.0)
+    listener.wait('the final 0 N', lambda: listener.commands[-1].msg.data == 0.0,
+                  machine.limit(0.0, 2.0))
 
 
 @pytest.mark.timeout(60)
@@ -308,7 +145,7 @@ def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
     listener.wait('x_d = 0.16 m', lambda: any(
         status['reference_position'] == 0.16 for status in listener.statuses_since(start)))
     # The feed is at rest at x = 0.15 m, so the velocity estimate is zero: r = alpha e (29).
-    status = listener.statuses_since(time.monotonic() - 0.05)[-1]
+    status = decode(listener.statuses[-1].msg)  # the newest, after the change
     alpha = get_parameter(ros_node, 'backstepping.alpha')
     assert status['tracking_error'] == pytest.approx(0.01, rel=1e-9)
     assert status['filtered_error'] == pytest.approx(alpha * 0.01, rel=1e-6)
@@ -363,7 +200,7 @@ def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
 
 
 @pytest.mark.timeout(60)
-def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_node):
+def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_node, machine):
     # 1 s instead of the default 0.2 s between a resume in place and a restart: a loaded
     # machine can stretch the test's own short loss (two parameter calls) past 0.2 s.
     process, listener = running(piston=True, restart_periods=RESTART_PERIODS)
@@ -389,10 +226,12 @@ def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_
     after_loss = [item for item in listener.statuses if item.time > last_sample]
     # The law stops within the stale limit (plus what was in flight to this busy test process;
     # without the limit it would go on for the whole hold).
-    assert len(after_loss) <= STALE_PERIODS + 10
-    hold_start = time.monotonic()
+    assert len(after_loss) <= STALE_PERIODS + machine.limit(0.0, 10 * PERIOD) / PERIOD
     time.sleep(1.5 * RESTART_PERIODS * PERIOD)
-    held = listener.commands_since(hold_start)
+    # From the first 0 N: commands of the law sent before the hold can reach this busy process
+    # after the diagnostics that announced it.
+    held = list(itertools.dropwhile(lambda force: force != 0.0,
+                                    listener.commands_since(last_sample)))
     assert len(held) > 20 and set(held) == {0.0}
     resume = time.monotonic()
     set_fault(ros_node, 'none', ['cylinder'])

@@ -6,18 +6,12 @@ import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import Parameter
-from test_controller_node import (  # noqa: F401 (fixtures)
-    call,
-    get_parameter,
-    running,
-    set_parameter,
-    start_controller,
-    start_feed,
-)
-from test_plant_node import start_plant
 
 from hydro_backstepping.plant import PistonFriction, PlantTruth
 from hydro_backstepping.ros_parameters import specs_from
+
+from support.nodes import start_plant
+from support.services import call, get_parameter, set_parameter
 
 
 def plant_parameters(ros_node, names):
@@ -29,7 +23,7 @@ def plant_parameters(ros_node, names):
 
 
 @pytest.mark.timeout(60)
-def test_extended_laws_and_their_gains_change_while_running(running, ros_node):  # noqa: F811
+def test_extended_laws_and_their_gains_change_while_running(running, ros_node):
     _, listener = running()
     for law in ('backstepping_integral', 'backstepping_adaptive', 'backstepping_observer'):
         result = set_parameter(ros_node, 'law', law)

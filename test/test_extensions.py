@@ -11,7 +11,6 @@
 
 from dataclasses import replace
 
-from law_checks import ComplexStep, PolynomialReference, assert_close, random_states
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -40,6 +39,8 @@ from hydro_backstepping.pid import PidGains
 from hydro_backstepping.plant import PistonFriction, PlantTruth
 from hydro_backstepping.reference import Sine
 from hydro_backstepping.simulation import Scenario, simulate
+
+from support.law_checks import ComplexStep, PolynomialReference, assert_close, random_states
 
 MODEL = ModelParameters()
 GAINS = BacksteppingGains.from_rates(MODEL)

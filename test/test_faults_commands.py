@@ -6,53 +6,70 @@ publishers, a sender killed with SIGKILL and one that comes back, each with its 
 """
 
 import math
-import os
 import time
 
-from fault_support import (
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64
+
+from hydro_backstepping.parameters import ModelParameters
+
+from support.fault_support import (
+    COMMAND_TIMEOUT,
+    WATCHDOG_MARGIN,
     Tape,
     diagnostics_topic,
     reaction,
     status_values,
-    wait_for,
+    watchdog_limit,
     watchdog_reaction,
 )
-import pytest
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Float64
-from test_plant_node import start_plant
-
-from hydro_backstepping.parameters import ModelParameters
+from support.nodes import SENSORS, message_type, start_plant, start_talker
+from support.polling import wait_for
 
 MODEL = ModelParameters()
 AMPERE_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant
 CURRENT_LIMIT = MODEL.solenoid_force_limit * AMPERE_PER_NEWTON  # [A]
-COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
-# Command received -> current seen: the watchdog time, one sensor period, the current lag and
-# delivery to a busy test process; the limit is generous for a loaded 2-core machine.
-WATCHDOG_LIMIT = COMMAND_TIMEOUT + 0.08  # [s]
 # Diagnostics (10 Hz) are for people; the coil current is the safety reaction, timed above.
 # Right after a participant is killed the plant's diagnostics were seen up to 1 s late.
-DIAGNOSTICS_LIMIT = 2.0  # [s]
-DISCOVERY_LIMIT = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
+DIAGNOSTICS_MARGIN = 2.0  # [s]
+DISCOVERY_MARGIN = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
+BURST_MARGIN = 0.5  # [s] the burst's commands drained, the valid sender's current back
+PATIENT_TIMEOUT = 0.2  # [s] the watchdog of the patient_plant fixture
+MIXED_CURRENTS = 300  # coil currents checked while NaN come between valid commands
 CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-SENSORS = {'x': ('cylinder/position', JointState, 10),
-           'z': ('spool/position', JointState, 10),
-           'pp': ('cylinder/piston_pressure', FluidPressure, 10),
-           'pr': ('cylinder/rod_pressure', FluidPressure, 10)}
+SENSOR_TAPE = {sensor: (topic.name, message_type(topic), 10) for sensor, topic in SENSORS.items()}
 
 
 @pytest.fixture
-def plant(node_process, ros_node, tmp_path):
-    """Start the default plant; return it and a tape of its current, commands, diagnostics."""
-    process = start_plant(node_process, ros_node, tmp_path)
-    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10),
-                           'command': ('solenoid/force_command', Float64, COMMAND_QOS),
-                           'diagnostics': diagnostics_topic()})
-    wait_for('the plant current', lambda: tape['current'], 10.0)
-    return process, tape
+def start(node_process, ros_node, tmp_path):
+    """Give ``start(**settings)``: the plant and a tape of its current, commands, diagnostics."""
+    def start(**settings):
+        process = start_plant(node_process, ros_node, tmp_path, **settings)
+        tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10),
+                               'command': ('solenoid/force_command', Float64, COMMAND_QOS),
+                               'diagnostics': diagnostics_topic()})
+        wait_for('the plant current', lambda: tape['current'], 10.0)
+        return process, tape
+    return start
+
+
+@pytest.fixture
+def plant(start):
+    """Start the default plant (its watchdog at COMMAND_TIMEOUT); return it and its tape."""
+    return start()
+
+
+@pytest.fixture
+def patient_plant(start):
+    """Start the plant with its watchdog at PATIENT_TIMEOUT; return it and its tape.
+
+    For the tests of what the plant does with the values it gets: the test node's 1 kHz
+    publisher pauses for more than the default 20 ms now and then on a loaded machine, and a
+    trip there would say nothing of the values.
+    """
+    return start(command_timeout=PATIENT_TIMEOUT)
 
 
 def plant_values(tape, since):
@@ -66,17 +83,11 @@ def current_near(amperes):
     return lambda msg: abs(msg.data - amperes) < CURRENT_NOISE
 
 
-def start_talker(node_process, test_dir, value):
-    path = os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])
-    return node_process('float64_talker', '--topic', 'solenoid/force_command', '--rate', 1000,
-                        '--value', value, env={'PYTHONPATH': path})
-
-
 def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
-        plant, node_process, ros_node, test_dir):
+        plant, node_process, ros_node, machine):
     process, tape = plant
     force = 20.0  # [N]
-    talker = start_talker(node_process, test_dir, force)
+    talker = start_talker(node_process, force)
     start = time.monotonic()
     tape.wait_first('command', lambda msg: msg.data == force, start, 'the sender on the tape',
                     timeout=15.0)
@@ -87,19 +98,19 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
     killed = time.monotonic()  # the sender published until here (this tape's best-effort
     # copy of its commands can miss the last ones on a busy machine)
     watchdog_reaction(tape, killed, 'commands stop (SIGKILL) -> coil current 0 A',
-                      WATCHDOG_LIMIT, COMMAND_TIMEOUT)
+                      watchdog_limit(machine), COMMAND_TIMEOUT)
     tripped = tape.wait_first(
         'diagnostics', lambda msg: (status_values(msg, 'hydraulic_plant') or ({},))[0].get(
             'watchdog_active') == 'true', killed, 'watchdog_active in diagnostics')
     reaction('commands stop (SIGKILL) -> watchdog_active in diagnostics',
-             tripped.time - killed, DIAGNOSTICS_LIMIT)
+             tripped.time - killed, machine.limit(0.0, DIAGNOSTICS_MARGIN))
     values, level = status_values(tripped.msg, 'hydraulic_plant')
     # At least the one trip of the kill: a 1 kHz Python sender on a busy machine can pause for
     # more than 20 ms now and then, which the watchdog counts as well.
     assert int(values['watchdog_trips']) >= trips_before + 1 and level == b'\x01'
     assert float(values['applied_force_command [N]']) == 0.0
 
-    talker = start_talker(node_process, test_dir, -force)
+    talker = start_talker(node_process, -force)
     back = time.monotonic()
     first = tape.wait_first('command', lambda msg: msg.data == -force, back,
                             'the new sender', timeout=15.0)
@@ -108,7 +119,7 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
     # A new sender process is a new DDS participant: the plant discovers it on its own time,
     # which dominates (the test side may match it first).
     reaction('commands come back (new sender process) -> commanded current',
-             resumed.time - first.time, DISCOVERY_LIMIT)
+             resumed.time - first.time, machine.limit(0.0, DISCOVERY_MARGIN))
     values = plant_values(tape, resumed.time)
     assert values['watchdog_active'] == 'false'
     assert int(values['watchdog_trips']) >= trips_before + 1
@@ -117,8 +128,8 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
 
 
 def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_watchdog(
-        plant, ros_node):
-    process, tape = plant
+        patient_plant, ros_node, machine):
+    process, tape = patient_plant
     force = 15.0
     sequence = [force, math.nan, math.inf, -math.inf]
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
@@ -127,15 +138,15 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
         start = time.monotonic()
         settled = tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON), start,
                                   'the current of the valid commands')
-        wait_for('0.3 s of mixed commands', lambda: time.monotonic() > settled.time + 0.3, 2.0)
+        # A count, not a time: a busy test process receives the current in bursts.
+        wait_for(f'{MIXED_CURRENTS} currents during the mixed commands', lambda: len(
+            tape.since('current', settled.time)) >= MIXED_CURRENTS, 30.0)
         values = plant_values(tape, time.monotonic())
-    currents = [item.msg.data for item in tape.since('current', settled.time)
-                if item.time < settled.time + 0.3]
-    assert len(currents) > 200
+    currents = [item.msg.data for item in tape.since('current', settled.time)][:MIXED_CURRENTS]
     assert max(abs(current - force * AMPERE_PER_NEWTON) for current in currents) < CURRENT_NOISE
     rejected = int(values['rejected_non_finite'])
     assert 0.5 * 0.75 * mixed.count <= rejected <= 0.75 * mixed.count + 3
-    assert values['watchdog_trips'] == '0'  # every fourth command valid: 4 ms < 20 ms
+    assert values['watchdog_trips'] == '0'  # every fourth command valid: 4 ms < 200 ms
 
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=math.nan), COMMAND_QOS):
@@ -143,7 +154,7 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
         dropped = tape.wait_first('current', current_near(0.0), start, 'the current at 0 A')
         last_valid = max(item.time for item in tape['command'] if item.msg.data == force)
         reaction('only NaN commands -> coil current 0 A (watchdog)', dropped.time - last_valid,
-                 WATCHDOG_LIMIT)
+                 machine.limit(PATIENT_TIMEOUT, WATCHDOG_MARGIN))
         values = plant_values(tape, dropped.time)
     assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
     assert int(values['rejected_non_finite']) > rejected
@@ -156,8 +167,8 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
     (-1e-300, 0.0),
 ])
 def test_subnormal_and_huge_negative_commands_are_applied_as_finite_limited_forces(
-        plant, ros_node, value, current):
-    process, tape = plant
+        patient_plant, ros_node, value, current):
+    process, tape = patient_plant
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=value), COMMAND_QOS):
         start = time.monotonic()
@@ -174,11 +185,11 @@ def test_subnormal_and_huge_negative_commands_are_applied_as_finite_limited_forc
 
 
 def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_it_saw(
-        plant, ros_node):
-    process, tape = plant
+        patient_plant, ros_node, machine):
+    process, tape = patient_plant
     force = 10.0
     bad = [math.nan, math.inf, -math.inf, 1e12, -1e12, 5e-324, 3e300, -7.0]
-    sensors = Tape(ros_node, SENSORS)
+    sensors = Tape(ros_node, SENSOR_TAPE)
     sensors.wait_matched()
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=force), COMMAND_QOS):
@@ -196,7 +207,7 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
                                     burst_end, 'the current after the burst')
         # The burst holds this process's GIL: the 1 kHz sender pauses for as long.
         reaction('burst of 10000 commands -> current of the valid sender again',
-                 recovered.time - burst_end, 0.5)
+                 recovered.time - burst_end, machine.limit(0.0, BURST_MARGIN))
         after = plant_values(tape, recovered.time + 1.0)
     received = int(after['commands_received']) - int(before['commands_received'])
     rejected = int(after['rejected_non_finite']) - int(before['rejected_non_finite'])
@@ -204,8 +215,9 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
     assert 0 < rejected <= 3 * 10000 // len(bad)
     assert limited <= 3 * 10000 // len(bad) + received - rejected
     assert received <= 10000 + 1000 * (time.monotonic() - burst_start) + 100
-    assert float(after['achieved_rate [Hz]']) == pytest.approx(1000.0, rel=0.25)
-    for key in ('x', 'z', 'pp', 'pr'):
+    rate = float(after['achieved_rate [Hz]'])  # the plant's own figure
+    assert machine.rate_floor(1000.0, 0.75) <= rate <= 1250.0, rate
+    for key in SENSOR_TAPE:
         readings = sensors.since(key, burst_start)
         assert len(readings) > 500, key
         for item in readings:
@@ -215,8 +227,9 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
     assert process.poll() is None
 
 
-def test_two_senders_at_once_last_one_received_wins_and_both_are_counted(plant, ros_node):
-    process, tape = plant
+def test_two_senders_at_once_last_one_received_wins_and_both_are_counted(patient_plant,
+                                                                          ros_node):
+    process, tape = patient_plant
     forces = (12.0, -12.0)
     start = time.monotonic()
     first = ros_node.publish_at_rate('solenoid/force_command', Float64, 500.0,

@@ -13,14 +13,9 @@ import subprocess
 import sys
 
 import pytest
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import GetParameters
 import rclpy
 import rclpy.exceptions
 from rclpy.parameter import Parameter
-from ros_harness import parameter_nodes
-from test_controller_node import call, set_parameter
-from test_plant_node import start_plant
 import yaml
 
 from hydro_backstepping import controller_node, plant_node
@@ -38,6 +33,10 @@ from hydro_backstepping.ros_parameters import (
 )
 from hydro_backstepping.sensors import SensorOptions
 from hydro_backstepping.share import config_file
+
+from support.nodes import start_plant
+from support.ros_harness import parameter_nodes
+from support.services import get_parameter, set_parameter
 
 MODEL = ModelParameters()
 # (group, specs, the core class validating them or None, prefix of the names in that class)
@@ -81,9 +80,17 @@ CASES = [pytest.param(spec, cls, prefix, limit, beyond, id=f'{spec.name}-{side}'
 
 
 @pytest.fixture(scope='module')
-def make_node():
-    with parameter_nodes('parameter_faults') as make:
-        yield make
+def parameter_context():
+    """One context for the module's nodes: an rclpy context takes a while to start."""
+    with parameter_nodes('parameter_faults') as nodes:
+        yield nodes
+
+
+@pytest.fixture
+def make_node(parameter_context):
+    """Make nodes with overrides; the test's nodes are destroyed when it ends."""
+    yield parameter_context.make
+    parameter_context.destroy_nodes()
 
 
 def test_every_group_has_ranged_parameters_and_every_ranged_one_is_checked():
@@ -195,6 +202,7 @@ NODES = {'plant': ('hydro_backstepping.plant_node', 'hydraulic_plant'),
          'controller': ('hydro_backstepping.controller_node', 'backstepping_controller')}
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize('node, content, message', START_CASES)
 def test_a_bad_parameter_file_ends_the_start_with_one_line_and_exit_2(
         tmp_path, node, content, message):
@@ -210,12 +218,6 @@ def test_a_bad_parameter_file_ends_the_start_with_one_line_and_exit_2(
     assert result.returncode == 2, result.stderr
     assert len(lines) == 1 and lines[0].startswith(f'{name}: invalid ')
     assert message in lines[0]
-
-
-def get_parameter(test_node, name, node='/backstepping_controller'):
-    response = call(test_node, GetParameters, f'{node}/get_parameters',
-                    GetParameters.Request(names=[name]))
-    return Parameter.from_parameter_msg(ParameterMsg(name=name, value=response.values[0])).value
 
 
 @pytest.mark.timeout(60)

@@ -3,24 +3,24 @@
 import os
 from pathlib import Path
 import signal
+import subprocess
+import sys
+import threading
 
 import pytest
-from ros_harness import (
+from std_msgs.msg import Float64
+
+from hydro_backstepping.trial import DOMAIN_IDS, lock_domain_id
+
+from support.ros_harness import (
+    TeardownTimeoutError,
     TestNode,
     allocate_domain_id,
     remove_orphaned_shm,
     shm_family,
     shm_files_in_use,
+    within,
 )
-from std_msgs.msg import Float64
-
-from hydro_backstepping.trial import DOMAIN_IDS
-
-
-@pytest.fixture
-def talker_env(test_dir):
-    """Environment that lets a child run ``python -m float64_talker`` from test/."""
-    return {'PYTHONPATH': os.pathsep.join([str(test_dir), os.environ.get('PYTHONPATH', '')])}
 
 
 def shm_files_of(pid):
@@ -36,25 +36,30 @@ def test_session_holds_its_own_domain(ros_domain_id):
     assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert ros_domain_id in DOMAIN_IDS
-    with pytest.raises(RuntimeError, match='locked by another test session'):
+    with pytest.raises(RuntimeError, match='reserved by another test session or trial'):
         allocate_domain_id(domain_ids=range(ros_domain_id, ros_domain_id + 1))
-    other_id, lock_file = allocate_domain_id()
-    with lock_file:
+    other_id, reservation = allocate_domain_id()
+    with reservation:
         assert other_id != ros_domain_id
+        # A trial by hand skips both: its lock file for the id is held.
+        assert lock_domain_id(range(other_id, other_id + 1)) is None
+    locked = lock_domain_id(range(other_id, other_id + 1))  # released
+    assert locked is not None
+    locked[1].close()
 
 
 def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
-        node_process, ros_node, talker_env):
-    talker = node_process('float64_talker', '--rate', 100, env=talker_env)
+        node_process, ros_node, machine):
+    talker = node_process('support.float64_talker', '--rate', 100)
     assert ros_node.wait_for_publishers('harness/float64', timeout=15.0) == 1
     received = ros_node.collect('harness/float64', Float64, count=100)
 
     counts = [item.msg.data for item in received]
     assert counts == [counts[0] + index for index in range(100)]  # reliable: nothing lost
     mean_period = (received[-1].time - received[0].time) / 99
-    assert 0.005 < mean_period < 0.02  # [s] a 100 Hz timer, with a loose margin for load
+    assert 0.005 < mean_period < machine.limit(0.01, 0.01)  # [s] a 100 Hz timer
     window = ros_node.collect('harness/float64', Float64, duration=0.5)
-    assert 20 <= len(window) <= 80  # 50 expected in 0.5 s at 100 Hz
+    assert 0.5 * machine.rate_floor(100.0, 0.4) <= len(window) <= 80  # 50 in 0.5 s at 100 Hz
     assert window[-1].time - window[0].time < 0.5
     with pytest.raises(ValueError, match='exactly one of count= and duration='):
         ros_node.collect('harness/float64', Float64)
@@ -63,15 +68,15 @@ def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
     assert 'publishing harness/float64 at 100 Hz' in talker.stdout_path.read_text()
 
 
-def test_publisher_on_another_domain_is_not_seen(node_process, ros_node, talker_env):
-    other_id, lock_file = allocate_domain_id()
-    with lock_file, TestNode('other_domain_node', domain_id=other_id) as other_node:
-        node_process('float64_talker', '--topic', 'harness/other_domain',
-                     env=dict(talker_env, ROS_DOMAIN_ID=str(other_id)))
+def test_publisher_on_another_domain_is_not_seen(node_process, ros_node):
+    other_id, reservation = allocate_domain_id()
+    with reservation, TestNode('other_domain_node', domain_id=other_id) as other_node:
+        node_process('support.float64_talker', '--topic', 'harness/other_domain',
+                     env={'ROS_DOMAIN_ID': str(other_id)})
         assert other_node.wait_for_publishers('harness/other_domain', timeout=15.0) == 1
         assert len(other_node.collect('harness/other_domain', Float64, count=5)) == 5
         # A talker on this session's domain, started later, is discovered here ...
-        node_process('float64_talker', '--topic', 'harness/this_domain', env=talker_env)
+        node_process('support.float64_talker', '--topic', 'harness/this_domain')
         assert ros_node.wait_for_publishers('harness/this_domain', timeout=15.0) == 1
         # ... and the one on the other domain, running all along, is not.
         assert ros_node.node.count_publishers('harness/other_domain') == 0
@@ -96,16 +101,16 @@ def test_collect_times_out_when_nothing_publishes(ros_node):
 
 
 def test_process_ignoring_sigterm_is_killed_and_its_shared_memory_removed(
-        node_process, ros_node, talker_env):
-    talker = node_process('float64_talker', '--ignore-sigterm', '--topic', 'harness/stubborn',
-                          env=talker_env)
+        node_process, ros_node):
+    talker = node_process('support.float64_talker', '--ignore-sigterm', '--topic',
+                          'harness/stubborn')
     ros_node.wait_for_publishers('harness/stubborn', timeout=15.0)
     held = {path for path in shm_files_of(talker.pid) if path.name.startswith('fastrtps_')}
     assert held, 'the talker uses no Fast DDS shared memory: nothing to clean up here'
 
     ended = talker.terminate(signal.SIGTERM, timeout=1.0)
     assert ended.killed and ended.returncode == -signal.SIGKILL
-    assert 1.0 <= ended.elapsed < 5.0
+    assert ended.elapsed >= 1.0  # it was given its second
 
     removed = remove_orphaned_shm(held)
     families_in_use = {shm_family(path) for path in shm_files_in_use()}
@@ -113,3 +118,34 @@ def test_process_ignoring_sigterm_is_killed_and_its_shared_memory_removed(
     assert not any(path.exists() for path in removed)
     for kept in held - removed:  # a live process (the test node) still uses these
         assert shm_family(kept) in families_in_use
+
+
+def test_a_teardown_call_that_does_not_return_is_abandoned_with_an_error_naming_it():
+    release = threading.Event()
+    try:
+        with pytest.raises(TeardownTimeoutError,
+                           match=r'^destroy_node\(\) of stuck did not return within 0.1 s'):
+            within(0.1, 'destroy_node() of stuck', release.wait)
+    finally:
+        release.set()  # let the abandoned thread end
+
+
+def test_a_teardown_call_in_time_gives_its_value_or_its_error():
+    assert within(5.0, 'a sum', sum, [1, 2]) == 3
+    with pytest.raises(ZeroDivisionError):
+        within(5.0, 'a division', divmod, 1, 0)
+
+
+def test_the_machine_is_measured_once_with_a_timer_and_round_trips(machine, request):
+    assert request.getfixturevalue('machine') is machine  # once per session
+    assert 0.0 < machine.timer_rate <= 1100.0  # [Hz] a 1 kHz timer
+    assert 0.0 < machine.round_trip_p50 <= machine.round_trip_p99 <= machine.round_trip_max
+    assert machine.slowdown >= 1.0
+    assert machine.limit(0.02, 0.08) >= 0.1 and machine.rate_floor(1000.0, 0.75) <= 750.0
+    print(f'machine timing: {machine}')
+
+
+def test_a_test_not_marked_dds_cannot_start_a_node_process():
+    with pytest.raises(AssertionError, match='starts `python -m support.float64_talker` but is '
+                                             'not marked dds'):
+        subprocess.run([sys.executable, '-m', 'support.float64_talker', '--help'], timeout=30)

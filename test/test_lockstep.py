@@ -16,7 +16,6 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
-from ros_harness import NodeProcess, TestNode
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 import yaml
@@ -40,6 +39,8 @@ from hydro_backstepping.sensors import SensorOptions
 from hydro_backstepping.share import SOURCE_ROOT, config_file
 from hydro_backstepping.simulation import Scenario
 from hydro_backstepping.status import decode
+
+from support.ros_harness import NodeProcess, TestNode
 
 PERIOD_NS = 1_000_000
 
@@ -240,6 +241,8 @@ def lockstep_trials(tmp_path_factory):
     return quiet, loaded, run_trial(folder, 'pid', '--law', 'pid')
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(1800)
 @pytest.mark.parametrize('which', [0, 2], ids=['backstepping', 'pid'])
 def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, which):
@@ -254,6 +257,8 @@ def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, w
     assert report['tracking']['rms_settled'] < 50e-6  # about 8 um offline (backstepping)
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_two_cpu_hogs_change_nothing_but_the_wall_time(lockstep_trials):
     (_, quiet), (loaded_report, loaded), _ = lockstep_trials
@@ -365,6 +370,7 @@ def test_two_rigs_in_one_domain_each_keep_their_own_clock(node_process, tmp_path
         assert process.terminate().returncode == 0, process.output()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
     """The recorder stopped (SIGSTOP) for 1 s, three times, in a lockstep trial: nothing lost.

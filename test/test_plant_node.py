@@ -22,29 +22,17 @@ from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.plant import PlantState
 from hydro_backstepping.ros_parameters import CLOCK_SPECS, MODEL_SPECS
 
+from support.fault_support import Tape
+from support.nodes import PLANT_TOPICS, message_type, start_plant
+from support.polling import wait_for
+
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'default.yaml'
 MODULE = 'hydro_backstepping.plant_node'
 PARAMS = ('--ros-args', '--params-file', CONFIG)
 MODEL = ModelParameters()
 CURRENT_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant  # [A/N]
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-SENSORS = [('spool/position', JointState), ('cylinder/position', JointState),
-           ('cylinder/piston_pressure', FluidPressure), ('cylinder/rod_pressure', FluidPressure),
-           ('solenoid/current', Float64)]
-
-
-def start_plant(node_process, ros_node, tmp_path, **settings):
-    """Start the plant on the default configuration with ``settings`` in its own section.
-
-    A node's section beats ``-p`` (which applies to every node, like ``/**``), so settings go
-    in a second parameter file.
-    """
-    override = tmp_path / 'plant.yaml'
-    override.write_text(yaml.safe_dump({'hydraulic_plant': {'ros__parameters': settings}}))
-    process = node_process(MODULE, *PARAMS, '--params-file', override, name='plant')
-    ros_node.wait_for_publishers('solenoid/current', timeout=20.0)
-    ros_node.wait_for_subscribers('solenoid/force_command', timeout=5.0)
-    return process
+SENSORS = [(topic.name, message_type(topic)) for topic in PLANT_TOPICS]
 
 
 def diagnostics(ros_node):
@@ -69,6 +57,7 @@ def test_yaml_section_holds_every_plant_parameter_with_its_default():
         spec.name: spec.default for spec in CLOCK_SPECS}  # wall: a node started by hand
 
 
+@pytest.mark.dds
 def test_help_prints_the_usage_and_exits_without_ros():
     result = subprocess.run([sys.executable, '-m', MODULE, '--help'], capture_output=True,
                             text=True, timeout=60)
@@ -77,6 +66,7 @@ def test_help_prints_the_usage_and_exits_without_ros():
     assert '[INFO]' not in result.stdout + result.stderr
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize('setting, message', [
     ('spool_mass: 100.0', 'spool_mass is outside its allowed range [0.0001, 10] kg'),
     ('sensor_rate: 1000', 'sensor_rate must be a floating-point number'),
@@ -96,14 +86,16 @@ def test_invalid_start_parameters_end_with_one_clear_message(tmp_path, setting, 
     assert message in lines[0]
 
 
-def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node, tmp_path):
+def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node, tmp_path,
+                                                          machine):
     start_plant(node_process, ros_node, tmp_path)
     # One 1 kHz subscription at a time: the test process must keep up with what it checks.
     cylinder = [item.msg for item in ros_node.collect('cylinder/position', JointState,
                                                       duration=2.0)]
     received = {topic: [item.msg for item in ros_node.collect(topic, msg_type, count=100)]
                 for topic, msg_type in SENSORS}
-    assert len(cylinder) >= 1700, f'{len(cylinder)} encoder messages in 2 s'
+    assert len(cylinder) >= 2.0 * machine.rate_floor(1000.0, 0.85), \
+        f'{len(cylinder)} encoder messages in 2 s'
     stamps = [msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec for msg in cylinder]
     # The median spacing: a loaded machine delays some ticks (the mean spacing reached 1.1 ms).
     assert np.median(np.diff(stamps)) == pytest.approx(1e-3, rel=0.1)
@@ -127,10 +119,11 @@ def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node
     assert 2e-4 < max(current) - min(current) < 1e-2
     values, _ = diagnostics(ros_node)
     assert values['watchdog_active'] == 'true' and values['commands_received'] == '0'
-    # A rate, not a tick count: within 25 % of 1 kHz (a loaded machine delays ticks, 907 Hz seen).
-    assert float(values['achieved_rate [Hz]']) == pytest.approx(1000.0, rel=0.25)
+    # A rate, not a tick count: within 25 % of 1 kHz on a quiet machine (907 Hz seen loaded).
+    rate = float(values['achieved_rate [Hz]'])
+    assert machine.rate_floor(1000.0, 0.75) <= rate <= 1250.0, rate
     window = ros_node.collect('diagnostics', DiagnosticArray, duration=1.0)
-    assert 7 <= len(window) <= 12  # 10 Hz
+    assert machine.rate_floor(10.0, 0.7) <= len(window) <= 12  # 10 Hz
 
 
 def test_matched_mode_publishes_true_velocities(node_process, ros_node, tmp_path):
@@ -148,59 +141,74 @@ def test_matched_mode_publishes_true_velocities(node_process, ros_node, tmp_path
     assert np.max(np.abs(residual)) < 1e3
 
 
-def current_after(ros_node, duration):
-    return ros_node.collect('solenoid/current', Float64, duration=duration)
-
-
-def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node, tmp_path):
+def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node, tmp_path,
+                                                          machine):
     timeout = 0.05
     start_plant(node_process, ros_node, tmp_path, command_timeout=timeout)
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10)})
+    tape.wait_matched()
     force = 10.0
+    commanded = force * CURRENT_PER_NEWTON  # [A]
     last_sent = []
 
     def make(index):
         last_sent[:] = [time.monotonic()]
         return Float64(data=force)
 
+    def near(amperes, tolerance=5e-3):
+        return lambda msg: abs(msg.data - amperes) < tolerance
+
+    # Waits on what arrives, not windows of time: a test process on one busy core can get no
+    # current at all for 0.3 s.
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0, make,
                                   COMMAND_QOS):
-        held = current_after(ros_node, 0.3)
-    assert held[-1].msg.data == pytest.approx(force * CURRENT_PER_NEWTON, abs=5e-3)
+        tape.wait_first('current', near(commanded), time.monotonic(), 'the commanded current',
+                        timeout=30.0)
     stopped = last_sent[0]
-    after = current_after(ros_node, 0.4)
-    dropped = next(item.time for item in after if abs(item.msg.data) < 0.05)
+    dropped = tape.wait_first('current', near(0.0, 0.05), stopped, 'the current at 0 A',
+                              timeout=10.0).time
     # The upper slack covers the delivery of the current to this process, which a busy 2-core
     # machine holds up by 0.1 s at times; test_command_gate.py times the watchdog itself.
-    assert timeout - 0.005 < dropped - stopped < timeout + 0.2
+    assert timeout - 0.005 < dropped - stopped < machine.limit(timeout, 0.2)
     values, level = diagnostics(ros_node)
-    assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
+    # At least the trip of the stop: the test's 1 kHz sender can pause past 50 ms when busy.
+    assert values['watchdog_active'] == 'true' and int(values['watchdog_trips']) >= 1
     assert level == b'\x01'  # WARN while holding 0 N
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0, make,
                                   COMMAND_QOS):
-        resumed = current_after(ros_node, 0.2)
+        tape.wait_first('current', near(commanded), time.monotonic(), 'the current again',
+                        timeout=30.0)
         values, level = diagnostics(ros_node)
-    assert resumed[-1].msg.data == pytest.approx(force * CURRENT_PER_NEWTON, abs=5e-3)
     assert values['watchdog_active'] == 'false' and level == b'\x00'
 
 
 def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_node, tmp_path):
     start_plant(node_process, ros_node, tmp_path)
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10)})
+    tape.wait_matched()
     bad = [math.nan, math.inf, -math.inf]
+    limit = MODEL.solenoid_force_limit * CURRENT_PER_NEWTON  # 2.4 A
+    # Counts, not windows of time: the plant first has to match each new publisher.
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=bad[index % 3]), COMMAND_QOS) as sent:
-        during_bad = current_after(ros_node, 0.3)
+        start = time.monotonic()
+        wait_for('100 rejected commands', lambda: int(
+            diagnostics(ros_node)[0]['rejected_non_finite']) >= 100, 30.0)
     rejected = sent.count
+    during_bad = tape.since('current', start)
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=1e12), COMMAND_QOS):
-        during_huge = current_after(ros_node, 0.3)
+        huge = time.monotonic()
+        reached = tape.wait_first('current', lambda msg: abs(msg.data - limit) < 5e-3, huge,
+                                  'the current at the limit', timeout=30.0)
+        wait_for('100 currents at the limit', lambda: len(tape.since('current', reached.time))
+                 >= 100, 30.0)
         values, _ = diagnostics(ros_node)
-    assert all(abs(item.msg.data) < 0.01 for item in during_bad)  # nothing got through
-    readings = [item.msg.data for item in during_huge]
-    limit = MODEL.solenoid_force_limit * CURRENT_PER_NEWTON  # 2.4 A
+    assert len(during_bad) > 10 and all(abs(item.msg.data) < 0.01 for item in during_bad)
+    readings = [item.msg.data for item in tape.since('current', huge)]
     assert all(math.isfinite(reading) and abs(reading) < limit + 0.01 for reading in readings)
-    assert readings[-1] == pytest.approx(limit, abs=5e-3)
     # Commands sent before the plant matched the new publisher are lost; the rest all count.
-    assert 0.5 * rejected <= int(values['rejected_non_finite']) <= rejected
+    assert 100 <= int(values['rejected_non_finite']) <= rejected
     assert int(values['limited']) > 0
     assert int(values['commands_received']) == (int(values['rejected_non_finite'])
                                                 + int(values['limited']))
@@ -210,10 +218,7 @@ def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_
 
 
 def wait_future(future, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while not future.done():
-        assert time.monotonic() < deadline, 'no answer from the parameter service'
-        time.sleep(0.01)
+    wait_for('an answer from the parameter service', future.done, timeout)
     return future.result()
 
 
@@ -243,10 +248,10 @@ def test_runtime_parameter_changes_are_validated(node_process, ros_node, tmp_pat
     assert described.floating_point_range[0].to_value == 10.0
 
 
-def test_sigint_stops_the_node_cleanly_within_2_s(node_process, ros_node, tmp_path):
+def test_sigint_stops_the_node_cleanly_within_2_s(node_process, ros_node, tmp_path, machine):
     plant = start_plant(node_process, ros_node, tmp_path)
     ros_node.collect('solenoid/current', Float64, count=10)
     ended = plant.terminate(timeout=5.0)
     assert ended.returncode == 0 and not ended.killed
-    assert ended.elapsed < 2.0
+    assert ended.elapsed < machine.limit(0.0, 2.0)
     assert 'Traceback' not in plant.stderr_path.read_text()

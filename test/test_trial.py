@@ -1,15 +1,11 @@
 """The trial over real DDS in separate processes, its cleanup, and the launch file.
 
-Convergence bound.  The offline simulator (hydro_backstepping.simulation, default scenario:
-true plant, realistic sensors, 1 kHz sampled control, default gains) tracks the default 50 mm,
-0.5 Hz sine with an RMS error after the transient of 8.8 um when each command acts at once,
-15 um one period late and 25 um two periods late; three periods late the loop loses stability
-(1.6 mm).  Over DDS on a 2-core machine the loop's timing sets the error: five 8-10 s trials
-measured 117-145 um RMS after the transient on an idle machine and 527 um while other work
-loaded it, with the sensor-to-command latency at p99 1.6-2.6 ms and hundreds of late periods.
-SETTLED_RMS_BOUND = 1 mm passes a loop that converged and keeps its timing
-within about two periods, and fails one that lost it or never closed (the reference alone has
-35 mm RMS).
+Convergence bound.  The trial runs in lockstep by default: its bag equals, step for step, the
+offline simulation of its parameter file (the report's offline twin), which tracks the default
+50 mm, 0.5 Hz sine with an RMS error after the transient of about 7.5 um.  SETTLED_RMS_BOUND =
+50 um passes that, on any machine, and fails a loop that lost the lockstep (a free run under
+the watchdog) or never closed (the reference alone has 35 mm RMS).  How a loop on the wall
+clock fares is the real-time benchmark's question (``python -m benchmarks realtime``).
 """
 
 import ast
@@ -21,15 +17,12 @@ import os
 from pathlib import Path
 import re
 import signal
-import time
 
 from mcap.reader import make_reader
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
-from ros_harness import NodeProcess
 from rosbags.rosbag2 import Reader
-from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64MultiArray
 import yaml
 
@@ -40,10 +33,12 @@ from hydro_backstepping.status import decode
 from hydro_backstepping.topics import TRIAL_TOPICS
 from hydro_backstepping.trial import lock_domain_id, parse_arguments, trial_parameters
 
-SETTLED_RMS_BOUND = 1e-3  # [m], see the module docstring
-STAMPED_TOPICS = {'/spool/position': JointState, '/cylinder/position': JointState,
-                  '/cylinder/piston_pressure': FluidPressure,
-                  '/cylinder/rod_pressure': FluidPressure}
+from support.nodes import SENSORS, message_type
+from support.polling import wait_for
+from support.ros_harness import NodeProcess
+
+SETTLED_RMS_BOUND = 50e-6  # [m], see the module docstring
+STAMPED_TOPICS = {f'/{topic.name}': message_type(topic) for topic in SENSORS.values()}
 LAUNCH_FILE = SOURCE_ROOT / 'launch' / 'trial.launch.py'
 
 
@@ -62,11 +57,12 @@ def is_running(pid):
 
 
 def wait_for_output(process, text, timeout):
-    deadline = time.monotonic() + timeout
-    while text not in process.stdout_path.read_text():
+    """Wait until ``process`` prints ``text``; fail at once when it ends first."""
+    def printed():
         assert process.poll() is None, process.output()
-        assert time.monotonic() < deadline, f'no {text!r} within {timeout} s\n{process.output()}'
-        time.sleep(0.1)
+        return text in process.stdout_path.read_text()
+
+    wait_for(f'{text!r} from {process.name}', printed, timeout, period=0.1, seen=process.output)
 
 
 def read_mcap(bag):
@@ -92,6 +88,8 @@ def short_trial(tmp_path_factory):
     return process, output
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_short_trial_bag_reads_back_complete(short_trial):
     """Plant, controller and recorder as separate processes over DDS for 4 s of control.
@@ -132,17 +130,22 @@ def test_short_trial_bag_reads_back_complete(short_trial):
         (missing, recorder_summary['lost'])
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_short_trial_converges(short_trial):
+def test_short_trial_converges_as_its_offline_twin(short_trial):
     """After the transient the tracking error stays under SETTLED_RMS_BOUND (module docstring)."""
     process, output = short_trial
     assert process.process.returncode == 0, process.output()
     report = json.loads((output / 'report.json').read_text())
-    assert report['tracking']['duration'] > 3.0
-    assert report['tracking']['rms_settled'] < SETTLED_RMS_BOUND, \
-        (report['tracking'], report['timing'], report['flags'])
+    tracking = report['tracking']
+    assert report['time_mode'] == 'lockstep' and tracking['duration'] > 3.0
+    assert report['offline_twin']['max_force_difference'] == 0.0
+    assert tracking['rms_settled'] < SETTLED_RMS_BOUND, (tracking, report['flags'])
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_report_of_the_recorded_trial_has_the_rms_of_the_recorded_arrays(short_trial):
     """RMS of e from controller/status, decoded with rclpy from the mcap file, is the report's."""
@@ -157,6 +160,7 @@ def test_report_of_the_recorded_trial_has_the_rms_of_the_recorded_arrays(short_t
         assert Path(plot).parent == output and Path(plot).stat().st_size > 10_000
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_ctrl_c_stops_every_process_and_keeps_a_readable_bag(node_process, tmp_path):
     """SIGINT to the trial during the run: every child ends, the bag closes, a report follows."""

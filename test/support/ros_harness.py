@@ -1,18 +1,23 @@
 """Run real ROS 2 nodes over real DDS in tests: domains, child processes, a test-side node.
 
-- ``allocate_domain_id`` locks a ROS domain id for this process (an fcntl lock file under
-  /tmp), so test sessions running at once on this machine never hear each other.
+- ``allocate_domain_id`` reserves a ROS domain id for this process with ROS's
+  ``domain_coordinator`` (and the trial's lock file for it), so test sessions and trials
+  running at once on this machine never hear each other.
 - ``NodeProcess`` starts ``python -m module args`` in its own process group with its output in
   files, stops it with a signal and a deadline, and kills it hard when that passes.
 - ``TestNode`` is an rclpy node in its own context, spun by an EventsExecutor in a background
   thread, with waits that poll the ROS graph (never blind sleeps) and hard timeouts.
+- ``parameter_nodes`` makes nodes without services for tests of parameter declaration.
 - ``remove_orphaned_shm`` deletes the Fast DDS shared-memory files that no live process uses.
 
-Every wait has a deadline: a test that would hang fails with what was seen instead.
+Every wait has a deadline: a test that would hang fails with what was seen instead.  So does
+every teardown: rclpy's ``destroy_node`` and context shutdown run through ``within``, which
+abandons a call that does not return (seen once on a slow machine: ``destroy_service``) and
+fails that one test with a ``TeardownTimeoutError`` naming it, so the run goes on.
 """
 
 from collections import namedtuple
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 import ctypes
 import itertools
 import os
@@ -23,6 +28,8 @@ import sys
 import threading
 import time
 
+import domain_coordinator as coordinator
+import domain_coordinator.impl
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
@@ -30,6 +37,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from hydro_backstepping.trial import DOMAIN_IDS, DOMAIN_LOCK, lock_domain_id
+
+from support.paths import TEST_DIR, python_path
+from support.polling import wait_for
 
 SHM_DIR = Path('/dev/shm')
 SHM_PATTERNS = ('fastrtps_*', 'sem.fastrtps_*')
@@ -41,26 +51,77 @@ Received = namedtuple('Received', 'time msg')
 Received.__doc__ = """A message and its receive time (time.monotonic(), seconds)."""
 
 _PR_SET_PDEATHSIG = 1
+TEARDOWN_TIMEOUT = 10.0  # [s] for one node's destruction or one context's shutdown
 _libc = ctypes.CDLL(None, use_errno=True)
 
 
-def allocate_domain_id(domain_ids=DOMAIN_IDS):
-    """Lock the first free ROS domain id in ``domain_ids`` for as long as this process lives.
+class TeardownTimeoutError(TimeoutError):
+    """A teardown call did not return in time; it was abandoned, still running."""
 
-    The lock files are the ones trials take (:func:`hydro_backstepping.trial.lock_domain_id`),
-    so a test session and a trial never share a domain.
+
+def within(seconds, what, function, *args):
+    """Return ``function(*args)``, run in a daemon thread, if it returns within ``seconds``.
+
+    Raises ``TeardownTimeoutError`` naming ``what`` otherwise; the call is abandoned (its thread
+    goes on, and whatever it holds is leaked for the rest of the session).  An exception of
+    the call is raised here.
+    """
+    outcome = {}
+
+    def run():
+        try:
+            outcome['value'] = function(*args)
+        except BaseException as error:  # noqa: B036 -- handed to the caller
+            outcome['error'] = error
+
+    thread = threading.Thread(target=run, name=f'teardown: {what}', daemon=True)
+    thread.start()
+    thread.join(seconds)
+    if thread.is_alive():
+        raise TeardownTimeoutError(f'{what} did not return within {seconds} s; abandoned')
+    if 'error' in outcome:
+        raise outcome['error']
+    return outcome.get('value')
+
+
+def allocate_domain_id(domain_ids=DOMAIN_IDS):
+    """Reserve a free ROS domain id in ``domain_ids`` for as long as this process lives.
+
+    The id comes from ``domain_coordinator`` (ros-jazzy-domain-coordinator), which ROS's own
+    test tools use: it holds the TCP port 32768 + id, which only one process can bind, and the
+    kernel frees it when the process ends however it ends.  Trials take their ids with lock
+    files (:func:`hydro_backstepping.trial.lock_domain_id`), so the session also locks the
+    trial's file for its id: a trial started by hand never joins a test session's domain.
 
     Returns
     -------
-    (int, file)
-        The domain id and the open lock file; closing the file releases the id.
+    (int, contextlib.ExitStack)
+        The domain id and its reservation; closing the reservation releases the id.
     """
-    locked = lock_domain_id(domain_ids)
-    if locked is None:
-        raise RuntimeError(f'every ROS domain id in {domain_ids.start}..{domain_ids.stop - 1} is '
-                           f'locked by another test session or trial (lock files '
-                           f'{DOMAIN_LOCK.format("*")}); wait for one to end')
-    return locked
+    taken = set()
+    while True:
+        candidates = [domain_id for domain_id in domain_ids if domain_id not in taken]
+        reservation = ExitStack()
+        try:
+            # The coordinator tries 100 ids from the selector: each candidate at least once.
+            domain_id = reservation.enter_context(coordinator.domain_id(
+                itertools.cycle(candidates).__next__)) if candidates else None
+        except RuntimeError:
+            domain_id = None
+        if domain_id is None:
+            raise RuntimeError(
+                f'every ROS domain id in {domain_ids.start}..{domain_ids.stop - 1} is reserved '
+                f'by another test session or trial (domain_coordinator ports '
+                f'{coordinator.impl.PORT_BASE + domain_ids.start}..'
+                f'{coordinator.impl.PORT_BASE + domain_ids.stop - 1}, lock files '
+                f'{DOMAIN_LOCK.format("*")}); wait for one to end')
+        locked = lock_domain_id(range(domain_id, domain_id + 1))
+        if locked is None:  # a trial holds it
+            reservation.close()
+            taken.add(domain_id)
+            continue
+        reservation.callback(locked[1].close)
+        return domain_id, reservation
 
 
 def _die_with_parent(parent_pid):
@@ -74,7 +135,8 @@ class NodeProcess:
     """``python -m module args`` in its own process group, with stdout and stderr in files.
 
     The child gets this process's environment (so the session's ROS_DOMAIN_ID and discovery
-    range) updated with ``env``, and is killed when this process dies. Use it as a context
+    range) with the test folder on its PYTHONPATH (so ``support.<feed>`` runs), updated with
+    ``env``, and is killed when this process dies. Use it as a context
     manager, or call ``terminate`` and ``kill``; every instance is also killed by
     ``kill_all`` at the end of the session.
     """
@@ -88,7 +150,8 @@ class NodeProcess:
         self.name = name or f'{module.rsplit(".", 1)[-1]}-{next(self._names)}'
         self.stdout_path = Path(log_dir) / f'{self.name}.stdout'
         self.stderr_path = Path(log_dir) / f'{self.name}.stderr'
-        self.env = dict(os.environ, PYTHONUNBUFFERED='1', **(env or {}))
+        self.env = dict(os.environ, PYTHONUNBUFFERED='1', PYTHONPATH=python_path(TEST_DIR),
+                        **(env or {}))
         self.process = None
 
     def start(self):
@@ -260,7 +323,6 @@ class TestNode:
 
     __test__ = False  # not a pytest test class
     SPIN_PERIOD = 0.05  # [s] spin_once timeout, so the thread sees a stop request quickly
-    POLL_PERIOD = 0.01  # [s] graph polling period of the waits
 
     def __init__(self, name='test_node', domain_id=None):
         self.context = rclpy.Context()
@@ -289,9 +351,10 @@ class TestNode:
         if self._thread.is_alive():
             raise RuntimeError(f'the spin thread of {self.node.get_name()} did not stop '
                                f'within {timeout} s')
-        self.executor.shutdown(timeout_sec=timeout)
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        name = self.node.get_name()
+        within(timeout, f'the executor shutdown of {name}', self.executor.shutdown, timeout)
+        within(TEARDOWN_TIMEOUT, f'destroy_node() of {name}', self.node.destroy_node)
+        within(TEARDOWN_TIMEOUT, f'the context shutdown of {name}', self.context.try_shutdown)
         if self._spin_error is not None:
             raise RuntimeError('a callback of the test node raised') from self._spin_error
 
@@ -302,13 +365,9 @@ class TestNode:
         self.close()
 
     def _wait(self, what, condition, timeout):
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                topics = sorted(name for name, _ in self.node.get_topic_names_and_types())
-                raise TimeoutError(f'waited {timeout} s for {what}; topics seen on domain '
-                                   f'{self.context.get_domain_id()}: {topics}')
-            time.sleep(self.POLL_PERIOD)
+        wait_for(what, condition, timeout, period=0.01, seen=lambda: (
+            f'topics seen on domain {self.context.get_domain_id()}: '
+            f'{sorted(name for name, _ in self.node.get_topic_names_and_types())}'))
 
     def wait_for_publishers(self, topic, count=1, timeout=10.0):
         """Wait until at least ``count`` publishers of ``topic`` are discovered; return them."""
@@ -364,26 +423,54 @@ class TestNode:
         return RatePublisher(self.node, topic, msg_type, rate_hz, make_msg, qos)
 
 
-@contextmanager
-def parameter_nodes(name):
-    """Yield ``make(**overrides)``: nodes with parameter overrides, in a context of their own.
+class ParameterNodes:
+    """Make nodes with parameter overrides in a context of their own; destroy them in time.
 
-    For tests of parameter declaration and validation without a separate process; every node
-    made is destroyed and the context shut down at the end.
+    ``make(**overrides)`` (or calling the object) returns a new node.  The nodes have no
+    services, no rosout and no type description service: tests of declaration and validation
+    call ``declare`` and ``set_parameters`` on them directly, and every entity less is one
+    less to destroy (a ``destroy_service`` that never returned once hung a whole run).
     """
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    nodes = []
 
-    def make(**overrides):
-        node = Node(name, context=context, parameter_overrides=[
-            Parameter(key, value=value) for key, value in overrides.items()])
-        nodes.append(node)
+    def __init__(self, name):
+        self.name = name
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.nodes = []
+
+    def make(self, **overrides):
+        """Return a new node with ``overrides`` as its start-up parameter values."""
+        node = Node(self.name, context=self.context, start_parameter_services=False,
+                    enable_rosout=False, parameter_overrides=[
+                        Parameter('start_type_description_service', value=False),
+                        *(Parameter(key, value=value) for key, value in overrides.items())])
+        self.nodes.append(node)
         return node
 
+    __call__ = make
+
+    def destroy_nodes(self):
+        """Destroy every node made so far, each within ``TEARDOWN_TIMEOUT``."""
+        while self.nodes:
+            node = self.nodes.pop()
+            within(TEARDOWN_TIMEOUT, f'destroy_node() of {self.name}', node.destroy_node)
+
+    def close(self):
+        """Destroy the nodes, then shut the context down, each within its deadline."""
+        self.destroy_nodes()
+        within(TEARDOWN_TIMEOUT, f'the context shutdown of {self.name}',
+               self.context.try_shutdown)
+
+
+@contextmanager
+def parameter_nodes(name):
+    """Yield a ``ParameterNodes``; at the end every node is destroyed and the context shut.
+
+    Call it to make a node: ``make(**overrides)``.  For tests of parameter declaration and
+    validation without a separate process.
+    """
+    nodes = ParameterNodes(name)
     try:
-        yield make
+        yield nodes
     finally:
-        for node in nodes:
-            node.destroy_node()
-        context.try_shutdown()
+        nodes.close()

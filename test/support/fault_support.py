@@ -3,7 +3,8 @@
 Every reaction time is measured on the test side's steady clock (``time.monotonic()``) between
 two receipts, so it includes the DDS delivery to this process; each test prints it as
 ``reaction <case>: <ms> ms (limit <ms> ms)``, which ``pytest -rP`` shows, and asserts it
-against the documented limit with a margin for a loaded 2-core machine.
+against the node's own time (a timeout, a stale limit) plus a margin for deliveries and
+scheduling scaled to this machine (``support.timing``, the ``machine`` fixture).
 """
 
 import bisect
@@ -12,9 +13,20 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ros_harness import Received
+
+from support.polling import wait_for
+from support.ros_harness import Received
 
 DIAGNOSTICS_QOS = 10
+COMMAND_TIMEOUT = 0.02  # [s] the plant's default watchdog
+# Command received -> current seen: the watchdog time, then one sensor period, the current lag
+# and the delivery to a busy test process, which the margin covers on a quiet machine.
+WATCHDOG_MARGIN = 0.08  # [s]
+
+
+def watchdog_limit(machine):
+    """Bound of the plant's watchdog reaction as the test side sees it, on ``machine``."""
+    return machine.limit(COMMAND_TIMEOUT, WATCHDOG_MARGIN)
 
 
 class Tape:
@@ -64,15 +76,6 @@ class Tape:
 
         wait_for(what, seen, timeout)
         return found[0]
-
-
-def wait_for(what, condition, timeout):
-    """Poll ``condition`` every 5 ms; TimeoutError naming ``what`` after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise TimeoutError(f'waited {timeout} s for {what}')
-        time.sleep(0.005)
 
 
 def status_values(msg, name):
