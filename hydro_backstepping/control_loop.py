@@ -153,11 +153,10 @@ class ControlLoop:
         samples = watch.samples  # RUNNING: every required sample is usable
         x, z = samples[PISTON_POSITION], samples[SPOOL_POSITION]
         piston_pressure, rod_pressure = samples[PISTON_PRESSURE], samples[ROD_PRESSURE]
-        current = watch.usable(COIL_CURRENT, now)
+        current = samples[COIL_CURRENT]  # the newest valid one, fresh or not: the law omits it
         measurement = Measurement(
             x.value, z.value, piston_pressure.value, rod_pressure.value,
-            None if current is None else current.value,  # not used by the law
-            x.velocity, z.velocity)
+            None if current is None else current.value, x.velocity, z.velocity)
         status = self.controller.step(now, measurement)
         compute_time = time.perf_counter() - started
         newest = max(x.receive_time, z.receive_time, piston_pressure.receive_time,
