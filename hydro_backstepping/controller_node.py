@@ -66,7 +66,7 @@ from hydro_backstepping.control_loop import (
 )
 from hydro_backstepping.controller import FAULT_NAMES, LAWS, TrackingController
 from hydro_backstepping.estimation import EstimatorOptions
-from hydro_backstepping.executors import add_executor_argument, loop_executor
+from hydro_backstepping.executors import add_executor_argument, loop_executor, wait_for_acks
 from hydro_backstepping.extensions import ExtensionGains
 from hydro_backstepping.pid import PidGains
 from hydro_backstepping.reference import (
@@ -121,6 +121,7 @@ PLANT_SILENCE = 2.0  # [s] lockstep: no sample for this long is reported on diag
 START_ERROR = 5e-3  # [m] a larger tracking error at the reference's start is warned of
 DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
+FINAL_ACK_WAIT = 10.0  # [s] lockstep: for a lagging recorder to take what it has not yet
 LOG_THROTTLE = 1.0  # [s] between repeated warnings of one kind
 OVERRUN_THROTTLE = 10.0  # [s] between repeated warnings that the machine does not hold the rate
 
@@ -497,6 +498,10 @@ class ControllerNode(Node):
         """
         self.publish_command(0.0)
         self._command_publisher.wait_for_all_acked(Duration(seconds=FINAL_COMMAND_WAIT))
+        if self._stamped_publisher is not None:
+            # Lockstep: a recorder may lag this node; what it has not acknowledged yet would
+            # go with the publishers' history.
+            wait_for_acks((self._status_publisher, self._command_publisher), FINAL_ACK_WAIT)
 
     def _warn_hold(self, verdict):
         what = '; '.join(f'{name} {reason}' for name, reason in verdict.problems)

@@ -1,4 +1,4 @@
-"""The rclpy executors a node can spin in, chosen on its command line (``--executor``).
+"""The rclpy executors a node can spin in (``--executor``), and what a node's loop needs of them.
 
 ``events`` (rclpy.experimental.EventsExecutor, the default) dispatches from a C++ event queue;
 ``single-threaded`` is rclpy's SingleThreadedExecutor, which waits on a wait set rebuilt in
@@ -6,7 +6,9 @@ Python for every callback.  The real-time benchmark runs the loop under each, si
 """
 
 import gc
+import time
 
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 
@@ -29,3 +31,10 @@ def loop_executor(name):
     """
     gc.freeze()
     return EXECUTORS[name]()
+
+
+def wait_for_acks(publishers, timeout):
+    """Wait until the subscribers acknowledged what ``publishers`` sent; ``timeout`` [s] in all."""
+    deadline = time.monotonic() + timeout
+    for publisher in publishers:
+        publisher.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))

@@ -40,7 +40,7 @@ from std_msgs.msg import Float64
 from hydro_backstepping import topics
 from hydro_backstepping.command_gate import CommandGate
 from hydro_backstepping.control_loop import seconds
-from hydro_backstepping.executors import add_executor_argument, loop_executor
+from hydro_backstepping.executors import add_executor_argument, loop_executor, wait_for_acks
 from hydro_backstepping.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
 from hydro_backstepping.model import ModelDomainError
 from hydro_backstepping.plant import (
@@ -108,6 +108,7 @@ LOCKSTEP_POLL = 0.01  # [s] steady-clock period of the lockstep checks
 MATCH_LIMIT = 5.0  # [s] longest wait at t = 0 for the graph's sensor readers to match
 START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
 LOG_THROTTLE = 1.0  # [s]
+FINAL_ACK_WAIT = 10.0  # [s] lockstep: for a lagging recorder to take what it has not yet
 
 
 def simulated_rig(model, options, sensor_options, initial_position, pressures=None,
@@ -493,6 +494,15 @@ class PlantNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics.publish(array)
 
+    def flush(self):
+        """Lockstep: wait (bounded) until every reader took the samples published so far.
+
+        A recorder may lag the loop; what it has not acknowledged when the node ends would go
+        with the publishers' history.
+        """
+        if self._lockstep is not None:
+            wait_for_acks(self._sensor_publishers, FINAL_ACK_WAIT)
+
     def _validate_change(self, parameters):
         """Check a runtime change (ranges and read-only are checked by the descriptors)."""
         changes = {parameter.name: parameter.value for parameter in parameters}
@@ -569,6 +579,7 @@ def main(args=None):
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         executor.remove_node(node)
+        node.flush()
         node.destroy_node()
     finally:
         rclpy.try_shutdown()

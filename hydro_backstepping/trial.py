@@ -59,7 +59,8 @@ PLANT_START_TIMEOUT = 180.0  # [s] the first start compiles the numba simulation
 CONTROLLER_START_TIMEOUT = 60.0  # [s] until the first controller/status message
 RECORDER_START_TIMEOUT = 30.0  # [s]
 RECORDER_MATCH_TIMEOUT = 30.0  # [s] until the recorder matched a node's publishers
-NODE_STOP_TIMEOUTS = (5.0, 3.0)  # [s] after SIGINT, after SIGTERM; then SIGKILL
+NODE_STOP_TIMEOUTS = (15.0, 3.0)  # [s] after SIGINT (a lockstep node waits up to 10 s for a
+# lagging recorder's acknowledgements), after SIGTERM; then SIGKILL
 RECORDER_STOP_TIMEOUTS = (20.0, 5.0)  # [s] the recorder drains and closes the bag
 PROGRESS_PERIOD = 1.0  # [s]
 MAX_DOMAIN_ID = 232  # the highest whose DDS ports fit in 16 bits
