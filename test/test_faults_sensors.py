@@ -7,6 +7,7 @@ runs on the default configuration holding x_d = 0.15 m against ``sensor_feed`` (
 rest at x = 0.15 m), so the force before a fault and after the resume is the holding force.
 """
 
+import itertools
 import math
 import time
 
@@ -127,8 +128,23 @@ def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_withou
     resumed_at = listener.statuses[bisect_index(listener.statuses, cleared)].time
     good = min(max(item.time for item in tape[sensor] if item.time < resumed_at)
                for sensor in sensors)
-    reaction(f'{name} cleared -> control law runs', resumed_at - good,
-             machine.limit(0.0, RESUME_MARGIN))
+    limit = machine.limit(0.0, RESUME_MARGIN)
+    # As this process saw it; when it got no sample for longer than the limit meanwhile (a
+    # busy machine, 126 ms seen), its receipt times say nothing of the controller, and the
+    # controller's own figure judges instead: the age of the newest sample when its first
+    # step after the resume published its command.
+    # The longest silence of every sensor topic here, from the first sample after the clear
+    # to the first status.
+    receipts = sorted(item.time for sensor in FEED_SENSORS for item in tape.since(sensor, cleared)
+                      if item.time <= resumed_at)
+    gap = max((later - earlier for earlier, later in itertools.pairwise([*receipts, resumed_at])),
+              default=resumed_at - cleared)
+    if gap <= limit:
+        reaction(f'{name} cleared -> control law runs', resumed_at - good, limit)
+    else:
+        reaction(f'{name} cleared -> control law runs (by the controller: nothing received '
+                 f'here for {1e3 * gap:.0f} ms)',
+                 listener.statuses_since(cleared)[0]['sensor_latency'], limit)
     listener.wait('0.2 s of control', lambda: len(listener.statuses_since(resumed_at)) > 200)
     resumed = listener.statuses_since(resumed_at)[:200]
     spike = max(abs(status['force']) for status in resumed)
