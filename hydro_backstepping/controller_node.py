@@ -121,7 +121,6 @@ PLANT_SILENCE = 2.0  # [s] lockstep: no sample for this long is reported on diag
 START_ERROR = 5e-3  # [m] a larger tracking error at the reference's start is warned of
 DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
-FINAL_ACK_WAIT = 10.0  # [s] lockstep: for a lagging recorder to take what it has not yet
 LOG_THROTTLE = 1.0  # [s] between repeated warnings of one kind
 OVERRUN_THROTTLE = 10.0  # [s] between repeated warnings that the machine does not hold the rate
 
@@ -501,7 +500,7 @@ class ControllerNode(Node):
         if self._stamped_publisher is not None:
             # Lockstep: a recorder may lag this node; what it has not acknowledged yet would
             # go with the publishers' history.
-            wait_for_acks((self._status_publisher, self._command_publisher), FINAL_ACK_WAIT)
+            wait_for_acks((self._status_publisher, self._command_publisher))
 
     def _warn_hold(self, verdict):
         what = '; '.join(f'{name} {reason}' for name, reason in verdict.problems)

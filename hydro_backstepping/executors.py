@@ -33,8 +33,15 @@ def loop_executor(name):
     return EXECUTORS[name]()
 
 
-def wait_for_acks(publishers, timeout):
-    """Wait until the subscribers acknowledged what ``publishers`` sent; ``timeout`` [s] in all."""
+FINAL_ACK_WAIT = 3.0  # [s] a lockstep node at its end, for a lagging recorder to catch up
+
+
+def wait_for_acks(publishers, timeout=FINAL_ACK_WAIT):
+    """Wait until the subscribers acknowledged what ``publishers`` sent; ``timeout`` [s] in all.
+
+    A subscriber that died without unmatching (SIGKILL) never acknowledges: the wait then
+    takes the whole ``timeout``.
+    """
     deadline = time.monotonic() + timeout
     for publisher in publishers:
         publisher.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))

@@ -108,7 +108,6 @@ LOCKSTEP_POLL = 0.01  # [s] steady-clock period of the lockstep checks
 MATCH_LIMIT = 5.0  # [s] longest wait at t = 0 for the graph's sensor readers to match
 START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
 LOG_THROTTLE = 1.0  # [s]
-FINAL_ACK_WAIT = 10.0  # [s] lockstep: for a lagging recorder to take what it has not yet
 
 
 def simulated_rig(model, options, sensor_options, initial_position, pressures=None,
@@ -501,7 +500,7 @@ class PlantNode(Node):
         with the publishers' history.
         """
         if self._lockstep is not None:
-            wait_for_acks(self._sensor_publishers, FINAL_ACK_WAIT)
+            wait_for_acks(self._sensor_publishers)
 
     def _validate_change(self, parameters):
         """Check a runtime change (ranges and read-only are checked by the descriptors)."""

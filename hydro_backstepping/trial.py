@@ -59,7 +59,7 @@ PLANT_START_TIMEOUT = 180.0  # [s] the first start compiles the numba simulation
 CONTROLLER_START_TIMEOUT = 60.0  # [s] until the first controller/status message
 RECORDER_START_TIMEOUT = 30.0  # [s]
 RECORDER_MATCH_TIMEOUT = 30.0  # [s] until the recorder matched a node's publishers
-NODE_STOP_TIMEOUTS = (15.0, 3.0)  # [s] after SIGINT (a lockstep node waits up to 10 s for a
+NODE_STOP_TIMEOUTS = (10.0, 3.0)  # [s] after SIGINT (a lockstep node waits up to 3 s for a
 # lagging recorder's acknowledgements), after SIGTERM; then SIGKILL
 RECORDER_STOP_TIMEOUTS = (20.0, 5.0)  # [s] the recorder drains and closes the bag
 PROGRESS_PERIOD = 1.0  # [s]

@@ -25,8 +25,9 @@ from hydro_backstepping.controller_node import (
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.reference import Sine
 from hydro_backstepping.share import config_file
+from hydro_backstepping.status import decode
 
-from support.listener import Listener, decode
+from support.listener import Listener
 from support.nodes import SENSOR_TOPICS, controller_parameter_file, set_fault
 from support.services import call, get_parameter, set_parameter
 
@@ -104,7 +105,9 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
         listener.statuses[-1].msg)['time'] > 1.0, timeout=30.0)
     first = listener.statuses[0].time
     assert {item.msg.data for item in listener.commands if item.time < first - 0.01} <= {0.0}
-    assert tuple(decode(listener.statuses[0].msg)) == STATUS_FIELDS
+    first = listener.statuses[0].msg
+    assert tuple(decode(first)) == STATUS_FIELDS
+    assert first.layout.dim[0].size == first.layout.dim[0].stride == len(first.data)
     statuses = listener.statuses_since(0.0)
     assert statuses[0]['time'] < 0.01  # the reference clock starts with the sensors
     # A 1 kHz steady-clock timer, as the node measures it.  The tolerance is for a loaded

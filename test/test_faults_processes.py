@@ -22,6 +22,7 @@ from hydro_backstepping import report
 from hydro_backstepping.controller_node import QOS
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.share import config_file
+from hydro_backstepping.status import decode
 from hydro_backstepping.topics import SPOOL_POSITION, TRIAL_TOPICS
 from hydro_backstepping.trial import FAST_DDS_PROFILE_VARIABLE
 
@@ -34,7 +35,7 @@ from support.fault_support import (
     watchdog_limit,
     watchdog_reaction,
 )
-from support.listener import Listener, decode
+from support.listener import Listener
 from support.nodes import recorder_summary
 from support.polling import wait_for
 

@@ -40,6 +40,7 @@ from hydro_backstepping.share import SOURCE_ROOT, config_file
 from hydro_backstepping.simulation import Scenario
 from hydro_backstepping.status import decode
 
+from support.polling import wait_for
 from support.ros_harness import NodeProcess, TestNode
 
 PERIOD_NS = 1_000_000
@@ -299,10 +300,7 @@ class Diagnostics:
         return self.latest.get(node, {}).get(key, default)
 
     def wait(self, what, condition, timeout=60.0):
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < deadline, f'no {what} within {timeout} s: {self.latest}'
-            time.sleep(0.05)
+        wait_for(what, condition, timeout, seen=lambda: self.latest)
 
 
 @pytest.mark.timeout(300)
@@ -384,10 +382,9 @@ def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
     profile = SOURCE_ROOT / 'config' / 'fastdds_loopback.xml'
     trial = node_process('hydro_backstepping.trial', '--duration', 8, '--output', output,
                          name='trial', env={'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)})
-    deadline = time.monotonic() + 240.0
-    while ' simulated in ' not in trial.stdout_path.read_text():
-        assert trial.poll() is None and time.monotonic() < deadline, trial.output()
-        time.sleep(0.1)
+    wait_for('the first progress line', lambda: ' simulated in ' in trial.stdout_path.read_text()
+             or trial.poll() is not None, 240.0)
+    assert trial.poll() is None, trial.output()
     recorder = int(re.search(r'started recorder \(pid (\d+)\)',
                              trial.stdout_path.read_text()).group(1))
     for _ in range(3):
@@ -432,9 +429,7 @@ def test_a_piston_far_from_the_reference_start_is_warned_of(node_process, tmp_pa
     start_node(node_process, 'hydro_backstepping.plant_node', params, 'plant')
     controller = start_node(node_process, 'hydro_backstepping.controller_node', params,
                             'controller')
-    deadline = time.monotonic() + 120.0
-    while 'the piston starts' not in controller.output():
-        assert controller.poll() is None and time.monotonic() < deadline, controller.output()
-        time.sleep(0.1)
+    wait_for('the warning', lambda: 'the piston starts' in controller.output()
+             or controller.poll() is not None, 120.0, seen=controller.output)
     assert 'the piston starts 100.0 mm from the reference start x_d(0) = 0.15 m' in \
         controller.output()

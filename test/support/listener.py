@@ -1,4 +1,4 @@
-"""What the controller node publishes, kept with receive times, and its status decoded."""
+"""What the controller node publishes, kept with receive times; statuses by the package codec."""
 
 import bisect
 import time
@@ -8,6 +8,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from hydro_backstepping.controller_node import QOS
+from hydro_backstepping.status import decode
 
 from support.polling import wait_for
 from support.ros_harness import Received
@@ -70,11 +71,3 @@ class Listener:
         self.wait(f'diagnostics state {state!r}',
                   lambda: self.last_diagnostics()[0] == state, timeout)
         return self.last_diagnostics()
-
-
-def decode(msg):
-    """Status as {field: value}, read from the layout alone."""
-    dimension = msg.layout.dim[0]
-    labels = dimension.label.split(',')
-    assert dimension.size == dimension.stride == len(labels) == len(msg.data)
-    return dict(zip(labels, msg.data, strict=True))
