@@ -360,15 +360,14 @@ class PlantNode(Node):
         its readers yet.  A reader that never matches (an incompatible QoS) is waited for
         MATCH_LIMIT at most.
         """
-        now = time.monotonic()
-        matched = self._stamped_commands.get_publisher_count() > 0 and all(
-            publisher.get_subscription_count() >= self.count_subscribers(publisher.topic_name)
-            for publisher in self._sensor_publishers)
         if self._stamped_commands.get_publisher_count() == 0:
             self._waiting_since = None
             return False
+        now = time.monotonic()
         self._waiting_since = self._waiting_since or now
-        if not matched:
+        if not all(publisher.get_subscription_count()
+                   >= self.count_subscribers(publisher.topic_name)
+                   for publisher in self._sensor_publishers):
             self._matched_since = None
             return now - self._waiting_since > MATCH_LIMIT
         self._matched_since = self._matched_since or now
