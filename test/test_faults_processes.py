@@ -183,17 +183,21 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     # where the restarted loop kept its timing by its own statuses (a sensor-to-command latency
     # p99 under the three periods at which the law loses stability offline): beside two CPU
     # hogs it did not (16.7 mm), and then the controller must say so.
+    # A hold long enough to restart the controller again is the loop losing its timing too
+    # (seen: sensors 334 ms late, 46 % of the periods late, a median |e| of 50 mm with the
+    # latency p99 at 2.2 ms); the short holds of a busy 2-core machine are not.
     latencies = sorted(status['sensor_latency'] for status in statuses if status['time'] > 1.0)
     latency = latencies[int(0.99 * (len(latencies) - 1))]
-    print(f'restarted loop: sensor-to-command latency p99 {1e3 * latency:.2f} ms')
-    if latency < 3.0 * PERIOD:
+    values = listener.last_diagnostics()[1]  # the restarted controller's newest
+    print(f'restarted loop: sensor-to-command latency p99 {1e3 * latency:.2f} ms, '
+          f'{values["holds"]} holds, {values["restarts"]} restarts')
+    if latency < 3.0 * PERIOD and values['restarts'] == '0':
         # The piston held where the first controller left it, within the stroke of the sine
         # (a loop that lost its timing was seen to swing 127 mm off).
         assert max(errors) < 0.1
         assert statistics.median(late) < MEDIAN_ERROR_LIMIT
-    else:
-        values = listener.last_diagnostics()[1]  # the restarted controller's newest
-        assert int(values['late_periods']) > 0, values
+    else:  # the controller says so
+        assert int(values['late_periods']) > 0 or int(values['restarts']) > 0, values
     longest = max(float(values['longest_tick [s]'])
                   for values in plant_diagnostics(tape.since('diagnostics', killed)))
     print(f'plant: longest tick {1e3 * longest:.1f} ms from the kill to 3 s after the restart')
