@@ -15,25 +15,16 @@ from hydro_backstepping.monitoring import tracking_error_bound
 from hydro_backstepping.parameters import ModelParameters
 from hydro_backstepping.reference import Sine
 
-from support.law_checks import ComplexStep
+from support.law_checks import ComplexSine, ComplexStep
 
 MODEL = ModelParameters()
 GAINS = BacksteppingGains.from_rates(MODEL)
 SINE = Sine(amplitude=0.02, frequency=2.0, offset=0.152, phase=0.3, ramp_time=0.0)
 
 
-class ComplexSine:
-    """The same sine through numpy, so complex-step time derivatives reach the reference."""
-
-    def sample(self, t):
-        omega, angle = 2 * np.pi * SINE.frequency, 2 * np.pi * SINE.frequency * t + SINE.phase
-        waves = (np.sin(angle), np.cos(angle), -np.sin(angle), -np.cos(angle))
-        return (SINE.offset + SINE.amplitude * waves[0],) + tuple(
-            SINE.amplitude * omega ** k * waves[k % 4] for k in range(1, 6))
-
 
 # A 2 mm initial error and a sine already under way: every backstepping error starts nonzero.
-REFERENCE = ComplexSine()
+REFERENCE = ComplexSine(SINE)
 DURATION = 0.06
 
 

@@ -40,7 +40,13 @@ from hydro_backstepping.plant import PistonFriction, PlantTruth
 from hydro_backstepping.reference import Sine
 from hydro_backstepping.simulation import Scenario, simulate
 
-from support.law_checks import ComplexStep, PolynomialReference, assert_close, random_states
+from support.law_checks import (
+    ComplexSine,
+    ComplexStep,
+    PolynomialReference,
+    assert_close,
+    random_states,
+)
 
 MODEL = ModelParameters()
 GAINS = BacksteppingGains.from_rates(MODEL)
@@ -121,19 +127,7 @@ def test_adapted_model_scales_the_flow_gains_and_sets_the_load_only():
 # Closed loop of the matched model, continuous time ------------------------------------------
 
 SINE = Sine(amplitude=0.02, frequency=2.0, offset=0.152, phase=0.3, ramp_time=0.0)
-
-
-class ComplexSine:
-    """The sine through numpy, so complex steps reach the reference."""
-
-    def sample(self, t):
-        omega, angle = 2 * np.pi * SINE.frequency, 2 * np.pi * SINE.frequency * t + SINE.phase
-        waves = (np.sin(angle), np.cos(angle), -np.sin(angle), -np.cos(angle))
-        return (SINE.offset + SINE.amplitude * waves[0],) + tuple(
-            SINE.amplitude * omega ** k * waves[k % 4] for k in range(1, 6))
-
-
-REFERENCE = ComplexSine()
+REFERENCE = ComplexSine(SINE)
 DURATION = 0.06
 START = ModelState(0.15, 0.0, *holding_pressures(MODEL, 2.699e6 / MODEL.supply_pressure),
                    0.0, 0.0)

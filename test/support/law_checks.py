@@ -76,3 +76,19 @@ def assert_close(hand, independent, rtol, what):
     error = np.abs(hand - independent)
     worst = np.max(error / np.where(scale > 0, scale, 1.0))
     assert worst < rtol, f'{what}: relative error {worst:.3g} >= {rtol:g}'
+
+
+class ComplexSine:
+    """A ``reference.Sine`` (no ramp) through numpy: complex-step time derivatives reach it."""
+
+    def __init__(self, sine):
+        self.sine = sine
+
+    def sample(self, t):
+        """x_d ... x_d^(5) at ``t``, complex where ``t`` is."""
+        sine = self.sine
+        omega = 2 * np.pi * sine.frequency
+        angle = omega * t + sine.phase
+        waves = (np.sin(angle), np.cos(angle), -np.sin(angle), -np.cos(angle))
+        return (sine.offset + sine.amplitude * waves[0],) + tuple(
+            sine.amplitude * omega ** k * waves[k % 4] for k in range(1, 6))
