@@ -21,8 +21,6 @@ MODEL = ModelParameters()
 GAINS = BacksteppingGains.from_rates(MODEL)
 SINE = Sine(amplitude=0.02, frequency=2.0, offset=0.152, phase=0.3, ramp_time=0.0)
 
-
-
 # A 2 mm initial error and a sine already under way: every backstepping error starts nonzero.
 REFERENCE = ComplexSine(SINE)
 DURATION = 0.06
