@@ -13,17 +13,11 @@ the chamber pressures that hold the load.  Parameters per sensor (``spool``, ``c
 """
 
 import argparse
-import signal
-import threading
 import time
 
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import FluidPressure, JointState
 
 from hydro_backstepping.backstepping import holding_pressures
@@ -31,6 +25,7 @@ from hydro_backstepping.controller_node import QOS
 from hydro_backstepping.parameters import ModelParameters
 
 from support.nodes import SENSOR_TOPICS
+from support.spin import spin_until_signalled
 
 FAULTS = ('none', 'silent', 'nan', 'out_of_range', 'backwards', 'no_joint')
 PISTON_PRESSURE, ROD_PRESSURE = holding_pressures(ModelParameters())
@@ -102,19 +97,7 @@ def main(args=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rate', type=float, default=1000.0, help='[Hz]')
     options = parser.parse_args(args)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        executor = EventsExecutor()
-        executor.add_node(SensorFeed(options.rate))
-        while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        rclpy.try_shutdown()
+    spin_until_signalled(lambda: SensorFeed(options.rate))
 
 
 if __name__ == '__main__':

@@ -9,17 +9,13 @@ package's nodes use it.
 """
 
 import argparse
-import signal
-import threading
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
+
+from support.spin import spin_until_signalled
 
 PING, PONG = 'timing/ping', 'timing/pong'
 TIMER_RATE = 1000.0  # [Hz]
@@ -54,19 +50,7 @@ def main(args=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--timer-seconds', type=float, default=1.0, help='[s]')
     options = parser.parse_args(args)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        executor = EventsExecutor()
-        executor.add_node(TimingProbe(options.timer_seconds))
-        while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        rclpy.try_shutdown()
+    spin_until_signalled(lambda: TimingProbe(options.timer_seconds))
 
 
 if __name__ == '__main__':
