@@ -24,11 +24,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'plant_node = hydro_backstepping.plant_node:main',
-            'controller_node = hydro_backstepping.controller_node:main',
-            'recorder = hydro_backstepping.recorder:main',
-            'report = hydro_backstepping.report:main',
-            'trial = hydro_backstepping.trial:main',
+            'plant_node = hydro_backstepping.nodes.plant_node:main',
+            'controller_node = hydro_backstepping.nodes.controller_node:main',
+            'recorder = hydro_backstepping.tools.recorder:main',
+            'report = hydro_backstepping.tools.report:main',
+            'trial = hydro_backstepping.tools.trial:main',
         ],
     },
 )

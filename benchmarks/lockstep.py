@@ -1,6 +1,6 @@
 """Lockstep trials over DDS: how fast simulated time runs, and that the twin still agrees.
 
-Each case runs a full trial (``hydro_backstepping.trial --time-mode lockstep``: recorder,
+Each case runs a full trial (``hydro_backstepping.tools.trial --time-mode lockstep``: recorder,
 plant and controller as separate processes) on the default configuration with the named
 sensor and control rates, and reads its report: the real-time factor (simulated seconds per
 wall second), the offline twin's largest differences, the CPU share of each process and the

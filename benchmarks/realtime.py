@@ -3,7 +3,7 @@
     PYTHONPATH=. python -m benchmarks realtime [--rates 1000 2000] [--duration 60]
         [--executors events single-threaded] [--quick]
 
-Each rate and executor runs a full trial (``hydro_backstepping.trial``: recorder, plant and
+Each rate and executor runs a full trial (``hydro_backstepping.tools.trial``: recorder, plant and
 controller as separate processes over DDS, both nodes spinning in that rclpy executor) with the
 plant's sensor rate and the control rate both set to the rate, and reads the trial's report:
 achieved control rate, missed periods (longer than 1.5 periods), period jitter,
@@ -25,8 +25,8 @@ import time
 import yaml
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping.executors import DEFAULT_EXECUTOR, EXECUTORS
-from hydro_backstepping.share import config_file
+from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS
+from hydro_backstepping.tools.share import config_file
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'realtime.json'
 CPU_LINE = re.compile(r'CPU during the run: (.*)')
@@ -48,7 +48,7 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall
     output = folder / f'trial-{name}'
     started = time.monotonic()
     finished = subprocess.run(
-        [sys.executable, '-m', 'hydro_backstepping.trial', '--duration', str(duration),
+        [sys.executable, '-m', 'hydro_backstepping.tools.trial', '--duration', str(duration),
          '--params-file', str(params), '--output', str(output), '--executor', executor,
          '--time-mode', time_mode],
         capture_output=True, text=True, timeout=20 * duration + 300.0)

@@ -27,9 +27,9 @@ from rclpy.node import Node
 from rosbags.rosbag2 import Reader
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping.recorder import message_class
-from hydro_backstepping.topics import TRIAL_TOPICS
-from hydro_backstepping.trial import Child, lock_domain_id
+from hydro_backstepping.nodes.topics import TRIAL_TOPICS
+from hydro_backstepping.tools.recorder import message_class
+from hydro_backstepping.tools.trial import Child, lock_domain_id
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'recorder.json'
 
@@ -47,7 +47,7 @@ def sample_message(msgtype):
 def run_rate(node, rate, seconds, depth, folder):
     """Record ``seconds`` at ``rate`` [Hz] per topic, publisher history ``depth``; the numbers."""
     bag = folder / f'bag-{rate:g}'
-    recorder = Child(f'recorder-{rate:g}', 'hydro_backstepping.recorder', ['--output', bag],
+    recorder = Child(f'recorder-{rate:g}', 'hydro_backstepping.tools.recorder', ['--output', bag],
                      folder)
     publishers = [node.create_publisher(message_class(t.type), t.name, depth)
                   for t in TRIAL_TOPICS]

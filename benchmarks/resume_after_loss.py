@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping.control_loop import (
+from hydro_backstepping.core.control_loop import (
     PISTON_POSITION,
     PISTON_PRESSURE,
     ROD_PRESSURE,
@@ -24,7 +24,7 @@ from hydro_backstepping.control_loop import (
     STATUS_FIELDS,
     ControlLoop,
 )
-from hydro_backstepping.simulation import Scenario
+from hydro_backstepping.sim.simulation import Scenario
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'resume.json'
 

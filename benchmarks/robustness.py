@@ -2,8 +2,8 @@
 
 Offline (no ROS), 1 kHz zero-order hold, the default realistic sensors and the default
 0.05 m / 0.5 Hz sine about mid stroke; the controller always holds the shared model, and only
-the plant is wrong (:class:`~hydro_backstepping.plant.PlantTruth`,
-:class:`~hydro_backstepping.plant.PistonFriction`) or the loop slower or late:
+the plant is wrong (:class:`~hydro_backstepping.sim.plant.PlantTruth`,
+:class:`~hydro_backstepping.sim.plant.PistonFriction`) or the loop slower or late:
 
 - ``nominal``: the true plant with the model's parameters;
 - ``flow_gain_+20`` / ``-20``: both metering edges' flow gains kP, kR off by +-20 %;
@@ -50,15 +50,15 @@ import time as wall_clock
 import numpy as np
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping.analysis import tracking_metrics
-from hydro_backstepping.backstepping import DEFAULT_ALPHA, BacksteppingGains
-from hydro_backstepping.estimation import EstimatorOptions
-from hydro_backstepping.extensions import EXTENDED_LAWS, ExtensionGains
-from hydro_backstepping.model import ModelDomainError
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.pid import PidGains
-from hydro_backstepping.plant import PistonFriction, PlantTruth
-from hydro_backstepping.simulation import Scenario, simulate
+from hydro_backstepping.core.backstepping import DEFAULT_ALPHA, BacksteppingGains
+from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.extensions import EXTENDED_LAWS, ExtensionGains
+from hydro_backstepping.core.model import ModelDomainError
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.pid import PidGains
+from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
+from hydro_backstepping.sim.simulation import Scenario, simulate
+from hydro_backstepping.tools.analysis import tracking_metrics
 
 DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'robustness.json'
 

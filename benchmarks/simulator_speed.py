@@ -1,6 +1,6 @@
 """Speed of the offline simulator and of the pieces of one control period.
 
-- real-time factor of :class:`~hydro_backstepping.simulation.Scenario` defaults (weighted
+- real-time factor of :class:`~hydro_backstepping.sim.simulation.Scenario` defaults (weighted
   backstepping at 1 kHz on the true plant with realistic sensors) over ``duration``, the
   median of five runs and their range (timing on a shared machine swings between runs);
 - time per call [us], best of several ``timeit`` repeats, of the law (``evaluate_law`` at
@@ -24,15 +24,15 @@ import timeit
 import numba
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping import plant as plant_module
-from hydro_backstepping.backstepping import BacksteppingGains, evaluate_law
-from hydro_backstepping.estimation import EstimatorOptions, StateEstimator
-from hydro_backstepping.model import ModelState
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.plant import HydraulicPlant, PlantOptions, PlantState
-from hydro_backstepping.reference import MultiSine, PointToPoint, Sine
-from hydro_backstepping.sensors import SensorModel, SensorOptions
-from hydro_backstepping.simulation import Scenario
+from hydro_backstepping.core.backstepping import BacksteppingGains, evaluate_law
+from hydro_backstepping.core.estimation import EstimatorOptions, StateEstimator
+from hydro_backstepping.core.model import ModelState
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.reference import MultiSine, PointToPoint, Sine
+from hydro_backstepping.sim import plant as plant_module
+from hydro_backstepping.sim.plant import HydraulicPlant, PlantOptions, PlantState
+from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
+from hydro_backstepping.sim.simulation import Scenario
 
 DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'simulator_speed.json'
 PERIOD = 1.0e-3  # [s] the default control period

@@ -2,8 +2,8 @@
 
     PYTHONPATH=. python -m benchmarks soak [--duration 600] [--window 60] [--quick]
 
-Runs ``hydro_backstepping.trial`` on the default configuration (recorder, plant and controller
-as separate processes over DDS) and samples the resident memory (VmRSS) of each of its
+Runs ``hydro_backstepping.tools.trial`` on the default configuration (recorder, plant and
+controller as separate processes over DDS) and samples the resident memory (VmRSS) of each of its
 processes every ``--sample-period`` seconds while the loop runs.  Afterwards it reads the bag
 once, writes the trial's report from it and prints, per window of ``--window`` seconds of
 ``controller/status``, the achieved control rate, missed periods, sensor-to-command latency
@@ -24,8 +24,8 @@ import time
 import numpy as np
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping import analysis
-from hydro_backstepping.report import read_bag, report_record, summary_lines
+from hydro_backstepping.tools import analysis
+from hydro_backstepping.tools.report import read_bag, report_record, summary_lines
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'soak.json'
 STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
@@ -124,7 +124,7 @@ def main(argv=None):
         print(f'soak trial: {duration:g} s at 1 kHz ...', flush=True)
         # The report is written here, from the one reading of the bag the windows need too.
         process = subprocess.Popen(
-            [sys.executable, '-m', 'hydro_backstepping.trial', '--duration', str(duration),
+            [sys.executable, '-m', 'hydro_backstepping.tools.trial', '--duration', str(duration),
              '--output', str(trial), '--no-report', '--time-mode', 'wall'], stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True)
         watch = TrialWatch(process, sample_period)

@@ -11,15 +11,15 @@ Cases (every law on each):
   references on ``true_realistic`` (which itself runs the 0.05 m, 0.5 Hz sine).
 
 The valve fully open (ks z_max of solenoid force) moves the piston at about
-ks z_max / Kv = 0.38 m/s in steady motion (:func:`~hydro_backstepping.pid.nominal_velocity_gains`
-with the defaults); each trial reports the peak reference velocity beside it.  The 0.05 m
-sine at 2 Hz asks for 0.63 m/s, beyond what the valve can deliver, so ``sine_2hz_25mm``
-halves its amplitude.
+ks z_max / Kv = 0.38 m/s in steady motion
+(:func:`~hydro_backstepping.core.pid.nominal_velocity_gains` with the defaults); each trial
+reports the peak reference velocity beside it.  The 0.05 m sine at 2 Hz asks for 0.63 m/s,
+beyond what the valve can deliver, so ``sine_2hz_25mm`` halves its amplitude.
 
 Laws: ``backstepping`` (weighted, default gains), ``backstepping_paper``, ``pid`` (default
 gains, no feedforward) and ``pid_feedforward`` (the same with Kv the mean of the nominal
 extending and retracting valve gains of the controller's model and Ka = Kv bs / ks for the
-spool lag, as the :mod:`hydro_backstepping.pid` docstring derives them).
+spool lag, as the :mod:`hydro_backstepping.core.pid` docstring derives them).
 
 Metrics: RMS and max |e| after ``settle`` (the reference's 1 s ramp), and over the whole run
 the peak |u|, the peak gamma |z| (condition (59)), the lowest pressure margin of (27) over the
@@ -42,13 +42,13 @@ import time as wall_clock
 import numpy as np
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping.analysis import tracking_metrics
-from hydro_backstepping.model import ModelDomainError
-from hydro_backstepping.pid import PidGains, nominal_velocity_gains
-from hydro_backstepping.plant import PlantOptions
-from hydro_backstepping.reference import MultiSine, PointToPoint, Sine
-from hydro_backstepping.sensors import SensorOptions
-from hydro_backstepping.simulation import Scenario, simulate
+from hydro_backstepping.core.model import ModelDomainError
+from hydro_backstepping.core.pid import PidGains, nominal_velocity_gains
+from hydro_backstepping.core.reference import MultiSine, PointToPoint, Sine
+from hydro_backstepping.sim.plant import PlantOptions
+from hydro_backstepping.sim.sensors import SensorOptions
+from hydro_backstepping.sim.simulation import Scenario, simulate
+from hydro_backstepping.tools.analysis import tracking_metrics
 
 DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'tracking.json'
 

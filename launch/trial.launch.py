@@ -9,7 +9,7 @@ The plant and the controller read the same parameter file (default: config/defau
 the installed package) with ``time_mode`` set by the argument (default ``lockstep``: the plant
 is the clock, see the README).  ``record:=package`` (the default) records with the package's
 recorder, which stores the parameter file in the bag; ``record:=ros2bag`` runs
-``ros2 bag record -s mcap`` on the topics of ``hydro_backstepping.topics.TRIAL_TOPICS`` (give
+``ros2 bag record -s mcap`` on the topics of ``hydro_backstepping.nodes.topics.TRIAL_TOPICS`` (give
 the report ``--params-file`` then); ``record:=none`` records nothing.  Both recorders log in
 simulated time in lockstep.  If the recorder ends before the trial does (rosbag2 not
 installed, an existing bag folder), the launch shuts down with the reason instead of running
@@ -38,7 +38,7 @@ from launch.events import Shutdown as ShutdownEvent
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
-from hydro_backstepping.topics import TRIAL_TOPICS
+from hydro_backstepping.nodes.topics import TRIAL_TOPICS
 
 
 def _recorder(context):

@@ -31,7 +31,7 @@ import threading
 
 import pytest
 
-from hydro_backstepping.share import config_file
+from hydro_backstepping.tools.share import config_file
 
 from support import nodes, timing
 from support.listener import Listener
@@ -217,7 +217,7 @@ def start_controller(node_process, tmp_path):
         args = ['--ros-args', '--params-file', config_file()]
         if overrides:
             args += ['--params-file', nodes.controller_parameter_file(tmp_path, overrides)]
-        return node_process('hydro_backstepping.controller_node', *args)
+        return node_process('hydro_backstepping.nodes.controller_node', *args)
     return start
 
 

@@ -8,7 +8,7 @@ from hypothesis.extra.numpy import arrays
 import numpy as np
 import pytest
 
-from hydro_backstepping.analysis import (
+from hydro_backstepping.tools.analysis import (
     fit_decay_rate,
     loop_timing,
     rms,

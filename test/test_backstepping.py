@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies
 import numpy as np
 import pytest
 
-from hydro_backstepping.backstepping import (
+from hydro_backstepping.core.backstepping import (
     BacksteppingGains,
     backstepping_law,
     evaluate_law,
@@ -17,7 +17,7 @@ from hydro_backstepping.backstepping import (
     piston_step,
     spool_step,
 )
-from hydro_backstepping.model import (
+from hydro_backstepping.core.model import (
     ModelDomainError,
     ModelState,
     guarded_pressure_span,
@@ -26,7 +26,7 @@ from hydro_backstepping.model import (
     smooth_flow,
     spool_gain,
 )
-from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.core.parameters import ModelParameters
 
 from support.law_checks import ComplexStep, PolynomialReference, assert_close, random_states
 

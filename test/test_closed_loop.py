@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from hydro_backstepping.backstepping import BacksteppingGains, evaluate_law, holding_pressures
-from hydro_backstepping.model import ModelState, model_vector_field
-from hydro_backstepping.monitoring import tracking_error_bound
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.reference import Sine
+from hydro_backstepping.core.backstepping import BacksteppingGains, evaluate_law, holding_pressures
+from hydro_backstepping.core.model import ModelState, model_vector_field
+from hydro_backstepping.core.monitoring import tracking_error_bound
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.reference import Sine
 
 from support.law_checks import ComplexSine, ComplexStep
 

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from hydro_backstepping.command_gate import CommandCounters, CommandGate
+from hydro_backstepping.sim.command_gate import CommandCounters, CommandGate
 
 
 def make_gate():

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from hydro_backstepping.backstepping import BacksteppingGains
-from hydro_backstepping.controller import (
+from hydro_backstepping.core.backstepping import BacksteppingGains
+from hydro_backstepping.core.controller import (
     FAULT_BAD_MEASUREMENT,
     FAULT_CONDITION_27,
     FAULT_DOMAIN,
@@ -14,11 +14,10 @@ from hydro_backstepping.controller import (
     ControllerStatus,
     TrackingController,
 )
-from hydro_backstepping.estimation import EstimatorOptions
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.pid import PidGains
-from hydro_backstepping.reference import Hold, Sine
-from hydro_backstepping.sensors import Measurement
+from hydro_backstepping.core.estimation import EstimatorOptions, Measurement
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.pid import PidGains
+from hydro_backstepping.core.reference import Hold, Sine
 
 MODEL = ModelParameters()
 GAINS = BacksteppingGains.from_rates(MODEL)

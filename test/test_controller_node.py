@@ -16,16 +16,16 @@ from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 import yaml
 
-from hydro_backstepping.controller_node import (
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.reference import Sine
+from hydro_backstepping.nodes.controller_node import (
     LOOP_SPECS,
     STATUS_FIELDS,
     backstepping_specs,
     reference_specs,
 )
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.reference import Sine
-from hydro_backstepping.share import config_file
-from hydro_backstepping.status import decode
+from hydro_backstepping.nodes.status import decode
+from hydro_backstepping.tools.share import config_file
 
 from support.listener import Listener
 from support.nodes import SENSOR_TOPICS, controller_parameter_file, set_fault
@@ -65,7 +65,8 @@ def test_the_default_config_holds_the_core_defaults():
 
 @pytest.mark.dds
 def test_help_prints_usage_and_exits_without_ros():
-    result = subprocess.run([sys.executable, '-m', 'hydro_backstepping.controller_node', '--help'],
+    result = subprocess.run([sys.executable, '-m', 'hydro_backstepping.nodes.controller_node',
+                             '--help'],
                             capture_output=True, text=True, timeout=30)
     assert result.returncode == 0, result.stderr
     assert 'usage: controller_node' in result.stdout
@@ -83,7 +84,7 @@ def test_help_prints_usage_and_exits_without_ros():
 ])
 def test_invalid_parameters_at_start_up_exit_2_with_one_message(override, message, tmp_path):
     result = subprocess.run(
-        [sys.executable, '-m', 'hydro_backstepping.controller_node', '--ros-args',
+        [sys.executable, '-m', 'hydro_backstepping.nodes.controller_node', '--ros-args',
          '--params-file', str(config_file()),
          '--params-file', str(controller_parameter_file(tmp_path, override))],
         capture_output=True, text=True, timeout=30)
@@ -99,7 +100,8 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     listener = Listener(ros_node)
     process = start_controller()
     listener.wait_matched()
-    node_process('hydro_backstepping.plant_node', '--ros-args', '--params-file', config_file())
+    node_process('hydro_backstepping.nodes.plant_node', '--ros-args', '--params-file',
+                 config_file())
     # Wait for a second of control (by reference time: a long hold restarts its clock).
     listener.wait('1 s of control', lambda: listener.statuses and decode(
         listener.statuses[-1].msg)['time'] > 1.0, timeout=30.0)

@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from hydro_backstepping.estimation import EstimatorOptions, StateEstimator
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.sensors import Measurement
+from hydro_backstepping.core.estimation import EstimatorOptions, Measurement, StateEstimator
+from hydro_backstepping.core.parameters import ModelParameters
 
 MODEL = ModelParameters()
 PERIOD = 1.0e-3

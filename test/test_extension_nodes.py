@@ -7,8 +7,8 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import Parameter
 
-from hydro_backstepping.plant import PistonFriction, PlantTruth
-from hydro_backstepping.ros_parameters import specs_from
+from hydro_backstepping.nodes.ros_parameters import specs_from
+from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
 
 from support.nodes import start_plant
 from support.services import call, get_parameter, set_parameter

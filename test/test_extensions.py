@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from hydro_backstepping.backstepping import (
+from hydro_backstepping.core.backstepping import (
     BacksteppingGains,
     force_step,
     holding_pressures,
@@ -23,9 +23,9 @@ from hydro_backstepping.backstepping import (
     piston_step,
     spool_step,
 )
-from hydro_backstepping.controller import LAWS, TrackingController
-from hydro_backstepping.estimation import EstimatorOptions
-from hydro_backstepping.extensions import (
+from hydro_backstepping.core.controller import LAWS, TrackingController
+from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.extensions import (
     AdaptedModel,
     Estimates,
     ExtensionGains,
@@ -33,12 +33,12 @@ from hydro_backstepping.extensions import (
     friction_shape,
     initial_estimates,
 )
-from hydro_backstepping.model import ModelState, model_vector_field
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.pid import PidGains
-from hydro_backstepping.plant import PistonFriction, PlantTruth
-from hydro_backstepping.reference import Sine
-from hydro_backstepping.simulation import Scenario, simulate
+from hydro_backstepping.core.model import ModelState, model_vector_field
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.pid import PidGains
+from hydro_backstepping.core.reference import Sine
+from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
+from hydro_backstepping.sim.simulation import Scenario, simulate
 
 from support.law_checks import (
     ComplexSine,

@@ -12,7 +12,7 @@ import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
-from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.core.parameters import ModelParameters
 
 from support.fault_support import (
     COMMAND_TIMEOUT,

@@ -18,12 +18,11 @@ import rclpy.exceptions
 from rclpy.parameter import Parameter
 import yaml
 
-from hydro_backstepping import controller_node, plant_node
-from hydro_backstepping.estimation import EstimatorOptions
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.pid import PidGains
-from hydro_backstepping.plant import PlantOptions, PlantState
-from hydro_backstepping.ros_parameters import (
+from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.pid import PidGains
+from hydro_backstepping.nodes import controller_node, plant_node
+from hydro_backstepping.nodes.ros_parameters import (
     CLOCK_SPECS,
     MODEL_SPECS,
     InvalidParameterError,
@@ -31,8 +30,9 @@ from hydro_backstepping.ros_parameters import (
     reject_unknown,
     specs_from,
 )
-from hydro_backstepping.sensors import SensorOptions
-from hydro_backstepping.share import config_file
+from hydro_backstepping.sim.plant import PlantOptions, PlantState
+from hydro_backstepping.sim.sensors import SensorOptions
+from hydro_backstepping.tools.share import config_file
 
 from support.nodes import start_plant
 from support.ros_harness import parameter_nodes
@@ -198,8 +198,8 @@ START_CASES = [
      "invalid ROS arguments (a malformed parameter file?): Failed to parse ROS arguments: "
      "Couldn't parse params file"),
 ]
-NODES = {'plant': ('hydro_backstepping.plant_node', 'hydraulic_plant'),
-         'controller': ('hydro_backstepping.controller_node', 'backstepping_controller')}
+NODES = {'plant': ('hydro_backstepping.nodes.plant_node', 'hydraulic_plant'),
+         'controller': ('hydro_backstepping.nodes.controller_node', 'backstepping_controller')}
 
 
 @pytest.mark.dds
@@ -240,8 +240,8 @@ def test_the_running_plant_rejects_bad_changes_with_a_reason_and_keeps_its_value
 @pytest.mark.timeout(60)
 def test_the_running_controller_rejects_bad_changes_with_a_reason_and_keeps_its_value(
         node_process, ros_node):
-    process = node_process('hydro_backstepping.controller_node', '--ros-args', '--params-file',
-                           config_file())
+    process = node_process('hydro_backstepping.nodes.controller_node', '--ros-args',
+                           '--params-file', config_file())
     ros_node.wait_for_publishers('solenoid/force_command', timeout=20.0)
     default = get_parameter(ros_node, 'backstepping.k2')
     for name, value, reason in [

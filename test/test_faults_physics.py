@@ -19,10 +19,10 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 import yaml
 
-from hydro_backstepping.controller import FAULT_CONDITION_27, FAULT_NAMES
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.report import TYPESTORE
-from hydro_backstepping.share import config_file
+from hydro_backstepping.core.controller import FAULT_CONDITION_27, FAULT_NAMES
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.tools.report import TYPESTORE
+from hydro_backstepping.tools.share import config_file
 
 from support.fault_support import (
     WATCHDOG_MARGIN,
@@ -143,7 +143,7 @@ def run_trial(tmp_path, plant_section=None, controller_section=None, model_secti
     params = tmp_path / 'params.yaml'
     params.write_text(yaml.safe_dump(document, sort_keys=False))
     output = tmp_path / 'trial'
-    process = NodeProcess('hydro_backstepping.trial', '--duration', TRIAL_SECONDS,
+    process = NodeProcess('hydro_backstepping.tools.trial', '--duration', TRIAL_SECONDS,
                           '--params-file', params, '--output', output, log_dir=tmp_path,
                           name='trial').start()
     try:

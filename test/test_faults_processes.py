@@ -18,13 +18,13 @@ from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from hydro_backstepping import report
-from hydro_backstepping.controller_node import QOS
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.share import config_file
-from hydro_backstepping.status import decode
-from hydro_backstepping.topics import SPOOL_POSITION, TRIAL_TOPICS
-from hydro_backstepping.trial import FAST_DDS_PROFILE_VARIABLE
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.controller_node import QOS
+from hydro_backstepping.nodes.status import decode
+from hydro_backstepping.nodes.topics import SPOOL_POSITION, TRIAL_TOPICS
+from hydro_backstepping.tools import report
+from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.trial import FAST_DDS_PROFILE_VARIABLE
 
 from support.fault_support import (
     COMMAND_TIMEOUT,
@@ -70,18 +70,18 @@ def wait_tracking(listener, seconds, timeout=40.0):
 def trial(node_process, ros_node, tmp_path, machine):
     """Start recorder, plant and controller on the default configuration; wait for the law."""
     bag = tmp_path / 'bag'
-    recorder = node_process('hydro_backstepping.recorder', '--output', bag, name='recorder')
+    recorder = node_process('hydro_backstepping.tools.recorder', '--output', bag, name='recorder')
     wait_for('the recorder', lambda: 'matched' in recorder.stdout_path.read_text()
              or recorder.poll() is not None or ros_node.node.count_subscribers(
                  'controller/status') > 0, 30.0)
     listener = Listener(ros_node)
-    plant = node_process('hydro_backstepping.plant_node', *PARAMS, name='plant')
+    plant = node_process('hydro_backstepping.nodes.plant_node', *PARAMS, name='plant')
     ros_node.wait_for_publishers('solenoid/current', timeout=30.0)
     tape = Tape(ros_node, {'current': ('solenoid/current', Float64, QOS),
                            'diagnostics': diagnostics_topic()})
     wait_for('the coil current', lambda: tape['current'], 10.0)
-    controller = node_process('hydro_backstepping.controller_node', *PARAMS, env=CONTROLLER_ENV,
-                              name='controller')
+    controller = node_process('hydro_backstepping.nodes.controller_node', *PARAMS,
+                              env=CONTROLLER_ENV, name='controller')
     listener.wait_matched(30.0)
     wait_tracking(listener, 1.0)
     return {'recorder': recorder, 'plant': plant, 'controller': controller, 'bag': bag,
@@ -158,7 +158,7 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
                       watchdog_limit(trial['machine']), COMMAND_TIMEOUT)
     restarted = time.monotonic()
     # Over shared memory, the default: the profile's UDP costs the loop its timing (README).
-    node_process('hydro_backstepping.controller_node', *PARAMS, name='controller-2')
+    node_process('hydro_backstepping.nodes.controller_node', *PARAMS, name='controller-2')
     listener.wait('the restarted controller', lambda: listener.statuses_since(restarted), 30.0)
     first = listener.statuses[-1]
     # A fresh start: the reference clock from zero (this process may discover the new

@@ -15,8 +15,8 @@ import pytest
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Float64
 
-from hydro_backstepping.controller_node import QOS
-from hydro_backstepping.share import config_file
+from hydro_backstepping.nodes.controller_node import QOS
+from hydro_backstepping.tools.share import config_file
 
 from support.fault_support import Tape, reaction
 from support.listener import Listener
@@ -48,7 +48,7 @@ def holding(node_process, ros_node, tmp_path):
     overrides = tmp_path / 'controller.yaml'
     overrides.write_text('backstepping_controller:\n  ros__parameters:\n'
                          + ''.join(f'    {name}: {value}\n' for name, value in HOLD.items()))
-    node_process('hydro_backstepping.controller_node', '--ros-args', '--params-file',
+    node_process('hydro_backstepping.nodes.controller_node', '--ros-args', '--params-file',
                  config_file(), '--params-file', overrides, name='controller')
     listener.wait_matched()
     start_feed(node_process, name='feed')

@@ -10,7 +10,7 @@ import threading
 import pytest
 from std_msgs.msg import Float64
 
-from hydro_backstepping.trial import DOMAIN_IDS, lock_domain_id
+from hydro_backstepping.tools.trial import DOMAIN_IDS, lock_domain_id
 
 from support.ros_harness import (
     TeardownTimeoutError,

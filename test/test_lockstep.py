@@ -20,7 +20,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 import yaml
 
-from hydro_backstepping.control_loop import (
+from hydro_backstepping.core.control_loop import (
     PISTON_POSITION,
     PISTON_PRESSURE,
     ROD_PRESSURE,
@@ -30,15 +30,15 @@ from hydro_backstepping.control_loop import (
     control_ratio,
     seconds,
 )
-from hydro_backstepping.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.plant_node import transducer_range_problem
-from hydro_backstepping.report import read_bag
-from hydro_backstepping.sensor_watch import HOLDING, RUNNING, WAITING
-from hydro_backstepping.sensors import SensorOptions
-from hydro_backstepping.share import SOURCE_ROOT, config_file
-from hydro_backstepping.simulation import Scenario
-from hydro_backstepping.status import decode
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.sensor_watch import HOLDING, RUNNING, WAITING
+from hydro_backstepping.nodes.plant_node import transducer_range_problem
+from hydro_backstepping.nodes.status import decode
+from hydro_backstepping.sim.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
+from hydro_backstepping.sim.sensors import SensorOptions
+from hydro_backstepping.sim.simulation import Scenario
+from hydro_backstepping.tools.report import read_bag
+from hydro_backstepping.tools.share import SOURCE_ROOT, config_file
 
 from support.polling import wait_for
 from support.ros_harness import NodeProcess, TestNode
@@ -204,7 +204,7 @@ def busy_loops(count, seconds_limit=600):
 def run_trial(folder, name, *arguments):
     """Run a lockstep trial of 10 s; return its report and the record of its bag."""
     output = folder / name
-    process = NodeProcess('hydro_backstepping.trial', '--duration', 10, '--output', output,
+    process = NodeProcess('hydro_backstepping.tools.trial', '--duration', 10, '--output', output,
                           *arguments, log_dir=folder, name=name).start()
     try:
         assert process.process.wait(600.0) == 0, process.output()
@@ -312,8 +312,8 @@ def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(
     lockstep: the plant's answers come from the stamped topic only.
     """
     params = lockstep_parameters(tmp_path, lockstep_timeout=0.5)
-    plant = start_node(node_process, 'hydro_backstepping.plant_node', params, 'plant')
-    controller = start_node(node_process, 'hydro_backstepping.controller_node', params,
+    plant = start_node(node_process, 'hydro_backstepping.nodes.plant_node', params, 'plant')
+    controller = start_node(node_process, 'hydro_backstepping.nodes.controller_node', params,
                             'controller')
     with TestNode('lockstep_watcher') as test_node:
         diagnostics = Diagnostics(test_node)
@@ -333,7 +333,7 @@ def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(
             diagnostics.wait('the watchdog', lambda: diagnostics.value(
                 'hydraulic_plant', 'watchdog_active') == 'true')
             answers = int(diagnostics.value('hydraulic_plant', 'lockstep_answers'))
-            start_node(node_process, 'hydro_backstepping.controller_node', params,
+            start_node(node_process, 'hydro_backstepping.nodes.controller_node', params,
                        'controller 2')
             diagnostics.wait('lockstep with the new controller', lambda: int(diagnostics.value(
                 'hydraulic_plant', 'lockstep_answers')) > answers + 500
@@ -380,7 +380,7 @@ def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
     # Over UDP (the loopback profile): stopped over shared memory, the recorder could stop its
     # peers' publish() on its port's lock for longer than the lockstep timeout (README).
     profile = SOURCE_ROOT / 'config' / 'fastdds_loopback.xml'
-    trial = node_process('hydro_backstepping.trial', '--duration', 8, '--output', output,
+    trial = node_process('hydro_backstepping.tools.trial', '--duration', 8, '--output', output,
                          name='trial', env={'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)})
     wait_for('the first progress line', lambda: ' simulated in ' in trial.stdout_path.read_text()
              or trial.poll() is not None, 240.0)
@@ -426,8 +426,8 @@ def test_transducers_that_cannot_read_the_supply_pressure_are_warned_of():
 def test_a_piston_far_from_the_reference_start_is_warned_of(node_process, tmp_path):
     """The plant 100 mm from x_d(0): the controller says so at its first step (in lockstep)."""
     params = lockstep_parameters(tmp_path, initial_piston_position=0.25)
-    start_node(node_process, 'hydro_backstepping.plant_node', params, 'plant')
-    controller = start_node(node_process, 'hydro_backstepping.controller_node', params,
+    start_node(node_process, 'hydro_backstepping.nodes.plant_node', params, 'plant')
+    controller = start_node(node_process, 'hydro_backstepping.nodes.controller_node', params,
                             'controller')
     wait_for('the warning', lambda: 'the piston starts' in controller.output()
              or controller.poll() is not None, 120.0, seen=controller.output)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hydro_backstepping.model import (
+from hydro_backstepping.core.model import (
     ModelDomainError,
     ModelState,
     check_domain,
@@ -13,7 +13,7 @@ from hydro_backstepping.model import (
     smooth_flow,
     spool_gain,
 )
-from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.core.parameters import ModelParameters
 
 from support.law_checks import ComplexStep, assert_close, random_states
 

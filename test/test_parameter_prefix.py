@@ -2,8 +2,8 @@
 
 import pytest
 
-from hydro_backstepping.plant import PistonFriction, PlantTruth
-from hydro_backstepping.ros_parameters import InvalidParameterError, build, specs_from
+from hydro_backstepping.nodes.ros_parameters import InvalidParameterError, build, specs_from
+from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
 
 
 def test_prefixed_specs_name_every_field_and_build_strips_the_prefix():

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.reference import (
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.reference import (
     Hold,
     MultiSine,
     PointToPoint,

@@ -7,9 +7,9 @@ import pytest
 from scipy.optimize import fsolve
 from scipy.signal import lsim
 
-from hydro_backstepping.model import ModelState
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.pid import (
+from hydro_backstepping.core.model import ModelState
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.pid import (
     PidGains,
     PositionPid,
     feedforward_gains,

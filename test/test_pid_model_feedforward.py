@@ -4,9 +4,9 @@ from dataclasses import replace
 
 import pytest
 
-from hydro_backstepping.model import ModelState
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.pid import PidGains, PositionPid, feedforward_gains
+from hydro_backstepping.core.model import ModelState
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.pid import PidGains, PositionPid, feedforward_gains
 
 # A bigger cylinder with a thinner rod, stiffer spool spring and another load.
 OTHER = ModelParameters(piston_area=3.0e-3, rod_side_area=2.0e-3, spool_stiffness=3.0e4,

@@ -17,17 +17,17 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 import yaml
 
-from hydro_backstepping import plant_node
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.plant import PlantState
-from hydro_backstepping.ros_parameters import CLOCK_SPECS, MODEL_SPECS
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes import plant_node
+from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS
+from hydro_backstepping.sim.plant import PlantState
 
 from support.fault_support import Tape
 from support.nodes import PLANT_TOPICS, message_type, start_plant
 from support.polling import wait_for
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'default.yaml'
-MODULE = 'hydro_backstepping.plant_node'
+MODULE = 'hydro_backstepping.nodes.plant_node'
 PARAMS = ('--ros-args', '--params-file', CONFIG)
 MODEL = ModelParameters()
 CURRENT_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant  # [A/N]

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from hydro_backstepping.model import model_vector_field
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.plant import (
+from hydro_backstepping.core.model import model_vector_field
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.sim.plant import (
     HydraulicPlant,
     PlantOptions,
     PlantState,

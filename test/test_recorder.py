@@ -14,12 +14,12 @@ from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64
 import yaml
 
-from hydro_backstepping.recorder import (
+from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
+from hydro_backstepping.tools.recorder import (
     TYPESTORE,
     bag_qos,
     message_class,
 )
-from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
 
 from support.nodes import recorder_summary
 from support.polling import wait_for
@@ -58,7 +58,8 @@ def message_index(msgtype, msg):
 
 
 def start_recorder(node_process, bag, *args):
-    return node_process('hydro_backstepping.recorder', '--output', bag, *args, name='recorder')
+    return node_process('hydro_backstepping.tools.recorder', '--output', bag, *args,
+                        name='recorder')
 
 
 def publish_indexed(ros_node, recorder, topics, count, rate_hz=1000.0):

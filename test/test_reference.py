@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import sympy
 
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.reference import (
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.reference import (
     REFERENCE_KINDS,
     Hold,
     MultiSine,
@@ -71,7 +71,7 @@ def test_blend_is_the_degree_11_polynomial_with_five_zero_derivatives_at_both_en
 
 def test_blend_peaks_match_the_roots_of_the_next_derivative():
     # Envelope constants used by max_abs_derivatives, recomputed with numpy's root finder.
-    from hydro_backstepping.reference import _BLEND_PEAKS
+    from hydro_backstepping.core.reference import _BLEND_PEAKS
     tau, polynomial = blend_from_conditions()
     coefficients = [float(c) for c in sympy.Poly(polynomial, tau).all_coeffs()[::-1]]
     blend_polynomial = np.polynomial.Polynomial(coefficients)

@@ -8,12 +8,13 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 import yaml
 
-from hydro_backstepping.backstepping import BacksteppingGains
-from hydro_backstepping.control_loop import STATUS_FIELDS
-from hydro_backstepping.controller import FAULT_DOMAIN, FAULT_NAMES
-from hydro_backstepping.monitoring import tracking_error_rate
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.report import (
+from hydro_backstepping.core.backstepping import BacksteppingGains
+from hydro_backstepping.core.control_loop import STATUS_FIELDS
+from hydro_backstepping.core.controller import FAULT_DOMAIN, FAULT_NAMES
+from hydro_backstepping.core.monitoring import tracking_error_rate
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
+from hydro_backstepping.tools.report import (
     TYPESTORE,
     Series,
     TrialRecord,
@@ -24,8 +25,7 @@ from hydro_backstepping.report import (
     read_bag,
     write_report,
 )
-from hydro_backstepping.share import config_file
-from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
+from hydro_backstepping.tools.share import config_file
 
 PERIOD = 1e-3  # [s]
 START_NS = 1_700_000_000_000_000_000  # receive time of the first status message [ns]

@@ -4,8 +4,8 @@ import io
 
 import pytest
 
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.ros_parameters import (
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.ros_parameters import (
     MODEL_SPECS,
     InvalidParameterError,
     ParameterSpec,
@@ -14,7 +14,7 @@ from hydro_backstepping.ros_parameters import (
     declare_model_parameters,
     startup_failure,
 )
-from hydro_backstepping.sensors import SensorOptions
+from hydro_backstepping.sim.sensors import SensorOptions
 
 from support.ros_harness import parameter_nodes
 

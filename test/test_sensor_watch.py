@@ -6,8 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.sensor_watch import (
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.sensor_watch import (
     HOLDING,
     RUNNING,
     WAITING,

@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.plant import PlantState
-from hydro_backstepping.sensors import Measurement, SensorModel, SensorOptions
+from hydro_backstepping.core.estimation import Measurement
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.sim.plant import PlantState
+from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
 
 STATE = PlantState.at_rest(ModelParameters())._replace(
     piston_position=0.123456789, spool_position=3.21e-4, spool_velocity=0.01,

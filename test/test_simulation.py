@@ -9,13 +9,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from hydro_backstepping.controller import FAULT_CONDITION_27
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.pid import PidGains, feedforward_gains
-from hydro_backstepping.plant import PlantOptions
-from hydro_backstepping.reference import Sine, within_valve_speed
-from hydro_backstepping.sensors import SensorOptions
-from hydro_backstepping.simulation import Scenario
+from hydro_backstepping.core.controller import FAULT_CONDITION_27
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.pid import PidGains, feedforward_gains
+from hydro_backstepping.core.reference import Sine, within_valve_speed
+from hydro_backstepping.sim.plant import PlantOptions
+from hydro_backstepping.sim.sensors import SensorOptions
+from hydro_backstepping.sim.simulation import Scenario
 
 DURATION = 4.0
 SETTLED = 2.0  # [s]: after the ramp and the start-up transient

@@ -26,12 +26,12 @@ from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from hydro_backstepping import analysis
-from hydro_backstepping.recorder import Recorder
-from hydro_backstepping.share import SOURCE_ROOT
-from hydro_backstepping.status import decode
-from hydro_backstepping.topics import TRIAL_TOPICS
-from hydro_backstepping.trial import lock_domain_id, parse_arguments, trial_parameters
+from hydro_backstepping.nodes.status import decode
+from hydro_backstepping.nodes.topics import TRIAL_TOPICS
+from hydro_backstepping.tools import analysis
+from hydro_backstepping.tools.recorder import Recorder
+from hydro_backstepping.tools.share import SOURCE_ROOT
+from hydro_backstepping.tools.trial import lock_domain_id, parse_arguments, trial_parameters
 
 from support.nodes import SENSORS, message_type
 from support.polling import wait_for
@@ -79,7 +79,7 @@ def short_trial(tmp_path_factory):
     """Run ``trial --duration 4`` on the default configuration; return (process, folder)."""
     folder = tmp_path_factory.mktemp('trial')
     output = folder / 'run'
-    process = NodeProcess('hydro_backstepping.trial', '--duration', 4, '--output', output,
+    process = NodeProcess('hydro_backstepping.tools.trial', '--duration', 4, '--output', output,
                           log_dir=folder, name='trial').start()
     try:
         process.process.wait(240.0)
@@ -99,8 +99,8 @@ def test_short_trial_bag_reads_back_complete(short_trial):
     the four stamped sensor topics is missing from another only as far as the middleware
     reported that topic's samples lost, so nothing is lost silently.  (A recorder not
     scheduled for about 70 ms on a loaded machine overflows its shared-memory port and loses
-    samples its publishers no longer hold; see ``hydro_backstepping.recorder``.  The lost count
-    also holds what a node published before the recorder's subscription matched it, so it
+    samples its publishers no longer hold; see ``hydro_backstepping.tools.recorder``.  The lost
+    count also holds what a node published before the recorder's subscription matched it, so it
     bounds the missing ticks and is not equated with them.)
     """
     process, output = short_trial
@@ -165,7 +165,7 @@ def test_report_of_the_recorded_trial_has_the_rms_of_the_recorded_arrays(short_t
 def test_ctrl_c_stops_every_process_and_keeps_a_readable_bag(node_process, tmp_path):
     """SIGINT to the trial during the run: every child ends, the bag closes, a report follows."""
     output = tmp_path / 'run'
-    trial = node_process('hydro_backstepping.trial', '--duration', 60, '--output', output,
+    trial = node_process('hydro_backstepping.tools.trial', '--duration', 60, '--output', output,
                          name='trial')
     wait_for_output(trial, ' s  |e|', timeout=240.0)  # the first progress line
     children = started_pids(trial)
@@ -248,7 +248,7 @@ def test_launch_file_records_the_recorders_topics_with_ros2_bag_record():
     tree = _launch_tree()
     imports = {(node.module, alias.name) for node in ast.walk(tree)
                if isinstance(node, ast.ImportFrom) for alias in node.names}
-    assert ('hydro_backstepping.topics', 'TRIAL_TOPICS') in imports
+    assert ('hydro_backstepping.nodes.topics', 'TRIAL_TOPICS') in imports
     commands = [node.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
                 and [ast.unparse(target) for target in node.targets] == ['command']]
     package, command = commands

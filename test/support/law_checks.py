@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from hydro_backstepping import model as model_module
+from hydro_backstepping.core import model as model_module
 
 
 def random_states(model, count, seed):

@@ -9,14 +9,14 @@ import json
 
 import yaml
 
-from hydro_backstepping import topics
-from hydro_backstepping.recorder import message_class
-from hydro_backstepping.share import config_file
+from hydro_backstepping.nodes import topics
+from hydro_backstepping.tools.recorder import message_class
+from hydro_backstepping.tools.share import config_file
 
 from support.services import set_parameters
 
-PLANT_MODULE = 'hydro_backstepping.plant_node'
-CONTROLLER_MODULE = 'hydro_backstepping.controller_node'
+PLANT_MODULE = 'hydro_backstepping.nodes.plant_node'
+CONTROLLER_MODULE = 'hydro_backstepping.nodes.controller_node'
 FEED = '/sensor_feed'  # the node name of support/sensor_feed.py
 # The controller's four sensors (the plant's topics, or the feed's), by the feed's name of each.
 SENSORS = {'spool': topics.SPOOL_POSITION, 'cylinder': topics.CYLINDER_POSITION,
@@ -29,7 +29,7 @@ PLANT_TOPICS = tuple(topic for topic in topics.CONTRACT_TOPICS
 
 
 def message_type(topic):
-    """Return the message class of a ``hydro_backstepping.topics.Topic``."""
+    """Return the message class of a ``hydro_backstepping.nodes.topics.Topic``."""
     return message_class(topic.type)
 
 

@@ -36,7 +36,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from hydro_backstepping.trial import DOMAIN_IDS, DOMAIN_LOCK, lock_domain_id
+from hydro_backstepping.tools.trial import DOMAIN_IDS, DOMAIN_LOCK, lock_domain_id
 
 from support.paths import TEST_DIR, python_path
 from support.polling import wait_for
@@ -90,7 +90,7 @@ def allocate_domain_id(domain_ids=DOMAIN_IDS):
     The id comes from ``domain_coordinator`` (ros-jazzy-domain-coordinator), which ROS's own
     test tools use: it holds the TCP port 32768 + id, which only one process can bind, and the
     kernel frees it when the process ends however it ends.  Trials take their ids with lock
-    files (:func:`hydro_backstepping.trial.lock_domain_id`), so the session also locks the
+    files (:func:`hydro_backstepping.tools.trial.lock_domain_id`), so the session also locks the
     trial's file for its id: a trial started by hand never joins a test session's domain.
 
     Returns

@@ -20,9 +20,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, JointState
 
-from hydro_backstepping.backstepping import holding_pressures
-from hydro_backstepping.controller_node import QOS
-from hydro_backstepping.parameters import ModelParameters
+from hydro_backstepping.core.backstepping import holding_pressures
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.controller_node import QOS
 
 from support.nodes import SENSOR_TOPICS
 from support.spin import spin_until_signalled

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field, fields
 import math
 from typing import NamedTuple
 
-from hydro_backstepping.model import (
+from hydro_backstepping.core.model import (
     check_domain,
     guarded_pressure_span,
     leakage_flows,

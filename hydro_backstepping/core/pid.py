@@ -27,7 +27,7 @@ Kv (1 + a) x_d' otherwise (continuous through x_d' = 0).  Ka x_d'' makes up for 
 the spool (bs / ks), the current loop and the hold.  :func:`feedforward_gains` derives all
 three from a model.
 
-Tuning, on the offline simulator (:mod:`hydro_backstepping.simulation`: default true plant,
+Tuning, on the offline simulator (:mod:`hydro_backstepping.sim.simulation`: default true plant,
 default realistic sensors, 1 kHz zero-order hold, the default 0.05 m / 0.5 Hz sine about
 x = 0.15 m with its 1 s ramp; cost: RMS of the true error over 2-6 s, three noise seeds for
 the finalists).  Grids over Kp in [2e3, 2.5e4] N/m, Ki in [0, 3e6] N/(m*s) (up to 500 Kp),
@@ -56,7 +56,7 @@ fields are ignored); ``replace(PidGains(), **feedforward_gains(model))`` is the 
 from dataclasses import dataclass, fields, replace
 import math
 
-from hydro_backstepping.specs import check_ranges, spec
+from hydro_backstepping.core.specs import check_ranges, spec
 
 
 @dataclass(frozen=True)

@@ -42,13 +42,18 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from hydro_backstepping.controller import LAWS
-from hydro_backstepping.executors import DEFAULT_EXECUTOR, EXECUTORS
-from hydro_backstepping.report import CONTROLLER_NODE, PLANT_NODE, summary_lines, write_report
-from hydro_backstepping.ros_parameters import LOCKSTEP, TIME_MODES
-from hydro_backstepping.share import config_file
-from hydro_backstepping.status import decode
-from hydro_backstepping.topics import CONTROLLER_STATUS, DIAGNOSTICS, TRIAL_TOPICS
+from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS
+from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
+from hydro_backstepping.nodes.status import decode
+from hydro_backstepping.nodes.topics import CONTROLLER_STATUS, DIAGNOSTICS, TRIAL_TOPICS
+from hydro_backstepping.tools.report import (
+    CONTROLLER_NODE,
+    PLANT_NODE,
+    summary_lines,
+    write_report,
+)
+from hydro_backstepping.tools.share import config_file
 
 DEFAULT_DURATION = 10.0  # [s] of control
 DOMAIN_IDS = range(20, 101)
@@ -269,7 +274,8 @@ class Trial:
         controller.
         """
         lockstep = self.time_mode == LOCKSTEP
-        recorder = self.start('recorder', 'hydro_backstepping.recorder', '--output', self.bag,
+        recorder = self.start('recorder', 'hydro_backstepping.tools.recorder',
+                              '--output', self.bag,
                               '--params-file', self.params_path,
                               *(('--simulated-time',) if lockstep else ()))
         if not self.wait_for('recorder start', lambda: recorder.log_has('recording'),
@@ -277,7 +283,7 @@ class Trial:
             return False
         if lockstep and not self._start_controller(recorder):
             return False
-        plant = self.start('plant', 'hydro_backstepping.plant_node', *self._node_args())
+        plant = self.start('plant', 'hydro_backstepping.nodes.plant_node', *self._node_args())
         print('waiting for the plant (its first start compiles the simulation)', flush=True)
         if not self.wait_for('plant diagnostics', lambda: PLANT_NODE in self.monitor.diagnostics,
                              PLANT_START_TIMEOUT, plant):
@@ -331,7 +337,7 @@ class Trial:
 
     def _start_controller(self, recorder):
         """Start the controller; wait until the recorder matched its topics."""
-        self.start('controller', 'hydro_backstepping.controller_node', *self._node_args())
+        self.start('controller', 'hydro_backstepping.nodes.controller_node', *self._node_args())
         # Each participant discovers a new one in its own time: the recorder may match the
         # controller after this monitor does, and what the controller publishes before that
         # is not in the bag.

@@ -1,7 +1,7 @@
 """The true valve, cylinder and load of the paper's Section 2: the simulated hardware.
 
-Unlike the controller's model (:mod:`hydro_backstepping.model`) the plant keeps what the smooth
-approximation leaves out:
+Unlike the controller's model (:mod:`hydro_backstepping.core.model`) the plant keeps what the
+smooth approximation leaves out:
 
 - Solenoid, eqs. (1)-(3) as a current-controlled proportional solenoid does them: the force
   command u asks for the current u/K_i, an inner current loop follows it with a first-order
@@ -40,7 +40,7 @@ Radau solution at rtol 1e-10 over commands that drive the spool into both stops,
 errors are 1 nm (x), 4 Pa (pressures) and 4 nm (z); one advance over 1 ms takes about 12 us.
 
 A *matched* plant is exactly the controller's model instead: it integrates
-:func:`hydro_backstepping.model.model_vector_field` (smooth flows (17)-(26), V_P = AP x,
+:func:`hydro_backstepping.core.model.model_vector_field` (smooth flows (17)-(26), V_P = AP x,
 no stops, no current lag, u applied directly) with RK4 in plain Python.
 """
 
@@ -52,8 +52,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from hydro_backstepping.model import ModelDomainError, model_vector_field
-from hydro_backstepping.specs import check_ranges, spec
+from hydro_backstepping.core.model import ModelDomainError, model_vector_field
+from hydro_backstepping.core.specs import check_ranges, spec
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ per metering edge) driving a 1.5 in bore, 5/8 in rod cylinder with a 0.25 m stro
 from dataclasses import dataclass, fields, replace
 import math
 
-from hydro_backstepping.specs import check_ranges, spec
+from hydro_backstepping.core.specs import check_ranges, spec
 
 
 @dataclass(frozen=True)

@@ -11,20 +11,20 @@ default), runs it and compares it with the bag's ``controller/status``.
 import numpy as np
 import yaml
 
-from hydro_backstepping.control_loop import ControlLoop
-from hydro_backstepping.controller import ControllerStatus, TrackingController
-from hydro_backstepping.controller_node import (
+from hydro_backstepping.core.control_loop import ControlLoop
+from hydro_backstepping.core.controller import ControllerStatus, TrackingController
+from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.sensor_watch import SensorWatch, sensor_channels
+from hydro_backstepping.nodes.controller_node import (
     LOOP_SPECS,
     _section,
     estimator_specs,
     runtime_config,
     runtime_specs,
 )
-from hydro_backstepping.controller_node import NODE_NAME as CONTROLLER_NODE
-from hydro_backstepping.estimation import EstimatorOptions
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.plant import PistonFriction, PlantOptions, PlantTruth
-from hydro_backstepping.plant_node import (
+from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NODE
+from hydro_backstepping.nodes.plant_node import (
     FRICTION_SPECS,
     NODE_SPECS,
     PLANT_SPECS,
@@ -32,11 +32,11 @@ from hydro_backstepping.plant_node import (
     TRUTH_SPECS,
     simulated_rig,
 )
-from hydro_backstepping.plant_node import NODE_NAME as PLANT_NODE
-from hydro_backstepping.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
-from hydro_backstepping.sensor_watch import SensorWatch, sensor_channels
-from hydro_backstepping.sensors import SensorOptions
-from hydro_backstepping.simulation import simulate
+from hydro_backstepping.nodes.plant_node import NODE_NAME as PLANT_NODE
+from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
+from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth
+from hydro_backstepping.sim.sensors import SensorOptions
+from hydro_backstepping.sim.simulation import simulate
 
 COMPARED = ('force', 'tracking_error')  # status fields compared step by step
 

@@ -1,7 +1,7 @@
 """Record the trial topics into a rosbag2 bag: MCAP storage, metadata version 9 (Jazzy).
 
     ros2 run hydro_backstepping recorder --output trials/now/bag [--params-file config.yaml]
-    python -m hydro_backstepping.recorder --output BAG --duration 10
+    python -m hydro_backstepping.tools.recorder --output BAG --duration 10
 
 Every topic of ``topics.TRIAL_TOPICS`` is subscribed at start (so the nodes' first messages
 are recorded too) with ``raw=True``, reliable (what the package's nodes publish; a best-effort
@@ -70,7 +70,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from hydro_backstepping.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
+from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
 
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
 SUBSCRIPTION_HISTORY = 20000  # samples per topic held until the executor takes them

@@ -6,7 +6,7 @@ this same object, so what is tuned offline is what runs over DDS.
 
 Laws (``LAWS``): ``backstepping`` (weighted, the default), ``backstepping_paper`` (all weights
 one, as printed), ``pid`` (the baseline), and the extensions of
-:mod:`hydro_backstepping.extensions`: ``backstepping_integral`` (integral action in the first
+:mod:`hydro_backstepping.core.extensions`: ``backstepping_integral`` (integral action in the first
 step), ``backstepping_adaptive`` (that, with online estimates of the flow-gain ratio, the load
 force and a friction force) and ``backstepping_observer`` (the integral and the flow-gain
 ratio, with the load force from the piston observer's disturbance estimate).  The extended
@@ -29,17 +29,17 @@ so the cylinder holds, and says why in ``fault``.  The force is limited to the s
 import math
 from typing import NamedTuple
 
-from hydro_backstepping.backstepping import evaluate_law
-from hydro_backstepping.estimation import StateEstimator
-from hydro_backstepping.extensions import (
+from hydro_backstepping.core.backstepping import evaluate_law
+from hydro_backstepping.core.estimation import StateEstimator
+from hydro_backstepping.core.extensions import (
     EXTENDED_LAWS,
     ExtensionGains,
     extended_law,
     initial_estimates,
 )
-from hydro_backstepping.model import ModelDomainError, check_domain, guarded_pressure_span
-from hydro_backstepping.monitoring import pressure_margin, spool_margin
-from hydro_backstepping.pid import PositionPid
+from hydro_backstepping.core.model import ModelDomainError, check_domain, guarded_pressure_span
+from hydro_backstepping.core.monitoring import pressure_margin, spool_margin
+from hydro_backstepping.core.pid import PositionPid
 
 LAWS = ('backstepping', 'backstepping_paper', 'pid', *EXTENDED_LAWS)
 
@@ -93,7 +93,7 @@ class TrackingController:
     backstepping_gains : BacksteppingGains
     pid_gains : PidGains
     reference
-        Any reference of :mod:`hydro_backstepping.reference` (``sample(t)`` -> 6 floats).
+        Any reference of :mod:`hydro_backstepping.core.reference` (``sample(t)`` -> 6 floats).
     estimator_options : EstimatorOptions
     period : float
         Control period T [s].

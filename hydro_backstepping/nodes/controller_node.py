@@ -5,13 +5,13 @@
     ros2 param set /backstepping_controller law pid
     ros2 param set /backstepping_controller reference.amplitude 0.03
 
-A thin adapter over :class:`~hydro_backstepping.controller.TrackingController`: it keeps the
-newest sample of each sensor topic in a :class:`~hydro_backstepping.sensor_watch.SensorWatch`,
+A thin adapter over :class:`~hydro_backstepping.core.controller.TrackingController`: it keeps the
+newest sample of each sensor topic in a :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`,
 and a steady-clock timer runs one control step per period and publishes the force command.
 The reference clock starts once every sensor has been heard from.  While a sensor is missing,
 stale or invalid the node commands 0 N and says which sensor and why; after a hold longer than
 ``restart_periods`` the controller restarts from the measured state, after a shorter one it
-resumes in place (:mod:`~hydro_backstepping.sensor_watch` says why).
+resumes in place (:mod:`~hydro_backstepping.core.sensor_watch` says why).
 
 Parameters (``ros2 param describe`` gives unit and range): the shared model (``/**``),
 ``law``, ``control_rate``, ``stale_periods``, ``backstepping.*``, ``pid.*``, ``reference.*`` and
@@ -48,14 +48,13 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from hydro_backstepping import topics
-from hydro_backstepping.backstepping import (
+from hydro_backstepping.core.backstepping import (
     DEFAULT_ALPHA,
     DEFAULT_COUPLING,
     DEFAULT_RATES,
     BacksteppingGains,
 )
-from hydro_backstepping.control_loop import (
+from hydro_backstepping.core.control_loop import (
     COIL_CURRENT,
     RESTART_PERIODS,
     STALE_PERIODS,
@@ -64,18 +63,20 @@ from hydro_backstepping.control_loop import (
     OverrunWatch,
     seconds,
 )
-from hydro_backstepping.controller import FAULT_NAMES, LAWS, TrackingController
-from hydro_backstepping.estimation import EstimatorOptions
-from hydro_backstepping.executors import add_executor_argument, loop_executor, wait_for_acks
-from hydro_backstepping.extensions import ExtensionGains
-from hydro_backstepping.pid import PidGains
-from hydro_backstepping.reference import (
+from hydro_backstepping.core.controller import FAULT_NAMES, LAWS, TrackingController
+from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.pid import PidGains
+from hydro_backstepping.core.reference import (
     REFERENCE_KINDS,
     make_reference,
     within_stroke,
     within_valve_speed,
 )
-from hydro_backstepping.ros_parameters import (
+from hydro_backstepping.core.sensor_watch import RUNNING, WAITING, SensorWatch, sensor_channels
+from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
+from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
     ParameterSpec,
     build,
@@ -87,8 +88,7 @@ from hydro_backstepping.ros_parameters import (
     specs_from,
     startup_failure,
 )
-from hydro_backstepping.sensor_watch import RUNNING, WAITING, SensorWatch, sensor_channels
-from hydro_backstepping.status import status_message
+from hydro_backstepping.nodes.status import status_message
 
 NODE_NAME = 'backstepping_controller'
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '

@@ -1,7 +1,7 @@
 """Extensions of the paper's law for a plant that departs from the model.
 
 Integral, adaptive and disturbance-observer laws.  All keep the four design steps of
-:mod:`hydro_backstepping.backstepping` and the weighted Lyapunov function
+:mod:`hydro_backstepping.core.backstepping` and the weighted Lyapunov function
 V = 1/2 mL r^2 + 1/2 c_f eta_f^2 + 1/2 c_z eta_z^2 + 1/2 c_1 eta_1^2.
 
 Integral action (``backstepping_integral``).  The first step filters the error through
@@ -45,7 +45,7 @@ zero it is the integral law.
 
 Disturbance observer (``backstepping_observer``): the integral law with the theta-hat update,
 and FL-hat = FL - mL d-hat from the piston observer's disturbance estimate d-hat
-(:mod:`hydro_backstepping.estimation`), which takes up a wrong load force and friction at the
+(:mod:`hydro_backstepping.core.estimation`), which takes up a wrong load force and friction at the
 observer's bandwidth rather than at an adaptation rate.  The proof is the adaptive law's with
 FL-tilde the observer's error, bounded by the observer's own convergence.
 """
@@ -53,9 +53,9 @@ FL-tilde the observer's error, bounded by the observer's own convergence.
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from hydro_backstepping import model as model_functions
-from hydro_backstepping.backstepping import evaluate_law, law_with_signals
-from hydro_backstepping.specs import check_ranges, spec
+from hydro_backstepping.core import model as model_functions
+from hydro_backstepping.core.backstepping import evaluate_law, law_with_signals
+from hydro_backstepping.core.specs import check_ranges, spec
 
 EXTENDED_LAWS = ('backstepping_integral', 'backstepping_adaptive', 'backstepping_observer')
 

@@ -8,7 +8,7 @@ here, by the names, so a reader never depends on the order of the fields.
 
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from hydro_backstepping.control_loop import STATUS_FIELDS
+from hydro_backstepping.core.control_loop import STATUS_FIELDS
 
 
 def status_message(fields=STATUS_FIELDS):

@@ -17,11 +17,11 @@ Ideal sensors (:meth:`SensorOptions.ideal`) report the true state, velocities in
 
 from dataclasses import dataclass
 import math
-from typing import NamedTuple, Optional
 
 import numpy as np
 
-from hydro_backstepping.specs import check_ranges, spec
+from hydro_backstepping.core.estimation import Measurement
+from hydro_backstepping.core.specs import check_ranges, spec
 
 
 @dataclass(frozen=True)
@@ -72,18 +72,6 @@ class SensorOptions:
         return cls(encoder_resolution=0.0, lvdt_noise=0.0, pressure_noise=0.0,
                    pressure_range_low=-math.inf, pressure_range_high=math.inf,
                    current_noise=0.0, measure_velocities=True, seed=seed)
-
-
-class Measurement(NamedTuple):
-    """One reading of every sensor (SI units); velocities are None unless measured."""
-
-    piston_position: float  # x [m], encoder
-    spool_position: float  # z [m], LVDT
-    piston_pressure: float  # PP [Pa]
-    rod_pressure: float  # PR [Pa]
-    coil_current: float  # i [A]
-    piston_velocity: Optional[float] = None  # x-dot [m/s]
-    spool_velocity: Optional[float] = None  # z-dot [m/s]
 
 
 class SensorModel:

@@ -1,8 +1,8 @@
 """Offline closed-loop simulation: the true plant, sampled sensors and a sampled controller.
 
-No ROS: the same :class:`~hydro_backstepping.controller.TrackingController` the controller
+No ROS: the same :class:`~hydro_backstepping.core.controller.TrackingController` the controller
 node drives runs here at a fixed period with a zero-order hold on its command, against the
-:class:`~hydro_backstepping.plant.HydraulicPlant` and the configured sensors.  For tuning,
+:class:`~hydro_backstepping.sim.plant.HydraulicPlant` and the configured sensors.  For tuning,
 sweeps and the tests; it runs far faster than real time.
 
 ``command_delay`` holds each command back by whole periods, as a sensor-to-actuator latency
@@ -14,8 +14,8 @@ import time as wall_clock
 
 import numpy as np
 
-from hydro_backstepping.backstepping import BacksteppingGains
-from hydro_backstepping.control_loop import (
+from hydro_backstepping.core.backstepping import BacksteppingGains
+from hydro_backstepping.core.control_loop import (
     COIL_CURRENT,
     PISTON_POSITION,
     PISTON_PRESSURE,
@@ -25,20 +25,20 @@ from hydro_backstepping.control_loop import (
     control_ratio,
     seconds,
 )
-from hydro_backstepping.controller import ControllerStatus, TrackingController
-from hydro_backstepping.estimation import EstimatorOptions
-from hydro_backstepping.extensions import ExtensionGains
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.pid import PidGains
-from hydro_backstepping.plant import (
+from hydro_backstepping.core.controller import ControllerStatus, TrackingController
+from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.pid import PidGains
+from hydro_backstepping.core.reference import Sine
+from hydro_backstepping.sim.plant import (
     HydraulicPlant,
     PistonFriction,
     PlantOptions,
     PlantState,
     PlantTruth,
 )
-from hydro_backstepping.reference import Sine
-from hydro_backstepping.sensors import SensorModel, SensorOptions
+from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
 
 
 @dataclass
@@ -79,7 +79,7 @@ def simulate(controller, plant, sensors, duration, command_delay=0, progress=Non
              sensor_period=None, loop=None):
     """Run a closed loop for ``duration`` [s] at the controller's period.
 
-    The controller runs inside a :class:`~hydro_backstepping.control_loop.ControlLoop`, the
+    The controller runs inside a :class:`~hydro_backstepping.core.control_loop.ControlLoop`, the
     object the controller node runs, fed every sensor period with samples stamped and received
     at the tick's time, and stepped every control period: the same calls, with the same
     floats, as a node in ``lockstep`` receives.

@@ -54,4 +54,4 @@ CONTRACT_TOPICS = (SPOOL_POSITION, CYLINDER_POSITION, PISTON_PRESSURE, ROD_PRESS
                    SOLENOID_CURRENT, FORCE_COMMAND)
 TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, DIAGNOSTICS)
 
-CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.parameters'  # rosbag2 custom_data key
+CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.core.parameters'  # rosbag2 custom_data key

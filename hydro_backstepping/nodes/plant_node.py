@@ -5,12 +5,12 @@
     ros2 topic echo /diagnostics
 
 ``time_mode: wall``: every sensor period (``sensor_rate``, on the steady clock) the node
-advances the true plant (:mod:`hydro_backstepping.plant`) by one period under the gated force
-command (:mod:`hydro_backstepping.command_gate`) and publishes what the sensors read
-(:mod:`hydro_backstepping.sensors`).  A late tick advances by the elapsed whole periods and
+advances the true plant (:mod:`hydro_backstepping.sim.plant`) by one period under the gated force
+command (:mod:`hydro_backstepping.sim.command_gate`) and publishes what the sensors read
+(:mod:`hydro_backstepping.sim.sensors`).  A late tick advances by the elapsed whole periods and
 counts the periods it missed as overruns, so simulated time keeps up with the steady clock.
 
-``time_mode: lockstep``: the node is the rig's clock (:mod:`hydro_backstepping.lockstep`).  It
+``time_mode: lockstep``: the node is the rig's clock (:mod:`hydro_backstepping.sim.lockstep`).  It
 publishes ``/clock`` and samples stamped with simulated time, and advances a control tick only
 once the stamped command that answers it arrived on ``solenoid/force_command_stamped``; plain
 Float64 commands are not taken in lockstep.  No answer within ``lockstep_timeout`` of wall
@@ -37,20 +37,11 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
-from hydro_backstepping import topics
-from hydro_backstepping.command_gate import CommandGate
-from hydro_backstepping.control_loop import seconds
-from hydro_backstepping.executors import add_executor_argument, loop_executor, wait_for_acks
-from hydro_backstepping.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
-from hydro_backstepping.model import ModelDomainError
-from hydro_backstepping.plant import (
-    HydraulicPlant,
-    PistonFriction,
-    PlantOptions,
-    PlantState,
-    PlantTruth,
-)
-from hydro_backstepping.ros_parameters import (
+from hydro_backstepping.core.control_loop import seconds
+from hydro_backstepping.core.model import ModelDomainError
+from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
+from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
     ParameterSpec,
     build,
@@ -63,7 +54,16 @@ from hydro_backstepping.ros_parameters import (
     specs_from,
     startup_failure,
 )
-from hydro_backstepping.sensors import SensorModel, SensorOptions
+from hydro_backstepping.sim.command_gate import CommandGate
+from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
+from hydro_backstepping.sim.plant import (
+    HydraulicPlant,
+    PistonFriction,
+    PlantOptions,
+    PlantState,
+    PlantTruth,
+)
+from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
 
 NODE_NAME = 'hydraulic_plant'
 USAGE = 'ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml'

@@ -1,7 +1,7 @@
 """Report on a trial bag: tracking, convergence against Theorem 1, conditions, timing, plots.
 
     ros2 run hydro_backstepping report trials/20260101-120000/bag
-    python -m hydro_backstepping.report BAG_DIR [--output DIR] [--params-file FILE]
+    python -m hydro_backstepping.tools.report BAG_DIR [--output DIR] [--params-file FILE]
 
 Reads a rosbag2 bag of the trial topics (``topics.TRIAL_TOPICS``): one from the package's
 recorder, or one that ``ros2 bag record`` made of the same topics (MCAP or sqlite3, any
@@ -36,28 +36,28 @@ from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.typesys import Stores, get_typestore
 import yaml
 
-from hydro_backstepping import analysis
-from hydro_backstepping.backstepping import BacksteppingGains
-from hydro_backstepping.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
-from hydro_backstepping.controller_node import NODE_NAME as CONTROLLER_NODE
-from hydro_backstepping.monitoring import (
+from hydro_backstepping.core.backstepping import BacksteppingGains
+from hydro_backstepping.core.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
+from hydro_backstepping.core.monitoring import (
     convergence_rate,
     tracking_error_bound,
     tracking_error_rate,
 )
-from hydro_backstepping.parameters import ModelParameters
-from hydro_backstepping.plant_node import NODE_NAME as PLANT_NODE
-from hydro_backstepping.ros_parameters import LOCKSTEP, WALL
-from hydro_backstepping.share import config_file
-from hydro_backstepping.status import field_names
-from hydro_backstepping.topics import (
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NODE
+from hydro_backstepping.nodes.plant_node import NODE_NAME as PLANT_NODE
+from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, WALL
+from hydro_backstepping.nodes.status import field_names
+from hydro_backstepping.nodes.topics import (
     CONTROLLER_STATUS,
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
     FORCE_COMMAND,
     TRIAL_TOPICS,
 )
-from hydro_backstepping.twin import node_parameters, offline_twin
+from hydro_backstepping.tools import analysis
+from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.twin import node_parameters, offline_twin
 
 matplotlib.use('Agg')
 from matplotlib import pyplot  # noqa: E402  (after choosing the file-only backend)

@@ -1,8 +1,8 @@
 """Declare the package's parameter sets as ROS parameters with descriptors, and read them back.
 
-Every field of :class:`~hydro_backstepping.parameters.ModelParameters` (and of any dataclass
+Every field of :class:`~hydro_backstepping.core.parameters.ModelParameters` (and of any dataclass
 whose fields carry ``unit``, ``range`` and ``doc`` metadata, see
-:mod:`hydro_backstepping.specs`) becomes a parameter of the same name whose descriptor holds
+:mod:`hydro_backstepping.core.specs`) becomes a parameter of the same name whose descriptor holds
 the description with its unit, the allowed range and, where asked, ``read_only``.  Values that
 are out of range, of the wrong type or inconsistent raise :class:`InvalidParameterError` with
 one sentence naming the parameter and what is allowed; a node's ``main`` turns it into a
@@ -19,8 +19,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
-from hydro_backstepping.control_loop import control_ratio
-from hydro_backstepping.parameters import ModelParameters, parameter_table
+from hydro_backstepping.core.control_loop import control_ratio
+from hydro_backstepping.core.parameters import ModelParameters, parameter_table
 
 STARTUP_EXIT_CODE = 2
 

@@ -1,8 +1,8 @@
 """Dataclass fields that carry their unit, allowed range and description.
 
 The option sets of the plant and the sensors declare their fields with :func:`spec`, as
-:class:`~hydro_backstepping.parameters.ModelParameters` does, so that
-:func:`~hydro_backstepping.parameters.parameter_table` lists them and the nodes build their
+:class:`~hydro_backstepping.core.parameters.ModelParameters` does, so that
+:func:`~hydro_backstepping.core.parameters.parameter_table` lists them and the nodes build their
 ROS parameter descriptors from the same table that validates the values.
 """
 

@@ -1,0 +1,1 @@
+"""What runs, records and reports a trial: trial runner, bag recorder, report, offline twin."""
