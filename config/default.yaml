@@ -94,8 +94,9 @@ backstepping_controller:
   ros__parameters:
     law: backstepping  # runtime; backstepping | backstepping_paper | pid | backstepping_integral
     # | backstepping_adaptive | backstepping_observer (gains: extension.*, ExtensionGains)
-    stale_periods: 5  # a sensor sample older than this many periods holds the loop at 0 N
-    restart_periods: 200  # a longer hold restarts the controller, a shorter one resumes in place
+    stale_periods: 5  # a sensor sample older than this many periods is late: the law pauses
+    coast_limit: 0.1  # [s] late samples keep the last command this long, then 0 N
+    restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on
     backstepping:
       alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
       # k1 [N*s/m] runtime; (35) r decays at k1 / mL: by default 150 1/s times the load mass

@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from benchmarks.__main__ import BENCHMARKS
+from benchmarks.resume_after_loss import POLICIES
 from benchmarks.robustness import BASE_LAWS, KNOBS, QUICK_CASES
 from benchmarks.tracking import LAW_VARIANTS
 
@@ -110,11 +111,16 @@ def test_recorder_quick_records_every_topic(tmp_path):
     assert rate['published'] == 2000 * rate['topics'] and rate['recorded'] > 0
 
 
-def test_resume_quick_writes_both_ways_of_resuming(tmp_path):
+def test_resume_quick_writes_every_policy_and_the_default_wins_a_long_loss(tmp_path):
     report = run_benchmark('resume', tmp_path / 'resume.json')
-    assert {(loss['loss_ms'], loss['restart']) for loss in report['losses']} == {
-        (6, False), (6, True), (200, False), (200, True)}
-    assert all(math.isfinite(loss['max_error_m']) for loss in report['losses'])
+    losses = report['losses']
+    assert {(loss['loss_ms'], loss['policy']) for loss in losses} == {
+        (length, policy) for length in (6, 200) for policy in POLICIES}
+    assert all(math.isfinite(loss['max_error_m']) for loss in losses)
+    # At the sine's peak velocity, keeping the last command through a 0.2 s loss ends nearer
+    # the reference than 0 N at once (offline: deterministic, no timing).
+    peak = {loss['policy']: loss['max_error_m'] for loss in losses if loss['loss_ms'] == 200}
+    assert peak['coast 100 ms, restart (default)'] < 0.5 * peak['0 N, in place']
 
 
 def test_soak_quick_keeps_the_memory_of_every_process_flat(tmp_path):

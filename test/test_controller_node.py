@@ -36,14 +36,7 @@ PERIOD = 1e-3  # [s] default control period
 STALE_PERIODS = 5  # the default
 RESTART_PERIODS = 1000  # set by the sensor-loss test
 NODE = '/backstepping_controller'
-# The restart transient is compared with the first start over the same reference time: the
-# sine's force grows from 0.02 N at 0.1 s to 20 N at 0.37 s, so a count of statuses, which a
-# busy machine's late periods stretch over more reference time, is no measure.
-RESTART_WINDOW = 0.1  # [s] of reference time after the first start and after the restart
-# Stated limit of the restart transient [N]: over RESTART_WINDOW the largest force after a
-# restart may exceed that after the first start by this much (late periods change the law's
-# filter states a little); resuming in place after the same hold saturates at 60 N here.
-FORCE_TOLERANCE = 1.0
+FEED_POSITION = 0.15  # [m] the sensor feed's constant piston position
 
 
 def test_the_default_config_holds_the_core_defaults():
@@ -131,8 +124,10 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     assert any(status['force'] != 0.0 for status in statuses)
     message, values = listener.wait_for_state('running')
     assert values['law'] == 'backstepping' and values['control_rate'] == '1000'
-    # [Hz] 1 kHz, less when busy
-    assert machine.rate_floor(1000.0, 0.5) < float(values['achieved_rate']) < 1050.0
+    # 1 kHz, never more; less only on a machine too busy to hold it, and then the node says so.
+    achieved = float(values['achieved_rate'])
+    assert achieved < 1050.0
+    assert achieved > 500.0 or 'does not hold 1000 Hz' in process.output(), achieved
     ended = process.terminate()
     assert (ended.returncode, ended.killed) == (0, False), process.output()
     assert ended.elapsed < machine.limit(0.0, 2.0)
@@ -205,9 +200,10 @@ def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
 
 
 @pytest.mark.timeout(60)
-def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_node, machine):
-    # 1 s instead of the default 0.2 s between a resume in place and a restart: a loaded
-    # machine can stretch the test's own short loss (two parameter calls) past 0.2 s.
+def test_sensor_loss_keeps_the_command_then_holds_zero_force_names_the_sensor_and_resumes(
+        running, ros_node, machine):
+    # 1 s instead of the default 0 between a resume in place and a restart: a loaded machine
+    # can stretch the test's own short loss (two parameter calls) well past its length.
     process, listener = running(piston=True, restart_periods=RESTART_PERIODS)
     listener.wait('0.3 s of control', lambda: len(listener.statuses) >= 300)
 
@@ -223,34 +219,32 @@ def test_sensor_loss_holds_zero_force_names_the_sensor_and_resumes(running, ros_
     resumed = listener.statuses_since(resume)[0]['time']
     assert before < resumed < before + RESTART_PERIODS * PERIOD
 
-    # A long one restarts the controller from the measured state.
+    # A long one: the last command for the coast limit, then 0 N, then a restart from the
+    # measured state on the running reference.
     set_fault(ros_node, 'silent', ['cylinder'])
     _, values = listener.wait_for_state('holding: stale cylinder/position')
     assert values['problems'].startswith('cylinder/position stale: last sample')
+    assert int(values['coasts']) > 0
     last_sample = listener.pistons[-1].time
     after_loss = [item for item in listener.statuses if item.time > last_sample]
     # The law stops within the stale limit (plus what was in flight to this busy test process;
     # without the limit it would go on for the whole hold).
     assert len(after_loss) <= STALE_PERIODS + machine.limit(0.0, 10 * PERIOD) / PERIOD
+    held_from = listener.statuses_since(0.0)[-1]['time']
     time.sleep(1.5 * RESTART_PERIODS * PERIOD)
-    # From the first 0 N: commands of the law sent before the hold can reach this busy process
-    # after the diagnostics that announced it.
+    # From the first 0 N: the kept commands and those of the law sent before the hold come
+    # first.
     held = list(itertools.dropwhile(lambda force: force != 0.0,
                                     listener.commands_since(last_sample)))
     assert len(held) > 20 and set(held) == {0.0}
     resume = time.monotonic()
     set_fault(ros_node, 'none', ['cylinder'])
-    listener.wait(f'{RESTART_WINDOW} s of control after the resume', lambda: any(
-        status['time'] > RESTART_WINDOW for status in listener.statuses_since(resume)))
-    resumed = listener.statuses_since(resume)
-    # The reference clock starts again at zero: the resume is the first start once more (the
-    # feed holds the state of the first start), and so is its force.
-    assert resumed[0]['time'] < 2 * PERIOD
-    started, restarted = (
-        [abs(status['force']) for status in itertools.takewhile(
-            lambda status: status['time'] <= RESTART_WINDOW, statuses)]
-        for statuses in (listener.statuses_since(0.0), resumed))
-    assert max(restarted) <= max(started) + FORCE_TOLERANCE, (max(restarted), max(started))
+    listener.wait('control after the resume', lambda: listener.statuses_since(resume))
+    first = listener.statuses_since(resume)[0]
+    # The reference time ran on through the 1.5 s hold, and the estimator starts again from
+    # the measured position.
+    assert first['time'] > held_from + RESTART_PERIODS * PERIOD
+    assert first['estimated_position'] == pytest.approx(FEED_POSITION, abs=1e-5)
     assert listener.wait_for_state('running')[1]['restarts'] == '1'
 
     set_fault(ros_node, 'silent')

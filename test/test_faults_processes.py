@@ -18,6 +18,7 @@ from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from hydro_backstepping.core.control_loop import COAST_LIMIT
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.controller_node import QOS
 from hydro_backstepping.nodes.status import decode
@@ -133,7 +134,8 @@ def test_controller_stopped_mid_trial_sends_0_n_and_the_plant_holds(trial, sig):
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_plant_stopped_mid_trial_the_controller_holds_0_n_within_its_stale_limit(trial, sig):
+def test_plant_stopped_mid_trial_the_controller_holds_0_n_within_its_stale_and_coast_limits(
+        trial, sig):
     listener = trial['listener']
     stop(trial, 'plant', sig)
     last_sample = max(item.time for item in trial['tape']['current'])
@@ -143,7 +145,7 @@ def test_plant_stopped_mid_trial_the_controller_holds_0_n_within_its_stale_limit
     zero = next(item.time for item in listener.commands
                 if item.time > last_sample and item.msg.data == 0.0)
     reaction('plant stops -> controller commands 0 N', zero - last_sample,
-             trial['machine'].limit(STALE_LIMIT, HOLD_MARGIN))
+             trial['machine'].limit(STALE_LIMIT + COAST_LIMIT, HOLD_MARGIN))
     stop(trial, 'controller', sig)
     stop_recorder_and_read(trial, sig)
 

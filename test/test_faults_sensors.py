@@ -15,6 +15,7 @@ import pytest
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Float64
 
+from hydro_backstepping.core.control_loop import COAST_LIMIT
 from hydro_backstepping.nodes.controller_node import QOS
 from hydro_backstepping.tools.share import config_file
 
@@ -31,8 +32,9 @@ from support.nodes import (
 from support.polling import wait_for
 
 STALE_LIMIT = 5e-3  # [s] stale_periods 5 at 1 kHz, the default
-# A fault seen by this process -> the 0 N seen by it: the stale limit (silence only), then a
-# control period, two deliveries and the scheduling, which the margin covers on a quiet machine.
+# A fault seen by this process -> the 0 N seen by it: for a silence the stale limit and the
+# coast limit (the last command kept meanwhile), then a control period, two deliveries and the
+# scheduling, which the margin covers on a quiet machine.
 HOLD_MARGIN = 0.05  # [s]
 RESUME_MARGIN = 0.05  # [s] good data seen -> the law's first status seen
 STOPPED_MARGIN = 0.02  # [s] after the first 0 N no status may come (the law does not run)
@@ -114,8 +116,8 @@ def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_withou
     onset = fault_onset(tape, sensors, fault, set_at)
     zero_at = first_zero(listener, onset)
     name = f'{"all sensors" if len(sensors) > 1 else SENSOR_TOPICS[sensors[0]]} {fault}'
-    reaction(f'{name} -> 0 N command', zero_at - onset,
-             machine.limit(STALE_LIMIT, HOLD_MARGIN))
+    late_only = STALE_LIMIT + COAST_LIMIT if fault == 'silent' else 0.0
+    reaction(f'{name} -> 0 N command', zero_at - onset, machine.limit(late_only, HOLD_MARGIN))
     # The hold goes on at the control rate (test_controller_node checks the rate): the next
     # HELD_COMMANDS commands are all 0 N, however late this process receives them.
     assert set(listener.next_commands(time.monotonic(), HELD_COMMANDS, 2.0)) == {0.0}

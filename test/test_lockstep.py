@@ -5,6 +5,7 @@ bag equals, bit for bit, the offline simulation of the same parameter file (the 
 offline twin), whatever the machine's speed or load; only the wall time changes.
 """
 
+import itertools
 import json
 import os
 import re
@@ -25,6 +26,7 @@ from hydro_backstepping.core.control_loop import (
     PISTON_PRESSURE,
     ROD_PRESSURE,
     SPOOL_POSITION,
+    STATUS_FIELDS,
     ControlLoop,
     OverrunWatch,
     control_ratio,
@@ -149,38 +151,77 @@ def test_the_loop_waits_for_every_sensor_then_runs_the_law(rig):
     assert (loop.ticks, loop.steps) == (2, 1)
 
 
-def test_a_stale_sensor_holds_zero_newtons_and_a_short_hold_resumes_in_place(rig):
-    loop, plant, sensors = rig
+def run_periods(loop, plant, sensors, first, last, skip=()):
+    """Run periods ``first`` to ``last - 1`` of the closed loop; return the last output."""
+    for k in range(first, last):
+        feed(loop, k * loop.period, sensors.measure(plant.state), skip)
+        output = loop.step(k * loop.period)
+        plant.advance(output.force, loop.period)
+    return output
+
+
+def test_late_samples_keep_the_last_command_then_a_loss_holds_zero_newtons():
+    controller, plant, sensors = Scenario().build()
+    loop = ControlLoop.around(controller, stale_periods=5, coast_limit=0.0105)
     period = loop.period
-    measurement = sensors.measure(plant.state)
-    for k in range(10):
-        feed(loop, k * period, measurement)
-        assert loop.step(k * period).verdict.state == RUNNING
-    for k in range(10, 20):  # the encoder stops
-        feed(loop, k * period, measurement, skip=(PISTON_POSITION,))
-        output = loop.step(k * period)
-    assert output.force == 0.0 and output.verdict.state == HOLDING
-    assert output.verdict.problems[0][1].startswith('stale: last sample')
+    running = run_periods(loop, plant, sensors, 0, 500)
+    assert running.verdict.state == RUNNING and running.force != 0.0
+    # The encoder stops: its last sample is at 499 periods, fresh for 5 periods.
+    last = run_periods(loop, plant, sensors, 500, 504, skip=(PISTON_POSITION,))
+    assert last.verdict.state == RUNNING
+    outputs = [run_periods(loop, plant, sensors, k, k + 1, skip=(PISTON_POSITION,))
+               for k in range(504, 520)]
+    # The law runs until the 5-period stale limit (504 is on it, either side by rounding),
+    # then the last command is kept for the 10.5 ms coast limit, then 0 N.
+    laws = list(itertools.takewhile(lambda output: output.status is not None, outputs))
+    coasting = list(itertools.takewhile(lambda output: output.force != 0.0,
+                                        outputs[len(laws):]))
+    held = outputs[len(laws) + len(coasting):]
+    assert len(laws) <= 1 and len(coasting) == loop.coasts == 11
+    for output in coasting:
+        assert output.verdict.state == HOLDING and output.verdict.late
+        assert output.status is None and output.force == (laws or [last])[-1].force
+    assert held and all(output.force == 0.0 for output in held)
+    assert held[-1].verdict.problems[0][1].startswith('stale')
     assert loop.watch.hold_events == 1
-    feed(loop, 20 * period, measurement)
-    output = loop.step(20 * period)
+    # The default resume restarts from the measured state; the reference time runs on.
+    position = plant.state.piston_position
+    output = run_periods(loop, plant, sensors, 520, 521)
+    assert output.verdict.restart and loop.restarts == 1
+    assert output.status[STATUS_FIELDS.index('time')] == pytest.approx(520 * period)
+    # The estimator starts again from the measurement (a 1 um encoder).
+    assert output.status[STATUS_FIELDS.index('estimated_position')] == pytest.approx(
+        position, abs=1e-5)
+
+
+def test_an_invalid_sample_holds_zero_newtons_at_once_and_a_short_hold_resumes_in_place():
+    controller, plant, sensors = Scenario().build()
+    loop = ControlLoop.around(controller, restart_periods=200)
+    period = loop.period
+    run_periods(loop, plant, sensors, 0, 300)
+    loop.sample(PISTON_POSITION, 300 * period, 300 * period, float('nan'))
+    output = loop.step(300 * period)
+    assert output.force == 0.0 and not output.verdict.late and loop.coasts == 0
+    assert output.verdict.problems[0][1].startswith('invalid: value nan')
+    output = run_periods(loop, plant, sensors, 301, 302)
     assert output.verdict.state == RUNNING and not output.verdict.restart
-    assert output.status[0] == pytest.approx(20 * period)  # the reference time ran on
+    assert output.status[STATUS_FIELDS.index('time')] == pytest.approx(301 * period)
 
 
-def test_a_long_hold_restarts_the_reference_clock(rig):
+def test_a_long_hold_restarts_on_the_running_reference_never_from_its_start(rig):
     loop, plant, sensors = rig
     period = loop.period
-    measurement = sensors.measure(plant.state)
-    feed(loop, 0.0, measurement)
-    loop.step(0.0)
-    loop.sample(PISTON_POSITION, period, period, float('nan'))
-    assert loop.step(period).verdict.problems[0][1].startswith('invalid: value nan')
-    later = 500 * period  # longer than the 200 periods of RESTART_PERIODS
-    feed(loop, later, measurement)
-    output = loop.step(later)
+    run_periods(loop, plant, sensors, 0, 1000)
+    loop.sample(PISTON_POSITION, 1000 * period, 1000 * period, float('nan'))
+    assert loop.step(1000 * period).force == 0.0
+    output = run_periods(loop, plant, sensors, 1400, 1401)
     assert output.verdict.restart and loop.restarts == 1
-    assert output.status[0] == 0.0
+    reference_time = output.status[STATUS_FIELDS.index('time')]
+    assert reference_time == pytest.approx(1400 * period)
+    reference = Scenario().reference  # the rig's
+    assert output.status[STATUS_FIELDS.index('reference_position')] == pytest.approx(
+        reference.sample(reference_time)[0])
+    assert abs(reference.sample(reference_time)[0] - reference.sample(0.0)[0]) > 0.04
 
 
 def test_late_periods_are_counted_in_the_clock_of_the_caller(rig):
@@ -346,7 +387,7 @@ def test_two_rigs_in_one_domain_each_keep_their_own_clock(node_process, tmp_path
     """Two lockstep rigs under their own namespaces and remapped clocks: no crosstalk."""
     params = lockstep_parameters(tmp_path)
     rigs = ('rig1', 'rig2')
-    processes = [start_node(node_process, f'hydro_backstepping.{module}', params,
+    processes = [start_node(node_process, f'hydro_backstepping.nodes.{module}', params,
                             f'{rig} {module}', '-r', f'__ns:=/{rig}',
                             '-r', f'/clock:=/{rig}/clock')
                  for rig in rigs for module in ('controller_node', 'plant_node')]

@@ -61,8 +61,8 @@ def test_waits_until_every_required_sensor_has_a_sample_and_names_the_missing_on
     assert verdict.problems == (('cylinder/rod_pressure', 'no sample received yet'),)
     feed_all(watch, 1e-3, REQUIRED[3:])  # the optional coil current never arrives
     verdict = watch.poll(1e-3)
-    assert verdict == (RUNNING, (), False, True)
-    assert watch.poll(1.5e-3) == (RUNNING, (), False, False)
+    assert verdict == (RUNNING, (), False, True, False, 0.0)
+    assert watch.poll(1.5e-3) == (RUNNING, (), False, False, False, 0.0)
 
 
 def test_a_sensor_older_than_the_stale_limit_holds_the_loop_and_is_named():
@@ -75,7 +75,13 @@ def test_a_sensor_older_than_the_stale_limit_holds_the_loop_and_is_named():
     assert verdict.state == HOLDING and verdict.changed
     assert verdict.problems == (('cylinder/position',
                                  'stale: last sample 6.0 ms ago, limit 5.0 ms'),)
-    assert watch.poll(7e-3).state == HOLDING
+    assert verdict.late and verdict.held_for == 0.0  # only late data: the loop may coast
+    verdict = watch.poll(7e-3)
+    assert verdict.state == HOLDING and verdict.late
+    assert verdict.held_for == pytest.approx(1e-3)
+    # An invalid sample beside the late one is no longer only late data.
+    watch.update('cylinder/rod_pressure', 7e-3, 7e-3, math.nan)
+    assert not watch.poll(7e-3).late
     assert watch.stale_events == {'spool/position': 0, 'cylinder/position': 1,
                                   'cylinder/piston_pressure': 0, 'cylinder/rod_pressure': 0,
                                   'solenoid/current': 1}
@@ -95,12 +101,13 @@ def test_an_invalid_sample_holds_until_the_next_valid_one(value, velocity, reaso
     assert watch.poll(0.0).state == RUNNING
     assert watch.update('cylinder/position', 1e-3, 1e-3, value, velocity) == reason[9:]
     verdict = watch.poll(1e-3)
-    assert verdict.state == HOLDING
+    assert verdict.state == HOLDING and not verdict.late  # wrong data, not late data
     assert verdict.problems == (('cylinder/position', reason),)
     assert watch.usable('cylinder/position', 1e-3) is None
     assert watch.update('cylinder/position', 2e-3, 2e-3, 0.151, 0.02) is None
     verdict = watch.poll(2e-3)
-    assert verdict == (RUNNING, (), False, True)  # a one-period hold resumes without restart
+    # A one-period hold resumes without a restart.
+    assert verdict == (RUNNING, (), False, True, False, 0.0)
     assert watch.usable('cylinder/position', 2e-3) == (0.151, 0.02, 2e-3, 2e-3)
     assert watch.invalid_samples['cylinder/position'] == 1
 
@@ -126,12 +133,12 @@ def test_only_a_hold_longer_than_restart_after_ends_in_a_restart():
     watch.update('spool/position', 1e-3, 1e-3, math.nan)
     assert watch.poll(1e-3).state == HOLDING
     feed_all(watch, 11e-3)
-    assert watch.poll(11e-3) == (RUNNING, (), False, True)  # held exactly 10 ms
+    assert watch.poll(11e-3) == (RUNNING, (), False, True, False, 0.0)  # held exactly 10 ms
     watch.update('spool/position', 12e-3, 12e-3, math.nan)
     assert watch.poll(12e-3).state == HOLDING
     feed_all(watch, 22.5e-3)
-    assert watch.poll(22.5e-3) == (RUNNING, (), True, True)  # held 10.5 ms
-    assert watch.poll(23e-3) == (RUNNING, (), False, False)  # once only
+    assert watch.poll(22.5e-3) == (RUNNING, (), True, True, False, 0.0)  # held 10.5 ms
+    assert watch.poll(23e-3) == (RUNNING, (), False, False, False, 0.0)  # once only
     assert watch.hold_events == 2
 
 

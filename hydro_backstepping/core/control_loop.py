@@ -34,7 +34,12 @@ PISTON_PRESSURE, ROD_PRESSURE = 'cylinder/piston_pressure', 'cylinder/rod_pressu
 COIL_CURRENT = 'solenoid/current'
 LATE_PERIOD = 1.5  # a step more than this many periods after the previous one is late
 STALE_PERIODS = 5  # default: a sample older than this many periods is stale
-RESTART_PERIODS = 200  # default: a longer hold restarts the controller
+# Defaults from ``python -m benchmarks resume``: of the policies measured, bridging late samples
+# with the last command for up to 0.1 s and re-seeding the estimator at every resume gives the
+# smallest excursion from the running reference (mean 7.2 mm over losses up to 0.5 s, against
+# 11.5 mm for 0 N at once and an in-place resume).
+RESTART_PERIODS = 0  # default: a longer hold restarts the controller from the measured state
+COAST_LIMIT = 0.1  # [s] default: late samples keep the last command this long, then 0 N
 
 
 def seconds(nanoseconds):
@@ -71,7 +76,7 @@ def control_ratio(control_period, sensor_period):
 class LoopOutput(NamedTuple):
     """What one period gives: the command, the status of the step, the verdict on the sensors."""
 
-    force: float  # [N] to publish, finite, 0 while holding
+    force: float  # [N] to publish, finite: the last command while coasting, 0 while holding
     status: Optional[list]  # STATUS_FIELDS values when the law ran, else None
     verdict: object  # sensor_watch.Verdict
 
@@ -86,12 +91,15 @@ class ControlLoop:
         Its stale and restart limits are in the clock of the times passed to :meth:`step`.
     statistics_window : int
         Compute times kept for the percentiles of the diagnostics (the last this many steps).
+    coast_limit : float
+        Longest hold [s] bridged with the last command when every problem is a late (stale)
+        sample; a longer one, or any missing or invalid sample, commands 0 N.
 
     Attributes
     ----------
-    ticks, steps, late_periods, restarts, non_finite_outputs : int
+    ticks, steps, late_periods, restarts, coasts, non_finite_outputs : int
         Periods run, periods where the law ran, late periods, restarts after a long hold,
-        non-finite values replaced by 0 in the output.
+        periods that kept the last command, non-finite values replaced by 0 in the output.
     fault_counts : dict of int to int
         Steps per fault code of the controller.
     last_fault : int
@@ -100,14 +108,19 @@ class ControlLoop:
         Compute time [s] of the last ``statistics_window`` steps (a ring).
     """
 
-    def __init__(self, controller, watch, statistics_window=1000):
+    def __init__(self, controller, watch, statistics_window=1000, coast_limit=COAST_LIMIT):
+        if not coast_limit >= 0.0:
+            raise ValueError(f'coast_limit must be >= 0 s, got {coast_limit!r}')
         self.controller = controller
         self.watch = watch
         self.period = controller.period
+        self.coast_limit = coast_limit
         self.ticks = 0
         self.steps = 0
         self.late_periods = 0
         self.restarts = 0
+        self.coasts = 0
+        self._last_force = 0.0
         self.non_finite_outputs = 0
         self.fault_counts = dict.fromkeys(FAULT_NAMES, 0)
         self.last_fault = 0
@@ -120,11 +133,21 @@ class ControlLoop:
         self.reject = watch.reject
 
     @classmethod
-    def around(cls, controller, stale_periods=STALE_PERIODS, restart_periods=RESTART_PERIODS):
-        """Return the loop around ``controller``: its model's sensors, limits in periods."""
+    def around(cls, controller, stale_periods=STALE_PERIODS, restart_periods=RESTART_PERIODS,
+               coast_limit=COAST_LIMIT, statistics_window=1000):
+        """Return the loop around ``controller``: its model's sensors, limits in periods.
+
+        The node's loop parameters (``stale_periods``, ``restart_periods``, ``coast_limit``)
+        are this method's keywords.
+        """
         period = controller.period
         return cls(controller, SensorWatch(sensor_channels(controller.model),
-                                           stale_periods * period, restart_periods * period))
+                                           stale_periods * period, restart_periods * period),
+                   statistics_window, coast_limit)
+
+    def coasting(self, verdict):
+        """Whether a period with ``verdict`` keeps the last command: late samples, short hold."""
+        return verdict.late and verdict.held_for <= self.coast_limit
 
     def recent_compute_times(self):
         """Compute times [s] of the steps in the window, oldest first not guaranteed."""
@@ -146,7 +169,11 @@ class ControlLoop:
         watch = self.watch
         verdict = watch.poll(now)
         if verdict.state != RUNNING:
+            if self.coasting(verdict):
+                self.coasts += 1
+                return LoopOutput(self._last_force, None, verdict)
             self.controller.hold()
+            self._last_force = 0.0
             return LoopOutput(0.0, None, verdict)
         if verdict.restart:
             self.controller.restart()
@@ -174,7 +201,8 @@ class ControlLoop:
                 if not math.isfinite(value):
                     values[index] = 0.0
                     self.non_finite_outputs += 1
-        return LoopOutput(self.finite(status.force), values, verdict)
+        self._last_force = self.finite(status.force)
+        return LoopOutput(self._last_force, values, verdict)
 
     def finite(self, force):
         """Return ``force`` [N], or 0 N (counted) when it is not finite."""

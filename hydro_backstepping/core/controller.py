@@ -110,6 +110,7 @@ class TrackingController:
         self._law = law
         self._backstepping_gains = backstepping_gains
         self._reference = reference
+        self._reseed = False  # the next step seeds the estimator from its measurement
         self._estimator = StateEstimator(model, period, estimator_options)
         self._pid = PositionPid(model, pid_gains, period)
         self._start_time = None
@@ -141,8 +142,12 @@ class TrackingController:
         return self._start_time is not None
 
     def restart(self):
-        """Stop the reference clock and forget the estimator and integrator state."""
-        self._start_time = None
+        """Forget the estimator and integrator state; the reference clock runs on.
+
+        The next step seeds the estimator from its measurement and the law takes the running
+        reference from there: it never goes back to x_d(0).
+        """
+        self._reseed = True
         self._applied_force = 0.0
         self._pid.reset()
         self._estimates = initial_estimates(self.model)
@@ -228,6 +233,9 @@ class TrackingController:
                 return self._refuse(now, FAULT_BAD_MEASUREMENT)
         if self._start_time is None:
             self._start_time = now
+            self._reseed = True
+        if self._reseed:
+            self._reseed = False
             self._last_state = self._estimator.reset(measurement)
             self._pid.reset()
         elapsed = now - self._start_time

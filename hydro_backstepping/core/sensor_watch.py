@@ -9,18 +9,14 @@ usable when
 - its newest sample is invalid: a non-finite value or velocity, a value outside the sensor's
   physical range (:func:`sensor_channels`), or a timestamp earlier than the previous sample's.
 
-While any required sensor is not usable the loop holds (0 N: the spring centres the spool and
-the cylinder stops).  Resuming: a hold longer than ``restart_after`` ends with ``restart`` set,
-and the controller then restarts (reference clock from t = 0, estimator re-seeded from the
-measurement); a shorter hold resumes in place.  Either transient is bounded, and the command
-is limited to +-F_max, but they grow differently.  In place, the error is how far the
-reference moved on during the hold plus the estimator catching up: it grows with the length
-of the loss.  After a restart, the error is the distance from the measured position to
-x_d(0), whatever the loss lasted.  ``python -m benchmarks resume`` measures both
-on the default 0.05 m sine: for losses up to about 0.2 s resuming in place gives the smaller
-error at every phase tested except where the piston happens to sit at x_d(0) (100 ms lost:
-max |e| 2.5-15 mm in place, 0.3-50 mm after a restart), so the node restarts only after
-longer holds.
+While any required sensor is not usable the loop holds.  The verdict says whether the hold
+is only late data (``late``: every problem is a stale sample, none missing or invalid) and
+how long it has lasted (``held_for``): the
+:class:`~hydro_backstepping.core.control_loop.ControlLoop` bridges a short late gap with the
+last command and commands 0 N for a real loss (the spring centres the spool and the cylinder
+stops).  A hold longer than ``restart_after`` ends with ``restart`` set, and the controller
+then restarts from the measured state (estimator re-seeded; the reference's time runs on); a
+shorter hold resumes in place.  ``python -m benchmarks resume`` measures the policies.
 
 Timestamps are compared only with the same sensor's previous timestamp, never with this
 machine's clock, so the plant may run on another host.  Receive times are this process's
@@ -77,6 +73,8 @@ class Verdict(NamedTuple):
     problems: tuple  # (sensor name, reason) for each required sensor that is not usable
     restart: bool  # run from a controller restart: the first period after a long hold
     changed: bool  # the state differs from the previous poll's
+    late: bool  # holding only for stale samples: every problem is data late, none is wrong
+    held_for: float  # [s] since the hold began, 0 unless HOLDING
 
 
 def sensor_channels(model, margin=RANGE_MARGIN):
@@ -217,6 +215,7 @@ class SensorWatch:
     def poll(self, now):
         """Decide whether the loop runs at ``now`` [s]; see :class:`Verdict`."""
         problems = []
+        late = True
         for name, channel in self.channels.items():
             sample = self.samples[name]
             stale = sample is not None and now - sample.receive_time > self.stale_limit
@@ -224,17 +223,22 @@ class SensorWatch:
                 self._stale[name] = stale
                 if stale:
                     self.stale_events[name] += 1
-            if channel.required and (stale or sample is None
-                                     or self._invalid_reason[name] is not None):
-                problems.append((name, self.problem(name, now)))
+            if channel.required:
+                wrong = sample is None or self._invalid_reason[name] is not None
+                if wrong or stale:
+                    problems.append((name, self.problem(name, now)))
+                    late = late and not wrong
         previous = self.state
         restart = False
+        held_for = 0.0
         if problems:
             if previous == RUNNING:
                 self.state = HOLDING
                 self.hold_events += 1
                 self._hold_start = now
+            held_for = now - self._hold_start if self.state == HOLDING else 0.0
         else:
             restart = previous == HOLDING and now - self._hold_start > self.restart_after
             self.state = RUNNING
-        return Verdict(self.state, tuple(problems), restart, self.state != previous)
+        return Verdict(self.state, tuple(problems), restart, self.state != previous,
+                       bool(problems) and late, held_for)

@@ -55,6 +55,7 @@ from hydro_backstepping.core.backstepping import (
     BacksteppingGains,
 )
 from hydro_backstepping.core.control_loop import (
+    COAST_LIMIT,
     COIL_CURRENT,
     RESTART_PERIODS,
     STALE_PERIODS,
@@ -73,7 +74,7 @@ from hydro_backstepping.core.reference import (
     within_stroke,
     within_valve_speed,
 )
-from hydro_backstepping.core.sensor_watch import RUNNING, WAITING, SensorWatch, sensor_channels
+from hydro_backstepping.core.sensor_watch import RUNNING, WAITING
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
 from hydro_backstepping.nodes.ros_parameters import (
@@ -129,11 +130,21 @@ LOOP_SPECS = (
     ParameterSpec('stale_periods', STALE_PERIODS, '', (1, 1000),
                   'A sensor sample older than this many control periods is stale: the loop '
                   'holds 0 N.', read_only=True),
+    ParameterSpec('coast_limit', COAST_LIMIT, 's', (0.0, 10.0),
+                  'Late (stale) sensor samples keep the last command for up to this long; '
+                  'then, and at once for a missing or invalid sample, the loop holds 0 N.',
+                  read_only=True),
     ParameterSpec('restart_periods', RESTART_PERIODS, '', (0, 1000000),
-                  'A hold longer than this many control periods ends in a controller restart '
-                  '(reference clock from zero, estimator from the measurement); a shorter one '
-                  'resumes in place.', read_only=True),
+                  'A hold longer than this many control periods ends in a restart from the '
+                  'measured state (estimator re-seeded, the reference time runs on); a '
+                  'shorter one resumes in place.', read_only=True),
 )
+LOOP_SETTINGS = ('stale_periods', 'restart_periods', 'coast_limit')
+
+
+def loop_settings(values):
+    """Return the loop parameters among ``values``, as ControlLoop.around takes them."""
+    return {name: values[name] for name in LOOP_SETTINGS}
 
 
 
@@ -285,10 +296,8 @@ class ControllerNode(Node):
                                                                                    values)
         controller = TrackingController(self.model, law, backstepping_gains, pid_gains,
                                         reference, estimator, self.period, extension)
-        stale_limit = loop['stale_periods'] * self.period
-        self.loop = ControlLoop(controller, SensorWatch(
-            sensor_channels(self.model), stale_limit, loop['restart_periods'] * self.period),
-            statistics_window=max(1, round(1.0 / self.period)))
+        self.loop = ControlLoop.around(controller, **loop_settings(loop),
+                                       statistics_window=max(1, round(1.0 / self.period)))
         self.controller, self.watch = controller, self.loop.watch
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -328,6 +337,7 @@ class ControllerNode(Node):
                 (self._stamped_publisher, self._command_publisher, self._status_publisher))
 
         self._problems = ()
+        self._coasting = False  # the latest period kept the last command (late samples)
         self._overrun = None if lockstep else OverrunWatch(self.period)
         self._overload = ''  # the overrun message while the loop does not hold its rate
         self._faults_reported = 0  # fault steps counted by the previous diagnostics
@@ -344,7 +354,8 @@ class ControllerNode(Node):
         self._warn_beyond_physics(reference)
         self.get_logger().info(
             f'{self.controller.law} law at {1.0 / self.period:g} Hz ({self.clock.time_mode}), '
-            f'stale after {1e3 * stale_limit:g} ms; waiting for {", ".join(required)}')
+            f'stale after {1e3 * self.watch.stale_limit:g} ms, last command kept for '
+            f'{1e3 * self.loop.coast_limit:g} ms; waiting for {", ".join(required)}')
 
     # Parameters ------------------------------------------------------------------------------
 
@@ -449,11 +460,12 @@ class ControllerNode(Node):
         output = self.loop.step(now)
         verdict = output.verdict
         self._problems = verdict.problems
+        coasted, self._coasting = self._coasting, self.loop.coasting(verdict)
         self.publish_command(output.force, stamp)
         if output.status is None:
-            self._warn_hold(verdict)
+            self._warn_hold(verdict, coasted)
             return
-        if verdict.changed:
+        if verdict.changed and self._log_due('running'):
             self.get_logger().info(
                 'all sensors usable: running' + (', controller restarted from the measured '
                                                  'state' if verdict.restart else ''))
@@ -502,12 +514,17 @@ class ControllerNode(Node):
             # go with the publishers' history.
             wait_for_acks((self._status_publisher, self._command_publisher))
 
-    def _warn_hold(self, verdict):
+    def _warn_hold(self, verdict, coasted):
+        """Log a period without the law, throttled; ``coasted``: the previous period coasted."""
         what = '; '.join(f'{name} {reason}' for name, reason in verdict.problems)
         if verdict.state == WAITING:
             if self._log_due('waiting'):
                 self.get_logger().info(f'waiting for sensors, commanding 0 N: {what}')
-        elif verdict.changed:
+        elif self._coasting:
+            if self._log_due('coasting'):
+                self.get_logger().warning(f'sensors late, keeping the last command for up to '
+                                          f'{1e3 * self.loop.coast_limit:g} ms: {what}')
+        elif verdict.changed or coasted:
             if self._log_due('holding'):
                 self.get_logger().warning(f'holding at 0 N: {what}')
         elif self._log_due('holding'):
@@ -518,8 +535,9 @@ class ControllerNode(Node):
     def state_text(self):
         """Return the loop state in a few words.
 
-        ``running``, ``waiting for sensors: <sensors>`` or ``holding: stale <sensor>`` (or
-        ``invalid <sensor>``).
+        ``running``, ``waiting for sensors: <sensors>``, ``coasting: stale <sensor>`` (late
+        samples, the last command kept) or ``holding: stale <sensor>`` (or ``invalid
+        <sensor>``: 0 N).
         """
         state = self.watch.state
         silence = self._handshake.silence() if self._stamped_publisher is not None else 0.0
@@ -530,8 +548,8 @@ class ControllerNode(Node):
             return 'running'
         if state == WAITING:
             return 'waiting for sensors: ' + ', '.join(name for name, _ in self._problems)
-        return 'holding: ' + ', '.join(f'{reason.split(":")[0]} {name}'
-                                       for name, reason in self._problems)
+        problems = ', '.join(f'{reason.split(":")[0]} {name}' for name, reason in self._problems)
+        return ('coasting: ' if self._coasting else 'holding: ') + problems
 
     def _judge_overrun(self):
         """In wall mode: say once a while when this machine does not hold the control rate."""
@@ -565,6 +583,7 @@ class ControllerNode(Node):
             'steps': loop.steps,
             'late_periods': loop.late_periods,
             'holds': watch.hold_events,
+            'coasts': loop.coasts,
             'restarts': loop.restarts,
             'non_finite_outputs': loop.non_finite_outputs,
             'problems': '; '.join(f'{name} {reason}' for name, reason in self._problems),

@@ -15,11 +15,11 @@ from hydro_backstepping.core.control_loop import ControlLoop
 from hydro_backstepping.core.controller import ControllerStatus, TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.core.sensor_watch import SensorWatch, sensor_channels
 from hydro_backstepping.nodes.controller_node import (
     LOOP_SPECS,
     _section,
     estimator_specs,
+    loop_settings,
     runtime_config,
     runtime_specs,
 )
@@ -98,9 +98,7 @@ def build_twin(parameters_text):
     period = clock.control_period
     controller = TrackingController(model, law, backstepping_gains, pid_gains, reference,
                                     estimator, period, extension)
-    loop = ControlLoop(controller, SensorWatch(
-        sensor_channels(model), loop_values['stale_periods'] * period,
-        loop_values['restart_periods'] * period))
+    loop = ControlLoop.around(controller, **loop_settings(loop_values))
     return loop, plant, sensors, clock.sensor_period
 
 
