@@ -9,12 +9,19 @@ plant's sensor rate and the control rate both set to the rate, and reads the tri
 achieved control rate, missed periods (longer than 1.5 periods), period jitter,
 sensor-to-command latency and step compute time (p50/p99/max), CPU per process, and per topic
 the messages recorded and the plant ticks missing on a sensor topic that the others recorded.
-The cases run one after the other in one invocation, so their numbers compare.
+``--realtime PRIORITY`` runs every case again with both loops on SCHED_FIFO at that priority.
+
+The floor: at each rate, a bare rclpy pair with the package's traffic and nothing else
+(:mod:`benchmarks.bare_pair`) runs as long as a case, and the CPU per period of the plant and
+the controller (their CPU share over the run divided by the periods: the achieved control
+rate, the nominal sensor rate) is set beside the pair's.  The cases run one after the other in
+one invocation, so their numbers compare.
 """
 
 import argparse
 import itertools
 import json
+import math
 from pathlib import Path
 import re
 import subprocess
@@ -33,16 +40,17 @@ CPU_LINE = re.compile(r'CPU during the run: (.*)')
 
 
 def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall',
-              control_rate=None):
+              control_rate=None, realtime=None):
     """Run one trial at sensor ``rate`` [Hz]; return its report and each process's CPU share.
 
-    ``control_rate`` [Hz] defaults to ``rate``; ``time_mode`` is the trial's.
+    ``control_rate`` [Hz] defaults to ``rate``; ``time_mode`` is the trial's; ``realtime`` a
+    SCHED_FIFO priority for both loops, or None.
     """
     control_rate = rate if control_rate is None else control_rate
     document = yaml.safe_load(config_file().read_text())
     document['/**']['ros__parameters'].update(sensor_rate=float(rate),
                                               control_rate=float(control_rate))
-    name = f'{rate:g}-{control_rate:g}-{executor}-{time_mode}'
+    name = f'{rate:g}-{control_rate:g}-{executor}-{time_mode}-{realtime or 0}'
     params = folder / f'params-{name}.yaml'
     params.write_text(yaml.safe_dump(document, sort_keys=False))
     output = folder / f'trial-{name}'
@@ -50,7 +58,7 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall
     finished = subprocess.run(
         [sys.executable, '-m', 'hydro_backstepping.tools.trial', '--duration', str(duration),
          '--params-file', str(params), '--output', str(output), '--executor', executor,
-         '--time-mode', time_mode],
+         '--time-mode', time_mode, *(('--realtime', str(realtime)) if realtime else ())],
         capture_output=True, text=True, timeout=20 * duration + 300.0)
     if finished.returncode != 0:
         reason = (finished.stderr.strip().splitlines() or ['no message'])[-1]
@@ -66,8 +74,30 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall
     return json.loads((output / 'report.json').read_text()), cpu
 
 
+def bare_floor(rate, duration):
+    """Run the bare pair at ``rate`` [Hz] for ``duration`` s; CPU per period [s] of each role."""
+    roles = ('plant', 'controller')
+    processes = [subprocess.Popen(
+        [sys.executable, '-m', 'benchmarks.bare_pair', '--role', role, '--rate', str(rate),
+         '--duration', str(duration)], stdout=subprocess.PIPE, text=True) for role in roles]
+    floor = {}
+    for process in processes:
+        output, _ = process.communicate(timeout=duration + 120.0)
+        result = json.loads(output.strip().splitlines()[-1])
+        floor[result['role']] = result['cpu_seconds'] / max(1, result['periods'])
+    return floor
+
+
+def cpu_per_period(cpu, report, rate):
+    """CPU per period [s] of the plant (at ``rate``) and the controller (at its achieved rate)."""
+    achieved = report['timing']['rate']
+    return {'plant': cpu.get('plant', math.nan) / 100.0 / rate,
+            'controller': cpu.get('controller', math.nan) / 100.0 / achieved
+            if achieved > 0 else math.nan}
+
+
 def main(argv=None):
-    """Run the trials and print the timing and completeness tables."""
+    """Run the floor and the trials; print the timing, CPU and completeness tables."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rates', type=float, nargs='+', default=[1000.0, 2000.0],
                         help='control and sensor rates [Hz] (default 1000 2000)')
@@ -76,45 +106,65 @@ def main(argv=None):
     parser.add_argument('--executors', nargs='+', choices=EXECUTORS, default=list(EXECUTORS),
                         help='rclpy executors of both nodes, each run at every rate '
                              '(default: all)')
+    parser.add_argument('--realtime', type=int, metavar='PRIORITY',
+                        help='also run every case with both loops on SCHED_FIFO at PRIORITY')
     parser.add_argument('--quick', action='store_true',
                         help='3 s at 1 kHz per executor, for the smoke test')
     parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
     options = parser.parse_args(argv)
     rates, duration = ([1000.0], 3.0) if options.quick else (options.rates, options.duration)
-    timing_rows, message_rows, results = [], [], []
+    priorities = [None] + ([options.realtime] if options.realtime else [])
+    timing_rows, message_rows, cpu_rows, results, floors = [], [], [], [], {}
     with tempfile.TemporaryDirectory() as folder:
-        for rate, executor in itertools.product(rates, options.executors):
-            print(f'trial at {rate:g} Hz, {executor} executor, for {duration:g} s ...',
-                  flush=True)
-            case = {'rate': rate, 'executor': executor}
+        for rate in rates:
+            print(f'bare rclpy pair at {rate:g} Hz for {duration:g} s ...', flush=True)
+            floors[rate] = bare_floor(rate, duration)
+        for rate, executor, realtime in itertools.product(rates, options.executors,
+                                                          priorities):
+            scheduler = f'SCHED_FIFO {realtime}' if realtime else 'normal'
+            print(f'trial at {rate:g} Hz, {executor} executor, {scheduler} scheduler, for '
+                  f'{duration:g} s ...', flush=True)
+            case = {'rate': rate, 'executor': executor, 'realtime_priority': realtime or 0}
             try:
-                report, cpu = run_trial(rate, duration, Path(folder), executor)
+                report, cpu = run_trial(rate, duration, Path(folder), executor,
+                                        realtime=realtime)
             except RuntimeError as failure:
                 print(failure, flush=True)
                 results.append(dict(case, failed=str(failure).splitlines()[0]))
-                timing_rows.append([f'{rate:g}', executor, 'trial failed'] + [''] * 6)
+                timing_rows.append([f'{rate:g}', executor, scheduler, 'trial failed']
+                                   + [''] * 6)
                 continue
             timing = report['timing']
+            per_period = cpu_per_period(cpu, report, rate)
             results.append(dict(case, timing=timing, cpu_percent=cpu,
+                                cpu_per_period_s=per_period, floor_per_period_s=floors[rate],
                                 messages=report['messages'], tracking=report['tracking']))
             timing_rows.append([
-                f'{rate:g}', executor, f'{timing["rate"]:.1f}', timing['missed_periods'],
-                f'{timing["jitter"] * 1e6:.0f}',
+                f'{rate:g}', executor, scheduler, f'{timing["rate"]:.1f}',
+                timing['missed_periods'], f'{timing["jitter"] * 1e6:.0f}',
                 '/'.join(f'{timing["sensor_latency"][q] * 1e6:.0f}'
                          for q in ('p50', 'p99', 'max')),
                 '/'.join(f'{timing["compute_time"][q] * 1e6:.0f}' for q in ('p50', 'p99')),
                 ' '.join(f'{name} {share:g}' for name, share in cpu.items()),
                 f'{report["tracking"]["rms_settled"] * 1e6:.0f}'])
+            cpu_rows.append([f'{rate:g}', executor, scheduler] + [
+                f'{1e6 * per_period[role]:.0f} / {1e6 * floors[rate][role]:.0f} / '
+                f'{1e6 * (per_period[role] - floors[rate][role]):.0f}'
+                for role in ('plant', 'controller')])
             for topic, counts in report['messages'].items():
-                message_rows.append([f'{rate:g}', executor, topic, counts['count'],
+                message_rows.append([f'{rate:g}', executor, scheduler, topic, counts['count'],
                                      counts.get('unmatched_stamps', '')])
     print_table(f'Control loop over DDS, {duration:g} s per case',
-                ['rate Hz', 'executor', 'achieved Hz', 'missed', 'jitter us',
+                ['rate Hz', 'executor', 'scheduler', 'achieved Hz', 'missed', 'jitter us',
                  'latency p50/p99/max us', 'step p50/p99 us', 'CPU % of a core',
                  'settled RMS um'], timing_rows)
+    print_table('CPU per period: the package / the bare rclpy pair / above that floor [us]',
+                ['rate Hz', 'executor', 'scheduler', 'plant', 'controller'], cpu_rows)
     print_table('Messages recorded per topic',
-                ['rate Hz', 'executor', 'topic', 'recorded', 'ticks missing'], message_rows)
+                ['rate Hz', 'executor', 'scheduler', 'topic', 'recorded', 'ticks missing'],
+                message_rows)
     write_json({'benchmark': 'realtime', 'quick': options.quick, 'duration': duration,
+                'floor_per_period_s': {f'{rate:g}': floor for rate, floor in floors.items()},
                 'cases': results}, options.output)
 
 

@@ -8,7 +8,7 @@ processes every ``--sample-period`` seconds while the loop runs.  Afterwards it 
 once, writes the trial's report from it and prints, per window of ``--window`` seconds of
 ``controller/status``, the achieved control rate, missed periods, sensor-to-command latency
 p50/p99/max, step time p99 and the RMS tracking error, so a slow drift in any of them shows;
-then each process's RSS at the start and the end of the loop.  ``--quick`` (20 s, 5 s
+then each process's RSS at the start and the end of the loop.  ``--quick`` (10 s, 2.5 s
 windows) is the smoke test's.
 """
 
@@ -114,10 +114,10 @@ def main(argv=None):
                         help='seconds per reported window (default 60)')
     parser.add_argument('--sample-period', type=float, default=10.0,
                         help='seconds between memory samples (default 10)')
-    parser.add_argument('--quick', action='store_true', help='20 s in 5 s windows')
+    parser.add_argument('--quick', action='store_true', help='10 s in 2.5 s windows')
     parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
     options = parser.parse_args(argv)
-    duration, width, sample_period = ((20.0, 5.0, 2.0) if options.quick else
+    duration, width, sample_period = ((10.0, 2.5, 1.0) if options.quick else
                                       (options.duration, options.window, options.sample_period))
     with tempfile.TemporaryDirectory() as folder:
         trial = Path(folder) / 'trial'

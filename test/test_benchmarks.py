@@ -94,6 +94,9 @@ def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
         timing = case['timing']
         assert timing['rate'] > 0 and {'p50', 'p99', 'max'} <= timing['sensor_latency'].keys()
         assert set(case['cpu_percent']) == {'recorder', 'plant', 'controller'}
+        for role in ('plant', 'controller'):
+            assert case['floor_per_period_s'][role] > 0.0
+            assert case['cpu_per_period_s'][role] > 0.0
 
 
 def test_lockstep_quick_runs_a_trial_that_equals_its_twin(tmp_path):
@@ -124,7 +127,7 @@ def test_resume_quick_writes_every_policy_and_the_default_wins_a_long_loss(tmp_p
 
 
 def test_soak_quick_keeps_the_memory_of_every_process_flat(tmp_path):
-    """The short soak: 20 s at 1 kHz; no process may grow by more than 20 MB (not a timing)."""
+    """The short soak: 10 s at 1 kHz; no process may grow by more than 20 MB (not a timing)."""
     report = run_benchmark('soak', tmp_path / 'soak.json')
     assert len(report['windows']) == 4
     assert set(report['memory_bytes']) == {'recorder', 'plant', 'controller'}

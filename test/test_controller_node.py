@@ -95,7 +95,7 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     listener.wait_matched()
     node_process('hydro_backstepping.nodes.plant_node', '--ros-args', '--params-file',
                  config_file())
-    # Wait for a second of control (by reference time: a long hold restarts its clock).
+    # Wait for a second of control, by reference time.
     listener.wait('1 s of control', lambda: listener.statuses and decode(
         listener.statuses[-1].msg)['time'] > 1.0, timeout=30.0)
     first = listener.statuses[0].time

@@ -242,10 +242,14 @@ def busy_loops(count, seconds_limit=600):
     return [subprocess.Popen([sys.executable, '-c', code]) for _ in range(count)]
 
 
+TRIAL_DURATION = 4  # [s] simulated: long enough for the default sine's start-up transient
+
+
 def run_trial(folder, name, *arguments):
-    """Run a lockstep trial of 10 s; return its report and the record of its bag."""
+    """Run a lockstep trial of TRIAL_DURATION; return its report and the record of its bag."""
     output = folder / name
-    process = NodeProcess('hydro_backstepping.tools.trial', '--duration', 10, '--output', output,
+    process = NodeProcess('hydro_backstepping.tools.trial', '--duration', TRIAL_DURATION,
+                          '--output', output,
                           *arguments, log_dir=folder, name=name).start()
     try:
         assert process.process.wait(600.0) == 0, process.output()
@@ -291,10 +295,10 @@ def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, w
     report, record = lockstep_trials[which]
     assert report['time_mode'] == 'lockstep'
     twin = report['offline_twin']
-    assert twin['steps'] >= 10_000
+    assert twin['steps'] >= 1000 * TRIAL_DURATION
     assert twin['max_force_difference'] == 0.0
     assert twin['max_error_difference'] == 0.0
-    assert_complete(record, 10_000)
+    assert_complete(record, 1000 * TRIAL_DURATION)
     assert report['real_time_factor'] > 0.0
     assert report['tracking']['rms_settled'] < 50e-6  # about 8 um offline (backstepping)
 

@@ -8,10 +8,11 @@
 A thin adapter over :class:`~hydro_backstepping.core.controller.TrackingController`: it keeps the
 newest sample of each sensor topic in a :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`,
 and a steady-clock timer runs one control step per period and publishes the force command.
-The reference clock starts once every sensor has been heard from.  While a sensor is missing,
-stale or invalid the node commands 0 N and says which sensor and why; after a hold longer than
-``restart_periods`` the controller restarts from the measured state, after a shorter one it
-resumes in place (:mod:`~hydro_backstepping.core.sensor_watch` says why).
+The reference clock starts once every sensor has been heard from.  Late (stale) samples keep
+the last command for up to ``coast_limit``; a longer silence, or a missing or invalid sample,
+commands 0 N, and the node says which sensor and why.  After a hold longer than
+``restart_periods`` the controller restarts from the measured state on the running reference,
+after a shorter one it resumes in place (:mod:`~hydro_backstepping.core.control_loop`).
 
 Parameters (``ros2 param describe`` gives unit and range): the shared model (``/**``),
 ``law``, ``control_rate``, ``stale_periods``, ``backstepping.*``, ``pid.*``, ``reference.*`` and
@@ -77,6 +78,7 @@ from hydro_backstepping.core.reference import (
 from hydro_backstepping.core.sensor_watch import RUNNING, WAITING
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
+from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
     ParameterSpec,
@@ -286,6 +288,7 @@ class ControllerNode(Node):
         self.model = declare_model_parameters(self)
         self.clock = declare_clock_parameters(self)
         loop = declare(self, LOOP_SPECS)
+        self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
         self.period = self.clock.control_period
         self._runtime_specs = runtime_specs(self.model)
         values = dict(loop, **declare(self, self._runtime_specs))
@@ -473,7 +476,7 @@ class ControllerNode(Node):
         if fault and self._log_due('fault'):
             self.get_logger().warning(f'law fault: {FAULT_NAMES[fault]} '
                                       f'({self.loop.fault_counts[fault]} steps so far)')
-        if output.status[0] == 0.0:  # the reference clock starts (again)
+        if output.status[0] == 0.0:  # the reference clock starts
             self._warn_start_error(output.status)
         self._status.data = output.status
         self._status_publisher.publish(self._status)
@@ -726,8 +729,7 @@ def main(args=None):
     node = None
     try:
         node = ControllerNode()
-        executor = loop_executor(options.executor)
-        executor.add_node(node)
+        executor = loop_executor(options.executor, node)
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
     except InvalidParameterError as error:

@@ -12,6 +12,8 @@ from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 
+from hydro_backstepping.nodes.realtime import report_realtime
+
 EXECUTORS = {'events': EventsExecutor, 'single-threaded': SingleThreadedExecutor}
 DEFAULT_EXECUTOR = 'events'
 
@@ -22,15 +24,20 @@ def add_executor_argument(parser):
                         help=f'rclpy executor to spin in (default {DEFAULT_EXECUTOR})')
 
 
-def loop_executor(name):
-    """Return a new executor of kind ``name``, after freezing the objects made so far.
+def loop_executor(name, node):
+    """Return a new executor of kind ``name`` spinning ``node``, the loop ready to run.
 
     ``gc.freeze()`` moves every object that exists at the end of a node's start-up (numba,
     numpy and rclpy make a large heap) out of the cyclic garbage collector's generations, so
-    the collections during the loop traverse only what the loop itself allocates.
+    the collections during the loop traverse only what the loop itself allocates.  The
+    node's ``realtime`` settings (:mod:`~hydro_backstepping.nodes.realtime`) are applied to
+    the calling thread, the one that is to spin.
     """
     gc.freeze()
-    return EXECUTORS[name]()
+    report_realtime(node.get_logger(), node.realtime)
+    executor = EXECUTORS[name]()
+    executor.add_node(node)
+    return executor
 
 
 FINAL_ACK_WAIT = 3.0  # [s] a lockstep node at its end, for a lagging recorder to catch up

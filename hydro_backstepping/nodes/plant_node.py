@@ -41,6 +41,7 @@ from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
+from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
     ParameterSpec,
@@ -183,6 +184,7 @@ class PlantNode(Node):
         self._sensor_values = declare(self, SENSOR_SPECS)
         sensor_options = build(SensorOptions, self._sensor_values)
         settings = declare(self, NODE_SPECS)
+        self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
         with parameter_errors():
             rest = PlantState.at_rest(truth.apply(model), settings['initial_piston_position'])
         pressures = declare(self, initial_pressure_specs(rest))
@@ -569,8 +571,7 @@ def main(args=None):
             node = PlantNode()
         except InvalidParameterError as error:
             return startup_failure(NODE_NAME, error)
-        executor = loop_executor(options.executor)
-        executor.add_node(node)
+        executor = loop_executor(options.executor, node)
         try:
             while rclpy.ok() and not stop.is_set():
                 executor.spin_once(timeout_sec=0.1)

@@ -66,6 +66,7 @@ RECORDER_START_TIMEOUT = 30.0  # [s]
 RECORDER_MATCH_TIMEOUT = 30.0  # [s] until the recorder matched a node's publishers
 NODE_STOP_TIMEOUTS = (10.0, 3.0)  # [s] after SIGINT (a lockstep node waits up to 3 s for a
 # lagging recorder's acknowledgements), after SIGTERM; then SIGKILL
+RECORDER_NICENESS = 10  # wall mode: the recorder yields to the plant and the controller
 RECORDER_STOP_TIMEOUTS = (20.0, 5.0)  # [s] the recorder drains and closes the bag
 PROGRESS_PERIOD = 1.0  # [s]
 MAX_DOMAIN_ID = 232  # the highest whose DDS ports fit in 16 bits
@@ -88,20 +89,27 @@ def lock_domain_id(domain_ids=DOMAIN_IDS, lock=DOMAIN_LOCK):
     return None
 
 
-def trial_parameters(params_file, law=None, time_mode=None):
+def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=None):
     """Return the parameter file text the nodes run with: ``params_file``, overrides applied.
 
-    ``law`` goes into the controller's section, ``time_mode`` into the shared one (``/**``).
+    ``law`` goes into the controller's section, ``time_mode`` into the shared one (``/**``),
+    ``realtime_priority`` into both nodes' (``realtime.priority``).
     """
     text = Path(params_file).read_text()
-    if law is None and time_mode is None:
+    if law is None and time_mode is None and realtime_priority is None:
         return text
     document = yaml.safe_load(text) or {}
+
+    def section(name):
+        return document.setdefault(name, {}).setdefault('ros__parameters', {})
+
     if law is not None:
-        document.setdefault(CONTROLLER_NODE, {}).setdefault('ros__parameters', {})['law'] = law
+        section(CONTROLLER_NODE)['law'] = law
     if time_mode is not None:
-        document.setdefault('/**', {}).setdefault('ros__parameters', {})['time_mode'] = \
-            time_mode
+        section('/**')['time_mode'] = time_mode
+    if realtime_priority is not None:
+        for node in (PLANT_NODE, CONTROLLER_NODE):
+            section(node).setdefault('realtime', {})['priority'] = realtime_priority
     return yaml.safe_dump(document, sort_keys=False)
 
 
@@ -281,6 +289,10 @@ class Trial:
         if not self.wait_for('recorder start', lambda: recorder.log_has('recording'),
                              RECORDER_START_TIMEOUT, recorder):
             return False
+        if not lockstep:
+            # On the wall clock the nodes' loops come first: the recorder only has to keep up
+            # on average (raising a niceness needs no privilege).
+            os.setpriority(os.PRIO_PROCESS, recorder.process.pid, RECORDER_NICENESS)
         if lockstep and not self._start_controller(recorder):
             return False
         plant = self.start('plant', 'hydro_backstepping.nodes.plant_node', *self._node_args())
@@ -371,12 +383,18 @@ def parse_arguments(args=None):
                              'result does not depend on the machine); wall: steady-clock '
                              f'timers, as hardware (default {LOCKSTEP})')
     parser.add_argument('--no-report', action='store_true', help='record only')
+    parser.add_argument('--realtime', type=int, metavar='PRIORITY',
+                        help='run the plant and controller loops on SCHED_FIFO at this '
+                             'priority (1-99) where the system permits; the nodes say if not')
     parser.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR,
                         help=f'rclpy executor of the plant and the controller (default '
                              f'{DEFAULT_EXECUTOR})')
     options = parser.parse_args(args)
     if options.duration <= 0.0:
         parser.error(f'--duration must be positive, got {options.duration:g}')
+    if options.realtime is not None and not 1 <= options.realtime <= 99:
+        parser.error(f'--realtime takes a SCHED_FIFO priority from 1 to 99, got '
+                     f'{options.realtime}')
     if options.params_file is not None and not options.params_file.is_file():
         parser.error(f'--params-file {options.params_file} is not a file')
     if options.output is None:
@@ -398,7 +416,7 @@ def main(args=None):
     (output / 'logs').mkdir(parents=True)
     params_path = output / 'params.yaml'
     params_path.write_text(trial_parameters(options.params_file or config_file(), options.law,
-                                            options.time_mode))
+                                            options.time_mode, options.realtime))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_LOG_DIR', str(output / 'logs'))
     domain_lock = None

@@ -1,0 +1,91 @@
+"""Real-time scheduling of a node's loop thread, where the system allows it.
+
+As ros2_control's realtime_tools does it: the thread that spins the node's executor (the
+process's main thread, which runs the loop's timer and subscriptions) can be put on the
+``SCHED_FIFO`` scheduler at a priority, pinned to one CPU, and the process's memory locked
+against page faults (``mlockall``).  Threads made later inherit the scheduler; the DDS
+threads made with the node keep theirs.  Each step is tried on its own; what the system
+does not permit (no ``CAP_SYS_NICE``, an ``rtprio`` limit of 0, a CPU that is not there) is
+said in one line, and the node runs on without it.
+
+Parameters, read-only, in each node's section: ``realtime.priority`` (1-99, 0 = the normal
+scheduler, the default), ``realtime.cpu`` (-1 = any) and ``realtime.lock_memory``.
+"""
+
+import ctypes
+import os
+from typing import NamedTuple
+
+from hydro_backstepping.nodes.ros_parameters import ParameterSpec
+
+# mlockall(2) flags: the pages mapped now and those mapped later.
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+REALTIME_SPECS = (
+    ParameterSpec('realtime.priority', 0, '', (0, 99),
+                  'SCHED_FIFO priority of the loop thread; 0 keeps the normal scheduler.',
+                  read_only=True),
+    ParameterSpec('realtime.cpu', -1, '', (-1, 1023),
+                  'CPU the loop thread is pinned to; -1 leaves it to the scheduler.',
+                  read_only=True),
+    ParameterSpec('realtime.lock_memory', False, '', None,
+                  'Lock the process memory in RAM (mlockall), so the loop takes no page fault.',
+                  read_only=True),
+)
+
+
+class RealtimeSettings(NamedTuple):
+    """What :func:`apply_realtime` asks of the system."""
+
+    priority: int = 0  # SCHED_FIFO priority, 0: the normal scheduler
+    cpu: int = -1  # CPU to pin the calling thread to, -1: any
+    lock_memory: bool = False
+
+    @classmethod
+    def from_values(cls, values):
+        """Build from declared parameter values, ``{'realtime.priority': ..., ...}``."""
+        return cls(values['realtime.priority'], values['realtime.cpu'],
+                   values['realtime.lock_memory'])
+
+
+def apply_realtime(settings):
+    """Apply ``settings`` to the calling thread and process; return what happened.
+
+    Returns
+    -------
+    (list of str, list of str)
+        What was applied, and what was asked but not permitted (with the reason and what to
+        do), one phrase each; both empty when nothing was asked.
+    """
+    applied, refused = [], []
+    if settings.priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.priority))
+            applied.append(f'SCHED_FIFO priority {settings.priority}')
+        except OSError as error:
+            refused.append(f'SCHED_FIFO priority {settings.priority} ({error.strerror}: give '
+                           f'the user an rtprio limit or CAP_SYS_NICE)')
+    if settings.cpu >= 0:
+        try:
+            os.sched_setaffinity(0, {settings.cpu})
+            applied.append(f'pinned to CPU {settings.cpu}')
+        except OSError as error:
+            refused.append(f'CPU {settings.cpu} ({error.strerror}: this machine has CPUs '
+                           f'{sorted(os.sched_getaffinity(0))})')
+    if settings.lock_memory:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+            applied.append('memory locked')
+        else:
+            refused.append(f'memory lock ({os.strerror(ctypes.get_errno())}: raise the '
+                           f'memlock limit, ulimit -l)')
+    return applied, refused
+
+
+def report_realtime(logger, settings):
+    """Apply ``settings`` and log the outcome: one info line, one warning line at most."""
+    applied, refused = apply_realtime(settings)
+    if applied:
+        logger.info('real-time: ' + ', '.join(applied))
+    if refused:
+        logger.warning('real-time not permitted, running without: ' + '; '.join(refused))
