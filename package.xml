@@ -19,6 +19,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>domain_coordinator</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
@@ -33,7 +34,6 @@
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-sympy</test_depend>
-  <test_depend>domain_coordinator</test_depend>
   <!-- rosbags and mcap (the recorder and the bag tests) have no rosdep keys: pip install them,
        as the README says. -->
 

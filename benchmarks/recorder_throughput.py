@@ -29,7 +29,7 @@ from rosbags.rosbag2 import Reader
 from benchmarks.report import print_table, write_json
 from hydro_backstepping.nodes.topics import TRIAL_TOPICS
 from hydro_backstepping.tools.recorder import message_class
-from hydro_backstepping.tools.trial import Child, lock_domain_id
+from hydro_backstepping.tools.trial import Child, reserve_domain_id
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'recorder.json'
 
@@ -102,7 +102,7 @@ def main(args=None):
     rates, seconds = ([1000.0], 2.0) if options.quick else (options.rates, options.seconds)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if 'ROS_DOMAIN_ID' not in os.environ:
-        domain_id, _lock = lock_domain_id()
+        domain_id, _reservation = reserve_domain_id()
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     rclpy.init()
     node = Node('recorder_benchmark')

@@ -32,13 +32,13 @@ import threading
 import pytest
 
 from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.trial import reserve_domain_id
 
 from support import nodes, timing
 from support.listener import Listener
 from support.ros_harness import (
     NodeProcess,
     TestNode,
-    allocate_domain_id,
     remove_orphaned_shm,
     shm_files,
 )
@@ -53,7 +53,7 @@ _session = {}
 def pytest_configure(config):
     # The terminal's stderr (output capture is suspended here): where the backstop writes.
     _session['stderr'] = os.dup(2)
-    domain_id, reservation = allocate_domain_id()
+    domain_id, reservation = reserve_domain_id()
     _session.update(domain_id=domain_id, reservation=reservation, shm_before=shm_files(),
                     log_dir=tempfile.mkdtemp(prefix='hydro_backstepping-ros-log-'))
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)

@@ -10,12 +10,11 @@ import threading
 import pytest
 from std_msgs.msg import Float64
 
-from hydro_backstepping.tools.trial import DOMAIN_IDS, lock_domain_id
+from hydro_backstepping.tools.trial import DOMAIN_IDS, reserve_domain_id
 
 from support.ros_harness import (
     TeardownTimeoutError,
     TestNode,
-    allocate_domain_id,
     remove_orphaned_shm,
     shm_family,
     shm_files_in_use,
@@ -36,16 +35,16 @@ def test_session_holds_its_own_domain(ros_domain_id):
     assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert ros_domain_id in DOMAIN_IDS
-    with pytest.raises(RuntimeError, match='reserved by another test session or trial'):
-        allocate_domain_id(domain_ids=range(ros_domain_id, ros_domain_id + 1))
-    other_id, reservation = allocate_domain_id()
+    # Trials and sessions reserve with the same coordinator: the session's id is taken.
+    with pytest.raises(RuntimeError, match='reserved by another trial or test session'):
+        reserve_domain_id(domain_ids=range(ros_domain_id, ros_domain_id + 1))
+    other_id, reservation = reserve_domain_id()
     with reservation:
         assert other_id != ros_domain_id
-        # A trial by hand skips both: its lock file for the id is held.
-        assert lock_domain_id(range(other_id, other_id + 1)) is None
-    locked = lock_domain_id(range(other_id, other_id + 1))  # released
-    assert locked is not None
-    locked[1].close()
+        with pytest.raises(RuntimeError, match='wait for one to end, or set ROS_DOMAIN_ID'):
+            reserve_domain_id(domain_ids=range(other_id, other_id + 1))
+    _, released = reserve_domain_id(domain_ids=range(other_id, other_id + 1))
+    released.close()
 
 
 def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
@@ -69,7 +68,7 @@ def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
 
 
 def test_publisher_on_another_domain_is_not_seen(node_process, ros_node):
-    other_id, reservation = allocate_domain_id()
+    other_id, reservation = reserve_domain_id()
     with reservation, TestNode('other_domain_node', domain_id=other_id) as other_node:
         node_process('support.float64_talker', '--topic', 'harness/other_domain',
                      env={'ROS_DOMAIN_ID': str(other_id)})

@@ -31,7 +31,7 @@ from hydro_backstepping.nodes.topics import TRIAL_TOPICS
 from hydro_backstepping.tools import analysis
 from hydro_backstepping.tools.recorder import Recorder
 from hydro_backstepping.tools.share import SOURCE_ROOT
-from hydro_backstepping.tools.trial import lock_domain_id, parse_arguments, trial_parameters
+from hydro_backstepping.tools.trial import parse_arguments, trial_parameters
 
 from support.nodes import SENSORS, message_type
 from support.polling import wait_for
@@ -190,16 +190,6 @@ def test_law_override_lands_in_the_controller_section(tmp_path):
     original = yaml.safe_load(source.read_text())
     assert document['/**'] == original['/**']
     assert document['hydraulic_plant'] == original['hydraulic_plant']
-
-
-def test_domain_ids_are_locked_one_trial_each(tmp_path):
-    lock = str(tmp_path / 'domain-{}.lock')
-    first, first_file = lock_domain_id(range(7, 10), lock)
-    second, second_file = lock_domain_id(range(7, 10), lock)
-    assert (first, second) == (7, 8)
-    first_file.close()
-    assert lock_domain_id(range(7, 10), lock)[0] == 7
-    second_file.close()
 
 
 def test_arguments_are_checked(tmp_path, capsys):

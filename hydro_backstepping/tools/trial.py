@@ -15,16 +15,17 @@ interrupted with Ctrl-C, and writes the report.
 ``--executor`` chooses the rclpy executor both nodes spin in.
 
 Every process runs in the output folder's ROS domain: ROS_AUTOMATIC_DISCOVERY_RANGE is
-LOCALHOST unless set, and ROS_DOMAIN_ID, unless set, is the first of 20-100 that no other trial
-or test session on this machine holds (a lock file per id in /tmp).  The output folder (default
-``trials/<timestamp>/``) holds ``params.yaml`` (the parameter file the nodes ran with, the law
-override applied), ``bag/`` (rosbag2, MCAP), ``logs/`` (each process's output and the ROS
-logs), ``report.json`` and the PNG plots.
+LOCALHOST unless set, and ROS_DOMAIN_ID, unless set, is one of 20-100 that no other trial or
+test session on this machine holds (ROS's ``domain_coordinator`` reserves it).  The output
+folder (default ``trials/<timestamp>/``) holds ``params.yaml`` (the parameter file the nodes
+ran with, the overrides applied), ``bag/`` (rosbag2, MCAP), ``logs/`` (each process's output
+and the ROS logs), ``report.json`` and the PNG plots.
 """
 
 import argparse
+from contextlib import ExitStack
 import ctypes
-import fcntl
+import itertools
 import os
 from pathlib import Path
 import signal
@@ -34,6 +35,8 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+import domain_coordinator
+import domain_coordinator.impl
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -59,7 +62,6 @@ DEFAULT_DURATION = 10.0  # [s] of control
 DOMAIN_IDS = range(20, 101)
 # Fast DDS 2.14 (Jazzy's) loads the XML profile this names, e.g. config/fastdds_loopback.xml.
 FAST_DDS_PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
-DOMAIN_LOCK = '/tmp/hydro_backstepping-ros-domain-{}.lock'  # as the test sessions lock them
 PLANT_START_TIMEOUT = 180.0  # [s] the first start compiles the numba simulation
 CONTROLLER_START_TIMEOUT = 60.0  # [s] until the first controller/status message
 RECORDER_START_TIMEOUT = 30.0  # [s]
@@ -76,17 +78,37 @@ _PR_SET_PDEATHSIG = 1
 _libc = ctypes.CDLL(None, use_errno=True)
 
 
-def lock_domain_id(domain_ids=DOMAIN_IDS, lock=DOMAIN_LOCK):
-    """Lock the first free ROS domain id; returns (id, open lock file), None when all taken."""
-    for domain_id in domain_ids:
-        lock_file = open(lock.format(domain_id), 'w')
-        try:
-            fcntl.flock(lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            lock_file.close()
-            continue
-        return domain_id, lock_file
-    return None
+def reserve_domain_id(domain_ids=DOMAIN_IDS):
+    """Reserve a free ROS domain id in ``domain_ids`` for as long as this process lives.
+
+    The id comes from ROS's ``domain_coordinator``, as ROS's own test tools take theirs: it
+    holds the TCP port 32768 + id, which only one process can bind, and the kernel frees it
+    when the process ends however it ends.  Trials and test sessions all take their ids here,
+    so none of them hears another.
+
+    Returns
+    -------
+    (int, contextlib.ExitStack)
+        The domain id and its reservation; closing the reservation releases the id.
+
+    Raises
+    ------
+    RuntimeError
+        When every id in ``domain_ids`` is reserved.
+    """
+    reservation = ExitStack()
+    try:
+        # The coordinator tries 100 ids from the selector: each candidate at least once.
+        domain_id = reservation.enter_context(
+            domain_coordinator.domain_id(itertools.cycle(domain_ids).__next__))
+    except RuntimeError:
+        raise RuntimeError(
+            f'every ROS domain id in {domain_ids.start}..{domain_ids.stop - 1} is reserved by '
+            f'another trial or test session (domain_coordinator ports '
+            f'{domain_coordinator.impl.PORT_BASE + domain_ids.start}..'
+            f'{domain_coordinator.impl.PORT_BASE + domain_ids.stop - 1}); wait for one to end, '
+            f'or set ROS_DOMAIN_ID') from None
+    return domain_id, reservation
 
 
 def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=None):
@@ -419,14 +441,13 @@ def main(args=None):
                                             options.time_mode, options.realtime))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_LOG_DIR', str(output / 'logs'))
-    domain_lock = None
+    domain_reservation = ExitStack()
     if not os.environ.get('ROS_DOMAIN_ID'):
-        locked = lock_domain_id()
-        if locked is None:
-            print(f'every ROS domain id in {DOMAIN_IDS.start}-{DOMAIN_IDS.stop - 1} is in use; '
-                  f'set ROS_DOMAIN_ID to choose one', file=sys.stderr)
+        try:
+            domain_id, domain_reservation = reserve_domain_id()
+        except RuntimeError as error:
+            print(error, file=sys.stderr)
             return 1
-        domain_id, domain_lock = locked
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     print(f'trial in {output}: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, discovery '
           f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, Fast DDS profile '
@@ -449,8 +470,7 @@ def main(args=None):
         if trial is not None:
             trial.close()
         rclpy.try_shutdown()
-        if domain_lock is not None:
-            domain_lock.close()
+        domain_reservation.close()
     if completed is False:
         print('interrupted: every process stopped', flush=True)
     print(f'bag: {output / "bag"}', flush=True)

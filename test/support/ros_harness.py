@@ -1,8 +1,5 @@
 """Run real ROS 2 nodes over real DDS in tests: domains, child processes, a test-side node.
 
-- ``allocate_domain_id`` reserves a ROS domain id for this process with ROS's
-  ``domain_coordinator`` (and the trial's lock file for it), so test sessions and trials
-  running at once on this machine never hear each other.
 - ``NodeProcess`` starts ``python -m module args`` in its own process group with its output in
   files, stops it with a signal and a deadline, and kills it hard when that passes.
 - ``TestNode`` is an rclpy node in its own context, spun by an EventsExecutor in a background
@@ -17,7 +14,7 @@ fails that one test with a ``TeardownTimeoutError`` naming it, so the run goes o
 """
 
 from collections import namedtuple
-from contextlib import ExitStack, contextmanager
+from contextlib import contextmanager
 import ctypes
 import itertools
 import os
@@ -28,15 +25,11 @@ import sys
 import threading
 import time
 
-import domain_coordinator as coordinator
-import domain_coordinator.impl
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-
-from hydro_backstepping.tools.trial import DOMAIN_IDS, DOMAIN_LOCK, lock_domain_id
 
 from support.paths import TEST_DIR, python_path
 from support.polling import wait_for
@@ -82,46 +75,6 @@ def within(seconds, what, function, *args):
     if 'error' in outcome:
         raise outcome['error']
     return outcome.get('value')
-
-
-def allocate_domain_id(domain_ids=DOMAIN_IDS):
-    """Reserve a free ROS domain id in ``domain_ids`` for as long as this process lives.
-
-    The id comes from ``domain_coordinator`` (ros-jazzy-domain-coordinator), which ROS's own
-    test tools use: it holds the TCP port 32768 + id, which only one process can bind, and the
-    kernel frees it when the process ends however it ends.  Trials take their ids with lock
-    files (:func:`hydro_backstepping.tools.trial.lock_domain_id`), so the session also locks the
-    trial's file for its id: a trial started by hand never joins a test session's domain.
-
-    Returns
-    -------
-    (int, contextlib.ExitStack)
-        The domain id and its reservation; closing the reservation releases the id.
-    """
-    taken = set()
-    while True:
-        candidates = [domain_id for domain_id in domain_ids if domain_id not in taken]
-        reservation = ExitStack()
-        try:
-            # The coordinator tries 100 ids from the selector: each candidate at least once.
-            domain_id = reservation.enter_context(coordinator.domain_id(
-                itertools.cycle(candidates).__next__)) if candidates else None
-        except RuntimeError:
-            domain_id = None
-        if domain_id is None:
-            raise RuntimeError(
-                f'every ROS domain id in {domain_ids.start}..{domain_ids.stop - 1} is reserved '
-                f'by another test session or trial (domain_coordinator ports '
-                f'{coordinator.impl.PORT_BASE + domain_ids.start}..'
-                f'{coordinator.impl.PORT_BASE + domain_ids.stop - 1}, lock files '
-                f'{DOMAIN_LOCK.format("*")}); wait for one to end')
-        locked = lock_domain_id(range(domain_id, domain_id + 1))
-        if locked is None:  # a trial holds it
-            reservation.close()
-            taken.add(domain_id)
-            continue
-        reservation.callback(locked[1].close)
-        return domain_id, reservation
 
 
 def _die_with_parent(parent_pid):
