@@ -14,7 +14,13 @@ from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64
 import yaml
 
-from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
+from hydro_backstepping.nodes.settings import SETTINGS_QOS
+from hydro_backstepping.nodes.topics import (
+    CONTROLLER_SETTINGS,
+    CUSTOM_DATA_PARAMETERS,
+    DIAGNOSTICS,
+    TRIAL_TOPICS,
+)
 from hydro_backstepping.tools.recorder import (
     TYPESTORE,
     bag_qos,
@@ -40,6 +46,8 @@ def indexed_message(msgtype, index):
         msg.data = [float(index)] * 22
     elif msgtype.endswith('Float64'):
         msg.data = float(index)
+    elif msgtype.endswith('String'):
+        msg.data = str(index)
     else:
         msg.header.stamp.sec = index
     return msg
@@ -52,7 +60,7 @@ def message_index(msgtype, msg):
         return int(msg.fluid_pressure)
     if msgtype.endswith('Float64MultiArray'):
         return int(msg.data[0])
-    if msgtype.endswith('Float64'):
+    if msgtype.endswith(('Float64', 'String')):
         return int(msg.data)
     return msg.header.stamp.sec
 
@@ -69,8 +77,9 @@ def publish_indexed(ros_node, recorder, topics, count, rate_hz=1000.0):
     recorder printed that its subscription matched the publisher.  Returns once the recorder
     acknowledged every message, with the number published per topic name.
     """
-    publishers = [ros_node.node.create_publisher(message_class(t.type), t.name, PUBLISHER_DEPTH)
-                  for t in topics]
+    publishers = [ros_node.node.create_publisher(
+        message_class(t.type), t.name,
+        SETTINGS_QOS if t == CONTROLLER_SETTINGS else PUBLISHER_DEPTH) for t in topics]
     expected = {f'matched /{t.name}:' for t in topics}
     wait_for('the recorder to match the publishers', lambda: all(
         p.get_subscription_count() > 0 for p in publishers) and all(
@@ -99,7 +108,7 @@ def read_indices(bag):
 @pytest.mark.timeout(120)
 def test_every_message_published_at_1khz_on_every_topic_is_recorded_in_order(
         node_process, ros_node, tmp_path):
-    """8 topics x 1 kHz for 5 s: the bag holds each of the 5000 messages of each topic once.
+    """9 topics x 1 kHz for 5 s: the bag holds each of the 5000 messages of each topic once.
 
     The recorder gets SIGINT right after the last message was acknowledged: what its
     subscriptions and its queue still hold must be written before the bag closes.
@@ -153,7 +162,8 @@ def test_bag_is_a_jazzy_rosbag2_mcap_bag_with_the_advertised_type_hashes(
         assert topic['type_description_hash'] == str(info.topic_type_hash)
         assert topic['serialization_format'] == 'cdr'
         (offered,) = topic['offered_qos_profiles']
-        assert (offered['reliability'], offered['durability']) == ('reliable', 'volatile')
+        durability = 'transient_local' if name == f'/{CONTROLLER_SETTINGS.name}' else 'volatile'
+        assert (offered['reliability'], offered['durability']) == ('reliable', durability)
         assert offered['deadline'] == {'sec': 9223372036, 'nsec': 854775807}  # infinite
 
 
@@ -170,7 +180,7 @@ def test_sigterm_closes_the_bag_like_sigint(node_process, ros_node, tmp_path):
 def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros_node, tmp_path):
     """SIGKILL leaves no summary and no metadata.yaml; the MCAP stream still reads.
 
-    4 s of 8 topics at 1 kHz fill several 1 MiB chunks; each topic then reads back as a
+    4 s of 9 topics at 1 kHz fill several 1 MiB chunks; each topic then reads back as a
     prefix 0, 1, 2, ... of what was published, at least the first chunk's worth.
     """
     bag = tmp_path / 'bag'

@@ -30,12 +30,14 @@ from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import TRIAL_TOPICS
 from hydro_backstepping.tools import analysis
 from hydro_backstepping.tools.recorder import Recorder
+from hydro_backstepping.tools.report import summary_lines, write_report
 from hydro_backstepping.tools.share import SOURCE_ROOT
 from hydro_backstepping.tools.trial import parse_arguments, trial_parameters
 
 from support.nodes import SENSORS, message_type
 from support.polling import wait_for
 from support.ros_harness import NodeProcess
+from support.services import set_parameter
 
 SETTLED_RMS_BOUND = 50e-6  # [m], see the module docstring
 STAMPED_TOPICS = {f'/{topic.name}': message_type(topic) for topic in SENSORS.values()}
@@ -180,6 +182,29 @@ def test_ctrl_c_stops_every_process_and_keeps_a_readable_bag(node_process, tmp_p
     with Reader(output / 'bag') as reader:
         assert reader.message_count > 0
     assert (output / 'report.json').is_file()
+
+
+@pytest.mark.dds
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_a_runtime_retune_reaches_the_report_from_the_bag_alone(node_process, ros_node,
+                                                                  tmp_path):
+    """``backstepping.k2`` set while a lockstep trial runs: the bag's settings say when."""
+    output = tmp_path / 'run'
+    trial = node_process('hydro_backstepping.tools.trial', '--duration', 3, '--output', output,
+                         '--no-report', name='trial')
+    wait_for_output(trial, 'simulated in', 120.0)  # the loop runs: the first progress line
+    result = set_parameter(ros_node, 'backstepping.k2', 300.0)
+    assert result.successful, result.reason
+    assert trial.process.wait(240.0) == 0, trial.output()
+    results = write_report(output / 'bag', tmp_path / 'report')  # the bag, nothing else
+    assert results['params_source'] == 'controller/settings in the bag'
+    (change,) = results['settings']['changes']
+    assert change['parameters'] == {'backstepping.k2': 300.0}
+    assert 0.0 < change['time'] < 3.0  # the reference time it took effect at
+    lines = summary_lines(results)
+    assert any(line.startswith('runtime change at ') and 'backstepping.k2 = 300.0' in line
+               for line in lines), lines
 
 
 def test_law_override_lands_in_the_controller_section(tmp_path):

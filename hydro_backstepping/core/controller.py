@@ -136,6 +136,10 @@ class TrackingController:
         """Memory of the extended laws (Estimates: integral of e, FL-hat, theta-hat, Fc-hat)."""
         return self._estimates
 
+    def reference_time(self, now):
+        """Return the reference time [s] at loop time ``now`` [s], 0 before the clock starts."""
+        return 0.0 if self._start_time is None else now - self._start_time
+
     @property
     def started(self):
         """Whether the reference clock runs."""

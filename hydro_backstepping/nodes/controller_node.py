@@ -47,7 +47,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray, String
 
 from hydro_backstepping.core.backstepping import (
     DEFAULT_ALPHA,
@@ -91,6 +91,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     specs_from,
     startup_failure,
 )
+from hydro_backstepping.nodes.settings import SETTINGS_QOS, settings_message
 from hydro_backstepping.nodes.status import status_message
 
 NODE_NAME = 'backstepping_controller'
@@ -327,6 +328,8 @@ class ControllerNode(Node):
             Float64MultiArray, topics.CONTROLLER_STATUS.name, qos)
         self._diagnostics_publisher = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
+        self._settings_publisher = self.create_publisher(
+            String, topics.CONTROLLER_SETTINGS.name, SETTINGS_QOS)
         self._command = Float64()
         self._status = status_message()
         self._stamped_publisher = None
@@ -354,6 +357,7 @@ class ControllerNode(Node):
             self.create_timer(self.period, self._wall_step, clock=steady)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         required = [channel.name for channel in self.watch.channels.values() if channel.required]
+        self._publish_settings()
         self._warn_beyond_physics(reference)
         self.get_logger().info(
             f'{self.controller.law} law at {1.0 / self.period:g} Hz ({self.clock.time_mode}), '
@@ -385,7 +389,16 @@ class ControllerNode(Node):
         self.controller.configure(law, backstepping_gains, pid_gains, reference, extension)
         self.get_logger().info('applied ' + ', '.join(
             f'{parameter.name} = {parameter.value!r}' for parameter in parameters))
+        self._publish_settings([parameter.name for parameter in parameters])
         self._warn_beyond_physics(reference)
+
+    def _publish_settings(self, changed=()):
+        """Publish every parameter's value on the latched settings topic (settings.py)."""
+        now = self._last_now
+        self._settings_publisher.publish(settings_message(
+            {name: parameter.value
+             for name, parameter in self.get_parameters_by_prefix('').items()},
+            0.0 if now is None else self.controller.reference_time(now), changed))
 
     def _warn_beyond_physics(self, reference):
         """Warn of a load the cylinder cannot hold or a reference the valve cannot follow.

@@ -46,12 +46,15 @@ CLOCK = Topic(
 CONTROLLER_STATUS = Topic(
     'controller/status', 'std_msgs/msg/Float64MultiArray', 'backstepping_controller',
     'one control step: layout.dim[0].label holds the comma-separated field names')
+CONTROLLER_SETTINGS = Topic(
+    'controller/settings', 'std_msgs/msg/String', 'backstepping_controller',
+    'the effective parameters as JSON, at the start and after every accepted change (latched)')
 DIAGNOSTICS = Topic(
     'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'both nodes',
     'node health and counters (watchdog trips, rejected commands, missed periods)')
 
 CONTRACT_TOPICS = (SPOOL_POSITION, CYLINDER_POSITION, PISTON_PRESSURE, ROD_PRESSURE,
                    SOLENOID_CURRENT, FORCE_COMMAND)
-TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, DIAGNOSTICS)
+TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, CONTROLLER_SETTINGS, DIAGNOSTICS)
 
 CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.core.parameters'  # rosbag2 custom_data key

@@ -70,7 +70,12 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
+from hydro_backstepping.nodes.topics import (
+    CONTROLLER_SETTINGS,
+    CUSTOM_DATA_PARAMETERS,
+    DIAGNOSTICS,
+    TRIAL_TOPICS,
+)
 
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
 SUBSCRIPTION_HISTORY = 20000  # samples per topic held until the executor takes them
@@ -184,8 +189,9 @@ class Recorder(Node):
     def _subscribe(self, name, reliability):
         topic = self._topics[name]
         # In simulated time the trial topics are durable (but diagnostics): from t = 0 even if
-        # this recorder matches their writers late.
-        durable = self._simulated_time and topic.type != DIAGNOSTICS.type
+        # this recorder matches their writers late.  The controller's settings always are.
+        durable = topic == CONTROLLER_SETTINGS or (self._simulated_time
+                                                   and topic.type != DIAGNOSTICS.type)
         self._subscriptions_by_topic[name] = self.create_subscription(
             message_class(topic.type), name, self._make_callback(name),
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_HISTORY,

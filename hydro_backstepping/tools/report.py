@@ -47,8 +47,10 @@ from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NODE
 from hydro_backstepping.nodes.plant_node import NODE_NAME as PLANT_NODE
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, WALL
+from hydro_backstepping.nodes.settings import decode_settings
 from hydro_backstepping.nodes.status import field_names
 from hydro_backstepping.nodes.topics import (
+    CONTROLLER_SETTINGS,
     CONTROLLER_STATUS,
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
@@ -111,6 +113,7 @@ class TrialRecord:
     diagnostics: dict
     counts: dict
     parameters_text: str = None
+    settings: tuple = ()  # (reference time [s], changed names, {name: value}) per message
 
 
 def topic_path(namespace, name):
@@ -192,7 +195,7 @@ def read_bag(bag, namespace='/'):
 
     signals = {}
     for topic in TRIAL_TOPICS:
-        if topic in (CONTROLLER_STATUS, DIAGNOSTICS):
+        if topic in (CONTROLLER_STATUS, CONTROLLER_SETTINGS, DIAGNOSTICS):
             continue
         received = messages[topic.name]
         has_header = topic.type.startswith('sensor_msgs')
@@ -209,7 +212,9 @@ def read_bag(bag, namespace='/'):
                  _diagnostic_values(item)))
     counts = {topic.name: len(messages[topic.name]) for topic in TRIAL_TOPICS}
     return TrialRecord(trial_time(status_received), status, signals, diagnostics, counts,
-                       _stored_parameters(bag))
+                       _stored_parameters(bag),
+                       tuple(decode_settings(msg.data)
+                             for _, msg in messages[CONTROLLER_SETTINGS.name]))
 
 
 def _stored_parameters(bag):
@@ -245,7 +250,12 @@ class TrialSettings:
 def trial_settings(parameters_text, source):
     """Build TrialSettings from the text of a ROS 2 parameter file."""
     document = yaml.safe_load(parameters_text) or {}
-    controller = node_parameters(document, CONTROLLER_NODE)
+    return settings_from_values(node_parameters(document, CONTROLLER_NODE), source,
+                                parameters_text)
+
+
+def settings_from_values(controller, source, parameters_text=''):
+    """Build TrialSettings from the controller's parameters, ``{dotted name: value}``."""
     model_names = {name for name in ModelParameters.__dataclass_fields__}
     model = ModelParameters.from_mapping(
         {name: value for name, value in controller.items() if name in model_names})
@@ -346,7 +356,9 @@ def analyse(record, settings):
                      f'{1e3 * settings.control_period:g} ms)')
 
     messages = {name: {'count': count} for name, count in record.counts.items()}
-    flags.extend(f'no messages on {name}' for name, count in record.counts.items() if not count)
+    # Bags from before the settings topic have none: the parameter file stands in for it.
+    flags.extend(f'no messages on {name}' for name, count in record.counts.items()
+                 if not count and name != CONTROLLER_SETTINGS.name)
     stamped = {name: series.stamp for name, series in record.signals.items()
                if series.stamp is not None and series.stamp.size}
     if len(stamped) > 1:
@@ -540,9 +552,15 @@ def report_record(record, bag, output=None, params_file=None):
     else:
         default = config_file()
         settings = trial_settings(default.read_text(), f'{default} (default configuration)')
+    if record.settings:  # what the controller resolved: the law and gains that ran
+        settings = settings_from_values(record.settings[0][2],
+                                        f'{CONTROLLER_SETTINGS.name} in the bag', settings.text)
     if settings.time_mode == LOCKSTEP:
         record = in_simulated_time(record)
     results = analyse(record, settings)
+    results['settings'] = {'source': settings.source, 'changes': [
+        {'time': reference_time, 'parameters': {name: parameters[name] for name in changed}}
+        for reference_time, changed, parameters in record.settings[1:]]}
     results.update(_finite(time_base(record, settings)))
     results['bag'] = str(bag)
     results['plots'] = [str(path) for path in plot(record, settings, results, output)]
@@ -622,6 +640,9 @@ def summary_lines(results):
         f'latency p50/p99/max {times(timing["sensor_latency"])} µs; step '
         f'{times(timing["compute_time"])} µs',
     ]
+    lines += [f'runtime change at {change["time"]:.3f} s: ' + ', '.join(
+        f'{name} = {value!r}' for name, value in change['parameters'].items())
+        for change in results['settings']['changes']]
     twin = results['offline_twin']
     factor = results['real_time_factor']
     lines.append(f'time: {results["time_mode"]}, real-time factor '
