@@ -13,8 +13,8 @@ the messages recorded and the plant ticks missing on a sensor topic that the oth
 
 The floor: at each rate, a bare rclpy pair with the package's traffic and nothing else
 (:mod:`benchmarks.bare_pair`) runs as long as a case, and the CPU per period of the plant and
-the controller (their CPU share over the run divided by the periods: the achieved control
-rate, the nominal sensor rate) is set beside the pair's.  The cases run one after the other in
+the controller (their CPU share over the run divided by the periods each achieved) is set
+beside the pair's.  The cases run one after the other in
 one invocation, so their numbers compare.
 """
 
@@ -89,11 +89,26 @@ def bare_floor(rate, duration):
 
 
 def cpu_per_period(cpu, report, rate):
-    """CPU per period [s] of the plant (at ``rate``) and the controller (at its achieved rate)."""
+    """CPU per period [s] of the plant and the controller, each at the rate it achieved.
+
+    The plant's is its simulated time over the wall time of the trial (the sensor ``rate``
+    [Hz] when its diagnostics lack them), the controller's the report's control rate.
+    """
+    plant = report['plant']
+    simulated = plant.get('simulated_time [s]', {}).get('during_trial')
+    wall = plant.get('wall_time [s]', {}).get('during_trial')
+    plant_rate = rate * simulated / wall if simulated and wall else rate
     achieved = report['timing']['rate']
-    return {'plant': cpu.get('plant', math.nan) / 100.0 / rate,
+    return {'plant': cpu.get('plant', math.nan) / 100.0 / plant_rate,
             'controller': cpu.get('controller', math.nan) / 100.0 / achieved
-            if achieved > 0 else math.nan}
+            if achieved else math.nan}
+
+
+def loop_counts(report):
+    """Return the holds, coasts and restarts of the controller during the trial."""
+    controller = report['controller']
+    return {name: int(controller.get(name, {}).get('during_trial') or 0)
+            for name in ('holds', 'coasts', 'restarts')}
 
 
 def main(argv=None):
@@ -132,11 +147,12 @@ def main(argv=None):
                 print(failure, flush=True)
                 results.append(dict(case, failed=str(failure).splitlines()[0]))
                 timing_rows.append([f'{rate:g}', executor, scheduler, 'trial failed']
-                                   + [''] * 6)
+                                   + [''] * 8)
                 continue
             timing = report['timing']
             per_period = cpu_per_period(cpu, report, rate)
-            results.append(dict(case, timing=timing, cpu_percent=cpu,
+            counts = loop_counts(report)
+            results.append(dict(case, timing=timing, cpu_percent=cpu, loop_counts=counts,
                                 cpu_per_period_s=per_period, floor_per_period_s=floors[rate],
                                 messages=report['messages'], tracking=report['tracking']))
             timing_rows.append([
@@ -146,7 +162,9 @@ def main(argv=None):
                          for q in ('p50', 'p99', 'max')),
                 '/'.join(f'{timing["compute_time"][q] * 1e6:.0f}' for q in ('p50', 'p99')),
                 ' '.join(f'{name} {share:g}' for name, share in cpu.items()),
-                f'{report["tracking"]["rms_settled"] * 1e6:.0f}'])
+                '/'.join(str(counts[name]) for name in ('holds', 'coasts', 'restarts')),
+                f'{report["tracking"]["rms_settled"] * 1e6:.0f}',
+                f'{report["tracking"]["max"] * 1e3:.2f}'])
             cpu_rows.append([f'{rate:g}', executor, scheduler] + [
                 f'{1e6 * per_period[role]:.0f} / {1e6 * floors[rate][role]:.0f} / '
                 f'{1e6 * (per_period[role] - floors[rate][role]):.0f}'
@@ -157,7 +175,7 @@ def main(argv=None):
     print_table(f'Control loop over DDS, {duration:g} s per case',
                 ['rate Hz', 'executor', 'scheduler', 'achieved Hz', 'missed', 'jitter us',
                  'latency p50/p99/max us', 'step p50/p99 us', 'CPU % of a core',
-                 'settled RMS um'], timing_rows)
+                 'holds/coasts/restarts', 'settled RMS um', 'max |e| mm'], timing_rows)
     print_table('CPU per period: the package / the bare rclpy pair / above that floor [us]',
                 ['rate Hz', 'executor', 'scheduler', 'plant', 'controller'], cpu_rows)
     print_table('Messages recorded per topic',

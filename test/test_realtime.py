@@ -14,16 +14,20 @@ from support.paths import REPO, python_path
 PROBE = """
 import json, os, sys
 from hydro_backstepping.nodes.realtime import RealtimeSettings, apply_realtime
-applied, refused = apply_realtime(RealtimeSettings(*json.loads(sys.argv[1])))
+settings, cpus = json.loads(sys.argv[1])
+if cpus:
+    os.sched_setaffinity(0, cpus)
+applied, refused = apply_realtime(RealtimeSettings(*settings))
 print(json.dumps({"applied": applied, "refused": refused,
                   "scheduler": os.sched_getscheduler(0),
                   "cpus": sorted(os.sched_getaffinity(0))}))
 """
 
 
-def apply_in_child(priority, cpu, lock_memory):
-    result = subprocess.run([sys.executable, '-c', PROBE, json.dumps([priority, cpu,
-                                                                       lock_memory])],
+def apply_in_child(priority, cpu, lock_memory, cpus=None):
+    """Apply the settings in a child process (limited to ``cpus`` first); return its outcome."""
+    result = subprocess.run([sys.executable, '-c', PROBE,
+                             json.dumps([[priority, cpu, lock_memory], cpus])],
                             capture_output=True, text=True, timeout=60,
                             env=dict(os.environ, PYTHONPATH=python_path(REPO)))
     assert result.returncode == 0, result.stderr
@@ -47,6 +51,15 @@ def test_sched_fifo_is_applied_or_refused_with_what_to_do():
     assert 'pinned to CPU 0' in outcome['applied'] and outcome['cpus'] == [0]
     if 'SCHED_FIFO priority 10' in outcome['applied']:
         assert outcome['scheduler'] == 1  # os.SCHED_FIFO
+        assert len(os.sched_getaffinity(0)) > 1
     else:
         (reason,) = outcome['refused']
-        assert reason.startswith('SCHED_FIFO priority 10 (') and 'rtprio' in reason
+        assert reason.startswith('SCHED_FIFO priority 10 (')
+        assert 'rtprio' in reason or 'give the process a second CPU' in reason
+
+
+def test_sched_fifo_is_refused_on_a_single_cpu():
+    outcome = apply_in_child(10, -1, False, cpus=[0])
+    assert outcome['applied'] == [] and outcome['scheduler'] == 0  # os.SCHED_OTHER
+    (reason,) = outcome['refused']
+    assert 'starve the DDS threads' in reason

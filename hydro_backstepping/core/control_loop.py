@@ -2,13 +2,12 @@
 
 :class:`ControlLoop` is what the controller node runs and what the offline simulation runs: it
 keeps the newest sample of each sensor in a
-:class:`~hydro_backstepping.core.sensor_watch.SensorWatch`, decides each period whether the law may
-run, steps the :class:`~hydro_backstepping.core.controller.TrackingController` and keeps the loop's
-statistics.  It
-never reads a clock for its decisions: every call says what time it is, in the clock of the
-caller (the steady clock in ``wall`` mode, simulated time in ``lockstep`` and offline), so the
-same sequence of calls gives the same commands on any machine.  Only ``compute_time`` in the
-status is measured, on the performance counter.
+:class:`~hydro_backstepping.core.sensor_watch.SensorWatch`, decides each period whether the
+law may run, steps the :class:`~hydro_backstepping.core.controller.TrackingController` and
+keeps the loop's statistics.  It never reads a clock for its decisions: every call says what
+time it is, in the clock of the caller (the steady clock in ``wall`` mode, simulated time in
+``lockstep`` and offline), so the same sequence of calls gives the same commands on any
+machine.  Only ``compute_time`` in the status is measured, on the performance counter.
 
 Status (``STATUS_FIELDS``): the
 :class:`~hydro_backstepping.core.controller.ControllerStatus` of the step, then ``period`` (time

@@ -131,8 +131,8 @@ OVERRUN_THROTTLE = 10.0  # [s] between repeated warnings that the machine does n
 LOOP_SPECS = (
     ParameterSpec('law', LAWS[0], '', None, f'Control law: one of {", ".join(LAWS)}.'),
     ParameterSpec('stale_periods', STALE_PERIODS, '', (1, 1000),
-                  'A sensor sample older than this many control periods is stale: the loop '
-                  'holds 0 N.', read_only=True),
+                  'A sensor sample older than this many control periods is late: the law '
+                  'pauses (see coast_limit).', read_only=True),
     ParameterSpec('coast_limit', COAST_LIMIT, 's', (0.0, 10.0),
                   'Late (stale) sensor samples keep the last command for up to this long; '
                   'then, and at once for a missing or invalid sample, the loop holds 0 N.',
@@ -148,7 +148,6 @@ LOOP_SETTINGS = ('stale_periods', 'restart_periods', 'coast_limit')
 def loop_settings(values):
     """Return the loop parameters among ``values``, as ControlLoop.around takes them."""
     return {name: values[name] for name in LOOP_SETTINGS}
-
 
 
 def backstepping_specs(load_mass):

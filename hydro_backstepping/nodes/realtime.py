@@ -6,7 +6,10 @@ process's main thread, which runs the loop's timer and subscriptions) can be put
 against page faults (``mlockall``).  Threads made later inherit the scheduler; the DDS
 threads made with the node keep theirs.  Each step is tried on its own; what the system
 does not permit (no ``CAP_SYS_NICE``, an ``rtprio`` limit of 0, a CPU that is not there) is
-said in one line, and the node runs on without it.
+said in one line, and the node runs on without it.  SCHED_FIFO is refused on a process that
+has a single CPU: there the loop thread starves the middleware's own threads, which deliver
+its samples (measured with ``taskset -c 1``: 817 holds and 817 restarts in 20 s, against 2 and
+2 on the normal scheduler).
 
 Parameters, read-only, in each node's section: ``realtime.priority`` (1-99, 0 = the normal
 scheduler, the default), ``realtime.cpu`` (-1 = any) and ``realtime.lock_memory``.
@@ -58,7 +61,12 @@ def apply_realtime(settings):
         do), one phrase each; both empty when nothing was asked.
     """
     applied, refused = [], []
-    if settings.priority > 0:
+    cpus = len(os.sched_getaffinity(0))
+    if settings.priority > 0 and cpus < 2:
+        refused.append(f'SCHED_FIFO priority {settings.priority} (not with {cpus} CPU: the loop '
+                       f'thread would starve the DDS threads that deliver its samples; give '
+                       f'the process a second CPU)')
+    elif settings.priority > 0:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.priority))
             applied.append(f'SCHED_FIFO priority {settings.priority}')
