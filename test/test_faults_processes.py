@@ -166,8 +166,11 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     # A fresh start: the reference clock from zero (this process may discover the new
     # controller's status publisher a while after the controller starts).
     assert decode(first.msg)['time'] < first.time - restarted
-    listener.wait('3 s of tracking after the restart', lambda: listener.statuses_since(
-        restarted)[-1]['time'] > 3.0, 20.0)
+    # Two seconds of control after the first second of reference time.  A plant that the
+    # killed node's shared-memory lock stalled (below) holds the loop meanwhile, and the
+    # reference time runs on through a hold: count the statuses, not the reference time.
+    listener.wait('2 s of control after the first second', lambda: sum(
+        status['time'] > 1.0 for status in listener.statuses_since(restarted)) >= 2000, 60.0)
     statuses = listener.statuses_since(restarted)
     errors = [abs(status['tracking_error']) for status in statuses]
     forces = [status['force'] for status in statuses]
@@ -185,21 +188,23 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     # where the restarted loop kept its timing by its own statuses (a sensor-to-command latency
     # p99 under the three periods at which the law loses stability offline): beside two CPU
     # hogs it did not (16.7 mm), and then the controller must say so.
-    # A hold long enough to restart the controller again is the loop losing its timing too
+    # A hold (0 N: sensors late beyond the coast limit) is the loop losing its timing too
     # (seen: sensors 334 ms late, 46 % of the periods late, a median |e| of 50 mm with the
-    # latency p99 at 2.2 ms); the short holds of a busy 2-core machine are not.
+    # latency p99 at 2.2 ms); the short late gaps of a busy 2-core machine are coasted.
     latencies = sorted(status['sensor_latency'] for status in statuses if status['time'] > 1.0)
     latency = latencies[int(0.99 * (len(latencies) - 1))]
+    seen = len(listener.diagnostics)
+    listener.wait('diagnostics after the statuses', lambda: len(listener.diagnostics) > seen)
     values = listener.last_diagnostics()[1]  # the restarted controller's newest
     print(f'restarted loop: sensor-to-command latency p99 {1e3 * latency:.2f} ms, '
           f'{values["holds"]} holds, {values["restarts"]} restarts')
-    if latency < 3.0 * PERIOD and values['restarts'] == '0':
+    if latency < 3.0 * PERIOD and values['holds'] == '0':
         # The piston held where the first controller left it, within the stroke of the sine
         # (a loop that lost its timing was seen to swing 127 mm off).
         assert max(errors) < 0.1
         assert statistics.median(late) < MEDIAN_ERROR_LIMIT
     else:  # the controller says so
-        assert int(values['late_periods']) > 0 or int(values['restarts']) > 0, values
+        assert int(values['late_periods']) > 0 or int(values['holds']) > 0, values
     longest = max(float(values['longest_tick [s]'])
                   for values in plant_diagnostics(tape.since('diagnostics', killed)))
     print(f'plant: longest tick {1e3 * longest:.1f} ms from the kill to 3 s after the restart')

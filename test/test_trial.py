@@ -157,7 +157,7 @@ def test_report_of_the_recorded_trial_has_the_rms_of_the_recorded_arrays(short_t
     report = json.loads((output / 'report.json').read_text())
     assert report['tracking']['rms'] == pytest.approx(math.sqrt(np.mean(error ** 2)), rel=1e-12)
     assert report['tracking']['max'] == pytest.approx(np.max(np.abs(error)), rel=1e-12)
-    assert report['params_source'] == 'stored in the bag'
+    assert report['params_source'] == 'controller/settings in the bag'
     for plot in report['plots']:
         assert Path(plot).parent == output and Path(plot).stat().st_size > 10_000
 
