@@ -171,10 +171,12 @@ def test_subnormal_and_huge_negative_commands_are_applied_as_finite_limited_forc
     process, tape = patient_plant
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=value), COMMAND_QOS):
-        start = time.monotonic()
         wait_for('commands counted', lambda: int(plant_values(
             tape, time.monotonic())['commands_received']) > 50, 5.0)
-        settled = tape.wait_first('current', current_near(current), start, 'the current')
+        # From when the commands are counted: a current of 0 A is also what the watchdog
+        # holds before the first command arrives.
+        counted = time.monotonic()
+        settled = tape.wait_first('current', current_near(current), counted, 'the current')
         values = plant_values(tape, settled.time)
     assert values['rejected_non_finite'] == '0' and values['watchdog_active'] == 'false'
     assert int(values['limited']) == (int(values['commands_received'])
