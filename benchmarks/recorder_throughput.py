@@ -27,14 +27,11 @@ from rclpy.node import Node
 from rosbags.rosbag2 import Reader
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping.nodes.topics import CONTROLLER_SETTINGS, TRIAL_TOPICS
+from hydro_backstepping.nodes.topics import STREAMING_TOPICS
 from hydro_backstepping.tools.recorder import message_class
 from hydro_backstepping.tools.trial import Child, reserve_domain_id
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'recorder.json'
-
-# The topics that stream at the trial's rate (the settings are published once per change).
-STREAMS = tuple(topic for topic in TRIAL_TOPICS if topic != CONTROLLER_SETTINGS)
 
 
 def sample_message(msgtype):
@@ -53,11 +50,11 @@ def run_rate(node, rate, seconds, depth, folder):
     recorder = Child(f'recorder-{rate:g}', 'hydro_backstepping.tools.recorder', ['--output', bag],
                      folder)
     publishers = [node.create_publisher(message_class(t.type), t.name, depth)
-                  for t in STREAMS]
-    messages = [sample_message(t.type) for t in STREAMS]
+                  for t in STREAMING_TOPICS]
+    messages = [sample_message(t.type) for t in STREAMING_TOPICS]
     deadline = time.monotonic() + 30.0
     while not (all(p.get_subscription_count() for p in publishers)
-               and all(recorder.log_has(f'matched /{t.name}:') for t in STREAMS)):
+               and all(recorder.log_has(f'matched /{t.name}:') for t in STREAMING_TOPICS)):
         if time.monotonic() > deadline:
             raise RuntimeError(f'the recorder did not match within 30 s:\n{recorder.log_tail()}')
         time.sleep(0.01)
@@ -78,11 +75,11 @@ def run_rate(node, rate, seconds, depth, folder):
     summary = json.loads(recorder.log_path.read_text().strip().splitlines()[-1])
     with Reader(bag) as reader:
         recorded = reader.message_count
-    total = count * len(STREAMS)
+    total = count * len(STREAMING_TOPICS)
     return {
-        'rate_per_topic': rate, 'topics': len(STREAMS), 'publisher_depth': depth,
+        'rate_per_topic': rate, 'topics': len(STREAMING_TOPICS), 'publisher_depth': depth,
         'seconds': round(published_for, 3),
-        'offered_per_second': rate * len(STREAMS),
+        'offered_per_second': rate * len(STREAMING_TOPICS),
         'published_per_second': round(total / published_for),
         'published': total, 'recorded': recorded, 'lost': summary['lost'],
         'recorder_cpu_percent': round(100.0 * cpu / published_for, 1),
@@ -119,7 +116,7 @@ def main(args=None):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-    print_table(f'Recorder at full rate, {len(STREAMS)} topics, publishers keep last '
+    print_table(f'Recorder at full rate, {len(STREAMING_TOPICS)} topics, publishers keep last '
                 f'{options.publisher_depth}',
                 ['Hz per topic', 'published', 'recorded', 'lost', 'CPU % of a core',
                  'callback us', 'peak backlog', 'bag MB'],

@@ -98,8 +98,12 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     # Wait for a second of control, by reference time.
     listener.wait('1 s of control', lambda: listener.statuses and decode(
         listener.statuses[-1].msg)['time'] > 1.0, timeout=30.0)
+    # Before the law runs only 0 N is sent: a command that reached this process before the
+    # first status did (their deliveries race on a busy machine) is 0 N or one of the law's.
     first = listener.statuses[0].time
-    assert {item.msg.data for item in listener.commands if item.time < first - 0.01} <= {0.0}
+    early_forces = {decode(item.msg)['force'] for item in listener.statuses[:100]}
+    assert {item.msg.data for item in listener.commands if item.time < first} <= \
+        {0.0} | early_forces
     first = listener.statuses[0].msg
     assert tuple(decode(first)) == STATUS_FIELDS
     assert first.layout.dim[0].size == first.layout.dim[0].stride == len(first.data)

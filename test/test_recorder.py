@@ -19,6 +19,7 @@ from hydro_backstepping.nodes.topics import (
     CONTROLLER_SETTINGS,
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
+    STREAMING_TOPICS,
     TRIAL_TOPICS,
 )
 from hydro_backstepping.tools.recorder import (
@@ -108,14 +109,14 @@ def read_indices(bag):
 @pytest.mark.timeout(120)
 def test_every_message_published_at_1khz_on_every_topic_is_recorded_in_order(
         node_process, ros_node, tmp_path):
-    """9 topics x 1 kHz for 5 s: the bag holds each of the 5000 messages of each topic once.
+    """8 topics x 1 kHz for 5 s: the bag holds each of the 5000 messages of each topic once.
 
     The recorder gets SIGINT right after the last message was acknowledged: what its
     subscriptions and its queue still hold must be written before the bag closes.
     """
     bag = tmp_path / 'bag'
     recorder = start_recorder(node_process, bag)
-    published = publish_indexed(ros_node, recorder, TRIAL_TOPICS, 5000)
+    published = publish_indexed(ros_node, recorder, STREAMING_TOPICS, 5000)
     ended = recorder.terminate(signal.SIGINT)
     assert (ended.returncode, ended.killed) == (0, False), recorder.output()
     indices = read_indices(bag)
@@ -180,12 +181,12 @@ def test_sigterm_closes_the_bag_like_sigint(node_process, ros_node, tmp_path):
 def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros_node, tmp_path):
     """SIGKILL leaves no summary and no metadata.yaml; the MCAP stream still reads.
 
-    4 s of 9 topics at 1 kHz fill several 1 MiB chunks; each topic then reads back as a
+    4 s of 8 topics at 1 kHz fill several 1 MiB chunks; each topic then reads back as a
     prefix 0, 1, 2, ... of what was published, at least the first chunk's worth.
     """
     bag = tmp_path / 'bag'
     recorder = start_recorder(node_process, bag)
-    published = publish_indexed(ros_node, recorder, TRIAL_TOPICS, 4000)
+    published = publish_indexed(ros_node, recorder, STREAMING_TOPICS, 4000)
     time.sleep(0.5)
     recorder.kill()
     assert not (bag / 'metadata.yaml').exists()
@@ -205,7 +206,7 @@ def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros
     counts = Counter({topic: len(values) for topic, values in indices.items()})
     print(f'after SIGKILL: {sum(counts.values())} of {sum(published.values())} messages read '
           f'back, {min(counts.values())}-{max(counts.values())} per topic')
-    assert set(counts) == {f'/{t.name}' for t in TRIAL_TOPICS}
+    assert set(counts) == {f'/{t.name}' for t in STREAMING_TOPICS}
     assert sum(counts.values()) > 8 * 1000
     for topic, values in indices.items():
         assert values == list(range(len(values))), f'{topic}\n{recorder.output()}'

@@ -56,5 +56,7 @@ DIAGNOSTICS = Topic(
 CONTRACT_TOPICS = (SPOOL_POSITION, CYLINDER_POSITION, PISTON_PRESSURE, ROD_PRESSURE,
                    SOLENOID_CURRENT, FORCE_COMMAND)
 TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, CONTROLLER_SETTINGS, DIAGNOSTICS)
+# The trial topics that stream at the loop's rate (the settings come once per change).
+STREAMING_TOPICS = tuple(topic for topic in TRIAL_TOPICS if topic != CONTROLLER_SETTINGS)
 
 CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.core.parameters'  # rosbag2 custom_data key
