@@ -126,7 +126,8 @@ def test_every_message_published_at_1khz_on_every_topic_is_recorded_in_order(
     for topic, values in indices.items():
         assert values == list(range(5000)), f'{topic} reordered or duplicated'
     report = recorder_summary(recorder)
-    assert report['counts'] == published
+    # Every topic is subscribed; only the streaming ones were published here.
+    assert report['counts'] == {f'/{CONTROLLER_SETTINGS.name}': 0, **published}
     assert report['lost'] == {}
 
 
