@@ -130,7 +130,7 @@ def test_resume_quick_writes_every_policy_and_the_default_wins_a_long_loss(tmp_p
 def test_soak_quick_keeps_the_memory_of_every_process_flat(tmp_path):
     """The short soak: 10 s at 1 kHz; no process may grow by more than 20 MB (not a timing)."""
     report = run_benchmark('soak', tmp_path / 'soak.json')
-    assert len(report['windows']) == 4
+    assert len(report['windows']) in (4, 5)  # 2.5 s windows; the last may be a part
     assert set(report['memory_bytes']) == {'recorder', 'plant', 'controller'}
     for name, memory in report['memory_bytes'].items():
         print(f'{name}: {memory["start"] / 1e6:.1f} -> {memory["end"] / 1e6:.1f} MB')
