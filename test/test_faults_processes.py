@@ -224,7 +224,8 @@ def test_a_recorder_paused_mid_trial_loses_only_what_it_reports_or_stalls_the_pl
     spool position too: of its samples, those between the bag's first and last are in the bag
     but for some that the recorder reported lost.  Or, stopped while it held that port's lock,
     it makes the plant's publish() wait: then nothing is lost, the plant publishes nothing for
-    the pause and the controller holds 0 N for stale sensors (2 of 23 pauses here).  Either
+    the pause and the controller holds 0 N for stale sensors (2 of 23 pauses here), or, its
+    own publish() waiting on the recorder's port too, commands nothing for the pause.  Either
     way the loop runs on after the pause.
     """
     recorder, listener = trial['recorder'], trial['listener']
@@ -250,7 +251,13 @@ def test_a_recorder_paused_mid_trial_loses_only_what_it_reports_or_stalls_the_pl
     print(f'recorder paused {PAUSE} s: {missing} spool samples missing from the bag, '
           f'{reported} reported lost; longest gap in the bag {gap / 1e9:.3f} s')
     if missing == reported == 0:  # the bag's gap is the plant's silence
-        assert gap / 1e9 > PAUSE / 2 and 0.0 in listener.commands_since(paused)
+        received = [item.time for item in listener.commands if item.time >= paused]
+        silence = max(later - earlier for earlier, later in zip(received, received[1:],
+                                                                strict=False))
+        print(f'the controller held 0 N: {0.0 in listener.commands_since(paused)}; its longest '
+              f'silence {silence:.3f} s')
+        assert gap / 1e9 > PAUSE / 2
+        assert 0.0 in listener.commands_since(paused) or silence > COAST_LIMIT
     else:
         assert 0 < missing <= reported
 
