@@ -32,6 +32,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-sympy</test_depend>
   <!-- rosbags and mcap (the recorder and the bag tests) have no rosdep keys: pip install them,
