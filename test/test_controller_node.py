@@ -16,11 +16,11 @@ from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 import yaml
 
+from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
-from hydro_backstepping.nodes.controller_node import (
+from hydro_backstepping.nodes.controller_parameters import (
     LOOP_SPECS,
-    STATUS_FIELDS,
     backstepping_specs,
     reference_specs,
 )

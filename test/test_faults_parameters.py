@@ -21,7 +21,7 @@ import yaml
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
-from hydro_backstepping.nodes import controller_node, plant_node
+from hydro_backstepping.nodes import controller_parameters, plant_node
 from hydro_backstepping.nodes.ros_parameters import (
     CLOCK_SPECS,
     MODEL_SPECS,
@@ -47,8 +47,8 @@ GROUPS = [
     ('sensors', plant_node.SENSOR_SPECS, SensorOptions, ''),
     ('plant node', plant_node.NODE_SPECS + plant_node.initial_pressure_specs(
         PlantState.at_rest(MODEL)), None, ''),
-    ('controller loop', controller_node.LOOP_SPECS, None, ''),
-    ('backstepping', controller_node.backstepping_specs(MODEL.load_mass), None, ''),
+    ('controller loop', controller_parameters.LOOP_SPECS, None, ''),
+    ('backstepping', controller_parameters.backstepping_specs(MODEL.load_mass), None, ''),
     ('pid', tuple(spec._replace(name=f'pid.{spec.name}') for spec in specs_from(PidGains)),
      PidGains, 'pid.'),
     ('estimator', tuple(spec._replace(name=f'estimator.{spec.name}')

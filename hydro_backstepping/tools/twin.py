@@ -15,15 +15,15 @@ from hydro_backstepping.core.control_loop import ControlLoop
 from hydro_backstepping.core.controller import ControllerStatus, TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.nodes.controller_node import (
+from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NODE
+from hydro_backstepping.nodes.controller_parameters import (
     LOOP_SPECS,
-    _section,
     estimator_specs,
     loop_settings,
     runtime_config,
     runtime_specs,
+    subsection,
 )
-from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NODE
 from hydro_backstepping.nodes.plant_node import (
     FRICTION_SPECS,
     NODE_SPECS,
@@ -93,7 +93,7 @@ def build_twin(parameters_text):
     loop_values = _declared(LOOP_SPECS, controller_values)
     values = dict(loop_values, **_declared(runtime_specs(model), controller_values))
     law, backstepping_gains, pid_gains, reference, extension = runtime_config(model, values)
-    estimator = build(EstimatorOptions, _section(
+    estimator = build(EstimatorOptions, subsection(
         _declared(estimator_specs(), controller_values), 'estimator'))
     period = clock.control_period
     controller = TrackingController(model, law, backstepping_gains, pid_gains, reference,
