@@ -30,7 +30,6 @@ the fields of ``STATUS_FIELDS`` in ``layout.dim[0].label``, only on steps where 
 """
 
 import argparse
-import math
 import signal
 import sys
 import threading
@@ -70,6 +69,7 @@ from hydro_backstepping.nodes.controller_parameters import (
     subsection,
 )
 from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
+from hydro_backstepping.nodes.lockstep_answers import LOCKSTEP_POLL, LockstepAnswers
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
@@ -83,6 +83,7 @@ from hydro_backstepping.nodes.ros_parameters import (
 )
 from hydro_backstepping.nodes.settings import SETTINGS_QOS, settings_message
 from hydro_backstepping.nodes.status import status_message
+from hydro_backstepping.nodes.throttle import LogThrottle
 
 NODE_NAME = 'backstepping_controller'
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '
@@ -109,13 +110,10 @@ LOCKSTEP_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LOCKSTEP_READER_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                                  reliability=ReliabilityPolicy.RELIABLE)
-LOCKSTEP_POLL = 0.01  # [s] steady-clock check for a tick waiting for subscribers to match
-MATCH_LIMIT = 5.0  # [s] longest wait for the graph's subscribers to match before answering
 PLANT_SILENCE = 2.0  # [s] lockstep: no sample for this long is reported on diagnostics
 START_ERROR = 5e-3  # [m] a larger tracking error at the reference's start is warned of
 DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
-LOG_THROTTLE = 1.0  # [s] between repeated warnings of one kind
 OVERRUN_THROTTLE = 10.0  # [s] between repeated warnings that the machine does not hold the rate
 
 class ControllerNode(Node):
@@ -189,7 +187,7 @@ class ControllerNode(Node):
         self._overrun = None if lockstep else OverrunWatch(self.period)
         self._overload = ''  # the overrun message while the loop does not hold its rate
         self._faults_reported = 0  # fault steps counted by the previous diagnostics
-        self._logged = {}  # log key -> steady time of its last message [s]
+        self._log_due = LogThrottle()
         self._diagnostics_window = (None, 0)  # (loop time, ticks) of the previous diagnostics
         self._last_now = None  # loop time of the latest period [s]
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -256,17 +254,6 @@ class ControllerNode(Node):
                 self.get_logger().warning(problem)
 
     # Sensors ---------------------------------------------------------------------------------
-
-    def _log_due(self, key, throttle=LOG_THROTTLE):
-        """Whether a message of kind ``key`` may be logged now: once per ``throttle`` [s].
-
-        rclpy's own ``throttle_duration_sec`` costs about 0.2 ms a call, too much at 1 kHz.
-        """
-        now = time.monotonic()
-        if now - self._logged.get(key, -math.inf) < throttle:
-            return False
-        self._logged[key] = now
-        return True
 
     def _warn_invalid(self, name, reason):
         if reason is not None and self._log_due(name):
@@ -468,104 +455,6 @@ class ControllerNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_publisher.publish(array)
-
-
-class LockstepAnswers:
-    """The controller's side of lockstep: one answer per control tick, from that tick's samples.
-
-    A control tick is answered once the four stamped sensors (both positions, both pressures)
-    have each delivered their sample of it, valid or not, and every subscriber the graph knows
-    of the node's publishers has matched (so the first commands reach the recorder too).
-    Samples of a tick that was answered already (the plant sends them again when the answer
-    is late) make the node send the stamped answer again: the plant takes it once.  The coil
-    current carries no stamp and is not part of the set (the law does not use it).
-
-    Parameters
-    ----------
-    node : rclpy.node.Node
-        For the graph and the log.
-    control_period_ns : int
-        Control period [ns]: the ticks that are multiples of it are answered.
-    answer : callable
-        ``answer(time, stamp_ns)`` runs the control step of the tick and publishes it.
-    resend : callable
-        Publishes the latest stamped answer again.
-    publishers : sequence of rclpy.publisher.Publisher
-        The node's publishers whose subscribers must match before the first answer; the
-        first is the stamped command, which needs the plant (one subscriber at least).
-    """
-
-    REQUIRED = (topics.CYLINDER_POSITION.name, topics.SPOOL_POSITION.name,
-                topics.PISTON_PRESSURE.name, topics.ROD_PRESSURE.name)
-
-    def __init__(self, node, control_period_ns, answer, resend, publishers):
-        self._node = node
-        self._control_period_ns = control_period_ns
-        self._answer = answer
-        self._resend = resend
-        self._publishers = publishers
-        self._stamps = dict.fromkeys(self.REQUIRED)
-        self._answered = None  # tick of the latest answer [ns]
-        self._pending = None  # complete tick waiting for the subscribers to match [ns]
-        self._off_grid = None  # the latest complete tick off this controller's grid [ns]
-        self._ready = False
-        self._ready_since = None
-        self.newest = 0.0  # simulated time of the newest complete tick [s]
-        self._last_sample = None  # steady time of the newest sample [s]
-
-    def silence(self):
-        """Return the steady time [s] since the newest sample (0 before the first)."""
-        return 0.0 if self._last_sample is None else time.monotonic() - self._last_sample
-
-    def received(self, name, stamp_ns):
-        """Note that sensor ``name`` delivered its sample of tick ``stamp_ns`` [ns]."""
-        self._stamps[name] = stamp_ns
-        self._last_sample = time.monotonic()
-        if any(stamp != stamp_ns for stamp in self._stamps.values()):
-            return
-        if stamp_ns % self._control_period_ns:
-            self._warn_off_grid(stamp_ns)
-            return
-        if stamp_ns == self._answered:
-            if name == self.REQUIRED[0]:
-                self._resend()
-            return
-        if self._answered is not None and stamp_ns < self._answered:
-            return
-        self._pending = stamp_ns
-        self.poll()
-
-    def _warn_off_grid(self, stamp_ns):
-        """Log an error for an off-grid tick sent twice: the plant waits, the rates disagree."""
-        if stamp_ns == self._off_grid:
-            self._node.get_logger().error(
-                f'lockstep: the plant waits for a command at t = {seconds(stamp_ns):.6f} s, '
-                f'which is not a tick of this controller ({1e9 / self._control_period_ns:g} '
-                f'Hz): give both nodes the same sensor_rate and control_rate, in the shared '
-                f'/** section', throttle_duration_sec=LOG_THROTTLE)
-        self._off_grid = stamp_ns
-
-    def poll(self):
-        """Answer the pending tick once the subscribers matched (steady timer and samples)."""
-        if self._pending is None or not self._subscribers_matched():
-            return
-        stamp_ns, self._pending = self._pending, None
-        self._answered = stamp_ns
-        self.newest = seconds(stamp_ns)
-        self._answer(self.newest, stamp_ns)
-
-    def _subscribers_matched(self):
-        if self._ready:
-            return True
-        node, plant_reader = self._node, self._publishers[0]
-        matched = all(publisher.get_subscription_count() >= max(
-            1 if publisher is plant_reader else 0, node.count_subscribers(publisher.topic_name))
-            for publisher in self._publishers)
-        now = time.monotonic()
-        self._ready_since = self._ready_since or now
-        # A reader whose QoS does not match never matches: do not wait for it for ever.
-        self._ready = matched or now - self._ready_since > MATCH_LIMIT
-        return self._ready
 
 
 def main(args=None):

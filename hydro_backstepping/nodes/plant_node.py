@@ -55,6 +55,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     specs_from,
     startup_failure,
 )
+from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 from hydro_backstepping.sim.command_gate import CommandGate
 from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
 from hydro_backstepping.sim.plant import (
@@ -108,7 +109,6 @@ LOCKSTEP_RESEND = 0.5  # [s] wall time before the samples of an unanswered tick 
 LOCKSTEP_POLL = 0.01  # [s] steady-clock period of the lockstep checks
 MATCH_LIMIT = 5.0  # [s] longest wait at t = 0 for the graph's sensor readers to match
 START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
-LOG_THROTTLE = 1.0  # [s]
 
 
 def simulated_rig(model, options, sensor_options, initial_position, pressures=None,
