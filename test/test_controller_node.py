@@ -127,9 +127,9 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     assert all(abs(status['estimated_position'] - 0.15) < 0.1 for status in statuses)
     assert any(status['force'] != 0.0 for status in statuses)
     message, values = listener.wait_for_state('running')
-    assert values['law'] == 'backstepping' and values['control_rate'] == '1000'
+    assert values['law'] == 'backstepping' and values['control_rate [Hz]'] == '1000'
     # 1 kHz, never more; less only on a machine too busy to hold it, and then the node says so.
-    achieved = float(values['achieved_rate'])
+    achieved = float(values['achieved_rate [Hz]'])
     assert achieved < 1050.0
     assert achieved > 500.0 or 'does not hold 1000 Hz' in process.output(), achieved
     ended = process.terminate()

@@ -17,6 +17,7 @@ from std_msgs.msg import Float64
 
 from hydro_backstepping.core.control_loop import COAST_LIMIT
 from hydro_backstepping.nodes.controller_node import QOS
+from hydro_backstepping.nodes.diagnostics import decode_values, find_status
 from hydro_backstepping.tools.share import config_file
 
 from support.fault_support import Tape, reaction
@@ -171,7 +172,7 @@ def test_the_current_sensor_alone_never_holds_the_loop(holding, ros_node):
         # The law runs on: 100 statuses while the NaN go on (this process may get them late).
         listener.wait('100 statuses during the NaN', lambda: len(
             listener.statuses_since(start)) > 100)
-    problems = [status.values for item in listener.diagnostics if item.time > start
-                for status in item.msg.status if status.name == 'backstepping_controller']
-    assert problems and not any('solenoid/current' in value.value for values in problems
-                                for value in values if value.key == 'problems')
+    problems = [decode_values(status)['problems'] for item in listener.diagnostics
+                if item.time > start
+                for status in [find_status(item.msg, 'backstepping_controller')] if status]
+    assert problems and not any('solenoid/current' in problem for problem in problems)

@@ -34,6 +34,7 @@ from hydro_backstepping.core.control_loop import (
 )
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.sensor_watch import HOLDING, RUNNING, WAITING
+from hydro_backstepping.nodes.diagnostics import decode_values
 from hydro_backstepping.nodes.plant_node import transducer_range_problem
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.sim.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
@@ -339,7 +340,7 @@ class Diagnostics:
 
     def _on_message(self, msg):
         for status in msg.status:
-            self.latest[status.name] = {item.key: item.value for item in status.values}
+            self.latest[status.name] = decode_values(status)
 
     def value(self, node, key, default=None):
         return self.latest.get(node, {}).get(key, default)

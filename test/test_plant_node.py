@@ -19,6 +19,7 @@ import yaml
 
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes import plant_node
+from hydro_backstepping.nodes.diagnostics import decode_values, find_status
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS
 from hydro_backstepping.sim.plant import PlantState
 
@@ -37,11 +38,10 @@ SENSORS = [(topic.name, message_type(topic)) for topic in PLANT_TOPICS]
 
 def diagnostics(ros_node):
     """Return the key/values of the next diagnostics status of the plant, and its level."""
+    found = None
     for item in ros_node.collect('diagnostics', DiagnosticArray, count=3, timeout=5.0):
-        for status in item.msg.status:
-            if status.name == 'hydraulic_plant':
-                found = status
-    return {value.key: value.value for value in found.values}, found.level
+        found = find_status(item.msg, 'hydraulic_plant') or found
+    return decode_values(found), found.level
 
 
 def test_yaml_section_holds_every_plant_parameter_with_its_default():

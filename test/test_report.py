@@ -13,6 +13,7 @@ from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.core.controller import FAULT_DOMAIN, FAULT_NAMES
 from hydro_backstepping.core.monitoring import tracking_error_rate
 from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.diagnostics import value_text
 from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
 from hydro_backstepping.tools.report import (
     TYPESTORE,
@@ -63,7 +64,8 @@ def header(stamp_ns):
 def diagnostics_message(name, values, level=0):
     status = TYPES['diagnostic_msgs/msg/DiagnosticStatus'](
         level, name, 'running', 'test',
-        [TYPES['diagnostic_msgs/msg/KeyValue'](key, str(value)) for key, value in values.items()])
+        [TYPES['diagnostic_msgs/msg/KeyValue'](key, value_text(value))
+         for key, value in values.items()])
     return TYPES['diagnostic_msgs/msg/DiagnosticArray'](header(0), [status])
 
 

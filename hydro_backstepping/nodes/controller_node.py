@@ -35,7 +35,7 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -68,6 +68,7 @@ from hydro_backstepping.nodes.controller_parameters import (
     runtime_specs,
     subsection,
 )
+from hydro_backstepping.nodes.diagnostics import OK, WARN, diagnostics_message
 from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
 from hydro_backstepping.nodes.lockstep_answers import LOCKSTEP_POLL, LockstepAnswers
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
@@ -420,11 +421,11 @@ class ControllerNode(Node):
             'state': watch.state,
             'law': self.controller.law,
             'time_mode': self.clock.time_mode,
-            'control_rate': 1.0 / self.period,
-            'achieved_rate': (ticks - start_ticks) / (now - start)
+            'control_rate [Hz]': 1.0 / self.period,
+            'achieved_rate [Hz]': (ticks - start_ticks) / (now - start)
             if start is not None and now > start else 0.0,
-            'compute_time_p50': p50,
-            'compute_time_p99': p99,
+            'compute_time_p50 [s]': p50,
+            'compute_time_p99 [s]': p99,
             'steps': loop.steps,
             'late_periods': loop.late_periods,
             'holds': watch.hold_events,
@@ -444,17 +445,12 @@ class ControllerNode(Node):
         faults = loop.steps - loop.fault_counts[0]
         # WARN while holding, waiting, or when the law faulted since the previous message.
         message = self.state_text()
-        level = DiagnosticStatus.OK if message == 'running' and faults == \
-            self._faults_reported and not self._overload else DiagnosticStatus.WARN
+        level = OK if message == 'running' and faults == self._faults_reported \
+            and not self._overload else WARN
         self._faults_reported = faults
-        status = DiagnosticStatus(
-            level=level, name=NODE_NAME, message=message,
-            hardware_id='hydro_backstepping',
-            values=[KeyValue(key=key, value=f'{value:.6g}' if isinstance(value, float)
-                             else str(value)) for key, value in values.items()])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics_publisher.publish(array)
+        self._diagnostics_publisher.publish(diagnostics_message(
+            NODE_NAME, 'hydro_backstepping', level, message, values,
+            self.get_clock().now().to_msg()))
 
 
 def main(args=None):

@@ -24,7 +24,7 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -40,6 +40,7 @@ from std_msgs.msg import Float64
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes.diagnostics import ERROR, OK, WARN, diagnostics_message
 from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
@@ -444,19 +445,19 @@ class PlantNode(Node):
         state = self._plant.state
         lock = self._lockstep
         if self._fault is not None:
-            level, message = DiagnosticStatus.ERROR, self._fault
+            level, message = ERROR, self._fault
         elif lock is not None and not self._started:
-            level, message = DiagnosticStatus.OK, 'lockstep: waiting for a controller at t = 0'
+            level, message = OK, 'lockstep: waiting for a controller at t = 0'
         elif lock is not None and lock.free_running:
-            level = DiagnosticStatus.WARN
+            level = WARN
             message = (f'lockstep: no command within {lock.timeout:g} s, running free under '
                        f'the watchdog')
         elif self._gate.watchdog_active:
-            level = DiagnosticStatus.WARN
+            level = WARN
             message = (f'watchdog active: no valid force command within '
                        f'{1e3 * self._gate.timeout:g} ms, holding 0 N')
         else:
-            level, message = DiagnosticStatus.OK, 'running'
+            level, message = OK, 'running'
         values = {
             'commands_received': counters.received,
             'rejected_non_finite': counters.rejected_non_finite,
@@ -486,13 +487,9 @@ class PlantNode(Node):
                            'lockstep_timeouts': lock.timeouts,
                            'lockstep_free_running': lock.free_running})
         self._tick_time_max = 0.0
-        status = DiagnosticStatus(
-            level=level, name=NODE_NAME, message=message,
-            hardware_id='simulated valve and cylinder',
-            values=[KeyValue(key=key, value=_text(value)) for key, value in values.items()])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics.publish(array)
+        self._diagnostics.publish(diagnostics_message(
+            NODE_NAME, 'simulated valve and cylinder', level, message, values,
+            self.get_clock().now().to_msg()))
 
     def flush(self):
         """Lockstep: wait (bounded) until every reader took the samples published so far.
@@ -529,13 +526,6 @@ class PlantNode(Node):
             self._sensor_values.update(sensor_changes)
             self._sensors.reconfigure(SensorOptions(**self._sensor_values))
         self.get_logger().info(f'parameters changed: {changes}')
-
-
-def _text(value):
-    """Format a diagnostics value: integers and flags as they are, floats to 7 digits."""
-    if isinstance(value, float):
-        return f'{value:.7g}'
-    return str(value).lower() if isinstance(value, bool) else str(value)
 
 
 def parse_arguments(argv):

@@ -45,6 +45,7 @@ from hydro_backstepping.core.monitoring import (
 )
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NODE
+from hydro_backstepping.nodes.diagnostics import decode_values
 from hydro_backstepping.nodes.plant_node import NODE_NAME as PLANT_NODE
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, WALL
 from hydro_backstepping.nodes.settings import decode_settings
@@ -147,10 +148,6 @@ def _status_table(messages, bag):
     return received, {name: rows[:, index] for index, name in enumerate(labels)}
 
 
-def _diagnostic_values(status):
-    return {item.key: item.value for item in status.values}
-
-
 def read_bag(bag, namespace='/'):
     """Read a trial bag into a TrialRecord.
 
@@ -209,7 +206,7 @@ def read_bag(bag, namespace='/'):
         for item in msg.status:
             diagnostics.setdefault(item.name.lstrip('/'), []).append(
                 (trial_time([timestamp])[0], int(item.level), item.message,
-                 _diagnostic_values(item)))
+                 decode_values(item)))
     counts = {topic.name: len(messages[topic.name]) for topic in TRIAL_TOPICS}
     return TrialRecord(trial_time(status_received), status, signals, diagnostics, counts,
                        _stored_parameters(bag),

@@ -46,6 +46,7 @@ from std_msgs.msg import Float64MultiArray
 import yaml
 
 from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.nodes.diagnostics import decode_values
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
 from hydro_backstepping.nodes.status import decode
@@ -223,7 +224,7 @@ class TrialMonitor(Node):
     def _on_diagnostics(self, msg):
         for status in msg.status:
             self.diagnostics[status.name.lstrip('/')] = (
-                status.message, {item.key: item.value for item in status.values})
+                status.message, decode_values(status))
 
     def latest_status(self):
         """Return the newest controller status as {field: value}, or None."""
@@ -252,7 +253,8 @@ class TrialMonitor(Node):
                     f'controller: {message}  plant: '
                     f'{"?" if factor is None else f"{float(factor):.2f}"} x real time, '
                     f'{plant.get("lockstep_timeouts", "?")} lockstep timeouts')
-        return (f'{elapsed:6.1f} s  {error}  controller: {controller.get("achieved_rate", "?")} '
+        rate = controller.get('achieved_rate [Hz]', '?')
+        return (f'{elapsed:6.1f} s  {error}  controller: {rate} '
                 f'Hz, {message}  plant: {plant.get("commands_received", "?")} commands, '
                 f'{plant.get("watchdog_trips", "?")} watchdog trips')
 

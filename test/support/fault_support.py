@@ -14,6 +14,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 
+from hydro_backstepping.nodes.diagnostics import decode_values, find_status
+
 from support.polling import wait_for
 from support.ros_harness import Received
 
@@ -80,10 +82,8 @@ class Tape:
 
 def status_values(msg, name):
     """Key/values and level of the status ``name`` in a DiagnosticArray, or None."""
-    for status in msg.status:
-        if status.name == name:
-            return {value.key: value.value for value in status.values}, status.level
-    return None
+    status = find_status(msg, name)
+    return None if status is None else (decode_values(status), status.level)
 
 
 def plant_diagnostics(items):

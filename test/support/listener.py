@@ -8,6 +8,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from hydro_backstepping.nodes.controller_node import QOS
+from hydro_backstepping.nodes.diagnostics import decode_values, find_status
 from hydro_backstepping.nodes.status import decode
 
 from support.polling import wait_for
@@ -61,9 +62,9 @@ class Listener:
     def last_diagnostics(self):
         """Message and values of the newest backstepping_controller diagnostic status."""
         for item in reversed(self.diagnostics):
-            for status in item.msg.status:
-                if status.name == 'backstepping_controller':
-                    return status.message, {kv.key: kv.value for kv in status.values}
+            status = find_status(item.msg, 'backstepping_controller')
+            if status is not None:
+                return status.message, decode_values(status)
         return None, {}
 
     def wait_for_state(self, state, timeout=5.0):
