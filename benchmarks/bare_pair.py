@@ -16,9 +16,7 @@ import argparse
 import json
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray
@@ -26,6 +24,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.controller_node import QOS
+from hydro_backstepping.nodes.executors import plain_executor, ros_context, spin_until
 
 SENSORS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
            (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
@@ -83,22 +82,18 @@ def main(argv=None):
     parser.add_argument('--rate', type=float, default=1000.0)
     parser.add_argument('--duration', type=float, default=10.0)
     options = parser.parse_args(argv)
-    rclpy.init()
-    node = BarePair(options.role, options.rate)
-    executor = EventsExecutor()
-    executor.add_node(node)
-    end_warm_up = time.monotonic() + WARM_UP
-    while time.monotonic() < end_warm_up:
-        executor.spin_once(timeout_sec=0.1)
-    periods, cpu, started = node.periods, time.process_time(), time.monotonic()
-    while time.monotonic() < started + options.duration:
-        executor.spin_once(timeout_sec=0.1)
-    print(json.dumps({'role': options.role, 'periods': node.periods - periods,
-                      'cpu_seconds': time.process_time() - cpu,
-                      'seconds': time.monotonic() - started}), flush=True)
-    executor.remove_node(node)
-    node.destroy_node()
-    rclpy.try_shutdown()
+    with ros_context() as stop:
+        node = BarePair(options.role, options.rate)
+        executor = plain_executor(node)
+        end_warm_up = time.monotonic() + WARM_UP
+        spin_until(executor, stop, lambda: time.monotonic() >= end_warm_up)
+        periods, cpu, started = node.periods, time.process_time(), time.monotonic()
+        spin_until(executor, stop, lambda: time.monotonic() >= started + options.duration)
+        print(json.dumps({'role': options.role, 'periods': node.periods - periods,
+                          'cpu_seconds': time.process_time() - cpu,
+                          'seconds': time.monotonic() - started}), flush=True)
+        executor.remove_node(node)
+        node.destroy_node()
 
 
 if __name__ == '__main__':

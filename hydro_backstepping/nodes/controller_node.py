@@ -30,9 +30,7 @@ the fields of ``STATUS_FIELDS`` in ``layout.dim[0].label``, only on steps where 
 """
 
 import argparse
-import signal
 import sys
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -41,10 +39,8 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 
@@ -69,7 +65,12 @@ from hydro_backstepping.nodes.controller_parameters import (
     subsection,
 )
 from hydro_backstepping.nodes.diagnostics import OK, WARN, diagnostics_message
-from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
+from hydro_backstepping.nodes.executors import (
+    add_executor_argument,
+    loop_executor,
+    run_node,
+    wait_for_acks,
+)
 from hydro_backstepping.nodes.lockstep_answers import LOCKSTEP_POLL, LockstepAnswers
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
@@ -80,7 +81,6 @@ from hydro_backstepping.nodes.ros_parameters import (
     declare_model_parameters,
     non_ros_arguments,
     reject_unknown,
-    startup_failure,
 )
 from hydro_backstepping.nodes.settings import SETTINGS_QOS, settings_message
 from hydro_backstepping.nodes.status import status_message
@@ -461,28 +461,14 @@ def main(args=None):
         formatter_class=argparse.RawDescriptionHelpFormatter)
     add_executor_argument(parser)
     options = parser.parse_args(non_ros_arguments(NODE_NAME, args)[1:])
-    # Own signal handlers: rclpy's would shut the context down before the final 0 N is sent.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for signal_number in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signal_number, lambda *_: stop.set())
-    node = None
-    try:
-        node = ControllerNode()
-        executor = loop_executor(options.executor, node)
-        while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except InvalidParameterError as error:
-        return startup_failure(NODE_NAME, error)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            if rclpy.ok():
-                node.publish_final_zero()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(NODE_NAME, ControllerNode, args,
+                    lambda node: loop_executor(options.executor, node), _final_zero)
+
+
+def _final_zero(node, executor):
+    """After the spin: the final 0 N, while the context still runs."""
+    if rclpy.ok():
+        node.publish_final_zero()
 
 
 if __name__ == '__main__':

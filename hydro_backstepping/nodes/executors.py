@@ -3,16 +3,27 @@
 ``events`` (rclpy.experimental.EventsExecutor, the default) dispatches from a C++ event queue;
 ``single-threaded`` is rclpy's SingleThreadedExecutor, which waits on a wait set rebuilt in
 Python for every callback.  The real-time benchmark runs the loop under each, side by side.
+
+Every process of the package spins the same way (:func:`run_node`, or :func:`ros_context` and
+:func:`spin_until` for a loop of its own): SIGINT and SIGTERM only set a flag that the loop
+checks, so the callback in progress completes and the node sends its last messages and is
+destroyed before the context shuts down (rclpy's own handlers would shut it down first).
 """
 
+from contextlib import contextmanager
 import gc
+import signal
+import threading
 import time
 
+import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.signals import SignalHandlerOptions
 
 from hydro_backstepping.nodes.realtime import report_realtime
+from hydro_backstepping.nodes.ros_parameters import InvalidParameterError, startup_failure
 
 EXECUTORS = {'events': EventsExecutor, 'single-threaded': SingleThreadedExecutor}
 DEFAULT_EXECUTOR = 'events'
@@ -35,6 +46,11 @@ def loop_executor(name, node):
     """
     gc.freeze()
     report_realtime(node.get_logger(), node.realtime)
+    return plain_executor(node, name)
+
+
+def plain_executor(node, name=DEFAULT_EXECUTOR):
+    """Return a new executor of kind ``name`` spinning ``node``."""
     executor = EXECUTORS[name]()
     executor.add_node(node)
     return executor
@@ -52,3 +68,83 @@ def wait_for_acks(publishers, timeout=FINAL_ACK_WAIT):
     deadline = time.monotonic() + timeout
     for publisher in publishers:
         publisher.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+SPIN_TIMEOUT = 0.1  # [s] longest wait of one spin, between two checks of the stop flag
+
+
+@contextmanager
+def ros_context(args=None, signals=STOP_SIGNALS):
+    """Initialise rclpy with a handler of its own for ``signals``; shut it down on exit.
+
+    Parameters
+    ----------
+    args : list of str, optional
+        The command line, ROS arguments included (``--ros-args ...``).
+    signals : tuple of signal.Signals
+        The signals that end the spin: they set the flag the ``with`` block receives.
+
+    Yields
+    ------
+    threading.Event
+        Set once one of ``signals`` arrived.
+    """
+    stop = threading.Event()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for signal_number in signals:
+        signal.signal(signal_number, lambda *_: stop.set())
+    try:
+        yield stop
+    finally:
+        rclpy.try_shutdown()
+
+
+def spin_until(executor, stop, until=None):
+    """Spin ``executor`` until ``stop`` is set, ``until()`` holds or the context shuts down."""
+    try:
+        while rclpy.ok() and not stop.is_set() and (until is None or not until()):
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+def run_node(node_name, make_node, args=None, make_executor=plain_executor, final=None,
+             signals=STOP_SIGNALS):
+    """Spin the node ``make_node()`` builds until a stop signal; return the exit code.
+
+    Parameters
+    ----------
+    node_name : str
+        Names the node in the message of a start-up failure.
+    make_node : callable
+        Builds the node once rclpy is initialised; an InvalidParameterError it raises ends
+        the process with one line on stderr and exit code 2 (:func:`startup_failure`).
+    args : list of str, optional
+        The command line, ROS arguments included.
+    make_executor : callable
+        ``make_executor(node)`` returns the executor spinning the node.
+    final : callable, optional
+        ``final(node, executor)`` runs after the spin, before the node is destroyed (the
+        context may have shut down already: ``rclpy.ok()`` says).
+    signals : tuple of signal.Signals
+        The signals that end the spin.
+
+    Returns
+    -------
+    int
+        0, or 2 after a start-up failure.
+    """
+    with ros_context(args, signals) as stop:
+        try:
+            node = make_node()
+        except InvalidParameterError as error:
+            return startup_failure(node_name, error)
+        executor = make_executor(node)
+        try:
+            spin_until(executor, stop)
+        finally:
+            if final is not None:
+                final(node, executor)
+            node.destroy_node()
+    return 0

@@ -19,19 +19,14 @@ time: it runs free under the watchdog until a controller answers again.
 
 import argparse
 import math
-import signal
 import sys
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import FluidPressure, JointState
@@ -41,10 +36,14 @@ from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.diagnostics import ERROR, OK, WARN, diagnostics_message
-from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, wait_for_acks
+from hydro_backstepping.nodes.executors import (
+    add_executor_argument,
+    loop_executor,
+    run_node,
+    wait_for_acks,
+)
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
-    InvalidParameterError,
     ParameterSpec,
     build,
     declare,
@@ -54,7 +53,6 @@ from hydro_backstepping.nodes.ros_parameters import (
     parameter_errors,
     reject_unknown,
     specs_from,
-    startup_failure,
 )
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 from hydro_backstepping.sim.command_gate import CommandGate
@@ -546,33 +544,19 @@ def parse_arguments(argv):
 def main(args=None):
     """Run the plant node until SIGINT or SIGTERM; return the exit code (2: bad parameters).
 
-    The signals only set a flag that the spin loop checks: the tick in progress completes
-    and the node is destroyed before the context shuts down, so nothing publishes into a
-    context that is already gone.
+    The tick in progress completes and the node is destroyed before the context shuts down,
+    so nothing publishes into a context that is already gone.
     """
     argv = sys.argv if args is None else args
     options = parse_arguments(argv)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        try:
-            node = PlantNode()
-        except InvalidParameterError as error:
-            return startup_failure(NODE_NAME, error)
-        executor = loop_executor(options.executor, node)
-        try:
-            while rclpy.ok() and not stop.is_set():
-                executor.spin_once(timeout_sec=0.1)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        executor.remove_node(node)
-        node.flush()
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown()
-    return 0
+    return run_node(NODE_NAME, PlantNode, argv,
+                    lambda node: loop_executor(options.executor, node), _flush)
+
+
+def _flush(node, executor):
+    """After the spin: no more ticks, then every reader takes what was published."""
+    executor.remove_node(node)
+    node.flush()
 
 
 if __name__ == '__main__':

@@ -48,17 +48,13 @@ import importlib
 import json
 from pathlib import Path
 import queue
-import signal
 import struct
 import threading
 import time
 
-import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -70,6 +66,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from hydro_backstepping.nodes.executors import plain_executor, ros_context, spin_until
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_SETTINGS,
     CUSTOM_DATA_PARAMETERS,
@@ -308,28 +305,22 @@ def main(args=None):
     custom_data = {}
     if options.params_file is not None:
         custom_data[CUSTOM_DATA_PARAMETERS] = options.params_file.read_text()
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    bag = BagWriter(options.output, custom_data)
-    recorder = Recorder(bag, simulated_time=options.simulated_time)
-    executor = EventsExecutor()
-    executor.add_node(recorder)
-    started = time.monotonic()
-    try:
-        print(f'recording {len(TRIAL_TOPICS)} topics into {options.output}', flush=True)
-        while not stop.is_set() and (options.duration is None
-                                     or time.monotonic() - started < options.duration):
-            executor.spin_once(timeout_sec=0.1)
-        elapsed = time.monotonic() - started
-        drain(executor, recorder)
-    finally:
-        recorder.add_silent_topics()
-        bag.close()
-        executor.shutdown(timeout_sec=1.0)
-        recorder.destroy_node()
-        rclpy.try_shutdown()
+    with ros_context(ros_args) as stop:
+        bag = BagWriter(options.output, custom_data)
+        recorder = Recorder(bag, simulated_time=options.simulated_time)
+        executor = plain_executor(recorder)
+        started = time.monotonic()
+        try:
+            print(f'recording {len(TRIAL_TOPICS)} topics into {options.output}', flush=True)
+            spin_until(executor, stop, None if options.duration is None
+                       else lambda: time.monotonic() - started >= options.duration)
+            elapsed = time.monotonic() - started
+            drain(executor, recorder)
+        finally:
+            recorder.add_silent_topics()
+            bag.close()
+            executor.shutdown(timeout_sec=1.0)
+            recorder.destroy_node()
     summary = {
         'bag': str(options.output), 'seconds': round(elapsed, 3), 'counts': bag.counts(),
         'lost': recorder.lost, 'peak_backlog': bag.peak_backlog,

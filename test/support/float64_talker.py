@@ -7,11 +7,10 @@ Usage: python -m support.float64_talker --topic harness/float64 --rate 100 [--ig
 import argparse
 import signal
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64
+
+from hydro_backstepping.nodes.executors import STOP_SIGNALS, run_node
 
 
 class Float64Talker(Node):
@@ -40,20 +39,16 @@ def main(args=None):
     parser.add_argument('--ignore-sigterm', action='store_true',
                         help='ignore SIGTERM, as a hung node would')
     options = parser.parse_args(args)
-    rclpy.init()
     if options.ignore_sigterm:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    try:
+
+    def talker():
         node = Float64Talker(options.topic, options.rate, options.value)
-        executor = EventsExecutor()
-        executor.add_node(node)
         print(f'publishing {options.topic} at {options.rate:g} Hz', flush=True)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        rclpy.try_shutdown()
+        return node
+
+    run_node('float64_talker', talker, signals=(signal.SIGINT,) if options.ignore_sigterm
+             else STOP_SIGNALS)
 
 
 if __name__ == '__main__':

@@ -23,9 +23,9 @@ from sensor_msgs.msg import FluidPressure, JointState
 from hydro_backstepping.core.backstepping import holding_pressures
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.controller_node import QOS
+from hydro_backstepping.nodes.executors import run_node
 
 from support.nodes import SENSOR_TOPICS
-from support.spin import spin_until_signalled
 
 FAULTS = ('none', 'silent', 'nan', 'out_of_range', 'backwards', 'no_joint')
 PISTON_PRESSURE, ROD_PRESSURE = holding_pressures(ModelParameters())
@@ -97,7 +97,7 @@ def main(args=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rate', type=float, default=1000.0, help='[Hz]')
     options = parser.parse_args(args)
-    spin_until_signalled(lambda: SensorFeed(options.rate))
+    run_node('sensor_feed', lambda: SensorFeed(options.rate))
 
 
 if __name__ == '__main__':

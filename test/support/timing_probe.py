@@ -15,7 +15,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from support.spin import spin_until_signalled
+from hydro_backstepping.nodes.executors import run_node
 
 PING, PONG = 'timing/ping', 'timing/pong'
 TIMER_RATE = 1000.0  # [Hz]
@@ -50,7 +50,7 @@ def main(args=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--timer-seconds', type=float, default=1.0, help='[s]')
     options = parser.parse_args(args)
-    spin_until_signalled(lambda: TimingProbe(options.timer_seconds))
+    run_node('timing_probe', lambda: TimingProbe(options.timer_seconds))
 
 
 if __name__ == '__main__':
