@@ -132,6 +132,11 @@ class TrackingController:
         return self._law
 
     @property
+    def reference(self):
+        """The reference x_d(t) in use."""
+        return self._reference
+
+    @property
     def estimates(self):
         """Memory of the extended laws (Estimates: integral of e, FL-hat, theta-hat, Fc-hat)."""
         return self._estimates

@@ -3,8 +3,9 @@
 ``law`` and the loop's read-only settings (``LOOP_SPECS``), the weighted law's gains
 (``backstepping.*``), the PID's (``pid.*``), the reference (``reference.*``), the extensions'
 (``extension.*``) and the estimator's (``estimator.*``).  :func:`runtime_config` builds the
-law, gains and reference from their values; the node validates a change with it, and the
-offline twin of a trial builds its controller with it too.
+law, gains and reference from their values (the node validates a change with it) and
+:func:`control_loop` the whole loop: the node and the offline twin of a trial build theirs
+with it.
 """
 
 from hydro_backstepping.core.backstepping import (
@@ -13,8 +14,13 @@ from hydro_backstepping.core.backstepping import (
     DEFAULT_RATES,
     BacksteppingGains,
 )
-from hydro_backstepping.core.control_loop import COAST_LIMIT, RESTART_PERIODS, STALE_PERIODS
-from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.core.control_loop import (
+    COAST_LIMIT,
+    RESTART_PERIODS,
+    STALE_PERIODS,
+    ControlLoop,
+)
+from hydro_backstepping.core.controller import LAWS, TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import ExtensionGains
 from hydro_backstepping.core.pid import PidGains
@@ -43,7 +49,7 @@ LOOP_SPECS = (
 LOOP_SETTINGS = ('stale_periods', 'restart_periods', 'coast_limit')
 
 
-def loop_settings(values):
+def _loop_settings(values):
     """Return the loop parameters among ``values``, as ControlLoop.around takes them."""
     return {name: values[name] for name in LOOP_SETTINGS}
 
@@ -118,7 +124,7 @@ def _prefixed(prefix, specs):
     return tuple(spec._replace(name=f'{prefix}.{spec.name}') for spec in specs)
 
 
-def subsection(values, prefix):
+def _section(values, prefix):
     """Return ``{field: value}`` of the parameters named ``<prefix>.<field>``."""
     start = len(prefix) + 1
     return {name[start:]: value for name, value in values.items() if name.startswith(prefix + '.')}
@@ -137,11 +143,11 @@ def runtime_config(model, values):
                                     f'{", ".join(LAWS)}')
     try:
         backstepping_gains = BacksteppingGains.from_parameters(
-            model, **subsection(values, 'backstepping'))
+            model, **_section(values, 'backstepping'))
     except ValueError as error:
         raise InvalidParameterError(f'backstepping: {error}') from None
-    pid_gains = build(PidGains, subsection(values, 'pid'))
-    extension = build(ExtensionGains, subsection(values, 'extension'))
+    pid_gains = build(PidGains, _section(values, 'pid'))
+    extension = build(ExtensionGains, _section(values, 'extension'))
     return law, backstepping_gains, pid_gains, _reference(model, values), extension
 
 
@@ -172,3 +178,31 @@ def runtime_specs(model):
 def estimator_specs():
     """Parameters of the state estimator (read-only)."""
     return _prefixed('estimator', specs_from(EstimatorOptions, read_only=True))
+
+
+def control_loop(model, period, values, statistics_window=1000):
+    """Return the ControlLoop that the controller's parameter values describe.
+
+    Parameters
+    ----------
+    model : ModelParameters
+        The shared model.
+    period : float
+        Control period [s].
+    values : dict
+        ``{name: value}`` of every parameter of ``LOOP_SPECS``, :func:`runtime_specs` and
+        :func:`estimator_specs` (the declared defaults where a file gives none).
+    statistics_window : int
+        Periods over which the loop keeps its compute times.
+
+    Raises
+    ------
+    InvalidParameterError
+        When the values do not make a law, gains, reference or estimator.
+    """
+    law, backstepping_gains, pid_gains, reference, extension = runtime_config(model, values)
+    estimator = build(EstimatorOptions, _section(values, 'estimator'))
+    controller = TrackingController(model, law, backstepping_gains, pid_gains, reference,
+                                    estimator, period, extension)
+    return ControlLoop.around(controller, **_loop_settings(values),
+                              statistics_window=statistics_window)

@@ -11,18 +11,14 @@ default), runs it and compares it with the bag's ``controller/status``.
 import numpy as np
 import yaml
 
-from hydro_backstepping.core.control_loop import ControlLoop
-from hydro_backstepping.core.controller import ControllerStatus, TrackingController
-from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.controller import ControllerStatus
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NODE
 from hydro_backstepping.nodes.controller_parameters import (
     LOOP_SPECS,
+    control_loop,
     estimator_specs,
-    loop_settings,
-    runtime_config,
     runtime_specs,
-    subsection,
 )
 from hydro_backstepping.nodes.plant_node import (
     FRICTION_SPECS,
@@ -90,15 +86,8 @@ def build_twin(parameters_text):
         build(SensorOptions, _declared(SENSOR_SPECS, plant_values)),
         settings['initial_piston_position'], pressures, truth,
         build(PistonFriction, _declared(FRICTION_SPECS, plant_values), prefix='friction'))
-    loop_values = _declared(LOOP_SPECS, controller_values)
-    values = dict(loop_values, **_declared(runtime_specs(model), controller_values))
-    law, backstepping_gains, pid_gains, reference, extension = runtime_config(model, values)
-    estimator = build(EstimatorOptions, subsection(
-        _declared(estimator_specs(), controller_values), 'estimator'))
-    period = clock.control_period
-    controller = TrackingController(model, law, backstepping_gains, pid_gains, reference,
-                                    estimator, period, extension)
-    loop = ControlLoop.around(controller, **loop_settings(loop_values))
+    loop = control_loop(model, clock.control_period, _declared(
+        LOOP_SPECS + runtime_specs(model) + estimator_specs(), controller_values))
     return loop, plant, sensors, clock.sensor_period
 
 
