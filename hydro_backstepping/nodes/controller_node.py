@@ -70,6 +70,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     non_ros_arguments,
     reject_unknown,
 )
+from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
 from hydro_backstepping.nodes.settings import SETTINGS_QOS, settings_message
 from hydro_backstepping.nodes.status import status_message
 
@@ -222,7 +223,7 @@ class ControllerNode(Node):
         return stamp if self._stamped_publisher is not None else time.monotonic()
 
     def _on_joint_state(self, name, joint, msg):
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp_ns = stamp_nanoseconds(msg.header.stamp)
         stamp = seconds(stamp_ns)
         if joint not in msg.name:
             reason = self.loop.reject(
@@ -238,7 +239,7 @@ class ControllerNode(Node):
         self._took(name, stamp_ns, reason)
 
     def _on_fluid_pressure(self, name, msg):
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp_ns = stamp_nanoseconds(msg.header.stamp)
         stamp = seconds(stamp_ns)
         self._took(name, stamp_ns, self.loop.sample(name, self._receipt(stamp), stamp,
                                                     msg.fluid_pressure))

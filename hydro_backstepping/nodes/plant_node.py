@@ -18,30 +18,26 @@ time: it runs free under the watchdog until a controller answers again.
 """
 
 import argparse
-import math
 import sys
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.time import Time
-from rosgraph_msgs.msg import Clock as ClockMessage
-from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
-from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.nodes import topics
-from hydro_backstepping.nodes.diagnostics import ERROR, OK, WARN, diagnostics_message
+from hydro_backstepping.nodes.diagnostics import diagnostics_message
 from hydro_backstepping.nodes.executors import (
     add_executor_argument,
     loop_executor,
     run_node,
     wait_for_acks,
 )
+from hydro_backstepping.nodes.lockstep_clock import LockstepClock
+from hydro_backstepping.nodes.plant_monitor import PlantMonitor
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
     ParameterSpec,
@@ -54,9 +50,9 @@ from hydro_backstepping.nodes.ros_parameters import (
     reject_unknown,
     specs_from,
 )
-from hydro_backstepping.nodes.throttle import LOG_THROTTLE
+from hydro_backstepping.nodes.sensor_messages import SENSOR_TOPICS, SensorMessages
 from hydro_backstepping.sim.command_gate import CommandGate
-from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
+from hydro_backstepping.sim.lockstep import Lockstep
 from hydro_backstepping.sim.plant import (
     HydraulicPlant,
     PistonFriction,
@@ -87,9 +83,6 @@ NODE_SPECS = (
 )
 PRESSURE_RANGE = (-1.0e5, 1.0e8)
 
-SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
-                 (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
-                 (topics.SOLENOID_CURRENT, Float64))
 # Reliable, so every subscriber and recorder matches.  Keep-last 10 also bounds how old a sample
 # the middleware still repairs for a reader that fell behind: with 1000 kept, readers received
 # repairs up to a second late (the controller must get the newest sample, not an old one).
@@ -102,12 +95,7 @@ COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 # repaired, and a durable reader that matched late (a recorder on a loaded machine) gets them
 # from t = 0.
 LOCKSTEP_SENSOR_QOS = QoSProfile(depth=5000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LOCKSTEP_COMMAND_QOS = QoSProfile(depth=100)
-CLOCK_QOS = QoSProfile(depth=1)
 LOCKSTEP_RESEND = 0.5  # [s] wall time before the samples of an unanswered tick go out again
-LOCKSTEP_POLL = 0.01  # [s] steady-clock period of the lockstep checks
-MATCH_LIMIT = 5.0  # [s] longest wait at t = 0 for the graph's sensor readers to match
-START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
 
 
 def simulated_rig(model, options, sensor_options, initial_position, pressures=None,
@@ -202,39 +190,22 @@ class PlantNode(Node):
         self._overruns = 0
         self._fault = None
         self._force = 0.0
-        self._watchdog_was_active = True
-        self._started_ns = self._steady.now().nanoseconds
-        self._rate_window = (0, self._started_ns)  # (ticks, steady time)
+        started_ns = self._steady.now().nanoseconds
         self._ticks = 0
-        self._achieved_rate = math.nan
-        self._tick_time_max = 0.0  # [s] longest tick since the last diagnostics
 
         sensor_qos = LOCKSTEP_SENSOR_QOS if clock.lockstep else SENSOR_QOS
         self._sensor_publishers = tuple(self.create_publisher(msg_type, topic.name, sensor_qos)
                                         for topic, msg_type in SENSOR_TOPICS)
-        # Reused every tick: publish() serialises at once.
-        self._messages = (JointState(name=['spool'], position=[0.0]),
-                          JointState(name=['cylinder'], position=[0.0]),
-                          FluidPressure(), FluidPressure(), Float64())
+        self._samples = SensorMessages(self._sensor_publishers)
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name,
                                                   SENSOR_QOS)
         self._lockstep = None
         if clock.lockstep:
-            self._lockstep = Lockstep(self._period_ns, clock.control_every,
-                                      settings['lockstep_timeout'], LOCKSTEP_RESEND)
-            self._clock_publisher = self.create_publisher(ClockMessage, topics.CLOCK.name,
-                                                          CLOCK_QOS)
-            self._clock_message = ClockMessage()
-            self._started = False
-            self._waiting_since = None  # steady time a command publisher appeared [s]
-            self._matched_since = None  # steady time since every sensor reader matched [s]
-            self._stamped_commands = self.create_subscription(
-                JointState, topics.FORCE_COMMAND_STAMPED.name, self._on_stamped_command,
-                LOCKSTEP_COMMAND_QOS)
-            self.create_timer(LOCKSTEP_POLL, self._lockstep_poll, clock=self._steady)
-            self._free_run_timer = self.create_timer(self._period, self._free_run_tick,
-                                                     clock=self._steady)
-            self._free_run_timer.cancel()  # runs only while no controller answers
+            self._lockstep = LockstepClock(
+                self, Lockstep(self._period_ns, clock.control_every,
+                               settings['lockstep_timeout'], LOCKSTEP_RESEND),
+                self._steady, self._period, self._sensor_publishers, self._lockstep_period,
+                self._publish_samples, self._receive)
         else:
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
                                      COMMAND_QOS)
@@ -242,6 +213,8 @@ class PlantNode(Node):
             # The timer fires on the grid origin + k periods: tick k is due at that time.
             self._grid_origin_ns = (self._steady.now().nanoseconds
                                     + tick_timer.time_until_next_call() - self._period_ns)
+        self._monitor = PlantMonitor(self.get_logger(), self._gate, self._lockstep, self._period,
+                                     self._matched, started_ns)
         self.create_timer(1.0 / settings['diagnostics_rate'], self._publish_diagnostics,
                           clock=self._steady)
         self.add_on_set_parameters_callback(self._validate_change)
@@ -261,118 +234,7 @@ class PlantNode(Node):
 
     def _receive(self, force, now):
         """Hand a command [N] that arrived at ``now`` [s] to the gate; log what it did."""
-        outcome = self._gate.receive(force, now)
-        counters = self._gate.counters
-        if outcome == CommandGate.REJECTED:
-            self.get_logger().warning(
-                f'rejected non-finite force command {force!r} N '
-                f'({counters.rejected_non_finite} so far); the previous command stays',
-                throttle_duration_sec=LOG_THROTTLE)
-        elif outcome == CommandGate.LIMITED:
-            self.get_logger().warning(
-                f'limited force command {force:g} N to {self._gate.latest:g} N '
-                f'({counters.limited} so far)', throttle_duration_sec=LOG_THROTTLE)
-
-    # Lockstep --------------------------------------------------------------------------------
-
-    def _on_stamped_command(self, msg):
-        lock = self._lockstep
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        verdict = lock.answer(stamp_ns)
-        if verdict == TAKE or verdict == RESUME:
-            force = msg.effort[0] if len(msg.effort) else math.nan
-            self._receive(force, seconds(lock.time_ns))
-        if verdict == TAKE:
-            self._advance_lockstep()
-        elif verdict == RESUME:
-            self.get_logger().info(f'a controller answers at t = {seconds(lock.time_ns):.3f} s: '
-                                   f'lockstep resumes')
-            if lock.is_control_tick():
-                self._publish_tick(resend=True)
-            else:
-                self._advance_lockstep()
-
-    def _advance_lockstep(self):
-        """Integrate and publish sensor ticks until one waits for its command."""
-        lock = self._lockstep
-        while self._advance_one():
-            self._publish_tick()
-            if lock.awaiting or lock.free_running:
-                return
-
-    def _advance_one(self):
-        """Integrate one sensor period under the gate's command; False after a model fault."""
-        lock = self._lockstep
-        self._force = self._gate.command(seconds(lock.time_ns))
-        self._log_watchdog()
-        if self._fault is not None:
-            return False
-        try:
-            self._plant.advance(self._force, self._period)
-        except ModelDomainError as error:
-            self._fault = str(error)
-            self.get_logger().error(f'{self._fault}; sensor topics stop')
-            return False
-        lock.advanced()
-        self._ticks += 1
-        return True
-
-    def _publish_tick(self, resend=False):
-        """Publish the samples of the current tick (measured once) and ``/clock``."""
-        lock = self._lockstep
-        stamp = Time(nanoseconds=lock.time_ns).to_msg()
-        if resend:
-            self._publish_messages()
-        else:
-            self._publish_measurement(self._sensors.measure(self._plant.state), stamp)
-        self._clock_message.clock = stamp
-        self._clock_publisher.publish(self._clock_message)
-        lock.published(time.monotonic())
-
-    def _lockstep_poll(self):
-        """Steady-clock check: start at t = 0, resend an unanswered tick, or begin to run free."""
-        lock = self._lockstep
-        if not self._started:
-            if self._ready_to_start():
-                self._started = True
-                self._publish_tick()
-            return
-        action = lock.poll(time.monotonic())
-        if action == RESEND:
-            self._publish_tick(resend=True)
-        elif action == RUN_FREE and self._free_run_timer.is_canceled():
-            self.get_logger().warning(
-                f'lockstep: no command for t = {seconds(lock.time_ns):.3f} s within '
-                f'{lock.timeout:g} s: running free under the watchdog until a controller '
-                f'answers (timeout {lock.timeouts})', throttle_duration_sec=LOG_THROTTLE)
-            self._free_run_timer.reset()
-
-    def _free_run_tick(self):
-        """One sensor period on the steady clock while no controller answers."""
-        if not self._lockstep.free_running:
-            self._free_run_timer.cancel()
-        elif self._advance_one():
-            self._publish_tick()
-
-    def _ready_to_start(self):
-        """Whether a controller is there and every sensor reader the graph knows has matched.
-
-        Both for START_SETTLE: a participant that joined a moment ago may not have shown all
-        its readers yet.  A reader that never matches (an incompatible QoS) is waited for
-        MATCH_LIMIT at most.
-        """
-        if self._stamped_commands.get_publisher_count() == 0:
-            self._waiting_since = None
-            return False
-        now = time.monotonic()
-        self._waiting_since = self._waiting_since or now
-        if not all(publisher.get_subscription_count()
-                   >= self.count_subscribers(publisher.topic_name)
-                   for publisher in self._sensor_publishers):
-            self._matched_since = None
-            return now - self._waiting_since > MATCH_LIMIT
-        self._matched_since = self._matched_since or now
-        return now - self._matched_since > START_SETTLE
+        self._monitor.received(force, self._gate.receive(force, now))
 
     # Wall clock ------------------------------------------------------------------------------
 
@@ -385,109 +247,47 @@ class PlantNode(Node):
         self._overruns += periods - 1
         self._periods_done += periods
         self._ticks += 1
-        self._force = self._gate.command(now_ns * 1e-9)
-        self._log_watchdog()
-        if self._fault is not None:
+        if not self._advance(now_ns * 1e-9, periods * self._period):
             return
+        self._samples.publish(self._sensors.measure(self._plant.state),
+                              self.get_clock().now().to_msg(), self._sensors.options)
+        self._monitor.tick_took((self._steady.now().nanoseconds - now_ns) * 1e-9)
+
+    def _advance(self, now, duration):
+        """Integrate ``duration`` [s] under the gate's command at ``now`` [s].
+
+        Return False, and from then on the sensor topics stop, after a model fault.
+        """
+        self._force = self._gate.command(now)
+        self._monitor.watchdog()
+        if self._fault is not None:
+            return False
         try:
-            self._plant.advance(self._force, periods * self._period)
+            self._plant.advance(self._force, duration)
         except ModelDomainError as error:
             self._fault = str(error)
             self.get_logger().error(f'{self._fault}; sensor topics stop')
-            return
-        self._publish_measurement(self._sensors.measure(self._plant.state),
-                                  self.get_clock().now().to_msg())
-        self._tick_time_max = max(self._tick_time_max,
-                                  (self._steady.now().nanoseconds - now_ns) * 1e-9)
+            return False
+        return True
 
-    def _log_watchdog(self):
-        active = self._gate.watchdog_active
-        if active and not self._watchdog_was_active:
-            self.get_logger().warning(
-                f'watchdog: no valid force command for {1e3 * self._gate.timeout:g} ms, '
-                f'holding 0 N (spring-centred spool); trip {self._gate.counters.watchdog_trips}',
-                throttle_duration_sec=LOG_THROTTLE)
-        elif self._watchdog_was_active and not active:
-            self.get_logger().info('force commands arrive: watchdog released',
-                                   throttle_duration_sec=LOG_THROTTLE)
-        self._watchdog_was_active = active
+    def _lockstep_period(self, now):
+        """Lockstep: integrate one sensor period at ``now`` [s]; False after a model fault."""
+        advanced = self._advance(now, self._period)
+        self._ticks += advanced
+        return advanced
 
-    def _publish_measurement(self, measurement, stamp):
-        spool, cylinder, piston, rod, current = self._messages
-        spool.position[0] = measurement.spool_position
-        cylinder.position[0] = measurement.piston_position
-        if self._sensors.options.measure_velocities:
-            spool.velocity = [measurement.spool_velocity]
-            cylinder.velocity = [measurement.piston_velocity]
+    def _publish_samples(self, stamp, resend=False):
+        """Lockstep: publish the current tick's samples (``resend``: those sent last, again)."""
+        if resend:
+            self._samples.publish_again()
         else:
-            spool.velocity = cylinder.velocity = []
-        piston.fluid_pressure = measurement.piston_pressure
-        rod.fluid_pressure = measurement.rod_pressure
-        piston.variance = rod.variance = self._sensors.options.pressure_noise ** 2
-        current.data = measurement.coil_current
-        for msg in (spool, cylinder, piston, rod):
-            msg.header.stamp = stamp
-        self._publish_messages()
-
-    def _publish_messages(self):
-        for publisher, msg in zip(self._sensor_publishers, self._messages, strict=True):
-            publisher.publish(msg)
-
+            self._samples.publish(self._sensors.measure(self._plant.state), stamp,
+                                  self._sensors.options)
     def _publish_diagnostics(self):
-        now_ns = self._steady.now().nanoseconds
-        ticks, since_ns = self._rate_window
-        if now_ns > since_ns:
-            self._achieved_rate = (self._ticks - ticks) * 1e9 / (now_ns - since_ns)
-        self._rate_window = (self._ticks, now_ns)
-        counters = self._gate.counters
-        state = self._plant.state
-        lock = self._lockstep
-        if self._fault is not None:
-            level, message = ERROR, self._fault
-        elif lock is not None and not self._started:
-            level, message = OK, 'lockstep: waiting for a controller at t = 0'
-        elif lock is not None and lock.free_running:
-            level = WARN
-            message = (f'lockstep: no command within {lock.timeout:g} s, running free under '
-                       f'the watchdog')
-        elif self._gate.watchdog_active:
-            level = WARN
-            message = (f'watchdog active: no valid force command within '
-                       f'{1e3 * self._gate.timeout:g} ms, holding 0 N')
-        else:
-            level, message = OK, 'running'
-        values = {
-            'commands_received': counters.received,
-            'rejected_non_finite': counters.rejected_non_finite,
-            'limited': counters.limited,
-            'watchdog_trips': counters.watchdog_trips,
-            'watchdog_active': self._gate.watchdog_active,
-            'applied_force_command [N]': self._force,
-            'sensor_period_overruns': self._overruns,
-            'achieved_rate [Hz]': self._achieved_rate,
-            'real_time_factor': self._achieved_rate * self._period,
-            'longest_tick [s]': self._tick_time_max,
-            'matched': self._matched,
-            'simulated_time [s]': self._plant.time,
-            'wall_time [s]': (now_ns - self._started_ns) * 1e-9,
-            'piston_position [m]': state.piston_position,
-            'piston_velocity [m/s]': state.piston_velocity,
-            'piston_pressure [Pa]': state.piston_pressure,
-            'rod_pressure [Pa]': state.rod_pressure,
-            'spool_position [m]': state.spool_position,
-            'spool_velocity [m/s]': state.spool_velocity,
-            'coil_current [A]': state.coil_current,
-        }
-        if lock is not None:
-            values.update({'lockstep_answers': lock.answers,
-                           'lockstep_ignored_answers': lock.ignored_answers,
-                           'lockstep_resends': lock.resends,
-                           'lockstep_timeouts': lock.timeouts,
-                           'lockstep_free_running': lock.free_running})
-        self._tick_time_max = 0.0
         self._diagnostics.publish(diagnostics_message(
-            NODE_NAME, 'simulated valve and cylinder', level, message, values,
-            self.get_clock().now().to_msg()))
+            NODE_NAME, 'simulated valve and cylinder', *self._monitor.diagnostics(
+                self._steady.now().nanoseconds, self._plant, self._force, self._fault,
+                self._overruns, self._ticks), self.get_clock().now().to_msg()))
 
     def flush(self):
         """Lockstep: wait (bounded) until every reader took the samples published so far.

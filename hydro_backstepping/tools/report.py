@@ -48,6 +48,7 @@ from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NOD
 from hydro_backstepping.nodes.diagnostics import decode_values
 from hydro_backstepping.nodes.plant_node import NODE_NAME as PLANT_NODE
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, WALL
+from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
 from hydro_backstepping.nodes.settings import decode_settings
 from hydro_backstepping.nodes.status import field_names
 from hydro_backstepping.nodes.topics import (
@@ -123,7 +124,7 @@ def topic_path(namespace, name):
 
 
 def _stamp(msg):
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return stamp_nanoseconds(msg.header.stamp)
 
 
 def _scalar(msgtype, msg):

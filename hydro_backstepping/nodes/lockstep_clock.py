@@ -1,0 +1,158 @@
+"""The plant's side of lockstep on ROS: the rig's clock, ticks out, stamped commands in.
+
+:class:`~hydro_backstepping.sim.lockstep.Lockstep` says which tick waits for which command;
+:class:`LockstepClock` wires it to the node: it starts at t = 0 once a controller is there and
+the sensor readers matched, publishes ``/clock`` with each tick, takes the stamped commands on
+``solenoid/force_command_stamped``, resends an unanswered tick and runs free on a steady-clock
+timer while no controller answers.
+"""
+
+import math
+import time
+
+from rclpy.qos import QoSProfile
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMessage
+from sensor_msgs.msg import JointState
+
+from hydro_backstepping.core.control_loop import seconds
+from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
+from hydro_backstepping.nodes.throttle import LOG_THROTTLE
+from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE
+
+LOCKSTEP_COMMAND_QOS = QoSProfile(depth=100)
+CLOCK_QOS = QoSProfile(depth=1)
+LOCKSTEP_POLL = 0.01  # [s] steady-clock period of the lockstep checks
+MATCH_LIMIT = 5.0  # [s] longest wait at t = 0 for the graph's sensor readers to match
+START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
+
+
+class LockstepClock:
+    """The plant node's lockstep: ticks advanced as the stamped commands answer them.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        For the graph, the timers and the log.
+    lock : Lockstep
+        The protocol: which tick waits for which command.
+    steady : rclpy.clock.Clock
+        The steady clock of the timers.
+    period : float
+        Sensor period [s]: the free run's timer.
+    sensor_publishers : sequence of rclpy.publisher.Publisher
+        Their readers must match before t = 0.
+    advance : callable
+        ``advance(now)`` integrates one sensor period at ``now`` [s]; False after a model fault.
+    publish_samples : callable
+        ``publish_samples(stamp, resend)`` publishes the tick's samples stamped ``stamp``:
+        measured anew, or those of the latest tick again with ``resend``.
+    receive : callable
+        ``receive(force, now)`` hands a command [N] at ``now`` [s] to the gate.
+    """
+
+    def __init__(self, node, lock, steady, period, sensor_publishers, advance, publish_samples,
+                 receive):
+        self._node, self.lock = node, lock
+        self._sensor_publishers = sensor_publishers
+        self._advance, self._publish_samples, self._receive = advance, publish_samples, receive
+        self._clock_publisher = node.create_publisher(ClockMessage, topics.CLOCK.name,
+                                                      CLOCK_QOS)
+        self._clock_message = ClockMessage()
+        self.started = False
+        self._waiting_since = None  # steady time a command publisher appeared [s]
+        self._matched_since = None  # steady time since every sensor reader matched [s]
+        self._stamped_commands = node.create_subscription(
+            JointState, topics.FORCE_COMMAND_STAMPED.name, self._on_stamped_command,
+            LOCKSTEP_COMMAND_QOS)
+        node.create_timer(LOCKSTEP_POLL, self._poll, clock=steady)
+        self._free_run_timer = node.create_timer(period, self._free_run_tick, clock=steady)
+        self._free_run_timer.cancel()  # runs only while no controller answers
+
+    def _on_stamped_command(self, msg):
+        """Take, ignore or resume on a stamped command (sim.lockstep judges it)."""
+        lock = self.lock
+        stamp_ns = stamp_nanoseconds(msg.header.stamp)
+        verdict = lock.answer(stamp_ns)
+        if verdict == TAKE or verdict == RESUME:
+            force = msg.effort[0] if len(msg.effort) else math.nan
+            self._receive(force, seconds(lock.time_ns))
+        if verdict == TAKE:
+            self._advance_lockstep()
+        elif verdict == RESUME:
+            self._node.get_logger().info(
+                f'a controller answers at t = {seconds(lock.time_ns):.3f} s: lockstep resumes')
+            if lock.is_control_tick():
+                self._publish_tick(resend=True)
+            else:
+                self._advance_lockstep()
+
+    def _advance_lockstep(self):
+        """Integrate and publish sensor ticks until one waits for its command."""
+        lock = self.lock
+        while self._advance_one():
+            self._publish_tick()
+            if lock.awaiting or lock.free_running:
+                return
+
+    def _advance_one(self):
+        """Integrate one sensor period at the current tick; False after a model fault."""
+        if not self._advance(seconds(self.lock.time_ns)):
+            return False
+        self.lock.advanced()
+        return True
+
+    def _publish_tick(self, resend=False):
+        """Publish the samples of the current tick (measured once) and ``/clock``."""
+        lock = self.lock
+        stamp = Time(nanoseconds=lock.time_ns).to_msg()
+        self._publish_samples(stamp, resend)
+        self._clock_message.clock = stamp
+        self._clock_publisher.publish(self._clock_message)
+        lock.published(time.monotonic())
+
+    def _poll(self):
+        """Steady-clock check: start at t = 0, resend an unanswered tick, or begin to run free."""
+        lock = self.lock
+        if not self.started:
+            if self._ready_to_start():
+                self.started = True
+                self._publish_tick()
+            return
+        action = lock.poll(time.monotonic())
+        if action == RESEND:
+            self._publish_tick(resend=True)
+        elif action == RUN_FREE and self._free_run_timer.is_canceled():
+            self._node.get_logger().warning(
+                f'lockstep: no command for t = {seconds(lock.time_ns):.3f} s within '
+                f'{lock.timeout:g} s: running free under the watchdog until a controller '
+                f'answers (timeout {lock.timeouts})', throttle_duration_sec=LOG_THROTTLE)
+            self._free_run_timer.reset()
+
+    def _free_run_tick(self):
+        """One sensor period on the steady clock while no controller answers."""
+        if not self.lock.free_running:
+            self._free_run_timer.cancel()
+        elif self._advance_one():
+            self._publish_tick()
+
+    def _ready_to_start(self):
+        """Whether a controller is there and every sensor reader the graph knows has matched.
+
+        Both for START_SETTLE: a participant that joined a moment ago may not have shown all
+        its readers yet.  A reader that never matches (an incompatible QoS) is waited for
+        MATCH_LIMIT at most.
+        """
+        if self._stamped_commands.get_publisher_count() == 0:
+            self._waiting_since = None
+            return False
+        now = time.monotonic()
+        self._waiting_since = self._waiting_since or now
+        if not all(publisher.get_subscription_count()
+                   >= self._node.count_subscribers(publisher.topic_name)
+                   for publisher in self._sensor_publishers):
+            self._matched_since = None
+            return now - self._waiting_since > MATCH_LIMIT
+        self._matched_since = self._matched_since or now
+        return now - self._matched_since > START_SETTLE

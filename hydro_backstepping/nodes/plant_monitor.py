@@ -1,0 +1,141 @@
+"""What the plant node says of the rig: the command gate's log lines and the diagnostics.
+
+:class:`PlantMonitor` logs what the gate does with the force commands (rejected, limited, the
+watchdog tripped or released; throttled) and builds the values of the node's ``diagnostics``
+status: the gate's counters, the rates, the true state and, in lockstep, the protocol's counts.
+"""
+
+import math
+
+from hydro_backstepping.nodes.diagnostics import ERROR, OK, WARN
+from hydro_backstepping.nodes.throttle import LOG_THROTTLE
+from hydro_backstepping.sim.command_gate import CommandGate
+
+
+class PlantMonitor:
+    """The log and the diagnostics of the simulated rig.
+
+    Parameters
+    ----------
+    logger : rclpy.impl.rcutils_logger.RcutilsLogger
+        The node's logger.
+    gate : CommandGate
+        The plant's command gate.
+    lockstep : LockstepClock or None
+        The node's lockstep, None in wall mode.
+    period : float
+        Sensor period [s].
+    matched : bool
+        Whether the plant is the matched model (ideal sensors).
+    started_ns : int
+        Steady time of the node's start [ns].
+    """
+
+    def __init__(self, logger, gate, lockstep, period, matched, started_ns):
+        self._logger, self._gate, self._lockstep = logger, gate, lockstep
+        self._period, self._matched = period, matched
+        self._watchdog_was_active = True
+        self._started_ns = started_ns
+        self._rate_window = (0, started_ns)  # (ticks, steady time)
+        self._achieved_rate = math.nan
+        self._tick_time_max = 0.0  # [s] longest tick since the last diagnostics
+
+    def tick_took(self, duration):
+        """Note that a wall tick took ``duration`` [s]."""
+        self._tick_time_max = max(self._tick_time_max, duration)
+
+    def received(self, force, outcome):
+        """Log what the gate did with a command ``force`` [N]: ``outcome`` of its receive()."""
+        counters = self._gate.counters
+        if outcome == CommandGate.REJECTED:
+            self._logger.warning(
+                f'rejected non-finite force command {force!r} N '
+                f'({counters.rejected_non_finite} so far); the previous command stays',
+                throttle_duration_sec=LOG_THROTTLE)
+        elif outcome == CommandGate.LIMITED:
+            self._logger.warning(
+                f'limited force command {force:g} N to {self._gate.latest:g} N '
+                f'({counters.limited} so far)', throttle_duration_sec=LOG_THROTTLE)
+
+    def watchdog(self):
+        """Log a watchdog trip or release since the previous call (throttled)."""
+        active = self._gate.watchdog_active
+        if active and not self._watchdog_was_active:
+            self._logger.warning(
+                f'watchdog: no valid force command for {1e3 * self._gate.timeout:g} ms, '
+                f'holding 0 N (spring-centred spool); trip {self._gate.counters.watchdog_trips}',
+                throttle_duration_sec=LOG_THROTTLE)
+        elif self._watchdog_was_active and not active:
+            self._logger.info('force commands arrive: watchdog released',
+                                   throttle_duration_sec=LOG_THROTTLE)
+        self._watchdog_was_active = active
+
+    def diagnostics(self, now_ns, plant, force, fault, overruns, ticks):
+        """Return the diagnostics ``(level, message, values)`` at steady time ``now_ns`` [ns].
+
+        Parameters
+        ----------
+        now_ns : int
+            Steady time [ns].
+        plant : HydraulicPlant
+            The true plant: its time and state.
+        force : float
+            The force command applied in the latest period [N].
+        fault : str or None
+            The model fault that stopped the physics.
+        overruns : int
+            Sensor periods the wall ticks missed.
+        ticks : int
+            Periods simulated (wall: timer ticks).
+        """
+        ticks_then, since_ns = self._rate_window
+        if now_ns > since_ns:
+            self._achieved_rate = (ticks - ticks_then) * 1e9 / (now_ns - since_ns)
+        self._rate_window = (ticks, now_ns)
+        counters = self._gate.counters
+        state = plant.state
+        lock = None if self._lockstep is None else self._lockstep.lock
+        if fault is not None:
+            level, message = ERROR, fault
+        elif lock is not None and not self._lockstep.started:
+            level, message = OK, 'lockstep: waiting for a controller at t = 0'
+        elif lock is not None and lock.free_running:
+            level = WARN
+            message = (f'lockstep: no command within {lock.timeout:g} s, running free under '
+                       f'the watchdog')
+        elif self._gate.watchdog_active:
+            level = WARN
+            message = (f'watchdog active: no valid force command within '
+                       f'{1e3 * self._gate.timeout:g} ms, holding 0 N')
+        else:
+            level, message = OK, 'running'
+        values = {
+            'commands_received': counters.received,
+            'rejected_non_finite': counters.rejected_non_finite,
+            'limited': counters.limited,
+            'watchdog_trips': counters.watchdog_trips,
+            'watchdog_active': self._gate.watchdog_active,
+            'applied_force_command [N]': force,
+            'sensor_period_overruns': overruns,
+            'achieved_rate [Hz]': self._achieved_rate,
+            'real_time_factor': self._achieved_rate * self._period,
+            'longest_tick [s]': self._tick_time_max,
+            'matched': self._matched,
+            'simulated_time [s]': plant.time,
+            'wall_time [s]': (now_ns - self._started_ns) * 1e-9,
+            'piston_position [m]': state.piston_position,
+            'piston_velocity [m/s]': state.piston_velocity,
+            'piston_pressure [Pa]': state.piston_pressure,
+            'rod_pressure [Pa]': state.rod_pressure,
+            'spool_position [m]': state.spool_position,
+            'spool_velocity [m/s]': state.spool_velocity,
+            'coil_current [A]': state.coil_current,
+        }
+        if lock is not None:
+            values.update({'lockstep_answers': lock.answers,
+                           'lockstep_ignored_answers': lock.ignored_answers,
+                           'lockstep_resends': lock.resends,
+                           'lockstep_timeouts': lock.timeouts,
+                           'lockstep_free_running': lock.free_running})
+        self._tick_time_max = 0.0
+        return level, message, values

@@ -1,0 +1,62 @@
+"""The sensor topics' messages: what the plant publishes of one sensor tick.
+
+Two ``JointState`` (joints ``spool`` and ``cylinder``: position, and velocity only where the
+sensors measure it), two ``FluidPressure`` (the variance is the transducer noise squared) and
+one ``Float64`` (the coil current, no header), in the order of ``SENSOR_TOPICS``.
+"""
+
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64
+
+from hydro_backstepping.nodes import topics
+
+SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
+                 (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
+                 (topics.SOLENOID_CURRENT, Float64))
+
+
+def stamp_nanoseconds(stamp):
+    """Return a ``builtin_interfaces/Time`` as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class SensorMessages:
+    """The five messages of one sensor tick, reused every tick (publish() serialises at once).
+
+    Parameters
+    ----------
+    publishers : sequence of rclpy.publisher.Publisher
+        One per topic of ``SENSOR_TOPICS``, in its order.
+    """
+
+    def __init__(self, publishers):
+        self._publishers = publishers
+        self._messages = (JointState(name=['spool'], position=[0.0]),
+                          JointState(name=['cylinder'], position=[0.0]),
+                          FluidPressure(), FluidPressure(), Float64())
+
+    def publish(self, measurement, stamp, options):
+        """Publish a :class:`~hydro_backstepping.core.estimation.Measurement` stamped ``stamp``.
+
+        ``options`` are the SensorOptions: whether velocities are measured, the pressure noise.
+        """
+        spool, cylinder, piston, rod, current = self._messages
+        spool.position[0] = measurement.spool_position
+        cylinder.position[0] = measurement.piston_position
+        if options.measure_velocities:
+            spool.velocity = [measurement.spool_velocity]
+            cylinder.velocity = [measurement.piston_velocity]
+        else:
+            spool.velocity = cylinder.velocity = []
+        piston.fluid_pressure = measurement.piston_pressure
+        rod.fluid_pressure = measurement.rod_pressure
+        piston.variance = rod.variance = options.pressure_noise ** 2
+        current.data = measurement.coil_current
+        for msg in (spool, cylinder, piston, rod):
+            msg.header.stamp = stamp
+        self.publish_again()
+
+    def publish_again(self):
+        """Publish the messages of the latest tick again."""
+        for publisher, msg in zip(self._publishers, self._messages, strict=True):
+            publisher.publish(msg)
