@@ -24,12 +24,10 @@ and the ROS logs), ``report.json`` and the PNG plots.
 
 import argparse
 from contextlib import ExitStack
-import ctypes
 import itertools
 import os
 from pathlib import Path
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -58,6 +56,7 @@ from hydro_backstepping.tools.report import (
     write_report,
 )
 from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.supervisor import ChildProcess
 
 DEFAULT_DURATION = 10.0  # [s] of control
 DOMAIN_IDS = range(20, 101)
@@ -74,9 +73,6 @@ RECORDER_STOP_TIMEOUTS = (20.0, 5.0)  # [s] the recorder drains and closes the b
 PROGRESS_PERIOD = 1.0  # [s]
 MAX_DOMAIN_ID = 232  # the highest whose DDS ports fit in 16 bits
 EXIT_INTERRUPTED = 130
-
-_PR_SET_PDEATHSIG = 1
-_libc = ctypes.CDLL(None, use_errno=True)
 
 
 def reserve_domain_id(domain_ids=DOMAIN_IDS):
@@ -136,7 +132,7 @@ def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=No
     return yaml.safe_dump(document, sort_keys=False)
 
 
-class Child:
+class Child(ChildProcess):
     """A ``python -m module`` process in its own process group, output in a log file.
 
     It gets SIGTERM if the trial dies without stopping it (Linux parent-death signal).
@@ -145,17 +141,10 @@ class Child:
     def __init__(self, name, module, args, log_dir):
         self.name = name
         self.log_path = log_dir / f'{name}.log'
-        with open(self.log_path, 'wb') as log:
-            self.process = subprocess.Popen(
-                [sys.executable, '-m', module, *map(str, args)], stdin=subprocess.DEVNULL,
-                stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                env=dict(os.environ, PYTHONUNBUFFERED='1'),
-                preexec_fn=lambda: _libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM))
+        super().__init__(module, args, self.log_path,
+                         env=dict(os.environ, PYTHONUNBUFFERED='1'))
+        self.start()
         print(f'started {name} (pid {self.process.pid}), log {self.log_path}', flush=True)
-
-    def running(self):
-        """Whether the process has not ended yet."""
-        return self.process.poll() is None
 
     def log_has(self, text):
         """Whether ``text`` appears in the process's output so far."""
@@ -167,19 +156,11 @@ class Child:
 
     def stop(self, timeouts=NODE_STOP_TIMEOUTS):
         """SIGINT the process group, then SIGTERM, then SIGKILL; return how it ended."""
-        for sig, timeout in zip((signal.SIGINT, signal.SIGTERM), timeouts, strict=True):
-            if not self.running():
-                break
-            self._signal(sig)
-            try:
-                self.process.wait(timeout)
-            except subprocess.TimeoutExpired:
-                print(f'{self.name} did not stop within {timeout:g} s of {sig.name}', flush=True)
-        if self.running():
-            self._signal(signal.SIGKILL)
-            self.process.wait()
-            return 'killed'
-        return f'exit {self.process.returncode}'
+        killed = super().stop(
+            zip((signal.SIGINT, signal.SIGTERM), timeouts, strict=True),
+            lambda sig, timeout: print(f'{self.name} did not stop within {timeout:g} s of '
+                                       f'{sig.name}', flush=True))
+        return 'killed' if killed else f'exit {self.process.returncode}'
 
     def cpu_time(self):
         """CPU time [s] the process has used so far (user + system), from /proc."""
@@ -188,12 +169,6 @@ class Child:
         except FileNotFoundError:
             return float('nan')
         return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-    def _signal(self, sig):
-        try:
-            os.killpg(self.process.pid, sig)
-        except ProcessLookupError:
-            pass
 
 
 def recorder_matched(recorder, node_name):

@@ -1,7 +1,8 @@
 """Run real ROS 2 nodes over real DDS in tests: domains, child processes, a test-side node.
 
 - ``NodeProcess`` starts ``python -m module args`` in its own process group with its output in
-  files, stops it with a signal and a deadline, and kills it hard when that passes.
+  files, stops it with a signal and a deadline, and kills it hard when that passes (the
+  package's supervisor, :class:`hydro_backstepping.tools.supervisor.ChildProcess`).
 - ``TestNode`` is an rclpy node in its own context, spun by an EventsExecutor in a background
   thread, with waits that poll the ROS graph (never blind sleeps) and hard timeouts.
 - ``parameter_nodes`` makes nodes without services for tests of parameter declaration.
@@ -15,13 +16,10 @@ fails that one test with a ``TeardownTimeoutError`` naming it, so the run goes o
 
 from collections import namedtuple
 from contextlib import contextmanager
-import ctypes
 import itertools
 import os
 from pathlib import Path
 import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -30,6 +28,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from hydro_backstepping.tools.supervisor import ChildProcess
 
 from support.paths import TEST_DIR, python_path
 from support.polling import wait_for
@@ -43,9 +43,7 @@ Termination.__doc__ = """How a process ended: exit code (-N for signal N), secon
 Received = namedtuple('Received', 'time msg')
 Received.__doc__ = """A message and its receive time (time.monotonic(), seconds)."""
 
-_PR_SET_PDEATHSIG = 1
 TEARDOWN_TIMEOUT = 10.0  # [s] for one node's destruction or one context's shutdown
-_libc = ctypes.CDLL(None, use_errno=True)
 
 
 class TeardownTimeoutError(TimeoutError):
@@ -77,14 +75,7 @@ def within(seconds, what, function, *args):
     return outcome.get('value')
 
 
-def _die_with_parent(parent_pid):
-    """In the child before exec: get SIGKILL when the parent dies, even by SIGKILL."""
-    _libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-    if os.getppid() != parent_pid:
-        os._exit(1)
-
-
-class NodeProcess:
+class NodeProcess(ChildProcess):
     """``python -m module args`` in its own process group, with stdout and stderr in files.
 
     The child gets this process's environment (so the session's ROS_DOMAIN_ID and discovery
@@ -98,34 +89,18 @@ class NodeProcess:
     _names = itertools.count()
 
     def __init__(self, module, *args, log_dir, env=None, name=None):
-        self.module = module
-        self.args = [str(arg) for arg in args]
         self.name = name or f'{module.rsplit(".", 1)[-1]}-{next(self._names)}'
-        self.stdout_path = Path(log_dir) / f'{self.name}.stdout'
-        self.stderr_path = Path(log_dir) / f'{self.name}.stderr'
-        self.env = dict(os.environ, PYTHONUNBUFFERED='1', PYTHONPATH=python_path(TEST_DIR),
-                        **(env or {}))
-        self.process = None
+        super().__init__(
+            module, args, Path(log_dir) / f'{self.name}.stdout',
+            Path(log_dir) / f'{self.name}.stderr',
+            dict(os.environ, PYTHONUNBUFFERED='1', PYTHONPATH=python_path(TEST_DIR),
+                 **(env or {})), signal.SIGKILL)
 
     def start(self):
         """Start the process; returns self."""
-        command = [sys.executable, '-m', self.module, *self.args]
-        parent_pid = os.getpid()
-        with open(self.stdout_path, 'wb') as stdout, open(self.stderr_path, 'wb') as stderr:
-            self.process = subprocess.Popen(
-                command, env=self.env, stdin=subprocess.DEVNULL, stdout=stdout, stderr=stderr,
-                start_new_session=True, preexec_fn=lambda: _die_with_parent(parent_pid))
+        super().start()
         NodeProcess._started.append(self)
         return self
-
-    @property
-    def pid(self):
-        """Process id (also the process group id)."""
-        return self.process.pid
-
-    def poll(self):
-        """Exit code, or None while it runs."""
-        return self.process.poll()
 
     def terminate(self, sig=signal.SIGINT, timeout=10.0):
         """Send ``sig`` to the process group and wait; SIGKILL the group after ``timeout`` s.
@@ -139,26 +114,8 @@ class NodeProcess:
         start = time.monotonic()
         if self.process.poll() is not None:
             return Termination(self.process.returncode, 0.0, False)
-        self._signal_group(sig)
-        try:
-            returncode = self.process.wait(timeout)
-            killed = False
-        except subprocess.TimeoutExpired:
-            self.kill()
-            returncode = self.process.returncode
-            killed = True
-        return Termination(returncode, time.monotonic() - start, killed)
-
-    def kill(self):
-        """SIGKILL the process group and reap the process."""
-        self._signal_group(signal.SIGKILL)
-        self.process.wait(10.0)
-
-    def _signal_group(self, sig):
-        try:
-            os.killpg(self.process.pid, sig)
-        except ProcessLookupError:
-            pass
+        killed = self.stop([(sig, timeout)])
+        return Termination(self.process.returncode, time.monotonic() - start, killed)
 
     def output(self):
         """Command, exit code, stdout and stderr as text, for a failing test's report."""
