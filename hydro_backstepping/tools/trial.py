@@ -29,23 +29,20 @@ import os
 from pathlib import Path
 import signal
 import sys
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import domain_coordinator
 import domain_coordinator.impl
-import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 import yaml
 
 from hydro_backstepping.core.controller import LAWS
 from hydro_backstepping.nodes.diagnostics import decode_values
-from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS
+from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_context
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import CONTROLLER_STATUS, DIAGNOSTICS, TRIAL_TOPICS
@@ -432,21 +429,19 @@ def main(args=None):
           f'({options.time_mode})',
           flush=True)
 
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    trial = None
     try:
-        trial = Trial(output, params_path, stop, options.executor, options.time_mode)
-        completed = trial.run(options.duration)
-    except RuntimeError as error:
-        print(f'trial failed: {error}', file=sys.stderr, flush=True)
-        completed = None
+        with ros_context() as stop:
+            trial = None
+            try:
+                trial = Trial(output, params_path, stop, options.executor, options.time_mode)
+                completed = trial.run(options.duration)
+            except RuntimeError as error:
+                print(f'trial failed: {error}', file=sys.stderr, flush=True)
+                completed = None
+            finally:
+                if trial is not None:
+                    trial.close()
     finally:
-        if trial is not None:
-            trial.close()
-        rclpy.try_shutdown()
         domain_reservation.close()
     if completed is False:
         print('interrupted: every process stopped', flush=True)
