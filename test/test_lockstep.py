@@ -35,10 +35,9 @@ from hydro_backstepping.core.control_loop import (
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.sensor_watch import HOLDING, RUNNING, WAITING
 from hydro_backstepping.nodes.diagnostics import decode_values
-from hydro_backstepping.nodes.plant_node import transducer_range_problem
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.sim.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
-from hydro_backstepping.sim.sensors import SensorOptions
+from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_problem
 from hydro_backstepping.sim.simulation import Scenario
 from hydro_backstepping.tools.report import read_bag
 from hydro_backstepping.tools.share import SOURCE_ROOT, config_file

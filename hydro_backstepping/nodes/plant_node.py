@@ -54,13 +54,13 @@ from hydro_backstepping.nodes.sensor_messages import SENSOR_TOPICS, SensorMessag
 from hydro_backstepping.sim.command_gate import CommandGate
 from hydro_backstepping.sim.lockstep import Lockstep
 from hydro_backstepping.sim.plant import (
-    HydraulicPlant,
     PistonFriction,
     PlantOptions,
     PlantState,
     PlantTruth,
 )
-from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
+from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_problem
+from hydro_backstepping.sim.simulation import simulated_rig
 
 NODE_NAME = 'hydraulic_plant'
 USAGE = 'ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml'
@@ -98,51 +98,6 @@ LOCKSTEP_SENSOR_QOS = QoSProfile(depth=5000, durability=DurabilityPolicy.TRANSIE
 LOCKSTEP_RESEND = 0.5  # [s] wall time before the samples of an unanswered tick go out again
 
 
-def simulated_rig(model, options, sensor_options, initial_position, pressures=None,
-                  truth=None, friction=None):
-    """Return the true plant and its sensors as the node builds them from its parameters.
-
-    Parameters
-    ----------
-    model : ModelParameters
-        The shared model.
-    options : PlantOptions
-    sensor_options : SensorOptions
-        Replaced by ideal sensors (same seed) in matched mode.
-    initial_position : float
-        x at rest at start [m].
-    pressures : dict, optional
-        ``piston_pressure`` and ``rod_pressure`` at start [Pa] (default: holding the true load).
-    truth : PlantTruth, optional
-        How the true plant departs from ``model`` (default: not at all).
-    friction : PistonFriction, optional
-        Piston friction (default: none).
-
-    Returns
-    -------
-    (HydraulicPlant, SensorModel)
-    """
-    truth = PlantTruth() if truth is None else truth
-    with parameter_errors():
-        state = PlantState.at_rest(truth.apply(model), initial_position)._replace(
-            **(pressures or {}))
-        plant = HydraulicPlant(model, options, state, truth, friction)
-    if options.matched:
-        sensor_options = SensorOptions.ideal(seed=sensor_options.seed)
-    return plant, SensorModel(sensor_options)
-
-
-def transducer_range_problem(model, sensor_options):
-    """Say why the pressure transducers cannot read the whole span PT..PS, or return ''."""
-    low, high = sensor_options.pressure_range_low, sensor_options.pressure_range_high
-    if high <= model.supply_pressure or low > model.tank_pressure:
-        return (f'the pressure transducers read [{low:g}, {high:g}] Pa, not the whole span '
-                f'[PT, PS] = [{model.tank_pressure:g}, {model.supply_pressure:g}] Pa: readings '
-                f'saturate, and the law runs on the saturated values (pressure_range_low, '
-                f'pressure_range_high)')
-    return ''
-
-
 def initial_pressure_specs(rest):
     """Parameters of the initial chamber pressures; defaults hold the load at rest."""
     doc = 'at start; the default holds the load at rest (PlantState.at_rest).'
@@ -176,10 +131,11 @@ class PlantNode(Node):
             rest = PlantState.at_rest(truth.apply(model), settings['initial_piston_position'])
         pressures = declare(self, initial_pressure_specs(rest))
         reject_unknown(self)
-        self._plant, self._sensors = simulated_rig(
-            model, options, sensor_options, rest.piston_position,
-            {'piston_pressure': pressures['initial_piston_pressure'],
-             'rod_pressure': pressures['initial_rod_pressure']}, truth, friction)
+        with parameter_errors():
+            self._plant, self._sensors = simulated_rig(
+                model, options, sensor_options, rest.piston_position,
+                {'piston_pressure': pressures['initial_piston_pressure'],
+                 'rod_pressure': pressures['initial_rod_pressure']}, truth, friction)
         self._matched = options.matched
         self._gate = CommandGate(model.solenoid_force_limit, settings['command_timeout'])
 

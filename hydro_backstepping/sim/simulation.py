@@ -41,6 +41,44 @@ from hydro_backstepping.sim.plant import (
 from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
 
 
+def simulated_rig(model, options, sensor_options, initial_position, pressures=None,
+                  truth=None, friction=None):
+    """Return the true plant and its sensors as the plant node builds them from its parameters.
+
+    Parameters
+    ----------
+    model : ModelParameters
+        The shared model.
+    options : PlantOptions
+    sensor_options : SensorOptions
+        Replaced by ideal sensors (same seed) in matched mode.
+    initial_position : float
+        x at rest at start [m].
+    pressures : dict, optional
+        ``piston_pressure`` and ``rod_pressure`` at start [Pa] (default: holding the true load).
+    truth : PlantTruth, optional
+        How the true plant departs from ``model`` (default: not at all).
+    friction : PistonFriction, optional
+        Piston friction (default: none).
+
+    Returns
+    -------
+    (HydraulicPlant, SensorModel)
+
+    Raises
+    ------
+    ValueError
+        When the start lies outside the stroke or the pressures outside their range.
+    """
+    truth = PlantTruth() if truth is None else truth
+    state = PlantState.at_rest(truth.apply(model), initial_position)._replace(
+        **(pressures or {}))
+    plant = HydraulicPlant(model, options, state, truth, friction)
+    if options.matched:
+        sensor_options = SensorOptions.ideal(seed=sensor_options.seed)
+    return plant, SensorModel(sensor_options)
+
+
 @dataclass
 class Trajectory:
     """Time series of one simulated trial, one row per control period (SI units).

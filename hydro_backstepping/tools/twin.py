@@ -26,13 +26,12 @@ from hydro_backstepping.nodes.plant_node import (
     PLANT_SPECS,
     SENSOR_SPECS,
     TRUTH_SPECS,
-    simulated_rig,
 )
 from hydro_backstepping.nodes.plant_node import NODE_NAME as PLANT_NODE
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
 from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth
 from hydro_backstepping.sim.sensors import SensorOptions
-from hydro_backstepping.sim.simulation import simulate
+from hydro_backstepping.sim.simulation import simulate, simulated_rig
 
 COMPARED = ('force', 'tracking_error')  # status fields compared step by step
 
