@@ -48,7 +48,7 @@ class LoopMonitor:
         self._overrun = None if clock.lockstep else OverrunWatch(self._period)
         self._overload = ''  # the overrun message while the loop does not hold its rate
         self._faults_reported = 0  # fault steps counted by the previous diagnostics
-        self.log_due = LogThrottle()
+        self._log_due = LogThrottle()
         self._diagnostics_window = (None, 0)  # (loop time, ticks) of the previous diagnostics
         self.last_now = None  # loop time of the latest period [s]
 
@@ -65,12 +65,12 @@ class LoopMonitor:
         if output.status is None:
             self._warn_hold(verdict, coasted)
             return
-        if verdict.changed and self.log_due('running'):
+        if verdict.changed and self._log_due('running'):
             self._logger.info(
                 'all sensors usable: running' + (', controller restarted from the measured '
                                                  'state' if verdict.restart else ''))
         fault = self._loop.last_fault if int(output.status[STATUS_FIELDS.index('fault')]) else 0
-        if fault and self.log_due('fault'):
+        if fault and self._log_due('fault'):
             self._logger.warning(f'law fault: {FAULT_NAMES[fault]} '
                                  f'({self._loop.fault_counts[fault]} steps so far)')
         if output.status[0] == 0.0:  # the reference clock starts
@@ -90,21 +90,21 @@ class LoopMonitor:
         """Log a period without the law, throttled; ``coasted``: the previous period coasted."""
         what = '; '.join(f'{name} {reason}' for name, reason in verdict.problems)
         if verdict.state == WAITING:
-            if self.log_due('waiting'):
+            if self._log_due('waiting'):
                 self._logger.info(f'waiting for sensors, commanding 0 N: {what}')
         elif self._coasting:
-            if self.log_due('coasting'):
+            if self._log_due('coasting'):
                 self._logger.warning(f'sensors late, keeping the last command for up to '
                                           f'{1e3 * self._loop.coast_limit:g} ms: {what}')
         elif verdict.changed or coasted:
-            if self.log_due('holding'):
+            if self._log_due('holding'):
                 self._logger.warning(f'holding at 0 N: {what}')
-        elif self.log_due('holding'):
+        elif self._log_due('holding'):
             self._logger.warning(f'still holding at 0 N: {what}')
 
     def warn_invalid(self, name, reason):
         """Log an invalid sample of sensor ``name`` (``reason`` None: valid), throttled."""
-        if reason is not None and self.log_due(name):
+        if reason is not None and self._log_due(name):
             self._logger.warning(f'{name}: invalid sample: {reason}')
 
     def warn_beyond_physics(self, reference):
@@ -146,7 +146,7 @@ class LoopMonitor:
         message = self._overrun.update(time.monotonic(), self._loop.ticks, self._loop.late_periods)
         if message is not None:
             self._overload = message
-            if self.log_due('overrun', OVERRUN_THROTTLE):
+            if self._log_due('overrun', OVERRUN_THROTTLE):
                 self._logger.warning(message)
         elif not self._overrun.overloaded:
             self._overload = ''
