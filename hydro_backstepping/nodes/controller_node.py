@@ -70,7 +70,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     non_ros_arguments,
     reject_unknown,
 )
-from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
+from hydro_backstepping.nodes.sensor_messages import JOINTS, joint_reading, stamp_nanoseconds
 from hydro_backstepping.nodes.settings import SETTINGS_QOS, settings_message
 from hydro_backstepping.nodes.status import status_message
 
@@ -131,19 +131,18 @@ class ControllerNode(Node):
         # Subscriptions first: a plant in lockstep starts once it sees the command publisher,
         # and by then it has seen these readers too.
         lockstep = self.clock.lockstep
-        for topic, joint in ((topics.SPOOL_POSITION, 'spool'),
-                             (topics.CYLINDER_POSITION, 'cylinder')):
+        reader_qos = LOCKSTEP_READER_QOS if lockstep else QOS
+        for topic, joint in JOINTS:
             self.create_subscription(
                 JointState, topic.name,
                 lambda msg, name=topic.name, joint=joint: self._on_joint_state(name, joint, msg),
-                LOCKSTEP_READER_QOS if lockstep else QOS)
+                reader_qos)
         for topic in (topics.PISTON_PRESSURE, topics.ROD_PRESSURE):
             self.create_subscription(
                 FluidPressure, topic.name,
-                lambda msg, name=topic.name: self._on_fluid_pressure(name, msg),
-                LOCKSTEP_READER_QOS if lockstep else QOS)
+                lambda msg, name=topic.name: self._on_fluid_pressure(name, msg), reader_qos)
         self.create_subscription(Float64, topics.SOLENOID_CURRENT.name, self._on_current,
-                                 LOCKSTEP_READER_QOS if lockstep else QOS)
+                                 reader_qos)
         qos = LOCKSTEP_QOS if lockstep else QOS
         self._command_publisher = self.create_publisher(Float64, topics.FORCE_COMMAND.name, qos)
         self._status_publisher = self.create_publisher(
@@ -190,12 +189,11 @@ class ControllerNode(Node):
         """Accept a change only if the law, gains and reference it gives can be built whole."""
         values = self._current_values()
         values.update((parameter.name, parameter.value) for parameter in parameters)
-        changed = ', '.join(f'{parameter.name} = {parameter.value!r}'
-                            for parameter in parameters)
         try:
             runtime_config(self.model, values)
         except InvalidParameterError as error:
-            return SetParametersResult(successful=False, reason=f'{changed} rejected: {error}')
+            return SetParametersResult(successful=False,
+                                       reason=f'{_assignments(parameters)} rejected: {error}')
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters):
@@ -203,8 +201,7 @@ class ControllerNode(Node):
         law, backstepping_gains, pid_gains, reference, extension = runtime_config(self.model,
             self._current_values())
         self.controller.configure(law, backstepping_gains, pid_gains, reference, extension)
-        self.get_logger().info('applied ' + ', '.join(
-            f'{parameter.name} = {parameter.value!r}' for parameter in parameters))
+        self.get_logger().info(f'applied {_assignments(parameters)}')
         self._publish_settings([parameter.name for parameter in parameters])
         self.monitor.warn_beyond_physics(reference)
 
@@ -225,17 +222,12 @@ class ControllerNode(Node):
     def _on_joint_state(self, name, joint, msg):
         stamp_ns = stamp_nanoseconds(msg.header.stamp)
         stamp = seconds(stamp_ns)
-        if joint not in msg.name:
-            reason = self.loop.reject(
-                name, f'no joint {joint!r} in the message (joints: {list(msg.name)})')
+        try:
+            position, velocity = joint_reading(msg, joint)
+        except ValueError as error:
+            reason = self.loop.reject(name, str(error))
         else:
-            index = msg.name.index(joint)
-            if index >= len(msg.position):
-                reason = self.loop.reject(name, f'joint {joint!r} has no position')
-            else:
-                velocity = msg.velocity[index] if index < len(msg.velocity) else None
-                reason = self.loop.sample(name, self._receipt(stamp), stamp,
-                                          msg.position[index], velocity)
+            reason = self.loop.sample(name, self._receipt(stamp), stamp, position, velocity)
         self._took(name, stamp_ns, reason)
 
     def _on_fluid_pressure(self, name, msg):
@@ -301,6 +293,11 @@ class ControllerNode(Node):
             # go with the publishers' history.
             wait_for_acks((self._status_publisher, self._command_publisher))
 
+
+
+def _assignments(parameters):
+    """Return ``name = value, ...`` of a parameter change."""
+    return ', '.join(f'{parameter.name} = {parameter.value!r}' for parameter in parameters)
 
 
 def main(args=None):

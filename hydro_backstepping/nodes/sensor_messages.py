@@ -1,4 +1,4 @@
-"""The sensor topics' messages: what the plant publishes of one sensor tick.
+"""The sensor topics' messages: what the plant publishes of one tick, what the controller reads.
 
 Two ``JointState`` (joints ``spool`` and ``cylinder``: position, and velocity only where the
 sensors measure it), two ``FluidPressure`` (the variance is the transducer noise squared) and
@@ -13,11 +13,28 @@ from hydro_backstepping.nodes import topics
 SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
                  (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
                  (topics.SOLENOID_CURRENT, Float64))
+JOINTS = ((topics.SPOOL_POSITION, 'spool'), (topics.CYLINDER_POSITION, 'cylinder'))
 
 
 def stamp_nanoseconds(stamp):
     """Return a ``builtin_interfaces/Time`` as integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def joint_reading(msg, joint):
+    """Return ``(position, velocity)`` of ``joint`` in a JointState (velocity None: absent).
+
+    Raises
+    ------
+    ValueError
+        Naming what the message lacks: the joint, or its position.
+    """
+    if joint not in msg.name:
+        raise ValueError(f'no joint {joint!r} in the message (joints: {list(msg.name)})')
+    index = msg.name.index(joint)
+    if index >= len(msg.position):
+        raise ValueError(f'joint {joint!r} has no position')
+    return msg.position[index], msg.velocity[index] if index < len(msg.velocity) else None
 
 
 class SensorMessages:
@@ -31,8 +48,7 @@ class SensorMessages:
 
     def __init__(self, publishers):
         self._publishers = publishers
-        self._messages = (JointState(name=['spool'], position=[0.0]),
-                          JointState(name=['cylinder'], position=[0.0]),
+        self._messages = (*(JointState(name=[joint], position=[0.0]) for _, joint in JOINTS),
                           FluidPressure(), FluidPressure(), Float64())
 
     def publish(self, measurement, stamp, options):
