@@ -54,12 +54,13 @@ from hydro_backstepping.nodes.controller_parameters import (
 )
 from hydro_backstepping.nodes.diagnostics import diagnostics_message
 from hydro_backstepping.nodes.executors import (
+    LOCKSTEP_POLL,
     add_executor_argument,
     loop_executor,
     run_node,
     wait_for_acks,
 )
-from hydro_backstepping.nodes.lockstep_answers import LOCKSTEP_POLL, LockstepAnswers
+from hydro_backstepping.nodes.lockstep_answers import LockstepAnswers
 from hydro_backstepping.nodes.loop_monitor import LoopMonitor
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (

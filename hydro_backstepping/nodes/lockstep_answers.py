@@ -10,10 +10,8 @@ import time
 
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes.executors import MATCH_LIMIT, readers_matched
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
-
-LOCKSTEP_POLL = 0.01  # [s] steady-clock check for a tick waiting for subscribers to match
-MATCH_LIMIT = 5.0  # [s] longest wait for the graph's subscribers to match before answering
 
 
 class LockstepAnswers:
@@ -103,10 +101,9 @@ class LockstepAnswers:
     def _subscribers_matched(self):
         if self._ready:
             return True
-        node, plant_reader = self._node, self._publishers[0]
-        matched = all(publisher.get_subscription_count() >= max(
-            1 if publisher is plant_reader else 0, node.count_subscribers(publisher.topic_name))
-            for publisher in self._publishers)
+        plant_reader = self._publishers[0]
+        matched = all(readers_matched(self._node, publisher, int(publisher is plant_reader))
+                      for publisher in self._publishers)
         now = time.monotonic()
         self._ready_since = self._ready_since or now
         # A reader whose QoS does not match never matches: do not wait for it for ever.

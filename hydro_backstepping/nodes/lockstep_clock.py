@@ -17,14 +17,13 @@ from sensor_msgs.msg import JointState
 
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes.executors import LOCKSTEP_POLL, MATCH_LIMIT, readers_matched
 from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE
 
 LOCKSTEP_COMMAND_QOS = QoSProfile(depth=100)
 CLOCK_QOS = QoSProfile(depth=1)
-LOCKSTEP_POLL = 0.01  # [s] steady-clock period of the lockstep checks
-MATCH_LIMIT = 5.0  # [s] longest wait at t = 0 for the graph's sensor readers to match
 START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
 
 
@@ -149,8 +148,7 @@ class LockstepClock:
             return False
         now = time.monotonic()
         self._waiting_since = self._waiting_since or now
-        if not all(publisher.get_subscription_count()
-                   >= self._node.count_subscribers(publisher.topic_name)
+        if not all(readers_matched(self._node, publisher)
                    for publisher in self._sensor_publishers):
             self._matched_since = None
             return now - self._waiting_since > MATCH_LIMIT
