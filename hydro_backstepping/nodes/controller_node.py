@@ -295,7 +295,6 @@ class ControllerNode(Node):
             wait_for_acks((self._status_publisher, self._command_publisher))
 
 
-
 def _assignments(parameters):
     """Return ``name = value, ...`` of a parameter change."""
     return ', '.join(f'{parameter.name} = {parameter.value!r}' for parameter in parameters)
