@@ -2,8 +2,9 @@
 
 At session start this process reserves a free ROS domain id and exports it with
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so rclpy nodes in the tests and every child process
-use it. At the end every child still running is killed and the Fast DDS shared-memory files
-left behind by dead processes are removed.
+use it (each pytest-xdist worker is a session of its own). At the end every child still
+running is killed and, once every worker has ended, the Fast DDS shared-memory files left
+behind by dead processes are removed.
 
 Fixtures: ``ros_domain_id``, ``node_process`` (start ``python -m module`` nodes),
 ``ros_node`` (an in-process test node); see support/ros_harness.py.  ``machine``: this
@@ -65,7 +66,10 @@ def pytest_unconfigure(config):
     if not _session:
         return
     NodeProcess.kill_all()
-    remove_orphaned_shm(shm_files() - _session['shm_before'])
+    # Under pytest-xdist the other workers may still run: only the controlling process, the
+    # last to end, removes what dead processes left in /dev/shm.
+    if 'PYTEST_XDIST_WORKER' not in os.environ:
+        remove_orphaned_shm(shm_files() - _session['shm_before'])
     shutil.rmtree(_session['log_dir'], ignore_errors=True)
     _session.pop('reservation').close()
     os.close(_session.pop('stderr'))

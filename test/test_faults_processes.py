@@ -25,7 +25,6 @@ from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import SPOOL_POSITION, TRIAL_TOPICS
 from hydro_backstepping.tools import report
 from hydro_backstepping.tools.share import config_file
-from hydro_backstepping.tools.trial import FAST_DDS_PROFILE_VARIABLE
 
 from support.fault_support import (
     COMMAND_TIMEOUT,
@@ -37,7 +36,7 @@ from support.fault_support import (
     watchdog_reaction,
 )
 from support.listener import Listener
-from support.nodes import recorder_summary
+from support.nodes import UDP_LOOPBACK_ENV, recorder_summary
 from support.polling import wait_for
 
 # Each test runs a whole loop (recorder, plant, controller) by hand and times what happens.
@@ -51,11 +50,10 @@ RECORDER_STOP_MARGIN = 20.0
 STALE_LIMIT = 5e-3  # [s] the controller's default
 PERIOD = 1e-3  # [s] the default control period
 HOLD_MARGIN = 0.05  # [s] beyond the stale limit: a period, deliveries, scheduling
-# The trial's controller, the one the restart test kills, loads the loopback profile: killed
-# while its topics use shared memory, it can leave a port lock that blocks the plant's
-# publish() for 1-4.4 s (README, "Topics over UDP loopback"); with the profile the plant's
-# longest tick stayed within 33 ms.
-CONTROLLER_ENV = {FAST_DDS_PROFILE_VARIABLE: str(config_file('fastdds_loopback.xml'))}
+# The trial's controller, the one the restart test kills, talks over UDP (UDP_LOOPBACK_ENV):
+# killed while its topics used shared memory, it left a port lock that blocked the plant's
+# publish() for 1-4.4 s (README, "Topics over UDP loopback"); over UDP the plant's longest tick
+# stayed within 33 ms.
 LONGEST_TICK_MARGIN = 0.5  # [s] around a SIGKILL of the controller
 MEDIAN_ERROR_LIMIT = 5e-3  # [m] after the restart, see the restart test
 PAUSE = 0.3  # [s] the recorder stopped (SIGSTOP), as an overloaded machine can leave it
@@ -82,7 +80,7 @@ def trial(node_process, ros_node, tmp_path, machine):
                            'diagnostics': diagnostics_topic()})
     wait_for('the coil current', lambda: tape['current'], 10.0)
     controller = node_process('hydro_backstepping.nodes.controller_node', *PARAMS,
-                              env=CONTROLLER_ENV, name='controller')
+                              env=UDP_LOOPBACK_ENV, name='controller')
     listener.wait_matched(30.0)
     wait_tracking(listener, 1.0)
     return {'recorder': recorder, 'plant': plant, 'controller': controller, 'bag': bag,

@@ -40,8 +40,9 @@ from hydro_backstepping.sim.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TA
 from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_problem
 from hydro_backstepping.sim.simulation import Scenario
 from hydro_backstepping.tools.report import read_bag
-from hydro_backstepping.tools.share import SOURCE_ROOT, config_file
+from hydro_backstepping.tools.share import config_file
 
+from support.nodes import UDP_LOOPBACK_ENV
 from support.polling import wait_for
 from support.ros_harness import NodeProcess, TestNode
 
@@ -422,11 +423,10 @@ def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
     only, so the loop runs on and the recorder catches up when it runs again.
     """
     output = tmp_path / 'run'
-    # Over UDP (the loopback profile): stopped over shared memory, the recorder could stop its
-    # peers' publish() on its port's lock for longer than the lockstep timeout (README).
-    profile = SOURCE_ROOT / 'config' / 'fastdds_loopback.xml'
+    # Over UDP: stopped over shared memory, the recorder could stop its peers' publish() on its
+    # port's lock for longer than the lockstep timeout (README).
     trial = node_process('hydro_backstepping.tools.trial', '--duration', 8, '--output', output,
-                         name='trial', env={'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)})
+                         name='trial', env=UDP_LOOPBACK_ENV)
     wait_for('the first progress line', lambda: ' simulated in ' in trial.stdout_path.read_text()
              or trial.poll() is not None, 240.0)
     assert trial.poll() is None, trial.output()

@@ -12,6 +12,7 @@ import yaml
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.tools.recorder import message_class
 from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.trial import FAST_DDS_PROFILE_VARIABLE
 
 from support.services import set_parameters
 
@@ -23,6 +24,12 @@ SENSORS = {'spool': topics.SPOOL_POSITION, 'cylinder': topics.CYLINDER_POSITION,
            'piston_pressure': topics.PISTON_PRESSURE, 'rod_pressure': topics.ROD_PRESSURE}
 FEED_SENSORS = tuple(SENSORS)
 SENSOR_TOPICS = {sensor: topic.name for sensor, topic in SENSORS.items()}
+# A process the tests kill or stop talks over UDP loopback (config/fastdds_loopback.xml):
+# SIGKILLed or SIGSTOPped while it writes into a peer's shared-memory port, it would leave that
+# port's lock held, and every other writer into it (the plant's sensor samples to the test
+# process) would wait about 1 s or more for it (a plant tick of 1001 ms seen), which is not
+# the reaction such a test measures.
+UDP_LOOPBACK_ENV = {FAST_DDS_PROFILE_VARIABLE: str(config_file('fastdds_loopback.xml'))}
 # What the plant publishes of the contract: the four sensors and the coil current.
 PLANT_TOPICS = tuple(topic for topic in topics.CONTRACT_TOPICS
                      if topic.publisher == 'hydraulic_plant')
@@ -57,9 +64,9 @@ def controller_parameter_file(directory, values):
 
 
 def start_talker(node_process, value):
-    """Start a process sending the force command ``value`` [N] at 1 kHz."""
+    """Start a process sending the force command ``value`` [N] at 1 kHz, over UDP."""
     return node_process('support.float64_talker', '--topic', 'solenoid/force_command',
-                        '--rate', 1000, '--value', value)
+                        '--rate', 1000, '--value', value, env=UDP_LOOPBACK_ENV)
 
 
 def start_feed(node_process, name=None):
