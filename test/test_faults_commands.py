@@ -13,6 +13,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
 from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS
 
 from support.fault_support import (
     COMMAND_TIMEOUT,
@@ -36,6 +37,7 @@ DIAGNOSTICS_MARGIN = 2.0  # [s]
 DISCOVERY_MARGIN = 5.0  # [s] a new participant found by the plant: Fast DDS takes up to 2.5 s
 BURST_MARGIN = 0.5  # [s] the burst's commands drained, the valid sender's current back
 PATIENT_TIMEOUT = 0.2  # [s] the watchdog of the patient_plant fixture
+SENSOR_RATE = next(spec.default for spec in CLOCK_SPECS if spec.name == 'sensor_rate')  # [Hz]
 MIXED_CURRENTS = 300  # coil currents checked while NaN come between valid commands
 CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -217,8 +219,13 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
     assert 0 < rejected <= 3 * 10000 // len(bad)
     assert limited <= 3 * 10000 // len(bad) + received - rejected
     assert received <= 10000 + 1000 * (time.monotonic() - burst_start) + 100
-    rate = float(after['achieved_rate [Hz]'])  # the plant's own figure
-    assert machine.rate_floor(1000.0, 0.75) <= rate <= 1250.0, rate
+    # The plant's own rate over the whole episode: the sensor periods of its wall time but
+    # those it missed.  (Its achieved_rate covers one diagnostics period, 100 ms: too short a
+    # sample beside a burst, 740 Hz seen in one.)
+    wall = float(after['wall_time [s]']) - float(before['wall_time [s]'])
+    missed = int(after['sensor_period_overruns']) - int(before['sensor_period_overruns'])
+    rate = (wall * SENSOR_RATE - missed) / wall
+    assert machine.rate_floor(SENSOR_RATE, 0.75) <= rate <= SENSOR_RATE, rate
     for key in SENSOR_TAPE:
         readings = sensors.since(key, burst_start)
         assert len(readings) > 500, key
