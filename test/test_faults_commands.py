@@ -122,8 +122,12 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
     # which dominates (the test side may match it first).
     reaction('commands come back (new sender process) -> commanded current',
              resumed.time - first.time, machine.limit(0.0, DISCOVERY_MARGIN))
-    values = plant_values(tape, resumed.time)
-    assert values['watchdog_active'] == 'false'
+    # Released: a diagnostics message after the current came back says so (a later one may
+    # say active again when this machine pauses the 1 kHz Python sender past the timeout).
+    released = tape.wait_first(
+        'diagnostics', lambda msg: (status_values(msg, 'hydraulic_plant') or ({},))[0].get(
+            'watchdog_active') == 'false', resumed.time, 'watchdog released in diagnostics')
+    values = status_values(released.msg, 'hydraulic_plant')[0]
     assert int(values['watchdog_trips']) >= trips_before + 1
     assert values['rejected_non_finite'] == '0' and values['limited'] == '0'
     assert process.poll() is None
