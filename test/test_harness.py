@@ -12,6 +12,7 @@ from std_msgs.msg import Float64
 
 from hydro_backstepping.tools.trial import DOMAIN_IDS, reserve_domain_id
 
+from support.float64_talker import HISTORY
 from support.ros_harness import (
     TeardownTimeoutError,
     TestNode,
@@ -51,10 +52,10 @@ def test_talker_process_publishes_at_100_hz_and_stops_on_sigint(
         node_process, ros_node, machine):
     talker = node_process('support.float64_talker', '--rate', 100)
     assert ros_node.wait_for_publishers('harness/float64', timeout=15.0) == 1
-    received = ros_node.collect('harness/float64', Float64, count=100)
+    received = ros_node.collect('harness/float64', Float64, count=100, qos=HISTORY)
 
     counts = [item.msg.data for item in received]
-    assert counts == [counts[0] + index for index in range(100)]  # reliable: nothing lost
+    assert counts == [counts[0] + index for index in range(100)]  # reliable, deep: none lost
     mean_period = (received[-1].time - received[0].time) / 99
     assert 0.005 < mean_period < machine.limit(0.01, 0.01)  # [s] a 100 Hz timer
     window = ros_node.collect('harness/float64', Float64, duration=0.5)

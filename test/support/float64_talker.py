@@ -12,6 +12,10 @@ from std_msgs.msg import Float64
 
 from hydro_backstepping.nodes.executors import STOP_SIGNALS, run_node
 
+# Reliable, keep last 1000: 10 s at 100 Hz, 1 s at 1 kHz.  A reader starved for longer than
+# its writer's history (10 samples: 100 ms at 100 Hz, seen beside two CPU hogs) loses samples.
+HISTORY = 1000
+
 
 class Float64Talker(Node):
     """Publishes ``value``, or its message count, as Float64 on ``topic`` at ``rate`` [Hz]."""
@@ -20,7 +24,7 @@ class Float64Talker(Node):
         super().__init__('float64_talker')
         self.count = 0
         self.value = value
-        self.publisher = self.create_publisher(Float64, topic, 10)
+        self.publisher = self.create_publisher(Float64, topic, HISTORY)
         self.timer = self.create_timer(1.0 / rate, self.publish_count)
 
     def publish_count(self):
