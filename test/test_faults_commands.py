@@ -231,8 +231,9 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
     rate = (wall * SENSOR_RATE - missed) / wall
     assert machine.rate_floor(SENSOR_RATE, 0.75) <= rate <= SENSOR_RATE, rate
     for key in SENSOR_TAPE:
+        wait_for(f'501 {key} readings since the burst',
+                 lambda key=key: len(sensors.since(key, burst_start)) > 500, 30.0)
         readings = sensors.since(key, burst_start)
-        assert len(readings) > 500, key
         for item in readings:
             value = (item.msg.position[0] if hasattr(item.msg, 'position')
                      else item.msg.fluid_pressure)

@@ -196,6 +196,8 @@ def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_
         start = time.monotonic()
         wait_for('100 rejected commands', lambda: int(
             diagnostics(ros_node)[0]['rejected_non_finite']) >= 100, 30.0)
+        wait_for('11 currents during the bad commands',
+                 lambda: len(tape.since('current', start)) > 10, 30.0)
     rejected = sent.count
     during_bad = tape.since('current', start)
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,

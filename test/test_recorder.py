@@ -1,7 +1,6 @@
 """The recorder over real DDS: nothing lost at 1 kHz per topic, a Jazzy bag, clean endings."""
 
 from collections import Counter, defaultdict
-import re
 import signal
 import time
 
@@ -31,9 +30,6 @@ from hydro_backstepping.tools.recorder import (
 
 from support.nodes import recorder_summary
 from support.polling import wait_for
-
-# The recorder's warning when the middleware reports lost messages (recorder.py).
-LOST_LINE = re.compile(r'(/\S+): (\d+) message\(s\) lost by the middleware')
 
 # Publisher history: reliable, keep last 1000 (1 s at 1 kHz).  A subscriber the scheduler
 # starves gets what it missed resent from this history; with 10 it has only 10 ms to catch up.
@@ -192,10 +188,11 @@ def test_sigterm_closes_the_bag_like_sigint(node_process, ros_node, tmp_path):
 def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros_node, tmp_path):
     """SIGKILL leaves no summary and no metadata.yaml; the MCAP stream still reads.
 
-    4 s of 8 topics at 1 kHz fill several 1 MiB chunks; each topic then reads back in order
-    as a prefix 0, 1, 2, ... of what was published, at least the first chunk's worth, but for
-    what the recorder logged as lost by the middleware (65 of a topic's seen beside two CPU
-    hogs): with no summary, its log is what it said.
+    4 s of 8 topics at 1 kHz fill several 1 MiB chunks; each topic then reads back in order,
+    from its first message on, none twice, at least the first chunk's worth.  On a loaded
+    machine the middleware loses some, and a SIGKILL can come before the recorder said so
+    (beside two CPU hogs: 693 of a topic's unreported): that every loss is told is the
+    SIGINT test's claim.
     """
     bag = tmp_path / 'bag'
     recorder = start_recorder(node_process, bag)
@@ -221,12 +218,8 @@ def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros
           f'back, {min(counts.values())}-{max(counts.values())} per topic')
     assert set(counts) == {f'/{t.name}' for t in STREAMING_TOPICS}
     assert sum(counts.values()) > 8 * 1000
-    lost = Counter()
-    for topic, total in LOST_LINE.findall(recorder.output()):
-        lost[topic] = max(lost[topic], int(total))  # each line gives the total so far
     for topic, values in indices.items():
-        assert values == sorted(set(values)) and values[0] == 0, f'{topic} reordered'
-        assert values[-1] + 1 - len(values) <= lost[topic], f'{topic}\n{recorder.output()}'
+        assert values == sorted(set(values)) and values[0] == 0, f'{topic}\n{recorder.output()}'
 
 
 def test_bag_qos_writes_durations_as_rmw_time():
