@@ -42,8 +42,9 @@ def main(argv=None):
                             'real_time_factor': report['real_time_factor'],
                             'offline_twin': twin, 'cpu_percent': cpu,
                             'messages': report['messages'], 'tracking': report['tracking']})
+            factor = report['real_time_factor']
             rows.append([f'{sensor_rate:g}', f'{control_rate:g}',
-                         f'{report["real_time_factor"]:.2f}', twin['steps'],
+                         'n/a' if factor is None else f'{factor:.2f}', twin['steps'],
                          f'{twin["max_force_difference"]:.3g}',
                          f'{twin["max_error_difference"]:.3g}',
                          ' '.join(f'{name} {share:g}' for name, share in cpu.items()),

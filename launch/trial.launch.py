@@ -38,7 +38,7 @@ from launch.events import Shutdown as ShutdownEvent
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
-from hydro_backstepping.nodes.topics import TRIAL_TOPICS
+from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE, TRIAL_TOPICS
 
 
 def _recorder(context):
@@ -84,10 +84,9 @@ def generate_launch_description():
         DeclareLaunchArgument('duration', default_value='10.0',
                               description='seconds (wall time) until the launch shuts down'),
         OpaqueFunction(function=_recorder),
-        Node(package='hydro_backstepping', executable='controller_node',
-             name='backstepping_controller',
+        Node(package='hydro_backstepping', executable='controller_node', name=CONTROLLER_NODE,
              parameters=[params_file, {'time_mode': time_mode}], output='screen'),
-        Node(package='hydro_backstepping', executable='plant_node', name='hydraulic_plant',
+        Node(package='hydro_backstepping', executable='plant_node', name=PLANT_NODE,
              parameters=[params_file, {'time_mode': time_mode}], output='screen'),
         LogInfo(msg='lockstep: the plant waits at t = 0 until the controller answers',
                 condition=IfCondition(lockstep)),

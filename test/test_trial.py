@@ -27,12 +27,12 @@ from std_msgs.msg import Float64MultiArray
 import yaml
 
 from hydro_backstepping.nodes.status import decode
-from hydro_backstepping.nodes.topics import TRIAL_TOPICS
+from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE, TRIAL_TOPICS
 from hydro_backstepping.tools import analysis
 from hydro_backstepping.tools.recorder import Recorder
 from hydro_backstepping.tools.report import summary_lines, write_report
 from hydro_backstepping.tools.share import SOURCE_ROOT
-from hydro_backstepping.tools.trial import parse_arguments, trial_parameters
+from hydro_backstepping.tools.trial import parse_arguments, recorder_matched, trial_parameters
 
 from support.nodes import SENSORS, message_type
 from support.polling import wait_for
@@ -144,6 +144,7 @@ def test_short_trial_converges_as_its_offline_twin(short_trial):
     assert report['time_mode'] == 'lockstep' and tracking['duration'] > 3.0
     assert report['offline_twin']['max_force_difference'] == 0.0
     assert tracking['rms_settled'] < SETTLED_RMS_BOUND, (tracking, report['flags'])
+    assert report['real_time_factor'] > 0.0  # the plant's diagnostics are in the bag
 
 
 @pytest.mark.dds
@@ -205,6 +206,32 @@ def test_a_runtime_retune_reaches_the_report_from_the_bag_alone(node_process, ro
     lines = summary_lines(results)
     assert any(line.startswith('runtime change at ') and 'backstepping.k2 = 300.0' in line
                for line in lines), lines
+
+
+class RecorderLog:
+    """Stands in for the recorder process: its log, as ``matched TOPIC: N publisher(s)``."""
+
+    def __init__(self, *matches):
+        self.text = '\n'.join(f'matched /{topic.name}: {count} publisher(s)'
+                               for topic, count in matches)
+
+    def log_has(self, text):
+        return text in self.text
+
+
+def test_the_trial_waits_until_the_recorder_matched_every_publisher_of_a_topic():
+    """Diagnostics come from both nodes: the second node's counts only at its second match.
+
+    Missed, the bag of a short trial can lack the plant's diagnostics, and with them the
+    real-time factor.
+    """
+    controller = [(topic, 1) for topic in TRIAL_TOPICS if CONTROLLER_NODE in topic.publishers]
+    plant = [(topic, 1) for topic in TRIAL_TOPICS if topic.publishers == (PLANT_NODE,)]
+    assert recorder_matched(RecorderLog(*controller), {CONTROLLER_NODE})
+    assert not recorder_matched(RecorderLog(*controller), {CONTROLLER_NODE, PLANT_NODE})
+    assert not recorder_matched(RecorderLog(*controller, *plant), {CONTROLLER_NODE, PLANT_NODE})
+    both = [(topic, 2) for topic in TRIAL_TOPICS if len(topic.publishers) == 2]
+    assert recorder_matched(RecorderLog(*controller, *plant, *both), {CONTROLLER_NODE, PLANT_NODE})
 
 
 def test_law_override_lands_in_the_controller_section(tmp_path):
@@ -281,11 +308,11 @@ def test_launch_file_starts_both_nodes_with_the_parameter_file():
     nodes = {}
     for call in _calls(tree, 'Node'):
         keywords = {k.arg: k.value for k in call.keywords}
-        nodes[keywords['name'].value] = (keywords['executable'].value,
-                                         ast.unparse(keywords['parameters']))
+        nodes[ast.unparse(keywords['name'])] = (keywords['executable'].value,
+                                                ast.unparse(keywords['parameters']))
     parameters = "[params_file, {'time_mode': time_mode}]"
-    assert nodes == {'hydraulic_plant': ('plant_node', parameters),
-                     'backstepping_controller': ('controller_node', parameters)}
+    assert nodes == {'PLANT_NODE': ('plant_node', parameters),
+                     'CONTROLLER_NODE': ('controller_node', parameters)}
     setup = (SOURCE_ROOT / 'setup.py').read_text()
     for executable, _ in nodes.values():
         assert f"'{executable} = hydro_backstepping." in setup

@@ -75,7 +75,6 @@ from hydro_backstepping.nodes.sensor_messages import JOINTS, joint_reading, stam
 from hydro_backstepping.nodes.settings import SETTINGS_QOS, settings_message
 from hydro_backstepping.nodes.status import status_message
 
-NODE_NAME = 'backstepping_controller'
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '
                'a fixed rate.')
 USAGE = """\
@@ -113,7 +112,7 @@ class ControllerNode(Node):
     """
 
     def __init__(self):
-        super().__init__(NODE_NAME)
+        super().__init__(topics.CONTROLLER_NODE)
         self.model = declare_model_parameters(self)
         self.clock = declare_clock_parameters(self)
         values = declare(self, LOOP_SPECS)
@@ -265,7 +264,7 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self):
         self._diagnostics_publisher.publish(diagnostics_message(
-            NODE_NAME, 'hydro_backstepping', *self.monitor.diagnostics(),
+            topics.CONTROLLER_NODE, 'hydro_backstepping', *self.monitor.diagnostics(),
             self.get_clock().now().to_msg()))
 
     def publish_command(self, force, stamp=None):
@@ -307,8 +306,8 @@ def main(args=None):
         prog='controller_node', description=DESCRIPTION, epilog=USAGE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     add_executor_argument(parser)
-    options = parser.parse_args(non_ros_arguments(NODE_NAME, args)[1:])
-    return run_node(NODE_NAME, ControllerNode, args,
+    options = parser.parse_args(non_ros_arguments(topics.CONTROLLER_NODE, args)[1:])
+    return run_node(topics.CONTROLLER_NODE, ControllerNode, args,
                     lambda node: loop_executor(options.executor, node), _final_zero)
 
 

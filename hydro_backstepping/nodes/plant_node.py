@@ -62,7 +62,6 @@ from hydro_backstepping.sim.plant import (
 from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_problem
 from hydro_backstepping.sim.simulation import simulated_rig
 
-NODE_NAME = 'hydraulic_plant'
 USAGE = 'ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml'
 
 PLANT_SPECS = specs_from(PlantOptions, read_only=True)
@@ -117,7 +116,7 @@ class PlantNode(Node):
     """
 
     def __init__(self):
-        super().__init__(NODE_NAME)
+        super().__init__(topics.PLANT_NODE)
         model = declare_model_parameters(self)
         clock = declare_clock_parameters(self)
         options = build(PlantOptions, declare(self, PLANT_SPECS))
@@ -241,7 +240,7 @@ class PlantNode(Node):
                                   self._sensors.options)
     def _publish_diagnostics(self):
         self._diagnostics.publish(diagnostics_message(
-            NODE_NAME, 'simulated valve and cylinder', *self._monitor.diagnostics(
+            topics.PLANT_NODE, 'simulated valve and cylinder', *self._monitor.diagnostics(
                 self._steady.now().nanoseconds, self._plant, self._force, self._fault,
                 self._overruns, self._ticks), self.get_clock().now().to_msg()))
 
@@ -294,7 +293,7 @@ def parse_arguments(argv):
                'of config/default.yaml; `ros2 param describe /hydraulic_plant <name>` shows '
                'the unit and allowed range of each.')
     add_executor_argument(parser)
-    return parser.parse_args(non_ros_arguments(NODE_NAME, argv)[1:])
+    return parser.parse_args(non_ros_arguments(topics.PLANT_NODE, argv)[1:])
 
 
 def main(args=None):
@@ -305,7 +304,7 @@ def main(args=None):
     """
     argv = sys.argv if args is None else args
     options = parse_arguments(argv)
-    return run_node(NODE_NAME, PlantNode, argv,
+    return run_node(topics.PLANT_NODE, PlantNode, argv,
                     lambda node: loop_executor(options.executor, node), _flush)
 
 

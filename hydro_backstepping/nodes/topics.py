@@ -1,4 +1,4 @@
-"""Topic names and message types of the package: the contract and what a trial records.
+"""Node names, topic names and message types: the contract and what a trial records.
 
 Names are relative, so a namespace or a remapping moves them all; only ``/clock`` sits at the
 root, where ROS time looks for it (two rigs in one domain remap it).  Types are spelled as
@@ -9,48 +9,51 @@ bag also carries the trial's parameter file in its metadata under ``CUSTOM_DATA_
 
 from typing import NamedTuple
 
+PLANT_NODE = 'hydraulic_plant'
+CONTROLLER_NODE = 'backstepping_controller'
+
 
 class Topic(NamedTuple):
-    """One topic: relative name, message type, who publishes it and what it carries."""
+    """One topic: relative name, message type, the nodes that publish it, what it carries."""
 
     name: str
     type: str
-    publisher: str
+    publishers: tuple
     doc: str
 
 
 SPOOL_POSITION = Topic(
-    'spool/position', 'sensor_msgs/msg/JointState', 'hydraulic_plant',
+    'spool/position', 'sensor_msgs/msg/JointState', (PLANT_NODE,),
     'LVDT: joint spool, position z [m] (velocity only in matched mode)')
 CYLINDER_POSITION = Topic(
-    'cylinder/position', 'sensor_msgs/msg/JointState', 'hydraulic_plant',
+    'cylinder/position', 'sensor_msgs/msg/JointState', (PLANT_NODE,),
     'encoder: joint cylinder, position x [m] (velocity only in matched mode)')
 PISTON_PRESSURE = Topic(
-    'cylinder/piston_pressure', 'sensor_msgs/msg/FluidPressure', 'hydraulic_plant',
+    'cylinder/piston_pressure', 'sensor_msgs/msg/FluidPressure', (PLANT_NODE,),
     'piston-side pressure PP [Pa]')
 ROD_PRESSURE = Topic(
-    'cylinder/rod_pressure', 'sensor_msgs/msg/FluidPressure', 'hydraulic_plant',
+    'cylinder/rod_pressure', 'sensor_msgs/msg/FluidPressure', (PLANT_NODE,),
     'rod-side pressure PR [Pa]')
 SOLENOID_CURRENT = Topic(
-    'solenoid/current', 'std_msgs/msg/Float64', 'hydraulic_plant',
+    'solenoid/current', 'std_msgs/msg/Float64', (PLANT_NODE,),
     'coil current [A]')
 FORCE_COMMAND = Topic(
-    'solenoid/force_command', 'std_msgs/msg/Float64', 'backstepping_controller',
+    'solenoid/force_command', 'std_msgs/msg/Float64', (CONTROLLER_NODE,),
     'solenoid force command u [N]')
 FORCE_COMMAND_STAMPED = Topic(
-    'solenoid/force_command_stamped', 'sensor_msgs/msg/JointState', 'backstepping_controller',
+    'solenoid/force_command_stamped', 'sensor_msgs/msg/JointState', (CONTROLLER_NODE,),
     'lockstep only: joint spool, effort u [N], stamped with the sensor tick it answers')
 CLOCK = Topic(
-    '/clock', 'rosgraph_msgs/msg/Clock', 'hydraulic_plant',
+    '/clock', 'rosgraph_msgs/msg/Clock', (PLANT_NODE,),
     'lockstep only: the simulated time of the newest sensor tick')
 CONTROLLER_STATUS = Topic(
-    'controller/status', 'std_msgs/msg/Float64MultiArray', 'backstepping_controller',
+    'controller/status', 'std_msgs/msg/Float64MultiArray', (CONTROLLER_NODE,),
     'one control step: layout.dim[0].label holds the comma-separated field names')
 CONTROLLER_SETTINGS = Topic(
-    'controller/settings', 'std_msgs/msg/String', 'backstepping_controller',
+    'controller/settings', 'std_msgs/msg/String', (CONTROLLER_NODE,),
     'the effective parameters as JSON, at the start and after every accepted change (latched)')
 DIAGNOSTICS = Topic(
-    'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'both nodes',
+    'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', (PLANT_NODE, CONTROLLER_NODE),
     'node health and counters (watchdog trips, rejected commands, missed periods)')
 
 CONTRACT_TOPICS = (SPOOL_POSITION, CYLINDER_POSITION, PISTON_PRESSURE, ROD_PRESSURE,

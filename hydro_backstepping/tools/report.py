@@ -44,19 +44,19 @@ from hydro_backstepping.core.monitoring import (
     tracking_error_rate,
 )
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NODE
 from hydro_backstepping.nodes.diagnostics import decode_values
-from hydro_backstepping.nodes.plant_node import NODE_NAME as PLANT_NODE
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, WALL
 from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
 from hydro_backstepping.nodes.settings import decode_settings
 from hydro_backstepping.nodes.status import field_names
 from hydro_backstepping.nodes.topics import (
+    CONTROLLER_NODE,
     CONTROLLER_SETTINGS,
     CONTROLLER_STATUS,
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
     FORCE_COMMAND,
+    PLANT_NODE,
     TRIAL_TOPICS,
 )
 from hydro_backstepping.tools import analysis

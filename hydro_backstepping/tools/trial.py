@@ -45,13 +45,14 @@ from hydro_backstepping.nodes.diagnostics import decode_values
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_context
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
 from hydro_backstepping.nodes.status import decode
-from hydro_backstepping.nodes.topics import CONTROLLER_STATUS, DIAGNOSTICS, TRIAL_TOPICS
-from hydro_backstepping.tools.report import (
+from hydro_backstepping.nodes.topics import (
     CONTROLLER_NODE,
+    CONTROLLER_STATUS,
+    DIAGNOSTICS,
     PLANT_NODE,
-    summary_lines,
-    write_report,
+    TRIAL_TOPICS,
 )
+from hydro_backstepping.tools.report import summary_lines, write_report
 from hydro_backstepping.tools.share import config_file
 from hydro_backstepping.tools.supervisor import ChildProcess
 
@@ -168,10 +169,17 @@ class Child(ChildProcess):
         return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def recorder_matched(recorder, node_name):
-    """Whether the recorder's log reports a match for every trial topic ``node_name`` publishes."""
-    return all(recorder.log_has(f'matched /{topic.name}:') for topic in TRIAL_TOPICS
-               if topic.publisher == node_name)
+def recorder_matched(recorder, node_names):
+    """Whether the recorder matched every trial topic of the nodes ``node_names`` started.
+
+    A topic counts as matched once the recorder's log reports as many publishers as those
+    nodes have of it: ``diagnostics`` has one in each node.
+    """
+    for topic in TRIAL_TOPICS:
+        publishers = sum(name in node_names for name in topic.publishers)
+        if publishers and not recorder.log_has(f'matched /{topic.name}: {publishers} publisher'):
+            return False
+    return True
 
 
 class TrialMonitor(Node):
@@ -244,6 +252,7 @@ class Trial:
         self.log_dir = output / 'logs'
         self.stop_requested = stop
         self.children = []
+        self.nodes = set()  # the ROS nodes started
         self.monitor = TrialMonitor()
         self.executor = EventsExecutor()
         self.executor.add_node(self.monitor)
@@ -292,12 +301,13 @@ class Trial:
         if lockstep and not self._start_controller(recorder):
             return False
         plant = self.start('plant', 'hydro_backstepping.nodes.plant_node', *self._node_args())
+        self.nodes.add(PLANT_NODE)
         print('waiting for the plant (its first start compiles the simulation)', flush=True)
         if not self.wait_for('plant diagnostics', lambda: PLANT_NODE in self.monitor.diagnostics,
                              PLANT_START_TIMEOUT, plant):
             return False
         if not self.wait_for("the recorder to match the plant's topics",
-                             lambda: recorder_matched(recorder, PLANT_NODE),
+                             lambda: recorder_matched(recorder, self.nodes),
                              RECORDER_MATCH_TIMEOUT, recorder):
             return False
         if not lockstep and not self._start_controller(recorder):
@@ -346,11 +356,12 @@ class Trial:
     def _start_controller(self, recorder):
         """Start the controller; wait until the recorder matched its topics."""
         self.start('controller', 'hydro_backstepping.nodes.controller_node', *self._node_args())
+        self.nodes.add(CONTROLLER_NODE)
         # Each participant discovers a new one in its own time: the recorder may match the
         # controller after this monitor does, and what the controller publishes before that
         # is not in the bag.
         return self.wait_for("the recorder to match the controller's topics",
-                             lambda: recorder_matched(recorder, CONTROLLER_NODE),
+                             lambda: recorder_matched(recorder, self.nodes),
                              RECORDER_MATCH_TIMEOUT, recorder)
 
     def close(self):

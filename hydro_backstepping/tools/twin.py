@@ -13,7 +13,6 @@ import yaml
 
 from hydro_backstepping.core.controller import ControllerStatus
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.nodes.controller_node import NODE_NAME as CONTROLLER_NODE
 from hydro_backstepping.nodes.controller_parameters import (
     LOOP_SPECS,
     control_loop,
@@ -27,8 +26,8 @@ from hydro_backstepping.nodes.plant_node import (
     SENSOR_SPECS,
     TRUTH_SPECS,
 )
-from hydro_backstepping.nodes.plant_node import NODE_NAME as PLANT_NODE
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
+from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE
 from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth
 from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.sim.simulation import simulate, simulated_rig

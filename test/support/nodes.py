@@ -32,7 +32,7 @@ SENSOR_TOPICS = {sensor: topic.name for sensor, topic in SENSORS.items()}
 UDP_LOOPBACK_ENV = {FAST_DDS_PROFILE_VARIABLE: str(config_file('fastdds_loopback.xml'))}
 # What the plant publishes of the contract: the four sensors and the coil current.
 PLANT_TOPICS = tuple(topic for topic in topics.CONTRACT_TOPICS
-                     if topic.publisher == 'hydraulic_plant')
+                     if topics.PLANT_NODE in topic.publishers)
 
 
 def message_type(topic):
