@@ -29,6 +29,7 @@ from hydro_backstepping.tools.share import config_file
 
 from support.listener import Listener
 from support.nodes import SENSOR_TOPICS, controller_parameter_file, set_fault
+from support.polling import wait_for
 from support.services import call, get_parameter, set_parameter
 
 MODEL = ModelParameters()
@@ -109,10 +110,10 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     assert first.layout.dim[0].size == first.layout.dim[0].stride == len(first.data)
     statuses = listener.statuses_since(0.0)
     assert statuses[0]['time'] < 0.01  # the reference clock starts with the sensors
-    # A 1 kHz steady-clock timer, as the node measures it.  The tolerance is for a loaded
-    # machine (late ticks lengthen periods), not a timing check; it tells 1 kHz from 100 Hz.
+    # A 1 kHz steady-clock timer, as the node measures it (judged below).
     periods = sorted(status['period'] for status in statuses)
-    assert 0.5 * PERIOD < periods[len(periods) // 2] < machine.limit(PERIOD, PERIOD)
+    median_period = periods[len(periods) // 2]
+    assert median_period > 0.5 * PERIOD
     assert all(later['time'] > earlier['time'] or later['time'] < 2 * PERIOD
                for earlier, later in zip(statuses, statuses[1:], strict=False))
     reference = Sine()  # the default reference: 0.05 m, 0.5 Hz about 0.15 m
@@ -131,7 +132,11 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     # 1 kHz, never more; less only on a machine too busy to hold it, and then the node says so.
     achieved = float(values['achieved_rate [Hz]'])
     assert achieved < 1050.0
-    assert achieved > 500.0 or 'does not hold 1000 Hz' in process.output(), achieved
+    # The tolerance is for a loaded machine (late ticks lengthen periods); it tells 1 kHz from
+    # 100 Hz, which beside two CPU hogs the first second of control was (10.4 ms).
+    if achieved <= 500.0 or median_period >= machine.limit(PERIOD, PERIOD):
+        wait_for('the node to say that it does not hold 1000 Hz',
+                 lambda: 'does not hold 1000 Hz' in process.output(), 5.0)
     ended = process.terminate()
     assert (ended.returncode, ended.killed) == (0, False), process.output()
     assert ended.elapsed < machine.limit(0.0, 2.0)

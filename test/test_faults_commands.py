@@ -14,6 +14,7 @@ from std_msgs.msg import Float64
 
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS
+from hydro_backstepping.nodes.topics import PLANT_NODE
 
 from support.fault_support import (
     COMMAND_TIMEOUT,
@@ -74,11 +75,14 @@ def patient_plant(start):
     return start(command_timeout=PATIENT_TIMEOUT)
 
 
-def plant_values(tape, since):
-    """Key/values of the first plant diagnostics received after ``since`` [s]."""
-    item = tape.wait_first('diagnostics', lambda msg: status_values(msg, 'hydraulic_plant'),
-                           since, 'plant diagnostics')
-    return status_values(item.msg, 'hydraulic_plant')[0]
+def plant_values(tape, since, condition=lambda values: True, what='plant diagnostics'):
+    """Key/values of the first plant diagnostics received after ``since`` [s] that pass."""
+    def passes(msg):
+        found = status_values(msg, PLANT_NODE)
+        return bool(found) and condition(found[0])
+
+    item = tape.wait_first('diagnostics', passes, since, what)
+    return status_values(item.msg, PLANT_NODE)[0]
 
 
 def current_near(amperes):
@@ -161,7 +165,10 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
         last_valid = max(item.time for item in tape['command'] if item.msg.data == force)
         reaction('only NaN commands -> coil current 0 A (watchdog)', dropped.time - last_valid,
                  machine.limit(PATIENT_TIMEOUT, WATCHDOG_MARGIN))
-        values = plant_values(tape, dropped.time)
+        # The first snapshot that counts a trip: one received after the 0 A current may have
+        # left the plant before it (a busy test process takes the topics in bursts).
+        values = plant_values(tape, dropped.time, lambda values: values['watchdog_trips'] != '0',
+                              'plant diagnostics that count the trip')
     assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
     assert int(values['rejected_non_finite']) > rejected
     assert process.poll() is None

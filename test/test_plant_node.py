@@ -99,8 +99,9 @@ def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node
     assert len(cylinder) >= 2.0 * machine.rate_floor(1000.0, 0.75), \
         f'{len(cylinder)} encoder messages in 2 s'
     stamps = [msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec for msg in cylinder]
-    # The median spacing: a loaded machine delays some ticks (the mean spacing reached 1.1 ms).
-    assert np.median(np.diff(stamps)) == pytest.approx(1e-3, rel=0.1)
+    # Seconds, a tick apart: the median spacing, at most that of the plant's floor rate (a
+    # loaded machine delays ticks: 1.12 ms beside two CPU hogs).
+    assert 0.9e-3 < np.median(np.diff(stamps)) < 1.0 / machine.rate_floor(1000.0, 0.75)
     types = dict(ros_node.node.get_topic_names_and_types())
     for topic, msg_type in SENSORS:
         assert types[f'/{topic}'] == [f'{msg_type.__module__.split(".")[0]}/msg/'

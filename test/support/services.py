@@ -9,7 +9,7 @@ from rclpy.parameter import Parameter
 CONTROLLER = '/backstepping_controller'
 
 
-def call(test_node, service_type, service, request, timeout=5.0, attempts=5):
+def call(test_node, service_type, service, request, timeout=15.0, attempts=5):
     """Call a service from the test node and return the response.
 
     The client is made once per service and test node and kept, so that later calls take
@@ -18,7 +18,8 @@ def call(test_node, service_type, service, request, timeout=5.0, attempts=5):
     not receive response"), which on a loaded machine happens to the first request after
     discovery; so a request left unanswered is sent again, up to ``attempts`` times within
     ``timeout``, and the first answer to any of them is returned.  The parameter services
-    called here are idempotent.
+    called here are idempotent.  (Beside two CPU hogs a 1 kHz sensor feed answered none of
+    five requests in 5 s.)
     """
     clients = vars(test_node).setdefault('service_clients', {})
     if service not in clients:
