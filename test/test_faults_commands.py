@@ -161,10 +161,11 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=math.nan), COMMAND_QOS):
         start = time.monotonic()
-        dropped = tape.wait_first('current', current_near(0.0), start, 'the current at 0 A')
+        tape.wait_first('current', current_near(0.0), start, 'the current at 0 A')
         last_valid = max(item.time for item in tape['command'] if item.msg.data == force)
-        reaction('only NaN commands -> coil current 0 A (watchdog)', dropped.time - last_valid,
-                 machine.limit(PATIENT_TIMEOUT, WATCHDOG_MARGIN))
+        dropped = watchdog_reaction(tape, last_valid, 'only NaN commands -> coil current 0 A',
+                                    machine.limit(PATIENT_TIMEOUT, WATCHDOG_MARGIN),
+                                    PATIENT_TIMEOUT)
         # The first snapshot that counts a trip: one received after the 0 A current may have
         # left the plant before it (a busy test process takes the topics in bursts).
         values = plant_values(tape, dropped.time, lambda values: values['watchdog_trips'] != '0',
