@@ -9,11 +9,14 @@ one, as printed), ``pid`` (the baseline), and the extensions of
 :mod:`hydro_backstepping.core.extensions`: ``backstepping_integral`` (integral action in the first
 step), ``backstepping_adaptive`` (that, with online estimates of the flow-gain ratio, the load
 force and a friction force) and ``backstepping_observer`` (the integral and the flow-gain
-ratio, with the load force from the piston observer's disturbance estimate).  The extended
-laws integrate their memory once per period (forward Euler); the integral holds while the
-force is limited and the error would deepen the limit (clamping, as the PID), and every
-estimate holds on a step that commands 0 N.  Whatever the law, the backstepping errors are
-evaluated for monitoring with the configured backstepping gains.
+ratio, with the load force from the piston observer's disturbance estimate), and
+``backstepping_predictive`` (the observer law evaluated at the state the model predicts for
+the middle of the hold, T/2 + ``extension.prediction_lead`` ahead; its memory moves with the
+errors at the sample).  The extended laws integrate their memory once per period (forward
+Euler); the integral holds while the force is limited and the error would deepen the limit
+(clamping, as the PID), and every estimate holds on a step that commands 0 N.  Whatever the
+law, the backstepping errors are evaluated for monitoring with the configured backstepping
+gains.
 
 Safety.  The true plant can push a chamber pressure past PS or PT for a while (a spool that
 shuts on a moving load intensifies the rod side), where condition (27) fails and the square
@@ -33,11 +36,19 @@ from hydro_backstepping.core.backstepping import evaluate_law
 from hydro_backstepping.core.estimation import StateEstimator
 from hydro_backstepping.core.extensions import (
     EXTENDED_LAWS,
+    OBSERVED_LAWS,
+    AdaptedModel,
     ExtensionGains,
     extended_law,
     initial_estimates,
+    predictive_law,
 )
-from hydro_backstepping.core.model import ModelDomainError, check_domain, guarded_pressure_span
+from hydro_backstepping.core.model import (
+    ModelDomainError,
+    check_domain,
+    guarded_pressure_span,
+    predicted_state,
+)
 from hydro_backstepping.core.monitoring import pressure_margin, spool_margin
 from hydro_backstepping.core.pid import PositionPid
 
@@ -206,11 +217,30 @@ class TrackingController:
 
     def _observed(self, estimates):
         """Return the estimates with FL-hat = FL - mL d-hat from the piston observer."""
-        if self._law != 'backstepping_observer':
+        if self._law not in OBSERVED_LAWS:
             return estimates
         model = self.model
         return estimates._replace(load_force=model.load_force - model.load_mass
                                   * self._estimator.disturbances[0])
+
+    def _prediction(self, state, elapsed):
+        """(state, reference, Delta) at t_k + Delta for the predictive law, None if outside.
+
+        Delta = T/2 + prediction_lead; the state is carried along the adapted model under the
+        applied force the spool observer estimates.
+        """
+        horizon = 0.5 * self.period + self._extension_gains.prediction_lead
+        estimates = self._observed(self._estimates)
+        law_model = AdaptedModel(self.model, estimates.flow_ratio, estimates.load_force)
+        try:
+            ahead = predicted_state(law_model, state, self._estimator.spool.applied_force,
+                                    horizon)
+            check_domain(self.model, ahead)
+        except (ModelDomainError, ValueError, ZeroDivisionError, OverflowError):
+            return None
+        if self._inside_condition_27(ahead) is not ahead:
+            return None
+        return ahead, self._reference.sample(elapsed + horizon), horizon
 
     def _advance_estimates(self, rates, law_force, limit):
         """One forward-Euler period of the extended laws' memory, with clamping anti-windup."""
@@ -257,7 +287,11 @@ class TrackingController:
         extended = self._law in EXTENDED_LAWS
         try:
             check_domain(model, law_state)
-            if extended:
+            if self._law == 'backstepping_predictive':
+                errors, rates = predictive_law(
+                    model, self._law_gains, self._extension_gains, law_state, reference,
+                    self._prediction(law_state, elapsed), self._observed(self._estimates))
+            elif extended:
                 errors, rates = extended_law(
                     model, self._law_gains, self._extension_gains, law_state, reference,
                     self._observed(self._estimates), self._law)

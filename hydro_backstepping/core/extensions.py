@@ -48,6 +48,28 @@ and FL-hat = FL - mL d-hat from the piston observer's disturbance estimate d-hat
 (:mod:`hydro_backstepping.core.estimation`), which takes up a wrong load force and friction at the
 observer's bandwidth rather than at an adaptation rate.  The proof is the adaptive law's with
 FL-tilde the observer's error, bounded by the observer's own convergence.
+
+Prediction over the hold (``backstepping_predictive``): the observer law, evaluated at the
+state the model predicts for the middle of the hold.  The command computed from the sample at
+t_k acts over [t_k, t_k + T] through the solenoid's current lag tau, so on average it acts
+about T/2 + tau late, and the continuous-time proof says nothing about that delay; at 1 kHz it
+is most of the error the observer law leaves on a noiseless plant.  Here the law is evaluated
+at t_k + Delta, Delta = T/2 + ``prediction_lead``: the state is carried over Delta along the
+adapted model's vector field (:func:`~hydro_backstepping.core.model.predicted_state`, midpoint
+steps of at most 0.25 ms, the spool under the applied force the spool observer estimates),
+epsilon by Delta e, and the reference is sampled at t_k + Delta.  Where the prediction leaves
+the model's domain the law runs on the state as estimated.  The theta-hat update and
+epsilon-dot = e use the errors at t_k, as estimated: a gradient evaluated at a predicted state
+is biased by the very flow-gain error it should measure (evaluated there, theta-hat runs to its
+bound on a 1.2x flow gain).  What changes in the proof: nothing in V, V_a and V_a-dot of the
+continuous design; the held command is u of the continuous law at t_k + Delta on the model's
+prediction, so the sampled loop differs from the continuous one by the prediction error over
+Delta (O(Delta) times the model's error in the vector field, Lipschitz in the errors on a
+matched plant, plus O(Delta^2) terms of the discretisation) instead of by a delay of T/2 + tau.
+V_a-dot gains that perturbation, which the damping terms -k1 r^2 ...  -k4 c_1 eta_1^2 dominate
+when Delta times the Lipschitz constants is small against the rates k_i: the errors are then
+uniformly ultimately bounded, as for the sampled observer law, with a smaller bound.  With
+Delta = 0 it is the observer law.
 """
 
 from dataclasses import dataclass
@@ -57,7 +79,9 @@ from hydro_backstepping.core import model as model_functions
 from hydro_backstepping.core.backstepping import evaluate_law, law_with_signals
 from hydro_backstepping.core.specs import check_ranges, spec
 
-EXTENDED_LAWS = ('backstepping_integral', 'backstepping_adaptive', 'backstepping_observer')
+EXTENDED_LAWS = ('backstepping_integral', 'backstepping_adaptive', 'backstepping_observer',
+                 'backstepping_predictive')
+OBSERVED_LAWS = ('backstepping_observer', 'backstepping_predictive')  # FL-hat from d-hat
 
 
 @dataclass(frozen=True)
@@ -87,6 +111,10 @@ class ExtensionGains:
     friction_velocity: float = spec(
         2.0e-3, 'm/s', 1.0e-5, 1.0,
         'v_c of the friction shape S(v) = tanh(v / v_c), evaluated at the reference velocity.')
+    prediction_lead: float = spec(
+        0.0, 's', 0.0, 0.01,
+        'Delta - T/2: the predictive law is evaluated at t_k + T/2 + this (the current lag '
+        'tau would make up for the solenoid; noise favours less).')
 
     def __post_init__(self):
         """Reject values outside their ranges."""
@@ -212,3 +240,52 @@ def extended_law(model, gains, extension, state, reference, estimates, law):
                  extension.flow_ratio_max),
         _project(estimates.friction, extension.friction_rate * r * shape[0], 0.0,
                  extension.friction_bound) if adaptive else 0.0)
+
+
+def desired_force(model, gains, state, reference, integral=(0.0, 0.0)):
+    """F_d of (35) alone (no derivatives), with integral action, for ``model``'s load force."""
+    kappa, error_integral = integral
+    x, v = state[0], state[1]
+    e = reference[0] - x  # (28)
+    e_rate = reference[1] - v
+    r = e_rate + gains.alpha * e + kappa * error_integral  # (29)
+    return (model.load_mass * (reference[2] + gains.alpha * e_rate + kappa * e)
+            + model_functions.load_force(model, x, v) + gains.k1 * r)  # (35)
+
+
+def predictive_law(model, gains, extension, state, reference, predicted, estimates):
+    """Evaluate ``backstepping_predictive``: the observer law at the predicted state.
+
+    Parameters
+    ----------
+    model, gains, extension, state, reference, estimates
+        As for :func:`extended_law` (``state`` and ``reference`` at t_k; FL-hat from the
+        observer in ``estimates``).
+    predicted : tuple or None
+        (state, reference, horizon Delta [s]) at t_k + Delta, or None to evaluate at t_k.
+
+    Returns
+    -------
+    tuple
+        (BacksteppingOutput at t_k + Delta, Estimates of the rates evaluated at t_k).
+    """
+    if predicted is None:
+        return extended_law(model, gains, extension, state, reference, estimates,
+                            'backstepping_observer')
+    ahead_state, ahead_reference, horizon = predicted
+    error = reference[0] - state[0]
+    ahead = estimates._replace(error_integral=estimates.error_integral + horizon * error)
+    output, _ = extended_law(model, gains, extension, ahead_state, ahead_reference, ahead,
+                             'backstepping_observer')
+    law_model = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
+    eta_f = (desired_force(law_model, gains, state, reference,
+                           (extension.integral, estimates.error_integral))
+             - model_functions.valve_force(model, state[2], state[3]))  # (30) at t_k
+    flow = model_functions.smooth_flow(model, state[4], state[2], state[3])
+    model_gain = model_functions.spool_gain(model, state[0], flow).value  # g0 (32)
+    flow_rate = -(extension.flow_ratio_rate * gains.force_weight * eta_f
+                  * model.bulk_modulus * model_gain * state[4])
+    return output, Estimates(
+        error, 0.0,
+        _project(estimates.flow_ratio, flow_rate, extension.flow_ratio_min,
+                 extension.flow_ratio_max), 0.0)

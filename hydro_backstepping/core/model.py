@@ -12,11 +12,13 @@ module, so the same code evaluates on complex numbers for complex-step checks of
 derivative.
 """
 
-from math import exp, isfinite, sqrt
+from math import ceil, exp, isfinite, sqrt
 from typing import NamedTuple
 
 PRESSURE_GUARD = 0.01  # fraction of PS - PT kept between a guarded pressure and PT or PS
 
+
+PREDICTION_STEP = 2.5e-4  # [s] longest midpoint step of predicted_state
 
 class ModelDomainError(ValueError):
     """A state outside the model's domain: x not in (0, L) or a pressure not in (PT, PS)."""
@@ -179,6 +181,25 @@ def model_vector_field(model, state, force):
                     - load_force(model, x, v)) / model.load_mass  # (9)
     spool_acceleration = (force - spool_spring_force(model, z, w)) / model.spool_mass  # (5)
     return (v, acceleration, piston_rate, rod_rate, w, spool_acceleration)
+
+
+def predicted_state(model, state, spool_force, horizon):
+    """Carry a model state over ``horizon`` [s] along the model's vector field.
+
+    Midpoint steps of at most ``PREDICTION_STEP``, the solenoid force ``spool_force`` [N]
+    held; ``model`` may be any view of the model (an adapted one).  Returns a ModelState.
+    """
+    steps = max(1, ceil(horizon / PREDICTION_STEP - 1e-9))
+    step = horizon / steps
+    state = ModelState(*state)
+    for _ in range(steps):
+        rate = model_vector_field(model, state, spool_force)
+        middle = ModelState(
+            *(value + 0.5 * step * slope for value, slope in zip(state, rate, strict=True)))
+        rate = model_vector_field(model, middle, spool_force)
+        state = ModelState(
+            *(value + step * slope for value, slope in zip(state, rate, strict=True)))
+    return state
 
 
 class SpoolGain(NamedTuple):
