@@ -6,7 +6,8 @@
 - The theta-hat update and epsilon-dot use the errors at t_k: F_d (35) alone agrees with the
   first design step, and with Delta = 0 the law is the observer law to rounding.
 - What the prediction claims, on the matched model sampled at 1 kHz: the held command is the
-  continuous law at the middle of the hold, far closer than the unpredicted command is.
+  continuous law at the middle of the hold, far closer than the unpredicted command is, and a
+  second pass (the spool under the command the first computed) closes most of the rest.
 - The Kalman spool gain solves the Riccati equation and is stable; the pressure filter passes
   the measurement at l = 1 and divides white noise by sqrt((2 - l) / l) at rest.
 """
@@ -145,7 +146,7 @@ def test_law_runs_ahead_but_the_memory_moves_with_the_errors_at_t_k():
 HOLD_SINE = Sine(amplitude=0.01, frequency=1.0, offset=0.15, ramp_time=0.0)
 
 
-def _hold_errors(predict, steps=150, period=1e-3):
+def _hold_errors(predict, passes=1, steps=150, period=1e-3):
     """Run the law sampled with a zero-order hold on the matched model.
 
     Returns, per step, |u_k - u(t_k + T/2)|: the held command against the continuous law at
@@ -165,6 +166,11 @@ def _hold_errors(predict, steps=150, period=1e-3):
                                        estimates)
         limit = MODEL.solenoid_force_limit
         force = min(max(output.force, -limit), limit)
+        for _ in range(passes - 1):  # again, the spool under the command it computed
+            ahead = (predicted_state(MODEL, state, force, half), ahead[1], half)
+            output, rates = predictive_law(MODEL, GAINS, EXTENSION, state, reference, ahead,
+                                           estimates)
+            force = min(max(output.force, -limit), limit)
         middle = solve_ivp(lambda _, y, f=force: model_vector_field(MODEL, y, f), (0.0, half),
                            state, method='DOP853', rtol=1e-11).y[:, -1]
         error = reference[0] - state[0]
@@ -185,9 +191,12 @@ def _hold_errors(predict, steps=150, period=1e-3):
 
 def test_held_command_is_the_continuous_law_at_the_middle_of_the_hold():
     """On the matched model: the prediction removes most of the hold's half-period delay."""
-    predicted, plain = _hold_errors(True), _hold_errors(False)
-    # a sixth (the spool is predicted under the previous command, not the one it computes)
-    assert np.sqrt(np.mean(predicted ** 2)) < 0.25 * np.sqrt(np.mean(plain ** 2))
+    plain, once, twice = (np.sqrt(np.mean(_hold_errors(*a) ** 2))
+                          for a in ((False,), (True, 1), (True, 2)))
+    # a sixth with the spool predicted under the previous command; a second pass, under the
+    # command the first computed, a tenth of that again
+    assert once < 0.25 * plain
+    assert twice < 0.2 * once
 
 
 # The estimator's model-trusting options ------------------------------------------------------
@@ -283,3 +292,5 @@ def test_estimator_options_are_validated():
         EstimatorOptions(spool_drift_density=-1.0)
     with pytest.raises(ValueError, match='prediction_lead'):
         ExtensionGains(prediction_lead=-1e-3)
+    with pytest.raises(ValueError, match='prediction_passes'):
+        ExtensionGains(prediction_passes=0)

@@ -223,24 +223,47 @@ class TrackingController:
         return estimates._replace(load_force=model.load_force - model.load_mass
                                   * self._estimator.disturbances[0])
 
-    def _prediction(self, state, elapsed):
+    def _prediction(self, state, elapsed, command=None):
         """(state, reference, Delta) at t_k + Delta for the predictive law, None if outside.
 
         Delta = T/2 + prediction_lead; the state is carried along the adapted model under the
-        applied force the spool observer estimates.
+        applied force the spool observer estimates or, given the ``command`` u [N] of a first
+        pass, under the mean over Delta of the force u gives through the current lag.
         """
         horizon = 0.5 * self.period + self._extension_gains.prediction_lead
         estimates = self._observed(self._estimates)
         law_model = AdaptedModel(self.model, estimates.flow_ratio, estimates.load_force)
+        force = self._estimator.spool.applied_force
+        if command is not None:
+            limit = self.model.solenoid_force_limit
+            command = min(max(command, -limit), limit)
+            lag = self._estimator.options.current_time_constant
+            force = command + ((force - command) * lag / horizon * -math.expm1(-horizon / lag)
+                               if lag > 0.0 else 0.0)
         try:
-            ahead = predicted_state(law_model, state, self._estimator.spool.applied_force,
-                                    horizon)
+            ahead = predicted_state(law_model, state, force, horizon)
             check_domain(self.model, ahead)
         except (ModelDomainError, ValueError, ZeroDivisionError, OverflowError):
             return None
         if self._inside_condition_27(ahead) is not ahead:
             return None
         return ahead, self._reference.sample(elapsed + horizon), horizon
+
+    def _predictive_step(self, state, reference, elapsed):
+        """Evaluate the predictive law, predicting ``prediction_passes`` times."""
+        model, gains, extension = self.model, self._law_gains, self._extension_gains
+        estimates = self._observed(self._estimates)
+        prediction = self._prediction(state, elapsed)
+        errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
+                                       estimates)
+        for _ in range(extension.prediction_passes - 1):
+            again = prediction and self._prediction(state, elapsed, errors.force)
+            if again is None:
+                break
+            prediction = again
+            errors, rates = predictive_law(model, gains, extension, state, reference,
+                                           prediction, estimates)
+        return errors, rates
 
     def _advance_estimates(self, rates, law_force, limit):
         """One forward-Euler period of the extended laws' memory, with clamping anti-windup."""
@@ -288,9 +311,7 @@ class TrackingController:
         try:
             check_domain(model, law_state)
             if self._law == 'backstepping_predictive':
-                errors, rates = predictive_law(
-                    model, self._law_gains, self._extension_gains, law_state, reference,
-                    self._prediction(law_state, elapsed), self._observed(self._estimates))
+                errors, rates = self._predictive_step(law_state, reference, elapsed)
             elif extended:
                 errors, rates = extended_law(
                     model, self._law_gains, self._extension_gains, law_state, reference,

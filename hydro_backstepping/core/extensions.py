@@ -57,19 +57,23 @@ is most of the error the observer law leaves on a noiseless plant.  Here the law
 at t_k + Delta, Delta = T/2 + ``prediction_lead``: the state is carried over Delta along the
 adapted model's vector field (:func:`~hydro_backstepping.core.model.predicted_state`, midpoint
 steps of at most 0.25 ms, the spool under the applied force the spool observer estimates),
-epsilon by Delta e, and the reference is sampled at t_k + Delta.  Where the prediction leaves
-the model's domain the law runs on the state as estimated.  The theta-hat update and
-epsilon-dot = e use the errors at t_k, as estimated: a gradient evaluated at a predicted state
-is biased by the very flow-gain error it should measure (evaluated there, theta-hat runs to its
-bound on a 1.2x flow gain).  What changes in the proof: nothing in V, V_a and V_a-dot of the
-continuous design; the held command is u of the continuous law at t_k + Delta on the model's
-prediction, so the sampled loop differs from the continuous one by the prediction error over
-Delta (O(Delta) times the model's error in the vector field, Lipschitz in the errors on a
-matched plant, plus O(Delta^2) terms of the discretisation) instead of by a delay of T/2 + tau.
-V_a-dot gains that perturbation, which the damping terms -k1 r^2 ...  -k4 c_1 eta_1^2 dominate
-when Delta times the Lipschitz constants is small against the rates k_i: the errors are then
-uniformly ultimately bounded, as for the sampled observer law, with a smaller bound.  With
-Delta = 0 it is the observer law.
+epsilon by Delta e, and the reference is sampled at t_k + Delta.  The command that will act
+over the hold is what the law is computing, so the first pass predicts under the applied force
+and each further pass (``prediction_passes``, 2) predicts again under the mean over Delta of
+the force the last pass's command gives through the current lag, u + (F_g - u) tau / Delta (1 -
+exp(-Delta / tau)): a fixed-point step of that algebraic loop.  Where the prediction leaves the
+model's domain the law runs on the last state it could predict, or as estimated.  The theta-hat
+update and epsilon-dot = e use the errors at t_k, as estimated: a gradient evaluated at a
+predicted state is biased by the very flow-gain error it should measure (evaluated there,
+theta-hat runs to its bound on a 1.2x flow gain).  What changes in the proof: nothing in V, V_a
+and V_a-dot of the continuous design; the held command is u of the continuous law at t_k +
+Delta on the model's prediction, so the sampled loop differs from the continuous one by the
+prediction error over Delta (O(Delta) times the model's error in the vector field, Lipschitz in
+the errors on a matched plant, plus O(Delta^2) terms of the discretisation) instead of by a
+delay of T/2 + tau.  V_a-dot gains that perturbation, which the damping terms -k1 r^2 ...  -k4
+c_1 eta_1^2 dominate when Delta times the Lipschitz constants is small against the rates k_i:
+the errors are then uniformly ultimately bounded, as for the sampled observer law, with a
+smaller bound.  With Delta = 0 it is the observer law.
 """
 
 from dataclasses import dataclass
@@ -115,6 +119,10 @@ class ExtensionGains:
         0.0, 's', 0.0, 0.01,
         'Delta - T/2: the predictive law is evaluated at t_k + T/2 + this (the current lag '
         'tau would make up for the solenoid; noise favours less).')
+    prediction_passes: int = spec(
+        2, '', 1, 5,
+        'Predictions per step: the first carries the spool under the applied force, each '
+        'further one under the command the last pass computed (through the current lag).')
 
     def __post_init__(self):
         """Reject values outside their ranges."""
