@@ -146,16 +146,17 @@ def test_law_runs_ahead_but_the_memory_moves_with_the_errors_at_t_k():
 HOLD_SINE = Sine(amplitude=0.01, frequency=1.0, offset=0.15, ramp_time=0.0)
 
 
-def _hold_errors(predict, passes=1, steps=150, period=1e-3):
+def _hold_errors(predict, passes=1, steps=150, period=1e-3, with_lyapunov=False):
     """Run the law sampled with a zero-order hold on the matched model.
 
     Returns, per step, |u_k - u(t_k + T/2)|: the held command against the continuous law at
-    the middle of the hold on the true trajectory (same memory, epsilon carried by T/2 e).
+    the middle of the hold on the true trajectory (same memory, epsilon carried by T/2 e);
+    with ``with_lyapunov`` also V (60) at each sample and at the middle of its hold.
     """
     start = HOLD_SINE.sample(0.0)
     state = ModelState(start[0], start[1], *holding_pressures(MODEL), 0.0, 0.0)
     estimates = Estimates(0.0, MODEL.load_force, 1.0, 0.0)
-    previous_force, errors = MODEL.spool_stiffness * state.spool_position, []
+    previous_force, errors, lyapunov = MODEL.spool_stiffness * state.spool_position, [], []
     half = 0.5 * period
     for k in range(steps):
         t = k * period
@@ -174,11 +175,15 @@ def _hold_errors(predict, passes=1, steps=150, period=1e-3):
         middle = solve_ivp(lambda _, y, f=force: model_vector_field(MODEL, y, f), (0.0, half),
                            state, method='DOP853', rtol=1e-11).y[:, -1]
         error = reference[0] - state[0]
-        continuous = extended_law(
+        at_middle = extended_law(
             MODEL, GAINS, EXTENSION, ModelState(*middle), HOLD_SINE.sample(t + half),
             estimates._replace(error_integral=estimates.error_integral + half * error),
-            'backstepping_observer')[0].force
+            'backstepping_observer')[0]
+        continuous = at_middle.force
         errors.append(abs(force - continuous))
+        lyapunov.append((extended_law(MODEL, GAINS, EXTENSION, state, reference, estimates,
+                                      'backstepping_observer')[0].lyapunov,
+                         at_middle.lyapunov))
         state = ModelState(*solve_ivp(lambda _, y, f=force: model_vector_field(MODEL, y, f),
                                       (0.0, period), state, method='DOP853',
                                       rtol=1e-11).y[:, -1])
@@ -186,6 +191,8 @@ def _hold_errors(predict, passes=1, steps=150, period=1e-3):
             error_integral=estimates.error_integral + period * rates.error_integral,
             flow_ratio=estimates.flow_ratio + period * rates.flow_ratio)
         previous_force = force
+    if with_lyapunov:
+        return np.array(errors[20:]), np.array(lyapunov)
     return np.array(errors[20:])
 
 
@@ -197,6 +204,20 @@ def test_held_command_is_the_continuous_law_at_the_middle_of_the_hold():
     # command the first computed, a tenth of that again
     assert once < 0.25 * plain
     assert twice < 0.2 * once
+
+
+def test_sampled_lyapunov_function_is_ultimately_bounded():
+    """V at the samples falls from its start and stays down (uniformly ultimately bounded).
+
+    Not lower than without the prediction: on the matched model with the true state and no
+    current lag, V after the transient is 2.5 times the unpredicted loop's (README).
+    """
+    _, plain = _hold_errors(False, with_lyapunov=True)
+    _, predicted = _hold_errors(True, 2, with_lyapunov=True)
+    start = predicted[0, 0]
+    assert start == plain[0, 0]
+    assert np.max(predicted[50:, 0]) < 1e-3 * start
+    assert np.max(predicted[100:, 0]) <= 1.2 * np.max(predicted[50:100, 0])
 
 
 # The estimator's model-trusting options ------------------------------------------------------

@@ -70,10 +70,13 @@ and V_a-dot of the continuous design; the held command is u of the continuous la
 Delta on the model's prediction, so the sampled loop differs from the continuous one by the
 prediction error over Delta (O(Delta) times the model's error in the vector field, Lipschitz in
 the errors on a matched plant, plus O(Delta^2) terms of the discretisation) instead of by a
-delay of T/2 + tau.  V_a-dot gains that perturbation, which the damping terms -k1 r^2 ...  -k4
+delay of T/2 + tau.  V_a-dot gains that perturbation, which the damping terms -k1 r^2 ... -k4
 c_1 eta_1^2 dominate when Delta times the Lipschitz constants is small against the rates k_i:
-the errors are then uniformly ultimately bounded, as for the sampled observer law, with a
-smaller bound.  With Delta = 0 it is the observer law.
+the errors are then uniformly ultimately bounded, as for the sampled observer law.  The bound
+is not smaller on every plant: on the matched model with the true state and no current lag the
+predicted loop tracks worse (2.4 against 1.7 um RMS on a 10 mm, 1 Hz sine); on the true plant,
+behind the solenoid lag, the prediction takes the observer law with the same estimator from
+0.59 to 0.26 um (README).  With Delta = 0 it is the observer law.
 """
 
 from dataclasses import dataclass
