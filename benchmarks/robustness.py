@@ -16,8 +16,10 @@ the plant is wrong (:class:`~hydro_backstepping.sim.plant.PlantTruth`,
 Laws: the paper's ``backstepping`` (weighted) and ``backstepping_paper`` (unit weights) with
 their default gains, ``pid`` (default feedback, no feedforward), ``pid_feedforward`` (the same
 with the model's feedforward, ``PidGains(model_feedforward=True)``), and the extended laws
-``backstepping_integral``, ``backstepping_adaptive``, ``backstepping_observer`` with their
-default gains; ``<law>_tuned`` runs a law with the knobs of the last tuning run.
+``backstepping_integral``, ``backstepping_adaptive``, ``backstepping_observer`` and
+``backstepping_predictive`` with their default gains (the predictive law with its estimator,
+:data:`PREDICTIVE_ESTIMATOR`); ``<law>_tuned`` runs a law with the knobs of the last tuning
+run.
 
 Tuning (``--tune``; the same method, margins and budget for every law).  Coordinate search in
 log scale over each law's knobs (:data:`KNOBS`), from its defaults: each knob in turn is tried
@@ -28,7 +30,8 @@ law.  Margins: the loop must stay stable (|e| bounded by ``DIVERGED_ERROR``, few
 ``SATURATED_FRACTION`` of the steps at the force limit) with the plant's flow gains halved and
 doubled (6 dB of valve gain either way: supply pressure and load move it in service) and with
 one more period of command delay.  The observers' bandwidths are knobs of every law (the PID
-sees the estimated position too), and the smoothing gamma of (19)-(20) one of every
+sees the estimated position too; for the predictive law the piston bandwidth, the spool's drift
+density and the pressure correction), and the smoothing gamma of (19)-(20) one of every
 backstepping law: the true orifices have none, so it only shapes the controller's model.
 :data:`TUNED_MOVES` holds the result of the last tuning run (date in the README).
 
@@ -84,12 +87,19 @@ BACKSTEPPING_FAMILY = ('backstepping', 'backstepping_paper', *EXTENDED_LAWS)
 # Knobs the tuner moves, per law; every value is a positive number tuned in log scale.
 _OBSERVER_KNOBS = ('piston_bandwidth', 'spool_bandwidth')
 _BACKSTEPPING_KNOBS = ('rate', 'coupling', 'flow_smoothing', *_OBSERVER_KNOBS)
+# The predictive law runs with the model-trusting estimator: a Kalman spool observer (its
+# drift density replaces the spool bandwidth) and pressures filtered through the model.
+_PREDICTIVE_KNOBS = ('rate', 'coupling', 'flow_smoothing', 'piston_bandwidth',
+                     'spool_drift_density', 'pressure_correction', 'integral',
+                     'flow_ratio_rate')
+PREDICTIVE_ESTIMATOR = {'spool_drift_density': 0.03, 'pressure_correction': 0.15}
 KNOBS = {
     'pid_feedforward': ('proportional', 'integral', 'derivative', *_OBSERVER_KNOBS),
     'backstepping': _BACKSTEPPING_KNOBS,
     'backstepping_integral': (*_BACKSTEPPING_KNOBS, 'integral'),
     'backstepping_adaptive': (*_BACKSTEPPING_KNOBS, 'integral', 'flow_ratio_rate'),
     'backstepping_observer': (*_BACKSTEPPING_KNOBS, 'integral', 'flow_ratio_rate'),
+    'backstepping_predictive': _PREDICTIVE_KNOBS,
 }
 # The last tuning run (``--tune``, full budget; README): each knob's move from its default,
 # in powers of two (the search steps by 2^(+-s)), so that the run reproduces exactly.
@@ -103,6 +113,9 @@ TUNED_MOVES = {
     'backstepping_adaptive': {},
     'backstepping_observer': {'flow_smoothing': 2.0, 'piston_bandwidth': 3.0,
                               'spool_bandwidth': 2.0, 'flow_ratio_rate': 1.0},
+    'backstepping_predictive': {'rate': -1.0, 'flow_smoothing': 3.0, 'piston_bandwidth': 2.0,
+                                'spool_drift_density': -1.0, 'pressure_correction': -2.0,
+                                'flow_ratio_rate': -1.0},
 }
 TUNING_BUDGET = 48  # candidate evaluations per law
 TUNING_DURATION = 6.0  # [s] per run while tuning
@@ -119,7 +132,8 @@ def default_knobs(law):
               'piston_bandwidth': estimator.piston_bandwidth,
               'spool_bandwidth': estimator.spool_bandwidth,
               'integral': extension.integral, 'flow_ratio_rate': extension.flow_ratio_rate,
-              'proportional': pid.proportional, 'derivative': pid.derivative}
+              'proportional': pid.proportional, 'derivative': pid.derivative,
+              **PREDICTIVE_ESTIMATOR}
     if law == 'pid_feedforward':
         values['integral'] = pid.integral
     return {knob: values[knob] for knob in KNOBS[law]}
@@ -139,9 +153,15 @@ def law_scenario(scenario, law, knobs=None):
     if law == 'pid_feedforward':
         scenario = replace(scenario, pid_gains=PidGains(model_feedforward=True))
     if not knobs:
-        return scenario
+        if law != 'backstepping_predictive':
+            return scenario
+        knobs = default_knobs(law)  # its estimator is part of the law
     estimator = replace(scenario.estimator, piston_bandwidth=knobs['piston_bandwidth'],
-                        spool_bandwidth=knobs['spool_bandwidth'])
+                        spool_bandwidth=knobs.get('spool_bandwidth',
+                                                  scenario.estimator.spool_bandwidth))
+    if 'spool_drift_density' in knobs:
+        estimator = replace(estimator, spool_drift_density=knobs['spool_drift_density'],
+                            pressure_correction=min(1.0, knobs['pressure_correction']))
     if law == 'pid_feedforward':
         return replace(scenario, estimator=estimator, pid_gains=replace(
             scenario.pid_gains, proportional=knobs['proportional'],
