@@ -216,15 +216,15 @@ def test_envelopes_hold_on_a_dense_sampling(name):
 
 @pytest.mark.parametrize(('cls', 'parameters', 'message'), [
     (Sine, {'amplitude': -0.01}, r'Sine amplitude = -0.01 m is outside its allowed range \[0'),
-    (Sine, {'frequency': 0.0}, r'Sine frequency = 0.0 Hz is outside .*\(0, inf\]'),
+    (Sine, {'frequency': 0.0}, r'Sine frequency = 0.0 Hz is outside .*\(0, inf\)'),
     (Sine, {'ramp_time': -1.0}, r'Sine ramp_time = -1.0 s'),
     (Sine, {'phase': math.nan}, r'Sine phase = nan rad'),
     (Sine, {'offset': 'middle'}, r'Sine offset must be a number in m'),
-    (MultiSine, {'amplitudes': ()}, r'MultiSine amplitudes must be a non-empty list'),
+    (MultiSine, {'amplitudes': ()}, r'MultiSine amplitudes must be a list of at least 1 '),
     (MultiSine, {'frequencies': (1.0, -2.0)}, r'MultiSine frequencies\[1\] = -2.0 Hz'),
     (MultiSine, {'frequencies': (1.0,)}, r'as many frequencies \(1\) .* amplitudes \(2\)'),
     (MultiSine, {'phases': (0.0, 1.0, 2.0)}, r'phases \(3, or none\)'),
-    (PointToPoint, {'waypoints': (0.1,)}, r'at least two positions .* use Hold'),
+    (PointToPoint, {'waypoints': (0.1,)}, r'waypoints must be a list of at least 2 number'),
     (PointToPoint, {'move_time': 0.0}, r'PointToPoint move_time = 0.0 s'),
     (PointToPoint, {'dwell_time': -0.1}, r'PointToPoint dwell_time = -0.1 s'),
     (Hold, {'position': math.inf}, r'Hold position = inf m'),

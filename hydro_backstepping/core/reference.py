@@ -34,6 +34,8 @@ from dataclasses import dataclass, field, replace
 import itertools
 import math
 
+from hydro_backstepping.core.specs import check_ranges, spec
+
 # s(tau) = sum_j BLEND_COEFFICIENTS[j] tau^(6 + j): the degree-11 C^5 blend (module docstring).
 _BLEND_COEFFICIENTS = (462.0, -1980.0, 3465.0, -3080.0, 1386.0, -252.0)
 
@@ -98,13 +100,29 @@ def _check_number(owner, name, value, unit, low=-math.inf, high=math.inf, low_op
     return float(value)
 
 
-def _check_sequence(owner, name, values, unit, low=-math.inf, high=math.inf, low_open=False):
-    """Validate a non-empty sequence of numbers element by element; return it as a tuple."""
-    if isinstance(values, (str, bytes)) or not hasattr(values, '__len__') or len(values) == 0:
-        raise ValueError(f'{owner} {name} must be a non-empty list of numbers in {unit}, '
-                         f'got {values!r}')
-    return tuple(_check_number(owner, f'{name}[{index}]', value, unit, low, high, low_open)
-                 for index, value in enumerate(values))
+# The ranges of the reference fields (a field shared by two kinds means the same in both).
+# An open infinite limit asks for a finite value.
+_INF = math.inf
+
+
+def _any(default, unit, doc):
+    return spec(default, unit, -_INF, _INF, doc, open_low=True, open_high=True)
+
+
+def _at_least_zero(default, unit, doc):
+    return spec(default, unit, 0.0, _INF, doc, open_high=True)
+
+
+def _positive(default, unit, doc):
+    return spec(default, unit, 0.0, _INF, doc, open_low=True, open_high=True)
+
+
+def _offset():
+    return _any(0.15, 'm', 'sine, multisine: centre of the motion.')
+
+
+def _ramp_time():
+    return _at_least_zero(1.0, 's', 'sine, multisine: duration of the C^5 amplitude ramp-in.')
 
 
 def _sine_components(amplitudes, frequencies, phases):
@@ -189,20 +207,16 @@ class Sine:
 
     """
 
-    amplitude: float = 0.05
-    frequency: float = 0.5
-    offset: float = 0.15
-    phase: float = 0.0
-    ramp_time: float = 1.0
+    amplitude: float = _at_least_zero(0.05, 'm', 'sine: half the peak-to-peak motion.')
+    frequency: float = _positive(0.5, 'Hz', 'sine: frequency.')
+    offset: float = _offset()
+    phase: float = _any(0.0, 'rad', 'sine: phase at t = 0.')
+    ramp_time: float = _ramp_time()
     _components: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         """Validate the parameters and precompute the sine scalings."""
-        _check_number('Sine', 'amplitude', self.amplitude, 'm', 0.0)
-        _check_number('Sine', 'frequency', self.frequency, 'Hz', 0.0, low_open=True)
-        _check_number('Sine', 'offset', self.offset, 'm')
-        _check_number('Sine', 'phase', self.phase, 'rad')
-        _check_number('Sine', 'ramp_time', self.ramp_time, 's', 0.0)
+        check_ranges(self, 'Sine')
         object.__setattr__(self, '_components', _sine_components(
             (self.amplitude,), (self.frequency,), (self.phase,)))
 
@@ -238,25 +252,28 @@ class MultiSine:
 
     """
 
-    amplitudes: tuple = (0.03, 0.01)
-    frequencies: tuple = (0.5, 2.0)
-    phases: tuple = ()
-    offset: float = 0.15
-    ramp_time: float = 1.0
+    amplitudes: tuple = _at_least_zero((0.03, 0.01), 'm',
+                                       'multisine: amplitude of each component.')
+    frequencies: tuple = _positive((0.5, 2.0), 'Hz',
+                                   'multisine: frequency of each component, as many as '
+                                   'amplitudes.')
+    phases: tuple = spec((), 'rad', -_INF, _INF,
+                         'multisine: phase of each component, as many as amplitudes or none '
+                         '(all zero).', open_low=True, open_high=True, min_length=0)
+    offset: float = _offset()
+    ramp_time: float = _ramp_time()
     _components: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         """Validate the parameters and precompute the sine scalings."""
-        amplitudes = _check_sequence('MultiSine', 'amplitudes', self.amplitudes, 'm', 0.0)
-        frequencies = _check_sequence('MultiSine', 'frequencies', self.frequencies, 'Hz', 0.0,
-                                      low_open=True)
-        phases = (_check_sequence('MultiSine', 'phases', self.phases, 'rad')
+        check_ranges(self, 'MultiSine')
+        amplitudes = tuple(float(value) for value in self.amplitudes)
+        frequencies = tuple(float(value) for value in self.frequencies)
+        phases = (tuple(float(value) for value in self.phases)
                   if len(self.phases) else (0.0,) * len(amplitudes))
         if not len(amplitudes) == len(frequencies) == len(phases):
             raise ValueError(f'MultiSine needs as many frequencies ({len(frequencies)}) and '
                              f'phases ({len(phases)}, or none) as amplitudes ({len(amplitudes)})')
-        _check_number('MultiSine', 'offset', self.offset, 'm')
-        _check_number('MultiSine', 'ramp_time', self.ramp_time, 's', 0.0)
         object.__setattr__(self, 'amplitudes', amplitudes)
         object.__setattr__(self, 'frequencies', frequencies)
         object.__setattr__(self, 'phases', phases)
@@ -297,19 +314,17 @@ class PointToPoint:
 
     """
 
-    waypoints: tuple = (0.10, 0.20, 0.15)
-    move_time: float = 1.0
-    dwell_time: float = 0.5
+    waypoints: tuple = spec((0.10, 0.20, 0.15), 'm', -_INF, _INF,
+                            'point_to_point: positions passed through (a single one: use '
+                            'hold).', open_low=True, open_high=True, min_length=2)
+    move_time: float = _positive(1.0, 's', 'point_to_point: duration of each move.')
+    dwell_time: float = _at_least_zero(
+        0.5, 's', 'point_to_point: hold at each waypoint before the next move.')
 
     def __post_init__(self):
         """Validate the parameters."""
-        waypoints = _check_sequence('PointToPoint', 'waypoints', self.waypoints, 'm')
-        if len(waypoints) < 2:
-            raise ValueError(f'PointToPoint waypoints needs at least two positions [m], got '
-                             f'{list(waypoints)}; use Hold for a single position')
-        _check_number('PointToPoint', 'move_time', self.move_time, 's', 0.0, low_open=True)
-        _check_number('PointToPoint', 'dwell_time', self.dwell_time, 's', 0.0)
-        object.__setattr__(self, 'waypoints', waypoints)
+        check_ranges(self, 'PointToPoint')
+        object.__setattr__(self, 'waypoints', tuple(float(value) for value in self.waypoints))
 
     @property
     def end_time(self):
@@ -359,11 +374,11 @@ class Hold:
 
     """
 
-    position: float = 0.15
+    position: float = _any(0.15, 'm', 'hold: the constant position.')
 
     def __post_init__(self):
         """Validate the parameters."""
-        _check_number('Hold', 'position', self.position, 'm')
+        check_ranges(self, 'Hold')
 
     def sample(self, t):
         """Return (position, 0, 0, 0, 0, 0) for any time t [s]."""
