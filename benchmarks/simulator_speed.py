@@ -74,7 +74,7 @@ def component_timings(quick):
     repeats = 2 if quick else 5
     model = ModelParameters()
     start, state, measurement, reference = typical_inputs(model)
-    gains = BacksteppingGains.from_rates(model)
+    gains = BacksteppingGains.default(model)
     controller, _, _ = Scenario().build()
     controller.step(0.0, measurement)
     steps = iter(range(1, 10 ** 9))

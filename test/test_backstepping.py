@@ -9,6 +9,7 @@ import pytest
 
 from hydro_backstepping.core.backstepping import (
     BacksteppingGains,
+    BacksteppingTuning,
     backstepping_law,
     evaluate_law,
     force_step,
@@ -27,6 +28,7 @@ from hydro_backstepping.core.model import (
     spool_gain,
 )
 from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.sim.simulation import Scenario
 
 from support.law_checks import ComplexStep, PolynomialReference, assert_close, random_states
 
@@ -211,13 +213,28 @@ def test_default_weights_follow_the_documented_scaling():
 
 def test_gains_from_node_parameters():
     """from_parameters maps the node's names (k1 in N*s/m) and refuses unknown ones."""
-    assert BacksteppingGains.from_parameters(MODEL) == BacksteppingGains.from_rates(MODEL)
+    assert BacksteppingGains.from_parameters(MODEL) == BacksteppingGains.default(MODEL)
+    assert BacksteppingGains.default(MODEL) == BacksteppingGains.from_rates(MODEL)
     given = BacksteppingGains.from_parameters(MODEL, k1=3000.0, k4=90.0, coupling_spool=150.0)
     assert given == BacksteppingGains.from_rates(
         MODEL, rates=(3000.0 / MODEL.load_mass, 150.0, 150.0, 90.0),
         coupling=(500.0, 150.0, 500.0))
     with pytest.raises(ValueError, match='unknown backstepping parameter.*k5'):
         BacksteppingGains.from_parameters(MODEL, k5=1.0)
+    with pytest.raises(ValueError, match=r'k1 = -1.0 N\*s/m is outside its allowed range'):
+        BacksteppingGains.from_parameters(MODEL, k1=-1.0)
+
+
+def test_k1_is_one_damping_in_n_s_per_m_whatever_the_load_mass():
+    """The tuned k1 is the gain the law runs with: no round trip through a rate, no scaling."""
+    assert BacksteppingTuning().k1 == 3000.0
+    assert BacksteppingGains.from_parameters(MODEL, k1=3001.7).k1 == 3001.7
+    heavy = MODEL.with_changes(load_mass=40.0)
+    assert BacksteppingGains.default(heavy).k1 == 3000.0
+    assert BacksteppingGains.default(heavy) == BacksteppingGains.from_parameters(heavy)
+    controller, _, _ = Scenario(model=heavy).build()
+    assert controller._backstepping_gains == BacksteppingGains.default(heavy)
+    assert BacksteppingGains.from_rates(heavy).k1 == 150.0 * 40.0  # a rate study's choice
 
 
 @settings(max_examples=200, deadline=None)

@@ -307,12 +307,12 @@ hydraulic_plant:
         'backstepping.k2': 300.0, 'backstepping.k3': 400.0}
 
 
-def test_backstepping_gains_default_to_from_rates_and_take_each_given_parameter():
+def test_backstepping_gains_default_to_the_default_tuning_and_take_each_given_parameter():
     model = ModelParameters()
-    assert backstepping_gains(model, {}) == BacksteppingGains.from_rates(model)
+    assert backstepping_gains(model, {}) == BacksteppingGains.default(model)
     given = backstepping_gains(model, {'backstepping.k1': 3000.0, 'backstepping.k4': 90.0,
                                        'backstepping.coupling_spool': 150.0})
-    default = BacksteppingGains.from_rates(model)
+    default = BacksteppingGains.default(model)
     assert given.k1 == 3000.0 and given.k4 == 90.0
     assert given.spool_weight == pytest.approx(default.force_weight / 150.0 ** 2, rel=1e-12)
     assert (given.alpha, given.k2, given.k3) == (default.alpha, default.k2, default.k3)

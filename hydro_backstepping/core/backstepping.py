@@ -44,12 +44,74 @@ from hydro_backstepping.core.model import (
     spool_spring_force,
     valve_force,
 )
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.specs import check_ranges, spec
 
 DEFAULT_ALPHA = 150.0  # [1/s], see BacksteppingGains.from_rates
 DEFAULT_RATES = (150.0, 150.0, 150.0, 150.0)  # [1/s] k1/mL, k2, k3, k4
 DEFAULT_COUPLING = (500.0, 500.0, 500.0)  # [rad/s] w1, w2, w3
-GAIN_PARAMETERS = ('alpha', 'k1', 'k2', 'k3', 'k4', 'coupling_force', 'coupling_spool',
-                   'coupling_velocity')
+# k1 [N*s/m] of the default tuning: the first rate times the default load mass (20 kg).
+DEFAULT_K1 = DEFAULT_RATES[0] * ModelParameters.__dataclass_fields__['load_mass'].default
+_RATE_RANGE = (1e-3, 1e5)  # [1/s]
+_COUPLING_RANGE = (1.0, 1e5)  # [rad/s]
+
+
+@dataclass(frozen=True)
+class BacksteppingTuning:
+    """The backstepping law as a user tunes it: the rates and couplings, k1 as a damping.
+
+    These are the controller's ``backstepping.*`` parameters.  :meth:`gains` turns them into
+    the :class:`BacksteppingGains` the law runs with (the weights from the couplings, once);
+    the offline simulation's default gains are ``BacksteppingTuning().gains(model)`` too, so
+    "the default gains" are one set of numbers.  k1 is the paper's gain of (35) [N*s/m], not a
+    rate: r decays at k1 / mL, 150 1/s for the default 20 kg, slower for a heavier load.
+    """
+
+    alpha: float = spec(DEFAULT_ALPHA, '1/s', *_RATE_RANGE, 'alpha of (29): r = e-dot + alpha e.')
+    k1: float = spec(DEFAULT_K1, 'N*s/m', 1e-3, 1e9,
+                     'k1 of (35): the filtered error r decays at k1 / mL.')
+    k2: float = spec(DEFAULT_RATES[1], '1/s', *_RATE_RANGE,
+                     'k2 of (39): rate of the force error eta_f.')
+    k3: float = spec(DEFAULT_RATES[2], '1/s', *_RATE_RANGE,
+                     'k3 of (51): rate of the spool-function error eta_z.')
+    k4: float = spec(DEFAULT_RATES[3], '1/s', *_RATE_RANGE,
+                     'k4 of (56): rate of the spool-velocity error eta_1.')
+    coupling_force: float = spec(DEFAULT_COUPLING[0], 'rad/s', *_COUPLING_RANGE,
+                                 'w1: weight c_f = 1 / (mL w1^2) of eta_f in V (weighted law '
+                                 'only).')
+    coupling_spool: float = spec(DEFAULT_COUPLING[1], 'rad/s', *_COUPLING_RANGE,
+                                 'w2: weight c_z = c_f / w2^2 of eta_z in V (weighted law only).')
+    coupling_velocity: float = spec(DEFAULT_COUPLING[2], 'rad/s', *_COUPLING_RANGE,
+                                    'w3: weight c_1 = c_z (beta_e zeta0)^2 / w3^2 of eta_1 in V '
+                                    '(weighted law only).')
+
+    def __post_init__(self):
+        """Reject values outside their ranges."""
+        check_ranges(self)
+
+    def gains(self, model, zeta=None):
+        """Return the BacksteppingGains of this tuning on ``model`` (weights as from_rates)."""
+        force_weight, spool_weight, velocity_weight = coupling_weights(
+            model, (self.coupling_force, self.coupling_spool, self.coupling_velocity), zeta)
+        return BacksteppingGains(self.alpha, self.k1, self.k2, self.k3, self.k4,
+                                 force_weight, spool_weight, velocity_weight)
+
+
+GAIN_PARAMETERS = tuple(f.name for f in fields(BacksteppingTuning))
+
+
+def coupling_weights(model, coupling, zeta=None):
+    """Lyapunov weights (c_f, c_z, c_1) from the couplings (w1, w2, w3) [rad/s].
+
+    c_f = 1/(mL w1^2), c_z = c_f/w2^2, c_1 = c_z (beta_e zeta0)^2 / w3^2, with zeta0 the value
+    of zeta (49) at the operating point (default: :func:`operating_point_zeta`).
+    """
+    w1, w2, w3 = coupling
+    if zeta is None:
+        zeta = operating_point_zeta(model)
+    force_weight = 1.0 / (model.load_mass * w1 ** 2)
+    spool_weight = force_weight / w2 ** 2
+    return force_weight, spool_weight, spool_weight * (model.bulk_modulus * zeta) ** 2 / w3 ** 2
 
 
 def _gain(unit, doc):
@@ -95,28 +157,28 @@ class BacksteppingGains:
     def from_parameters(cls, model, **values):
         """Gains from the controller's ``backstepping.*`` parameters, by their short names.
 
-        ``alpha``, ``k2``..``k4`` [1/s], ``k1`` [N*s/m] and ``coupling_force``,
-        ``coupling_spool``, ``coupling_velocity`` [rad/s]; a missing one takes the default of
-        :meth:`from_rates` (k1 = mL times the first rate).  Unknown names are errors.
+        The fields of :class:`BacksteppingTuning` (a missing one takes its default); unknown
+        names are errors.
         """
         unknown = sorted(set(values) - set(GAIN_PARAMETERS))
         if unknown:
             raise ValueError(f'unknown backstepping parameter(s) {", ".join(unknown)}; valid '
                              f'names are: {", ".join(GAIN_PARAMETERS)}')
-        given = {**dict(zip(GAIN_PARAMETERS, (
-            DEFAULT_ALPHA, DEFAULT_RATES[0] * model.load_mass, *DEFAULT_RATES[1:],
-            *DEFAULT_COUPLING), strict=True)), **values}
-        return cls.from_rates(
-            model, given['alpha'],
-            (given['k1'] / model.load_mass, given['k2'], given['k3'], given['k4']),
-            (given['coupling_force'], given['coupling_spool'], given['coupling_velocity']))
+        return BacksteppingTuning(**values).gains(model)
+
+    @classmethod
+    def default(cls, model):
+        """Return the default gains on ``model``: ``BacksteppingTuning()``'s, as the node's."""
+        return BacksteppingTuning().gains(model)
 
     @classmethod
     def from_rates(cls, model, alpha=DEFAULT_ALPHA, rates=DEFAULT_RATES,
                    coupling=DEFAULT_COUPLING, zeta=None):
         """Gains from the rates [1/s] each error should decay at, weights from couplings.
 
-        ``rates`` are k1/mL, k2, k3, k4.  ``coupling`` = (w1, w2, w3) [rad/s] sets the weights
+        ``rates`` are k1/mL, k2, k3, k4: k1 follows ``model.load_mass`` here, a tuning study's
+        choice; the default gains are :meth:`default` (k1 fixed in N*s/m), equal to these on
+        the default model.  ``coupling`` = (w1, w2, w3) [rad/s] sets the weights
         so that each cross term of the closed loop couples neighbouring errors at that rate:
         c_f = 1/(mL w1^2), c_z = c_f/w2^2, c_1 = c_z (beta_e zeta0)^2 / w3^2, with zeta0 the
         value of zeta (49) at the operating point (default: :func:`operating_point_zeta`).
@@ -135,12 +197,7 @@ class BacksteppingGains:
         Faster rates track a little better without delay but lose stability at 2 ms; couplings
         above about 550 rad/s lose it at any delay.  150/500 keeps a 2 ms margin.
         """
-        w1, w2, w3 = coupling
-        if zeta is None:
-            zeta = operating_point_zeta(model)
-        force_weight = 1.0 / (model.load_mass * w1 ** 2)
-        spool_weight = force_weight / w2 ** 2
-        velocity_weight = spool_weight * (model.bulk_modulus * zeta) ** 2 / w3 ** 2
+        force_weight, spool_weight, velocity_weight = coupling_weights(model, coupling, zeta)
         return cls(alpha, rates[0] * model.load_mass, rates[1], rates[2], rates[3],
                    force_weight, spool_weight, velocity_weight)
 

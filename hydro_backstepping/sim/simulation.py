@@ -220,7 +220,7 @@ class Scenario:
     def build(self):
         """Return a fresh (controller, plant, sensors) triple for this scenario."""
         believed = self.controller_model or self.model
-        gains = self.backstepping_gains or BacksteppingGains.from_rates(believed)
+        gains = self.backstepping_gains or BacksteppingGains.default(believed)
         controller = TrackingController(believed, self.law, gains, self.pid_gains,
                                         self.reference, self.estimator, self.control_period,
                                         self.extension_gains)
