@@ -87,9 +87,10 @@ hydraulic_plant:
     #   smoothing_velocity: 1.0e-3  # [m/s] v_t: friction builds up over this speed through 0
 
 # The controller (node backstepping_controller). "runtime": `ros2 param set` works while it
-# runs (validated; a rejected change says why); the rest is read at start-up. Gains default to
-# BacksteppingGains.from_rates; pid.* (PidGains) and estimator.* (EstimatorOptions) take their
-# core defaults unless set here (`ros2 param describe` gives every unit and range).
+# runs (validated; a rejected change says why); the rest is read at start-up. backstepping.*
+# are BacksteppingTuning's fields and defaults (the offline simulator's default gains too);
+# pid.* (PidGains) and estimator.* (EstimatorOptions) take their core defaults unless set here
+# (`ros2 param describe` gives every unit and range).
 backstepping_controller:
   ros__parameters:
     law: backstepping  # runtime; backstepping | backstepping_paper | pid | backstepping_integral
@@ -99,8 +100,7 @@ backstepping_controller:
     restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on
     backstepping:
       alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
-      # k1 [N*s/m] runtime; (35) r decays at k1 / mL: by default 150 1/s times the load mass
-      # (3000 N*s/m for 20 kg), the gain the offline simulator uses too. Set it here to fix it.
+      k1: 3000.0  # [N*s/m] runtime; (35) r decays at k1 / mL: 150 1/s for 20 kg
       k2: 150.0  # [1/s] runtime; (39) force error eta_f
       k3: 150.0  # [1/s] runtime; (51) spool-function error eta_z
       k4: 150.0  # [1/s] runtime; (56) spool-velocity error eta_1

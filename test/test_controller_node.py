@@ -16,16 +16,15 @@ from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 import yaml
 
+from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
-from hydro_backstepping.nodes.controller_parameters import (
-    LOOP_SPECS,
-    backstepping_specs,
-    reference_specs,
-)
+from hydro_backstepping.nodes.controller_parameters import controller_groups
 from hydro_backstepping.nodes.status import decode
+from hydro_backstepping.sim.simulation import Scenario
 from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.twin import build_twin
 
 from support.listener import Listener
 from support.nodes import SENSOR_TOPICS, controller_parameter_file, set_fault
@@ -49,12 +48,20 @@ def test_the_default_config_holds_the_core_defaults():
             flat.update((f'{name}.{field}', inner) for field, inner in value.items())
         else:
             flat[name] = value
-    defaults = {spec.name: spec.default for spec in
-                LOOP_SPECS + backstepping_specs(MODEL.load_mass) + reference_specs()}
+    defaults = {spec.name: spec.default for spec in controller_groups(MODEL).specs}
     assert set(flat) <= set(defaults)
     assert flat == {name: defaults[name] for name in flat}
     assert {type(value) for value in flat.values()} <= {str, int, float}
-    assert 'backstepping.k1' not in flat  # its default follows the load mass
+    assert flat['backstepping.k1'] == 3000.0  # N*s/m, as the offline default
+
+
+def test_the_default_yaml_gives_the_node_the_offline_default_gains():
+    """k1 means one thing: the node's gains from the default YAML are the simulator's."""
+    loop, *_ = build_twin(config_file().read_text())  # the loop as the node builds it
+    offline, _, _ = Scenario().build()
+    assert loop.controller._backstepping_gains == BacksteppingGains.default(MODEL)
+    assert offline._backstepping_gains == BacksteppingGains.default(MODEL)
+    assert loop.controller._backstepping_gains.k1 == 3000.0
 
 
 @pytest.mark.dds
@@ -71,7 +78,10 @@ def test_help_prints_usage_and_exits_without_ros():
 @pytest.mark.dds
 @pytest.mark.parametrize('override, message', [
     ({'backstepping.k2': -1.0}, 'backstepping.k2 is outside its allowed range [0.001, 100000]'),
-    ({'law': 'fuzzy'}, "law 'fuzzy' is unknown; valid laws are: backstepping, backstepping_paper"),
+    ({'law': 'fuzzy'}, "law 'fuzzy' is unknown; valid values are: backstepping, backstepping_"),
+    ({'reference.kind': 'square'}, "reference.kind 'square' is unknown; valid values are: sine"),
+    ({'reference.frequencies': [0.5, 0.0]},
+     'reference.frequencies[1] = 0.0 Hz is outside its allowed range (0, inf)'),
     ({'reference.amplitude': 0.2}, 'the reference reaches x_d = -0.05 m, below [0.03, 0.27] m'),
     ({'control_rate': 5.0}, 'control_rate is outside its allowed range [10, 10000]'),
     ({'backstepping.alpha': 200}, 'backstepping.alpha must be a floating-point number'),
@@ -169,18 +179,26 @@ def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
         ('backstepping.k2', -1.0): 'Parameter backstepping.k2 out of range Min: 0.001',
         ('backstepping.coupling_force', 0.0): 'Parameter backstepping.coupling_force out of '
                                               'range Min: 1.0',
-        ('law', 'fuzzy'): "law = 'fuzzy' rejected: law 'fuzzy' is unknown; valid laws are: "
+        ('law', 'fuzzy'): "law = 'fuzzy' rejected: law 'fuzzy' is unknown; valid values are: "
                           'backstepping, backstepping_paper, pid',
         ('reference.position', 0.29): 'reference.position = 0.29 rejected: reference: the '
                                       'reference reaches x_d = 0.29 m, above [0.03, 0.27] m',
-        ('reference.kind', 'square'): 'valid kinds are: sine, multisine, point_to_point, hold',
+        ('reference.kind', 'square'): "reference.kind 'square' is unknown; valid values are: "
+                                      'sine, multisine, point_to_point, hold',
+        ('reference.frequency', 0.0): 'reference.frequency = 0.0 rejected: reference.frequency '
+                                      '= 0.0 Hz is outside its allowed range (0, inf)',
+        ('reference.amplitude', -0.01): 'Parameter reference.amplitude out of range Min: 0.0',
+        ('reference.waypoints', (0.1,)): 'reference.waypoints must be a list of at least 2 '
+                                        'number(s) in m',
+        ('reference.amplitudes', (0.01, -0.01)): 'reference.amplitudes[1] = -0.01 m is outside '
+                                                 'its allowed range [0, inf)',
         ('pid.proportional', -5.0): 'Parameter pid.proportional out of range Min: 0.0',
         ('control_rate', 500.0): 'read-only parameter: control_rate',
         ('estimator.piston_bandwidth', 100.0): 'read-only parameter: estimator.piston_bandwidth',
         ('spool_mass', 0.1): 'read-only parameter: spool_mass',
     }
     for (name, value), reason in rejected.items():
-        result = set_parameter(ros_node, name, value)
+        result = set_parameter(ros_node, name, list(value) if isinstance(value, tuple) else value)
         assert not result.successful, (name, value)
         assert reason in result.reason
     assert get_parameter(ros_node, 'law') == 'backstepping'

@@ -9,6 +9,7 @@ reason and keeps its value.
 """
 
 import math
+import re
 import subprocess
 import sys
 
@@ -18,9 +19,12 @@ import rclpy.exceptions
 from rclpy.parameter import Parameter
 import yaml
 
+from hydro_backstepping.core.backstepping import BacksteppingTuning
 from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.extensions import ExtensionGains
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
+from hydro_backstepping.core.reference import REFERENCE_KINDS
 from hydro_backstepping.nodes import controller_parameters, plant_node
 from hydro_backstepping.nodes.ros_parameters import (
     CLOCK_SPECS,
@@ -30,7 +34,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     reject_unknown,
     specs_from,
 )
-from hydro_backstepping.sim.plant import PlantOptions, PlantState
+from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantState, PlantTruth
 from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.tools.share import config_file
 
@@ -39,24 +43,28 @@ from support.ros_harness import parameter_nodes
 from support.services import get_parameter, set_parameter
 
 MODEL = ModelParameters()
+CONTROLLER = controller_parameters.controller_groups(MODEL)
+PLANT = plant_node.plant_groups()
 # (group, specs, the core class validating them or None, prefix of the names in that class)
 GROUPS = [
     ('model', MODEL_SPECS, ModelParameters, ''),
     ('clock', CLOCK_SPECS, None, ''),
-    ('plant', plant_node.PLANT_SPECS, PlantOptions, ''),
-    ('sensors', plant_node.SENSOR_SPECS, SensorOptions, ''),
-    ('plant node', plant_node.NODE_SPECS + plant_node.initial_pressure_specs(
+    ('plant', PLANT.plant.specs, PlantOptions, ''),
+    ('truth', PLANT.truth.specs, PlantTruth, 'truth.'),
+    ('friction', PLANT.friction.specs, PistonFriction, 'friction.'),
+    ('sensors', PLANT.sensors.specs, SensorOptions, ''),
+    ('plant node', PLANT.node.specs + plant_node.initial_pressure_specs(
         PlantState.at_rest(MODEL)), None, ''),
-    ('controller loop', controller_parameters.LOOP_SPECS, None, ''),
-    ('backstepping', controller_parameters.backstepping_specs(MODEL.load_mass), None, ''),
-    ('pid', tuple(spec._replace(name=f'pid.{spec.name}') for spec in specs_from(PidGains)),
-     PidGains, 'pid.'),
-    ('estimator', tuple(spec._replace(name=f'estimator.{spec.name}')
-                        for spec in specs_from(EstimatorOptions)), EstimatorOptions,
-     'estimator.'),
+    ('controller loop', CONTROLLER.loop.specs, None, ''),
+    ('backstepping', CONTROLLER.backstepping.specs, BacksteppingTuning, 'backstepping.'),
+    ('pid', CONTROLLER.pid.specs, PidGains, 'pid.'),
+    ('reference', CONTROLLER.reference.specs, None, ''),
+    ('extension', CONTROLLER.extension.specs, ExtensionGains, 'extension.'),
+    ('estimator', CONTROLLER.estimator.specs, EstimatorOptions, 'estimator.'),
 ]
+# Scalars in a range: rclpy checks the range of the descriptor (lists: the node's check).
 RANGED = [(group, spec, cls, prefix) for group, specs, cls, prefix in GROUPS for spec in specs
-          if spec.allowed is not None]
+          if spec.allowed is not None and spec.min_length is None]
 TYPED = [(group, spec) for group, specs, _, _ in GROUPS for spec in specs]
 
 
@@ -71,8 +79,9 @@ def limits(spec):
         return [(low, low - 1, 'low'), (high, high + 1, 'high')]
     step = 1e-5 * (high - low) if math.isfinite(high - low) else 1e-5 * max(abs(low), 1.0)
     return [(limit, limit + sign * max(step, 1e-5 * abs(limit)), side)
-            for limit, sign, side in ((low, -1.0, 'low'), (high, 1.0, 'high'))
-            if math.isfinite(limit)]
+            for limit, sign, side, is_open in ((low, -1.0, 'low', spec.open_bounds[0]),
+                                               (high, 1.0, 'high', spec.open_bounds[1]))
+            if math.isfinite(limit) and not is_open]
 
 
 CASES = [pytest.param(spec, cls, prefix, limit, beyond, id=f'{spec.name}-{side}')
@@ -96,7 +105,83 @@ def make_node(parameter_context):
 def test_every_group_has_ranged_parameters_and_every_ranged_one_is_checked():
     assert {group for group, *_ in RANGED} == {group for group, *_ in GROUPS}
     assert len(CASES) >= 2 * len(RANGED) - sum(
-        not math.isfinite(bound) for _, spec, _, _ in RANGED for bound in spec.allowed)
+        not math.isfinite(bound) or is_open for _, spec, _, _ in RANGED
+        for bound, is_open in zip(spec.allowed, spec.open_bounds, strict=True))
+
+
+def test_every_parameter_of_both_nodes_is_in_a_group_here():
+    names = {spec.name for _, specs, _, _ in GROUPS for spec in specs}
+    assert {spec.name for spec in CONTROLLER.specs} <= names
+    assert {spec.name for group in PLANT for spec in group.specs} <= names
+
+
+OPEN_LIMITS = [pytest.param(spec, limit, id=f'{spec.name}-{side}')
+               for _, specs, _, _ in GROUPS for spec in specs if spec.allowed is not None
+               for limit, is_open, side in zip(spec.allowed, spec.open_bounds, ('low', 'high'),
+                                               strict=True)
+               if is_open and math.isfinite(limit)]
+
+
+@pytest.mark.parametrize('spec, limit', OPEN_LIMITS)
+def test_an_open_limit_is_rejected_with_the_range(make_node, spec, limit):
+    """The descriptors' ranges are closed: the limit passes rclpy, not the spec."""
+    value = [limit] * max(1, spec.min_length or 0) if spec.min_length is not None else limit
+    name = f'{spec.name}[0]' if spec.min_length is not None else spec.name
+    with pytest.raises(InvalidParameterError, match=re.escape(
+            f'{name} = {limit!r} {spec.unit} is outside its allowed range (')):
+        declare(make_node(**{spec.name: value}), [spec])
+
+
+def test_open_limits_include_the_reference_frequencies_and_times():
+    names = {param.values[0].name for param in OPEN_LIMITS}
+    assert {'reference.frequency', 'reference.frequencies', 'reference.move_time'} <= names
+
+
+@pytest.mark.parametrize('name, value, reason', [
+    ('law', 'fuzzy', "law 'fuzzy' is unknown; valid values are: backstepping, "),
+    ('reference.kind', 'square', "reference.kind 'square' is unknown; valid values are: sine, "
+                                 'multisine, point_to_point, hold'),
+    ('reference.amplitudes', [0.01, -0.02], 'reference.amplitudes[1] = -0.02 m is outside its '
+                                            'allowed range [0, inf)'),
+    ('reference.waypoints', [0.1], 'reference.waypoints must be a list of at least 2 number(s) '
+                                   'in m, got [0.1]'),
+    ('reference.phase', math.inf, 'reference.phase = inf rad is outside its allowed range '
+                                  '(-inf, inf)'),
+    ('reference.frequency', 0.0, 'reference.frequency = 0.0 Hz is outside its allowed range '
+                                 '(0, inf)'),
+])
+def test_a_group_rejects_a_change_with_the_reason_naming_the_parameter(
+        make_node, name, value, reason):
+    node = make_node()
+    groups = controller_parameters.controller_groups(MODEL)
+    for group in groups:
+        group.declare(node)
+    group = next(group for group in groups if name in group)
+    with pytest.raises(InvalidParameterError) as error:
+        group.candidate({name: value})
+    assert str(error.value).startswith(reason)
+    assert group.candidate({}) == group.build(group.current())  # the node's values stand
+
+
+def test_the_descriptions_show_the_choices_and_the_element_range():
+    specs = {spec.name: spec for spec in CONTROLLER.specs}
+    assert specs['law'].describe().endswith(
+        'One of: backstepping, backstepping_paper, pid, backstepping_integral, '
+        'backstepping_adaptive, backstepping_observer.')
+    assert specs['reference.kind'].describe().endswith(
+        'One of: sine, multisine, point_to_point, hold.')
+    assert specs['reference.frequencies'].describe().endswith(
+        '[Hz] A list of at least 1 value, each in (0, inf).')
+    assert specs['reference.amplitude'].describe().endswith('[m] Allowed: [0, inf).')
+    assert specs['reference.amplitude'].descriptor().floating_point_range[0].from_value == 0.0
+
+
+def test_a_field_two_reference_kinds_share_has_one_spec():
+    for kind, cls in REFERENCE_KINDS.items():
+        declared = {spec.name: spec for spec in CONTROLLER.reference.specs}
+        for spec in specs_from(cls, prefix='reference'):
+            assert declared[spec.name]._replace(default=None) == spec._replace(default=None), (
+                kind, spec.name)
 
 
 @pytest.mark.parametrize('spec, cls, prefix, limit, beyond', CASES)
@@ -186,7 +271,7 @@ START_CASES = [
      'time_mode lockstep: the control period (0.5 ms) must be the sensor period (1 ms) '
      'or a whole multiple of it: choose control_rate = sensor_rate / N'),
     ('controller', {'/**': {'time_mode': 'simulated'}},
-     "time_mode 'simulated' is unknown; valid time modes are: lockstep, wall"),
+     "time_mode 'simulated' is unknown; valid values are: lockstep, wall"),
     ('plant', {'hydraulic_plant': {'watchdog_timeout': 0.05}},
      'unknown parameter(s) watchdog_timeout'),
     ('controller', {'backstepping_controller': {'backstepping.k5': 1.0}},

@@ -47,7 +47,8 @@ def diagnostics(ros_node):
 def test_yaml_section_holds_every_plant_parameter_with_its_default():
     config = yaml.safe_load(CONFIG.read_text())
     section = config['hydraulic_plant']['ros__parameters']
-    specs = plant_node.PLANT_SPECS + plant_node.SENSOR_SPECS + plant_node.NODE_SPECS
+    groups = plant_node.plant_groups()
+    specs = groups.plant.specs + groups.sensors.specs + groups.node.specs
     assert {name: type(value) for name, value in section.items()} == {
         spec.name: type(spec.default) for spec in specs}
     assert section == {spec.name: spec.default for spec in specs}

@@ -17,12 +17,15 @@ after a shorter one it resumes in place (:mod:`~hydro_backstepping.core.control_
 Parameters (``ros2 param describe`` gives unit and range): the shared model (``/**``),
 ``law``, ``control_rate``, ``stale_periods``, ``backstepping.*``, ``pid.*``, ``reference.*`` and
 ``estimator.*``.  ``law``, ``backstepping.*``, ``pid.*`` and ``reference.*`` can be changed while
-running: a change is validated by building the new gains or reference whole, applied by
-swapping it in between two steps, or rejected with the reason.  The model, ``control_rate``,
-``stale_periods``, ``restart_periods`` and ``estimator.*`` are read-only.  Only the fields of
-the active ``reference.kind`` are checked; the others are checked when the kind changes to
-theirs, and arrays that must agree in length (a multisine's) change together in one
-``set_parameters_atomically`` request.  Doubles take doubles: ``300.0``, not ``300``.
+running: a change is validated by checking each changed value against its range or choices
+and building the new gains or reference whole (the parameter groups of
+:mod:`~hydro_backstepping.nodes.controller_parameters`); what was built is kept and swapped in
+between two steps, or the change is rejected with the reason.  The model, ``control_rate``,
+``stale_periods``, ``restart_periods`` and ``estimator.*`` are read-only.  Every reference
+field is checked against its own range; only the active ``reference.kind`` is built (and must
+fit the stroke), the others when the kind changes to theirs, and arrays that must agree in
+length (a multisine's) change together in one ``set_parameters_atomically`` request.  Doubles
+take doubles: ``300.0``, not ``300``.
 
 Published: ``solenoid/force_command`` (Float64, N), ``controller/status`` (Float64MultiArray,
 the fields of ``STATUS_FIELDS`` in ``layout.dim[0].label``, only on steps where the law ran) and
@@ -46,11 +49,9 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from hydro_backstepping.core.control_loop import COIL_CURRENT, seconds
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.controller_parameters import (
-    LOOP_SPECS,
-    control_loop,
-    estimator_specs,
+    controller_groups,
+    loop_from,
     runtime_config,
-    runtime_specs,
 )
 from hydro_backstepping.nodes.diagnostics import diagnostics_message
 from hydro_backstepping.nodes.executors import (
@@ -115,15 +116,14 @@ class ControllerNode(Node):
         super().__init__(topics.CONTROLLER_NODE)
         self.model = declare_model_parameters(self)
         self.clock = declare_clock_parameters(self)
-        values = declare(self, LOOP_SPECS)
+        self.groups = controller_groups(self.model)
+        built = [group.declare(self) for group in self.groups]
         self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
         self.period = self.clock.control_period
-        self._runtime_specs = runtime_specs(self.model)
-        values.update(declare(self, self._runtime_specs))
-        values.update(declare(self, estimator_specs()))
         reject_unknown(self)
-        self.loop = control_loop(self.model, self.period, values,
-                                 statistics_window=max(1, round(1.0 / self.period)))
+        self.loop = loop_from(self.model, self.period, *built,
+                              statistics_window=max(1, round(1.0 / self.period)))
+        self._pending = None  # the RuntimeConfig of the change validated last
         self.controller, self.watch = self.loop.controller, self.loop.watch
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -181,16 +181,15 @@ class ControllerNode(Node):
 
     # Parameters ------------------------------------------------------------------------------
 
-    def _current_values(self):
-        names = ['law'] + [spec.name for spec in self._runtime_specs]
-        return {name: self.get_parameter(name).value for name in names}
-
     def _validate_parameters(self, parameters):
-        """Accept a change only if the law, gains and reference it gives can be built whole."""
-        values = self._current_values()
-        values.update((parameter.name, parameter.value) for parameter in parameters)
+        """Accept a change only if the law, gains and reference it gives can be built whole.
+
+        What it builds is kept, and applied as it is once the change is set.
+        """
+        changes = {parameter.name: parameter.value for parameter in parameters}
         try:
-            runtime_config(self.model, values)
+            self._pending = runtime_config(
+                self.model, *(group.candidate(changes) for group in self.groups.runtime))
         except InvalidParameterError as error:
             return SetParametersResult(successful=False,
                                        reason=f'{_assignments(parameters)} rejected: {error}')
@@ -198,12 +197,11 @@ class ControllerNode(Node):
 
     def _apply_parameters(self, parameters):
         """Swap the validated law, gains and reference in whole, between two control steps."""
-        law, backstepping_gains, pid_gains, reference, extension = runtime_config(self.model,
-            self._current_values())
-        self.controller.configure(law, backstepping_gains, pid_gains, reference, extension)
+        config, self._pending = self._pending, None
+        self.controller.configure(*config)
         self.get_logger().info(f'applied {_assignments(parameters)}')
         self._publish_settings([parameter.name for parameter in parameters])
-        self.monitor.warn_beyond_physics(reference)
+        self.monitor.warn_beyond_physics(config.reference)
 
     def _publish_settings(self, changed=()):
         """Publish every parameter's value on the latched settings topic (settings.py)."""

@@ -1,19 +1,18 @@
-"""The controller node's parameter surface: every parameter it declares, and what it builds.
+"""The controller node's parameter surface: its parameter groups, and what they build.
 
-``law`` and the loop's read-only settings (``LOOP_SPECS``), the weighted law's gains
-(``backstepping.*``), the PID's (``pid.*``), the reference (``reference.*``), the extensions'
-(``extension.*``) and the estimator's (``estimator.*``).  :func:`runtime_config` builds the
-law, gains and reference from their values (the node validates a change with it) and
-:func:`control_loop` the whole loop: the node and the offline twin of a trial build theirs
-with it.
+One :class:`~hydro_backstepping.nodes.ros_parameters.ParameterGroup` per concern
+(:func:`controller_groups`): ``loop`` (``law`` and the loop's read-only settings),
+``backstepping`` (``backstepping.*``, :class:`~hydro_backstepping.core.backstepping
+.BacksteppingTuning`), ``pid`` (``pid.*``), ``reference`` (``reference.kind`` and the fields of
+every reference class), ``extension`` (``extension.*``) and ``estimator`` (``estimator.*``,
+read-only).  :func:`runtime_config` builds the law, gains and reference from the groups (the
+node validates a change with it and keeps what it built) and :func:`control_loop` the whole
+loop: the node and the offline twin of a trial build theirs with it.
 """
 
-from hydro_backstepping.core.backstepping import (
-    DEFAULT_ALPHA,
-    DEFAULT_COUPLING,
-    DEFAULT_RATES,
-    BacksteppingGains,
-)
+from typing import NamedTuple
+
+from hydro_backstepping.core.backstepping import BacksteppingGains, BacksteppingTuning
 from hydro_backstepping.core.control_loop import (
     COAST_LIMIT,
     RESTART_PERIODS,
@@ -27,13 +26,13 @@ from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import REFERENCE_KINDS, make_reference, within_stroke
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
+    ParameterGroup,
     ParameterSpec,
-    build,
     specs_from,
 )
 
 LOOP_SPECS = (
-    ParameterSpec('law', LAWS[0], '', None, f'Control law: one of {", ".join(LAWS)}.'),
+    ParameterSpec('law', LAWS[0], '', None, 'Control law.', choices=LAWS),
     ParameterSpec('stale_periods', STALE_PERIODS, '', (1, 1000),
                   'A sensor sample older than this many control periods is late: the law '
                   'pauses (see coast_limit).', read_only=True),
@@ -49,116 +48,35 @@ LOOP_SPECS = (
 LOOP_SETTINGS = ('stale_periods', 'restart_periods', 'coast_limit')
 
 
-def _loop_settings(values):
-    """Return the loop parameters among ``values``, as ControlLoop.around takes them."""
-    return {name: values[name] for name in LOOP_SETTINGS}
-
-
-def backstepping_specs(load_mass):
-    """Parameters of the weighted law: rates, k1 as a damping and the coupling rates."""
-    rate = (1e-3, 1e5)
-    coupling = (1.0, 1e5)
-    return (
-        ParameterSpec('backstepping.alpha', DEFAULT_ALPHA, '1/s', rate,
-                      'alpha of (29): r = e-dot + alpha e.'),
-        ParameterSpec('backstepping.k1', DEFAULT_RATES[0] * load_mass, 'N*s/m', (1e-3, 1e9),
-                      'k1 of (35): the filtered error r decays at k1 / mL.'),
-        ParameterSpec('backstepping.k2', DEFAULT_RATES[1], '1/s', rate,
-                      'k2 of (39): rate of the force error eta_f.'),
-        ParameterSpec('backstepping.k3', DEFAULT_RATES[2], '1/s', rate,
-                      'k3 of (51): rate of the spool-function error eta_z.'),
-        ParameterSpec('backstepping.k4', DEFAULT_RATES[3], '1/s', rate,
-                      'k4 of (56): rate of the spool-velocity error eta_1.'),
-        ParameterSpec('backstepping.coupling_force', DEFAULT_COUPLING[0], 'rad/s', coupling,
-                      'w1: weight c_f = 1 / (mL w1^2) of eta_f in V (weighted law only).'),
-        ParameterSpec('backstepping.coupling_spool', DEFAULT_COUPLING[1], 'rad/s', coupling,
-                      'w2: weight c_z = c_f / w2^2 of eta_z in V (weighted law only).'),
-        ParameterSpec('backstepping.coupling_velocity', DEFAULT_COUPLING[2], 'rad/s', coupling,
-                      'w3: weight c_1 = c_z (beta_e zeta0)^2 / w3^2 of eta_1 in V '
-                      '(weighted law only).'),
-    )
-
-
-# Unit and meaning of every reference field, by the kinds that use it.
-REFERENCE_FIELDS = {
-    'amplitude': ('m', 'sine: half the peak-to-peak motion, >= 0.'),
-    'frequency': ('Hz', 'sine: frequency, > 0.'),
-    'offset': ('m', 'sine, multisine: centre of the motion.'),
-    'phase': ('rad', 'sine: phase at t = 0.'),
-    'ramp_time': ('s', 'sine, multisine: duration of the amplitude ramp-in, >= 0.'),
-    'amplitudes': ('m', 'multisine: amplitude of each component, each >= 0.'),
-    'frequencies': ('Hz', 'multisine: frequency of each component, each > 0.'),
-    'phases': ('rad', 'multisine: phase of each component, as many as amplitudes.'),
-    'waypoints': ('m', 'point_to_point: positions passed through, at least two.'),
-    'move_time': ('s', 'point_to_point: duration of each move, > 0.'),
-    'dwell_time': ('s', 'point_to_point: hold at each waypoint before the next move, >= 0.'),
-    'position': ('m', 'hold: the constant position.'),
-}
-
-
 def _reference_fields(kind):
     """Names of the parameters of one reference kind (the dataclass fields)."""
-    return [name for name in REFERENCE_KINDS[kind].__dataclass_fields__
-            if not name.startswith('_')]
+    return [name for name, f in REFERENCE_KINDS[kind].__dataclass_fields__.items() if f.init]
 
 
 def reference_specs():
-    """``reference.kind`` and every field of every kind, defaults from the default objects."""
-    specs = [ParameterSpec('reference.kind', 'sine', '', None,
-                           f'Reference x_d(t): one of {", ".join(REFERENCE_KINDS)}.')]
-    declared = set()
-    for kind, cls in REFERENCE_KINDS.items():
-        default = cls()
-        for name in _reference_fields(kind):
-            if name not in declared:
-                declared.add(name)
-                value = getattr(default, name)
-                unit, doc = REFERENCE_FIELDS[name]
-                value = [float(v) for v in value] if isinstance(value, tuple) else float(value)
-                specs.append(ParameterSpec(f'reference.{name}', value, unit, None, doc))
-    return tuple(specs)
+    """``reference.kind`` and every field of every kind, from the reference classes.
 
-
-def _prefixed(prefix, specs):
-    """Return ``specs`` renamed ``<prefix>.<name>`` (a YAML subsection)."""
-    return tuple(spec._replace(name=f'{prefix}.{spec.name}') for spec in specs)
-
-
-def _section(values, prefix):
-    """Return ``{field: value}`` of the parameters named ``<prefix>.<field>``."""
-    start = len(prefix) + 1
-    return {name[start:]: value for name, value in values.items() if name.startswith(prefix + '.')}
-
-
-def runtime_config(model, values):
-    """Build law, gains, reference and extension gains; InvalidParameterError if bad.
-
-    ``values`` holds ``law``, ``backstepping.*``, ``pid.*``, ``reference.*`` and
-    ``extension.*`` (all of them: the declared defaults where a file gives none).  The offline
-    twin of a trial builds its controller with this too.
+    A field that two kinds share (``offset``, ``ramp_time``) is declared once; its spec is the
+    same in both, as a test checks.  The defaults are those of the default objects: ROS types
+    a parameter by its default, so the multisine's phases are declared as its zeros, not as
+    the empty list that stands for them.
     """
-    law = values['law']
-    if law not in LAWS:
-        raise InvalidParameterError(f'law {law!r} is unknown; valid laws are: '
-                                    f'{", ".join(LAWS)}')
-    try:
-        backstepping_gains = BacksteppingGains.from_parameters(
-            model, **_section(values, 'backstepping'))
-    except ValueError as error:
-        raise InvalidParameterError(f'backstepping: {error}') from None
-    pid_gains = build(PidGains, _section(values, 'pid'))
-    extension = build(ExtensionGains, _section(values, 'extension'))
-    return law, backstepping_gains, pid_gains, _reference(model, values), extension
+    specs = {'reference.kind': ParameterSpec('reference.kind', 'sine', '', None,
+                                             'Reference x_d(t).',
+                                             choices=tuple(REFERENCE_KINDS))}
+    for cls in REFERENCE_KINDS.values():
+        default = cls()
+        for spec in specs_from(cls, prefix='reference'):
+            value = getattr(default, spec.name.removeprefix('reference.'))
+            specs.setdefault(spec.name, spec._replace(
+                default=[float(v) for v in value] if isinstance(value, tuple) else value))
+    return tuple(specs.values())
 
 
-def _reference(model, values):
-    kind = values['reference.kind']
-    if kind not in REFERENCE_KINDS:
-        raise InvalidParameterError(f'reference.kind {kind!r} is unknown; valid kinds are: '
-                                    f'{", ".join(REFERENCE_KINDS)}')
-    fields = {name: values[f'reference.{name}'] for name in _reference_fields(kind)}
-    fields = {name: tuple(value) if not isinstance(value, float) else value
-              for name, value in fields.items()}
+def _reference(model, kind, **values):
+    """Return the reference of ``kind`` from its fields in ``values``; it must fit the stroke."""
+    fields = {name: tuple(values[name]) if not isinstance(values[name], float) else values[name]
+              for name in _reference_fields(kind)}
     try:
         reference = make_reference(kind, **fields)
     except ValueError as error:
@@ -169,15 +87,56 @@ def _reference(model, values):
     return reference
 
 
-def runtime_specs(model):
-    """Parameters that change while running: backstepping, PID, reference and extensions."""
-    return (backstepping_specs(model.load_mass) + _prefixed('pid', specs_from(PidGains))
-            + reference_specs() + _prefixed('extension', specs_from(ExtensionGains)))
+class ControllerGroups(NamedTuple):
+    """The controller's parameter groups, in declaration order."""
+
+    loop: ParameterGroup
+    backstepping: ParameterGroup
+    pid: ParameterGroup
+    reference: ParameterGroup
+    extension: ParameterGroup
+    estimator: ParameterGroup
+
+    @property
+    def runtime(self):
+        """The groups with parameters that change while running."""
+        return self.loop, self.backstepping, self.pid, self.reference, self.extension
+
+    @property
+    def specs(self):
+        """Every spec of every group."""
+        return tuple(spec for group in self for spec in group.specs)
 
 
-def estimator_specs():
-    """Parameters of the state estimator (read-only)."""
-    return _prefixed('estimator', specs_from(EstimatorOptions, read_only=True))
+def controller_groups(model):
+    """Return the controller's ControllerGroups on ``model`` (the reference must fit it)."""
+    return ControllerGroups(
+        ParameterGroup(LOOP_SPECS),
+        ParameterGroup.of(BacksteppingTuning, 'backstepping'),
+        ParameterGroup.of(PidGains, 'pid'),
+        ParameterGroup(reference_specs(), lambda **values: _reference(model, **values),
+                       'reference'),
+        ParameterGroup.of(ExtensionGains, 'extension'),
+        ParameterGroup.of(EstimatorOptions, 'estimator', read_only=True))
+
+
+class RuntimeConfig(NamedTuple):
+    """What a runtime change swaps in whole: law, gains, reference (``configure``'s order)."""
+
+    law: str
+    backstepping_gains: BacksteppingGains
+    pid_gains: PidGains
+    reference: object
+    extension_gains: ExtensionGains
+
+
+def runtime_config(model, loop, tuning, pid_gains, reference, extension_gains):
+    """Return the RuntimeConfig of what the runtime groups built (``loop``: its values).
+
+    The backstepping tuning becomes gains here, once (:meth:`BacksteppingTuning.gains`).
+    """
+    return RuntimeConfig(loop['law'], tuning.gains(model), pid_gains, reference,
+                         extension_gains)
 
 
 def control_loop(model, period, values, statistics_window=1000):
@@ -190,8 +149,8 @@ def control_loop(model, period, values, statistics_window=1000):
     period : float
         Control period [s].
     values : dict
-        ``{name: value}`` of every parameter of ``LOOP_SPECS``, :func:`runtime_specs` and
-        :func:`estimator_specs` (the declared defaults where a file gives none).
+        ``{name: value}`` of the parameters of :func:`controller_groups` (a missing one takes
+        its declared default).
     statistics_window : int
         Periods over which the loop keeps its compute times.
 
@@ -200,9 +159,16 @@ def control_loop(model, period, values, statistics_window=1000):
     InvalidParameterError
         When the values do not make a law, gains, reference or estimator.
     """
-    law, backstepping_gains, pid_gains, reference, extension = runtime_config(model, values)
-    estimator = build(EstimatorOptions, _section(values, 'estimator'))
-    controller = TrackingController(model, law, backstepping_gains, pid_gains, reference,
-                                    estimator, period, extension)
-    return ControlLoop.around(controller, **_loop_settings(values),
+    built = [group.checked(group.values(values)) for group in controller_groups(model)]
+    return loop_from(model, period, *built, statistics_window=statistics_window)
+
+
+def loop_from(model, period, loop, tuning, pid_gains, reference, extension_gains, estimator,
+              statistics_window=1000):
+    """Return the ControlLoop of what the controller's groups built (see control_loop)."""
+    config = runtime_config(model, loop, tuning, pid_gains, reference, extension_gains)
+    controller = TrackingController(model, config.law, config.backstepping_gains,
+                                    config.pid_gains, config.reference, estimator, period,
+                                    config.extension_gains)
+    return ControlLoop.around(controller, **{name: loop[name] for name in LOOP_SETTINGS},
                               statistics_window=statistics_window)

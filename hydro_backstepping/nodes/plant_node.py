@@ -19,6 +19,7 @@ time: it runs free under the watchdog until a controller answers again.
 
 import argparse
 import sys
+from typing import NamedTuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
@@ -40,15 +41,15 @@ from hydro_backstepping.nodes.lockstep_clock import LockstepClock
 from hydro_backstepping.nodes.plant_monitor import PlantMonitor
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
+    InvalidParameterError,
+    ParameterGroup,
     ParameterSpec,
-    build,
     declare,
     declare_clock_parameters,
     declare_model_parameters,
     non_ros_arguments,
     parameter_errors,
     reject_unknown,
-    specs_from,
 )
 from hydro_backstepping.nodes.sensor_messages import SENSOR_TOPICS, SensorMessages
 from hydro_backstepping.sim.command_gate import CommandGate
@@ -64,11 +65,6 @@ from hydro_backstepping.sim.simulation import simulated_rig
 
 USAGE = 'ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml'
 
-PLANT_SPECS = specs_from(PlantOptions, read_only=True)
-TRUTH_SPECS = specs_from(PlantTruth, read_only=True, prefix='truth')
-FRICTION_SPECS = specs_from(PistonFriction, read_only=True, prefix='friction')
-SENSOR_SPECS = tuple(spec._replace(read_only=spec.name == 'seed')
-                     for spec in specs_from(SensorOptions))
 NODE_SPECS = (
     ParameterSpec('diagnostics_rate', 10.0, 'Hz', (0.1, 100.0),
                   'Rate of the diagnostics topic.', True),
@@ -81,6 +77,27 @@ NODE_SPECS = (
                   'free under the watchdog until a controller answers again.', True),
 )
 PRESSURE_RANGE = (-1.0e5, 1.0e8)
+
+
+class PlantGroups(NamedTuple):
+    """The plant's parameter groups, in declaration order."""
+
+    plant: ParameterGroup  # PlantOptions
+    truth: ParameterGroup  # PlantTruth
+    friction: ParameterGroup  # PistonFriction
+    sensors: ParameterGroup  # SensorOptions: runtime but the seed
+    node: ParameterGroup  # NODE_SPECS: command_timeout runtime
+
+
+def plant_groups():
+    """Return new PlantGroups (a node binds its own)."""
+    return PlantGroups(
+        ParameterGroup.of(PlantOptions, read_only=True),
+        ParameterGroup.of(PlantTruth, 'truth', read_only=True),
+        ParameterGroup.of(PistonFriction, 'friction', read_only=True),
+        ParameterGroup.of(SensorOptions, read_only=True,
+                          runtime=set(SensorOptions.__dataclass_fields__) - {'seed'}),
+        ParameterGroup(NODE_SPECS))
 
 # Reliable, so every subscriber and recorder matches.  Keep-last 10 also bounds how old a sample
 # the middleware still repairs for a reader that fell behind: with 1000 kept, readers received
@@ -119,16 +136,13 @@ class PlantNode(Node):
         super().__init__(topics.PLANT_NODE)
         model = declare_model_parameters(self)
         clock = declare_clock_parameters(self)
-        options = build(PlantOptions, declare(self, PLANT_SPECS))
-        truth = build(PlantTruth, declare(self, TRUTH_SPECS), prefix='truth')
-        friction = build(PistonFriction, declare(self, FRICTION_SPECS), prefix='friction')
-        self._sensor_values = declare(self, SENSOR_SPECS)
-        sensor_options = build(SensorOptions, self._sensor_values)
-        settings = declare(self, NODE_SPECS)
+        self._groups = plant_groups()
+        options, truth, friction, sensor_options, settings = (
+            group.declare(self) for group in self._groups)
         self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
         with parameter_errors():
             rest = PlantState.at_rest(truth.apply(model), settings['initial_piston_position'])
-        pressures = declare(self, initial_pressure_specs(rest))
+        pressures = ParameterGroup(initial_pressure_specs(rest)).declare(self)
         reject_unknown(self)
         with parameter_errors():
             self._plant, self._sensors = simulated_rig(
@@ -172,6 +186,7 @@ class PlantNode(Node):
                                      self._matched, started_ns)
         self.create_timer(1.0 / settings['diagnostics_rate'], self._publish_diagnostics,
                           clock=self._steady)
+        self._pending = None  # (SensorOptions, node settings) of the change validated last
         self.add_on_set_parameters_callback(self._validate_change)
         self.add_post_set_parameters_callback(self._apply_change)
         for problem in (model.unholdable_load(rest.piston_position),
@@ -254,30 +269,26 @@ class PlantNode(Node):
             wait_for_acks(self._sensor_publishers)
 
     def _validate_change(self, parameters):
-        """Check a runtime change (ranges and read-only are checked by the descriptors)."""
+        """Check a runtime change: the sensors and the watchdog are built whole, and kept."""
         changes = {parameter.name: parameter.value for parameter in parameters}
-        sensor_changes = {name: value for name, value in changes.items()
-                          if name in self._sensor_values}
-        if sensor_changes and self._matched:
+        if self._matched and any(name in self._groups.sensors for name in changes):
             return SetParametersResult(
                 successful=False,
                 reason='the sensors are ideal in matched mode; restart with matched: false '
                        'to use sensor noise, resolution, bias and range')
         try:
-            SensorOptions(**{**self._sensor_values, **sensor_changes})
-        except ValueError as error:
+            self._pending = (self._groups.sensors.candidate(changes),
+                             self._groups.node.candidate(changes))
+        except InvalidParameterError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
     def _apply_change(self, parameters):
+        (sensor_options, settings), self._pending = self._pending, None
+        self._gate.timeout = settings['command_timeout']
+        if sensor_options != self._sensors.options:
+            self._sensors.reconfigure(sensor_options)
         changes = {parameter.name: parameter.value for parameter in parameters}
-        if 'command_timeout' in changes:
-            self._gate.timeout = changes['command_timeout']
-        sensor_changes = {name: value for name, value in changes.items()
-                          if name in self._sensor_values}
-        if sensor_changes:
-            self._sensor_values.update(sensor_changes)
-            self._sensors.reconfigure(SensorOptions(**self._sensor_values))
         self.get_logger().info(f'parameters changed: {changes}')
 
 

@@ -10,6 +10,7 @@ message on stderr and exit code 2 with :func:`startup_failure`.
 """
 
 from contextlib import contextmanager
+from dataclasses import fields
 import difflib
 import sys
 from typing import NamedTuple, Optional
@@ -20,7 +21,8 @@ from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
 from hydro_backstepping.core.control_loop import control_ratio
-from hydro_backstepping.core.parameters import ModelParameters, parameter_table
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.specs import Allowed, check_value, constraints
 
 STARTUP_EXIT_CODE = 2
 
@@ -30,7 +32,12 @@ class InvalidParameterError(ValueError):
 
 
 class ParameterSpec(NamedTuple):
-    """One ROS parameter: name, default, unit, allowed (low, high) or None, doc, read-only."""
+    """One ROS parameter: name, default, unit, allowed (low, high) or None, doc, read-only.
+
+    ``choices`` (a string parameter: the values it may take), ``open_bounds`` (whether low and
+    high themselves are excluded) and ``min_length`` (a list of floats, each in the range) are
+    those of :class:`~hydro_backstepping.core.specs.Allowed`.
+    """
 
     name: str
     default: object
@@ -38,19 +45,30 @@ class ParameterSpec(NamedTuple):
     allowed: Optional[tuple]
     doc: str
     read_only: bool = False
+    choices: Optional[tuple] = None
+    open_bounds: tuple = (False, False)
+    min_length: Optional[int] = None
+
+    @property
+    def constraints(self):
+        """The allowed values as :class:`~hydro_backstepping.core.specs.Allowed`."""
+        low, high = self.allowed or (None, None)
+        return Allowed(low, high, *self.open_bounds, self.choices, self.min_length)
 
     def describe(self):
         """Return the description shown by ``ros2 param describe``: doc, unit and range."""
         unit = f' [{self.unit}]' if self.unit else ''
-        if self.allowed is None:
-            return f'{self.doc}{unit}'
-        low, high = self.allowed
-        return f'{self.doc}{unit} Allowed: [{low:g}, {high:g}].'
+        allowed = self.constraints.describe()
+        return f'{self.doc}{unit} {allowed}' if allowed else f'{self.doc}{unit}'
 
     def descriptor(self):
-        """Return the ParameterDescriptor: description, range and read-only flag."""
+        """Return the ParameterDescriptor: description, range and read-only flag.
+
+        rclpy checks the (closed) range of a scalar; choices, open bounds and the elements of
+        a list are checked by :meth:`check`.
+        """
         descriptor = ParameterDescriptor(description=self.describe(), read_only=self.read_only)
-        if self.allowed is not None:
+        if self.allowed is not None and self.min_length is None:
             low, high = self.allowed
             if isinstance(self.default, int):
                 descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
@@ -59,15 +77,32 @@ class ParameterSpec(NamedTuple):
                     FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
         return descriptor
 
+    def check(self, value):
+        """Raise InvalidParameterError, one sentence naming this parameter, unless allowed."""
+        try:
+            check_value(self.name, value, self.default, self.unit, self.constraints)
+        except ValueError as error:
+            raise InvalidParameterError(str(error)) from None
+
 
 def specs_from(cls, read_only=False, prefix=''):
-    """Return a ParameterSpec for every field of the dataclass ``cls``.
+    """Return a ParameterSpec for every field of the dataclass ``cls`` declared with ``spec``.
 
-    With a ``prefix`` the parameters are named ``<prefix>.<field>`` (a YAML subsection).
+    With a ``prefix`` the parameters are named ``<prefix>.<field>`` (a YAML subsection).  A
+    sequence's default becomes a list of floats, as ROS declares a double array.
     """
     start = f'{prefix}.' if prefix else ''
-    return tuple(ParameterSpec(start + name, default, unit, allowed, doc, read_only)
-                 for name, default, unit, allowed, doc in parameter_table(cls))
+    specs = []
+    for f in fields(cls):
+        if 'unit' not in f.metadata or not f.init:
+            continue
+        allowed = constraints(f)
+        default = ([float(value) for value in f.default] if allowed.min_length is not None
+                   else f.default)
+        specs.append(ParameterSpec(start + f.name, default, f.metadata['unit'], allowed.range,
+                                   f.metadata['doc'], read_only, allowed.choices,
+                                   (allowed.open_low, allowed.open_high), allowed.min_length))
+    return tuple(specs)
 
 
 MODEL_SPECS = specs_from(ModelParameters, read_only=True)
@@ -79,7 +114,7 @@ CLOCK_SPECS = (
     ParameterSpec('time_mode', WALL, '', None,
                   'What drives the loop: lockstep (the plant is the clock: simulated time, '
                   'physics advanced once the command for each control period arrived) or wall '
-                  '(steady-clock timers, as hardware runs).', read_only=True),
+                  '(steady-clock timers, as hardware runs).', read_only=True, choices=TIME_MODES),
     ParameterSpec('sensor_rate', 1000.0, 'Hz', (10.0, 1e4),
                   'Rate of the sensor topics; the physics advances one period per tick.', True),
     ParameterSpec('control_rate', 1000.0, 'Hz', (10.0, 1e4),
@@ -141,6 +176,10 @@ def _type_hint(default):
         return 'true or false'
     if isinstance(default, int):
         return 'an integer'
+    if isinstance(default, str):
+        return 'a string'
+    if isinstance(default, list):
+        return 'a list of floating-point numbers (in YAML [0.5, 2.0], not [0.5, 2])'
     return 'a floating-point number (in YAML 20.0, not 20; 1.0e-6, not 1e-6)'
 
 
@@ -162,11 +201,11 @@ def declare(node, specs):
             raise InvalidParameterError(
                 f'{spec.name} must be {_type_hint(spec.default)}') from None
         except InvalidParameterValueException:
-            low, high = spec.allowed
             unit = f' {spec.unit}' if spec.unit else ''
             raise InvalidParameterError(
-                f'{spec.name} is outside its allowed range [{low:g}, {high:g}]{unit} '
+                f'{spec.name} is outside its allowed range {spec.constraints.interval()}{unit} '
                 f'({spec.doc})') from None
+        spec.check(values[spec.name])
     return values
 
 
@@ -190,6 +229,102 @@ def build(cls, values, prefix=''):
         values = {name.removeprefix(f'{prefix}.'): value for name, value in values.items()}
     with parameter_errors():
         return cls(**values)
+
+
+class ParameterGroup:
+    """A group of parameters bound to a node: declare, validate a change, give the values.
+
+    As control_toolbox's ``PidROS`` maps a prefix onto a ``Pid``'s gains, a group maps a
+    prefix onto the fields of a dataclass declared with :func:`~hydro_backstepping.core.specs
+    .spec` (:meth:`of`), or holds a tuple of :class:`ParameterSpec`.  ``make`` turns the
+    group's values, by field name (the name without ``<prefix>.``), into what the node uses
+    (by default the dataclass; for a tuple of specs the values themselves); a ValueError it
+    raises is a consistency rule broken.
+
+    Every value is checked by its spec (:meth:`ParameterSpec.check`: type, range, choices, the
+    elements of a list), at start-up by :meth:`declare` and for a change by :meth:`candidate`,
+    which builds the group whole from the current values and the changed ones.
+    """
+
+    def __init__(self, specs, make=None, prefix=''):
+        self.specs = tuple(specs)
+        self.prefix = prefix
+        self._make = make
+        self._specs = {spec.name: spec for spec in self.specs}
+        self._node = None
+
+    @classmethod
+    def of(cls, dataclass, prefix='', read_only=False, runtime=None, make=None):
+        """Group the fields of ``dataclass`` under ``prefix``.
+
+        ``runtime``: the field names that stay writable when ``read_only`` is true.
+        """
+        specs = specs_from(dataclass, read_only, prefix)
+        if runtime is not None:
+            start = f'{prefix}.' if prefix else ''
+            specs = tuple(spec._replace(read_only=spec.name.removeprefix(start) not in runtime)
+                          for spec in specs)
+        return cls(specs, make or dataclass, prefix)
+
+    @property
+    def names(self):
+        """The parameter names, in declaration order."""
+        return tuple(self._specs)
+
+    def __contains__(self, name):
+        return name in self._specs
+
+    def values(self, given=None):
+        """``{name: value}`` of the group from ``given`` (a larger mapping), else the defaults.
+
+        The offline twin of a trial reads a parameter file this way.
+        """
+        given = given or {}
+        return {name: given.get(name, spec.default) for name, spec in self._specs.items()}
+
+    def build(self, values):
+        """Return what ``values`` (``{name: value}``, the group's names) make; no checks first.
+
+        Raises
+        ------
+        InvalidParameterError
+            When the values break a consistency rule of ``make``.
+        """
+        start = len(self.prefix) + 1 if self.prefix else 0
+        fields = {name[start:]: values[name] for name in self._specs}
+        if self._make is None:
+            return fields
+        with parameter_errors():
+            return self._make(**fields)
+
+    def checked(self, values):
+        """Check every value of ``values`` (the group's names) by its spec; return the build."""
+        for name, value in values.items():
+            self._specs[name].check(value)
+        return self.build(values)
+
+    def declare(self, node):
+        """Declare the group on ``node``; return what the start-up values make."""
+        self._node = node
+        return self.build(declare(node, self.specs))
+
+    def current(self):
+        """``{name: value}`` of the group on the node, as it stands."""
+        return {name: self._node.get_parameter(name).value for name in self._specs}
+
+    def candidate(self, changes):
+        """Check the changes among ``changes`` (``{name: value}``); return what they make.
+
+        Raises
+        ------
+        InvalidParameterError
+            One sentence naming the parameter: a changed value its spec does not allow, or a
+            consistency rule broken by the group's values with the changes.
+        """
+        mine = {name: value for name, value in changes.items() if name in self._specs}
+        for name, value in mine.items():
+            self._specs[name].check(value)
+        return self.build({**self.current(), **mine})
 
 
 def declare_model_parameters(node):

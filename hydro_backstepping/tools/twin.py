@@ -13,23 +13,10 @@ import yaml
 
 from hydro_backstepping.core.controller import ControllerStatus
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.nodes.controller_parameters import (
-    LOOP_SPECS,
-    control_loop,
-    estimator_specs,
-    runtime_specs,
-)
-from hydro_backstepping.nodes.plant_node import (
-    FRICTION_SPECS,
-    NODE_SPECS,
-    PLANT_SPECS,
-    SENSOR_SPECS,
-    TRUTH_SPECS,
-)
+from hydro_backstepping.nodes.controller_parameters import control_loop
+from hydro_backstepping.nodes.plant_node import plant_groups
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE
-from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth
-from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.sim.simulation import simulate, simulated_rig
 
 COMPARED = ('force', 'tracking_error')  # status fields compared step by step
@@ -74,18 +61,16 @@ def build_twin(parameters_text):
     controller_values = node_parameters(document, CONTROLLER_NODE)
     model = build(ModelParameters, _declared(MODEL_SPECS, controller_values))
     clock = rig_clock(_declared(CLOCK_SPECS, controller_values))
-    settings = _declared(NODE_SPECS, plant_values)
+    groups = plant_groups()
+    options, truth, friction, sensor_options, settings = (
+        group.checked(group.values(plant_values)) for group in groups)
     pressures = {name: plant_values[f'initial_{name}']
                  for name in ('piston_pressure', 'rod_pressure')
                  if f'initial_{name}' in plant_values}  # else: holding the true load
-    truth = build(PlantTruth, _declared(TRUTH_SPECS, plant_values), prefix='truth')
-    plant, sensors = simulated_rig(
-        model, build(PlantOptions, _declared(PLANT_SPECS, plant_values)),
-        build(SensorOptions, _declared(SENSOR_SPECS, plant_values)),
-        settings['initial_piston_position'], pressures, truth,
-        build(PistonFriction, _declared(FRICTION_SPECS, plant_values), prefix='friction'))
-    loop = control_loop(model, clock.control_period, _declared(
-        LOOP_SPECS + runtime_specs(model) + estimator_specs(), controller_values))
+    plant, sensors = simulated_rig(model, options, sensor_options,
+                                   settings['initial_piston_position'], pressures, truth,
+                                   friction)
+    loop = control_loop(model, clock.control_period, controller_values)
     return loop, plant, sensors, clock.sensor_period
 
 
