@@ -23,8 +23,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.nodes import topics
-from hydro_backstepping.nodes.controller_node import QOS
 from hydro_backstepping.nodes.executors import plain_executor, ros_context, spin_until
+from hydro_backstepping.nodes.qos import QOS
 
 SENSORS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
            (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),

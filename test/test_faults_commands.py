@@ -9,10 +9,10 @@ import math
 import time
 
 import pytest
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
 from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.qos import COMMAND_QOS
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS
 from hydro_backstepping.nodes.topics import PLANT_NODE
 
@@ -41,7 +41,6 @@ PATIENT_TIMEOUT = 0.2  # [s] the watchdog of the patient_plant fixture
 SENSOR_RATE = next(spec.default for spec in CLOCK_SPECS if spec.name == 'sensor_rate')  # [Hz]
 MIXED_CURRENTS = 300  # coil currents checked while NaN come between valid commands
 CURRENT_NOISE = 0.01  # [A] well above the 1 mA sensor noise
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 SENSOR_TAPE = {sensor: (topic.name, message_type(topic), 10) for sensor, topic in SENSORS.items()}
 
 

@@ -20,7 +20,7 @@ from std_msgs.msg import Float64
 
 from hydro_backstepping.core.control_loop import COAST_LIMIT
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.nodes.controller_node import QOS
+from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import SPOOL_POSITION, TRIAL_TOPICS
 from hydro_backstepping.tools import report

@@ -16,8 +16,8 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Float64
 
 from hydro_backstepping.core.control_loop import COAST_LIMIT
-from hydro_backstepping.nodes.controller_node import QOS
 from hydro_backstepping.nodes.diagnostics import decode_values, find_status
+from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.tools.share import config_file
 
 from support.fault_support import Tape, reaction

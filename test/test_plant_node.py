@@ -12,7 +12,6 @@ import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 import yaml
@@ -20,6 +19,7 @@ import yaml
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes import plant_node
 from hydro_backstepping.nodes.diagnostics import decode_values, find_status
+from hydro_backstepping.nodes.qos import COMMAND_QOS
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS
 from hydro_backstepping.sim.plant import PlantState
 
@@ -32,7 +32,6 @@ MODULE = 'hydro_backstepping.nodes.plant_node'
 PARAMS = ('--ros-args', '--params-file', CONFIG)
 MODEL = ModelParameters()
 CURRENT_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant  # [A/N]
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 SENSORS = [(topic.name, message_type(topic)) for topic in PLANT_TOPICS]
 
 

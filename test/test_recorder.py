@@ -14,7 +14,7 @@ from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64
 import yaml
 
-from hydro_backstepping.nodes.settings import SETTINGS_QOS
+from hydro_backstepping.nodes.qos import SETTINGS_QOS
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_SETTINGS,
     CUSTOM_DATA_PARAMETERS,

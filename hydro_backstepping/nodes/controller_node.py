@@ -42,7 +42,6 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 
@@ -63,6 +62,7 @@ from hydro_backstepping.nodes.executors import (
 )
 from hydro_backstepping.nodes.lockstep_answers import LockstepAnswers
 from hydro_backstepping.nodes.loop_monitor import LoopMonitor
+from hydro_backstepping.nodes.qos import LOCKSTEP_QOS, LOCKSTEP_READER_QOS, QOS, SETTINGS_QOS
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
@@ -73,7 +73,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     reject_unknown,
 )
 from hydro_backstepping.nodes.sensor_messages import JOINTS, joint_reading, stamp_nanoseconds
-from hydro_backstepping.nodes.settings import SETTINGS_QOS, settings_message
+from hydro_backstepping.nodes.settings import settings_message
 from hydro_backstepping.nodes.status import status_message
 
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '
@@ -85,21 +85,6 @@ examples:
   ros2 param set /backstepping_controller law pid
 """
 
-# Reliable, keep-last 10, as the plant's sensor topics.  Four topics at 1 kHz between two
-# processes here lost nothing at depth 10, reliable or best effort, and 0.4-7 % at depths 1
-# and 5 (the reader's history overwritten before the executor took the samples).  A reliable
-# writer also serves best-effort readers (the plant's command subscription) and lets the bag
-# recorder lose nothing.
-QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                 reliability=ReliabilityPolicy.RELIABLE)
-# Lockstep: the plant waits for every command, so no sample is ever dropped for a newer one.
-# The writers keep 5 s of simulated time at 1 kHz, durable, as the plant's (a recorder that fell
-# behind or matched late gets everything); the readers take what comes from when they match.
-LOCKSTEP_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LOCKSTEP_READER_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                                 reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 

@@ -10,7 +10,6 @@ timer while no controller answers.
 import math
 import time
 
-from rclpy.qos import QoSProfile
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
@@ -18,12 +17,11 @@ from sensor_msgs.msg import JointState
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.executors import LOCKSTEP_POLL, MATCH_LIMIT, readers_matched
+from hydro_backstepping.nodes.qos import CLOCK_QOS, LOCKSTEP_READER_QOS
 from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE
 
-LOCKSTEP_COMMAND_QOS = QoSProfile(depth=100)
-CLOCK_QOS = QoSProfile(depth=1)
 START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
 
 
@@ -64,7 +62,7 @@ class LockstepClock:
         self._matched_since = None  # steady time since every sensor reader matched [s]
         self._stamped_commands = node.create_subscription(
             JointState, topics.FORCE_COMMAND_STAMPED.name, self._on_stamped_command,
-            LOCKSTEP_COMMAND_QOS)
+            LOCKSTEP_READER_QOS)
         node.create_timer(LOCKSTEP_POLL, self._poll, clock=steady)
         self._free_run_timer = node.create_timer(period, self._free_run_tick, clock=steady)
         self._free_run_timer.cancel()  # runs only while no controller answers

@@ -25,7 +25,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
 from hydro_backstepping.core.model import ModelDomainError
@@ -39,6 +38,7 @@ from hydro_backstepping.nodes.executors import (
 )
 from hydro_backstepping.nodes.lockstep_clock import LockstepClock
 from hydro_backstepping.nodes.plant_monitor import PlantMonitor
+from hydro_backstepping.nodes.qos import COMMAND_QOS, LOCKSTEP_QOS, QOS
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
@@ -99,18 +99,6 @@ def plant_groups():
                           runtime=set(SensorOptions.__dataclass_fields__) - {'seed'}),
         ParameterGroup(NODE_SPECS))
 
-# Reliable, so every subscriber and recorder matches.  Keep-last 10 also bounds how old a sample
-# the middleware still repairs for a reader that fell behind: with 1000 kept, readers received
-# repairs up to a second late (the controller must get the newest sample, not an old one).
-SENSOR_QOS = QoSProfile(depth=10)
-# Best effort matches reliable and best-effort publishers alike; the next command replaces a
-# lost one a period later, and the watchdog covers a silence.
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-# Lockstep: no reader needs the newest sample first, so the writers keep 5 s of simulated time
-# at 1 kHz, durable: a reader that fell behind (a recorder starved of CPU) gets every sample
-# repaired, and a durable reader that matched late (a recorder on a loaded machine) gets them
-# from t = 0.
-LOCKSTEP_SENSOR_QOS = QoSProfile(depth=5000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LOCKSTEP_RESEND = 0.5  # [s] wall time before the samples of an unanswered tick go out again
 
 
@@ -162,12 +150,11 @@ class PlantNode(Node):
         started_ns = self._steady.now().nanoseconds
         self._ticks = 0
 
-        sensor_qos = LOCKSTEP_SENSOR_QOS if clock.lockstep else SENSOR_QOS
+        sensor_qos = LOCKSTEP_QOS if clock.lockstep else QOS
         self._sensor_publishers = tuple(self.create_publisher(msg_type, topic.name, sensor_qos)
                                         for topic, msg_type in SENSOR_TOPICS)
         self._samples = SensorMessages(self._sensor_publishers)
-        self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name,
-                                                  SENSOR_QOS)
+        self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
         self._lockstep = None
         if clock.lockstep:
             self._lockstep = LockstepClock(

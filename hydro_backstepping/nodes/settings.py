@@ -4,21 +4,15 @@ A ``std_msgs/String`` holding JSON, ``{"reference_time": t, "changed": [names],
 "parameters": {name: value}}``: every parameter the controller declared, as it resolved them
 at start-up (``changed`` empty) and again after each accepted change (``changed`` names what
 the change set), at the reference time of the control step it took effect after [s].  The
-topic is latched (transient local), so a recorder or ``ros2 bag record`` that starts late
-still gets the start-up settings; the report reads the law and gains from it instead of
-guessing from a parameter file, and lists every runtime change.
+topic is latched (transient local, ``qos.SETTINGS_QOS``), so a recorder or ``ros2 bag record``
+that starts late still gets the start-up settings; the report reads the law and gains from it
+instead of guessing from a parameter file, and lists every runtime change.
 """
 
 import array
 import json
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
-
-# Latched: the start-up settings and up to 99 changes for a subscriber that joins late.
-SETTINGS_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def settings_message(parameters, reference_time, changed=()):

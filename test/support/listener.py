@@ -7,8 +7,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from hydro_backstepping.nodes.controller_node import QOS
 from hydro_backstepping.nodes.diagnostics import decode_values, find_status
+from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.nodes.status import decode
 
 from support.polling import wait_for

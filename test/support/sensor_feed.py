@@ -22,8 +22,8 @@ from sensor_msgs.msg import FluidPressure, JointState
 
 from hydro_backstepping.core.backstepping import holding_pressures
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.nodes.controller_node import QOS
 from hydro_backstepping.nodes.executors import run_node
+from hydro_backstepping.nodes.qos import QOS
 
 from support.nodes import SENSOR_TOPICS
 
