@@ -7,6 +7,10 @@ the description with its unit, the allowed range and, where asked, ``read_only``
 are out of range, of the wrong type or inconsistent raise :class:`InvalidParameterError` with
 one sentence naming the parameter and what is allowed; a node's ``main`` turns it into a
 message on stderr and exit code 2 with :func:`startup_failure`.
+
+:class:`ParameterGroup` binds one group (a prefix and a dataclass, or a tuple of specs) to a
+node, as control_toolbox's ``PidROS`` does a ``Pid``: both nodes declare, validate and read
+their parameters through it.
 """
 
 from contextlib import contextmanager
@@ -147,9 +151,7 @@ def rig_clock(values):
         multiple of the sensor period.
     """
     time_mode = values['time_mode']
-    if time_mode not in TIME_MODES:
-        raise InvalidParameterError(f'time_mode {time_mode!r} is unknown; valid time modes '
-                                    f'are: {", ".join(TIME_MODES)}')
+    CLOCK_SPECS[0].check(time_mode)
     sensor_period, control_period = 1.0 / values['sensor_rate'], 1.0 / values['control_rate']
     try:
         control_every = control_ratio(control_period, sensor_period)
