@@ -20,6 +20,7 @@ from rclpy.parameter import Parameter
 import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingTuning
+from hydro_backstepping.core.controller import LAWS
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import ExtensionGains
 from hydro_backstepping.core.parameters import ModelParameters
@@ -165,9 +166,7 @@ def test_a_group_rejects_a_change_with_the_reason_naming_the_parameter(
 
 def test_the_descriptions_show_the_choices_and_the_element_range():
     specs = {spec.name: spec for spec in CONTROLLER.specs}
-    assert specs['law'].describe().endswith(
-        'One of: backstepping, backstepping_paper, pid, backstepping_integral, '
-        'backstepping_adaptive, backstepping_observer.')
+    assert specs['law'].describe().endswith(f'One of: {", ".join(LAWS)}.')
     assert specs['reference.kind'].describe().endswith(
         'One of: sine, multisine, point_to_point, hold.')
     assert specs['reference.frequencies'].describe().endswith(

@@ -161,9 +161,3 @@ class ModelParameters:
             raise ValueError(f'unknown model parameter(s) {", ".join(unknown)}; '
                              f'valid names are: {", ".join(sorted(known))}')
         return cls(**values)
-
-
-def parameter_table(cls=ModelParameters):
-    """Yield ``(name, default, unit, (low, high), doc)`` for every field of a parameter class."""
-    for f in fields(cls):
-        yield f.name, f.default, f.metadata['unit'], f.metadata['range'], f.metadata['doc']
