@@ -43,7 +43,7 @@ Run ``python -m benchmarks robustness [--quick] [--tune] [--jobs N] [--output F.
 """
 
 import argparse
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 import math
 import os
@@ -302,8 +302,14 @@ def run(quick=False, tune_laws=False, jobs=None, output=DEFAULT_OUTPUT):
                 tuning[law] = {'default': default_knobs(law), 'tuned': knobs,
                                'nominal_rms_um': cost, 'evaluations': len(history) + 1,
                                'history': history}
+                print(f'tuned {law}: nominal RMS {cost:.3g} um after {len(history) + 1} '
+                      f'evaluations ({wall_clock.perf_counter() - started:.0f} s)', flush=True)
         futures = [pool.submit(run_case, name, law, scenario, duration, settle)
                    for name, law, scenario in build_runs(quick, tuned)]
+        for done, _ in enumerate(as_completed(futures), 1):
+            if done % 20 == 0 or done == len(futures):
+                print(f'{done} of {len(futures)} runs '
+                      f'({wall_clock.perf_counter() - started:.0f} s)', flush=True)
         outcomes = [future.result() for future in futures]
     cases = []
     for outcome in outcomes:
