@@ -134,14 +134,14 @@ def test_matched_mode_publishes_true_velocities(node_process, ros_node, tmp_path
     for topic in ('cylinder/position', 'spool/position'):
         msg = ros_node.collect(topic, JointState, count=5)[-1].msg
         assert len(msg.velocity) == 1 and math.isfinite(msg.velocity[0])
-    pressure = ros_node.collect('cylinder/piston_pressure', FluidPressure, count=10)
-    stamps = [item.msg.header.stamp for item in pressure]
-    times = np.array([stamp.sec + 1e-9 * stamp.nanosec for stamp in stamps])
+    pressure = ros_node.collect('cylinder/piston_pressure', FluidPressure, count=20)
     values = np.array([item.msg.fluid_pressure for item in pressure])
-    # Ideal sensors: the pressure drifts smoothly (leakage; the stamps jitter a little against
-    # the simulated time), with none of the 10 kPa noise of the default transducers.
-    residual = values - np.polyval(np.polyfit(times - times[0], values, 2), times - times[0])
-    assert np.max(np.abs(residual)) < 1e3
+    # Ideal sensors: the pressure drifts smoothly (leakage), with none of the 10 kPa noise of
+    # the default transducers, whose second differences have a median of about 16 kPa.  A
+    # sample to sample, not against the stamps: those are wall time at publishing, and beside
+    # two CPU hogs their jitter alone put 1.1 kPa into a fit against them.  (A tick that caught
+    # up on missed periods adds the drift of those periods, about 0.2 kPa each.)
+    assert np.median(np.abs(np.diff(values, 2))) < 1e3
 
 
 def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node, tmp_path,
