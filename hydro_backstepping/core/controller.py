@@ -223,16 +223,13 @@ class TrackingController:
         return estimates._replace(load_force=model.load_force - model.load_mass
                                   * self._estimator.disturbances[0])
 
-    def _prediction(self, state, elapsed, command=None):
-        """(state, reference, Delta) at t_k + Delta for the predictive law, None if outside.
+    def _prediction(self, law_model, state, horizon, command=None):
+        """Return the state at t_k + Delta for the predictive law, None outside the domain.
 
-        Delta = T/2 + prediction_lead; the state is carried along the adapted model under the
-        applied force the spool observer estimates or, given the ``command`` u [N] of a first
-        pass, under the mean over Delta of the force u gives through the current lag.
+        The state is carried over ``horizon`` (Delta) along ``law_model`` under the applied
+        force the spool observer estimates or, given the ``command`` u [N] of a first pass,
+        under the mean over Delta of the force u gives through the current lag.
         """
-        horizon = 0.5 * self.period + self._extension_gains.prediction_lead
-        estimates = self._observed(self._estimates)
-        law_model = AdaptedModel(self.model, estimates.flow_ratio, estimates.load_force)
         force = self._estimator.spool.applied_force
         if command is not None:
             limit = self.model.solenoid_force_limit
@@ -247,17 +244,29 @@ class TrackingController:
             return None
         if self._inside_condition_27(ahead) is not ahead:
             return None
-        return ahead, self._reference.sample(elapsed + horizon), horizon
+        return ahead
 
     def _predictive_step(self, state, reference, elapsed):
-        """Evaluate the predictive law, predicting ``prediction_passes`` times."""
+        """Evaluate the predictive law, predicting ``prediction_passes`` times.
+
+        Delta = T/2 + prediction_lead; the adapted model and the reference at t_k + Delta are
+        the same for every pass.
+        """
         model, gains, extension = self.model, self._law_gains, self._extension_gains
         estimates = self._observed(self._estimates)
-        prediction = self._prediction(state, elapsed)
+        law_model = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
+        horizon = 0.5 * self.period + extension.prediction_lead
+        reference_ahead = self._reference.sample(elapsed + horizon)
+
+        def predicted(command=None):
+            ahead = self._prediction(law_model, state, horizon, command)
+            return None if ahead is None else (ahead, reference_ahead, horizon)
+
+        prediction = predicted()
         errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
                                        estimates)
         for _ in range(extension.prediction_passes - 1):
-            again = prediction and self._prediction(state, elapsed, errors.force)
+            again = prediction and predicted(errors.force)
             if again is None:
                 break
             prediction = again
