@@ -180,6 +180,45 @@ def test_first_update_seeds_the_observer():
     assert estimator.update(measured, 5.0) == (0.12, 0.0, 3.0e6, 3.1e6, 2e-4, 0.0)
 
 
+def late_updates(told):
+    """Measurements 1-6 periods apart, as a late loop takes them, each command held between.
+
+    ``told(n)`` is the interval the estimator is told for one of n periods.  Return the largest
+    errors of the piston and the spool velocity [m/s] after the first 100 updates.
+    """
+    intervals = np.random.default_rng(4).integers(1, 7, 400)
+    commands = command_sequence(len(intervals))
+    held = np.repeat(commands, intervals)
+    samples = np.concatenate(([0], np.cumsum(intervals)[:-1]))
+    x, v, pp, pr = piston_trajectory(np.arange(len(held)) * PERIOD)
+    z, w = spool_trajectory(held)
+    estimator = StateEstimator(MODEL, PERIOD)
+    errors = []
+    for j, k in enumerate(samples):
+        measured = Measurement(x[k], z[k], pp[k], pr[k], 0.0, None, None)
+        state = (estimator.reset(measured) if j == 0 else
+                 estimator.update(measured, commands[j - 1], told(intervals[j - 1])))
+        errors.append((state.piston_velocity - v[k], state.spool_velocity - w[k]))
+    return np.abs(np.array(errors)[100:]).max(axis=0)
+
+
+def test_an_update_periods_late_is_exact_over_its_interval():
+    piston, spool = late_updates(lambda periods: periods)
+    assert spool < 1e-10  # the design for the interval: exact for the held command and lag
+    assert piston < 2e-4  # the trapezoid over up to 6 ms (5e-5 m/s of a 0.157 m/s peak)
+    # Told one period where n passed, the velocities are n times too fast.
+    piston, spool = late_updates(lambda periods: 1)
+    assert piston > 0.1 and spool > 0.01
+
+
+def test_the_same_measurement_again_keeps_the_estimate():
+    estimator = StateEstimator(MODEL, PERIOD)
+    measured = Measurement(0.12, 2e-4, 3.0e6, 3.1e6, 0.0, None, None)
+    estimator.update(measured, 0.0)
+    state = estimator.update(measured._replace(piston_position=0.1201), 5.0)
+    assert estimator.update(measured._replace(piston_position=0.1201), 5.0, periods=0) == state
+
+
 @pytest.mark.parametrize(('field', 'value', 'message'), [
     ('piston_bandwidth', 0.0, r'piston_bandwidth = 0.0 rad/s is outside its allowed range'),
     ('spool_bandwidth', math.inf, r'spool_bandwidth = inf rad/s is outside'),

@@ -225,6 +225,32 @@ def test_a_long_hold_restarts_on_the_running_reference_never_from_its_start(rig)
     assert abs(reference.sample(reference_time)[0] - reference.sample(0.0)[0]) > 0.04
 
 
+@pytest.mark.parametrize('intervals', [(4,), (1, 2), (2, 3, 4, 5, 6)],
+                         ids=['every-4-ms', '1-2-ms', '2-6-ms'])
+def test_a_loop_stepped_late_still_tracks(intervals):
+    """Plant and sensors at 1 kHz, the 1 kHz loop stepped every few ms, as on a loaded machine.
+
+    The estimator takes the interval from the encoder's stamps.  Told one period instead, the
+    piston ran 124 mm off (into a stop) at 4 ms and at 2-6 ms, and 0.2 mm off at 1-2 ms.
+    """
+    controller, plant, sensors = Scenario().build()
+    loop = ControlLoop.around(controller)
+    gaps = np.random.default_rng(0).choice(intervals, 3000)
+    steps = set(np.cumsum(gaps) - gaps[0])
+    force, errors = 0.0, []
+    for tick in range(3000):
+        now = seconds(tick * PERIOD_NS)
+        feed(loop, now, sensors.measure(plant.state))
+        if tick in steps:
+            output = loop.step(now)
+            force = output.force
+            errors.append(output.status[STATUS_FIELDS.index('reference_position')]
+                          - plant.state.piston_position)
+        plant.advance(force, loop.period)
+    assert loop.restarts == loop.coasts == 0
+    assert np.abs(errors[len(errors) // 3:]).max() < 0.1e-3  # 0.03-0.08 mm measured
+
+
 def test_late_periods_are_counted_in_the_clock_of_the_caller(rig):
     loop, plant, sensors = rig
     measurement = sensors.measure(plant.state)

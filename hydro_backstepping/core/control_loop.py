@@ -125,6 +125,7 @@ class ControlLoop:
         self.last_fault = 0
         self.compute_times = [0.0] * max(1, statistics_window)
         self._last_step = None
+        self._last_stamp = None  # of the piston position the law last ran on
         # sample(name, receive_time, stamp, value, velocity=None): take a sample of a sensor;
         # return why it is invalid, or None.  reject(name, reason): mark it invalid until its
         # next valid sample.  The watch's own methods, bound here: called five times a period.
@@ -184,7 +185,11 @@ class ControlLoop:
         measurement = Measurement(
             x.value, z.value, piston_pressure.value, rod_pressure.value,
             None if current is None else current.value, x.velocity, z.velocity)
-        status = self.controller.step(now, measurement)
+        # The sensors are sampled together: the encoder's stamps time the estimator's update.
+        periods = 1 if self._last_stamp is None else max(
+            0, round((x.stamp - self._last_stamp) / self.period))
+        self._last_stamp = x.stamp
+        status = self.controller.step(now, measurement, periods)
         compute_time = time.perf_counter() - started
         newest = max(x.receive_time, z.receive_time, piston_pressure.receive_time,
                      rod_pressure.receive_time)

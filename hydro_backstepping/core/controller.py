@@ -291,8 +291,11 @@ class TrackingController:
         self._estimates = estimates._replace(error_integral=integral, load_force=load_force,
                                              flow_ratio=flow_ratio, friction=friction)
 
-    def step(self, now, measurement):
+    def step(self, now, measurement, periods=1):
         """Compute the force command for a measurement taken at steady time ``now`` [s].
+
+        ``periods`` is how many control periods the measurement is past the previous one (1
+        on time; more after a late period, 0 for the same one again), for the estimator.
 
         Returns
         -------
@@ -309,9 +312,10 @@ class TrackingController:
             self._reseed = False
             self._last_state = self._estimator.reset(measurement)
             self._pid.reset()
+            periods = 1  # from the seed, which is this measurement
         elapsed = now - self._start_time
         reference = self._reference.sample(elapsed)
-        state = self._estimator.update(measurement, self._applied_force)
+        state = self._estimator.update(measurement, self._applied_force, periods)
         self._last_state = state
         model = self.model
         law_state = self._inside_condition_27(state)

@@ -71,6 +71,13 @@ is not finite, the measurement is taken as it is.
 
 When the measurement carries velocities (ideal sensors of a matched plant) they are used as
 they are, and the observer is re-seeded from them, so it is ready if they disappear.
+
+A late measurement.  On the wall clock the loop can run late, or take a sample it has used
+before: ``update`` is told how many periods the measurement is past the previous one (from the
+sensors' stamps).  The observers then use their design for that interval (discretised over
+it, the poles placed at exp(-omega n T)), made when first needed; over none they keep the
+estimate.  Predicting one period where four passed takes four periods of motion for one: a
+velocity four times too fast, which the law's gains turn into a runaway.
 """
 
 from dataclasses import dataclass
@@ -200,43 +207,57 @@ def kalman_gain(phi, drift_variance, noise_variance):
 class AxisObserver:
     """Observer of (position, velocity, disturbance) of one mass-spring-damper axis.
 
-    ``transition`` (Phi) and ``gain`` (L) are the numpy arrays of the design; ``update`` runs
-    on plain floats.
+    ``transition`` (Phi) and ``gain`` (L) are the numpy arrays of the design for one period;
+    ``update`` runs on plain floats.  An update ``periods`` periods after the last one uses the
+    design for that interval (exact over it, poles and noise per interval as for one period),
+    made the first time it is needed.
     """
 
     def __init__(self, mass, stiffness, damping, period, bandwidth, lag_time_constant=0.0,
                  kalman=None):
-        phi, gamma_force, gamma_input, self._lag_decay = _discretise(
-            mass, stiffness, damping, period, lag_time_constant)
-        if kalman is None:
-            self.gain = _current_observer_gain(phi, np.exp(-bandwidth * period))
-        else:  # (drift density [m/s^2.5], position noise [m]): the Kalman gain instead
-            density, noise = kalman
-            self.gain = kalman_gain(phi, density ** 2 * period, noise ** 2)
-        self.transition = phi
-        self._phi = tuple(tuple(float(v) for v in row) for row in phi)
-        self._gamma_force = tuple(float(v) for v in gamma_force)
-        self._gamma_input = tuple(float(v) for v in gamma_input)
-        self._gain = tuple(float(v) for v in self.gain)
+        self._axis = (mass, stiffness, damping)
+        self._period, self._bandwidth = period, bandwidth
+        self._lag_time_constant, self._kalman = lag_time_constant, kalman
+        self._designs = {}
+        phi, _, _, _, gain = self._design(1)
+        self.transition = np.array(phi)
+        self.gain = np.array(gain)
         self.reset(0.0, 0.0, 0.0)
+
+    def _design(self, periods):
+        """Return (Phi, Gamma_F, Gamma_u, lag decay, L) over ``periods`` periods, as floats."""
+        design = self._designs.get(periods)
+        if design is not None:
+            return design
+        interval = periods * self._period
+        phi, gamma_force, gamma_input, lag_decay = _discretise(
+            *self._axis, interval, self._lag_time_constant)
+        if self._kalman is None:
+            gain = _current_observer_gain(phi, np.exp(-self._bandwidth * interval))
+        else:  # (drift density [m/s^2.5], position noise [m]): the Kalman gain instead
+            density, noise = self._kalman
+            gain = kalman_gain(phi, density ** 2 * interval, noise ** 2)
+        design = self._designs[periods] = (
+            tuple(tuple(float(v) for v in row) for row in phi),
+            tuple(float(v) for v in gamma_force), tuple(float(v) for v in gamma_input),
+            lag_decay, tuple(float(v) for v in gain))
+        return design
 
     def reset(self, position, velocity, applied_force):
         """Start from a known position and velocity, no disturbance, a known applied force."""
         self.position, self.velocity, self.disturbance = position, velocity, 0.0
         self.applied_force = applied_force
 
-    def update(self, measured_position, force):
-        """Predict over one period with ``force`` held, correct with the new position."""
-        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
-        f0, f1, f2 = self._gamma_force
-        u0, u1, u2 = self._gamma_input
+    def update(self, measured_position, force, periods=1):
+        """Predict over ``periods`` periods with ``force`` held, correct with the new position."""
+        ((p00, p01, p02), (p10, p11, p12), (p20, p21, p22)), (f0, f1, f2), (u0, u1, u2), \
+            decay, (l0, l1, l2) = self._design(periods)
         q, w, d, applied = self.position, self.velocity, self.disturbance, self.applied_force
         predicted_q = p00 * q + p01 * w + p02 * d + f0 * applied + u0 * force
         predicted_w = p10 * q + p11 * w + p12 * d + f1 * applied + u1 * force
         predicted_d = p20 * q + p21 * w + p22 * d + f2 * applied + u2 * force
-        self.applied_force = self._lag_decay * applied + (1.0 - self._lag_decay) * force
+        self.applied_force = decay * applied + (1.0 - decay) * force
         innovation = measured_position - predicted_q
-        l0, l1, l2 = self._gain
         self.position = predicted_q + l0 * innovation
         self.velocity = predicted_w + l1 * innovation
         self.disturbance = predicted_d + l2 * innovation
@@ -281,7 +302,8 @@ class StateEstimator:
         self._previous_hydraulic_force = None
         self._pressure_correction = options.pressure_correction  # 1: off
         self._pressure_span = guarded_pressure_span(model)
-        self._previous_state = None
+        self._previous_state = None  # what the pressures' prediction starts from
+        self._last_state = None  # what the last update returned
 
     def _hydraulic_force(self, measurement):
         """Return PP AP - PR AR - FL [N], the known part of the piston force (8)."""
@@ -300,16 +322,17 @@ class StateEstimator:
                           model.spool_stiffness * measurement.spool_position)
         self._previous_hydraulic_force = self._hydraulic_force(measurement)
         self._previous_state = None
-        return self._state(measurement)
+        self._last_state = self._state(measurement)
+        return self._last_state
 
-    def _filtered_pressures(self, measurement):
+    def _filtered_pressures(self, measurement, periods):
         """Return the measurement with its pressures filtered through the model, if asked."""
         previous = self._previous_state
         if self._pressure_correction >= 1.0 or previous is None:
             return measurement
         try:  # the whole model, so that the piston answers the pressures it builds
             _, _, piston_pressure, rod_pressure, _, _ = predicted_state(
-                self.model, previous, self.spool.applied_force, self.period)
+                self.model, previous, self.spool.applied_force, periods * self.period)
         except (ValueError, ZeroDivisionError, OverflowError):
             return measurement
         low, high = self._pressure_span
@@ -321,15 +344,18 @@ class StateEstimator:
             + correction * (measurement.piston_pressure - piston_pressure),
             rod_pressure=rod_pressure + correction * (measurement.rod_pressure - rod_pressure))
 
-    def update(self, measurement, applied_force):
-        """Advance the estimate by one period.
+    def update(self, measurement, applied_force, periods=1):
+        """Advance the estimate to a new measurement, ``periods`` periods after the last one.
 
         Parameters
         ----------
         measurement : Measurement
             Positions [m], pressures [Pa] (velocities [m/s] or None) sampled now.
         applied_force : float
-            Solenoid force command [N] held over the period that just ended.
+            Solenoid force command [N] held since the previous measurement.
+        periods : int
+            Control periods from the previous measurement to this one: 1 on time, more when
+            the loop ran late, 0 for the same measurement again (the estimate stays).
 
         Returns
         -------
@@ -338,19 +364,21 @@ class StateEstimator:
         """
         if self._previous_hydraulic_force is None:
             return self.reset(measurement)
-        measurement = self._filtered_pressures(measurement)
+        if periods == 0:
+            return self._last_state
+        measurement = self._filtered_pressures(measurement, periods)
         hydraulic_force = self._hydraulic_force(measurement)
         mean_force = 0.5 * (self._previous_hydraulic_force + hydraulic_force)
         self._previous_hydraulic_force = hydraulic_force
         command = min(max(applied_force, -self._force_limit), self._force_limit)
-        self.piston.update(measurement.piston_position, mean_force)
-        self.spool.update(measurement.spool_position, command)
+        self.piston.update(measurement.piston_position, mean_force, periods)
+        self.spool.update(measurement.spool_position, command, periods)
         if measurement.piston_velocity is not None:
             self.piston.reset(measurement.piston_position, measurement.piston_velocity, 0.0)
         if measurement.spool_velocity is not None:
             self.spool.reset(measurement.spool_position, measurement.spool_velocity,
                               self.spool.applied_force)
-        state = self._state(measurement)
+        state = self._last_state = self._state(measurement)
         if self._pressure_correction < 1.0:
             self._previous_state = state
         return state
