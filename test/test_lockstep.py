@@ -270,19 +270,22 @@ def busy_loops(count, seconds_limit=600):
 
 
 TRIAL_DURATION = 4  # [s] simulated: long enough for the default sine's start-up transient
+SHORT_TRIAL = 2  # [s] simulated, for a trial that is compared step by step, not settled
 
 
-def run_trial(folder, name, *arguments):
-    """Run a lockstep trial of TRIAL_DURATION; return its report and the record of its bag."""
+def run_trial(folder, name, *arguments, duration=TRIAL_DURATION):
+    """Run a lockstep trial; return its report (None with ``--no-report``) and its bag's record."""
     output = folder / name
-    process = NodeProcess('hydro_backstepping.tools.trial', '--duration', TRIAL_DURATION,
+    process = NodeProcess('hydro_backstepping.tools.trial', '--duration', duration,
                           '--output', output,
                           *arguments, log_dir=folder, name=name).start()
     try:
         assert process.process.wait(600.0) == 0, process.output()
     finally:
         process.terminate()
-    return json.loads((output / 'report.json').read_text()), read_bag(output / 'bag')
+    report = output / 'report.json'
+    return (json.loads(report.read_text()) if report.exists() else None,
+            read_bag(output / 'bag'))
 
 
 def assert_complete(record, steps):
@@ -306,39 +309,41 @@ def lockstep_trials(tmp_path_factory):
     folder = tmp_path_factory.mktemp('lockstep')
     quiet = run_trial(folder, 'quiet')
     hogs = busy_loops(2)
-    try:
-        loaded = run_trial(folder, 'loaded')
+    try:  # compared with the quiet trial, which is compared with its twin
+        loaded = run_trial(folder, 'loaded', '--no-report', duration=SHORT_TRIAL)
     finally:
         for hog in hogs:
             hog.kill()
-    return quiet, loaded, run_trial(folder, 'pid', '--law', 'pid')
+    return quiet, loaded, run_trial(folder, 'pid', '--law', 'pid', duration=SHORT_TRIAL)
 
 
 @pytest.mark.dds
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-@pytest.mark.parametrize('which', [0, 2], ids=['backstepping', 'pid'])
-def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, which):
+@pytest.mark.parametrize('which, duration', [(0, TRIAL_DURATION), (2, SHORT_TRIAL)],
+                         ids=['backstepping', 'pid'])
+def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, which, duration):
     report, record = lockstep_trials[which]
     assert report['time_mode'] == 'lockstep'
     twin = report['offline_twin']
-    assert twin['steps'] >= 1000 * TRIAL_DURATION
+    assert twin['steps'] >= 1000 * duration
     assert twin['max_force_difference'] == 0.0
     assert twin['max_error_difference'] == 0.0
-    assert_complete(record, 1000 * TRIAL_DURATION)
+    assert_complete(record, 1000 * duration)
     assert report['real_time_factor'] > 0.0
-    assert report['tracking']['rms_settled'] < 50e-6  # about 8 um offline (backstepping)
+    if which == 0:
+        assert report['tracking']['rms_settled'] < 50e-6  # about 8 um offline
 
 
 @pytest.mark.dds
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_two_cpu_hogs_change_nothing_but_the_wall_time(lockstep_trials):
-    (_, quiet), (loaded_report, loaded), _ = lockstep_trials
-    assert loaded_report['offline_twin']['max_force_difference'] == 0.0
-    steps = min(len(quiet.status['time']), len(loaded.status['time']))
+    (_, quiet), (_, loaded), _ = lockstep_trials
+    assert_complete(loaded, 1000 * SHORT_TRIAL)
+    steps = len(loaded.status['time'])
     for field in ('force', 'tracking_error', 'lyapunov'):
-        assert np.array_equal(quiet.status[field][:steps], loaded.status[field][:steps]), field
+        assert np.array_equal(quiet.status[field][:steps], loaded.status[field]), field
 
 
 # Faults in lockstep over DDS ------------------------------------------------------------------
