@@ -231,6 +231,14 @@ def test_report_json_and_plots_are_written_next_to_the_bag(trial):
             assert png.read(8) == b'\x89PNG\r\n\x1a\n'
 
 
+def test_periods_apart_only_by_rounding_are_plotted(tmp_path):
+    """A lockstep run: every period 1 ms but for the last bit of the float."""
+    columns = status_rows()
+    columns['period'] = PERIOD + np.resize([0.0, 2.2e-19, -2.2e-19], len(columns['time']))
+    bag = write_trial_bag(tmp_path / 'bag', columns, parameters=parameters_text())
+    assert any(path.endswith('timing.png') for path in write_report(bag)['plots'])
+
+
 @pytest.mark.parametrize('storage', [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
 def test_a_bag_as_ros2_bag_record_makes_it(tmp_path, columns, storage, capsys):
     """Namespaced topics, other topics besides, no stored parameters, MCAP or sqlite3.

@@ -426,6 +426,15 @@ def _save(figure, axes, path):
     return path
 
 
+def _to_the_nanosecond(seconds):
+    """Return times [s] rounded to the clocks' 1 ns.
+
+    Values apart only by rounding (the periods of a lockstep run) then fall in one histogram
+    bin: 100 bins over a range of 1e-19 s cannot be made.
+    """
+    return np.round(seconds, 9)
+
+
 def plot(record, settings, results, output):
     """Write the PNG plots into ``output``; returns their paths."""
     status, model = record.status, settings.model
@@ -516,11 +525,12 @@ def plot(record, settings, results, output):
     figure, (period_axes, latency_axes) = pyplot.subplots(
         1, 2, figsize=FIGURE_SIZE, layout='constrained')
     figure.suptitle('Control-loop timing (controller/status)')
-    period_axes.hist(1e3 * status['period'][1:], bins=100, log=True)
+    period_axes.hist(1e3 * _to_the_nanosecond(status['period'][1:]), bins=100, log=True)
     period_axes.axvline(1e3 * settings.control_period, color='k', ls='--', label='nominal')
     period_axes.set_xlabel('period between control steps [ms]')
     period_axes.set_ylabel('steps')
-    latency, compute_time = 1e6 * status['sensor_latency'], 1e6 * status['compute_time']
+    latency = 1e6 * _to_the_nanosecond(status['sensor_latency'])
+    compute_time = 1e6 * _to_the_nanosecond(status['compute_time'])
     bins = np.histogram_bin_edges(np.concatenate([latency, compute_time]), bins=100)
     latency_axes.hist(latency, bins=bins, log=True, color='tab:orange',
                       label='sensor to command latency')
