@@ -10,12 +10,16 @@ the machine as it is at that moment (loaded by whatever else runs):
 
 From them, ``slowdown`` says how much slower than the machine the stated margins were written
 for this one is: 1 when a round trip's p99 is at most ``DELIVERY_MARGIN / DELIVERY_SCALE``
-(4 ms) and the bare timer holds 1 kHz, and in proportion beyond.  A timing test then states
-what its node must do (a watchdog timeout, a stale limit, a rate) and a margin for the
-deliveries and the scheduling a quiet 2-core machine adds, and ``limit`` (reactions) or
-``rate_floor`` (rates) scales that margin by ``slowdown``.  What a node does in its own time
-stays exact; only the allowance for the machine grows.  Each test prints its figure and its
-limit (``pytest -rP`` shows them) and the session header line gives the measurement.
+(4 ms), its median at most ``ROUND_TRIP_MEDIAN`` and the bare timer holds 1 kHz, and in
+proportion beyond.  The median is the cost of a message through rclpy and DDS in a Python
+process, which bounds the rate a node reaches: on a host slow all the time it grows where the
+p99 need not (1.4 ms against 0.7, p99 3.4 ms, and the plant at 490 Hz on a quiet machine).
+A timing test then states what its node must do (a watchdog timeout, a stale limit, a rate)
+and a margin for the deliveries and the scheduling a quiet 2-core machine adds, and ``limit``
+(reactions) or ``rate_floor`` (rates) scales that margin by ``slowdown``.  What a node does in
+its own time stays exact; only the allowance for the machine grows.  Each test prints its
+figure and its limit (``pytest -rP`` shows them) and the session header line gives the
+measurement.
 """
 
 from dataclasses import dataclass
@@ -31,6 +35,8 @@ from support.timing_probe import PING, PONG, TIMER_RATE
 ROUND_TRIPS = 200
 DELIVERY_MARGIN = 0.04  # [s] allowed for one delivery to a busy test process, quiet machine
 DELIVERY_SCALE = 10.0  # one delivery may take this many round-trip p99s on a loaded machine
+ROUND_TRIP_MEDIAN = 0.7e-3  # [s] the round trip's median on the quiet 2-core machine of the
+# stated margins
 
 
 @dataclass(frozen=True)
@@ -46,7 +52,7 @@ class MachineTiming:
     def slowdown(self):
         """How many times the stated margins this machine needs now (at least 1)."""
         return max(1.0, DELIVERY_SCALE * self.round_trip_p99 / DELIVERY_MARGIN,
-                   TIMER_RATE / self.timer_rate)
+                   self.round_trip_p50 / ROUND_TRIP_MEDIAN, TIMER_RATE / self.timer_rate)
 
     def limit(self, nominal, margin):
         """Bound of a reaction: ``nominal`` [s], the node's own time, plus ``margin`` scaled."""
