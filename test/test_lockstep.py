@@ -410,8 +410,11 @@ def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(
             diagnostics.wait('the watchdog', lambda: diagnostics.value(
                 'hydraulic_plant', 'watchdog_active') == 'true')
             answers = int(diagnostics.value('hydraulic_plant', 'lockstep_answers'))
-            start_node(node_process, 'hydro_backstepping.nodes.controller_node', params,
-                       'controller 2')
+            # Over UDP: over shared memory Fast DDS 2.14 may give the new process the killed
+            # one's port and delete the segment the plant still writes into, and then the
+            # new controller never hears the plant (eProsima/Fast-DDS#5053, #4728).
+            node_process('hydro_backstepping.nodes.controller_node', '--ros-args',
+                         '--params-file', params, name='controller 2', env=UDP_LOOPBACK_ENV)
             diagnostics.wait('lockstep with the new controller', lambda: int(diagnostics.value(
                 'hydraulic_plant', 'lockstep_answers')) > answers + 500
                 and diagnostics.value('hydraulic_plant', 'lockstep_free_running') == 'false')
