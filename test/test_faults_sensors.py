@@ -167,8 +167,11 @@ def test_the_current_sensor_alone_never_holds_the_loop(holding, ros_node):
     start = time.monotonic()
     with ros_node.publish_at_rate('solenoid/current', Float64, 1000.0,
                                   lambda index: Float64(data=math.nan), QOS):
+        # Counted once the controller discovered this new publisher: on a loaded machine
+        # that took more than 10 s (beside two CPU hogs, 0 counted by then).
         listener.wait('invalid current samples counted', lambda: int(
-            listener.last_diagnostics()[1].get('invalid_samples.solenoid/current', 0)) > 50)
+            listener.last_diagnostics()[1].get('invalid_samples.solenoid/current', 0)) > 50,
+            timeout=40.0)
         # The law runs on: 100 statuses while the NaN go on (this process may get them late).
         listener.wait('100 statuses during the NaN', lambda: len(
             listener.statuses_since(start)) > 100)
