@@ -264,13 +264,18 @@ def command_sequence():
 
 
 def test_integrator_matches_a_tight_tolerance_reference():
+    """The plant against LSODA at rtol 1e-10.
+
+    Radau at the same tolerances, 50 times slower, agrees with LSODA to 0.1 % of each bound
+    below, to 11 % of the current's.
+    """
     plant = HydraulicPlant(MODEL, OPTIONS)
     reference = np.array(plant.state)
     errors = []
     for hold_ms, force in command_sequence():
         samples = np.arange(1, hold_ms + 1) * 1e-3
         solution = solve_ivp(lambda t, y, u=force: true_vector_field(y, u, PACKED),
-                             (0.0, samples[-1]), reference, method='Radau', rtol=1e-10,
+                             (0.0, samples[-1]), reference, method='LSODA', rtol=1e-10,
                              atol=[1e-12, 1e-10, 1e-6, 1e-6, 1e-13, 1e-10, 1e-12],
                              t_eval=samples)
         assert solution.success
@@ -279,7 +284,7 @@ def test_integrator_matches_a_tight_tolerance_reference():
             errors.append(np.array(plant.state) - solution.y[:, k])
         reference = solution.y[:, -1]
     worst = np.abs(errors).max(axis=0)
-    # Measured: 1.1 nm, 0.44 um/s, 2.7 Pa, 3.8 Pa, 4.1 nm, 18 um/s, 2e-11 A.
+    # Measured: 1.1 nm, 0.44 um/s, 2.7 Pa, 3.8 Pa, 4.1 nm, 18 um/s, 8e-11 A.
     tolerance = np.array([1e-8, 5e-6, 30.0, 40.0, 4e-8, 2e-4, 1e-9])
     assert np.all(worst < tolerance), f'largest errors {worst}'
 
