@@ -243,21 +243,25 @@ def test_periods_apart_only_by_rounding_are_plotted(tmp_path):
 def test_a_bag_as_ros2_bag_record_makes_it(tmp_path, columns, storage, capsys):
     """Namespaced topics, other topics besides, no stored parameters, MCAP or sqlite3.
 
-    --params-file and --namespace give what the recorder's bag has built in.
+    --params-file and --namespace give what the recorder's bag has built in; --no-plots
+    writes report.json alone.
     """
     bag = write_trial_bag(tmp_path / 'recorded', columns, namespace='/rig1', storage=storage,
                           extra_topics=True)
     params = tmp_path / 'params.yaml'
     params.write_text(parameters_text(law='pid'))
     main([str(bag), '--namespace', '/rig1', '--params-file', str(params),
-          '--output', str(tmp_path / 'out')])
+          '--output', str(tmp_path / 'out'), '--no-plots'])
+    assert [path.name for path in (tmp_path / 'out').iterdir()] == ['report.json']
     results = json.loads((tmp_path / 'out' / 'report.json').read_text())
     assert results['law'] == 'pid'
     assert results['convergence']['theorem_rate'] is None  # Theorem 1 is about backstepping
     assert results['params_source'] == str(params)
     assert results['tracking']['rms'] == pytest.approx(
         math.sqrt(np.mean(columns['tracking_error'] ** 2)), rel=1e-12)
-    assert 'tracking error: RMS' in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert 'tracking error: RMS' in printed
+    assert f'report: {tmp_path / "out" / "report.json"} and 0 plots' in printed
 
 
 def default_model():
@@ -270,7 +274,7 @@ def default_model():
 
 def test_without_stored_or_given_parameters_the_default_configuration_is_used(tmp_path, columns):
     bag = write_trial_bag(tmp_path / 'bag', columns)
-    results = write_report(bag, tmp_path / 'out')
+    results = write_report(bag, tmp_path / 'out', plots=False)
     assert results['params_source'].endswith('(default configuration)')
     model = default_model()
     assert results['convergence']['theorem_rate'] == tracking_error_rate(

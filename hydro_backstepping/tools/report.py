@@ -2,11 +2,12 @@
 
     ros2 run hydro_backstepping report trials/20260101-120000/bag
     python -m hydro_backstepping.tools.report BAG_DIR [--output DIR] [--params-file FILE]
+        [--no-plots]
 
 Reads a rosbag2 bag of the trial topics (``topics.TRIAL_TOPICS``): one from the package's
 recorder, or one that ``ros2 bag record`` made of the same topics (MCAP or sqlite3, any
-namespace with ``--namespace``).  Writes ``report.json`` and PNG plots into ``--output``
-(default: the folder that holds the bag) and prints a summary.
+namespace with ``--namespace``).  Writes ``report.json`` and PNG plots (not with
+``--no-plots``) into ``--output`` (default: the folder that holds the bag) and prints a summary.
 
 Time axis: receive times in the bag, 0 at the first controller/status message, for every topic
 (the controller's own ``time`` field starts over when it restarts after stale sensors).
@@ -543,15 +544,23 @@ def plot(record, settings, results, output):
     return paths
 
 
-def write_report(bag, output=None, params_file=None, namespace='/'):
-    """Read ``bag``, analyse it, write report.json and the plots; return the results dict."""
-    return report_record(read_bag(bag, namespace), bag, output, params_file)
+def write_report(bag, output=None, params_file=None, namespace='/', plots=True):
+    """Read ``bag``, analyse it, write report.json and (unless not ``plots``) the plots.
+
+    Returns the results dict.
+    """
+    return report_record(read_bag(bag, namespace), bag, output, params_file, plots)
 
 
-def report_record(record, bag, output=None, params_file=None):
+def report_folder(bag, output=None):
+    """Return the folder for the report of ``bag``: ``output``, else the bag's parent."""
+    return Path(output) if output is not None else Path(bag).resolve().parent
+
+
+def report_record(record, bag, output=None, params_file=None, plots=True):
     """:func:`write_report` for a TrialRecord already read from ``bag``."""
     bag = Path(bag)
-    output = Path(output) if output is not None else bag.resolve().parent
+    output = report_folder(bag, output)
     output.mkdir(parents=True, exist_ok=True)
     if params_file is not None:
         settings = trial_settings(Path(params_file).read_text(), str(params_file))
@@ -571,7 +580,8 @@ def report_record(record, bag, output=None, params_file=None):
         for reference_time, changed, parameters in record.settings[1:]]}
     results.update(_finite(time_base(record, settings)))
     results['bag'] = str(bag)
-    results['plots'] = [str(path) for path in plot(record, settings, results, output)]
+    results['plots'] = ([str(path) for path in plot(record, settings, results, output)]
+                        if plots else [])
     (output / 'report.json').write_text(json.dumps(results, indent=2) + '\n')
     return results
 
@@ -664,7 +674,7 @@ def summary_lines(results):
 
 
 def main(args=None):
-    """Command line: report BAG_DIR [--output DIR] [--params-file FILE] [--namespace NS]."""
+    """Command line (the module docstring has the usage)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('bag', type=Path, help='rosbag2 bag directory (or .mcap file)')
     parser.add_argument('--output', '-o', type=Path,
@@ -674,17 +684,19 @@ def main(args=None):
                              'the bag, else the default configuration)')
     parser.add_argument('--namespace', default='/',
                         help='namespace the trial topics were recorded under (default: /)')
+    parser.add_argument('--no-plots', action='store_true',
+                        help='write report.json only (the plots take most of the time)')
     options = parser.parse_args(args)
     if not options.bag.exists():
         parser.error(f'{options.bag} does not exist; give the bag directory the recorder or '
                      f'ros2 bag record wrote')
     try:
         results = write_report(options.bag, options.output, options.params_file,
-                               options.namespace)
+                               options.namespace, plots=not options.no_plots)
     except ValueError as error:
         parser.exit(1, f'report: {error}\n')
     print('\n'.join(summary_lines(results)))
-    print(f'report: {Path(results["plots"][0]).parent / "report.json"} and '
+    print(f'report: {report_folder(options.bag, options.output) / "report.json"} and '
           f'{len(results["plots"])} plots')
 
 
