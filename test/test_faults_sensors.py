@@ -5,6 +5,11 @@ long loss): how long each fault takes to reach a 0 N command, how long the law t
 again once the data is good, and that the in-place resume has no force spike.  The controller
 runs on the default configuration holding x_d = 0.15 m against ``sensor_feed`` (the state at
 rest at x = 0.15 m), so the force before a fault and after the resume is the holding force.
+
+Both run at a quarter of the default rate.  The rules count control periods, so they are the
+same, with a quarter of the messages: the feed, the controller and this process's tapes then
+fit in one core of a slow machine (at 1 kHz they took 15 000 message callbacks a second there,
+and the controller fell to 55-73 Hz).
 """
 
 import itertools
@@ -32,16 +37,17 @@ from support.nodes import (
 )
 from support.polling import wait_for
 
-STALE_LIMIT = 5e-3  # [s] stale_periods 5 at 1 kHz, the default
+RATE = 250.0  # [Hz] the controller's and the feed's
+STALE_LIMIT = 5 / RATE  # [s] stale_periods 5, the default
 # A fault seen by this process -> the 0 N seen by it: for a silence the stale limit and the
 # coast limit (the last command kept meanwhile), then a control period, two deliveries and the
 # scheduling, which the margin covers on a quiet machine.
 HOLD_MARGIN = 0.05  # [s]
 RESUME_MARGIN = 0.05  # [s] good data seen -> the law's first status seen
 STOPPED_MARGIN = 0.02  # [s] after the first 0 N no status may come (the law does not run)
-HELD_COMMANDS = 100  # 0.1 s at 1 kHz
+HELD_COMMANDS = int(0.1 * RATE)
 FORCE_TOLERANCE = 0.05  # [N] beyond the largest holding force before the fault (~0.01 N)
-HOLD = {'reference.kind': 'hold', 'reference.position': 0.15}
+CONTROLLER = {'control_rate': RATE, 'reference.kind': 'hold', 'reference.position': 0.15}
 
 
 @pytest.fixture
@@ -50,15 +56,15 @@ def holding(node_process, ros_node, tmp_path):
     listener = Listener(ros_node)
     overrides = tmp_path / 'controller.yaml'
     overrides.write_text('backstepping_controller:\n  ros__parameters:\n'
-                         + ''.join(f'    {name}: {value}\n' for name, value in HOLD.items()))
+                         + ''.join(f'    {name}: {value}\n' for name, value in CONTROLLER.items()))
     node_process('hydro_backstepping.nodes.controller_node', '--ros-args', '--params-file',
                  config_file(), '--params-file', overrides, name='controller')
     listener.wait_matched()
-    start_feed(node_process, name='feed')
+    start_feed(node_process, RATE, name='feed')
     tape = Tape(ros_node, {sensor: (topic.name, message_type(topic), QOS)
                            for sensor, topic in SENSORS.items()})
     tape.wait_matched()
-    listener.wait('1000 statuses', lambda: len(listener.statuses) >= 1000, timeout=20.0)
+    listener.wait('1 s of statuses', lambda: len(listener.statuses) >= RATE, timeout=20.0)
     return listener, tape
 
 
@@ -148,8 +154,10 @@ def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_withou
         reaction(f'{name} cleared -> control law runs (by the controller: nothing received '
                  f'here for {1e3 * gap:.0f} ms)',
                  listener.statuses_since(cleared)[0]['sensor_latency'], limit)
-    listener.wait('0.2 s of control', lambda: len(listener.statuses_since(resumed_at)) > 200)
-    resumed = listener.statuses_since(resumed_at)[:200]
+    resumed_statuses = int(0.2 * RATE)
+    listener.wait('0.2 s of control',
+                  lambda: len(listener.statuses_since(resumed_at)) > resumed_statuses)
+    resumed = listener.statuses_since(resumed_at)[:resumed_statuses]
     spike = max(abs(status['force']) for status in resumed)
     print(f'{name}: largest |u| after the resume {spike:.3f} N, before the fault '
           f'{max(map(abs, holding_forces)):.3f} N')
@@ -165,7 +173,7 @@ def bisect_index(items, start):
 def test_the_current_sensor_alone_never_holds_the_loop(holding, ros_node):
     listener, _ = holding
     start = time.monotonic()
-    with ros_node.publish_at_rate('solenoid/current', Float64, 1000.0,
+    with ros_node.publish_at_rate('solenoid/current', Float64, RATE,
                                   lambda index: Float64(data=math.nan), QOS):
         # Counted once the controller discovered this new publisher: on a loaded machine
         # that took more than 10 s (beside two CPU hogs, 0 counted by then).
@@ -173,8 +181,8 @@ def test_the_current_sensor_alone_never_holds_the_loop(holding, ros_node):
             listener.last_diagnostics()[1].get('invalid_samples.solenoid/current', 0)) > 50,
             timeout=40.0)
         # The law runs on: 100 statuses while the NaN go on (this process may get them late).
-        listener.wait('100 statuses during the NaN', lambda: len(
-            listener.statuses_since(start)) > 100)
+        listener.wait('0.4 s of statuses during the NaN', lambda: len(
+            listener.statuses_since(start)) > 0.4 * RATE)
     problems = [decode_values(status)['problems'] for item in listener.diagnostics
                 if item.time > start
                 for status in [find_status(item.msg, 'backstepping_controller')] if status]

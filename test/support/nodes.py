@@ -69,9 +69,9 @@ def start_talker(node_process, value):
                         '--rate', 1000, '--value', value, env=UDP_LOOPBACK_ENV)
 
 
-def start_feed(node_process, name=None):
-    """Start support/sensor_feed.py: the four sensors at 1 kHz, faults on demand."""
-    return node_process('support.sensor_feed', name=name)
+def start_feed(node_process, rate=1000.0, name=None):
+    """Start support/sensor_feed.py: the four sensors at ``rate`` [Hz], faults on demand."""
+    return node_process('support.sensor_feed', '--rate', str(rate), name=name)
 
 
 def set_fault(ros_node, fault, sensors=FEED_SENSORS):
