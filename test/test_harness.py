@@ -100,7 +100,7 @@ def test_collect_times_out_when_nothing_publishes(ros_node):
         ros_node.collect('harness/silent', Float64, count=1, timeout=0.5)
 
 
-def test_process_ignoring_sigterm_is_killed_and_its_shared_memory_removed(
+def test_process_ignoring_sigterm_is_aborted_with_its_stacks_and_its_shared_memory_removed(
         node_process, ros_node):
     talker = node_process('support.float64_talker', '--ignore-sigterm', '--topic',
                           'harness/stubborn')
@@ -109,8 +109,10 @@ def test_process_ignoring_sigterm_is_killed_and_its_shared_memory_removed(
     assert held, 'the talker uses no Fast DDS shared memory: nothing to clean up here'
 
     ended = talker.terminate(signal.SIGTERM, timeout=1.0)
-    assert ended.killed and ended.returncode == -signal.SIGKILL
+    assert ended.killed and ended.returncode == -signal.SIGABRT
     assert ended.elapsed >= 1.0  # it was given its second
+    stacks = talker.stderr_path.read_text()
+    assert 'Fatal Python error: Aborted' in stacks and 'float64_talker.py' in stacks, stacks
 
     removed = remove_orphaned_shm(held)
     families_in_use = {shm_family(path) for path in shm_files_in_use()}

@@ -44,6 +44,7 @@ Received = namedtuple('Received', 'time msg')
 Received.__doc__ = """A message and its receive time (time.monotonic(), seconds)."""
 
 TEARDOWN_TIMEOUT = 10.0  # [s] for one node's destruction or one context's shutdown
+STACK_DUMP_WAIT = 2.0  # [s] from SIGABRT to SIGKILL of a node process that did not stop
 
 
 class TeardownTimeoutError(TimeoutError):
@@ -79,9 +80,9 @@ class NodeProcess(ChildProcess):
     """``python -m module args`` in its own process group, with stdout and stderr in files.
 
     The child gets this process's environment (so the session's ROS_DOMAIN_ID and discovery
-    range) with the test folder on its PYTHONPATH (so ``support.<feed>`` runs), updated with
-    ``env``, and is killed when this process dies. Use it as a context
-    manager, or call ``terminate`` and ``kill``; every instance is also killed by
+    range) with the test folder on its PYTHONPATH (so ``support.<feed>`` runs) and Python's
+    fault handler on, updated with ``env``, and is killed when this process dies.  Use it as a
+    context manager, or call ``terminate`` and ``kill``; every instance is also killed by
     ``kill_all`` at the end of the session.
     """
 
@@ -93,8 +94,8 @@ class NodeProcess(ChildProcess):
         super().__init__(
             module, args, Path(log_dir) / f'{self.name}.stdout',
             Path(log_dir) / f'{self.name}.stderr',
-            dict(os.environ, PYTHONUNBUFFERED='1', PYTHONPATH=python_path(TEST_DIR),
-                 **(env or {})), signal.SIGKILL)
+            dict(os.environ, PYTHONUNBUFFERED='1', PYTHONFAULTHANDLER='1',
+                 PYTHONPATH=python_path(TEST_DIR), **(env or {})), signal.SIGKILL)
 
     def start(self):
         """Start the process; returns self."""
@@ -103,19 +104,24 @@ class NodeProcess(ChildProcess):
         return self
 
     def terminate(self, sig=signal.SIGINT, timeout=10.0):
-        """Send ``sig`` to the process group and wait; SIGKILL the group after ``timeout`` s.
+        """Send ``sig`` to the process group and wait; force it after ``timeout`` s.
+
+        Forced, it gets SIGABRT first, on which Python's fault handler writes the stack of
+        every thread to its stderr (what it hung in), then SIGKILL ``STACK_DUMP_WAIT`` later.
 
         Returns
         -------
         Termination
             Exit code (-N when ended by signal N), seconds from the signal to the end, and
-            whether it had to be killed.
+            whether it had to be forced.
         """
         start = time.monotonic()
         if self.process.poll() is not None:
             return Termination(self.process.returncode, 0.0, False)
-        killed = self.stop([(sig, timeout)])
-        return Termination(self.process.returncode, time.monotonic() - start, killed)
+        late = []
+        self.stop([(sig, timeout), (signal.SIGABRT, STACK_DUMP_WAIT)],
+                  on_timeout=lambda *step: late.append(step))
+        return Termination(self.process.returncode, time.monotonic() - start, bool(late))
 
     def output(self):
         """Command, exit code, stdout and stderr as text, for a failing test's report."""
