@@ -18,8 +18,8 @@ their default gains, ``pid`` (default feedback, no feedforward), ``pid_feedforwa
 with the model's feedforward, ``PidGains(model_feedforward=True)``), and the extended laws
 ``backstepping_integral``, ``backstepping_adaptive``, ``backstepping_observer`` and
 ``backstepping_predictive`` with their default gains (the predictive law with its estimator,
-:data:`PREDICTIVE_ESTIMATOR`); ``<law>_tuned`` runs a law with the knobs of the last tuning
-run.
+``controller.LAW_ESTIMATOR_OPTIONS``); ``<law>_tuned`` runs a law with the knobs of the last
+tuning run.
 
 Tuning (``--tune``; the same method, margins and budget for every law).  Coordinate search in
 log scale over each law's knobs (:data:`KNOBS`), from its defaults: each knob in turn is tried
@@ -54,6 +54,7 @@ import numpy as np
 
 from benchmarks.report import print_table, write_json
 from hydro_backstepping.core.backstepping import DEFAULT_ALPHA, BacksteppingGains
+from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import EXTENDED_LAWS, ExtensionGains
 from hydro_backstepping.core.model import ModelDomainError
@@ -92,7 +93,6 @@ _BACKSTEPPING_KNOBS = ('rate', 'coupling', 'flow_smoothing', *_OBSERVER_KNOBS)
 _PREDICTIVE_KNOBS = ('rate', 'coupling', 'flow_smoothing', 'piston_bandwidth',
                      'spool_drift_density', 'pressure_correction', 'integral',
                      'flow_ratio_rate')
-PREDICTIVE_ESTIMATOR = {'spool_drift_density': 0.03, 'pressure_correction': 0.15}
 KNOBS = {
     'pid_feedforward': ('proportional', 'integral', 'derivative', *_OBSERVER_KNOBS),
     'backstepping': _BACKSTEPPING_KNOBS,
@@ -133,7 +133,7 @@ def default_knobs(law):
               'spool_bandwidth': estimator.spool_bandwidth,
               'integral': extension.integral, 'flow_ratio_rate': extension.flow_ratio_rate,
               'proportional': pid.proportional, 'derivative': pid.derivative,
-              **PREDICTIVE_ESTIMATOR}
+              **LAW_ESTIMATOR_OPTIONS['backstepping_predictive']}
     if law == 'pid_feedforward':
         values['integral'] = pid.integral
     return {knob: values[knob] for knob in KNOBS[law]}

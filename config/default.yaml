@@ -96,7 +96,7 @@ backstepping_controller:
     law: backstepping  # runtime; backstepping | backstepping_paper | pid | backstepping_integral
     # | backstepping_adaptive | backstepping_observer | backstepping_predictive (gains:
     # extension.*, ExtensionGains; the predictive law wants estimator.spool_drift_density 0.03
-    # and estimator.pressure_correction 0.15, README)
+    # and estimator.pressure_correction 0.15, README, which trial --law sets)
     stale_periods: 5  # a sensor sample older than this many periods is late: the law pauses
     coast_limit: 0.1  # [s] late samples keep the last command this long, then 0 N
     restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on

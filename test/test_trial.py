@@ -26,6 +26,7 @@ from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64MultiArray
 import yaml
 
+from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE, TRIAL_TOPICS
 from hydro_backstepping.tools import analysis
@@ -242,6 +243,25 @@ def test_law_override_lands_in_the_controller_section(tmp_path):
     original = yaml.safe_load(source.read_text())
     assert document['/**'] == original['/**']
     assert document['hydraulic_plant'] == original['hydraulic_plant']
+
+
+def test_a_law_override_brings_the_estimator_the_law_is_meant_for(tmp_path):
+    """Unless the file sets the estimator: then its values stand, nested or dotted."""
+    source = SOURCE_ROOT / 'config' / 'default.yaml'
+    wanted = LAW_ESTIMATOR_OPTIONS['backstepping_predictive']
+    controller = yaml.safe_load(trial_parameters(source, 'backstepping_predictive'))[
+        CONTROLLER_NODE]['ros__parameters']
+    assert controller['estimator'] == wanted
+    own = tmp_path / 'own.yaml'
+    own.write_text(f'{CONTROLLER_NODE}:\n  ros__parameters:\n'
+                   '    estimator.spool_drift_density: 0.5\n'
+                   '    estimator:\n      pressure_correction: 0.9\n')
+    controller = yaml.safe_load(trial_parameters(own, 'backstepping_predictive'))[
+        CONTROLLER_NODE]['ros__parameters']
+    assert controller['estimator.spool_drift_density'] == 0.5
+    assert controller['estimator'] == {'pressure_correction': 0.9}
+    assert 'estimator' not in yaml.safe_load(trial_parameters(source, 'pid'))[
+        CONTROLLER_NODE]['ros__parameters']
 
 
 def test_arguments_are_checked(tmp_path, capsys):

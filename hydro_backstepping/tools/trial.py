@@ -40,7 +40,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS, LAWS
 from hydro_backstepping.nodes.diagnostics import decode_values
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_context
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
@@ -109,8 +109,10 @@ def reserve_domain_id(domain_ids=DOMAIN_IDS):
 def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=None):
     """Return the parameter file text the nodes run with: ``params_file``, overrides applied.
 
-    ``law`` goes into the controller's section, ``time_mode`` into the shared one (``/**``),
-    ``realtime_priority`` into both nodes' (``realtime.priority``).
+    ``law`` goes into the controller's section, with the estimator options the law is meant
+    to run with (``LAW_ESTIMATOR_OPTIONS``) where the file sets none of its own;
+    ``time_mode`` goes into the shared section (``/**``), ``realtime_priority`` into both
+    nodes' (``realtime.priority``).
     """
     text = Path(params_file).read_text()
     if law is None and time_mode is None and realtime_priority is None:
@@ -121,7 +123,11 @@ def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=No
         return document.setdefault(name, {}).setdefault('ros__parameters', {})
 
     if law is not None:
-        section(CONTROLLER_NODE)['law'] = law
+        controller = section(CONTROLLER_NODE)
+        controller['law'] = law
+        for name, value in LAW_ESTIMATOR_OPTIONS.get(law, {}).items():
+            if f'estimator.{name}' not in controller:
+                controller.setdefault('estimator', {}).setdefault(name, value)
     if time_mode is not None:
         section('/**')['time_mode'] = time_mode
     if realtime_priority is not None:
