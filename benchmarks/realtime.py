@@ -58,7 +58,8 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall
     finished = subprocess.run(
         [sys.executable, '-m', 'hydro_backstepping.tools.trial', '--duration', str(duration),
          '--params-file', str(params), '--output', str(output), '--executor', executor,
-         '--time-mode', time_mode, *(('--realtime', str(realtime)) if realtime else ())],
+         '--time-mode', time_mode, '--no-plots',
+         *(('--realtime', str(realtime)) if realtime else ())],
         capture_output=True, text=True, timeout=20 * duration + 300.0)
     if finished.returncode != 0:
         reason = (finished.stderr.strip().splitlines() or ['no message'])[-1]

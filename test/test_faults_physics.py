@@ -144,8 +144,8 @@ def run_trial(tmp_path, plant_section=None, controller_section=None, model_secti
     params.write_text(yaml.safe_dump(document, sort_keys=False))
     output = tmp_path / 'trial'
     process = NodeProcess('hydro_backstepping.tools.trial', '--duration', TRIAL_SECONDS,
-                          '--params-file', params, '--output', output, log_dir=tmp_path,
-                          name='trial').start()
+                          '--params-file', params, '--output', output, '--no-plots',
+                          log_dir=tmp_path, name='trial').start()
     try:
         returncode = process.process.wait(180.0)
     finally:

@@ -8,6 +8,7 @@ offline twin), whatever the machine's speed or load; only the wall time changes.
 import itertools
 import json
 import os
+from pathlib import Path
 import re
 import signal
 import subprocess
@@ -307,14 +308,15 @@ def assert_complete(record, steps):
 @pytest.fixture(scope='module')
 def lockstep_trials(tmp_path_factory):
     folder = tmp_path_factory.mktemp('lockstep')
-    quiet = run_trial(folder, 'quiet')
+    quiet = run_trial(folder, 'quiet', '--no-plots')
     hogs = busy_loops(2)
     try:  # compared with the quiet trial, which is compared with its twin
         loaded = run_trial(folder, 'loaded', '--no-report', duration=SHORT_TRIAL)
     finally:
         for hog in hogs:
             hog.kill()
-    return quiet, loaded, run_trial(folder, 'pid', '--law', 'pid', duration=SHORT_TRIAL)
+    pid = run_trial(folder, 'pid', '--law', 'pid', '--no-plots', duration=SHORT_TRIAL)
+    return quiet, loaded, pid
 
 
 @pytest.mark.dds
@@ -333,6 +335,8 @@ def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, w
     assert report['real_time_factor'] > 0.0
     if which == 0:
         assert report['tracking']['rms_settled'] < 50e-6  # about 8 um offline
+    assert report['plots'] == []  # --no-plots
+    assert not list(Path(report['bag']).parent.glob('*.png'))
 
 
 @pytest.mark.dds

@@ -170,7 +170,7 @@ def test_ctrl_c_stops_every_process_and_keeps_a_readable_bag(node_process, tmp_p
     """SIGINT to the trial during the run: every child ends, the bag closes, a report follows."""
     output = tmp_path / 'run'
     trial = node_process('hydro_backstepping.tools.trial', '--duration', 60, '--output', output,
-                         name='trial')
+                         '--no-plots', name='trial')
     wait_for_output(trial, ' s  |e|', timeout=240.0)  # the first progress line
     children = started_pids(trial)
     assert set(children) == {'recorder', 'plant', 'controller'}

@@ -19,7 +19,7 @@ LOCALHOST unless set, and ROS_DOMAIN_ID, unless set, is one of 20-100 that no ot
 test session on this machine holds (ROS's ``domain_coordinator`` reserves it).  The output
 folder (default ``trials/<timestamp>/``) holds ``params.yaml`` (the parameter file the nodes
 ran with, the overrides applied), ``bag/`` (rosbag2, MCAP), ``logs/`` (each process's output
-and the ROS logs), ``report.json`` and the PNG plots.
+and the ROS logs), ``report.json`` and the PNG plots (not with ``--no-plots``).
 """
 
 import argparse
@@ -396,6 +396,8 @@ def parse_arguments(args=None):
                              'result does not depend on the machine); wall: steady-clock '
                              f'timers, as hardware (default {LOCKSTEP})')
     parser.add_argument('--no-report', action='store_true', help='record only')
+    parser.add_argument('--no-plots', action='store_true',
+                        help='report.json without the plots (they take most of the report)')
     parser.add_argument('--realtime', type=int, metavar='PRIORITY',
                         help='run the plant and controller loops on SCHED_FIFO at this '
                              'priority (1-99) where the system permits; the nodes say if not')
@@ -468,12 +470,12 @@ def main(args=None):
     if options.no_report:
         return 0 if completed else EXIT_INTERRUPTED
     try:
-        results = write_report(output / 'bag', output)
+        results = write_report(output / 'bag', output, plots=not options.no_plots)
     except ValueError as error:
         print(f'no report: {error}; the logs are in {output / "logs"}', file=sys.stderr)
         return 1 if completed else EXIT_INTERRUPTED
     print('\n'.join(summary_lines(results)))
-    plots = ', '.join(Path(path).name for path in results['plots'])
+    plots = ', '.join(Path(path).name for path in results['plots']) or 'none'
     print(f'report: {output / "report.json"}, plots: {plots}')
     return 0 if completed else EXIT_INTERRUPTED
 
