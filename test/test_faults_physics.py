@@ -24,13 +24,7 @@ from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.tools.report import TYPESTORE
 from hydro_backstepping.tools.share import config_file
 
-from support.fault_support import (
-    WATCHDOG_MARGIN,
-    Tape,
-    diagnostics_topic,
-    reaction,
-    watchdog_reaction,
-)
+from support.fault_support import Tape, reaction
 from support.nodes import start_plant, start_talker
 from support.polling import wait_for
 from support.ros_harness import NodeProcess
@@ -84,8 +78,7 @@ def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_command
     tape = Tape(ros_node, {'x': ('cylinder/position', JointState, 10),
                            'pp': ('cylinder/piston_pressure', FluidPressure, 10),
                            'pr': ('cylinder/rod_pressure', FluidPressure, 10),
-                           'current': ('solenoid/current', Float64, 10),
-                           'diagnostics': diagnostics_topic()})
+                           'current': ('solenoid/current', Float64, 10)})
     tape.wait_matched()
     started = time.monotonic()
     talker = start_talker(node_process, force)
@@ -108,10 +101,10 @@ def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_command
                < 0.02 * MODEL.supply_pressure for item in held)
 
     talker.kill()
-    killed = time.monotonic()
-    centred = watchdog_reaction(tape, killed, 'end-stop commands stop -> 0 A',
-                                machine.limit(END_STOP_COMMAND_TIMEOUT, WATCHDOG_MARGIN),
-                                END_STOP_COMMAND_TIMEOUT).time
+    # How soon the watchdog answers a killed sender is timed in test_faults_commands; here what
+    # counts is what the piston does once the current is 0 A.
+    centred = tape.wait_first('current', lambda msg: abs(msg.data) < 0.01, time.monotonic(),
+                              'the coil current at 0 A').time
     wait_for('1 s of hold', lambda: tape['x'][-1].time > centred + 1.0, 10.0)
     # The spool rings through centre as its spring returns it (damping ratio 0.32): the other
     # edge opens for a few ms and lets the piston off the stop (7 and 87 um offline, up to
