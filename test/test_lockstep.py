@@ -362,8 +362,9 @@ def lockstep_parameters(folder, **plant):
     return path
 
 
-def start_node(node_process, module, params, name, *ros_args):
-    return node_process(module, '--ros-args', '--params-file', params, *ros_args, name=name)
+def start_node(node_process, module, params, name, *ros_args, env=None):
+    return node_process(module, '--ros-args', '--params-file', params, *ros_args, name=name,
+                        env=env)
 
 
 class Diagnostics:
@@ -417,8 +418,8 @@ def test_lockstep_runs_free_when_the_controller_dies_and_resumes_with_a_new_one(
             # Over UDP: over shared memory Fast DDS 2.14 may give the new process the killed
             # one's port and delete the segment the plant still writes into, and then the
             # new controller never hears the plant (eProsima/Fast-DDS#5053, #4728).
-            node_process('hydro_backstepping.nodes.controller_node', '--ros-args',
-                         '--params-file', params, name='controller 2', env=UDP_LOOPBACK_ENV)
+            start_node(node_process, 'hydro_backstepping.nodes.controller_node', params,
+                       'controller 2', env=UDP_LOOPBACK_ENV)
             diagnostics.wait('lockstep with the new controller', lambda: int(diagnostics.value(
                 'hydraulic_plant', 'lockstep_answers')) > answers + 500
                 and diagnostics.value('hydraulic_plant', 'lockstep_free_running') == 'false')
