@@ -13,6 +13,7 @@ from std_msgs.msg import Float64
 from hydro_backstepping.tools.trial import DOMAIN_IDS, reserve_domain_id
 
 from support.float64_talker import HISTORY
+from support.nodes import UDP_LOOPBACK_ENV
 from support.ros_harness import (
     TeardownTimeoutError,
     TestNode,
@@ -120,6 +121,22 @@ def test_process_ignoring_sigterm_is_aborted_with_its_stacks_and_its_shared_memo
     assert not any(path.exists() for path in removed)
     for kept in held - removed:  # a live process (the test node) still uses these
         assert shm_family(kept) in families_in_use
+
+
+def test_a_process_with_the_loopback_profile_uses_no_shared_memory_and_is_heard_over_udp(
+        node_process, ros_node):
+    """config/fastdds_loopback.xml leaves a process no shared-memory port, its own or a peer's.
+
+    Its peers (this process, under LOCALHOST) keep theirs and reach it over UDP.
+    """
+    talker = node_process('support.float64_talker', '--rate', 100, '--topic', 'harness/udp',
+                          env=UDP_LOOPBACK_ENV)
+    ros_node.wait_for_publishers('harness/udp', timeout=15.0)
+    received = ros_node.collect('harness/udp', Float64, count=20, qos=HISTORY)
+    counts = [item.msg.data for item in received]
+    assert counts == [counts[0] + index for index in range(20)]
+    held = sorted(path for path in shm_files_of(talker.pid) if path.name.startswith('fastrtps_'))
+    assert not held, f'the talker with the loopback profile maps {held}'
 
 
 def test_a_teardown_call_that_does_not_return_is_abandoned_with_an_error_naming_it():

@@ -24,12 +24,13 @@ SENSORS = {'spool': topics.SPOOL_POSITION, 'cylinder': topics.CYLINDER_POSITION,
            'piston_pressure': topics.PISTON_PRESSURE, 'rod_pressure': topics.ROD_PRESSURE}
 FEED_SENSORS = tuple(SENSORS)
 SENSOR_TOPICS = {sensor: topic.name for sensor, topic in SENSORS.items()}
-# A process the tests kill or stop talks over UDP loopback (config/fastdds_loopback.xml):
-# SIGKILLed or SIGSTOPped while it writes into a peer's shared-memory port, it would leave that
-# port's lock held, and every other writer into it (the plant's sensor samples to the test
-# process) would wait about 1 s or more for it (a plant tick of 1001 ms seen), which is not
-# the reaction such a test measures.
-UDP_LOOPBACK_ENV = {FAST_DDS_PROFILE_VARIABLE: str(config_file('fastdds_loopback.xml'))}
+# A process the tests kill or stop has no shared memory (config/fastdds_loopback.xml): SIGKILLed
+# or SIGSTOPped while it writes into a shared-memory port, its own or a peer's, it would leave
+# that port's lock held, and every other writer into it (the plant's sensor samples to the test
+# process) would wait about 1 s or more for it (a plant tick of 1001 ms seen), which is not the
+# reaction such a test measures.  Under LOCALHOST, rmw_fastrtps would add shared memory back.
+UDP_LOOPBACK_ENV = {FAST_DDS_PROFILE_VARIABLE: str(config_file('fastdds_loopback.xml')),
+                    'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT'}
 # What the plant publishes of the contract: the four sensors and the coil current.
 PLANT_TOPICS = tuple(topic for topic in topics.CONTRACT_TOPICS
                      if topics.PLANT_NODE in topic.publishers)
