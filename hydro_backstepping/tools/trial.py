@@ -9,9 +9,9 @@ compiles the simulation, which can take a minute) and the recorder has matched i
 then the controller node, and runs for ``--duration`` seconds of control counted from when the
 recorder has matched the controller's topics too.  A line per second shows the elapsed time,
 the controller's current |e|, its loop rate and state, and the commands the plant received.
-Then it stops the controller (which sends a last 0 N), the plant and the recorder, each by
-SIGINT to its process group, SIGTERM and SIGKILL after timeouts, also when the trial itself is
-interrupted with Ctrl-C, and writes the report.
+Then it stops the controller (which sends a last 0 N) and the plant together, then the
+recorder, each by SIGINT to its process group, SIGTERM and SIGKILL after timeouts, also when
+the trial itself is interrupted with Ctrl-C, and writes the report.
 ``--executor`` chooses the rclpy executor both nodes spin in.
 
 Every process runs in the output folder's ROS domain: ROS_AUTOMATIC_DISCOVERY_RANGE is
@@ -23,6 +23,7 @@ and the ROS logs), ``report.json`` and the PNG plots (not with ``--no-plots``).
 """
 
 import argparse
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 import itertools
 import os
@@ -371,10 +372,21 @@ class Trial:
                              RECORDER_MATCH_TIMEOUT, recorder)
 
     def close(self):
-        """Stop the controller, the plant and the recorder (in that order), then the monitor."""
-        for child in reversed(self.children):
-            timeouts = RECORDER_STOP_TIMEOUTS if child.name == 'recorder' else NODE_STOP_TIMEOUTS
-            print(f'stopped {child.name}: {child.stop(timeouts)}', flush=True)
+        """Stop the nodes together, then the recorder, then the monitor.
+
+        Each node ends with a bounded wait for its subscribers' acknowledgements (of the
+        controller's last 0 N; in lockstep, of what a lagging recorder has not taken yet),
+        which can last a Fast DDS heartbeat period: together, the two waits overlap.  The
+        recorder, stopped last, has the nodes' last messages when it drains and closes the bag.
+        """
+        nodes = [child for child in self.children if child.name != 'recorder']
+        with ThreadPoolExecutor(max_workers=max(1, len(nodes))) as pool:
+            endings = list(pool.map(Child.stop, nodes))
+        for child, ending in zip(nodes, endings, strict=True):
+            print(f'stopped {child.name}: {ending}', flush=True)
+        for child in self.children:
+            if child.name == 'recorder':
+                print(f'stopped recorder: {child.stop(RECORDER_STOP_TIMEOUTS)}', flush=True)
         self.executor.shutdown(timeout_sec=1.0)
         self.monitor.destroy_node()
 
