@@ -46,6 +46,7 @@ from hydro_backstepping.tools.share import config_file
 from support.nodes import UDP_LOOPBACK_ENV
 from support.polling import wait_for
 from support.ros_harness import NodeProcess, TestNode
+from support.trials import assert_complete
 
 PERIOD_NS = 1_000_000
 
@@ -270,84 +271,52 @@ def busy_loops(count, seconds_limit=600):
     return [subprocess.Popen([sys.executable, '-c', code]) for _ in range(count)]
 
 
-TRIAL_DURATION = 4  # [s] simulated: long enough for the default sine's start-up transient
-SHORT_TRIAL = 2  # [s] simulated, for a trial that is compared step by step, not settled
+TRIAL_SECONDS = 2  # [s] simulated: compared step by step, not settled (test_trial.py settles)
 
 
-def run_trial(folder, name, *arguments, duration=TRIAL_DURATION):
-    """Run a lockstep trial; return its report (None with ``--no-report``) and its bag's record."""
+def run_trial(folder, name, *arguments):
+    """Run a lockstep trial of TRIAL_SECONDS; return its report and its bag's record."""
     output = folder / name
-    process = NodeProcess('hydro_backstepping.tools.trial', '--duration', duration,
-                          '--output', output,
+    process = NodeProcess('hydro_backstepping.tools.trial', '--duration', TRIAL_SECONDS,
+                          '--output', output, '--no-plots',
                           *arguments, log_dir=folder, name=name).start()
     try:
         assert process.process.wait(600.0) == 0, process.output()
     finally:
         process.terminate()
-    report = output / 'report.json'
-    return (json.loads(report.read_text()) if report.exists() else None,
-            read_bag(output / 'bag'))
-
-
-def assert_complete(record, steps):
-    """Every control step in controller/status, every sensor tick on every stamped topic.
-
-    A tick the plant sent again (its answer was late) is in the bag twice, in order.
-    """
-    ticks = np.rint(record.status['time'] / 1e-3)
-    assert np.array_equal(ticks, np.arange(len(ticks)))
-    assert len(ticks) >= steps
-    for name, series in record.signals.items():
-        if series.stamp is not None:
-            assert np.all(np.diff(series.stamp) >= 0), name
-            stamps = np.unique(series.stamp)
-            assert np.array_equal(stamps, np.arange(len(stamps)) * 1_000_000), name
-            assert len(stamps) >= steps, name
+    return json.loads((output / 'report.json').read_text()), read_bag(output / 'bag')
 
 
 @pytest.fixture(scope='module')
 def lockstep_trials(tmp_path_factory):
+    """Run the default law beside two CPU hogs and the PID law on a quiet machine."""
     folder = tmp_path_factory.mktemp('lockstep')
-    quiet = run_trial(folder, 'quiet', '--no-plots')
     hogs = busy_loops(2)
-    try:  # compared with the quiet trial, which is compared with its twin
-        loaded = run_trial(folder, 'loaded', '--no-report', duration=SHORT_TRIAL)
+    try:
+        loaded = run_trial(folder, 'loaded')
     finally:
         for hog in hogs:
             hog.kill()
-    pid = run_trial(folder, 'pid', '--law', 'pid', '--no-plots', duration=SHORT_TRIAL)
-    return quiet, loaded, pid
+    return {'backstepping-beside-two-cpu-hogs': loaded,
+            'pid': run_trial(folder, 'pid', '--law', 'pid')}
 
 
 @pytest.mark.dds
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-@pytest.mark.parametrize('which, duration', [(0, TRIAL_DURATION), (2, SHORT_TRIAL)],
-                         ids=['backstepping', 'pid'])
-def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, which, duration):
+@pytest.mark.parametrize('which', ['backstepping-beside-two-cpu-hogs', 'pid'])
+def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, which):
+    """The twin is offline: two CPU hogs beside the trial change nothing but the wall time."""
     report, record = lockstep_trials[which]
     assert report['time_mode'] == 'lockstep'
     twin = report['offline_twin']
-    assert twin['steps'] >= 1000 * duration
+    assert twin['steps'] >= 1000 * TRIAL_SECONDS
     assert twin['max_force_difference'] == 0.0
     assert twin['max_error_difference'] == 0.0
-    assert_complete(record, 1000 * duration)
+    assert_complete(record, 1000 * TRIAL_SECONDS)
     assert report['real_time_factor'] > 0.0
-    if which == 0:
-        assert report['tracking']['rms_settled'] < 50e-6  # about 8 um offline
     assert report['plots'] == []  # --no-plots
     assert not list(Path(report['bag']).parent.glob('*.png'))
-
-
-@pytest.mark.dds
-@pytest.mark.slow
-@pytest.mark.timeout(1800)
-def test_two_cpu_hogs_change_nothing_but_the_wall_time(lockstep_trials):
-    (_, quiet), (_, loaded), _ = lockstep_trials
-    assert_complete(loaded, 1000 * SHORT_TRIAL)
-    steps = len(loaded.status['time'])
-    for field in ('force', 'tracking_error', 'lyapunov'):
-        assert np.array_equal(quiet.status[field][:steps], loaded.status[field]), field
 
 
 # Faults in lockstep over DDS ------------------------------------------------------------------
@@ -465,7 +434,7 @@ def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
     # Over UDP: stopped over shared memory, the recorder could stop its peers' publish() on its
     # port's lock for longer than the lockstep timeout (README).
     trial = node_process('hydro_backstepping.tools.trial', '--duration', 8, '--output', output,
-                         name='trial', env=UDP_LOOPBACK_ENV)
+                         '--no-plots', name='trial', env=UDP_LOOPBACK_ENV)
     wait_for('the first progress line', lambda: ' simulated in ' in trial.stdout_path.read_text()
              or trial.poll() is not None, 240.0)
     assert trial.poll() is None, trial.output()

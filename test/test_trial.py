@@ -31,7 +31,7 @@ from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE, TRIAL_TOPICS
 from hydro_backstepping.tools import analysis
 from hydro_backstepping.tools.recorder import Recorder
-from hydro_backstepping.tools.report import summary_lines, write_report
+from hydro_backstepping.tools.report import read_bag, summary_lines, write_report
 from hydro_backstepping.tools.share import SOURCE_ROOT
 from hydro_backstepping.tools.trial import parse_arguments, recorder_matched, trial_parameters
 
@@ -39,6 +39,7 @@ from support.nodes import SENSORS, message_type
 from support.polling import wait_for
 from support.ros_harness import NodeProcess
 from support.services import set_parameter
+from support.trials import assert_complete
 
 SETTLED_RMS_BOUND = 50e-6  # [m], see the module docstring
 STAMPED_TOPICS = {f'/{topic.name}': message_type(topic) for topic in SENSORS.values()}
@@ -136,14 +137,16 @@ def test_short_trial_bag_reads_back_complete(short_trial):
 @pytest.mark.dds
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_short_trial_converges_as_its_offline_twin(short_trial):
-    """After the transient the tracking error stays under SETTLED_RMS_BOUND (module docstring)."""
+def test_short_trial_equals_its_offline_twin_and_converges(short_trial):
+    """Every step in the bag, each the twin's; then the error stays under SETTLED_RMS_BOUND."""
     process, output = short_trial
     assert process.process.returncode == 0, process.output()
     report = json.loads((output / 'report.json').read_text())
     tracking = report['tracking']
     assert report['time_mode'] == 'lockstep' and tracking['duration'] > 3.0
-    assert report['offline_twin']['max_force_difference'] == 0.0
+    twin = report['offline_twin']
+    assert twin['max_force_difference'] == 0.0 and twin['max_error_difference'] == 0.0
+    assert_complete(read_bag(output / 'bag'), 4000)
     assert tracking['rms_settled'] < SETTLED_RMS_BOUND, (tracking, report['flags'])
     assert report['real_time_factor'] > 0.0  # the plant's diagnostics are in the bag
 
