@@ -223,6 +223,7 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
         # The burst holds this process's GIL: the 1 kHz sender pauses for as long.
         reaction('burst of 10000 commands -> current of the valid sender again',
                  recovered.time - burst_end, machine.limit(0.0, BURST_MARGIN))
+        settled = plant_values(tape, recovered.time)
         after = plant_values(tape, recovered.time + 1.0)
     received = int(after['commands_received']) - int(before['commands_received'])
     rejected = int(after['rejected_non_finite']) - int(before['rejected_non_finite'])
@@ -230,14 +231,16 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
     assert 0 < rejected <= 3 * 10000 // len(bad)
     assert limited <= 3 * 10000 // len(bad) + received - rejected
     assert received <= 10000 + 1000 * (time.monotonic() - burst_start) + 100
-    # The plant's own rate over the whole episode: the sensor periods of its wall time but
-    # those it missed.  (Its achieved_rate covers one diagnostics period, 100 ms: too short a
-    # sample beside a burst, 740 Hz seen in one.)  Half the rate: its executor takes each of
-    # the 10000 commands in a callback of its own, on a machine whose other core this process
-    # fills publishing them (736 Hz over the episode seen on a quiet machine).
-    wall = float(after['wall_time [s]']) - float(before['wall_time [s]'])
-    missed = int(after['sensor_period_overruns']) - int(before['sensor_period_overruns'])
+    # The plant's own rate in the second after the current came back: the sensor periods of
+    # its wall time but those it missed (its achieved_rate covers one diagnostics period,
+    # 100 ms).  Not during the burst: the plant then shares the CPUs with the process that
+    # publishes it and takes each command in a callback of its own, which on one core starves
+    # it (497 Hz over the whole episode seen there, 736 Hz on two quiet cores).  Half the rate,
+    # as the 1 kHz sender and the tapes of this process share them too.
+    wall = float(after['wall_time [s]']) - float(settled['wall_time [s]'])
+    missed = int(after['sensor_period_overruns']) - int(settled['sensor_period_overruns'])
     rate = (wall * SENSOR_RATE - missed) / wall
+    print(f'plant rate in the second after the burst: {rate:.0f} Hz')
     assert machine.rate_floor(SENSOR_RATE, 0.5) <= rate <= SENSOR_RATE, rate
     for key in SENSOR_TAPE:
         wait_for(f'501 {key} readings since the burst',
