@@ -42,6 +42,7 @@ from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_probl
 from hydro_backstepping.sim.simulation import Scenario
 from hydro_backstepping.tools.report import read_bag
 from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.twin import offline_twin
 
 from support.nodes import UDP_LOOPBACK_ENV
 from support.polling import wait_for
@@ -314,6 +315,12 @@ def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, w
     assert twin['max_force_difference'] == 0.0
     assert twin['max_error_difference'] == 0.0
     assert_complete(record, 1000 * TRIAL_SECONDS)
+    # The report compares force and tracking error; the Lyapunov function too, step by step.
+    params = (Path(report['bag']).parent / 'params.yaml').read_text()
+    trajectory = offline_twin(params, record.status)['trajectory']
+    steps = np.rint(record.status['time'] / 1e-3).astype(int)
+    assert np.array_equal(trajectory.status[steps, STATUS_FIELDS.index('lyapunov')],
+                          record.status['lyapunov'])
     assert report['real_time_factor'] > 0.0
     assert report['plots'] == []  # --no-plots
     assert not list(Path(report['bag']).parent.glob('*.png'))
