@@ -233,12 +233,12 @@ def start_feed(node_process):
 
 @pytest.fixture
 def running(start_controller, start_feed, ros_node):
-    """Start controller and feed; return (controller process, listener) once the law runs."""
+    """Start controller and feed together; return (process, listener) once the law runs."""
     def start(piston=False, **overrides):
         listener = Listener(ros_node, piston)
         process = start_controller(**overrides)
-        listener.wait_matched()
         start_feed()
+        listener.wait_matched()
         listener.wait('the first status', lambda: listener.statuses, timeout=15.0)
         listener.wait_for_state('running')
         return process, listener

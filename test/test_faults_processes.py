@@ -67,20 +67,23 @@ def wait_tracking(listener, seconds, timeout=40.0):
 
 @pytest.fixture
 def trial(node_process, ros_node, tmp_path, machine):
-    """Start recorder, plant and controller on the default configuration; wait for the law."""
+    """Start recorder, plant and controller on the default configuration; wait for the law.
+
+    All three at once: no test here counts what the bag holds of the first second, and each
+    process takes about a second to start.
+    """
     bag = tmp_path / 'bag'
+    listener = Listener(ros_node)
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, QOS),
+                           'diagnostics': diagnostics_topic()})
     recorder = node_process('hydro_backstepping.tools.recorder', '--output', bag, name='recorder')
+    plant = node_process('hydro_backstepping.nodes.plant_node', *PARAMS, name='plant')
+    controller = node_process('hydro_backstepping.nodes.controller_node', *PARAMS,
+                              env=UDP_LOOPBACK_ENV, name='controller')
     wait_for('the recorder', lambda: 'matched' in recorder.stdout_path.read_text()
              or recorder.poll() is not None or ros_node.node.count_subscribers(
                  'controller/status') > 0, 30.0)
-    listener = Listener(ros_node)
-    plant = node_process('hydro_backstepping.nodes.plant_node', *PARAMS, name='plant')
-    ros_node.wait_for_publishers('solenoid/current', timeout=30.0)
-    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, QOS),
-                           'diagnostics': diagnostics_topic()})
-    wait_for('the coil current', lambda: tape['current'], 10.0)
-    controller = node_process('hydro_backstepping.nodes.controller_node', *PARAMS,
-                              env=UDP_LOOPBACK_ENV, name='controller')
+    wait_for('the coil current', lambda: tape['current'], 30.0)
     listener.wait_matched(30.0)
     wait_tracking(listener, 1.0)
     return {'recorder': recorder, 'plant': plant, 'controller': controller, 'bag': bag,

@@ -52,17 +52,17 @@ CONTROLLER = {'control_rate': RATE, 'reference.kind': 'hold', 'reference.positio
 
 @pytest.fixture
 def holding(node_process, ros_node, tmp_path):
-    """Start the controller holding x = 0.15 m and the sensor feed; return a listener, a tape."""
+    """Start the controller holding x = 0.15 m and the feed at once; return listener, tape."""
     listener = Listener(ros_node)
+    tape = Tape(ros_node, {sensor: (topic.name, message_type(topic), QOS)
+                           for sensor, topic in SENSORS.items()})
     overrides = tmp_path / 'controller.yaml'
     overrides.write_text('backstepping_controller:\n  ros__parameters:\n'
                          + ''.join(f'    {name}: {value}\n' for name, value in CONTROLLER.items()))
     node_process('hydro_backstepping.nodes.controller_node', '--ros-args', '--params-file',
                  config_file(), '--params-file', overrides, name='controller')
-    listener.wait_matched()
     start_feed(node_process, RATE, name='feed')
-    tape = Tape(ros_node, {sensor: (topic.name, message_type(topic), QOS)
-                           for sensor, topic in SENSORS.items()})
+    listener.wait_matched()
     tape.wait_matched()
     listener.wait('1 s of statuses', lambda: len(listener.statuses) >= RATE, timeout=20.0)
     return listener, tape
