@@ -116,9 +116,13 @@ def test_process_ignoring_sigterm_is_aborted_with_its_stacks_and_its_shared_memo
     assert 'Fatal Python error: Aborted' in stacks and 'float64_talker.py' in stacks, stacks
 
     removed = remove_orphaned_shm(held)
+    # A live peer that still sends to the dead talker's ports (until its lease runs out) opens
+    # them again, and Fast DDS creates a port it opens: such a file is back, and in use.
+    back = {path for path in removed if path.exists()}
     families_in_use = {shm_family(path) for path in shm_files_in_use()}
     assert removed, f'none of {sorted(held)} was removed; in use: {sorted(families_in_use)}'
-    assert not any(path.exists() for path in removed)
+    assert all(path.name.startswith('fastrtps_port') and shm_family(path) in families_in_use
+               for path in back), f'removed, yet still there and unused: {sorted(back)}'
     for kept in held - removed:  # a live process (the test node) still uses these
         assert shm_family(kept) in families_in_use
 
