@@ -152,10 +152,10 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
     tape.wait_matched()
     force = 10.0
     commanded = force * CURRENT_PER_NEWTON  # [A]
-    last_sent = []
+    sent = []  # send times
 
     def make(index):
-        last_sent[:] = [time.monotonic()]
+        sent.append(time.monotonic())
         return Float64(data=force)
 
     def near(amperes, tolerance=5e-3):
@@ -167,12 +167,21 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
                                   COMMAND_QOS):
         tape.wait_first('current', near(commanded), time.monotonic(), 'the commanded current',
                         timeout=30.0)
-    stopped = last_sent[0]
+    stopped = sent[-1]
     dropped = tape.wait_first('current', near(0.0, 0.05), stopped, 'the current at 0 A',
                               timeout=10.0).time
     # The upper slack covers the delivery of the current to this process, which a busy 2-core
     # machine holds up by 0.1 s at times; test_command_gate.py times the watchdog itself.
-    assert timeout - 0.005 < dropped - stopped < machine.limit(timeout, 0.2)
+    assert dropped - stopped < machine.limit(timeout, 0.2)
+    # Not early, unless this 1 kHz sender paused past the timeout just before its last command
+    # (seen once, quiet: the current at 0 A 8.7 ms after it): the plant then tripped in the
+    # pause, before that command came.
+    pause = max(later - earlier for earlier, later in zip(sent, sent[1:], strict=False)
+                if later > stopped - 0.1)
+    print(f'current at 0 A {1e3 * (dropped - stopped):.1f} ms after the last command; the '
+          f"sender's longest pause in its last 0.1 s {1e3 * pause:.1f} ms")
+    if pause < timeout - 0.005:
+        assert dropped - stopped > timeout - 0.005
     values, level = diagnostics(ros_node)
     # At least the trip of the stop: the test's 1 kHz sender can pause past 50 ms when busy.
     assert values['watchdog_active'] == 'true' and int(values['watchdog_trips']) >= 1
