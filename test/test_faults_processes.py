@@ -112,9 +112,9 @@ def stop_recorder_and_read(trial, sig):
     counts = read_bag(trial['bag'])
     print(f'bag: {counts}')
     assert {f'/{topic.name}' for topic in TRIAL_TOPICS} <= set(counts)
-    # Not asserted: that every topic has messages.  Here the recorder, started first as the
-    # trial starts it, at times records none of a node started after it (sensors or
-    # controller topics); test_trial checks completeness of a whole trial.
+    # Not asserted: that every topic has messages.  A recorder that matches a node late (seen
+    # when it was started first, as the trial starts it, and the nodes after it) at times
+    # records none of that node's topics; test_trial checks completeness of a whole trial.
     return counts
 
 
