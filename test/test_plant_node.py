@@ -173,6 +173,7 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
     # The upper slack covers the delivery of the current to this process, which a busy 2-core
     # machine holds up by 0.1 s at times; test_command_gate.py times the watchdog itself.
     assert dropped - stopped < machine.limit(timeout, 0.2)
+    earliest = timeout - 0.005  # [s] from the last command to the current at 0 A
     # Not early, unless this 1 kHz sender paused past the timeout just before its last command
     # (seen once, quiet: the current at 0 A 8.7 ms after it): the plant then tripped in the
     # pause, before that command came.
@@ -180,8 +181,8 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
                 if later > stopped - 0.1)
     print(f'current at 0 A {1e3 * (dropped - stopped):.1f} ms after the last command; the '
           f"sender's longest pause in its last 0.1 s {1e3 * pause:.1f} ms")
-    if pause < timeout - 0.005:
-        assert dropped - stopped > timeout - 0.005
+    if pause < earliest:
+        assert dropped - stopped > earliest
     values, level = diagnostics(ros_node)
     # At least the trip of the stop: the test's 1 kHz sender can pause past 50 ms when busy.
     assert values['watchdog_active'] == 'true' and int(values['watchdog_trips']) >= 1
