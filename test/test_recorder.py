@@ -7,7 +7,9 @@ import time
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 import pytest
+import rclpy
 from rclpy.duration import Duration, Infinite
+from rclpy.event_handler import QoSSubscriptionEventType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import QosDurability, QosHistory, QosReliability, QosTime
 from rosbags.rosbag2 import Reader
@@ -24,6 +26,8 @@ from hydro_backstepping.nodes.topics import (
 )
 from hydro_backstepping.tools.recorder import (
     TYPESTORE,
+    BagWriter,
+    Recorder,
     bag_qos,
     message_class,
 )
@@ -233,6 +237,30 @@ def test_bag_qos_writes_durations_as_rmw_time():
                                                  QosDurability.TRANSIENT_LOCAL)
     assert qos.deadline == QosTime(9223372036, 854775807)
     assert qos.lifespan == QosTime(0, 0)
+
+
+@pytest.mark.dds
+def test_the_recorder_reads_lost_counts_without_a_message_lost_callback(tmp_path):
+    """A message-lost callback deadlocks rmw_fastrtps 8.4 under a flood of losses.
+
+    So no subscription of the recorder has a message-lost event handler, and the counts come
+    from events no executor waits on (recorder.LostMessages): nothing lost with no publisher.
+    """
+    rclpy.init()
+    bag = BagWriter(tmp_path / 'bag')
+    recorder = Recorder(bag)
+    try:
+        subscriptions = list(recorder.subscriptions)
+        message_lost = QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST
+        assert len(subscriptions) == len(TRIAL_TOPICS)
+        assert not [subscription.topic_name for subscription in subscriptions
+                    for handler in subscription.event_handlers
+                    if handler.event_type == message_lost]
+        assert recorder.lost_messages() == {}
+    finally:
+        bag.close()
+        recorder.destroy_node()
+        rclpy.try_shutdown()
 
 
 def test_a_best_effort_publisher_is_recorded_after_resubscribing(node_process, ros_node, tmp_path):

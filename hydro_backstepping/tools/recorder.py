@@ -22,6 +22,7 @@ stdout: ``matched TOPIC: N publisher(s)`` when a subscription matches a publishe
 end one JSON line: messages written per topic, what the middleware reported lost per topic (a
 sample the recorder missed that its publisher no longer held for resending, or one published
 before the subscription matched), the peak writer backlog and the mean callback time.
+stderr: a WARN line with the totals lost so far, at most every ``LOST_POLL`` s, when they grew.
 A recorder not scheduled for longer than about 70 ms loses samples so: over shared memory its
 port holds 512 messages (70 ms of the trial topics' 7000 a second) and the nodes keep 10 of a
 topic for resending.  Paused (SIGSTOP) three times for 0.2 s mid-trial, it reported 375-377
@@ -52,7 +53,8 @@ import struct
 import threading
 import time
 
-from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.event_handler import QoSSubscriptionEventType, SubscriptionEventCallbacks
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import (
@@ -75,6 +77,7 @@ from hydro_backstepping.nodes.topics import (
 )
 
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
+LOST_POLL = 1.0  # [s] how often the middleware's counts of lost messages are read
 SUBSCRIPTION_HISTORY = 20000  # samples per topic held until the executor takes them
 WRITER_POLL = 0.1  # [s] how long the writer thread waits for a message before checking stop
 DRAIN_QUIET = 0.1  # [s] on stop, spin until no message arrived for this long ...
@@ -159,6 +162,36 @@ class BagWriter:
         self._writer.close()
 
 
+class LostMessages:
+    """The middleware's count of the messages one subscription lost, read when asked.
+
+    Read from a message-lost event of the subscription that no executor waits on and that has
+    no callback, not from a ``message_lost`` event callback.  With a callback, rmw_fastrtps
+    8.4 (Jazzy) has the DDS reader deliver each loss under its own lock and then take the
+    event's lock, while the executor takes the event under the event's lock and then, when
+    the loss it was told of is already taken, the reader's: a lock-order inversion
+    (ros2/rmw_fastrtps#890, fixed after 8.4).  Under a flood of losses that deadlocked the
+    recorder with the GIL held: no signal was handled and the bag stayed open (2 of 2 runs of
+    300 pauses beside two CPU hogs; once in the test suite).  Without a callback the reader
+    never calls into the event, and a read takes the reader's own count under the two locks
+    in order.
+    """
+
+    def __init__(self, subscription):
+        with subscription.handle:
+            self._event = rclpy_implementation.EventHandle(
+                subscription.handle, QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST)
+
+    def total(self):
+        """Messages lost since the subscription was made."""
+        with self._event:
+            return self._event.take_event().total_count
+
+    def destroy(self):
+        """Release the event (before its subscription)."""
+        self._event.destroy_when_not_in_use()
+
+
 class Recorder(Node):
     """Subscribes to ``topics`` from the start and feeds a ``BagWriter``.
 
@@ -172,7 +205,9 @@ class Recorder(Node):
         self._simulated_time = simulated_time
         self._newest_stamp = 0  # [ns] newest header stamp seen, in simulated time
         self.bag = bag
-        self.lost = {}
+        self._lost = {}  # LostMessages of each topic's subscription
+        self._lost_by_replaced = {}  # messages lost by subscriptions made again best effort
+        self._lost_logged = {}  # the totals of the last log line
         self.callback_time = 0.0  # [s] total time spent in message callbacks
         self.callback_count = 0
         self._topics = {self.resolve_topic_name(t.name): t for t in topics}
@@ -182,6 +217,7 @@ class Recorder(Node):
         for name in self._topics:
             self._subscribe(name, ReliabilityPolicy.RELIABLE)
         self.create_timer(RESUBSCRIBE_PERIOD, self._resubscribe_best_effort)
+        self.create_timer(LOST_POLL, self._report_lost)
 
     def _subscribe(self, name, reliability):
         topic = self._topics[name]
@@ -189,16 +225,16 @@ class Recorder(Node):
         # this recorder matches their writers late.  The controller's settings always are.
         durable = topic == CONTROLLER_SETTINGS or (self._simulated_time
                                                    and topic.type != DIAGNOSTICS.type)
-        self._subscriptions_by_topic[name] = self.create_subscription(
+        subscription = self._subscriptions_by_topic[name] = self.create_subscription(
             message_class(topic.type), name, self._make_callback(name),
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_HISTORY,
                        reliability=reliability,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
                        else DurabilityPolicy.VOLATILE),
             raw=True, event_callbacks=SubscriptionEventCallbacks(
-                message_lost=self._make_lost_callback(name),
                 matched=self._make_matched_callback(name),
                 incompatible_qos=lambda _: self._incompatible.add(name)))
+        self._lost[name] = LostMessages(subscription)
 
     def _resubscribe_best_effort(self):
         for name in list(self._incompatible):
@@ -208,6 +244,8 @@ class Recorder(Node):
                 continue
             self.get_logger().warning(f'{name}: a publisher offers best effort only; '
                                       f'recording it best effort (messages may be lost)')
+            self._lost_by_replaced[name] = self.lost_messages().get(name, 0)
+            self._lost.pop(name).destroy()
             self.destroy_subscription(self._subscriptions_by_topic[name])
             self._subscribe(name, ReliabilityPolicy.BEST_EFFORT)
 
@@ -245,12 +283,26 @@ class Recorder(Node):
             self.callback_count += 1
         return on_message
 
-    def _make_lost_callback(self, name):
-        def on_lost(info):
-            self.lost[name] = info.total_count
-            self.get_logger().warning(f'{name}: {info.total_count} message(s) lost by the '
-                                      f'middleware', throttle_duration_sec=1.0)
-        return on_lost
+    def lost_messages(self):
+        """Messages the middleware reported lost so far, per topic that lost any."""
+        totals = {name: self._lost_by_replaced.get(name, 0) + lost.total()
+                  for name, lost in self._lost.items()}
+        return {name: total for name, total in totals.items() if total}
+
+    def _report_lost(self):
+        """Log one line when the middleware lost messages since the last line."""
+        lost = self.lost_messages()
+        if lost != self._lost_logged:
+            self._lost_logged = lost
+            self.get_logger().warning('messages lost by the middleware so far: ' + ', '.join(
+                f'{name} {total}' for name, total in lost.items()))
+
+    def destroy_node(self):
+        """Release the message-lost events, then destroy the node."""
+        for lost in self._lost.values():
+            lost.destroy()
+        self._lost.clear()
+        return super().destroy_node()
 
     @staticmethod
     def _make_matched_callback(name):
@@ -319,11 +371,12 @@ def main(args=None):
         finally:
             recorder.add_silent_topics()
             bag.close()
+            lost = recorder.lost_messages()
             executor.shutdown(timeout_sec=1.0)
             recorder.destroy_node()
     summary = {
         'bag': str(options.output), 'seconds': round(elapsed, 3), 'counts': bag.counts(),
-        'lost': recorder.lost, 'peak_backlog': bag.peak_backlog,
+        'lost': lost, 'peak_backlog': bag.peak_backlog,
         'mean_callback_us': round(1e6 * recorder.callback_time
                                   / max(recorder.callback_count, 1), 2)}
     print(json.dumps(summary), flush=True)
