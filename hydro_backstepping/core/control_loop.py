@@ -35,8 +35,8 @@ LATE_PERIOD = 1.5  # a step more than this many periods after the previous one i
 STALE_PERIODS = 5  # default: a sample older than this many periods is stale
 # Defaults from ``python -m benchmarks resume``: of the policies measured, bridging late samples
 # with the last command for up to 0.1 s and re-seeding the estimator at every resume gives the
-# smallest excursion from the running reference (mean 7.2 mm over losses up to 0.5 s, against
-# 11.5 mm for 0 N at once and an in-place resume).
+# smallest excursion from the running reference (mean 7.5 mm over losses up to 0.5 s, against
+# 11.4 mm for 0 N at once and an in-place resume).
 RESTART_PERIODS = 0  # default: a longer hold restarts the controller from the measured state
 COAST_LIMIT = 0.1  # [s] default: late samples keep the last command this long, then 0 N
 
