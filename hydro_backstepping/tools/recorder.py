@@ -175,17 +175,20 @@ class LostMessages:
     300 pauses beside two CPU hogs; once in the test suite).  Without a callback the reader
     never calls into the event, and a read takes the reader's own count under the two locks
     in order.
+
+    ``earlier`` is what the subscriptions this one replaced lost: the count goes on from there.
     """
 
-    def __init__(self, subscription):
+    def __init__(self, subscription, earlier=0):
+        self._earlier = earlier
         with subscription.handle:
             self._event = rclpy_implementation.EventHandle(
                 subscription.handle, QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST)
 
     def total(self):
-        """Messages lost since the subscription was made."""
+        """Messages lost since the first subscription of the topic was made."""
         with self._event:
-            return self._event.take_event().total_count
+            return self._earlier + self._event.take_event().total_count
 
     def destroy(self):
         """Release the event (before its subscription)."""
@@ -206,7 +209,6 @@ class Recorder(Node):
         self._newest_stamp = 0  # [ns] newest header stamp seen, in simulated time
         self.bag = bag
         self._lost = {}  # LostMessages of each topic's subscription
-        self._lost_by_replaced = {}  # messages lost by subscriptions made again best effort
         self._lost_logged = {}  # the totals of the last log line
         self.callback_time = 0.0  # [s] total time spent in message callbacks
         self.callback_count = 0
@@ -219,7 +221,7 @@ class Recorder(Node):
         self.create_timer(RESUBSCRIBE_PERIOD, self._resubscribe_best_effort)
         self.create_timer(LOST_POLL, self._report_lost)
 
-    def _subscribe(self, name, reliability):
+    def _subscribe(self, name, reliability, lost_earlier=0):
         topic = self._topics[name]
         # In simulated time the trial topics are durable (but diagnostics): from t = 0 even if
         # this recorder matches their writers late.  The controller's settings always are.
@@ -234,7 +236,7 @@ class Recorder(Node):
             raw=True, event_callbacks=SubscriptionEventCallbacks(
                 matched=self._make_matched_callback(name),
                 incompatible_qos=lambda _: self._incompatible.add(name)))
-        self._lost[name] = LostMessages(subscription)
+        self._lost[name] = LostMessages(subscription, lost_earlier)
 
     def _resubscribe_best_effort(self):
         for name in list(self._incompatible):
@@ -244,10 +246,11 @@ class Recorder(Node):
                 continue
             self.get_logger().warning(f'{name}: a publisher offers best effort only; '
                                       f'recording it best effort (messages may be lost)')
-            self._lost_by_replaced[name] = self.lost_messages().get(name, 0)
-            self._lost.pop(name).destroy()
+            replaced = self._lost.pop(name)
+            lost_earlier = replaced.total()
+            replaced.destroy()
             self.destroy_subscription(self._subscriptions_by_topic[name])
-            self._subscribe(name, ReliabilityPolicy.BEST_EFFORT)
+            self._subscribe(name, ReliabilityPolicy.BEST_EFFORT, lost_earlier)
 
     def _connection(self, name):
         """Return the connection of ``name``, made at its first message with the offered QoS."""
@@ -285,8 +288,7 @@ class Recorder(Node):
 
     def lost_messages(self):
         """Messages the middleware reported lost so far, per topic that lost any."""
-        totals = {name: self._lost_by_replaced.get(name, 0) + lost.total()
-                  for name, lost in self._lost.items()}
+        totals = {name: lost.total() for name, lost in self._lost.items()}
         return {name: total for name, total in totals.items() if total}
 
     def _report_lost(self):
