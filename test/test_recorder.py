@@ -272,8 +272,10 @@ def test_a_best_effort_publisher_is_recorded_after_resubscribing(node_process, r
     recorder = start_recorder(node_process, bag)
     best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     publisher = ros_node.node.create_publisher(Float64, 'solenoid/current', best_effort)
-    wait_for('the recorder to match the publisher', lambda: 'matched /solenoid/current:' in (
-        recorder.stdout_path.read_text()), 10.0, seen=recorder.output)
+    # Each side discovers the other on its own: publish once both have matched.
+    wait_for('the recorder and the publisher to match', lambda: 'matched /solenoid/current:' in (
+        recorder.stdout_path.read_text()) and publisher.get_subscription_count() > 0, 10.0,
+        seen=recorder.output)
     for index in range(200):
         publisher.publish(Float64(data=float(index)))
         time.sleep(1e-3)
