@@ -4,10 +4,11 @@
   backstepping at 1 kHz on the true plant with realistic sensors) over ``duration``, the
   median of five runs and their range (timing on a shared machine swings between runs);
 - time per call [us], best of several ``timeit`` repeats, of the law (``evaluate_law`` at
-  mid stroke, holding pressures, on the reference at t = 2.3 s), a full controller step, the
-  true plant's ``advance`` over 1 ms (compiled, and the same functions uncompiled through
-  numba's ``py_func``), the matched plant's ``advance``, the estimator update, the sensor
-  model and the reference samples; each also as a share of the 1 ms period;
+  mid stroke, holding pressures, on the reference at t = 2.3 s, and ``CompiledLaw``, the same
+  compiled, as the controller runs it), a full controller step, the true plant's ``advance``
+  over 1 ms (compiled, and the same functions uncompiled through numba's ``py_func``), the
+  matched plant's ``advance``, the estimator update, the sensor model and the reference
+  samples; each also as a share of the 1 ms period;
 - a cProfile of a short simulation: the top functions by own time.
 
 Run ``python -m benchmarks speed [--quick] [--output PATH]``.
@@ -24,7 +25,7 @@ import timeit
 import numba
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping.core.backstepping import BacksteppingGains, evaluate_law
+from hydro_backstepping.core.backstepping import BacksteppingGains, CompiledLaw, evaluate_law
 from hydro_backstepping.core.estimation import EstimatorOptions, StateEstimator
 from hydro_backstepping.core.model import ModelState
 from hydro_backstepping.core.parameters import ModelParameters
@@ -75,6 +76,7 @@ def component_timings(quick):
     model = ModelParameters()
     start, state, measurement, reference = typical_inputs(model)
     gains = BacksteppingGains.default(model)
+    law = CompiledLaw(model, gains)
     controller, _, _ = Scenario().build()
     controller.step(0.0, measurement)
     steps = iter(range(1, 10 ** 9))
@@ -87,6 +89,7 @@ def component_timings(quick):
     timings = {
         'law (evaluate_law)': microseconds_per_call(
             lambda: evaluate_law(model, gains, state, reference), repeats),
+        'law (CompiledLaw)': microseconds_per_call(lambda: law(state, reference), repeats),
         'controller step': microseconds_per_call(
             lambda: controller.step(next(steps) * PERIOD, measurement), repeats),
         'estimator update': microseconds_per_call(

@@ -7,9 +7,11 @@ from hypothesis import given, settings, strategies
 import numpy as np
 import pytest
 
+from hydro_backstepping.core import backstepping
 from hydro_backstepping.core.backstepping import (
     BacksteppingGains,
     BacksteppingTuning,
+    CompiledLaw,
     backstepping_law,
     evaluate_law,
     force_step,
@@ -178,6 +180,47 @@ def test_weights_change_the_law():
     weighted = evaluate_law(MODEL, WEIGHTED, state, reference).force
     paper = evaluate_law(MODEL, PAPER, state, reference).force
     assert not math.isclose(weighted, paper, rel_tol=1e-3)
+
+
+@pytest.mark.parametrize('gains', [WEIGHTED, PAPER], ids=['weighted', 'paper'])
+def test_the_compiled_law_is_evaluate_law(gains):
+    """What the controller runs, the law compiled by numba, gives evaluate_law's floats."""
+    compiled = CompiledLaw(MODEL, gains)
+    rng = np.random.default_rng(21)
+    for state in random_states(MODEL, 200, seed=22):
+        reference = PolynomialReference.random(rng, MODEL).sample(0.0)
+        assert_close(compiled(state, reference), evaluate_law(MODEL, gains, state, reference),
+                     1e-12, 'compiled law')
+
+
+@pytest.mark.parametrize('fixed_by_recompiling', [True, False])
+def test_a_compiled_law_that_differs_is_recompiled_once_then_refused(
+        monkeypatch, fixed_by_recompiling):
+    """A compiled law from numba's cache may predate an edit of the model (its key: one file).
+
+    Construction compares it with evaluate_law: it recompiles once when they differ, and a law
+    that still differs is an error, not a controller running other equations.
+    """
+    class StaleLaw:
+        recompiles = 0
+
+        def __call__(self, model, gains, state, reference):
+            output = evaluate_law(MODEL, WEIGHTED, state, reference)
+            if fixed_by_recompiling and self.recompiles:
+                return output
+            return output._replace(force=output.force + 1e-3)
+
+        def recompile(self):
+            self.recompiles += 1
+
+    stale = StaleLaw()
+    monkeypatch.setattr(backstepping, '_compiled_law', stale)
+    if fixed_by_recompiling:
+        CompiledLaw(MODEL, WEIGHTED)
+    else:
+        with pytest.raises(RuntimeError, match='differs from evaluate_law'):
+            CompiledLaw(MODEL, WEIGHTED)
+    assert stale.recompiles == 1
 
 
 @pytest.mark.parametrize('state', [

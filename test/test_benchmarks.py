@@ -70,7 +70,7 @@ def test_speed_quick_writes_timings_and_profile(tmp_path):
     assert report['benchmark'] == 'simulator_speed' and report['quick'] is True
     for key in ('real_time_factor', 'simulated_step_us', 'numba_speedup'):
         assert math.isfinite(report[key]) and report[key] > 0.0
-    assert {'law (evaluate_law)', 'estimator update', 'reference Sine',
+    assert {'law (evaluate_law)', 'law (CompiledLaw)', 'estimator update', 'reference Sine',
             'true plant advance 1 ms (numba)',
             'true plant advance 1 ms (py_func)'} <= report['component_us'].keys()
     assert len(report['profile_top']) == 10

@@ -1,4 +1,5 @@
 """The paper and the controller: model, laws, references, estimation, the control loop.
 
-Plain Python and numpy; nothing here imports rclpy or another layer of the package.
+Plain Python, numpy and numba (the compiled law); nothing here imports rclpy or another layer
+of the package.
 """

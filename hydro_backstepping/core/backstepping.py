@@ -27,13 +27,22 @@ proof goes through when the cross terms become r/c_f in (39), (c_f/c_z) eta_f in
 
 and V-dot = -k1 r^2 - k2 c_f eta_f^2 - k3 c_z eta_z^2 - k4 c_1 eta_1^2.  All weights equal to
 one give the paper's law exactly.
+
+Compiled.  The functions of the law are plain Python (they take complex numbers for the
+complex-step checks) and ``register_jitable``: :class:`CompiledLaw` is the same code compiled
+with numba into one function, which the controller runs.
 """
 
-from dataclasses import dataclass, field, fields
+from dataclasses import astuple, dataclass, field, fields
 import math
 from typing import NamedTuple
 
+import numba
+from numba.extending import register_jitable
+import numpy as np
+
 from hydro_backstepping.core.model import (
+    ModelState,
     check_domain,
     guarded_pressure_span,
     leakage_flows,
@@ -242,6 +251,7 @@ class ModelSignals(NamedTuple):
     xi: tuple  # xi, xi-dot (50), (77)
 
 
+@register_jitable
 def model_signals(model, state):
     """Evaluate the model's signals and the time derivatives the law needs.
 
@@ -329,6 +339,7 @@ class PistonStep(NamedTuple):
     desired_force: tuple  # F_d, F_d-dot, F_d-ddot, F_d^(3) (35), (40), (53), (75)
 
 
+@register_jitable
 def piston_step(model, gains, signals, reference, integral=(0.0, 0.0),
                 compensation=(0.0, 0.0, 0.0, 0.0)):
     """Desired valve force (35) and its first three time derivatives (40), (53), (75).
@@ -373,6 +384,7 @@ class ForceStep(NamedTuple):
     desired_spool_function: tuple  # f_d, f_d-dot, f_d-ddot (39), (52), (74)
 
 
+@register_jitable
 def force_step(gains, signals, piston):
     """Desired spool function f_d (39) and its derivatives (52), (74)."""
     k2, force_weight = gains.k2, gains.force_weight
@@ -396,6 +408,7 @@ class SpoolStep(NamedTuple):
     desired_spool_velocity: tuple  # z-dot_d, z-ddot_d (51), (73)
 
 
+@register_jitable
 def spool_step(model, gains, signals, state, force):
     """Desired spool velocity (51) and its time derivative (73)."""
     z, w = state[4], state[5]
@@ -448,6 +461,7 @@ def backstepping_law(model, gains, state, reference):
     return evaluate_law(model, gains, state, reference)
 
 
+@register_jitable
 def evaluate_law(model, gains, state, reference, integral=(0.0, 0.0),
                  compensation=(0.0, 0.0, 0.0, 0.0)):
     """:func:`backstepping_law` without the domain check (also takes complex numbers).
@@ -458,6 +472,7 @@ def evaluate_law(model, gains, state, reference, integral=(0.0, 0.0),
     return law_with_signals(model, gains, state, reference, integral, compensation)[0]
 
 
+@register_jitable
 def law_with_signals(model, gains, state, reference, integral=(0.0, 0.0),
                      compensation=(0.0, 0.0, 0.0, 0.0)):
     """:func:`evaluate_law` and the :class:`ModelSignals` it was computed from."""
@@ -481,3 +496,45 @@ def law_with_signals(model, gains, state, reference, integral=(0.0, 0.0),
                       + gains.velocity_weight * eta_1 ** 2)  # (60), weighted
     return (BacksteppingOutput(u, piston.error[0], r, eta_f, eta_z, eta_1, zeta, lyapunov),
             signals)
+
+
+@numba.njit(cache=True, nogil=True)
+def _compiled_law(model, gains, state, reference):
+    return evaluate_law(model[0], gains[0], state, reference)
+
+
+def _record(parameters):
+    """Return the fields of a dataclass of floats as a numpy record, which numba reads by name."""
+    dtype = np.dtype([(f.name, np.float64) for f in fields(parameters)])
+    return np.array([astuple(parameters)], dtype=dtype)
+
+
+class CompiledLaw:
+    """:func:`evaluate_law` of ``model`` and ``gains``, compiled: call it with (state, reference).
+
+    The same arithmetic as the plain functions, a few times faster per call (``python -m
+    benchmarks speed``).  numba caches the machine code on disk and keys it on this file only:
+    a cache built before an edit of :mod:`~hydro_backstepping.core.model` would go on running
+    the old model, so construction compares the two at an operating point and rebuilds the
+    compiled law once when they differ.
+    """
+
+    def __init__(self, model, gains):
+        self._model, self._gains = _record(model), _record(gains)
+        x = 0.5 * model.cylinder_length
+        state = ModelState(x, 0.01, *holding_pressures(model), 1e-5, 1e-3)
+        reference = (x + 1e-3, 0.02, 0.1, 1.0, 10.0, 100.0)
+        expected = evaluate_law(model, gains, state, reference)
+        if not self._agrees(self(state, reference), expected):
+            _compiled_law.recompile()
+            if not self._agrees(self(state, reference), expected):
+                raise RuntimeError('the compiled backstepping law differs from evaluate_law')
+
+    @staticmethod
+    def _agrees(compiled, expected):
+        return all(math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+                   for a, b in zip(compiled, expected, strict=True))
+
+    def __call__(self, state, reference):
+        """Return the BacksteppingOutput at ``state`` and ``reference`` (no domain check)."""
+        return _compiled_law(self._model, self._gains, state, reference)

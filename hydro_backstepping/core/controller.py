@@ -32,7 +32,7 @@ so the cylinder holds, and says why in ``fault``.  The force is limited to the s
 import math
 from typing import NamedTuple
 
-from hydro_backstepping.core.backstepping import evaluate_law
+from hydro_backstepping.core.backstepping import CompiledLaw
 from hydro_backstepping.core.estimation import StateEstimator
 from hydro_backstepping.core.extensions import (
     EXTENDED_LAWS,
@@ -133,15 +133,15 @@ class TrackingController:
         self._start_time = None
         self._applied_force = 0.0
         self._last_state = None
-        self._law_gains = self._gains_of_law()
+        self._use_gains_of_law()
         self._extension_gains = ExtensionGains() if extension_gains is None else extension_gains
         self._estimates = initial_estimates(model)
 
-    def _gains_of_law(self):
-        """Gains the law evaluates with: the paper form drops every weight to one."""
-        if self._law == 'backstepping_paper':
-            return self._backstepping_gains.paper_form()
-        return self._backstepping_gains
+    def _use_gains_of_law(self):
+        """Set the gains the law evaluates with (the paper form drops every weight to one)."""
+        gains = self._backstepping_gains
+        self._law_gains = gains.paper_form() if self._law == 'backstepping_paper' else gains
+        self._compiled_law = CompiledLaw(self.model, self._law_gains)
 
     @property
     def law(self):
@@ -215,7 +215,7 @@ class TrackingController:
             self._extension_gains = extension_gains
         if backstepping_gains is not None:
             self._backstepping_gains = backstepping_gains
-        self._law_gains = self._gains_of_law()
+        self._use_gains_of_law()
         if pid_gains is not None:
             self._pid.swap_gains(pid_gains)
         if reference is not None:
@@ -336,7 +336,7 @@ class TrackingController:
                     model, self._law_gains, self._extension_gains, law_state, reference,
                     self._observed(self._estimates), self._law)
             else:
-                errors = evaluate_law(model, self._law_gains, law_state, reference)
+                errors = self._compiled_law(law_state, reference)
             if not errors.zeta > 0.0:
                 fault = FAULT_ZETA
         except ModelDomainError:

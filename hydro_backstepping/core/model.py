@@ -9,11 +9,15 @@ the appendix (76)-(81) expands by hand and which appear here as a Hessian.
 
 All functions take plain floats and use only arithmetic, ``sqrt`` and ``exp`` looked up in this
 module, so the same code evaluates on complex numbers for complex-step checks of every
-derivative.
+derivative.  Those the law needs are also ``register_jitable``: called from Python they are
+these plain functions, and numba compiles them into the compiled law
+(:class:`hydro_backstepping.core.backstepping.CompiledLaw`).
 """
 
 from math import ceil, exp, isfinite, sqrt
 from typing import NamedTuple
+
+from numba.extending import register_jitable
 
 PRESSURE_GUARD = 0.01  # fraction of PS - PT kept between a guarded pressure and PT or PS
 
@@ -60,6 +64,7 @@ def guarded_pressure_span(model):
     return model.tank_pressure + guard, model.supply_pressure - guard
 
 
+@register_jitable
 def _logistic(model, spool_position):
     """Return sigma = e^{gz} / (e^{gz} + 1), evaluated without overflow."""
     argument = model.flow_smoothing * spool_position
@@ -86,6 +91,7 @@ class SmoothFlow(NamedTuple):
     rod_dpp: float
 
 
+@register_jitable
 def smooth_flow(model, spool_position, piston_pressure, rod_pressure):
     """Evaluate fsP, fsR of eqs. (19)-(26) and their first and second partial derivatives.
 
@@ -128,6 +134,7 @@ def smooth_flow(model, spool_position, piston_pressure, rod_pressure):
         dd_rod_to_tank * sigma + dd_supply_to_rod * sigma_rod)  # d2 fsR / d PR2
 
 
+@register_jitable
 def leakage_flows(model, piston_velocity, piston_pressure, rod_pressure):
     """Return NP, NR of eqs. (21)-(22) [m^3/s]: displacement and leakage flows."""
     internal = model.internal_leakage * (piston_pressure - rod_pressure)
@@ -138,6 +145,7 @@ def leakage_flows(model, piston_velocity, piston_pressure, rod_pressure):
     return piston_side, rod_side
 
 
+@register_jitable
 def pressure_rates(model, state, flow=None, leakage=None):
     """Return dPP/dt, dPR/dt of the smooth model, eqs. (17)-(18) [Pa/s].
 
@@ -154,17 +162,20 @@ def pressure_rates(model, state, flow=None, leakage=None):
     return piston_rate, rod_rate
 
 
+@register_jitable
 def valve_force(model, piston_pressure, rod_pressure):
     """Return F = PP AP - PR AR, eq. (11) [N]."""
     return piston_pressure * model.piston_area - rod_pressure * model.rod_side_area
 
 
+@register_jitable
 def load_force(model, piston_position, piston_velocity):
     """Return N = bL x-dot + kL x + FL, eq. (10) [N]."""
     return (model.load_damping * piston_velocity + model.load_stiffness * piston_position
             + model.load_force)
 
 
+@register_jitable
 def spool_spring_force(model, spool_position, spool_velocity):
     """Return Ns = bs z-dot + ks z, eq. (6) [N]."""
     return model.spool_damping * spool_velocity + model.spool_stiffness * spool_position
@@ -210,6 +221,7 @@ class SpoolGain(NamedTuple):
     hessian: tuple  # 4 x 4, rows and columns in the order (x, z, PP, PR)
 
 
+@register_jitable
 def spool_gain(model, piston_position, flow):
     """Evaluate g = kP fsP / x + kR fsR / (L - x), eq. (32), with its derivatives.
 
