@@ -228,6 +228,28 @@ def test_a_long_hold_restarts_on_the_running_reference_never_from_its_start(rig)
     assert abs(reference.sample(reference_time)[0] - reference.sample(0.0)[0]) > 0.04
 
 
+def test_the_command_does_not_depend_on_when_in_the_period_the_loop_steps():
+    """On the wall clock the control timer and the plant's are not in phase.
+
+    The law runs at the time the encoder's sample came in, so that the reference and the state
+    belong to one instant: a loop that steps 0.9 periods after its samples commands what one
+    stepping at once does, to the bit.  Run at the step's time, the reference led the state by
+    up to 0.9 ms, about 0.14 mm at the default sine's peak velocity.
+    """
+    commands = {}
+    for phase in (0.0, 0.9):
+        controller, plant, sensors = Scenario().build()
+        loop = ControlLoop.around(controller)
+        commands[phase] = []
+        for tick in range(2000):
+            now = seconds(tick * PERIOD_NS)
+            feed(loop, now, sensors.measure(plant.state))
+            force = loop.step(now + phase * loop.period).force
+            commands[phase].append(force)
+            plant.advance(force, loop.period)
+    assert commands[0.0] == commands[0.9]
+
+
 @pytest.mark.parametrize('intervals', [(4,), (1, 2), (2, 3, 4, 5, 6)],
                          ids=['every-4-ms', '1-2-ms', '2-6-ms'])
 def test_a_loop_stepped_late_still_tracks(intervals):

@@ -189,7 +189,9 @@ class ControlLoop:
         periods = 1 if self._last_stamp is None else max(
             0, round((x.stamp - self._last_stamp) / self.period))
         self._last_stamp = x.stamp
-        status = self.controller.step(now, measurement, periods)
+        # The law runs at the time the encoder sample came in, not at the step: the state and
+        # the reference belong to one instant, however the two loops are phased.
+        status = self.controller.step(x.receive_time, measurement, periods)
         compute_time = time.perf_counter() - started
         newest = max(x.receive_time, z.receive_time, piston_pressure.receive_time,
                      rod_pressure.receive_time)
