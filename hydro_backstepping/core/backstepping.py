@@ -527,8 +527,11 @@ class CompiledLaw:
         expected = evaluate_law(model, gains, state, reference)
         if not self._agrees(self(state, reference), expected):
             _compiled_law.recompile()
-            if not self._agrees(self(state, reference), expected):
-                raise RuntimeError('the compiled backstepping law differs from evaluate_law')
+            compiled = self(state, reference)
+            if not self._agrees(compiled, expected):
+                raise RuntimeError(
+                    f'the backstepping law compiled by numba differs from evaluate_law even '
+                    f'after recompiling it: {compiled} against {expected} at {state}')
 
     @staticmethod
     def _agrees(compiled, expected):
