@@ -124,7 +124,8 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     periods = sorted(status['period'] for status in statuses)
     median_period = periods[len(periods) // 2]
     assert median_period > 0.5 * PERIOD
-    assert all(later['time'] > earlier['time'] or later['time'] < 2 * PERIOD
+    # The reference runs at the samples' time: a sample stepped on twice repeats its time.
+    assert all(later['time'] >= earlier['time'] or later['time'] < 2 * PERIOD
                for earlier, later in zip(statuses, statuses[1:], strict=False))
     reference = Sine()  # the default reference: 0.05 m, 0.5 Hz about 0.15 m
     for status in statuses:
