@@ -125,14 +125,18 @@ def test_stamp_seconds_are_the_floats_a_ros_stamp_gives():
 
 # The control loop on a fake clock ------------------------------------------------------------
 
-def feed(loop, now, measurement, skip=()):
-    """Give the loop one sample of every sensor at ``now`` [s], except those in ``skip``."""
-    for name, value in ((PISTON_POSITION, measurement.piston_position),
-                        (SPOOL_POSITION, measurement.spool_position),
-                        (PISTON_PRESSURE, measurement.piston_pressure),
-                        (ROD_PRESSURE, measurement.rod_pressure)):
+def feed(loop, now, measurement, skip=(), delays=(0.0,) * 4):
+    """Give the loop one sample of every sensor at ``now`` [s], except those in ``skip``.
+
+    Each is stamped ``now`` and received its ``delays`` [s] later (in the order below).
+    """
+    for (name, value), delay in zip(((PISTON_POSITION, measurement.piston_position),
+                                     (SPOOL_POSITION, measurement.spool_position),
+                                     (PISTON_PRESSURE, measurement.piston_pressure),
+                                     (ROD_PRESSURE, measurement.rod_pressure)), delays,
+                                    strict=True):
         if name not in skip:
-            loop.sample(name, now, now, value)
+            loop.sample(name, now + delay, now, value)
 
 
 @pytest.fixture
@@ -228,26 +232,29 @@ def test_a_long_hold_restarts_on_the_running_reference_never_from_its_start(rig)
     assert abs(reference.sample(reference_time)[0] - reference.sample(0.0)[0]) > 0.04
 
 
-def test_the_command_does_not_depend_on_when_in_the_period_the_loop_steps():
-    """On the wall clock the control timer and the plant's are not in phase.
+def test_the_command_does_not_depend_on_when_the_samples_came_or_the_loop_steps():
+    """Neither the loop's phase nor the samples' delivery delays change a command.
 
-    The law runs at the time the encoder's sample came in, so that the reference and the state
-    belong to one instant: a loop that steps 0.9 periods after its samples commands what one
-    stepping at once does, to the bit.  Run at the step's time, the reference led the state by
-    up to 0.9 ms, about 0.14 mm at the default sine's peak velocity.
+    On the wall clock the control timer and the plant's are not in phase, and DDS delivers each
+    sample after a delay of its own.  The law runs at the encoder sample's stamp, so that the
+    reference and the state belong to one instant: a loop that takes its samples up to 0.8 periods
+    late and steps 0.9 periods after the tick commands what one stepping on the tick does, to the
+    bit.  Run at the step's time, the reference led the state by up to 0.9 ms, about 0.14 mm at the
+    default sine's peak velocity; run at the receipt, by the delivery delay, another every tick.
     """
+    delays = np.random.default_rng(0).uniform(0.0, 0.8 * PERIOD_NS * 1e-9, (2000, 4))
     commands = {}
-    for phase in (0.0, 0.9):
+    for late in (False, True):
         controller, plant, sensors = Scenario().build()
         loop = ControlLoop.around(controller)
-        commands[phase] = []
+        commands[late] = []
         for tick in range(2000):
             now = seconds(tick * PERIOD_NS)
-            feed(loop, now, sensors.measure(plant.state))
-            force = loop.step(now + phase * loop.period).force
-            commands[phase].append(force)
+            feed(loop, now, sensors.measure(plant.state), delays=delays[tick] * late)
+            force = loop.step(now + 0.9 * loop.period * late).force
+            commands[late].append(force)
             plant.advance(force, loop.period)
-    assert commands[0.0] == commands[0.9]
+    assert commands[False] == commands[True]
 
 
 @pytest.mark.parametrize('intervals', [(4,), (1, 2), (2, 3, 4, 5, 6)],

@@ -21,6 +21,7 @@ from hydro_backstepping.nodes import plant_node
 from hydro_backstepping.nodes.diagnostics import decode_values, find_status
 from hydro_backstepping.nodes.qos import COMMAND_QOS
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS
+from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
 from hydro_backstepping.sim.plant import PlantState
 
 from support.fault_support import Tape
@@ -98,10 +99,11 @@ def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node
     # process, which receives at 1 kHz too (835 Hz seen).
     assert len(cylinder) >= 2.0 * machine.rate_floor(1000.0, 0.75), \
         f'{len(cylinder)} encoder messages in 2 s'
-    stamps = [msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec for msg in cylinder]
-    # Seconds, a tick apart: the median spacing, at most that of the plant's floor rate (a
-    # loaded machine delays ticks: 1.12 ms beside two CPU hogs).
-    assert 0.9e-3 < np.median(np.diff(stamps)) < 1.0 / machine.rate_floor(1000.0, 0.75)
+    # Stamped with the tick's time on the plant's grid, however late its timer fired: whole
+    # periods apart, a tick apart at the median.
+    stamps = np.array([stamp_nanoseconds(msg.header.stamp) for msg in cylinder])
+    assert np.all(np.diff(stamps) % 1_000_000 == 0) and np.all(np.diff(stamps) > 0)
+    assert np.median(np.diff(stamps)) == 1_000_000
     types = dict(ros_node.node.get_topic_names_and_types())
     for topic, msg_type in SENSORS:
         assert types[f'/{topic}'] == [f'{msg_type.__module__.split(".")[0]}/msg/'
@@ -137,10 +139,9 @@ def test_matched_mode_publishes_true_velocities(node_process, ros_node, tmp_path
     pressure = ros_node.collect('cylinder/piston_pressure', FluidPressure, count=20)
     values = np.array([item.msg.fluid_pressure for item in pressure])
     # Ideal sensors: the pressure drifts smoothly (leakage), with none of the 10 kPa noise of
-    # the default transducers, whose second differences have a median of about 16 kPa.  A
-    # sample to sample, not against the stamps: those are wall time at publishing, and beside
-    # two CPU hogs their jitter alone put 1.1 kPa into a fit against them.  (A tick that caught
-    # up on missed periods adds the drift of those periods, about 0.2 kPa each.)
+    # the default transducers, whose second differences have a median of about 16 kPa.  (A
+    # tick that caught up on missed periods adds the drift of those periods, about 0.2 kPa
+    # each.)
     assert np.median(np.abs(np.diff(values, 2))) < 1e3
 
 

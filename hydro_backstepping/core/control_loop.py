@@ -189,9 +189,10 @@ class ControlLoop:
         periods = 1 if self._last_stamp is None else max(
             0, round((x.stamp - self._last_stamp) / self.period))
         self._last_stamp = x.stamp
-        # The law runs at the time the encoder sample came in, not at the step: the state and
-        # the reference belong to one instant, however the two loops are phased.
-        status = self.controller.step(x.receive_time, measurement, periods)
+        # The law runs at the time the encoder sampled, not at the step or the receipt: the
+        # state and the reference belong to one instant, however the two loops are phased and
+        # however long the sample took to come.
+        status = self.controller.step(x.stamp, measurement, periods)
         compute_time = time.perf_counter() - started
         newest = max(x.receive_time, z.receive_time, piston_pressure.receive_time,
                      rod_pressure.receive_time)

@@ -131,6 +131,7 @@ class TrackingController:
         self._estimator = StateEstimator(model, period, estimator_options)
         self._pid = PositionPid(model, pid_gains, period)
         self._start_time = None
+        self._reference_time = 0.0
         self._applied_force = 0.0
         self._last_state = None
         self._use_gains_of_law()
@@ -158,9 +159,10 @@ class TrackingController:
         """Memory of the extended laws (Estimates: integral of e, FL-hat, theta-hat, Fc-hat)."""
         return self._estimates
 
-    def reference_time(self, now):
-        """Return the reference time [s] at loop time ``now`` [s], 0 before the clock starts."""
-        return 0.0 if self._start_time is None else now - self._start_time
+    @property
+    def reference_time(self):
+        """Reference time [s] of the latest step, 0 before the clock starts."""
+        return self._reference_time
 
     @property
     def started(self):
@@ -195,6 +197,7 @@ class TrackingController:
         """Command 0 N without touching the estimator; report the last good estimate."""
         self._applied_force = 0.0
         elapsed = 0.0 if self._start_time is None else now - self._start_time
+        self._reference_time = elapsed
         reference = self._reference.sample(elapsed)
         x, v, w = (0.0, 0.0, 0.0) if self._last_state is None else (
             self._last_state[0], self._last_state[1], self._last_state[5])
@@ -298,7 +301,7 @@ class TrackingController:
                                              flow_ratio=flow_ratio, friction=friction)
 
     def step(self, now, measurement, periods=1):
-        """Compute the force command for a measurement taken at steady time ``now`` [s].
+        """Compute the force command for a measurement taken at time ``now`` [s] (its stamp).
 
         ``periods`` is how many control periods the measurement is past the previous one (1
         on time; more after a late period, 0 for the same one again), for the estimator.
@@ -319,7 +322,7 @@ class TrackingController:
             self._last_state = self._estimator.reset(measurement)
             self._pid.reset()
             periods = 1  # from the seed, which is this measurement
-        elapsed = now - self._start_time
+        elapsed = self._reference_time = now - self._start_time
         reference = self._reference.sample(elapsed)
         state = self._estimator.update(measurement, self._applied_force, periods)
         self._last_state = state

@@ -190,11 +190,10 @@ class ControllerNode(Node):
 
     def _publish_settings(self, changed=()):
         """Publish every parameter's value on the latched settings topic (settings.py)."""
-        now = self.monitor.last_now
         self._settings_publisher.publish(settings_message(
             {name: parameter.value
              for name, parameter in self.get_parameters_by_prefix('').items()},
-            0.0 if now is None else self.controller.reference_time(now), changed))
+            self.controller.reference_time, changed))
 
     # Sensors ---------------------------------------------------------------------------------
 

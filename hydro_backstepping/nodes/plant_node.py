@@ -7,8 +7,9 @@
 ``time_mode: wall``: every sensor period (``sensor_rate``, on the steady clock) the node
 advances the true plant (:mod:`hydro_backstepping.sim.plant`) by one period under the gated force
 command (:mod:`hydro_backstepping.sim.command_gate`) and publishes what the sensors read
-(:mod:`hydro_backstepping.sim.sensors`).  A late tick advances by the elapsed whole periods and
-counts the periods it missed as overruns, so simulated time keeps up with the steady clock.
+(:mod:`hydro_backstepping.sim.sensors`), stamped with the tick's time on its grid of periods.
+A late tick advances by the elapsed whole periods and counts the periods it missed as overruns,
+so simulated time keeps up with the steady clock.
 
 ``time_mode: lockstep``: the node is the rig's clock (:mod:`hydro_backstepping.sim.lockstep`).  It
 publishes ``/clock`` and samples stamped with simulated time, and advances a control tick only
@@ -25,6 +26,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.time import Time
 from std_msgs.msg import Float64
 
 from hydro_backstepping.core.model import ModelDomainError
@@ -166,9 +168,12 @@ class PlantNode(Node):
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
                                      COMMAND_QOS)
             tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
-            # The timer fires on the grid origin + k periods: tick k is due at that time.
+            # The timer fires on the grid origin + k periods: tick k is due at that time,
+            # which is ROS time _grid_stamp_ns + k periods.
             self._grid_origin_ns = (self._steady.now().nanoseconds
                                     + tick_timer.time_until_next_call() - self._period_ns)
+            self._grid_stamp_ns = (self._grid_origin_ns + self.get_clock().now().nanoseconds
+                                   - self._steady.now().nanoseconds)
         self._monitor = PlantMonitor(self.get_logger(), self._gate, self._lockstep, self._period,
                                      self._matched, started_ns)
         self.create_timer(1.0 / settings['diagnostics_rate'], self._publish_diagnostics,
@@ -206,8 +211,11 @@ class PlantNode(Node):
         self._ticks += 1
         if not self._advance(now_ns * 1e-9, periods * self._period):
             return
-        self._samples.publish(self._sensors.measure(self._plant.state),
-                              self.get_clock().now().to_msg(), self._sensors.options)
+        # The samples are of the state at the tick's time on the grid, and stamped with it, as
+        # a driver stamps the instant it sampled: however late the timer fired.
+        stamp = Time(nanoseconds=self._grid_stamp_ns + self._periods_done * self._period_ns)
+        self._samples.publish(self._sensors.measure(self._plant.state), stamp.to_msg(),
+                              self._sensors.options)
         self._monitor.tick_took((self._steady.now().nanoseconds - now_ns) * 1e-9)
 
     def _advance(self, now, duration):
