@@ -11,10 +11,10 @@ sensor-to-command latency and step compute time (p50/p99/max), CPU per process, 
 the messages recorded and the plant ticks missing on a sensor topic that the others recorded.
 ``--realtime PRIORITY`` runs every case again with both loops on SCHED_FIFO at that priority.
 
-The floor: at each rate, a bare rclpy pair with the package's traffic and nothing else
-(:mod:`benchmarks.bare_pair`) runs as long as a case, and the CPU per period of the plant and
-the controller (their CPU share over the run divided by the periods each achieved) is set
-beside the pair's.  The cases run one after the other in
+The floor: at each rate, a bare rclpy plant, controller and recorder with the package's traffic
+and nothing else (:mod:`benchmarks.bare_pair`) run as long as a case, and the CPU per period of
+the plant, the controller and the recorder (their CPU share over the run divided by the periods
+each achieved) is set beside the bare one's.  The cases run one after the other in
 one invocation, so their numbers compare.
 """
 
@@ -31,6 +31,7 @@ import time
 
 import yaml
 
+from benchmarks.bare_pair import ROLES
 from benchmarks.report import print_table, write_json
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.tools.share import config_file
@@ -76,11 +77,10 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall
 
 
 def bare_floor(rate, duration):
-    """Run the bare pair at ``rate`` [Hz] for ``duration`` s; CPU per period [s] of each role."""
-    roles = ('plant', 'controller')
+    """Run the bare roles at ``rate`` [Hz] for ``duration`` s; CPU per period [s] of each."""
     processes = [subprocess.Popen(
         [sys.executable, '-m', 'benchmarks.bare_pair', '--role', role, '--rate', str(rate),
-         '--duration', str(duration)], stdout=subprocess.PIPE, text=True) for role in roles]
+         '--duration', str(duration)], stdout=subprocess.PIPE, text=True) for role in ROLES]
     floor = {}
     for process in processes:
         output, _ = process.communicate(timeout=duration + 120.0)
@@ -90,10 +90,11 @@ def bare_floor(rate, duration):
 
 
 def cpu_per_period(cpu, report, rate):
-    """CPU per period [s] of the plant and the controller, each at the rate it achieved.
+    """CPU per period [s] of the plant, the controller and the recorder, each at its rate.
 
-    The plant's is its simulated time over the wall time of the trial (the sensor ``rate``
-    [Hz] when its diagnostics lack them), the controller's the report's control rate.
+    The plant's rate is its simulated time over the wall time of the trial (the sensor
+    ``rate`` [Hz] when its diagnostics lack them), and the recorder's too; the controller's is
+    the report's control rate.
     """
     plant = report['plant']
     simulated = plant.get('simulated_time [s]', {}).get('during_trial')
@@ -101,6 +102,7 @@ def cpu_per_period(cpu, report, rate):
     plant_rate = rate * simulated / wall if simulated and wall else rate
     achieved = report['timing']['rate']
     return {'plant': cpu.get('plant', math.nan) / 100.0 / plant_rate,
+            'recorder': cpu.get('recorder', math.nan) / 100.0 / plant_rate,
             'controller': cpu.get('controller', math.nan) / 100.0 / achieved
             if achieved else math.nan}
 
@@ -133,7 +135,7 @@ def main(argv=None):
     timing_rows, message_rows, cpu_rows, results, floors = [], [], [], [], {}
     with tempfile.TemporaryDirectory() as folder:
         for rate in rates:
-            print(f'bare rclpy pair at {rate:g} Hz for {duration:g} s ...', flush=True)
+            print(f'bare rclpy nodes at {rate:g} Hz for {duration:g} s ...', flush=True)
             floors[rate] = bare_floor(rate, duration)
         for rate, executor, realtime in itertools.product(rates, options.executors,
                                                           priorities):
@@ -169,7 +171,7 @@ def main(argv=None):
             cpu_rows.append([f'{rate:g}', executor, scheduler] + [
                 f'{1e6 * per_period[role]:.0f} / {1e6 * floors[rate][role]:.0f} / '
                 f'{1e6 * (per_period[role] - floors[rate][role]):.0f}'
-                for role in ('plant', 'controller')])
+                for role in ROLES])
             for topic, counts in report['messages'].items():
                 message_rows.append([f'{rate:g}', executor, scheduler, topic, counts['count'],
                                      counts.get('unmatched_stamps', '')])
@@ -177,8 +179,8 @@ def main(argv=None):
                 ['rate Hz', 'executor', 'scheduler', 'achieved Hz', 'missed', 'jitter us',
                  'latency p50/p99/max us', 'step p50/p99 us', 'CPU % of a core',
                  'holds/coasts/restarts', 'settled RMS um', 'max |e| mm'], timing_rows)
-    print_table('CPU per period: the package / the bare rclpy pair / above that floor [us]',
-                ['rate Hz', 'executor', 'scheduler', 'plant', 'controller'], cpu_rows)
+    print_table('CPU per period: the package / the bare rclpy nodes / above that floor [us]',
+                ['rate Hz', 'executor', 'scheduler', *ROLES], cpu_rows)
     print_table('Messages recorded per topic',
                 ['rate Hz', 'executor', 'scheduler', 'topic', 'recorded', 'ticks missing'],
                 message_rows)

@@ -95,7 +95,7 @@ def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
         assert timing['rate'] > 0 and {'p50', 'p99', 'max'} <= timing['sensor_latency'].keys()
         assert set(case['cpu_percent']) == {'recorder', 'plant', 'controller'}
         assert set(case['loop_counts']) == {'holds', 'coasts', 'restarts'}
-        for role in ('plant', 'controller'):
+        for role in ('plant', 'controller', 'recorder'):
             assert case['floor_per_period_s'][role] > 0.0
             assert case['cpu_per_period_s'][role] > 0.0
 

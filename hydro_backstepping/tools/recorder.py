@@ -88,6 +88,14 @@ STAMPED_TYPES = frozenset(('sensor_msgs/msg/JointState', 'sensor_msgs/msg/FluidP
 _STAMP = struct.Struct('<iI')  # builtin_interfaces/Time after the 4-byte CDR header
 
 
+def reader_qos(reliability=ReliabilityPolicy.RELIABLE, durable=False):
+    """Return the QoS of a recorder subscription: keep-last SUBSCRIPTION_HISTORY."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_HISTORY,
+                      reliability=reliability,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
+                      else DurabilityPolicy.VOLATILE)
+
+
 def bag_qos(profile):
     """Convert an rclpy QoSProfile to the rosbags Qos that rosbag2 writes into metadata.
 
@@ -229,11 +237,7 @@ class Recorder(Node):
                                                    and topic.type != DIAGNOSTICS.type)
         subscription = self._subscriptions_by_topic[name] = self.create_subscription(
             message_class(topic.type), name, self._make_callback(name),
-            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_HISTORY,
-                       reliability=reliability,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
-                       else DurabilityPolicy.VOLATILE),
-            raw=True, event_callbacks=SubscriptionEventCallbacks(
+            reader_qos(reliability, durable), raw=True, event_callbacks=SubscriptionEventCallbacks(
                 matched=self._make_matched_callback(name),
                 incompatible_qos=lambda _: self._incompatible.add(name)))
         self._lost[name] = LostMessages(subscription, lost_earlier)
