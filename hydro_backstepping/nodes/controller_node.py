@@ -7,7 +7,9 @@
 
 A thin adapter over :class:`~hydro_backstepping.core.controller.TrackingController`: it keeps the
 newest sample of each sensor topic in a :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`,
-and a steady-clock timer runs one control step per period and publishes the force command.
+and runs one control step per period, which publishes the force command: in ``wall`` mode when
+the samples of a sensor tick are complete, and on a steady-clock timer when they are not
+(:mod:`~hydro_backstepping.nodes.wall_trigger`).
 The reference clock starts once every sensor has been heard from.  Late (stale) samples keep
 the last command for up to ``coast_limit``; a longer silence, or a missing or invalid sample,
 commands 0 N, and the node says which sensor and why.  After a hold longer than
@@ -75,6 +77,7 @@ from hydro_backstepping.nodes.ros_parameters import (
 from hydro_backstepping.nodes.sensor_messages import JOINTS, joint_reading, stamp_nanoseconds
 from hydro_backstepping.nodes.settings import settings_message
 from hydro_backstepping.nodes.status import status_message
+from hydro_backstepping.nodes.wall_trigger import WallTrigger
 
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '
                'a fixed rate.')
@@ -92,9 +95,10 @@ FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 class ControllerNode(Node):
     """Sensor topics in, ``solenoid/force_command`` out once per control period.
 
-    In ``wall`` mode a steady-clock timer runs the period; in ``lockstep`` the complete set of
-    samples of a control tick does (each stamped with the tick's simulated time), and the
-    command also goes out stamped with that tick on ``solenoid/force_command_stamped``.
+    In ``wall`` mode the complete samples of a sensor tick run the period, and a steady-clock
+    timer does when none came; in ``lockstep`` the complete set of samples of a control tick
+    does (each stamped with the tick's simulated time), and the command also goes out stamped
+    with that tick on ``solenoid/force_command_stamped``.
     """
 
     def __init__(self):
@@ -154,7 +158,10 @@ class ControllerNode(Node):
         if lockstep:
             self.create_timer(LOCKSTEP_POLL, self._handshake.poll, clock=steady)
         else:
-            self.create_timer(self.period, self._wall_step, clock=steady)
+            self._trigger = WallTrigger(round(1e9 * self.period),
+                                        round(1e9 * self.clock.sensor_period),
+                                        self.watch.stale_limit)
+            self.create_timer(self.period, self._wall_timer, clock=steady)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         required = [channel.name for channel in self.watch.channels.values() if channel.required]
         self._publish_settings()
@@ -219,10 +226,14 @@ class ControllerNode(Node):
                                                     msg.fluid_pressure))
 
     def _took(self, name, stamp_ns, reason):
-        """Log an invalid sample (``reason``); in lockstep, note the tick ``stamp_ns`` [ns]."""
+        """Log an invalid sample (``reason``); note the tick ``stamp_ns`` [ns] it belongs to."""
         self.monitor.warn_invalid(name, reason)
         if self._stamped_publisher is not None:
             self._handshake.received(name, stamp_ns)
+        else:
+            now = time.monotonic()
+            if self._trigger.sample(name, stamp_ns, now):
+                self.control_step(now)
 
     def _on_current(self, msg):
         # Float64 has no header: stamped on receipt, in lockstep at the newest tick seen.
@@ -232,8 +243,10 @@ class ControllerNode(Node):
 
     # Control loop ----------------------------------------------------------------------------
 
-    def _wall_step(self):
-        self.control_step(time.monotonic())
+    def _wall_timer(self):
+        now = time.monotonic()
+        if self._trigger.timer(now):
+            self.control_step(now)
 
     def control_step(self, now, stamp=None):
         """Run the period that starts at ``now`` [s]; in lockstep ``stamp`` is its tick [ns]."""

@@ -39,8 +39,7 @@ class LockstepAnswers:
         first is the stamped command, which needs the plant (one subscriber at least).
     """
 
-    REQUIRED = (topics.CYLINDER_POSITION.name, topics.SPOOL_POSITION.name,
-                topics.PISTON_PRESSURE.name, topics.ROD_PRESSURE.name)
+    REQUIRED = tuple(topic.name for topic in topics.STAMPED_SENSORS)
 
     def __init__(self, node, control_period_ns, answer, resend, publishers):
         self._node = node

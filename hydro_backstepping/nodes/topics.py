@@ -56,6 +56,8 @@ DIAGNOSTICS = Topic(
     'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', (PLANT_NODE, CONTROLLER_NODE),
     'node health and counters (watchdog trips, rejected commands, missed periods)')
 
+# The sensors whose samples of one tick carry one stamp: the tick is complete once each came.
+STAMPED_SENSORS = (CYLINDER_POSITION, SPOOL_POSITION, PISTON_PRESSURE, ROD_PRESSURE)
 CONTRACT_TOPICS = (SPOOL_POSITION, CYLINDER_POSITION, PISTON_PRESSURE, ROD_PRESSURE,
                    SOLENOID_CURRENT, FORCE_COMMAND)
 TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, CONTROLLER_SETTINGS, DIAGNOSTICS)
