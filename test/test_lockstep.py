@@ -36,6 +36,8 @@ from hydro_backstepping.core.control_loop import (
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.sensor_watch import HOLDING, RUNNING, WAITING
 from hydro_backstepping.nodes.diagnostics import decode_values
+from hydro_backstepping.nodes.loop_monitor import LoopMonitor
+from hydro_backstepping.nodes.ros_parameters import rig_clock
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.sim.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
 from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_problem
@@ -274,6 +276,56 @@ def test_the_sensor_latency_is_the_age_of_the_encoder_sample_in_the_stamps_clock
             loop.sample(name, steady + tick * 1e-3, stamp + tick * 1e-3, value)
         output = loop.step(steady + tick * 1e-3 + 1e-5, stamp_now=stamp + tick * 1e-3 + age)
         assert output.status[latency] == pytest.approx(age, abs=1e-6)
+
+
+class WarningLog:
+    """A logger that keeps its warnings (``info`` dropped)."""
+
+    def __init__(self):
+        self.warnings = []
+
+    def warning(self, line):
+        self.warnings.append(line)
+
+    def info(self, line):
+        pass
+
+
+def test_a_step_of_the_sensors_clock_restarts_the_estimator_and_the_reference_runs_on():
+    """A driver's clock set forward 3 h while the samples keep coming, once a period.
+
+    Told 3 h passed since its last sample, the estimator's observers failed to design for the
+    interval (a singular matrix) and the loop raised.
+    """
+    controller, plant, sensors = Scenario().build()
+    loop = ControlLoop.around(controller)
+    logger = WarningLog()
+    monitor = LoopMonitor(loop, logger, controller.model, rig_clock(
+        {'time_mode': 'wall', 'sensor_rate': 1000.0, 'control_rate': 1000.0}))
+    jump = 3 * 3600.0
+    times, errors = [], []
+    for tick in range(3000):
+        now = seconds(tick * PERIOD_NS)
+        stamp = now + (jump if tick >= 1500 else 0.0)
+        measurement = sensors.measure(plant.state)
+        for name, value in ((PISTON_POSITION, measurement.piston_position),
+                            (SPOOL_POSITION, measurement.spool_position),
+                            (PISTON_PRESSURE, measurement.piston_pressure),
+                            (ROD_PRESSURE, measurement.rod_pressure)):
+            loop.sample(name, now, stamp, value)
+        output = loop.step(now)
+        monitor.stepped(now, output)
+        times.append(output.status[STATUS_FIELDS.index('time')])
+        errors.append(output.status[STATUS_FIELDS.index('reference_position')]
+                      - plant.state.piston_position)
+        plant.advance(output.force, loop.period)
+    assert loop.clock_steps == 1 and loop.restarts == 0
+    assert monitor.diagnostics()[2]['clock_steps'] == 1
+    (warning,) = [line for line in logger.warnings if 'stamps jumped' in line]
+    assert 'jumped 10800.000 s ahead' in warning
+    assert loop.last_clock_step == pytest.approx(jump, abs=1e-6)
+    assert np.diff(times) == pytest.approx(1e-3, abs=1e-6)  # no jump of the reference
+    assert np.abs(errors[1600:]).max() < 0.1e-3
 
 
 @pytest.mark.parametrize('intervals', [(4,), (1, 2), (2, 3, 4, 5, 6)],

@@ -97,9 +97,10 @@ class ControlLoop:
 
     Attributes
     ----------
-    ticks, steps, late_periods, restarts, coasts, non_finite_outputs : int
+    ticks, steps, late_periods, restarts, coasts, non_finite_outputs, clock_steps : int
         Periods run, periods where the law ran, late periods, restarts after a long hold,
-        periods that kept the last command, non-finite values replaced by 0 in the output.
+        periods that kept the last command, non-finite values replaced by 0 in the output,
+        steps of the sensors' clock (each restarts the controller too, not counted there).
     fault_counts : dict of int to int
         Steps per fault code of the controller.
     last_fault : int
@@ -122,11 +123,14 @@ class ControlLoop:
         self.coasts = 0
         self._last_force = 0.0
         self.non_finite_outputs = 0
+        self.clock_steps = 0
+        self.last_clock_step = 0.0  # [s] the sensors' clock was set forward by, the latest time
         self.fault_counts = dict.fromkeys(FAULT_NAMES, 0)
         self.last_fault = 0
         self.compute_times = [0.0] * max(1, statistics_window)
         self._last_step = None
         self._last_stamp = None  # of the piston position the law last ran on
+        self._last_law_step = None  # loop time of that step [s]
         # sample(name, receive_time, stamp, value, velocity=None): take a sample of a sensor;
         # return why it is invalid, or None.  reject(name, reason): mark it invalid until its
         # next valid sample.  The watch's own methods, bound here: called five times a period.
@@ -192,7 +196,17 @@ class ControlLoop:
         # The sensors are sampled together: the encoder's stamps time the estimator's update.
         periods = 1 if self._last_stamp is None else max(
             0, round((x.stamp - self._last_stamp) / self.period))
-        self._last_stamp = x.stamp
+        if periods > 1:
+            # Stamps further on than the time that passed here, by more than the stale limit:
+            # the sensors' clock was set forward (a driver's clock stepped), nothing moved that
+            # far.  The estimator starts again from this measurement (it cannot predict across
+            # hours), and the reference runs on from where it was.
+            clock_step = (x.stamp - self._last_stamp) - (now - self._last_law_step)
+            if clock_step > watch.stale_limit:
+                self.controller.restart(clock_step)
+                self.clock_steps += 1
+                self.last_clock_step = clock_step
+        self._last_stamp, self._last_law_step = x.stamp, now
         # The law runs at the time the encoder sampled, not at the step or the receipt: the
         # state and the reference belong to one instant, however the two loops are phased and
         # however long the sample took to come.

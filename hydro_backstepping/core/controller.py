@@ -169,12 +169,16 @@ class TrackingController:
         """Whether the reference clock runs."""
         return self._start_time is not None
 
-    def restart(self):
+    def restart(self, clock_step=0.0):
         """Forget the estimator and integrator state; the reference clock runs on.
 
         The next step seeds the estimator from its measurement and the law takes the running
-        reference from there: it never goes back to x_d(0).
+        reference from there: it never goes back to x_d(0).  ``clock_step`` [s] is how far
+        the clock of the measurements was set forward: the reference clock moves with it, so
+        that x_d goes on from where it was instead of jumping ahead.
         """
+        if self._start_time is not None:
+            self._start_time += clock_step
         self._reseed = True
         self._applied_force = 0.0
         self._pid.reset()

@@ -1,9 +1,10 @@
 """What the controller node says of its loop: the log lines and the diagnostics status.
 
 :class:`LoopMonitor` watches the :class:`~hydro_backstepping.core.control_loop.ControlLoop`
-after each period: it logs holds, coasting, restarts, law faults and a violent start
-(throttled, :mod:`~hydro_backstepping.nodes.throttle`), tells in wall mode when the machine does
-not hold the control rate, and builds the values of the node's ``diagnostics`` status.
+after each period: it logs holds, coasting, restarts, steps of the sensors' clock, law faults
+and a violent start (throttled, :mod:`~hydro_backstepping.nodes.throttle`), tells in wall mode
+when the machine does not hold the control rate, and builds the values of the node's
+``diagnostics`` status.
 """
 
 import time
@@ -48,6 +49,7 @@ class LoopMonitor:
         self._overrun = None if clock.lockstep else OverrunWatch(self._period)
         self._overload = ''  # the overrun message while the loop does not hold its rate
         self._faults_reported = 0  # fault steps counted by the previous diagnostics
+        self._clock_steps_reported = 0  # of the loop, logged
         self._log_due = LogThrottle()
         self._diagnostics_window = (None, 0)  # (loop time, ticks) of the previous diagnostics
         self.last_now = None  # loop time of the latest period [s]
@@ -69,6 +71,13 @@ class LoopMonitor:
             self._logger.info(
                 'all sensors usable: running' + (', controller restarted from the measured '
                                                  'state' if verdict.restart else ''))
+        if self._loop.clock_steps != self._clock_steps_reported and self._log_due('clock'):
+            self._clock_steps_reported = self._loop.clock_steps
+            self._logger.warning(
+                f'the sensor stamps jumped {self._loop.last_clock_step:.3f} s ahead of the '
+                f'time that passed here (the clock of the sensors was set): the estimator '
+                f'started again from the measurement and the reference runs on from where it '
+                f'was ({self._loop.clock_steps} so far)')
         fault = self._loop.last_fault if int(output.status[STATUS_FIELDS.index('fault')]) else 0
         if fault and self._log_due('fault'):
             self._logger.warning(f'law fault: {FAULT_NAMES[fault]} '
@@ -178,6 +187,7 @@ class LoopMonitor:
             'holds': watch.hold_events,
             'coasts': loop.coasts,
             'restarts': loop.restarts,
+            'clock_steps': loop.clock_steps,
             'non_finite_outputs': loop.non_finite_outputs,
             'problems': '; '.join(f'{name} {reason}' for name, reason in self._problems),
             'overload': self._overload,
