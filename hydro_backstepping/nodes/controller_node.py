@@ -8,8 +8,8 @@
 A thin adapter over :class:`~hydro_backstepping.core.controller.TrackingController`: it keeps the
 newest sample of each sensor topic in a :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`,
 and runs one control step per period, which publishes the force command: in ``wall`` mode when
-the samples of a sensor tick are complete, and on a steady-clock timer when they are not
-(:mod:`~hydro_backstepping.nodes.wall_trigger`).
+the samples of a sensor tick are complete, and on a steady-clock timer once none came for
+longer than the stale limit (:mod:`~hydro_backstepping.nodes.wall_trigger`).
 The reference clock starts once every sensor has been heard from.  Late (stale) samples keep
 the last command for up to ``coast_limit``; a longer silence, or a missing or invalid sample,
 commands 0 N, and the node says which sensor and why.  After a hold longer than
@@ -96,9 +96,9 @@ class ControllerNode(Node):
     """Sensor topics in, ``solenoid/force_command`` out once per control period.
 
     In ``wall`` mode the complete samples of a sensor tick run the period, and a steady-clock
-    timer does when none came; in ``lockstep`` the complete set of samples of a control tick
-    does (each stamped with the tick's simulated time), and the command also goes out stamped
-    with that tick on ``solenoid/force_command_stamped``.
+    timer does once none came for longer than the stale limit; in ``lockstep`` the complete set
+    of samples of a control tick does (each stamped with the tick's simulated time), and the
+    command also goes out stamped with that tick on ``solenoid/force_command_stamped``.
     """
 
     def __init__(self):
