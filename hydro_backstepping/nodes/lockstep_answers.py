@@ -11,6 +11,7 @@ import time
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.executors import MATCH_LIMIT, readers_matched
+from hydro_backstepping.nodes.sensor_messages import TickAssembly
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 
 
@@ -39,7 +40,8 @@ class LockstepAnswers:
         first is the stamped command, which needs the plant (one subscriber at least).
     """
 
-    REQUIRED = tuple(topic.name for topic in topics.STAMPED_SENSORS)
+    # The sample of an answered tick, sent again, that sends the answer again: once a tick.
+    RESEND_ON = topics.STAMPED_SENSORS[0].name
 
     def __init__(self, node, control_period_ns, answer, resend, publishers):
         self._node = node
@@ -47,7 +49,7 @@ class LockstepAnswers:
         self._answer = answer
         self._resend = resend
         self._publishers = publishers
-        self._stamps = dict.fromkeys(self.REQUIRED)
+        self._ticks = TickAssembly()
         self._answered = None  # tick of the latest answer [ns]
         self._pending = None  # complete tick waiting for the subscribers to match [ns]
         self._off_grid = None  # the latest complete tick off this controller's grid [ns]
@@ -62,15 +64,14 @@ class LockstepAnswers:
 
     def received(self, name, stamp_ns):
         """Note that sensor ``name`` delivered its sample of tick ``stamp_ns`` [ns]."""
-        self._stamps[name] = stamp_ns
         self._last_sample = time.monotonic()
-        if any(stamp != stamp_ns for stamp in self._stamps.values()):
+        if not self._ticks.complete(name, stamp_ns):
             return
         if stamp_ns % self._control_period_ns:
             self._warn_off_grid(stamp_ns)
             return
         if stamp_ns == self._answered:
-            if name == self.REQUIRED[0]:
+            if name == self.RESEND_ON:
                 self._resend()
             return
         if self._answered is not None and stamp_ns < self._answered:

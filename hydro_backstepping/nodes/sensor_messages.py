@@ -16,6 +16,23 @@ SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION,
 JOINTS = ((topics.SPOOL_POSITION, 'spool'), (topics.CYLINDER_POSITION, 'cylinder'))
 
 
+class TickAssembly:
+    """Whether the samples of one tick are all in: the stamped sensors' latest stamps agree.
+
+    The plant stamps the samples of one tick alike (``topics.STAMPED_SENSORS``); the coil
+    current has no header and is not waited for.
+    """
+
+    def __init__(self):
+        self._stamps = dict.fromkeys(topic.name for topic in topics.STAMPED_SENSORS)
+
+    def complete(self, name, stamp_ns):
+        """Take sensor ``name``'s sample of tick ``stamp_ns`` [ns]; True if it completes it."""
+        stamps = self._stamps
+        stamps[name] = stamp_ns
+        return all(stamp == stamp_ns for stamp in stamps.values())
+
+
 def stamp_nanoseconds(stamp):
     """Return a ``builtin_interfaces/Time`` as integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

@@ -11,7 +11,7 @@ the samples do not come: it steps once no complete tick came for longer than the
 that late or missing samples still reach the loop's coast and hold.
 """
 
-from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes.sensor_messages import TickAssembly
 
 
 class WallTrigger:
@@ -28,7 +28,7 @@ class WallTrigger:
     """
 
     def __init__(self, control_period_ns, sensor_period_ns, stale_limit):
-        self._stamps = dict.fromkeys(topic.name for topic in topics.STAMPED_SENSORS)
+        self._ticks = TickAssembly()
         self._interval_ns = control_period_ns - sensor_period_ns // 2
         self._stale_limit = stale_limit
         self._stepped_ns = None  # stamp of the tick stepped on last [ns]
@@ -43,8 +43,7 @@ class WallTrigger:
             Whether to step now, at steady time ``now`` [s]: the four samples of a new tick
             are in.
         """
-        self._stamps[name] = stamp_ns
-        if any(stamp != stamp_ns for stamp in self._stamps.values()):
+        if not self._ticks.complete(name, stamp_ns):
             return False
         stepped = self._stepped_ns
         if stepped is not None and 0 <= stamp_ns - stepped < self._interval_ns:
