@@ -12,15 +12,20 @@ import sys
 from support.paths import REPO, python_path
 
 PROBE = """
-import json, os, sys
+import json, os, sys, threading
 from hydro_backstepping.nodes.realtime import RealtimeSettings, apply_realtime
 settings, cpus = json.loads(sys.argv[1])
 if cpus:
     os.sched_setaffinity(0, cpus)
+done = threading.Event()
+middleware = threading.Thread(target=done.wait)  # as a DDS thread, made before
+middleware.start()
 applied, refused = apply_realtime(RealtimeSettings(*settings))
 print(json.dumps({"applied": applied, "refused": refused,
                   "scheduler": os.sched_getscheduler(0),
+                  "other_thread_scheduler": os.sched_getscheduler(middleware.native_id),
                   "cpus": sorted(os.sched_getaffinity(0))}))
+done.set()
 """
 
 
@@ -50,7 +55,7 @@ def test_sched_fifo_is_applied_or_refused_with_what_to_do():
     outcome = apply_in_child(10, 0, False)
     assert 'pinned to CPU 0' in outcome['applied'] and outcome['cpus'] == [0]
     if 'SCHED_FIFO priority 10' in outcome['applied']:
-        assert outcome['scheduler'] == 1  # os.SCHED_FIFO
+        assert outcome['scheduler'] == outcome['other_thread_scheduler'] == os.SCHED_FIFO
         assert len(os.sched_getaffinity(0)) > 1
     else:
         (reason,) = outcome['refused']
@@ -60,6 +65,7 @@ def test_sched_fifo_is_applied_or_refused_with_what_to_do():
 
 def test_sched_fifo_is_refused_on_a_single_cpu():
     outcome = apply_in_child(10, -1, False, cpus=[0])
-    assert outcome['applied'] == [] and outcome['scheduler'] == 0  # os.SCHED_OTHER
+    assert outcome['applied'] == []
+    assert outcome['scheduler'] == outcome['other_thread_scheduler'] == os.SCHED_OTHER
     (reason,) = outcome['refused']
-    assert 'starve the DDS threads' in reason
+    assert 'starve the threads that deliver its samples' in reason

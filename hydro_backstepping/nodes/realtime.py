@@ -1,15 +1,19 @@
-"""Real-time scheduling of a node's loop thread, where the system allows it.
+"""Real-time scheduling of a node's loop, where the system allows it.
 
-As ros2_control's realtime_tools does it: the thread that spins the node's executor (the
-process's main thread, which runs the loop's timer and subscriptions) can be put on the
-``SCHED_FIFO`` scheduler at a priority, pinned to one CPU, and the process's memory locked
-against page faults (``mlockall``).  Threads made later inherit the scheduler; the DDS
-threads made with the node keep theirs.  Each step is tried on its own; what the system
-does not permit (no ``CAP_SYS_NICE``, an ``rtprio`` limit of 0, a CPU that is not there) is
-said in one line, and the node runs on without it.  SCHED_FIFO is refused on a process that
-has a single CPU: there the loop thread starves the middleware's own threads, which deliver
-its samples (measured with ``taskset -c 1``: 817 holds and 817 restarts in 20 s, against 2 and
-2 on the normal scheduler).
+As ros2_control's realtime_tools does it: the node's process can be put on the ``SCHED_FIFO``
+scheduler at a priority, the thread that spins its executor (the process's main thread, which
+runs the loop's timer and subscriptions) pinned to one CPU, and the process's memory locked
+against page faults (``mlockall``).  SCHED_FIFO goes to every thread of the process, the
+middleware's too: a sample reaches the loop through the DDS threads that take it from the
+transport, so a loop thread on SCHED_FIFO behind DDS threads on the normal scheduler still waits
+for the recorder's share of the CPU (measured at 1 kHz, 20 s, twice each: 865 and 709 of 20 000
+periods late with the loop thread alone, 31 and 44 with the whole process).  Threads made later
+inherit the scheduler.  Each step is tried on its own; what the system does not permit (no
+``CAP_SYS_NICE``, an ``rtprio`` limit of 0, a CPU that is not there) is said in one line, and
+the node runs on without it.  SCHED_FIFO is refused on a process that has a single CPU: there a
+loop on SCHED_FIFO starves the threads that deliver its samples (measured with the loop thread
+alone on it, ``taskset -c 1``: 817 holds and 817 restarts in 20 s, against 2 and 2 on the normal
+scheduler).
 
 Parameters, read-only, in each node's section: ``realtime.priority`` (1-99, 0 = the normal
 scheduler, the default), ``realtime.cpu`` (-1 = any) and ``realtime.lock_memory``.
@@ -26,7 +30,7 @@ MCL_CURRENT, MCL_FUTURE = 1, 2
 
 REALTIME_SPECS = (
     ParameterSpec('realtime.priority', 0, '', (0, 99),
-                  'SCHED_FIFO priority of the loop thread; 0 keeps the normal scheduler.',
+                  'SCHED_FIFO priority of every thread of the node; 0: the normal scheduler.',
                   read_only=True),
     ParameterSpec('realtime.cpu', -1, '', (-1, 1023),
                   'CPU the loop thread is pinned to; -1 leaves it to the scheduler.',
@@ -52,7 +56,7 @@ class RealtimeSettings(NamedTuple):
 
 
 def apply_realtime(settings):
-    """Apply ``settings`` to the calling thread and process; return what happened.
+    """Apply ``settings`` to the process (the CPU: to the calling thread); return what happened.
 
     Returns
     -------
@@ -64,11 +68,11 @@ def apply_realtime(settings):
     cpus = len(os.sched_getaffinity(0))
     if settings.priority > 0 and cpus < 2:
         refused.append(f'SCHED_FIFO priority {settings.priority} (not with {cpus} CPU: the loop '
-                       f'thread would starve the DDS threads that deliver its samples; give '
-                       f'the process a second CPU)')
+                       f'would starve the threads that deliver its samples; give the process '
+                       f'a second CPU)')
     elif settings.priority > 0:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.priority))
+            _every_thread_on_sched_fifo(settings.priority)
             applied.append(f'SCHED_FIFO priority {settings.priority}')
         except OSError as error:
             refused.append(f'SCHED_FIFO priority {settings.priority} ({error.strerror}: give '
@@ -88,6 +92,15 @@ def apply_realtime(settings):
             refused.append(f'memory lock ({os.strerror(ctypes.get_errno())}: raise the '
                            f'memlock limit, ulimit -l)')
     return applied, refused
+
+
+def _every_thread_on_sched_fifo(priority):
+    """Put every thread of the process on SCHED_FIFO at ``priority``."""
+    for thread in map(int, os.listdir('/proc/self/task')):
+        try:
+            os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(priority))
+        except ProcessLookupError:  # the thread ended meanwhile
+            pass
 
 
 def report_realtime(logger, settings):
