@@ -54,6 +54,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     reject_unknown,
 )
 from hydro_backstepping.nodes.sensor_messages import SENSOR_TOPICS, SensorMessages
+from hydro_backstepping.nodes.tick_grid import TickGrid
 from hydro_backstepping.sim.command_gate import CommandGate
 from hydro_backstepping.sim.lockstep import Lockstep
 from hydro_backstepping.sim.plant import (
@@ -145,8 +146,6 @@ class PlantNode(Node):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._period = clock.sensor_period
         self._period_ns = round(1e9 * self._period)
-        self._periods_done = None  # sensor periods simulated, counted from the first tick
-        self._overruns = 0
         self._fault = None
         self._force = 0.0
         started_ns = self._steady.now().nanoseconds
@@ -168,11 +167,12 @@ class PlantNode(Node):
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
                                      COMMAND_QOS)
             tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
-            # The timer fires on the grid origin + k periods: tick k is due at that time,
-            # which is ROS time _grid_stamp_ns + k periods.
-            self._grid_origin_ns = (self._steady.now().nanoseconds
-                                    + tick_timer.time_until_next_call() - self._period_ns)
-            self._grid_stamp_ns = (self._grid_origin_ns + self.get_clock().now().nanoseconds
+            # Tick k is due at the grid's origin + k periods, which is ROS time
+            # _grid_stamp_ns + k periods.
+            origin_ns = (self._steady.now().nanoseconds + tick_timer.time_until_next_call()
+                         - self._period_ns)
+            self._grid = TickGrid(origin_ns, self._period_ns)
+            self._grid_stamp_ns = (origin_ns + self.get_clock().now().nanoseconds
                                    - self._steady.now().nanoseconds)
         self._monitor = PlantMonitor(self.get_logger(), self._gate, self._lockstep, self._period,
                                      self._matched, started_ns)
@@ -202,18 +202,15 @@ class PlantNode(Node):
 
     def _tick(self):
         now_ns = self._steady.now().nanoseconds
-        due = (now_ns - self._grid_origin_ns) // self._period_ns
-        if self._periods_done is None:  # the executor may start spinning late
-            self._periods_done = due - 1
-        periods = max(1, due - self._periods_done)
-        self._overruns += periods - 1
-        self._periods_done += periods
+        periods = self._grid.periods(now_ns)
+        if not periods:
+            return
         self._ticks += 1
         if not self._advance(now_ns * 1e-9, periods * self._period):
             return
         # The samples are of the state at the tick's time on the grid, and stamped with it, as
         # a driver stamps the instant it sampled: however late the timer fired.
-        stamp = Time(nanoseconds=self._grid_stamp_ns + self._periods_done * self._period_ns)
+        stamp = Time(nanoseconds=self._grid_stamp_ns + self._grid.done * self._period_ns)
         self._samples.publish(self._sensors.measure(self._plant.state), stamp.to_msg(),
                               self._sensors.options)
         self._monitor.tick_took((self._steady.now().nanoseconds - now_ns) * 1e-9)
@@ -252,7 +249,8 @@ class PlantNode(Node):
         self._diagnostics.publish(diagnostics_message(
             topics.PLANT_NODE, 'simulated valve and cylinder', *self._monitor.diagnostics(
                 self._steady.now().nanoseconds, self._plant, self._force, self._fault,
-                self._overruns, self._ticks), self.get_clock().now().to_msg()))
+                self._grid.overruns if self._lockstep is None else 0, self._ticks),
+            self.get_clock().now().to_msg()))
 
     def flush(self):
         """Lockstep: wait (bounded) until every reader took the samples published so far.

@@ -1,0 +1,42 @@
+"""The plant's side of ``wall`` mode: which sensor periods a call of its steady timer simulates.
+
+An rcl timer fires on a grid: the time it was made plus whole periods, however late a call
+came.  Tick k of the plant is due at the grid's k-th point, and its samples are stamped with
+that time.  A call may come more than a period late (the periods between are overruns, and are
+simulated in one step), or, from rclpy's EventsExecutor on a loaded machine, twice for one grid
+point: beside two CPU hogs, 40 of 14 600 calls of a 1 kHz timer in 15 s came before the next
+point was due.  Such a call simulates nothing.  Taken for the next tick, it put the plant a
+period ahead of the clock and stamped its samples a period in the future, until an overrun
+caught up.
+"""
+
+
+class TickGrid:
+    """The periods of the timer's grid simulated so far.
+
+    Parameters
+    ----------
+    origin_ns, period_ns : int
+        Steady time of the grid's point 0 and its period [ns].
+    """
+
+    def __init__(self, origin_ns, period_ns):
+        self._origin_ns, self._period_ns = origin_ns, period_ns
+        self.done = None  # grid point of the latest tick; None before the first
+        self.overruns = 0  # periods the calls came too late for
+
+    def periods(self, now_ns):
+        """Return how many periods a call at steady time ``now_ns`` [ns] simulates, and count them.
+
+        The first call simulates one (the executor may start spinning late); a call before the
+        next grid point is due, none.
+        """
+        due = (now_ns - self._origin_ns) // self._period_ns
+        if self.done is None:
+            self.done = due - 1
+        periods = due - self.done
+        if periods < 1:
+            return 0
+        self.overruns += periods - 1
+        self.done = due
+        return periods

@@ -1,0 +1,26 @@
+"""The plant's wall ticks on its timer's grid: late calls catch up, a repeated one does nothing."""
+
+from hydro_backstepping.nodes.tick_grid import TickGrid
+
+PERIOD_NS = 1_000_000
+ORIGIN_NS = 5_000_123
+
+
+def test_calls_on_the_grid_simulate_one_period_each_and_a_late_one_catches_up():
+    grid = TickGrid(ORIGIN_NS, PERIOD_NS)
+    calls = [ORIGIN_NS + k * PERIOD_NS + 20_000 for k in (7, 8, 9, 12, 13)]
+    assert [grid.periods(now) for now in calls] == [1, 1, 1, 3, 1]
+    assert grid.done == 13 and grid.overruns == 2
+
+
+def test_a_second_call_for_one_grid_point_simulates_nothing():
+    """As rclpy's EventsExecutor calls a timer on a loaded machine: twice, before the next point.
+
+    Taken for the next tick, that call put the samples' stamps a period in the future.
+    """
+    grid = TickGrid(ORIGIN_NS, PERIOD_NS)
+    assert grid.periods(ORIGIN_NS + PERIOD_NS + 10_000) == 1
+    assert grid.periods(ORIGIN_NS + PERIOD_NS + 60_000) == 0
+    assert grid.done == 1 and grid.overruns == 0
+    assert grid.periods(ORIGIN_NS + 2 * PERIOD_NS + 5_000) == 1
+    assert grid.done == 2
