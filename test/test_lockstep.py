@@ -259,6 +259,25 @@ def test_the_command_does_not_depend_on_when_the_samples_came_or_the_loop_steps(
     assert commands[False] == commands[True]
 
 
+def test_the_sensor_latency_is_the_age_of_the_encoder_sample_in_the_stamps_clock(rig):
+    """In wall mode the stamps are ROS time and the loop's time steady: the age is in the first.
+
+    Not the time since the receipt, which a step on the last sample of a tick makes about 0.
+    """
+    loop, plant, sensors = rig
+    latency = STATUS_FIELDS.index('sensor_latency')
+    stamp, steady = 1_797_000_000.25, 50.0  # the first tick's ROS time, its steady receipt [s]
+    for tick, age in enumerate((4.5e-4, 2e-4)):
+        measurement = sensors.measure(plant.state)
+        for name, value in ((PISTON_POSITION, measurement.piston_position),
+                            (SPOOL_POSITION, measurement.spool_position),
+                            (PISTON_PRESSURE, measurement.piston_pressure),
+                            (ROD_PRESSURE, measurement.rod_pressure)):
+            loop.sample(name, steady + tick * 1e-3, stamp + tick * 1e-3, value)
+        output = loop.step(steady + tick * 1e-3 + 1e-5, stamp_now=stamp + tick * 1e-3 + age)
+        assert output.status[latency] == pytest.approx(age, abs=1e-6)
+
+
 class WarningLog:
     """A logger that keeps its warnings (``info`` dropped)."""
 

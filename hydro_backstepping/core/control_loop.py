@@ -12,7 +12,8 @@ machine.  Only ``compute_time`` in the status is measured, on the performance co
 Status (``STATUS_FIELDS``): the
 :class:`~hydro_backstepping.core.controller.ControllerStatus` of the step, then ``period`` (time
 since the previous step), ``compute_time`` (from the call to the force) and ``sensor_latency``
-(from the receipt of the newest of the four samples used to the step), all in seconds.
+(from the stamp of the encoder sample the law ran on to the step, in the stamps' clock: the
+age of the state it commanded on), all in seconds.
 Non-finite values are sent as 0 and counted.
 """
 
@@ -157,8 +158,11 @@ class ControlLoop:
         """Compute times [s] of the steps in the window, oldest first not guaranteed."""
         return self.compute_times[:min(self.steps, len(self.compute_times))]
 
-    def step(self, now):
+    def step(self, now, stamp_now=None):
         """Run the period that starts at ``now`` [s]: the law when every sensor is usable.
+
+        ``stamp_now`` [s] is the same instant in the clock of the samples' stamps (ROS time in
+        ``wall`` mode); by default ``now``, as in lockstep and offline, where they are one.
 
         Returns
         -------
@@ -208,15 +212,14 @@ class ControlLoop:
         # however long the sample took to come.
         status = self.controller.step(x.stamp, measurement, periods)
         compute_time = time.perf_counter() - started
-        newest = max(x.receive_time, z.receive_time, piston_pressure.receive_time,
-                     rod_pressure.receive_time)
         self.compute_times[self.steps % len(self.compute_times)] = compute_time
         self.steps += 1
         fault = int(status.fault)
         self.fault_counts[fault] += 1
         if fault:
             self.last_fault = fault
-        values = [*status, period, compute_time, now - newest]
+        values = [*status, period, compute_time,
+                  (now if stamp_now is None else stamp_now) - x.stamp]
         if not all(map(math.isfinite, values)):
             for index, value in enumerate(values):
                 if not math.isfinite(value):

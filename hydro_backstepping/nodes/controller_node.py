@@ -250,7 +250,11 @@ class ControllerNode(Node):
 
     def control_step(self, now, stamp=None):
         """Run the period that starts at ``now`` [s]; in lockstep ``stamp`` is its tick [ns]."""
-        output = self.loop.step(now)
+        # In wall mode the samples are stamped in ROS time, and the state's age is taken in it;
+        # in lockstep the loop's time is the stamps'.
+        lockstep = self._stamped_publisher is not None
+        output = self.loop.step(
+            now, None if lockstep else seconds(self.get_clock().now().nanoseconds))
         self.publish_command(output.force, stamp)
         self.monitor.stepped(now, output)
         if output.status is not None:
