@@ -26,7 +26,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.executors import plain_executor, ros_context, spin_until
-from hydro_backstepping.nodes.qos import QOS
+from hydro_backstepping.nodes.qos import QOS, SENSOR_READER_QOS
 from hydro_backstepping.tools.recorder import reader_qos
 
 SENSORS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
@@ -57,7 +57,7 @@ class BarePair(Node):
                     reader_qos(), raw=True)
         else:
             for topic, kind in SENSORS:
-                self.create_subscription(kind, topic.name, self._take, QOS)
+                self.create_subscription(kind, topic.name, self._take, SENSOR_READER_QOS)
             self._command = self.create_publisher(Float64, topics.FORCE_COMMAND.name, QOS)
             self._status = self.create_publisher(Float64MultiArray,
                                                  topics.CONTROLLER_STATUS.name, QOS)

@@ -14,6 +14,7 @@ DERIVED = {Path('hydro_backstepping/tools/recorder.py')}
 def test_the_profiles_are_what_the_topics_need():
     expected = {  # depth, reliability, durability
         'QOS': (10, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),
+        'SENSOR_READER_QOS': (1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),
         'COMMAND_QOS': (10, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE),
         'LOCKSTEP_QOS': (5000, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL),
         'LOCKSTEP_READER_QOS': (100, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),

@@ -64,7 +64,13 @@ from hydro_backstepping.nodes.executors import (
 )
 from hydro_backstepping.nodes.lockstep_answers import LockstepAnswers
 from hydro_backstepping.nodes.loop_monitor import LoopMonitor
-from hydro_backstepping.nodes.qos import LOCKSTEP_QOS, LOCKSTEP_READER_QOS, QOS, SETTINGS_QOS
+from hydro_backstepping.nodes.qos import (
+    LOCKSTEP_QOS,
+    LOCKSTEP_READER_QOS,
+    QOS,
+    SENSOR_READER_QOS,
+    SETTINGS_QOS,
+)
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
@@ -120,7 +126,7 @@ class ControllerNode(Node):
         # Subscriptions first: a plant in lockstep starts once it sees the command publisher,
         # and by then it has seen these readers too.
         lockstep = self.clock.lockstep
-        reader_qos = LOCKSTEP_READER_QOS if lockstep else QOS
+        reader_qos = LOCKSTEP_READER_QOS if lockstep else SENSOR_READER_QOS
         for topic, joint in JOINTS:
             self.create_subscription(
                 JointState, topic.name,
