@@ -24,7 +24,7 @@ QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
 # one core at 1 kHz, 20 s, four cases each: from the samples' stamps to the step 12-14 ms at the
 # median with 10 kept, 2.4-2.6 ms with 1; 43-93 holds against 1-15).  A sample overwritten
 # before it was taken has a newer one behind it; its tick then goes without a step, which the
-# next tick makes up for (on two cores on the normal scheduler 1.4-3x the missed periods, for
+# next tick makes up for (on two cores on the normal scheduler 1.4-3.3x the missed periods, for
 # 11-12 um RMS instead of 151-499 um).
 SENSOR_READER_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                                reliability=ReliabilityPolicy.RELIABLE)
