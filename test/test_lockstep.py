@@ -127,10 +127,11 @@ def test_stamp_seconds_are_the_floats_a_ros_stamp_gives():
 
 # The control loop on a fake clock ------------------------------------------------------------
 
-def feed(loop, now, measurement, skip=(), delays=(0.0,) * 4):
+def feed(loop, now, measurement, skip=(), delays=(0.0,) * 4, stamp=None):
     """Give the loop one sample of every sensor at ``now`` [s], except those in ``skip``.
 
-    Each is stamped ``now`` and received its ``delays`` [s] later (in the order below).
+    Each is stamped ``stamp`` [s] (by default ``now``: one clock) and received its ``delays``
+    [s] after ``now`` (in the order below).
     """
     for (name, value), delay in zip(((PISTON_POSITION, measurement.piston_position),
                                      (SPOOL_POSITION, measurement.spool_position),
@@ -138,7 +139,7 @@ def feed(loop, now, measurement, skip=(), delays=(0.0,) * 4):
                                      (ROD_PRESSURE, measurement.rod_pressure)), delays,
                                     strict=True):
         if name not in skip:
-            loop.sample(name, now + delay, now, value)
+            loop.sample(name, now + delay, now if stamp is None else stamp, value)
 
 
 @pytest.fixture
@@ -268,12 +269,7 @@ def test_the_sensor_latency_is_the_age_of_the_encoder_sample_in_the_stamps_clock
     latency = STATUS_FIELDS.index('sensor_latency')
     stamp, steady = 1_797_000_000.25, 50.0  # the first tick's ROS time, its steady receipt [s]
     for tick, age in enumerate((4.5e-4, 2e-4)):
-        measurement = sensors.measure(plant.state)
-        for name, value in ((PISTON_POSITION, measurement.piston_position),
-                            (SPOOL_POSITION, measurement.spool_position),
-                            (PISTON_PRESSURE, measurement.piston_pressure),
-                            (ROD_PRESSURE, measurement.rod_pressure)):
-            loop.sample(name, steady + tick * 1e-3, stamp + tick * 1e-3, value)
+        feed(loop, steady + tick * 1e-3, sensors.measure(plant.state), stamp=stamp + tick * 1e-3)
         output = loop.step(steady + tick * 1e-3 + 1e-5, stamp_now=stamp + tick * 1e-3 + age)
         assert output.status[latency] == pytest.approx(age, abs=1e-6)
 
@@ -306,13 +302,8 @@ def test_a_step_of_the_sensors_clock_restarts_the_estimator_and_the_reference_ru
     times, errors = [], []
     for tick in range(3000):
         now = seconds(tick * PERIOD_NS)
-        stamp = now + (jump if tick >= 1500 else 0.0)
-        measurement = sensors.measure(plant.state)
-        for name, value in ((PISTON_POSITION, measurement.piston_position),
-                            (SPOOL_POSITION, measurement.spool_position),
-                            (PISTON_PRESSURE, measurement.piston_pressure),
-                            (ROD_PRESSURE, measurement.rod_pressure)):
-            loop.sample(name, now, stamp, value)
+        feed(loop, now, sensors.measure(plant.state),
+             stamp=now + (jump if tick >= 1500 else 0.0))
         output = loop.step(now)
         monitor.stepped(now, output)
         times.append(output.status[STATUS_FIELDS.index('time')])
