@@ -21,6 +21,7 @@ from support.fault_support import (
     WATCHDOG_MARGIN,
     Tape,
     diagnostics_topic,
+    plant_status,
     reaction,
     status_values,
     watchdog_limit,
@@ -74,16 +75,6 @@ def patient_plant(start):
     return start(command_timeout=PATIENT_TIMEOUT)
 
 
-def plant_values(tape, since, condition=lambda values: True, what='plant diagnostics'):
-    """Key/values of the first plant diagnostics received after ``since`` [s] that pass."""
-    def passes(msg):
-        found = status_values(msg, PLANT_NODE)
-        return bool(found) and condition(found[0])
-
-    item = tape.wait_first('diagnostics', passes, since, what)
-    return status_values(item.msg, PLANT_NODE)[0]
-
-
 def current_near(amperes):
     return lambda msg: abs(msg.data - amperes) < CURRENT_NOISE
 
@@ -98,18 +89,18 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
                     timeout=15.0)
     tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON), start,
                     'the commanded current', timeout=15.0)
-    trips_before = int(plant_values(tape, time.monotonic())['watchdog_trips'])
+    trips_before = int(plant_status(tape, time.monotonic())[0]['watchdog_trips'])
     talker.kill()  # SIGKILL: no last message, no goodbye to DDS
     killed = time.monotonic()  # the sender published until here (this tape's best-effort
     # copy of its commands can miss the last ones on a busy machine)
     watchdog_reaction(tape, killed, 'commands stop (SIGKILL) -> coil current 0 A',
                       watchdog_limit(machine), COMMAND_TIMEOUT)
     tripped = tape.wait_first(
-        'diagnostics', lambda msg: (status_values(msg, 'hydraulic_plant') or ({},))[0].get(
+        'diagnostics', lambda msg: (status_values(msg, PLANT_NODE) or ({},))[0].get(
             'watchdog_active') == 'true', killed, 'watchdog_active in diagnostics')
     reaction('commands stop (SIGKILL) -> watchdog_active in diagnostics',
              tripped.time - killed, machine.limit(0.0, DIAGNOSTICS_MARGIN))
-    values, level = status_values(tripped.msg, 'hydraulic_plant')
+    values, level = status_values(tripped.msg, PLANT_NODE)
     # At least the one trip of the kill: a 1 kHz Python sender on a busy machine can pause for
     # more than 20 ms now and then, which the watchdog counts as well.
     assert int(values['watchdog_trips']) >= trips_before + 1 and level == b'\x01'
@@ -127,10 +118,8 @@ def test_killed_sender_trips_the_watchdog_and_a_new_one_releases_it(
              resumed.time - first.time, machine.limit(0.0, DISCOVERY_MARGIN))
     # Released: a diagnostics message after the current came back says so (a later one may
     # say active again when this machine pauses the 1 kHz Python sender past the timeout).
-    released = tape.wait_first(
-        'diagnostics', lambda msg: (status_values(msg, 'hydraulic_plant') or ({},))[0].get(
-            'watchdog_active') == 'false', resumed.time, 'watchdog released in diagnostics')
-    values = status_values(released.msg, 'hydraulic_plant')[0]
+    values = plant_status(tape, resumed.time, lambda values: values['watchdog_active'] == 'false',
+                          'watchdog released in diagnostics')[0]
     assert int(values['watchdog_trips']) >= trips_before + 1
     assert values['rejected_non_finite'] == '0' and values['limited'] == '0'
     assert process.poll() is None
@@ -150,7 +139,7 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
         # A count, not a time: a busy test process receives the current in bursts.
         wait_for(f'{MIXED_CURRENTS} currents during the mixed commands', lambda: len(
             tape.since('current', settled.time)) >= MIXED_CURRENTS, 30.0)
-        values = plant_values(tape, time.monotonic())
+        values = plant_status(tape, time.monotonic())[0]
     currents = [item.msg.data for item in tape.since('current', settled.time)][:MIXED_CURRENTS]
     assert max(abs(current - force * AMPERE_PER_NEWTON) for current in currents) < CURRENT_NOISE
     rejected = int(values['rejected_non_finite'])
@@ -167,8 +156,8 @@ def test_nan_between_valid_commands_never_moves_the_current_and_alone_trips_the_
                                     PATIENT_TIMEOUT)
         # The first snapshot that counts a trip: one received after the 0 A current may have
         # left the plant before it (a busy test process takes the topics in bursts).
-        values = plant_values(tape, dropped.time, lambda values: values['watchdog_trips'] != '0',
-                              'plant diagnostics that count the trip')
+        values = plant_status(tape, dropped.time, lambda values: values['watchdog_trips'] != '0',
+                              'plant diagnostics that count the trip')[0]
     assert values['watchdog_active'] == 'true' and values['watchdog_trips'] == '1'
     assert int(values['rejected_non_finite']) > rejected
     assert process.poll() is None
@@ -184,13 +173,13 @@ def test_subnormal_and_huge_negative_commands_are_applied_as_finite_limited_forc
     process, tape = patient_plant
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=value), COMMAND_QOS):
-        wait_for('commands counted', lambda: int(plant_values(
-            tape, time.monotonic())['commands_received']) > 50, 5.0)
+        wait_for('commands counted', lambda: int(plant_status(
+            tape, time.monotonic())[0]['commands_received']) > 50, 5.0)
         # From when the commands are counted: a current of 0 A is also what the watchdog
         # holds before the first command arrives.
         counted = time.monotonic()
         settled = tape.wait_first('current', current_near(current), counted, 'the current')
-        values = plant_values(tape, settled.time)
+        values = plant_status(tape, settled.time)[0]
     assert values['rejected_non_finite'] == '0' and values['watchdog_active'] == 'false'
     assert int(values['limited']) == (int(values['commands_received'])
                                       if abs(value) > MODEL.solenoid_force_limit else 0)
@@ -210,7 +199,7 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
                                   lambda index: Float64(data=force), COMMAND_QOS):
         tape.wait_first('current', current_near(force * AMPERE_PER_NEWTON), time.monotonic(),
                         'the current before the burst')
-        before = plant_values(tape, time.monotonic())
+        before = plant_status(tape, time.monotonic())[0]
         burst = ros_node.node.create_publisher(Float64, 'solenoid/force_command', COMMAND_QOS)
         messages = [Float64(data=bad[index % len(bad)]) for index in range(10000)]
         burst_start = time.monotonic()
@@ -223,8 +212,8 @@ def test_a_burst_of_10000_commands_leaves_the_plant_at_rate_counting_every_one_i
         # The burst holds this process's GIL: the 1 kHz sender pauses for as long.
         reaction('burst of 10000 commands -> current of the valid sender again',
                  recovered.time - burst_end, machine.limit(0.0, BURST_MARGIN))
-        settled = plant_values(tape, recovered.time)
-        after = plant_values(tape, recovered.time + 1.0)
+        settled = plant_status(tape, recovered.time)[0]
+        after = plant_status(tape, recovered.time + 1.0)[0]
     received = int(after['commands_received']) - int(before['commands_received'])
     rejected = int(after['rejected_non_finite']) - int(before['rejected_non_finite'])
     limited = int(after['limited']) - int(before['limited'])
@@ -264,7 +253,7 @@ def test_two_senders_at_once_last_one_received_wins_and_both_are_counted(patient
                                       lambda index: Float64(data=forces[1]), COMMAND_QOS)
     with first, second:
         wait_for('0.5 s of two senders', lambda: time.monotonic() > start + 0.5, 2.0)
-        values = plant_values(tape, time.monotonic())
+        values = plant_status(tape, time.monotonic())[0]
     currents = [item.msg.data for item in tape.since('current', start + 0.1)
                 if item.time < start + 0.5]
     bound = abs(forces[0]) * AMPERE_PER_NEWTON + CURRENT_NOISE

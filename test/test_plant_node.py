@@ -18,13 +18,12 @@ import yaml
 
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes import plant_node
-from hydro_backstepping.nodes.diagnostics import decode_values, find_status
 from hydro_backstepping.nodes.qos import COMMAND_QOS
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS
 from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
 from hydro_backstepping.sim.plant import PlantState
 
-from support.fault_support import Tape
+from support.fault_support import Tape, diagnostics_topic, plant_status
 from support.nodes import PLANT_TOPICS, message_type, start_plant
 from support.polling import wait_for
 
@@ -34,14 +33,6 @@ PARAMS = ('--ros-args', '--params-file', CONFIG)
 MODEL = ModelParameters()
 CURRENT_PER_NEWTON = 1.0 / MODEL.solenoid_force_constant  # [A/N]
 SENSORS = [(topic.name, message_type(topic)) for topic in PLANT_TOPICS]
-
-
-def diagnostics(ros_node):
-    """Return the key/values of the next diagnostics status of the plant, and its level."""
-    found = None
-    for item in ros_node.collect('diagnostics', DiagnosticArray, count=3, timeout=5.0):
-        found = find_status(item.msg, 'hydraulic_plant') or found
-    return decode_values(found), found.level
 
 
 def test_yaml_section_holds_every_plant_parameter_with_its_default():
@@ -90,6 +81,7 @@ def test_invalid_start_parameters_end_with_one_clear_message(tmp_path, setting, 
 def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node, tmp_path,
                                                           machine):
     start_plant(node_process, ros_node, tmp_path)
+    tape = Tape(ros_node, {'diagnostics': diagnostics_topic()})
     # One 1 kHz subscription at a time: the test process must keep up with what it checks.
     cylinder = [item.msg for item in ros_node.collect('cylinder/position', JointState,
                                                       duration=2.0)]
@@ -122,7 +114,7 @@ def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node
     current = [msg.data for msg in received['solenoid/current']]
     assert abs(sum(current) / len(current)) < 1e-3  # [A]: no command, 1 mA noise
     assert 2e-4 < max(current) - min(current) < 1e-2
-    values, _ = diagnostics(ros_node)
+    values, _ = plant_status(tape, time.monotonic())
     assert values['watchdog_active'] == 'true' and values['commands_received'] == '0'
     # A rate, not a tick count: within 25 % of 1 kHz on a quiet machine (907 Hz seen loaded).
     rate = float(values['achieved_rate [Hz]'])
@@ -149,7 +141,8 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
                                                           machine):
     timeout = 0.05
     start_plant(node_process, ros_node, tmp_path, command_timeout=timeout)
-    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10)})
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10),
+                           'diagnostics': diagnostics_topic()})
     tape.wait_matched()
     force = 10.0
     commanded = force * CURRENT_PER_NEWTON  # [A]
@@ -184,21 +177,28 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
           f"sender's longest pause in its last 0.1 s {1e3 * pause:.1f} ms")
     if pause < earliest:
         assert dropped - stopped > earliest
-    values, level = diagnostics(ros_node)
+    # The first status that says so: one received after the current at 0 A may have left the
+    # plant before it.
+    values, level = plant_status(
+        tape, dropped, lambda values: values['watchdog_active'] == 'true',
+        'the watchdog active in diagnostics')
     # At least the trip of the stop: the test's 1 kHz sender can pause past 50 ms when busy.
-    assert values['watchdog_active'] == 'true' and int(values['watchdog_trips']) >= 1
+    assert int(values['watchdog_trips']) >= 1
     assert level == b'\x01'  # WARN while holding 0 N
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0, make,
                                   COMMAND_QOS):
-        tape.wait_first('current', near(commanded), time.monotonic(), 'the current again',
-                        timeout=30.0)
-        values, level = diagnostics(ros_node)
-    assert values['watchdog_active'] == 'false' and level == b'\x00'
+        back = tape.wait_first('current', near(commanded), time.monotonic(),
+                               'the current again', timeout=30.0)
+        _, level = plant_status(
+            tape, back.time, lambda values: values['watchdog_active'] == 'false',
+            'the watchdog released in diagnostics')
+    assert level == b'\x00'
 
 
 def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_node, tmp_path):
     start_plant(node_process, ros_node, tmp_path)
-    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10)})
+    tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10),
+                           'diagnostics': diagnostics_topic()})
     tape.wait_matched()
     bad = [math.nan, math.inf, -math.inf]
     limit = MODEL.solenoid_force_limit * CURRENT_PER_NEWTON  # 2.4 A
@@ -206,8 +206,8 @@ def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_
     with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
                                   lambda index: Float64(data=bad[index % 3]), COMMAND_QOS) as sent:
         start = time.monotonic()
-        wait_for('100 rejected commands', lambda: int(
-            diagnostics(ros_node)[0]['rejected_non_finite']) >= 100, 30.0)
+        plant_status(tape, start, lambda values: int(values['rejected_non_finite']) >= 100,
+                     '100 rejected commands', timeout=30.0)
         wait_for('11 currents during the bad commands',
                  lambda: len(tape.since('current', start)) > 10, 30.0)
     rejected = sent.count
@@ -219,7 +219,7 @@ def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_
                                   'the current at the limit', timeout=30.0)
         wait_for('100 currents at the limit', lambda: len(tape.since('current', reached.time))
                  >= 100, 30.0)
-        values, _ = diagnostics(ros_node)
+        values, _ = plant_status(tape, time.monotonic())
     assert len(during_bad) > 10 and all(abs(item.msg.data) < 0.01 for item in during_bad)
     readings = [item.msg.data for item in tape.since('current', huge)]
     assert all(math.isfinite(reading) and abs(reading) < limit + 0.01 for reading in readings)

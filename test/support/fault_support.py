@@ -15,6 +15,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 
 from hydro_backstepping.nodes.diagnostics import decode_values, find_status
+from hydro_backstepping.nodes.topics import PLANT_NODE
 
 from support.polling import wait_for
 from support.ros_harness import Received
@@ -89,8 +90,25 @@ def status_values(msg, name):
 def plant_diagnostics(items):
     """Key/values of the plant's status in each taped DiagnosticArray of ``items``."""
     return [values for item in items
-            for values, _ in [status_values(item.msg, 'hydraulic_plant') or ({}, None)]
+            for values, _ in [status_values(item.msg, PLANT_NODE) or ({}, None)]
             if 'longest_tick [s]' in values]
+
+
+def plant_status(tape, since, condition=lambda values: True, what='plant diagnostics',
+                 timeout=10.0):
+    """Key/values and level of the first plant status received after ``since`` [s] that passes.
+
+    ``tape`` holds ``diagnostics_topic()``, subscribed before.  A subscription made for each
+    reading has to be discovered by the plant first, every time: beside a 1 kHz stream of
+    commands on a loaded machine, one got a single status in 5 s (a lost discovery message
+    waits for the next heartbeat, 3 s in Fast DDS).
+    """
+    def passes(msg):
+        found = status_values(msg, PLANT_NODE)
+        return bool(found) and condition(found[0])
+
+    return status_values(tape.wait_first('diagnostics', passes, since, what, timeout).msg,
+                         PLANT_NODE)
 
 
 def diagnostics_topic():
