@@ -280,8 +280,8 @@ class Trial:
                 raise RuntimeError(f'{child.name} exited ({child.process.returncode}) while '
                                    f'waiting for {what}; its log ends with:\n{child.log_tail()}')
             if time.monotonic() > deadline:
-                raise RuntimeError(f'no {what} within {timeout:g} s; {child.name} log ends '
-                                   f'with:\n{child.log_tail()}')
+                raise RuntimeError(f'timed out after {timeout:g} s waiting for {what}; '
+                                   f'{child.name} log ends with:\n{child.log_tail()}')
             self.executor.spin_once(timeout_sec=0.05)
         return True
 
