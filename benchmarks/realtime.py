@@ -10,6 +10,8 @@ achieved control rate, missed periods (longer than 1.5 periods), period jitter,
 sensor-to-command latency and step compute time (p50/p99/max), CPU per process, and per topic
 the messages recorded and the plant ticks missing on a sensor topic that the others recorded.
 ``--realtime PRIORITY`` runs every case again with both loops on SCHED_FIFO at that priority.
+A case whose trial fails is reported as failed, with the trial's logs kept in
+``benchmarks/results/failed/<case>/``.
 
 The floor: at each rate, a bare rclpy plant, controller and recorder with the package's traffic
 and nothing else (:mod:`benchmarks.bare_pair`) run as long as a case, and the CPU per period of
@@ -24,6 +26,7 @@ import json
 import math
 from pathlib import Path
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -37,6 +40,7 @@ from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.tools.share import config_file
 
 DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'realtime.json'
+FAILED_LOGS = DEFAULT_OUTPUT.parent / 'failed'  # the node logs of each trial that failed
 CPU_LINE = re.compile(r'CPU during the run: (.*)')
 
 
@@ -63,9 +67,14 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall
          *(('--realtime', str(realtime)) if realtime else ())],
         capture_output=True, text=True, timeout=20 * duration + 300.0)
     if finished.returncode != 0:
-        reason = (finished.stderr.strip().splitlines() or ['no message'])[-1]
-        raise RuntimeError(f'trial at {rate:g} Hz, {executor} executor, failed: {reason}\n'
-                           f'{finished.stdout}\n{finished.stderr}')
+        # The trial's own line comes first on its stderr; the log it quotes follows.
+        reason = (finished.stderr.strip().splitlines() or ['no message'])[0]
+        kept = FAILED_LOGS / name
+        shutil.rmtree(kept, ignore_errors=True)
+        if (output / 'logs').is_dir():
+            shutil.copytree(output / 'logs', kept)
+        raise RuntimeError(f'trial at {rate:g} Hz, {executor} executor, failed: {reason}; '
+                           f'its logs are in {kept}\n{finished.stdout}\n{finished.stderr}')
     print(f'  {time.monotonic() - started:.0f} s', flush=True)
     cpu = {}
     match = CPU_LINE.search(finished.stdout)
