@@ -18,6 +18,7 @@ def test_the_profiles_are_what_the_topics_need():
         'COMMAND_QOS': (10, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE),
         'LOCKSTEP_QOS': (5000, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL),
         'LOCKSTEP_READER_QOS': (100, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),
+        'NEWEST_QOS': (1, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE),
         'CLOCK_QOS': (1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),
         'SETTINGS_QOS': (100, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL),
     }

@@ -21,19 +21,32 @@ import signal
 from mcap.reader import make_reader
 import numpy as np
 import pytest
+import rclpy
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64MultiArray
 import yaml
 
 from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS
-from hydro_backstepping.nodes.status import decode
-from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE, TRIAL_TOPICS
+from hydro_backstepping.nodes.qos import QOS
+from hydro_backstepping.nodes.status import decode, status_message
+from hydro_backstepping.nodes.topics import (
+    CONTROLLER_NODE,
+    CONTROLLER_STATUS,
+    DIAGNOSTICS,
+    PLANT_NODE,
+    TRIAL_TOPICS,
+)
 from hydro_backstepping.tools import analysis
 from hydro_backstepping.tools.recorder import Recorder
 from hydro_backstepping.tools.report import read_bag, summary_lines, write_report
 from hydro_backstepping.tools.share import SOURCE_ROOT
-from hydro_backstepping.tools.trial import parse_arguments, recorder_matched, trial_parameters
+from hydro_backstepping.tools.trial import (
+    TrialMonitor,
+    parse_arguments,
+    recorder_matched,
+    trial_parameters,
+)
 
 from support.nodes import SENSORS, message_type
 from support.polling import wait_for
@@ -236,6 +249,29 @@ def test_the_trial_waits_until_the_recorder_matched_every_publisher_of_a_topic()
     assert not recorder_matched(RecorderLog(*controller, *plant), {CONTROLLER_NODE, PLANT_NODE})
     both = [(topic, 2) for topic in TRIAL_TOPICS if len(topic.publishers) == 2]
     assert recorder_matched(RecorderLog(*controller, *plant, *both), {CONTROLLER_NODE, PLANT_NODE})
+
+
+def test_the_monitor_takes_the_newest_status_when_asked_and_no_callback_a_status(ros_node):
+    """Its main executor spins no status subscription; asked, it has the newest of a burst."""
+    rclpy.init()
+    monitor = TrialMonitor()
+    try:
+        assert [item.topic_name for item in monitor.subscriptions] == [f'/{DIAGNOSTICS.name}']
+        publisher = ros_node.node.create_publisher(Float64MultiArray, CONTROLLER_STATUS.name, QOS)
+        message = status_message(('time', 'tracking_error'))
+
+        def publish(time):
+            message.data = [time, 0.0]
+            publisher.publish(message)
+
+        # Best effort: what comes before the monitor's reader matched the publisher is lost.
+        wait_for('a first status', lambda: publish(-1.0) or monitor.latest_status(), 10.0)
+        for index in range(50):
+            publish(float(index))
+        wait_for('the last status', lambda: monitor.latest_status()['time'] == 49.0, 10.0)
+    finally:
+        monitor.destroy_node()
+        rclpy.try_shutdown()
 
 
 def test_law_override_lands_in_the_controller_section(tmp_path):

@@ -49,6 +49,11 @@ LOCKSTEP_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
 LOCKSTEP_READER_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                                  reliability=ReliabilityPolicy.RELIABLE)
 
+# A reader that takes the newest message only when it asks (the trial's monitor of the
+# controller's status): keep-last 1, best effort, so nothing waits for a repair.
+NEWEST_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.BEST_EFFORT)
+
 # /clock: only the newest time matters.
 CLOCK_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                        reliability=ReliabilityPolicy.RELIABLE)

@@ -35,6 +35,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 import domain_coordinator
 import domain_coordinator.impl
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -44,6 +45,7 @@ import yaml
 from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS, LAWS
 from hydro_backstepping.nodes.diagnostics import decode_values
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_context
+from hydro_backstepping.nodes.qos import NEWEST_QOS
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import (
@@ -190,23 +192,33 @@ def recorder_matched(recorder, node_names):
 
 
 class TrialMonitor(Node):
-    """Watches the trial: the newest controller status and diagnostics of each node."""
+    """Watches the trial: the newest controller status and diagnostics of each node.
+
+    The status comes every control period and the monitor wants only the newest, so it reads
+    the status through a reader that keeps one, in a node of its own whose executor is spun
+    only when the status is asked for.  Taking each status, at 1 kHz, the runner spent 10 %
+    of a core beside the nodes and the recorder.
+    """
 
     def __init__(self):
         super().__init__('trial_monitor')
-        self.status_count = 0
-        self.first_status_time = None
         self._status_bytes = None
         self.diagnostics = {}
-        self.create_subscription(Float64MultiArray, CONTROLLER_STATUS.name, self._on_status, 10,
-                                 raw=True)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_diagnostics, 10)
+        self._status_reader = Node('trial_monitor_status')
+        self._status_reader.create_subscription(
+            Float64MultiArray, CONTROLLER_STATUS.name, self._on_status, NEWEST_QOS, raw=True)
+        self._status_executor = SingleThreadedExecutor()
+        self._status_executor.add_node(self._status_reader)
 
     def _on_status(self, data):
-        if self.first_status_time is None:
-            self.first_status_time = time.monotonic()
-        self.status_count += 1
         self._status_bytes = data
+
+    def destroy_node(self):
+        """Destroy the status reader and its executor, then this node."""
+        self._status_executor.shutdown(timeout_sec=1.0)
+        self._status_reader.destroy_node()
+        return super().destroy_node()
 
     def _on_diagnostics(self, msg):
         for status in msg.status:
@@ -214,7 +226,8 @@ class TrialMonitor(Node):
                 status.message, decode_values(status))
 
     def latest_status(self):
-        """Return the newest controller status as {field: value}, or None."""
+        """Return the newest controller status as {field: value}, or None before the first."""
+        self._status_executor.spin_once(timeout_sec=0.0)
         if self._status_bytes is None:
             return None
         return decode(deserialize_message(self._status_bytes, Float64MultiArray))
@@ -321,7 +334,7 @@ class Trial:
             return False
         controller = next(child for child in self.children if child.name == 'controller')
         if not self.wait_for('controller/status message',
-                             lambda: self.monitor.first_status_time is not None,
+                             lambda: self.monitor.latest_status() is not None,
                              CONTROLLER_START_TIMEOUT, controller):
             return False
         started = time.monotonic()
