@@ -196,8 +196,8 @@ class TrialMonitor(Node):
 
     The status comes every control period and the monitor wants only the newest, so it reads
     the status through a reader that keeps one, in a node of its own whose executor is spun
-    only when the status is asked for.  Taking each status, at 1 kHz, the trial process spent
-    10 % of a core beside the nodes and the recorder.
+    only when the status is asked for (in lockstep, for each).  Taking each status, at 1 kHz in
+    wall mode, the trial process spent 10 % of a core beside the nodes and the recorder.
     """
 
     def __init__(self):
@@ -225,9 +225,12 @@ class TrialMonitor(Node):
             self.diagnostics[status.name.lstrip('/')] = (
                 status.message, decode_values(status))
 
-    def latest_status(self):
-        """Return the newest controller status as {field: value}, or None before the first."""
-        self._status_executor.spin_once(timeout_sec=0.0)
+    def latest_status(self, wait=0.0):
+        """Return the newest controller status as {field: value}, or None before the first.
+
+        ``wait`` [s]: how long to wait for a status when none came since the last call.
+        """
+        self._status_executor.spin_once(timeout_sec=wait)
         if self._status_bytes is None:
             return None
         return decode(deserialize_message(self._status_bytes, Float64MultiArray))
@@ -354,7 +357,13 @@ class Trial:
                     raise RuntimeError(f'{child.name} exited ({child.process.returncode}) '
                                        f'during the trial; its log ends with:\n'
                                        f'{child.log_tail()}')
-            self.executor.spin_once(timeout_sec=0.05)
+            if lockstep:
+                # Simulated time: woken by each status, the trial stops at the first one past
+                # the duration (not up to a polling interval later, which depends on the machine).
+                self.executor.spin_once(timeout_sec=0.0)
+                self.monitor.latest_status(wait=0.05)
+            else:
+                self.executor.spin_once(timeout_sec=0.05)
             if time.monotonic() >= next_report:
                 print(self.monitor.progress(time.monotonic() - started, lockstep), flush=True)
                 next_report += PROGRESS_PERIOD
