@@ -293,6 +293,8 @@ def test_sensor_loss_keeps_the_command_then_holds_zero_force_names_the_sensor_an
      'cylinder/rod_pressure invalid: timestamp went backwards by 0.00'),
     ('spool', 'no_joint', 'holding: invalid spool/position',
      "spool/position invalid: no joint 'spool' in the message (joints: ['other'])"),
+    ('rod_pressure', 'truncated', 'holding: invalid cylinder/rod_pressure',
+     'cylinder/rod_pressure invalid: malformed FluidPressure: unpack_from requires a buffer'),
 ])
 def test_bad_sensor_input_holds_zero_force_and_resumes(running, ros_node, sensor, fault, state,
                                                         problem):

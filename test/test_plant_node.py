@@ -17,7 +17,7 @@ from std_msgs.msg import Float64
 import yaml
 
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.nodes import plant_node
+from hydro_backstepping.nodes import cdr, plant_node
 from hydro_backstepping.nodes.qos import COMMAND_QOS
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS
 from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
@@ -195,11 +195,20 @@ def test_watchdog_engages_within_its_timeout_and_releases(node_process, ros_node
     assert level == b'\x00'
 
 
-def test_non_finite_and_huge_commands_never_reach_the_physics(node_process, ros_node, tmp_path):
-    start_plant(node_process, ros_node, tmp_path)
+def test_non_finite_huge_and_malformed_commands_never_reach_the_physics(node_process, ros_node,
+                                                                       tmp_path):
+    plant = start_plant(node_process, ros_node, tmp_path)
     tape = Tape(ros_node, {'current': ('solenoid/current', Float64, 10),
                            'diagnostics': diagnostics_topic()})
     tape.wait_matched()
+    truncated = cdr.float64_bytes(1.0)[:8]  # no Float64: ignored, and said so
+    with ros_node.publish_at_rate('solenoid/force_command', Float64, 1000.0,
+                                  lambda index: truncated, COMMAND_QOS):
+        wait_for('the plant to log a malformed command', lambda: 'malformed Float64: ' in
+                 plant.stderr_path.read_text(), 30.0)
+    assert plant.process.poll() is None
+    values, _ = plant_status(tape, time.monotonic())
+    assert values['commands_received'] == '0'
     bad = [math.nan, math.inf, -math.inf]
     limit = MODEL.solenoid_force_limit * CURRENT_PER_NEWTON  # 2.4 A
     # Counts, not windows of time: the plant first has to match each new publisher.

@@ -29,7 +29,7 @@ import yaml
 
 from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS
 from hydro_backstepping.nodes.qos import QOS
-from hydro_backstepping.nodes.status import decode, status_message
+from hydro_backstepping.nodes.status import decode, status_template
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_NODE,
     CONTROLLER_STATUS,
@@ -258,11 +258,10 @@ def test_the_monitor_takes_the_newest_status_when_asked_and_no_callback_a_status
     try:
         assert [item.topic_name for item in monitor.subscriptions] == [f'/{DIAGNOSTICS.name}']
         publisher = ros_node.node.create_publisher(Float64MultiArray, CONTROLLER_STATUS.name, QOS)
-        message = status_message(('time', 'tracking_error'))
+        message = status_template(('time', 'tracking_error'))
 
         def publish(time):
-            message.data = [time, 0.0]
-            publisher.publish(message)
+            publisher.publish(message.pack(None, time, 0.0))
 
         # Best effort: what comes before the monitor's reader matched the publisher is lost.
         wait_for('a first status', lambda: publish(-1.0) or monitor.latest_status(), 10.0)

@@ -48,7 +48,7 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 
 from hydro_backstepping.core.control_loop import COIL_CURRENT, seconds
-from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes import cdr, topics
 from hydro_backstepping.nodes.controller_parameters import (
     controller_groups,
     loop_from,
@@ -80,9 +80,9 @@ from hydro_backstepping.nodes.ros_parameters import (
     non_ros_arguments,
     reject_unknown,
 )
-from hydro_backstepping.nodes.sensor_messages import JOINTS, joint_reading, stamp_nanoseconds
+from hydro_backstepping.nodes.sensor_messages import JOINTS, joint_reading
 from hydro_backstepping.nodes.settings import settings_message
-from hydro_backstepping.nodes.status import status_message
+from hydro_backstepping.nodes.status import status_template
 from hydro_backstepping.nodes.wall_trigger import WallTrigger
 
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '
@@ -127,17 +127,20 @@ class ControllerNode(Node):
         # and by then it has seen these readers too.
         lockstep = self.clock.lockstep
         reader_qos = LOCKSTEP_READER_QOS if lockstep else SENSOR_READER_QOS
+        # Taken as bytes and decoded by nodes.cdr, which costs a fifth of rclpy's messages.
         for topic, joint in JOINTS:
             self.create_subscription(
                 JointState, topic.name,
-                lambda msg, name=topic.name, joint=joint: self._on_joint_state(name, joint, msg),
-                reader_qos)
+                lambda data, name=topic.name, joint=joint: self._on_joint_state(name, joint,
+                                                                                data),
+                reader_qos, raw=True)
         for topic in (topics.PISTON_PRESSURE, topics.ROD_PRESSURE):
             self.create_subscription(
                 FluidPressure, topic.name,
-                lambda msg, name=topic.name: self._on_fluid_pressure(name, msg), reader_qos)
+                lambda data, name=topic.name: self._on_fluid_pressure(name, data), reader_qos,
+                raw=True)
         self.create_subscription(Float64, topics.SOLENOID_CURRENT.name, self._on_current,
-                                 reader_qos)
+                                 reader_qos, raw=True)
         qos = LOCKSTEP_QOS if lockstep else QOS
         self._command_publisher = self.create_publisher(Float64, topics.FORCE_COMMAND.name, qos)
         self._status_publisher = self.create_publisher(
@@ -146,16 +149,16 @@ class ControllerNode(Node):
             DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
         self._settings_publisher = self.create_publisher(
             String, topics.CONTROLLER_SETTINGS.name, SETTINGS_QOS)
-        self._command = Float64()
-        self._status = status_message()
+        self._status = status_template()
         self._stamped_publisher = None
         if lockstep:
             self._stamped_publisher = self.create_publisher(
                 JointState, topics.FORCE_COMMAND_STAMPED.name, LOCKSTEP_QOS)
-            self._stamped = JointState(name=['spool'], effort=[0.0])
+            self._stamped = cdr.joint_state_template(['spool'], efforts=1)
+            self._stamped_command = self._stamped.pack(0, 0.0)
             self._handshake = LockstepAnswers(
                 self, round(1e9 * self.period), self.control_step,
-                lambda: self._stamped_publisher.publish(self._stamped),
+                lambda: self._stamped_publisher.publish(self._stamped_command),
                 (self._stamped_publisher, self._command_publisher, self._status_publisher))
 
         self.monitor = LoopMonitor(self.loop, self.get_logger(), self.model, self.clock,
@@ -214,22 +217,34 @@ class ControllerNode(Node):
         """Receive time of a sample [s]: its stamp in lockstep, this steady clock in wall."""
         return stamp if self._stamped_publisher is not None else time.monotonic()
 
-    def _on_joint_state(self, name, joint, msg):
-        stamp_ns = stamp_nanoseconds(msg.header.stamp)
-        stamp = seconds(stamp_ns)
+    def _on_joint_state(self, name, joint, data):
+        try:
+            msg = cdr.joint_state(data)
+        except ValueError as error:
+            self._undecodable(name, error)
+            return
+        stamp = seconds(msg.stamp_ns)
         try:
             position, velocity = joint_reading(msg, joint)
         except ValueError as error:
             reason = self.loop.reject(name, str(error))
         else:
             reason = self.loop.sample(name, self._receipt(stamp), stamp, position, velocity)
-        self._took(name, stamp_ns, reason)
+        self._took(name, msg.stamp_ns, reason)
 
-    def _on_fluid_pressure(self, name, msg):
-        stamp_ns = stamp_nanoseconds(msg.header.stamp)
-        stamp = seconds(stamp_ns)
-        self._took(name, stamp_ns, self.loop.sample(name, self._receipt(stamp), stamp,
-                                                    msg.fluid_pressure))
+    def _on_fluid_pressure(self, name, data):
+        try:
+            msg = cdr.fluid_pressure(data)
+        except ValueError as error:
+            self._undecodable(name, error)
+            return
+        stamp = seconds(msg.stamp_ns)
+        self._took(name, msg.stamp_ns, self.loop.sample(name, self._receipt(stamp), stamp,
+                                                        msg.fluid_pressure))
+
+    def _undecodable(self, name, error):
+        """Reject a sample of ``name`` that is no message of its type (it has no tick)."""
+        self.monitor.warn_invalid(name, self.loop.reject(name, str(error)))
 
     def _took(self, name, stamp_ns, reason):
         """Log an invalid sample (``reason``); note the tick ``stamp_ns`` [ns] it belongs to."""
@@ -241,11 +256,16 @@ class ControllerNode(Node):
             if self._trigger.sample(name, stamp_ns, now):
                 self.control_step(now)
 
-    def _on_current(self, msg):
+    def _on_current(self, data):
         # Float64 has no header: stamped on receipt, in lockstep at the newest tick seen.
         now = time.monotonic() if self._stamped_publisher is None else self._handshake.newest
+        try:
+            current = cdr.float64(data)
+        except ValueError as error:
+            self._undecodable(COIL_CURRENT, error)
+            return
         self.monitor.warn_invalid(COIL_CURRENT,
-                                  self.loop.sample(COIL_CURRENT, now, now, msg.data))
+                                  self.loop.sample(COIL_CURRENT, now, now, current))
 
     # Control loop ----------------------------------------------------------------------------
 
@@ -264,8 +284,7 @@ class ControllerNode(Node):
         self.publish_command(output.force, stamp)
         self.monitor.stepped(now, output)
         if output.status is not None:
-            self._status.data = output.status
-            self._status_publisher.publish(self._status)
+            self._status_publisher.publish(self._status.pack(None, *output.status))
 
     def _publish_diagnostics(self):
         self._diagnostics_publisher.publish(diagnostics_message(
@@ -275,13 +294,10 @@ class ControllerNode(Node):
     def publish_command(self, force, stamp=None):
         """Publish the solenoid force command [N] (non-finite: 0 N); stamped in lockstep."""
         force = self.loop.finite(force)
-        self._command.data = force
-        self._command_publisher.publish(self._command)
+        self._command_publisher.publish(cdr.float64_bytes(force))
         if stamp is not None:
-            self._stamped.header.stamp.sec, self._stamped.header.stamp.nanosec = divmod(
-                stamp, 1_000_000_000)
-            self._stamped.effort[0] = force
-            self._stamped_publisher.publish(self._stamped)
+            self._stamped_command = self._stamped.pack(stamp, force)
+            self._stamped_publisher.publish(self._stamped_command)
 
     def publish_final_zero(self):
         """Publish 0 N and wait (bounded) until the subscribers acknowledged it.

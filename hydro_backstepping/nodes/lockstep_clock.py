@@ -15,10 +15,9 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 
 from hydro_backstepping.core.control_loop import seconds
-from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes import cdr, topics
 from hydro_backstepping.nodes.executors import LOCKSTEP_POLL, MATCH_LIMIT, readers_matched
 from hydro_backstepping.nodes.qos import CLOCK_QOS, LOCKSTEP_READER_QOS
-from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE
 
@@ -43,7 +42,7 @@ class LockstepClock:
     advance : callable
         ``advance(now)`` integrates one sensor period at ``now`` [s]; False after a model fault.
     publish_samples : callable
-        ``publish_samples(stamp, resend)`` publishes the tick's samples stamped ``stamp``:
+        ``publish_samples(stamp_ns, resend)`` publishes the tick's samples stamped ``stamp_ns``:
         measured anew, or those of the latest tick again with ``resend``.
     receive : callable
         ``receive(force, now)`` hands a command [N] at ``now`` [s] to the gate.
@@ -62,18 +61,23 @@ class LockstepClock:
         self._matched_since = None  # steady time since every sensor reader matched [s]
         self._stamped_commands = node.create_subscription(
             JointState, topics.FORCE_COMMAND_STAMPED.name, self._on_stamped_command,
-            LOCKSTEP_READER_QOS)
+            LOCKSTEP_READER_QOS, raw=True)
         node.create_timer(LOCKSTEP_POLL, self._poll, clock=steady)
         self._free_run_timer = node.create_timer(period, self._free_run_tick, clock=steady)
         self._free_run_timer.cancel()  # runs only while no controller answers
 
-    def _on_stamped_command(self, msg):
+    def _on_stamped_command(self, data):
         """Take, ignore or resume on a stamped command (sim.lockstep judges it)."""
+        try:
+            msg = cdr.joint_state(data)
+        except ValueError as error:
+            self._node.get_logger().warning(f'{error}: stamped command ignored',
+                                            throttle_duration_sec=LOG_THROTTLE)
+            return
         lock = self.lock
-        stamp_ns = stamp_nanoseconds(msg.header.stamp)
-        verdict = lock.answer(stamp_ns)
+        verdict = lock.answer(msg.stamp_ns)
         if verdict == TAKE or verdict == RESUME:
-            force = msg.effort[0] if len(msg.effort) else math.nan
+            force = msg.effort[0] if msg.effort else math.nan
             self._receive(force, seconds(lock.time_ns))
         if verdict == TAKE:
             self._advance_lockstep()
@@ -103,9 +107,8 @@ class LockstepClock:
     def _publish_tick(self, resend=False):
         """Publish the samples of the current tick (measured once) and ``/clock``."""
         lock = self.lock
-        stamp = Time(nanoseconds=lock.time_ns).to_msg()
-        self._publish_samples(stamp, resend)
-        self._clock_message.clock = stamp
+        self._publish_samples(lock.time_ns, resend)
+        self._clock_message.clock = Time(nanoseconds=lock.time_ns).to_msg()
         self._clock_publisher.publish(self._clock_message)
         lock.published(time.monotonic())
 

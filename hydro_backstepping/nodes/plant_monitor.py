@@ -57,6 +57,11 @@ class PlantMonitor:
                 f'limited force command {force:g} N to {self._gate.latest:g} N '
                 f'({counters.limited} so far)', throttle_duration_sec=LOG_THROTTLE)
 
+    def malformed(self, reason):
+        """Log a command that could not be decoded (``reason``): it is ignored."""
+        self._logger.warning(f'{reason}: command ignored; the previous command stays',
+                             throttle_duration_sec=LOG_THROTTLE)
+
     def watchdog(self):
         """Log a watchdog trip or release since the previous call (throttled)."""
         active = self._gate.watchdog_active

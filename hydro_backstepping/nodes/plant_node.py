@@ -26,11 +26,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.time import Time
 from std_msgs.msg import Float64
 
 from hydro_backstepping.core.model import ModelDomainError
-from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes import cdr, topics
 from hydro_backstepping.nodes.diagnostics import diagnostics_message
 from hydro_backstepping.nodes.executors import (
     add_executor_argument,
@@ -165,7 +164,7 @@ class PlantNode(Node):
                 self._publish_samples, self._receive)
         else:
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
-                                     COMMAND_QOS)
+                                     COMMAND_QOS, raw=True)
             tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
             # Tick k is due at the grid's origin + k periods, which is ROS time
             # _grid_stamp_ns + k periods.
@@ -191,8 +190,14 @@ class PlantNode(Node):
             f'{rest.piston_position:g} m; watchdog {1e3 * self._gate.timeout:g} ms'
             + ('; waiting for a controller at t = 0' if clock.lockstep else ''))
 
-    def _on_command(self, msg):
-        self._receive(msg.data, self._steady.now().nanoseconds * 1e-9)
+    def _on_command(self, data):
+        now = self._steady.now().nanoseconds * 1e-9
+        try:
+            force = cdr.float64(data)
+        except ValueError as error:
+            self._monitor.malformed(str(error))
+            return
+        self._receive(force, now)
 
     def _receive(self, force, now):
         """Hand a command [N] that arrived at ``now`` [s] to the gate; log what it did."""
@@ -210,8 +215,8 @@ class PlantNode(Node):
             return
         # The samples are of the state at the tick's time on the grid, and stamped with it, as
         # a driver stamps the instant it sampled: however late the timer fired.
-        stamp = Time(nanoseconds=self._grid_stamp_ns + self._grid.done * self._period_ns)
-        self._samples.publish(self._sensors.measure(self._plant.state), stamp.to_msg(),
+        self._samples.publish(self._sensors.measure(self._plant.state),
+                              self._grid_stamp_ns + self._grid.done * self._period_ns,
                               self._sensors.options)
         self._monitor.tick_took((self._steady.now().nanoseconds - now_ns) * 1e-9)
 
@@ -238,12 +243,12 @@ class PlantNode(Node):
         self._ticks += advanced
         return advanced
 
-    def _publish_samples(self, stamp, resend=False):
+    def _publish_samples(self, stamp_ns, resend=False):
         """Lockstep: publish the current tick's samples (``resend``: those sent last, again)."""
         if resend:
             self._samples.publish_again()
         else:
-            self._samples.publish(self._sensors.measure(self._plant.state), stamp,
+            self._samples.publish(self._sensors.measure(self._plant.state), stamp_ns,
                                   self._sensors.options)
     def _publish_diagnostics(self):
         self._diagnostics.publish(diagnostics_message(

@@ -2,13 +2,14 @@
 
 Two ``JointState`` (joints ``spool`` and ``cylinder``: position, and velocity only where the
 sensors measure it), two ``FluidPressure`` (the variance is the transducer noise squared) and
-one ``Float64`` (the coil current, no header), in the order of ``SENSOR_TOPICS``.
+one ``Float64`` (the coil current, no header), in the order of ``SENSOR_TOPICS``.  The plant
+publishes them, and the controller takes them, as bytes (:mod:`~hydro_backstepping.nodes.cdr`).
 """
 
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
-from hydro_backstepping.nodes import topics
+from hydro_backstepping.nodes import cdr, topics
 
 SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
                  (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
@@ -41,6 +42,9 @@ def stamp_nanoseconds(stamp):
 def joint_reading(msg, joint):
     """Return ``(position, velocity)`` of ``joint`` in a JointState (velocity None: absent).
 
+    ``msg`` is a ``sensor_msgs/JointState`` or a decoded
+    :class:`~hydro_backstepping.nodes.cdr.JointStateSample`.
+
     Raises
     ------
     ValueError
@@ -55,7 +59,7 @@ def joint_reading(msg, joint):
 
 
 class SensorMessages:
-    """The five messages of one sensor tick, reused every tick (publish() serialises at once).
+    """The five messages of one sensor tick, as bytes (:mod:`~hydro_backstepping.nodes.cdr`).
 
     Parameters
     ----------
@@ -65,28 +69,28 @@ class SensorMessages:
 
     def __init__(self, publishers):
         self._publishers = publishers
-        self._messages = (*(JointState(name=[joint], position=[0.0]) for _, joint in JOINTS),
-                          FluidPressure(), FluidPressure(), Float64())
+        # Each joint's message with and without a velocity.
+        self._joints = tuple({measured: cdr.joint_state_template([joint], 1, int(measured))
+                              for measured in (False, True)} for _, joint in JOINTS)
+        self._pressure = cdr.fluid_pressure_template()
+        self._messages = ()
 
-    def publish(self, measurement, stamp, options):
-        """Publish a :class:`~hydro_backstepping.core.estimation.Measurement` stamped ``stamp``.
+    def publish(self, measurement, stamp_ns, options):
+        """Publish a :class:`~hydro_backstepping.core.estimation.Measurement`, stamped [ns].
 
         ``options`` are the SensorOptions: whether velocities are measured, the pressure noise.
         """
-        spool, cylinder, piston, rod, current = self._messages
-        spool.position[0] = measurement.spool_position
-        cylinder.position[0] = measurement.piston_position
-        if options.measure_velocities:
-            spool.velocity = [measurement.spool_velocity]
-            cylinder.velocity = [measurement.piston_velocity]
-        else:
-            spool.velocity = cylinder.velocity = []
-        piston.fluid_pressure = measurement.piston_pressure
-        rod.fluid_pressure = measurement.rod_pressure
-        piston.variance = rod.variance = options.pressure_noise ** 2
-        current.data = measurement.coil_current
-        for msg in (spool, cylinder, piston, rod):
-            msg.header.stamp = stamp
+        spool, cylinder = (joint[options.measure_velocities] for joint in self._joints)
+        variance = options.pressure_noise ** 2
+        velocities = options.measure_velocities
+        self._messages = (
+            spool.pack(stamp_ns, measurement.spool_position,
+                       *((measurement.spool_velocity,) if velocities else ())),
+            cylinder.pack(stamp_ns, measurement.piston_position,
+                          *((measurement.piston_velocity,) if velocities else ())),
+            self._pressure.pack(stamp_ns, measurement.piston_pressure, variance),
+            self._pressure.pack(stamp_ns, measurement.rod_pressure, variance),
+            cdr.float64_bytes(measurement.coil_current))
         self.publish_again()
 
     def publish_again(self):

@@ -6,17 +6,13 @@ encodes it here and every reader (the trial's monitor, the report, the tests) de
 here, by the names, so a reader never depends on the order of the fields.
 """
 
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
+from hydro_backstepping.nodes import cdr
 
 
-def status_message(fields=STATUS_FIELDS):
-    """Return an empty status message whose layout names ``fields``."""
-    message = Float64MultiArray()
-    message.layout.dim = [MultiArrayDimension(label=','.join(fields), size=len(fields),
-                                              stride=len(fields))]
-    return message
+def status_template(fields=STATUS_FIELDS):
+    """Return the status message's bytes template: ``pack(None, *values)``, one per field."""
+    return cdr.float64_array_template(len(fields), ','.join(fields))
 
 
 def field_names(message):

@@ -8,8 +8,9 @@ the chamber pressures that hold the load.  Parameters per sensor (``spool``, ``c
 
 - ``<sensor>.value``: the value sent [m or Pa];
 - ``<sensor>.fault``: ``none``, ``silent`` (send nothing), ``nan``, ``out_of_range`` (1e9),
-  ``backwards`` (each stamp 1 ms before the previous one) or ``no_joint`` (JointState
-  without the expected joint name).
+  ``backwards`` (each stamp 1 ms before the previous one), ``no_joint`` (JointState
+  without the expected joint name) or ``truncated`` (the message's first 10 bytes: no message
+  of its type, which a reader taking it deserialized fails on).
 """
 
 import argparse
@@ -18,6 +19,7 @@ import time
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import FluidPressure, JointState
 
 from hydro_backstepping.core.backstepping import holding_pressures
@@ -27,7 +29,7 @@ from hydro_backstepping.nodes.qos import QOS
 
 from support.nodes import SENSOR_TOPICS
 
-FAULTS = ('none', 'silent', 'nan', 'out_of_range', 'backwards', 'no_joint')
+FAULTS = ('none', 'silent', 'nan', 'out_of_range', 'backwards', 'no_joint', 'truncated')
 PISTON_PRESSURE, ROD_PRESSURE = holding_pressures(ModelParameters())
 # sensor -> (topic, joint or None for FluidPressure, value at rest)
 FED = {sensor: (SENSOR_TOPICS[sensor], joint, value) for sensor, joint, value in (
@@ -89,6 +91,8 @@ class SensorFeed(Node):
             seconds = int(stamp)
             msg.header.stamp.sec = seconds
             msg.header.stamp.nanosec = int((stamp - seconds) * 1e9)
+            if fault == 'truncated':
+                msg = bytes(serialize_message(msg))[:10]
             self._sensor_publishers[sensor].publish(msg)
 
 
