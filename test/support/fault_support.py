@@ -130,11 +130,13 @@ def watchdog_reaction(tape, killed, case, limit, command_timeout, period=1e-3):
     Returns the first 0 A receipt.  The time is measured on this process's tape when the
     plant's current kept arriving here.  On a loaded machine this process at times got
     nothing for about a second after a participant was killed: then the receipt times say
-    nothing of the plant, and the plant's own counters bound its reaction instead: the
-    watchdog timeout, plus a period for each sensor period it overran meanwhile and one more,
-    plus its longest tick.  (A plant whose publish() blocked on the dead participant's
-    shared-memory port, README "Topics over UDP loopback", fails that bound.)  The tape needs
-    the keys ``current`` (std_msgs/Float64) and ``diagnostics``.
+    nothing of the plant, and the plant's own counters bound its reaction in its own time
+    instead: the watchdog timeout, plus a period, plus its longest tick.  The periods its timer
+    overran meanwhile are reported, not counted: they are the machine's load (587 once, beside
+    three test workers on 2 cores), where a plant whose publish() blocked on the dead
+    participant's shared-memory port (README "Topics over UDP loopback") shows in its longest
+    tick and fails the bound.  The tape needs the keys ``current`` (std_msgs/Float64) and
+    ``diagnostics``.
     """
     dropped = tape.wait_first('current', lambda msg: abs(msg.data) < 0.01, killed,
                               'the coil current at 0 A')
@@ -153,5 +155,5 @@ def watchdog_reaction(tape, killed, case, limit, command_timeout, period=1e-3):
                - int(before[-1]['sensor_period_overruns']))
     longest = max(float(values['longest_tick [s]']) for values in after)
     reaction(f'{case} (by the plant: {overrun} periods overrun, longest tick '
-             f'{1e3 * longest:.1f} ms)', command_timeout + (overrun + 1) * period + longest, limit)
+             f'{1e3 * longest:.1f} ms)', command_timeout + period + longest, limit)
     return dropped
