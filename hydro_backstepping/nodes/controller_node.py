@@ -127,7 +127,7 @@ class ControllerNode(Node):
         # and by then it has seen these readers too.
         lockstep = self.clock.lockstep
         reader_qos = LOCKSTEP_READER_QOS if lockstep else SENSOR_READER_QOS
-        # Taken as bytes and decoded by nodes.cdr, which costs a fifth of rclpy's messages.
+        # Taken as bytes and decoded by nodes.cdr: about a fifth of the CPU of rclpy's messages.
         for topic, joint in JOINTS:
             self.create_subscription(
                 JointState, topic.name,
