@@ -82,8 +82,10 @@ ALARMS = {
         'rejected_non_finite': 'plant rejected non-finite force commands',
     },
     CONTROLLER_NODE: {
-        'holds': 'controller held 0 N for stale or invalid sensors',
-        'restarts': 'controller restarted from the measured state (the reference started over)',
+        'holds': 'controller held for stale or invalid sensors (late ones: the last command, '
+                 'up to coast_limit; then, or for invalid ones, 0 N)',
+        'restarts': 'controller restarted from the measured state after a hold, on the running '
+                    'reference',
     },
 }
 FIGURE_SIZE = (10.0, 4.5)  # [in]
