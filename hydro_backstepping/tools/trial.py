@@ -256,9 +256,10 @@ class TrialMonitor(Node):
                     f'controller: {message}  plant: '
                     f'{"?" if factor is None else f"{float(factor):.2f}"} x real time, '
                     f'{plant.get("lockstep_timeouts", "?")} lockstep timeouts')
-        rate = controller.get('achieved_rate [Hz]', '?')
-        return (f'{elapsed:6.1f} s  {error}  controller: {rate} '
-                f'Hz, {message}  plant: {plant.get("commands_received", "?")} commands, '
+        rate = controller.get('achieved_rate [Hz]')
+        return (f'{elapsed:6.1f} s  {error}  controller: '
+                f'{"?" if rate is None else f"{float(rate):.0f}"} Hz, {message}  plant: '
+                f'{plant.get("commands_received", "?")} commands, '
                 f'{plant.get("watchdog_trips", "?")} watchdog trips')
 
 
