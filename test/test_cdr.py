@@ -94,11 +94,13 @@ def test_a_fluid_pressure_packs_and_decodes_as_rclpy_does(stamp, pressure, varia
         TYPESTORE.deserialize_cdr(packed, FLUID_PRESSURE), FLUID_PRESSURE))
 
 
-def test_a_float64_and_the_status_are_what_rclpy_reads():
+def test_a_float64_and_the_status_are_what_rclpy_reads_and_a_short_float64_is_malformed():
     for value in (0.0, -2.5, 1e300, math.inf):
         assert deserialize_message(cdr.float64_bytes(value), Float64).data == value
         assert cdr.float64(bytes(serialize_message(Float64(data=value)))) == value
     assert math.isnan(cdr.float64(cdr.float64_bytes(math.nan)))
+    with pytest.raises(ValueError, match='malformed Float64'):
+        cdr.float64(cdr.float64_bytes(1.0)[:11])
     values = [float(index) for index, _ in enumerate(STATUS_FIELDS)]
     status = deserialize_message(status_template().pack(None, *values), Float64MultiArray)
     assert decode(status) == dict(zip(STATUS_FIELDS, values, strict=True))
@@ -120,8 +122,6 @@ def test_every_truncation_and_a_foreign_encapsulation_raise_a_value_error_naming
     with pytest.raises(ValueError, match=f'a {kind} must be plain CDR, encapsulation 0001 or '
                                          '0000; got 0007'):
         decode_bytes(b'\x00\x07' + whole[2:])
-    with pytest.raises(ValueError, match='malformed Float64'):
-        cdr.float64(cdr.float64_bytes(1.0)[:11])
 
 
 def test_a_string_longer_than_the_message_and_bad_utf8_are_malformed():

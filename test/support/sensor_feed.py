@@ -9,8 +9,8 @@ the chamber pressures that hold the load.  Parameters per sensor (``spool``, ``c
 - ``<sensor>.value``: the value sent [m or Pa];
 - ``<sensor>.fault``: ``none``, ``silent`` (send nothing), ``nan``, ``out_of_range`` (1e9),
   ``backwards`` (each stamp 1 ms before the previous one), ``no_joint`` (JointState
-  without the expected joint name) or ``truncated`` (the message's first 10 bytes: no message
-  of its type, which a reader taking it deserialized fails on).
+  without the expected joint name) or ``truncated`` (the first 10 bytes of the serialized
+  message: not a message of its type).
 """
 
 import argparse
