@@ -218,10 +218,8 @@ class ControllerNode(Node):
         return stamp if self._stamped_publisher is not None else time.monotonic()
 
     def _on_joint_state(self, name, joint, data):
-        try:
-            msg = cdr.joint_state(data)
-        except ValueError as error:
-            self._undecodable(name, error)
+        msg = self._decoded(name, cdr.joint_state, data)
+        if msg is None:
             return
         stamp = seconds(msg.stamp_ns)
         try:
@@ -233,18 +231,23 @@ class ControllerNode(Node):
         self._took(name, msg.stamp_ns, reason)
 
     def _on_fluid_pressure(self, name, data):
-        try:
-            msg = cdr.fluid_pressure(data)
-        except ValueError as error:
-            self._undecodable(name, error)
+        msg = self._decoded(name, cdr.fluid_pressure, data)
+        if msg is None:
             return
         stamp = seconds(msg.stamp_ns)
         self._took(name, msg.stamp_ns, self.loop.sample(name, self._receipt(stamp), stamp,
                                                         msg.fluid_pressure))
 
-    def _undecodable(self, name, error):
-        """Reject a sample of ``name`` that is no message of its type (it has no tick)."""
-        self.monitor.warn_invalid(name, self.loop.reject(name, str(error)))
+    def _decoded(self, name, decode, data):
+        """Return ``decode(data)``; None after rejecting a sample of ``name`` it cannot decode.
+
+        Such a sample is no message of its type, and belongs to no tick.
+        """
+        try:
+            return decode(data)
+        except ValueError as error:
+            self.monitor.warn_invalid(name, self.loop.reject(name, str(error)))
+            return None
 
     def _took(self, name, stamp_ns, reason):
         """Log an invalid sample (``reason``); note the tick ``stamp_ns`` [ns] it belongs to."""
@@ -259,10 +262,8 @@ class ControllerNode(Node):
     def _on_current(self, data):
         # Float64 has no header: stamped on receipt, in lockstep at the newest tick seen.
         now = time.monotonic() if self._stamped_publisher is None else self._handshake.newest
-        try:
-            current = cdr.float64(data)
-        except ValueError as error:
-            self._undecodable(COIL_CURRENT, error)
+        current = self._decoded(COIL_CURRENT, cdr.float64, data)
+        if current is None:
             return
         self.monitor.warn_invalid(COIL_CURRENT,
                                   self.loop.sample(COIL_CURRENT, now, now, current))
