@@ -84,6 +84,7 @@ def test_a_packed_joint_state_is_what_rclpy_and_rosbags_read(stamp, frame_id, na
 @given(STAMPS, st.floats(allow_nan=False), st.floats(allow_nan=False))
 def test_a_fluid_pressure_packs_and_decodes_as_rclpy_does(stamp, pressure, variance):
     packed = cdr.fluid_pressure_template().pack(stamp_ns(stamp), pressure, variance)
+    assert cdr.header_stamp_ns(packed) == stamp_ns(stamp)
     message = deserialize_message(packed, FluidPressure)
     assert ((message.header.stamp.sec, message.header.stamp.nanosec), message.fluid_pressure,
             message.variance) == (stamp, pressure, variance)
@@ -122,6 +123,8 @@ def test_every_truncation_and_a_foreign_encapsulation_raise_a_value_error_naming
     with pytest.raises(ValueError, match=f'a {kind} must be plain CDR, encapsulation 0001 or '
                                          '0000; got 0007'):
         decode_bytes(b'\x00\x07' + whole[2:])
+    with pytest.raises(ValueError, match='malformed stamped message'):
+        cdr.header_stamp_ns(whole[:11])
 
 
 def test_a_string_longer_than_the_message_and_bad_utf8_are_malformed():

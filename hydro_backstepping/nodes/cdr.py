@@ -78,6 +78,22 @@ def _stamp_ns(data, order, uint32):
     return sec * NANOSECONDS + nanosec, _string(data, HEADER + 8, uint32)[1]
 
 
+def header_stamp_ns(data):
+    """Return the stamp [ns] of a serialized message whose first field is a ``std_msgs/Header``.
+
+    Raises
+    ------
+    ValueError
+        If ``data`` is not plain CDR or ends before the stamp.
+    """
+    order = _byte_order(data, 'stamped message')
+    try:
+        sec, nanosec = _STAMP[order].unpack_from(data, HEADER)
+    except struct.error as error:
+        raise ValueError(f'malformed stamped message: {error}') from None
+    return sec * NANOSECONDS + nanosec
+
+
 def joint_state(data):
     """Decode a serialized ``sensor_msgs/JointState``.
 

@@ -49,7 +49,6 @@ import importlib
 import json
 from pathlib import Path
 import queue
-import struct
 import threading
 import time
 
@@ -68,6 +67,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from hydro_backstepping.nodes import cdr
 from hydro_backstepping.nodes.executors import plain_executor, ros_context, spin_until
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_SETTINGS,
@@ -85,7 +85,6 @@ DRAIN_LIMIT = 2.0  # [s] ... but no longer than this
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 STAMPED_TYPES = frozenset(('sensor_msgs/msg/JointState', 'sensor_msgs/msg/FluidPressure',
                            'diagnostic_msgs/msg/DiagnosticArray'))  # std_msgs/Header first
-_STAMP = struct.Struct('<iI')  # builtin_interfaces/Time after the 4-byte CDR header
 
 
 def reader_qos(reliability=ReliabilityPolicy.RELIABLE, durable=False):
@@ -273,12 +272,14 @@ class Recorder(Node):
             def clock(data):
                 # The header stamp (the first field) of a stamped message, else the newest
                 # stamp seen: the simulated time of the tick, whatever the delivery order.
-                if stamped and data[1] == 1:  # CDR little-endian encapsulation
-                    sec, nanosec = _STAMP.unpack_from(data, 4)
-                    stamp = sec * 1_000_000_000 + nanosec
-                    self._newest_stamp = max(self._newest_stamp, stamp)
-                    return stamp
-                return self._newest_stamp
+                if not stamped:
+                    return self._newest_stamp
+                try:
+                    stamp = cdr.header_stamp_ns(data)
+                except ValueError:
+                    return self._newest_stamp
+                self._newest_stamp = max(self._newest_stamp, stamp)
+                return stamp
         else:
             def clock(_):
                 return wall_clock()
