@@ -203,6 +203,7 @@ class TrialMonitor(Node):
     def __init__(self):
         super().__init__('trial_monitor')
         self._status_bytes = None
+        self._status = None  # the newest status decoded, once it was asked for
         self.diagnostics = {}
         self.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_diagnostics, 10)
         self._status_reader = Node('trial_monitor_status')
@@ -212,7 +213,7 @@ class TrialMonitor(Node):
         self._status_executor.add_node(self._status_reader)
 
     def _on_status(self, data):
-        self._status_bytes = data
+        self._status_bytes, self._status = data, None
 
     def destroy_node(self):
         """Destroy the status reader and its executor, then this node."""
@@ -231,9 +232,9 @@ class TrialMonitor(Node):
         ``wait`` [s]: how long to wait for a status when none came since the last call.
         """
         self._status_executor.spin_once(timeout_sec=wait)
-        if self._status_bytes is None:
-            return None
-        return decode(deserialize_message(self._status_bytes, Float64MultiArray))
+        if self._status is None and self._status_bytes is not None:
+            self._status = decode(deserialize_message(self._status_bytes, Float64MultiArray))
+        return self._status
 
     def overload(self):
         """Return the controller's message that this machine does not hold its rate, or ''."""
