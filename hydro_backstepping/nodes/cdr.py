@@ -180,7 +180,7 @@ class _Template:
     def __init__(self, writer, stamp, fields):
         self._template = bytes(writer.buffer)
         self._stamp = stamp
-        self._fields = tuple((offset, struct.Struct(f'<{count}d'))
+        self._fields = tuple((offset, count, struct.Struct(f'<{count}d'))
                              for offset, count in fields)
 
     def pack(self, stamp_ns, *values):
@@ -193,8 +193,7 @@ class _Template:
         if self._stamp is not None:
             struct.pack_into('<iI', buffer, self._stamp, *divmod(stamp_ns, NANOSECONDS))
         start = 0
-        for offset, layout in self._fields:
-            count = layout.size // 8
+        for offset, count, layout in self._fields:
             layout.pack_into(buffer, offset, *values[start:start + count])
             start += count
         return bytes(buffer)
