@@ -100,6 +100,7 @@ backstepping_controller:
     stale_periods: 5  # a sensor sample older than this many periods is late: the law pauses
     coast_limit: 0.1  # [s] late samples keep the last command this long, then 0 N
     restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on
+    predict_delay: true  # wall mode: the law runs on the state predicted over the sample's age
     backstepping:
       alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
       k1: 3000.0  # [N*s/m] runtime; (35) r decays at k1 / mL: 150 1/s for 20 kg

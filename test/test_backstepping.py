@@ -26,6 +26,7 @@ from hydro_backstepping.core.model import (
     guarded_pressure_span,
     leakage_flows,
     model_vector_field,
+    predicted_state,
     smooth_flow,
     spool_gain,
 )
@@ -221,6 +222,34 @@ def test_a_compiled_law_that_differs_is_recompiled_once_then_refused(
         with pytest.raises(RuntimeError, match='differs from evaluate_law'):
             CompiledLaw(MODEL, WEIGHTED)
     assert stale.recompiles == 1
+
+
+def test_a_stale_compiled_prediction_is_rebuilt(monkeypatch):
+    """The compiled prediction is compared with predicted_state and rebuilt once, as the law."""
+    class StalePrediction:
+        recompiles = 0
+
+        def __call__(self, model, state, force, horizon):
+            ahead = predicted_state(MODEL, state, force, horizon)
+            return ahead if self.recompiles else ahead._replace(piston_position=0.0)
+
+        def recompile(self):
+            self.recompiles += 1
+
+    stale = StalePrediction()
+    monkeypatch.setattr(backstepping, '_compiled_prediction', stale)
+    CompiledLaw(MODEL, WEIGHTED)
+    assert stale.recompiles == 1
+
+
+@pytest.mark.parametrize('horizon', [1e-4, 7e-4, 2.5e-3, 5e-3])
+def test_the_compiled_prediction_is_predicted_state(horizon):
+    """The compiled prediction computes what the plain function does, to rounding."""
+    state = ModelState(0.12, 0.04, 2.7e6, 3.0e6, 2e-5, 1e-3)
+    compiled = CompiledLaw(MODEL, WEIGHTED).predicted_state(state, 2.0, horizon)
+    plain = predicted_state(MODEL, state, 2.0, horizon)
+    assert compiled != state
+    assert compiled == pytest.approx(plain, rel=1e-12, abs=1e-15)
 
 
 @pytest.mark.parametrize('state', [

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from hydro_backstepping.core.backstepping import BacksteppingGains
+from hydro_backstepping.core.backstepping import BacksteppingGains, CompiledLaw
 from hydro_backstepping.core.controller import (
     FAULT_BAD_MEASUREMENT,
     FAULT_CONDITION_27,
@@ -15,6 +15,7 @@ from hydro_backstepping.core.controller import (
     TrackingController,
 )
 from hydro_backstepping.core.estimation import EstimatorOptions, Measurement
+from hydro_backstepping.core.model import ModelState, predicted_state
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Hold, Sine
@@ -48,6 +49,30 @@ def test_reference_clock_starts_at_the_first_step():
     assert first.time == 0.0 and first.reference_position == pytest.approx(0.15)
     assert later.time == pytest.approx(0.25)
     assert later.reference_position == pytest.approx(0.15 + 0.05 * math.sin(2 * math.pi * 0.125))
+
+
+def test_a_lead_runs_the_law_on_the_state_predicted_under_the_commands_sent():
+    """With a lead the law runs at stamp + lead, on the model's prediction from the sample.
+
+    The prediction holds each command from the time it was sent (stamp + lead of its step)
+    until the next: here the first step's over [2, 2.5] ms, the second's over [2.5, 4] ms.
+    The measured velocities make the estimate the measurement itself.
+    """
+    controller = _controller()
+    measured = AT_REST._replace(piston_velocity=0.01, spool_velocity=0.0)
+    first = controller.step(0.0, measured)
+    second = controller.step(1e-3, measured, lead=1.5e-3)
+    third = controller.step(2e-3, measured, lead=2e-3)
+    state = ModelState(0.15, 0.01, 2.699e6, 3.054e6, 0.0, 0.0)
+    ahead = predicted_state(MODEL, predicted_state(MODEL, state, first.force, 0.5e-3),
+                            second.force, 1.5e-3)
+    expected = CompiledLaw(MODEL, GAINS)(ahead, Sine().sample(4e-3))
+    assert first.force != second.force
+    assert third.law_force == pytest.approx(expected.force, rel=1e-9)
+    assert third.filtered_error == pytest.approx(expected.filtered_error, rel=1e-9)
+    # What the status reports of the sample is the sample's: its time, reference and state.
+    assert third.time == 2e-3 and third.estimated_velocity == 0.01
+    assert third.reference_position == Sine().sample(2e-3)[0]
 
 
 def test_large_error_saturates_at_the_solenoid_limit():

@@ -51,7 +51,7 @@ def test_the_default_config_holds_the_core_defaults():
     defaults = {spec.name: spec.default for spec in controller_groups(MODEL).specs}
     assert set(flat) <= set(defaults)
     assert flat == {name: defaults[name] for name in flat}
-    assert {type(value) for value in flat.values()} <= {str, int, float}
+    assert {type(value) for value in flat.values()} <= {str, int, float, bool}
     assert flat['backstepping.k1'] == 3000.0  # N*s/m, as the offline default
 
 
@@ -158,7 +158,10 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
 @pytest.mark.timeout(60)
 def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
         running, ros_node):
-    process, listener = running(**{'reference.kind': 'hold', 'reference.position': 0.15})
+    # The law on the samples' state (not on the state predicted over their age, which moves
+    # under the commands while the feed stays where it is).
+    process, listener = running(**{'reference.kind': 'hold', 'reference.position': 0.15,
+                                   'predict_delay': False})
     result = set_parameter(ros_node, 'reference.position', 0.16)
     assert result.successful, result.reason
     start = time.monotonic()

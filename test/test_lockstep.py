@@ -7,6 +7,7 @@ offline twin), whatever the machine's speed or load; only the wall time changes.
 
 import itertools
 import json
+import math
 import os
 from pathlib import Path
 import re
@@ -235,21 +236,64 @@ def test_a_long_hold_restarts_on_the_running_reference_never_from_its_start(rig)
     assert abs(reference.sample(reference_time)[0] - reference.sample(0.0)[0]) > 0.04
 
 
-def test_the_command_does_not_depend_on_when_the_samples_came_or_the_loop_steps():
+def _tracking_on_old_samples(predict_delay, seed=0, duration=3.0):
+    """RMS and max tracking error [m] after 1 s of a loop as one core runs it.
+
+    The plant ticks every millisecond; the loop steps 2 or 3 ms apart (about 400 Hz, at its
+    1 kHz control period) on the newest sample that has come, 2 to 4 ms old, in order.
+    """
+    controller, plant, sensors = Scenario().build()
+    loop = ControlLoop.around(controller, stale_periods=20, predict_delay=predict_delay)
+    rng = np.random.default_rng(seed)
+    measurements, errors, force, used, next_step = [], [], 0.0, 0, 10
+    start = None  # the reference's time 0: the stamp of the first sample the law ran on
+    for tick in range(round(duration * 1e9 / PERIOD_NS)):
+        now = seconds(tick * PERIOD_NS)
+        measurements.append(sensors.measure(plant.state))
+        if tick == next_step:
+            next_step += int(rng.integers(2, 4))
+            used = max(used, tick - int(rng.integers(2, 5)))
+            stamp = seconds(used * PERIOD_NS)
+            start = stamp if start is None else start
+            feed(loop, now, measurements[used], stamp=stamp)
+            force = loop.step(now).force
+        if now > 1.0:
+            errors.append(controller.reference.sample(now - start)[0] - plant.state[0])
+        plant.advance(force, 1e-3)
+    return math.sqrt(np.mean(np.square(errors))), np.max(np.abs(errors))
+
+
+def test_a_loop_on_old_samples_tracks_when_it_predicts_over_their_age():
+    """Samples 2-4 ms old at about 400 Hz: predicted over their age, the law tracks.
+
+    That is a loop on one core over DDS.  On the sample's state the law runs about 3 ms behind
+    the plant, past the 2 ms of delay it bears (``BacksteppingGains.from_rates``), and loses
+    the sine by millimetres; on the state the model predicts for the step, under the commands
+    sent since the sample, it tracks as a loop on fresh samples does (7 um at 1 kHz).
+    """
+    predicted_rms, predicted_max = _tracking_on_old_samples(True)
+    unpredicted_rms, unpredicted_max = _tracking_on_old_samples(False)
+    assert predicted_rms < 30e-6 and predicted_max < 0.1e-3, (predicted_rms, predicted_max)
+    assert unpredicted_rms > 0.5e-3 and unpredicted_max > 3e-3, (unpredicted_rms,
+                                                                 unpredicted_max)
+
+
+def test_unpredicted_the_command_does_not_depend_on_when_the_samples_came_or_the_loop_steps():
     """Neither the loop's phase nor the samples' delivery delays change a command.
 
     On the wall clock the control timer and the plant's are not in phase, and DDS delivers each
-    sample after a delay of its own.  The law runs at the encoder sample's stamp, so that the
-    reference and the state belong to one instant: a loop that takes its samples up to 0.8 periods
-    late and steps 0.9 periods after the tick commands what one stepping on the tick does, to the
-    bit.  Run at the step's time, the reference led the state by up to 0.9 ms, about 0.14 mm at the
-    default sine's peak velocity; run at the receipt, by the delivery delay, another every tick.
+    sample after a delay of its own.  Without ``predict_delay`` the law runs at the encoder
+    sample's stamp, so that the reference and the state belong to one instant: a loop that takes
+    its samples up to 0.8 periods late and steps 0.9 periods after the tick commands what one
+    stepping on the tick does, to the bit.  Run at the step's time on the sample's state, the
+    reference led the state by up to 0.9 ms, about 0.14 mm at the default sine's peak velocity;
+    run at the receipt, by the delivery delay, another every tick.
     """
     delays = np.random.default_rng(0).uniform(0.0, 0.8 * PERIOD_NS * 1e-9, (2000, 4))
     commands = {}
     for late in (False, True):
         controller, plant, sensors = Scenario().build()
-        loop = ControlLoop.around(controller)
+        loop = ControlLoop.around(controller, predict_delay=False)
         commands[late] = []
         for tick in range(2000):
             now = seconds(tick * PERIOD_NS)

@@ -47,6 +47,7 @@ from hydro_backstepping.core.model import (
     guarded_pressure_span,
     leakage_flows,
     load_force,
+    predicted_state,
     pressure_rates,
     smooth_flow,
     spool_gain,
@@ -503,6 +504,11 @@ def _compiled_law(model, gains, state, reference):
     return evaluate_law(model[0], gains[0], state, reference)
 
 
+@numba.njit(cache=True, nogil=True)
+def _compiled_prediction(model, state, force, horizon):
+    return predicted_state(model[0], state, force, horizon)
+
+
 def _record(parameters):
     """Return the fields of a dataclass of floats as a numpy record, which numba reads by name."""
     dtype = np.dtype([(f.name, np.float64) for f in fields(parameters)])
@@ -513,10 +519,11 @@ class CompiledLaw:
     """:func:`evaluate_law` of ``model`` and ``gains``, compiled: call it with (state, reference).
 
     The same arithmetic as the plain functions, a few times faster per call (``python -m
-    benchmarks speed``).  numba caches the machine code on disk and keys it on this file only:
-    a cache built before an edit of :mod:`~hydro_backstepping.core.model` would go on running
-    the old model, so construction compares the two at an operating point and rebuilds the
-    compiled law once when they differ.
+    benchmarks speed``), and :meth:`predicted_state` the model's prediction, compiled too.
+    numba caches the machine code on disk and keys it on this file only: a cache built before
+    an edit of :mod:`~hydro_backstepping.core.model` would go on running the old model, so
+    construction compares each with its plain function at an operating point and rebuilds it
+    once when they differ.
     """
 
     def __init__(self, model, gains):
@@ -524,19 +531,28 @@ class CompiledLaw:
         x = 0.5 * model.cylinder_length
         state = ModelState(x, 0.01, *holding_pressures(model), 1e-5, 1e-3)
         reference = (x + 1e-3, 0.02, 0.1, 1.0, 10.0, 100.0)
-        expected = evaluate_law(model, gains, state, reference)
-        if not self._agrees(self(state, reference), expected):
-            _compiled_law.recompile()
-            compiled = self(state, reference)
-            if not self._agrees(compiled, expected):
-                raise RuntimeError(
-                    f'the backstepping law compiled by numba differs from evaluate_law even '
-                    f'after recompiling it: {compiled} against {expected} at {state}')
+        for what, compiled, plain, arguments in (
+                ('the backstepping law', _compiled_law, evaluate_law,
+                 (gains, state, reference)),
+                ('the prediction', _compiled_prediction, predicted_state, (state, 1.0, 1e-5))):
+            expected = plain(model, *arguments)
+            records = [self._gains if value is gains else value for value in arguments]
+            if not self._agrees(compiled(self._model, *records), expected):
+                compiled.recompile()
+                again = compiled(self._model, *records)
+                if not self._agrees(again, expected):
+                    raise RuntimeError(
+                        f'{what} compiled by numba differs from {plain.__name__} even after '
+                        f'recompiling it: {again} against {expected} at {state}')
 
     @staticmethod
     def _agrees(compiled, expected):
         return all(math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
                    for a, b in zip(compiled, expected, strict=True))
+
+    def predicted_state(self, state, force, horizon):
+        """Return :func:`~hydro_backstepping.core.model.predicted_state` on the model."""
+        return _compiled_prediction(self._model, state, force, horizon)
 
     def __call__(self, state, reference):
         """Return the BacksteppingOutput at ``state`` and ``reference`` (no domain check)."""

@@ -40,6 +40,7 @@ STALE_PERIODS = 5  # default: a sample older than this many periods is stale
 # 11.4 mm for 0 N at once and an in-place resume).
 RESTART_PERIODS = 0  # default: a longer hold restarts the controller from the measured state
 COAST_LIMIT = 0.1  # [s] default: late samples keep the last command this long, then 0 N
+PREDICT_DELAY = True  # default: the law runs on the state predicted over the sample's age
 
 
 def seconds(nanoseconds):
@@ -94,6 +95,9 @@ class ControlLoop:
     coast_limit : float
         Longest hold [s] bridged with the last command when every problem is a late (stale)
         sample; a longer one, or any missing or invalid sample, commands 0 N.
+    predict_delay : bool
+        Run the law at the step's time on the state the model predicts over the encoder
+        sample's age (``stamp_now`` of :meth:`step` less its stamp), not at the sample's time.
 
     Attributes
     ----------
@@ -109,13 +113,15 @@ class ControlLoop:
         Compute time [s] of the last ``statistics_window`` steps (a ring).
     """
 
-    def __init__(self, controller, watch, statistics_window=1000, coast_limit=COAST_LIMIT):
+    def __init__(self, controller, watch, statistics_window=1000, coast_limit=COAST_LIMIT,
+                 predict_delay=PREDICT_DELAY):
         if not coast_limit >= 0.0:
             raise ValueError(f'coast_limit must be >= 0 s, got {coast_limit!r}')
         self.controller = controller
         self.watch = watch
         self.period = controller.period
         self.coast_limit = coast_limit
+        self.predict_delay = predict_delay
         self.ticks = 0
         self.steps = 0
         self.late_periods = 0
@@ -139,16 +145,16 @@ class ControlLoop:
 
     @classmethod
     def around(cls, controller, stale_periods=STALE_PERIODS, restart_periods=RESTART_PERIODS,
-               coast_limit=COAST_LIMIT, statistics_window=1000):
+               coast_limit=COAST_LIMIT, predict_delay=PREDICT_DELAY, statistics_window=1000):
         """Return the loop around ``controller``: its model's sensors, limits in periods.
 
-        The node's loop parameters (``stale_periods``, ``restart_periods``, ``coast_limit``)
-        are this method's keywords.
+        The node's loop parameters (``stale_periods``, ``restart_periods``, ``coast_limit``,
+        ``predict_delay``) are this method's keywords.
         """
         period = controller.period
         return cls(controller, SensorWatch(sensor_channels(controller.model),
                                            stale_periods * period, restart_periods * period),
-                   statistics_window, coast_limit)
+                   statistics_window, coast_limit, predict_delay)
 
     def coasting(self, verdict):
         """Whether a period with ``verdict`` keeps the last command: late samples, short hold."""
@@ -169,6 +175,7 @@ class ControlLoop:
         LoopOutput
         """
         started = time.perf_counter()
+        stamp_now = now if stamp_now is None else stamp_now
         period = self.period if self._last_step is None else now - self._last_step
         self._last_step = now
         self.ticks += 1
@@ -180,7 +187,7 @@ class ControlLoop:
             if self.coasting(verdict):
                 self.coasts += 1
                 return LoopOutput(self._last_force, None, verdict)
-            self.controller.hold()
+            self.controller.hold(stamp_now)
             self._last_force = 0.0
             return LoopOutput(0.0, None, verdict)
         if verdict.restart:
@@ -209,8 +216,11 @@ class ControlLoop:
         self._last_stamp, self._last_law_step = x.stamp, now
         # The law runs at the time the encoder sampled, not at the step or the receipt: the
         # state and the reference belong to one instant, however the two loops are phased and
-        # however long the sample took to come.
-        status = self.controller.step(x.stamp, measurement, periods)
+        # however long the sample took to come.  With predict_delay it runs at now, where the
+        # command starts to act, on the state the model predicts from the sample's (an age
+        # beyond the stale limit is an offset between the hosts' clocks, not a delay).
+        lead = min(max(stamp_now - x.stamp, 0.0), watch.stale_limit) if self.predict_delay else 0.0
+        status = self.controller.step(x.stamp, measurement, periods, lead)
         compute_time = time.perf_counter() - started
         self.compute_times[self.steps % len(self.compute_times)] = compute_time
         self.steps += 1
@@ -218,8 +228,7 @@ class ControlLoop:
         self.fault_counts[fault] += 1
         if fault:
             self.last_fault = fault
-        values = [*status, period, compute_time,
-                  (now if stamp_now is None else stamp_now) - x.stamp]
+        values = [*status, period, compute_time, stamp_now - x.stamp]
         if not all(map(math.isfinite, values)):
             for index, value in enumerate(values):
                 if not math.isfinite(value):

@@ -29,6 +29,7 @@ so the cylinder holds, and says why in ``fault``.  The force is limited to the s
 +-F_max.
 """
 
+from bisect import bisect_right
 import math
 from typing import NamedTuple
 
@@ -132,7 +133,8 @@ class TrackingController:
         self._pid = PositionPid(model, pid_gains, period)
         self._start_time = None
         self._reference_time = 0.0
-        self._applied_force = 0.0
+        self._forget_commands()
+        self._last_stamp = None  # of the measurement of the latest step [s]
         self._last_state = None
         self._use_gains_of_law()
         self._extension_gains = ExtensionGains() if extension_gains is None else extension_gains
@@ -180,13 +182,75 @@ class TrackingController:
         if self._start_time is not None:
             self._start_time += clock_step
         self._reseed = True
-        self._applied_force = 0.0
+        self._forget_commands()
         self._pid.reset()
         self._estimates = initial_estimates(self.model)
 
-    def hold(self):
-        """Record that the last command was overridden by 0 N (e.g. stale sensors)."""
-        self._applied_force = 0.0
+    def hold(self, time):
+        """Record that the commands are overridden by 0 N from ``time`` [s] on (stale sensors).
+
+        ``time`` is in the clock of the measurements' stamps.
+        """
+        self._sent(time, 0.0)
+
+    def _forget_commands(self):
+        """Start the history of the commands over: 0 N since ever."""
+        self._command_times, self._command_forces = [-math.inf], [0.0]
+
+    def _sent(self, time, force):
+        """Record that ``force`` [N] acts from ``time`` [s] (the stamps' clock) on."""
+        times, forces = self._command_times, self._command_forces
+        if force == forces[-1]:
+            return  # the same force acts on
+        if time < times[-1]:  # a clock that went back: the newest command is all there is
+            times[:], forces[:] = [-math.inf], forces[-1:]
+        times.append(time)
+        forces.append(force)
+        # The next interval starts at the latest stamp: drop what acted only before it.
+        if self._last_stamp is not None:
+            first = bisect_right(times, self._last_stamp) - 1
+            if first > 0:
+                del times[:first], forces[:first]
+
+    def _segments(self, start, end):
+        """(duration [s], force [N]) of each command that acted within [start, end]."""
+        times, forces = self._command_times, self._command_forces
+        index = bisect_right(times, start) - 1
+        while start < end:
+            following = times[index + 1] if index + 1 < len(times) else math.inf
+            until = min(following, end)
+            yield until - start, forces[index]
+            start, index = until, index + 1
+
+    def _held_force(self, start, end):
+        """Return the mean command [N] over [start, end]: what the estimator takes as held."""
+        segments = list(self._segments(start, end))
+        if len(segments) <= 1:  # one command (exactly its value), or none: the one at start
+            return segments[0][1] if segments else self._command_forces[
+                bisect_right(self._command_times, start) - 1]
+        return sum(duration * force for duration, force in segments) / (end - start)
+
+    def _carried(self, state, start, lead):
+        """``state`` at ``start`` [s] carried over ``lead`` [s] under the commands sent.
+
+        Along the model's vector field, each command held while it acted; None where the state
+        leaves the model's domain or the span of (27) on the way.
+        """
+        def carry(state):
+            for duration, force in self._segments(start, start + lead):
+                state = self._compiled_law.predicted_state(state, force, duration)
+            return state
+
+        return self._predicted(carry, state)
+
+    def _predicted(self, predict, state):
+        """``predict(state)``, or None where that leaves the model's domain or (27)."""
+        try:
+            ahead = predict(state)
+            check_domain(self.model, ahead)
+        except (ModelDomainError, ValueError, ZeroDivisionError, OverflowError):
+            return None
+        return ahead if self._inside_condition_27(ahead) is ahead else None
 
     def _inside_condition_27(self, state):
         """Return ``state``, or a copy with its pressures moved PRESSURE_GUARD inside (27)."""
@@ -197,9 +261,9 @@ class TrackingController:
         return state._replace(piston_pressure=min(max(piston_pressure, low), high),
                               rod_pressure=min(max(rod_pressure, low), high))
 
-    def _refuse(self, now, fault):
+    def _refuse(self, now, fault, lead):
         """Command 0 N without touching the estimator; report the last good estimate."""
-        self._applied_force = 0.0
+        self._sent(now + lead, 0.0)
         elapsed = 0.0 if self._start_time is None else now - self._start_time
         self._reference_time = elapsed
         reference = self._reference.sample(elapsed)
@@ -250,14 +314,8 @@ class TrackingController:
             lag = self._estimator.options.current_time_constant
             force = command + ((force - command) * lag / horizon * -math.expm1(-horizon / lag)
                                if lag > 0.0 else 0.0)
-        try:
-            ahead = predicted_state(law_model, state, force, horizon)
-            check_domain(self.model, ahead)
-        except (ModelDomainError, ValueError, ZeroDivisionError, OverflowError):
-            return None
-        if self._inside_condition_27(ahead) is not ahead:
-            return None
-        return ahead
+        return self._predicted(
+            lambda state: predicted_state(law_model, state, force, horizon), state)
 
     def _predictive_step(self, state, reference, elapsed):
         """Evaluate the predictive law, predicting ``prediction_passes`` times.
@@ -304,11 +362,16 @@ class TrackingController:
         self._estimates = estimates._replace(error_integral=integral, load_force=load_force,
                                              flow_ratio=flow_ratio, friction=friction)
 
-    def step(self, now, measurement, periods=1):
+    def step(self, now, measurement, periods=1, lead=0.0):
         """Compute the force command for a measurement taken at time ``now`` [s] (its stamp).
 
         ``periods`` is how many control periods the measurement is past the previous one (1
         on time; more after a late period, 0 for the same one again), for the estimator.
+        ``lead`` [s] is how long after ``now`` the command starts to act (the measurement's
+        age at the step on the wall clock, 0 in lockstep): the law then runs at the state the
+        model predicts for ``now + lead`` under the commands sent since ``now``, on the
+        reference at that time, and the estimator takes the commands that acted over the
+        measurement's interval, each for as long as it did.
 
         Returns
         -------
@@ -317,7 +380,7 @@ class TrackingController:
         """
         for value in measurement:
             if value is not None and not math.isfinite(value):
-                return self._refuse(now, FAULT_BAD_MEASUREMENT)
+                return self._refuse(now, FAULT_BAD_MEASUREMENT, lead)
         if self._start_time is None:
             self._start_time = now
             self._reseed = True
@@ -328,22 +391,30 @@ class TrackingController:
             periods = 1  # from the seed, which is this measurement
         elapsed = self._reference_time = now - self._start_time
         reference = self._reference.sample(elapsed)
-        state = self._estimator.update(measurement, self._applied_force, periods)
+        held = self._held_force(now if self._last_stamp is None else self._last_stamp, now)
+        self._last_stamp = now
+        state = self._estimator.update(measurement, held, periods)
         self._last_state = state
         model = self.model
         law_state = self._inside_condition_27(state)
         fault = FAULT_NONE if law_state is state else FAULT_CONDITION_27
+        law_time, law_reference = elapsed, reference
+        if lead > 0.0:
+            ahead = self._carried(law_state, now, lead)
+            if ahead is not None:
+                law_state, law_time = ahead, elapsed + lead
+                law_reference = self._reference.sample(law_time)
         extended = self._law in EXTENDED_LAWS
         try:
             check_domain(model, law_state)
             if self._law == 'backstepping_predictive':
-                errors, rates = self._predictive_step(law_state, reference, elapsed)
+                errors, rates = self._predictive_step(law_state, law_reference, law_time)
             elif extended:
                 errors, rates = extended_law(
-                    model, self._law_gains, self._extension_gains, law_state, reference,
+                    model, self._law_gains, self._extension_gains, law_state, law_reference,
                     self._observed(self._estimates), self._law)
             else:
-                errors = self._compiled_law(law_state, reference)
+                errors = self._compiled_law(law_state, law_reference)
             if not errors.zeta > 0.0:
                 fault = FAULT_ZETA
         except ModelDomainError:
@@ -351,7 +422,7 @@ class TrackingController:
         if self._law == 'pid':
             # The baseline needs positions only; the model's domain matters to monitoring.
             fault = FAULT_NONE
-            law_force = self._pid.update(state, reference)
+            law_force = self._pid.update(law_state, law_reference)
         elif fault in REFUSING_FAULTS:
             law_force = 0.0
         else:
@@ -360,7 +431,7 @@ class TrackingController:
             fault, law_force = FAULT_NON_FINITE, 0.0
         limit = model.solenoid_force_limit
         force = min(max(law_force, -limit), limit)
-        self._applied_force = force
+        self._sent(now + lead, force)
         if extended and fault not in REFUSING_FAULTS:
             self._advance_estimates(rates, law_force, limit)
         if errors is None:

@@ -181,6 +181,7 @@ def spool_spring_force(model, spool_position, spool_velocity):
     return model.spool_damping * spool_velocity + model.spool_stiffness * spool_position
 
 
+@register_jitable
 def model_vector_field(model, state, force):
     """Time derivative of the model state under solenoid force ``force`` [N].
 
@@ -194,6 +195,7 @@ def model_vector_field(model, state, force):
     return (v, acceleration, piston_rate, rod_rate, w, spool_acceleration)
 
 
+@register_jitable
 def predicted_state(model, state, spool_force, horizon):
     """Carry a model state over ``horizon`` [s] along the model's vector field.
 
@@ -202,15 +204,20 @@ def predicted_state(model, state, spool_force, horizon):
     """
     steps = max(1, ceil(horizon / PREDICTION_STEP - 1e-9))
     step = horizon / steps
-    state = ModelState(*state)
+    x, v, piston_pressure, rod_pressure, z, w = state
     for _ in range(steps):
-        rate = model_vector_field(model, state, spool_force)
-        middle = ModelState(
-            *(value + 0.5 * step * slope for value, slope in zip(state, rate, strict=True)))
-        rate = model_vector_field(model, middle, spool_force)
-        state = ModelState(
-            *(value + step * slope for value, slope in zip(state, rate, strict=True)))
-    return state
+        rate = model_vector_field(model, (x, v, piston_pressure, rod_pressure, z, w),
+                                  spool_force)
+        half = 0.5 * step
+        rate = model_vector_field(
+            model, (x + half * rate[0], v + half * rate[1], piston_pressure + half * rate[2],
+                    rod_pressure + half * rate[3], z + half * rate[4], w + half * rate[5]),
+            spool_force)
+        x, v = x + step * rate[0], v + step * rate[1]
+        piston_pressure = piston_pressure + step * rate[2]
+        rod_pressure = rod_pressure + step * rate[3]
+        z, w = z + step * rate[4], w + step * rate[5]
+    return ModelState(x, v, piston_pressure, rod_pressure, z, w)
 
 
 class SpoolGain(NamedTuple):

@@ -15,6 +15,7 @@ from typing import NamedTuple
 from hydro_backstepping.core.backstepping import BacksteppingGains, BacksteppingTuning
 from hydro_backstepping.core.control_loop import (
     COAST_LIMIT,
+    PREDICT_DELAY,
     RESTART_PERIODS,
     STALE_PERIODS,
     ControlLoop,
@@ -44,8 +45,12 @@ LOOP_SPECS = (
                   'A hold longer than this many control periods ends in a restart from the '
                   'measured state (estimator re-seeded, the reference time runs on); a '
                   'shorter one resumes in place.', read_only=True),
+    ParameterSpec('predict_delay', PREDICT_DELAY, '', None,
+                  'Wall mode: run the law on the state the model predicts over the age of the '
+                  "encoder sample, under the commands sent meanwhile (the hosts' clocks must "
+                  'agree).', read_only=True),
 )
-LOOP_SETTINGS = ('stale_periods', 'restart_periods', 'coast_limit')
+LOOP_SETTINGS = ('stale_periods', 'restart_periods', 'coast_limit', 'predict_delay')
 
 
 def _reference_fields(kind):
