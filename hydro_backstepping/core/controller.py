@@ -175,14 +175,17 @@ class TrackingController:
         """Forget the estimator and integrator state; the reference clock runs on.
 
         The next step seeds the estimator from its measurement and the law takes the running
-        reference from there: it never goes back to x_d(0).  ``clock_step`` [s] is how far
-        the clock of the measurements was set forward: the reference clock moves with it, so
-        that x_d goes on from where it was instead of jumping ahead.
+        reference from there: it never goes back to x_d(0).  The commands sent are kept: they
+        are what acted meanwhile (the last one through a coast).  ``clock_step`` [s] is how
+        far the clock of the measurements was set forward: the reference clock moves with
+        it, so that x_d goes on from where it was instead of jumping ahead, and the commands'
+        times, in the old clock, are forgotten.
         """
         if self._start_time is not None:
             self._start_time += clock_step
         self._reseed = True
-        self._forget_commands()
+        if clock_step:
+            self._forget_commands()
         self._pid.reset()
         self._estimates = initial_estimates(self.model)
 
@@ -384,14 +387,16 @@ class TrackingController:
         if self._start_time is None:
             self._start_time = now
             self._reseed = True
+        interval_start = self._last_stamp
         if self._reseed:
             self._reseed = False
             self._last_state = self._estimator.reset(measurement)
             self._pid.reset()
             periods = 1  # from the seed, which is this measurement
+            interval_start = now - self.period
         elapsed = self._reference_time = now - self._start_time
         reference = self._reference.sample(elapsed)
-        held = self._held_force(now if self._last_stamp is None else self._last_stamp, now)
+        held = self._held_force(interval_start, now)
         self._last_stamp = now
         state = self._estimator.update(measurement, held, periods)
         self._last_state = state
