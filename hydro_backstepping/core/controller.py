@@ -403,11 +403,12 @@ class TrackingController:
         model = self.model
         law_state = self._inside_condition_27(state)
         fault = FAULT_NONE if law_state is state else FAULT_CONDITION_27
-        law_time, law_reference = elapsed, reference
+        acting_state, law_time, law_reference = state, elapsed, reference
         if lead > 0.0:
             ahead = self._carried(law_state, now, lead)
             if ahead is not None:
-                law_state, law_time = ahead, elapsed + lead
+                acting_state = law_state = ahead
+                law_time = elapsed + lead
                 law_reference = self._reference.sample(law_time)
         extended = self._law in EXTENDED_LAWS
         try:
@@ -427,7 +428,7 @@ class TrackingController:
         if self._law == 'pid':
             # The baseline needs positions only; the model's domain matters to monitoring.
             fault = FAULT_NONE
-            law_force = self._pid.update(law_state, law_reference)
+            law_force = self._pid.update(acting_state, law_reference)
         elif fault in REFUSING_FAULTS:
             law_force = 0.0
         else:
