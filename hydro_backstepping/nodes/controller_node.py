@@ -48,6 +48,7 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 
 from hydro_backstepping.core.control_loop import COIL_CURRENT, seconds
+from hydro_backstepping.core.sensor_watch import RUNNING
 from hydro_backstepping.nodes import cdr, topics
 from hydro_backstepping.nodes.controller_parameters import (
     controller_groups,
@@ -246,7 +247,10 @@ class ControllerNode(Node):
         try:
             return decode(data)
         except ValueError as error:
-            self.monitor.warn_invalid(name, self.loop.reject(name, str(error)))
+            reason = self.loop.reject(name, str(error))
+            self.monitor.warn_invalid(name, reason)
+            if self._stamped_publisher is None:
+                self._hold_at_once(reason)
             return None
 
     def _took(self, name, stamp_ns, reason):
@@ -254,10 +258,21 @@ class ControllerNode(Node):
         self.monitor.warn_invalid(name, reason)
         if self._stamped_publisher is not None:
             self._handshake.received(name, stamp_ns)
+            return
+        now = time.monotonic()
+        if self._trigger.sample(name, stamp_ns, now):
+            self.control_step(now)
         else:
-            now = time.monotonic()
-            if self._trigger.sample(name, stamp_ns, now):
-                self.control_step(now)
+            self._hold_at_once(reason, now)
+
+    def _hold_at_once(self, reason, now=None):
+        """Wall mode: step now on an invalid sample (``reason``) while the law runs.
+
+        Its tick may never be complete (a stamp that went backwards, a sample that did not
+        decode), and the hold must not wait for the timer's stale limit.
+        """
+        if reason is not None and self.loop.watch.state == RUNNING:
+            self.control_step(time.monotonic() if now is None else now)
 
     def _on_current(self, data):
         # Float64 has no header: stamped on receipt, in lockstep at the newest tick seen.
