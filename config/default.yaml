@@ -97,7 +97,7 @@ backstepping_controller:
     # | backstepping_adaptive | backstepping_observer | backstepping_predictive (gains:
     # extension.*, ExtensionGains; the predictive law wants estimator.spool_drift_density 0.03
     # and estimator.pressure_correction 0.15, README, which trial --law sets)
-    stale_periods: 5  # a sensor sample older than this many periods is late: the law pauses
+    stale_periods: 20  # a sensor sample older than this many periods is late: the law pauses
     coast_limit: 0.1  # [s] late samples keep the last command this long, then 0 N
     restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on
     predict_delay: true  # wall mode: the law runs on the state predicted over the sample's age

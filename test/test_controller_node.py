@@ -17,7 +17,7 @@ from rclpy.parameter import Parameter
 import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
-from hydro_backstepping.core.control_loop import STATUS_FIELDS
+from hydro_backstepping.core.control_loop import STALE_PERIODS, STATUS_FIELDS
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.nodes.controller_parameters import controller_groups
@@ -33,7 +33,6 @@ from support.services import call, get_parameter, set_parameter
 
 MODEL = ModelParameters()
 PERIOD = 1e-3  # [s] default control period
-STALE_PERIODS = 5  # the default
 RESTART_PERIODS = 1000  # set by the sensor-loss test
 NODE = '/backstepping_controller'
 FEED_POSITION = 0.15  # [m] the sensor feed's constant piston position

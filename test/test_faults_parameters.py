@@ -20,6 +20,7 @@ from rclpy.parameter import Parameter
 import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingTuning
+from hydro_backstepping.core.control_loop import STALE_PERIODS
 from hydro_backstepping.core.controller import LAWS
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import ExtensionGains
@@ -339,5 +340,5 @@ def test_the_running_controller_rejects_bad_changes_with_a_reason_and_keeps_its_
         assert not result.successful, (name, value)
         assert reason in result.reason.lower().replace('_', ' '), result.reason
     assert get_parameter(ros_node, 'backstepping.k2') == default
-    assert get_parameter(ros_node, 'stale_periods') == 5
+    assert get_parameter(ros_node, 'stale_periods') == STALE_PERIODS
     assert process.poll() is None

@@ -20,7 +20,7 @@ import pytest
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Float64
 
-from hydro_backstepping.core.control_loop import COAST_LIMIT
+from hydro_backstepping.core.control_loop import COAST_LIMIT, STALE_PERIODS
 from hydro_backstepping.nodes.diagnostics import decode_values, find_status
 from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.tools.share import config_file
@@ -38,7 +38,7 @@ from support.nodes import (
 from support.polling import wait_for
 
 RATE = 250.0  # [Hz] the controller's and the feed's
-STALE_LIMIT = 5 / RATE  # [s] stale_periods 5, the default
+STALE_LIMIT = STALE_PERIODS / RATE  # [s] the default stale_periods
 # A fault seen by this process -> the 0 N seen by it: for a silence the stale limit and the
 # coast limit (the last command kept meanwhile), then a control period, two deliveries and the
 # scheduling, which the margin covers on a quiet machine.
