@@ -5,7 +5,7 @@ import itertools
 import pytest
 
 from hydro_backstepping.nodes.topics import STAMPED_SENSORS
-from hydro_backstepping.nodes.wall_trigger import WallTrigger
+from hydro_backstepping.nodes.wall_trigger import TIMER_AFTER, WallTrigger
 
 NAMES = [topic.name for topic in STAMPED_SENSORS]
 PERIOD_NS = 1_000_000
@@ -54,6 +54,18 @@ def test_the_timer_steps_only_when_no_tick_came_for_longer_than_the_stale_limit(
     assert trigger.timer(1.0 + 1.01 * STALE_LIMIT + 1e-3)  # every period after that
     deliver(trigger, START_NS + 7 * PERIOD_NS, now=1.007)
     assert not trigger.timer(1.0076)
+
+
+def test_a_long_stale_limit_still_leaves_the_timer_stepping_within_timer_after():
+    """The timer steps after TIMER_AFTER when the stale limit is longer.
+
+    A stale limit of 40 ms (20 periods at 500 Hz) would leave the plant without a command for
+    longer than its 20 ms watchdog when the samples stop.
+    """
+    trigger = WallTrigger(2 * PERIOD_NS, 2 * PERIOD_NS, 40e-3)
+    deliver(trigger, START_NS, now=1.0)
+    assert not trigger.timer(1.0 + 0.99 * TIMER_AFTER)
+    assert trigger.timer(1.0 + 1.01 * TIMER_AFTER)
 
 
 def test_a_plant_that_started_again_steps_on_its_first_tick():

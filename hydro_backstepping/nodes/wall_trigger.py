@@ -7,11 +7,19 @@ command that came after it, a period late, now and then.  At 500 Hz such a phase
 after its samples) tracked to 0.24-0.50 mm RMS over 60 s where a step 0.06 ms after them gave
 11 µm.  :class:`WallTrigger` steps the loop when the last of the four stamped samples of a tick
 comes in instead.  A steady timer at the control period keeps the loop's decisions going when
-the samples do not come: it steps once no complete tick came for longer than the stale limit, so
-that late or missing samples still reach the loop's coast and hold.
+the samples do not come: it steps once no complete tick came for longer than the stale limit,
+or than ``TIMER_AFTER`` where that is shorter, so that late or missing samples still reach the
+loop's coast and hold, and the commands go on meanwhile.
 """
 
 from hydro_backstepping.nodes.sensor_messages import TickAssembly
+
+# [s] at the longest without a complete tick before the timer steps: half the plant's default
+# command watchdog (command_timeout, 20 ms), so that samples that stop do not stop the
+# commands and trip it.  Where the stale limit is longer (20 periods at 500 Hz is 40 ms) the
+# timer's steps run the law on the newest samples, predicted over their age, until they are
+# stale: at 500 Hz on SCHED_FIFO a 30 ms gap in the samples had tripped the watchdog, 1.8 mm.
+TIMER_AFTER = 0.01
 
 
 class WallTrigger:
@@ -24,13 +32,14 @@ class WallTrigger:
         least N - 1/2 sensor periods after the tick stepped on last (or stamped before it: a
         plant that started again).
     stale_limit : float
-        [s] without a complete tick after which the timer steps.
+        [s] without a complete tick after which the timer steps (``TIMER_AFTER`` where that is
+        shorter).
     """
 
     def __init__(self, control_period_ns, sensor_period_ns, stale_limit):
         self._ticks = TickAssembly()
         self._interval_ns = control_period_ns - sensor_period_ns // 2
-        self._stale_limit = stale_limit
+        self._timer_after = min(stale_limit, TIMER_AFTER)
         self._stepped_ns = None  # stamp of the tick stepped on last [ns]
         self._stepped_at = None  # steady time of that step [s]
 
@@ -55,6 +64,7 @@ class WallTrigger:
         """Return whether the timer steps at steady time ``now`` [s].
 
         It does before the first complete tick, and while none came for longer than the stale
-        limit: each of those steps finds the samples stale.
+        limit or ``TIMER_AFTER``: each of those steps finds the samples stale, or runs the law
+        on the newest ones.
         """
-        return self._stepped_at is None or now - self._stepped_at > self._stale_limit
+        return self._stepped_at is None or now - self._stepped_at > self._timer_after
