@@ -18,6 +18,13 @@ Euler); the integral holds while the force is limited and the error would deepen
 law, the backstepping errors are evaluated for monitoring with the configured backstepping
 gains.
 
+Delay.  On the wall clock a measurement is old when its step runs; :meth:`~TrackingController
+.step`'s ``lead`` is that age.  The law then runs on the state the model predicts for the end of
+the lead (:func:`~hydro_backstepping.core.model.predicted_state`, compiled), under the commands
+this controller sent since the measurement, each from the time it was sent, and on the
+reference at that time; the estimator takes, over each measurement's interval, the mean of the
+commands that acted in it.  With no lead (lockstep, offline) both are the plain sampled loop's.
+
 Safety.  The true plant can push a chamber pressure past PS or PT for a while (a spool that
 shuts on a moving load intensifies the rod side), where condition (27) fails and the square
 roots of the model are undefined.  The law then runs on the pressures moved back inside the
