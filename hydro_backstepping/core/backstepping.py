@@ -531,19 +531,21 @@ class CompiledLaw:
         x = 0.5 * model.cylinder_length
         state = ModelState(x, 0.01, *holding_pressures(model), 1e-5, 1e-3)
         reference = (x + 1e-3, 0.02, 0.1, 1.0, 10.0, 100.0)
-        for what, compiled, plain, arguments in (
-                ('the backstepping law', _compiled_law, evaluate_law,
-                 (gains, state, reference)),
-                ('the prediction', _compiled_prediction, predicted_state, (state, 1.0, 1e-5))):
-            expected = plain(model, *arguments)
-            records = [self._gains if value is gains else value for value in arguments]
-            if not self._agrees(compiled(self._model, *records), expected):
-                compiled.recompile()
-                again = compiled(self._model, *records)
+        checks = (  # (what, its numba function, the compiled call, the plain call)
+            ('the backstepping law differs from evaluate_law', _compiled_law,
+             lambda: self(state, reference), lambda: evaluate_law(model, gains, state, reference)),
+            ('the prediction differs from predicted_state', _compiled_prediction,
+             lambda: self.predicted_state(state, 1.0, 1e-5),
+             lambda: predicted_state(model, state, 1.0, 1e-5)))
+        for what, function, compiled, plain in checks:
+            expected = plain()
+            if not self._agrees(compiled(), expected):
+                function.recompile()
+                again = compiled()
                 if not self._agrees(again, expected):
                     raise RuntimeError(
-                        f'{what} compiled by numba differs from {plain.__name__} even after '
-                        f'recompiling it: {again} against {expected} at {state}')
+                        f'compiled by numba, {what} even after recompiling it: {again} against '
+                        f'{expected} at {state}')
 
     @staticmethod
     def _agrees(compiled, expected):

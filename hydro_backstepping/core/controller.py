@@ -223,21 +223,25 @@ class TrackingController:
                 del times[:first], forces[:first]
 
     def _segments(self, start, end):
-        """(duration [s], force [N]) of each command that acted within [start, end]."""
+        """(duration [s], force [N]) of each command that acted within [start, end].
+
+        The first is the command acting at ``start``, also over an empty interval.
+        """
         times, forces = self._command_times, self._command_forces
         index = bisect_right(times, start) - 1
-        while start < end:
+        while True:
             following = times[index + 1] if index + 1 < len(times) else math.inf
             until = min(following, end)
             yield until - start, forces[index]
+            if until >= end:
+                return
             start, index = until, index + 1
 
     def _held_force(self, start, end):
         """Return the mean command [N] over [start, end]: what the estimator takes as held."""
         segments = list(self._segments(start, end))
-        if len(segments) <= 1:  # one command (exactly its value), or none: the one at start
-            return segments[0][1] if segments else self._command_forces[
-                bisect_right(self._command_times, start) - 1]
+        if len(segments) == 1:  # one command: exactly its value
+            return segments[0][1]
         return sum(duration * force for duration, force in segments) / (end - start)
 
     def _carried(self, state, start, lead):

@@ -204,11 +204,11 @@ def predicted_state(model, state, spool_force, horizon):
     """
     steps = max(1, ceil(horizon / PREDICTION_STEP - 1e-9))
     step = horizon / steps
+    half = 0.5 * step
     x, v, piston_pressure, rod_pressure, z, w = state
     for _ in range(steps):
         rate = model_vector_field(model, (x, v, piston_pressure, rod_pressure, z, w),
                                   spool_force)
-        half = 0.5 * step
         rate = model_vector_field(
             model, (x + half * rate[0], v + half * rate[1], piston_pressure + half * rate[2],
                     rod_pressure + half * rate[3], z + half * rate[4], w + half * rate[5]),
