@@ -249,8 +249,7 @@ class ControllerNode(Node):
         except ValueError as error:
             reason = self.loop.reject(name, str(error))
             self.monitor.warn_invalid(name, reason)
-            if self._stamped_publisher is None:
-                self._hold_at_once(reason)
+            self._hold_at_once(reason)
             return None
 
     def _took(self, name, stamp_ns, reason):
@@ -263,16 +262,17 @@ class ControllerNode(Node):
         if self._trigger.sample(name, stamp_ns, now):
             self.control_step(now)
         else:
-            self._hold_at_once(reason, now)
+            self._hold_at_once(reason)
 
-    def _hold_at_once(self, reason, now=None):
+    def _hold_at_once(self, reason):
         """Wall mode: step now on an invalid sample (``reason``) while the law runs.
 
         Its tick may never be complete (a stamp that went backwards, a sample that did not
         decode), and the hold must not wait for the timer's stale limit.
         """
-        if reason is not None and self.loop.watch.state == RUNNING:
-            self.control_step(time.monotonic() if now is None else now)
+        if (reason is not None and self._stamped_publisher is None
+                and self.loop.watch.state == RUNNING):
+            self.control_step(time.monotonic())
 
     def _on_current(self, data):
         # Float64 has no header: stamped on receipt, in lockstep at the newest tick seen.
