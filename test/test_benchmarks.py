@@ -127,8 +127,15 @@ def test_resume_quick_writes_every_policy_and_the_default_wins_a_long_loss(tmp_p
     assert peak['coast 100 ms, restart (default)'] < 0.5 * peak['0 N, in place']
 
 
+@pytest.mark.timing
 def test_soak_quick_keeps_the_memory_of_every_process_flat(tmp_path):
-    """The short soak: 10 s at 1 kHz; no process may grow by more than 20 MB (not a timing)."""
+    """The short soak: 10 s at 1 kHz; no process may grow by more than 20 MB.
+
+    Marked ``timing``, to run alone: the recorder keeps the samples its executor has not yet
+    taken (a deep history) and the ones not yet written (its writer's queue), so a recorder that
+    other tests starve of CPU grows by its backlog, not by a leak (27 MB once in a run beside the
+    other tests on 2 CPUs; flat alone, on one CPU and beside three busy loops).
+    """
     report = run_benchmark('soak', tmp_path / 'soak.json')
     assert len(report['windows']) in (4, 5)  # 2.5 s windows; the last may be a part
     assert set(report['memory_bytes']) == {'recorder', 'plant', 'controller'}
