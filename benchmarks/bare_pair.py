@@ -1,25 +1,36 @@
 """The floor of a DDS loop in rclpy: bare plant, controller and recorder, the package's traffic.
 
     python -m benchmarks.bare_pair --role plant|controller|recorder --rate 1000 --duration 10
+        [--realtime PRIORITY]
 
 The ``plant`` role publishes the five sensor messages of the package's plant each period on a
-steady-clock timer (two ``JointState``, two ``FluidPressure``, one ``Float64``) and takes the
-force command; the ``controller`` role takes the five and publishes a ``Float64`` command and a
-28-double ``Float64MultiArray`` status each period on its own timer; the ``recorder`` role takes
-all seven serialized (``raw``), as the trial's recorder does, so that each message has the
-readers it has in a trial.  Nothing else: no physics, no law, no bookkeeping, no bag.  All spin
-in the ``EventsExecutor``, with the package's QoS (reliable, keep-last 10) and the recorder's.
-At the end each prints one JSON line: the periods its timer ran (the recorder: the encoder
-messages it took) and the CPU time (user + system) it took over the measured window, so the
-real-time benchmark can set the package's CPU per period beside this floor.
+steady-clock timer (two ``JointState``, two ``FluidPressure``, one ``Float64``; the four with a
+header stamped with the tick's time on the timer's grid, ``TickGrid``, as the plant stamps them)
+and takes the force command; the ``controller`` role takes the five and, as soon as the four
+stamped samples of a tick are in (as the package's controller steps in ``wall`` mode),
+publishes a ``Float64`` command and a 28-double ``Float64MultiArray`` status; the ``recorder``
+role takes all seven serialized (``raw``), as the trial's recorder does, so that each message
+has the readers it has in a trial.  Nothing else: no physics, no law, no bookkeeping, no bag.
+All spin in the ``EventsExecutor``, with the package's QoS (reliable; keep-last 10, the
+controller's sensor readers 1) and the recorder's.  ``--realtime`` puts the plant and the
+controller on SCHED_FIFO as the nodes' ``realtime.priority`` does; the recorder runs reniced
+as the trial's does in ``wall`` mode.
+At the end each prints one JSON line: the periods it ran (the controller: the ticks it answered;
+the recorder: the encoder messages it took) and the CPU time (user + system) it took over the
+measured window, so the real-time benchmark can set the package's CPU per period beside this
+floor; the controller adds the loop's timing as the trial's report has it (missed periods,
+latency from the encoder sample's stamp to the command), the floor of what the machine lets a
+loop of three rclpy processes reach.
 """
 
 import argparse
 import json
+import os
 import time
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.time import Time
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -27,27 +38,40 @@ from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.executors import plain_executor, ros_context, spin_until
 from hydro_backstepping.nodes.qos import QOS, SENSOR_READER_QOS
+from hydro_backstepping.nodes.realtime import RealtimeSettings, apply_realtime
+from hydro_backstepping.nodes.tick_grid import TickGrid
+from hydro_backstepping.tools.analysis import loop_timing
 from hydro_backstepping.tools.recorder import reader_qos
+from hydro_backstepping.tools.trial import RECORDER_NICENESS
 
 SENSORS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
            (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
            (topics.SOLENOID_CURRENT, Float64))
+STAMPED_SENSORS = 4  # the header-stamped sensor topics of a tick
 WARM_UP = 1.0  # [s] before the measured window
 ROLES = ('plant', 'controller', 'recorder')
 
 
 class BarePair(Node):
-    """One side of the bare loop; counts its timer's periods."""
+    """One side of the bare loop; counts its periods, the controller times its answers."""
 
     def __init__(self, role, rate):
         super().__init__(f'bare_{role}')
         self.periods = 0
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.measuring = False  # the controller keeps its answers' timing only while set
+        self.answer_periods, self.latencies = [], []  # [s]
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._period_ns = round(1e9 / rate)
         if role == 'plant':
             self._sensor_out = [(self.create_publisher(kind, topic.name, QOS), kind())
                                 for topic, kind in SENSORS]
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._take, QOS)
-            self.create_timer(1.0 / rate, self._publish_sensors, clock=steady)
+            timer = self.create_timer(1.0 / rate, self._publish_sensors, clock=self._steady)
+            origin_ns = (self._steady.now().nanoseconds + timer.time_until_next_call()
+                         - self._period_ns)
+            self._grid = TickGrid(origin_ns, self._period_ns)
+            self._grid_stamp_ns = (origin_ns + self.get_clock().now().nanoseconds
+                                   - self._steady.now().nanoseconds)
         elif role == 'recorder':
             for topic, kind in SENSORS + ((topics.FORCE_COMMAND, Float64),
                                           (topics.CONTROLLER_STATUS, Float64MultiArray)):
@@ -57,11 +81,13 @@ class BarePair(Node):
                     reader_qos(), raw=True)
         else:
             for topic, kind in SENSORS:
-                self.create_subscription(kind, topic.name, self._take, SENSOR_READER_QOS)
+                self.create_subscription(
+                    kind, topic.name, self._take if kind is Float64 else self._sample,
+                    SENSOR_READER_QOS)
             self._command = self.create_publisher(Float64, topics.FORCE_COMMAND.name, QOS)
             self._status = self.create_publisher(Float64MultiArray,
                                                  topics.CONTROLLER_STATUS.name, QOS)
-            self.create_timer(1.0 / rate, self._publish_command, clock=steady)
+            self._tick_stamp_ns, self._tick_samples, self._answered_ns = 0, 0, None
 
     def _take(self, message):
         pass
@@ -70,8 +96,11 @@ class BarePair(Node):
         self.periods += 1
 
     def _publish_sensors(self):
+        if not self._grid.periods(self._steady.now().nanoseconds):
+            return
         self.periods += 1
-        stamp = self.get_clock().now().to_msg()
+        stamp = Time(nanoseconds=self._grid_stamp_ns
+                     + self._grid.done * self._period_ns).to_msg()
         for publisher, message in self._sensor_out:
             if isinstance(message, JointState):
                 message.header.stamp = stamp
@@ -83,29 +112,60 @@ class BarePair(Node):
                 message.data = float(self.periods)
             publisher.publish(message)
 
-    def _publish_command(self):
+    def _sample(self, message):
+        stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        if stamp_ns > self._tick_stamp_ns:
+            self._tick_stamp_ns, self._tick_samples = stamp_ns, 0
+        elif stamp_ns < self._tick_stamp_ns:
+            return
+        self._tick_samples += 1
+        if self._tick_samples == STAMPED_SENSORS:
+            self._answer()
+
+    def _answer(self):
         self.periods += 1
         self._command.publish(Float64(data=float(self.periods)))
         self._status.publish(Float64MultiArray(data=[float(self.periods)] * len(STATUS_FIELDS)))
+        now_ns = self._steady.now().nanoseconds
+        if self.measuring:
+            self.latencies.append((self.get_clock().now().nanoseconds - self._tick_stamp_ns)
+                                  * 1e-9)
+            if self._answered_ns is not None:
+                self.answer_periods.append((now_ns - self._answered_ns) * 1e-9)
+        self._answered_ns = now_ns
 
 
 def main(argv=None):
-    """Run one role for ``--duration`` s after a warm-up; print periods and CPU seconds."""
+    """Run one role for ``--duration`` s after a warm-up; print periods, CPU seconds, timing."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--role', choices=ROLES, required=True)
     parser.add_argument('--rate', type=float, default=1000.0)
     parser.add_argument('--duration', type=float, default=10.0)
+    parser.add_argument('--realtime', type=int, default=0, metavar='PRIORITY',
+                        help='SCHED_FIFO priority of the plant and the controller (0: none)')
     options = parser.parse_args(argv)
     with ros_context() as stop:
         node = BarePair(options.role, options.rate)
+        if options.role == 'recorder':  # as the trial runs its recorder in wall mode
+            os.nice(RECORDER_NICENESS)
+            applied, refused = [], []
+        else:
+            applied, refused = apply_realtime(RealtimeSettings(options.realtime))
         executor = plain_executor(node)
         end_warm_up = time.monotonic() + WARM_UP
         spin_until(executor, stop, lambda: time.monotonic() >= end_warm_up)
         periods, cpu, started = node.periods, time.process_time(), time.monotonic()
+        node.measuring = True
         spin_until(executor, stop, lambda: time.monotonic() >= started + options.duration)
-        print(json.dumps({'role': options.role, 'periods': node.periods - periods,
-                          'cpu_seconds': time.process_time() - cpu,
-                          'seconds': time.monotonic() - started}), flush=True)
+        result = {'role': options.role, 'periods': node.periods - periods,
+                  'cpu_seconds': time.process_time() - cpu,
+                  'seconds': time.monotonic() - started,
+                  'realtime': {'applied': applied, 'refused': refused}}
+        if options.role == 'controller':
+            result['timing'] = loop_timing(node.answer_periods, [], node.latencies,
+                                           1.0 / options.rate)
+            del result['timing']['compute_time']  # it computes nothing
+        print(json.dumps(result), flush=True)
         executor.remove_node(node)
         node.destroy_node()
 

@@ -13,11 +13,12 @@ the messages recorded and the plant ticks missing on a sensor topic that the oth
 A case whose trial fails is reported as failed, with the trial's logs kept in
 ``benchmarks/results/failed/<case>/``.
 
-The floor: at each rate, a bare rclpy plant, controller and recorder with the package's traffic
-and nothing else (:mod:`benchmarks.bare_pair`) run as long as a case, and the CPU per period of
-the plant, the controller and the recorder (their CPU share over the run divided by the periods
-each achieved) is set beside the bare one's.  The cases run one after the other in
-one invocation, so their numbers compare.
+The floor: at each rate and on each scheduler, a bare rclpy plant, controller and recorder with
+the package's traffic and nothing else (:mod:`benchmarks.bare_pair`) run as long as a case; the
+CPU per period of the plant, the controller and the recorder (their CPU share over the run
+divided by the periods each achieved) is set beside the bare one's, and the loop's missed
+periods and latency beside the bare loop's, what the machine lets three rclpy processes reach.
+The cases run one after the other in one invocation, so their numbers compare.
 """
 
 import argparse
@@ -85,17 +86,31 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall
     return json.loads((output / 'report.json').read_text()), cpu
 
 
-def bare_floor(rate, duration):
-    """Run the bare roles at ``rate`` [Hz] for ``duration`` s; CPU per period [s] of each."""
+def bare_floor(rate, duration, realtime=None):
+    """Run the bare roles at ``rate`` [Hz] for ``duration`` s, ``realtime`` as a trial's.
+
+    Returns
+    -------
+    (dict, dict)
+        CPU per period [s] of each role, and the bare loop's timing (``loop_timing``'s keys
+        but the step time).
+    """
     processes = [subprocess.Popen(
         [sys.executable, '-m', 'benchmarks.bare_pair', '--role', role, '--rate', str(rate),
-         '--duration', str(duration)], stdout=subprocess.PIPE, text=True) for role in ROLES]
-    floor = {}
+         '--duration', str(duration), '--realtime', str(realtime or 0)],
+        stdout=subprocess.PIPE, text=True) for role in ROLES]
+    per_period, timing = {}, None
     for process in processes:
         output, _ = process.communicate(timeout=duration + 120.0)
         result = json.loads(output.strip().splitlines()[-1])
-        floor[result['role']] = result['cpu_seconds'] / max(1, result['periods'])
-    return floor
+        per_period[result['role']] = result['cpu_seconds'] / max(1, result['periods'])
+        timing = result.get('timing', timing)
+    return per_period, timing
+
+
+def scheduler_name(realtime):
+    """How the tables name the scheduler of a SCHED_FIFO priority, or None."""
+    return f'SCHED_FIFO {realtime}' if realtime else 'normal'
 
 
 def cpu_per_period(cpu, report, rate):
@@ -141,14 +156,22 @@ def main(argv=None):
     options = parser.parse_args(argv)
     rates, duration = ([1000.0], 3.0) if options.quick else (options.rates, options.duration)
     priorities = [None] + ([options.realtime] if options.realtime else [])
-    timing_rows, message_rows, cpu_rows, results, floors = [], [], [], [], {}
+    timing_rows, message_rows, cpu_rows, floor_rows, results = [], [], [], [], []
+    floors, floor_timing = {}, {}
     with tempfile.TemporaryDirectory() as folder:
-        for rate in rates:
-            print(f'bare rclpy nodes at {rate:g} Hz for {duration:g} s ...', flush=True)
-            floors[rate] = bare_floor(rate, duration)
+        for rate, realtime in itertools.product(rates, priorities):
+            print(f'bare rclpy nodes at {rate:g} Hz, {scheduler_name(realtime)} scheduler, for '
+                  f'{duration:g} s ...', flush=True)
+            floors[rate, realtime], timing = bare_floor(rate, duration, realtime)
+            floor_timing[rate, realtime] = timing
+            floor_rows.append([f'{rate:g}', scheduler_name(realtime), f'{timing["rate"]:.1f}',
+                               timing['missed_periods'], f'{timing["jitter"] * 1e6:.0f}',
+                               '/'.join(f'{timing["sensor_latency"][q] * 1e6:.0f}'
+                                        for q in ('p50', 'p99', 'max'))])
         for rate, executor, realtime in itertools.product(rates, options.executors,
                                                           priorities):
-            scheduler = f'SCHED_FIFO {realtime}' if realtime else 'normal'
+            scheduler = scheduler_name(realtime)
+            floor = floors[rate, realtime]
             print(f'trial at {rate:g} Hz, {executor} executor, {scheduler} scheduler, for '
                   f'{duration:g} s ...', flush=True)
             case = {'rate': rate, 'executor': executor, 'realtime_priority': realtime or 0}
@@ -165,7 +188,8 @@ def main(argv=None):
             per_period = cpu_per_period(cpu, report, rate)
             counts = loop_counts(report)
             results.append(dict(case, timing=timing, cpu_percent=cpu, loop_counts=counts,
-                                cpu_per_period_s=per_period, floor_per_period_s=floors[rate],
+                                cpu_per_period_s=per_period, floor_per_period_s=floor,
+                                floor_timing=floor_timing[rate, realtime],
                                 messages=report['messages'], tracking=report['tracking']))
             timing_rows.append([
                 f'{rate:g}', executor, scheduler, f'{timing["rate"]:.1f}',
@@ -178,8 +202,8 @@ def main(argv=None):
                 f'{report["tracking"]["rms_settled"] * 1e6:.0f}',
                 f'{report["tracking"]["max"] * 1e3:.2f}'])
             cpu_rows.append([f'{rate:g}', executor, scheduler] + [
-                f'{1e6 * per_period[role]:.0f} / {1e6 * floors[rate][role]:.0f} / '
-                f'{1e6 * (per_period[role] - floors[rate][role]):.0f}'
+                f'{1e6 * per_period[role]:.0f} / {1e6 * floor[role]:.0f} / '
+                f'{1e6 * (per_period[role] - floor[role]):.0f}'
                 for role in ROLES])
             for topic, counts in report['messages'].items():
                 message_rows.append([f'{rate:g}', executor, scheduler, topic, counts['count'],
@@ -188,13 +212,18 @@ def main(argv=None):
                 ['rate Hz', 'executor', 'scheduler', 'achieved Hz', 'missed', 'jitter us',
                  'latency p50/p99/max us', 'step p50/p99 us', 'CPU % of a core',
                  'holds/coasts/restarts', 'settled RMS um', 'max |e| mm'], timing_rows)
+    print_table(f'The bare rclpy loop (the floor: no physics, no law, no bag), {duration:g} s '
+                f'per case', ['rate Hz', 'scheduler', 'achieved Hz', 'missed', 'jitter us',
+                              'latency p50/p99/max us'], floor_rows)
     print_table('CPU per period: the package / the bare rclpy nodes / above that floor [us]',
                 ['rate Hz', 'executor', 'scheduler', *ROLES], cpu_rows)
     print_table('Messages recorded per topic',
                 ['rate Hz', 'executor', 'scheduler', 'topic', 'recorded', 'ticks missing'],
                 message_rows)
     write_json({'benchmark': 'realtime', 'quick': options.quick, 'duration': duration,
-                'floor_per_period_s': {f'{rate:g}': floor for rate, floor in floors.items()},
+                'floors': [{'rate': rate, 'realtime_priority': realtime or 0,
+                            'cpu_per_period_s': floor, 'timing': floor_timing[rate, realtime]}
+                           for (rate, realtime), floor in floors.items()],
                 'cases': results}, options.output)
 
 
