@@ -38,10 +38,9 @@ LATE_PERIOD = 1.5  # a step more than this many periods after the previous one i
 # loop 108-152 times in 20 s, each a restart, 107-170 um RMS, max 1.7-3.5 mm; 20 held it never,
 # 12 um, max 0.16-0.25 mm.  A real loss is 0 N 15 ms later than with 5, after the coast.
 STALE_PERIODS = 20  # default: a sample older than this many periods is stale
-# Defaults from ``python -m benchmarks resume``: of the policies measured, bridging late samples
-# with the last command for up to 0.1 s and re-seeding the estimator at every resume gives the
-# smallest excursion from the running reference (mean 7.5 mm over losses up to 0.5 s, against
-# 11.4 mm for 0 N at once and an in-place resume).
+# Defaults from ``python -m benchmarks resume`` (README, "Riding through a sensor loss"): of the
+# policies measured, bridging late samples with the last command for up to 0.1 s and re-seeding
+# the estimator at every resume gives the smallest mean excursion from the running reference.
 RESTART_PERIODS = 0  # default: a longer hold restarts the controller from the measured state
 COAST_LIMIT = 0.1  # [s] default: late samples keep the last command this long, then 0 N
 PREDICT_DELAY = True  # default: the law runs on the state predicted over the sample's age
