@@ -157,13 +157,12 @@ def main(argv=None):
     rates, duration = ([1000.0], 3.0) if options.quick else (options.rates, options.duration)
     priorities = [None] + ([options.realtime] if options.realtime else [])
     timing_rows, message_rows, cpu_rows, floor_rows, results = [], [], [], [], []
-    floors, floor_timing = {}, {}
+    floors = {}  # (rate, priority): the bare roles' CPU per period, the bare loop's timing
     with tempfile.TemporaryDirectory() as folder:
         for rate, realtime in itertools.product(rates, priorities):
             print(f'bare rclpy nodes at {rate:g} Hz, {scheduler_name(realtime)} scheduler, for '
                   f'{duration:g} s ...', flush=True)
-            floors[rate, realtime], timing = bare_floor(rate, duration, realtime)
-            floor_timing[rate, realtime] = timing
+            _, timing = floors[rate, realtime] = bare_floor(rate, duration, realtime)
             floor_rows.append([f'{rate:g}', scheduler_name(realtime), f'{timing["rate"]:.1f}',
                                timing['missed_periods'], f'{timing["jitter"] * 1e6:.0f}',
                                '/'.join(f'{timing["sensor_latency"][q] * 1e6:.0f}'
@@ -171,7 +170,7 @@ def main(argv=None):
         for rate, executor, realtime in itertools.product(rates, options.executors,
                                                           priorities):
             scheduler = scheduler_name(realtime)
-            floor = floors[rate, realtime]
+            floor, floor_timing = floors[rate, realtime]
             print(f'trial at {rate:g} Hz, {executor} executor, {scheduler} scheduler, for '
                   f'{duration:g} s ...', flush=True)
             case = {'rate': rate, 'executor': executor, 'realtime_priority': realtime or 0}
@@ -189,7 +188,7 @@ def main(argv=None):
             counts = loop_counts(report)
             results.append(dict(case, timing=timing, cpu_percent=cpu, loop_counts=counts,
                                 cpu_per_period_s=per_period, floor_per_period_s=floor,
-                                floor_timing=floor_timing[rate, realtime],
+                                floor_timing=floor_timing,
                                 messages=report['messages'], tracking=report['tracking']))
             timing_rows.append([
                 f'{rate:g}', executor, scheduler, f'{timing["rate"]:.1f}',
@@ -222,8 +221,8 @@ def main(argv=None):
                 message_rows)
     write_json({'benchmark': 'realtime', 'quick': options.quick, 'duration': duration,
                 'floors': [{'rate': rate, 'realtime_priority': realtime or 0,
-                            'cpu_per_period_s': floor, 'timing': floor_timing[rate, realtime]}
-                           for (rate, realtime), floor in floors.items()],
+                            'cpu_per_period_s': floor, 'timing': timing}
+                           for (rate, realtime), (floor, timing) in floors.items()],
                 'cases': results}, options.output)
 
 

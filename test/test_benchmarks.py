@@ -101,8 +101,8 @@ def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
         floor = case['floor_timing']  # the bare loop's, beside the package's
         assert floor['rate'] > 0 and floor['missed_periods'] >= 0
         assert {'p50', 'p99', 'max'} <= floor['sensor_latency'].keys()
-    (floor,) = report['floors']
-    assert (floor['rate'], floor['realtime_priority']) == (1000.0, 0)
+    (bare,) = report['floors']
+    assert (bare['rate'], bare['realtime_priority']) == (1000.0, 0)
 
 
 def test_lockstep_quick_runs_a_trial_that_equals_its_twin(tmp_path):
