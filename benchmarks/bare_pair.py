@@ -61,17 +61,13 @@ class BarePair(Node):
         self.measuring = False  # the controller keeps its answers' timing only while set
         self.answer_periods, self.latencies = [], []  # [s]
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._period_ns = round(1e9 / rate)
         if role == 'plant':
             self._sensor_out = [(self.create_publisher(kind, topic.name, QOS), kind())
                                 for topic, kind in SENSORS]
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._take, QOS)
             timer = self.create_timer(1.0 / rate, self._publish_sensors, clock=self._steady)
-            origin_ns = (self._steady.now().nanoseconds + timer.time_until_next_call()
-                         - self._period_ns)
-            self._grid = TickGrid(origin_ns, self._period_ns)
-            self._grid_stamp_ns = (origin_ns + self.get_clock().now().nanoseconds
-                                   - self._steady.now().nanoseconds)
+            self._grid = TickGrid.of_timer(timer, self._steady, self.get_clock(),
+                                           round(1e9 / rate))
         elif role == 'recorder':
             for topic, kind in SENSORS + ((topics.FORCE_COMMAND, Float64),
                                           (topics.CONTROLLER_STATUS, Float64MultiArray)):
@@ -99,8 +95,7 @@ class BarePair(Node):
         if not self._grid.periods(self._steady.now().nanoseconds):
             return
         self.periods += 1
-        stamp = Time(nanoseconds=self._grid_stamp_ns
-                     + self._grid.done * self._period_ns).to_msg()
+        stamp = Time(nanoseconds=self._grid.stamp_ns()).to_msg()
         for publisher, message in self._sensor_out:
             if isinstance(message, JointState):
                 message.header.stamp = stamp

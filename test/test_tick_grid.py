@@ -24,3 +24,10 @@ def test_a_second_call_for_one_grid_point_simulates_nothing():
     assert grid.done == 1 and grid.overruns == 0
     assert grid.periods(ORIGIN_NS + 2 * PERIOD_NS + 5_000) == 1
     assert grid.done == 2
+
+
+def test_a_tick_is_stamped_with_its_grid_point_however_late_the_call():
+    offset_ns = 1_700_000_000_000_000_000  # ROS time minus steady time
+    grid = TickGrid(ORIGIN_NS, PERIOD_NS, offset_ns)
+    grid.periods(ORIGIN_NS + 4 * PERIOD_NS + 900_000)  # 0.9 periods late
+    assert grid.stamp_ns() == offset_ns + ORIGIN_NS + 4 * PERIOD_NS

@@ -166,13 +166,9 @@ class PlantNode(Node):
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
                                      COMMAND_QOS, raw=True)
             tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
-            # Tick k is due at the grid's origin + k periods, which is ROS time
-            # _grid_stamp_ns + k periods.
-            origin_ns = (self._steady.now().nanoseconds + tick_timer.time_until_next_call()
-                         - self._period_ns)
-            self._grid = TickGrid(origin_ns, self._period_ns)
-            self._grid_stamp_ns = (origin_ns + self.get_clock().now().nanoseconds
-                                   - self._steady.now().nanoseconds)
+            # Tick k is due at the grid's origin + k periods, and stamped with that time.
+            self._grid = TickGrid.of_timer(tick_timer, self._steady, self.get_clock(),
+                                           self._period_ns)
         self._monitor = PlantMonitor(self.get_logger(), self._gate, self._lockstep, self._period,
                                      self._matched, started_ns)
         self.create_timer(1.0 / settings['diagnostics_rate'], self._publish_diagnostics,
@@ -216,7 +212,7 @@ class PlantNode(Node):
         # The samples are of the state at the tick's time on the grid, and stamped with it, as
         # a driver stamps the instant it sampled: however late the timer fired.
         self._samples.publish(self._sensors.measure(self._plant.state),
-                              self._grid_stamp_ns + self._grid.done * self._period_ns,
+                              self._grid.stamp_ns(),
                               self._sensors.options)
         self._monitor.tick_took((self._steady.now().nanoseconds - now_ns) * 1e-9)
 

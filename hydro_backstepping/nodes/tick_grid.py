@@ -18,12 +18,30 @@ class TickGrid:
     ----------
     origin_ns, period_ns : int
         Steady time of the grid's point 0 and its period [ns].
+    stamp_offset_ns : int
+        ROS time minus steady time [ns]: how the grid's points are stamped.
     """
 
-    def __init__(self, origin_ns, period_ns):
+    def __init__(self, origin_ns, period_ns, stamp_offset_ns=0):
         self._origin_ns, self._period_ns = origin_ns, period_ns
+        self._stamp_offset_ns = stamp_offset_ns
         self.done = None  # grid point of the latest tick; None before the first
         self.overruns = 0  # periods the calls came too late for
+
+    @classmethod
+    def of_timer(cls, timer, steady_clock, clock, period_ns):
+        """Return the grid of the rcl ``timer`` of ``period_ns`` on ``steady_clock``, made now.
+
+        Its point 0 is the timer's next call less a period; it is stamped in ``clock``'s time
+        (the node's ROS clock).
+        """
+        origin_ns = steady_clock.now().nanoseconds + timer.time_until_next_call() - period_ns
+        return cls(origin_ns, period_ns,
+                   clock.now().nanoseconds - steady_clock.now().nanoseconds)
+
+    def stamp_ns(self):
+        """ROS time [ns] of the latest tick's grid point: the stamp of its samples."""
+        return self._origin_ns + self._stamp_offset_ns + self.done * self._period_ns
 
     def periods(self, now_ns):
         """Return how many periods a call at steady time ``now_ns`` [ns] simulates, and count them.
