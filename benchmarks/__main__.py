@@ -6,6 +6,7 @@
 import sys
 
 from benchmarks import (
+    identification,
     lockstep,
     realtime,
     recorder_throughput,
@@ -19,6 +20,7 @@ from benchmarks import (
 BENCHMARKS = {
     'tracking': tracking.main,  # offline: the laws against each other, cases and rates
     'robustness': robustness.main,  # offline: every law on plants the model gets wrong
+    'identification': identification.main,  # offline: rigs identified from one trial
     'speed': simulator_speed.main,  # offline: simulator real-time factor and its profile
     'realtime': realtime.main,  # over DDS: the control loop at 1 and 2 kHz, bag completeness
     'lockstep': lockstep.main,  # over DDS: simulated time's speed, the offline twin

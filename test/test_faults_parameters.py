@@ -142,7 +142,7 @@ def test_open_limits_include_the_reference_frequencies_and_times():
 @pytest.mark.parametrize('name, value, reason', [
     ('law', 'fuzzy', "law 'fuzzy' is unknown; valid values are: backstepping, "),
     ('reference.kind', 'square', "reference.kind 'square' is unknown; valid values are: sine, "
-                                 'multisine, point_to_point, hold'),
+                                 'multisine, point_to_point, hold, excitation'),
     ('reference.amplitudes', [0.01, -0.02], 'reference.amplitudes[1] = -0.02 m is outside its '
                                             'allowed range [0, inf)'),
     ('reference.waypoints', [0.1], 'reference.waypoints must be a list of at least 2 number(s) '
@@ -169,7 +169,7 @@ def test_the_descriptions_show_the_choices_and_the_element_range():
     specs = {spec.name: spec for spec in CONTROLLER.specs}
     assert specs['law'].describe().endswith(f'One of: {", ".join(LAWS)}.')
     assert specs['reference.kind'].describe().endswith(
-        'One of: sine, multisine, point_to_point, hold.')
+        'One of: sine, multisine, point_to_point, hold, excitation.')
     assert specs['reference.frequencies'].describe().endswith(
         '[Hz] A list of at least 1 value, each in (0, inf).')
     assert specs['reference.amplitude'].describe().endswith('[m] Allowed: [0, inf).')

@@ -12,6 +12,7 @@ import sympy
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.reference import (
     REFERENCE_KINDS,
+    Excitation,
     Hold,
     MultiSine,
     PointToPoint,
@@ -241,8 +242,10 @@ def test_make_reference_builds_each_kind_and_rejects_unknown_names():
     assert make_reference('point_to_point', waypoints=[0.1, 0.2]) == PointToPoint(
         waypoints=(0.1, 0.2))
     assert make_reference('hold', position=0.1) == Hold(0.1)
-    assert set(REFERENCE_KINDS) == {'sine', 'multisine', 'point_to_point', 'hold'}
-    with pytest.raises(ValueError, match='valid kinds are: sine, multisine, point_to_point, hold'):
+    assert make_reference('excitation', components=4) == Excitation(components=4)
+    assert set(REFERENCE_KINDS) == {'sine', 'multisine', 'point_to_point', 'hold', 'excitation'}
+    with pytest.raises(ValueError, match='valid kinds are: sine, multisine, point_to_point, '
+                                         'hold, excitation'):
         make_reference('square')
     with pytest.raises(ValueError, match=r"amplitud .*'sine'.*valid parameters are: amplitude"):
         make_reference('sine', amplitud=0.02)
@@ -274,3 +277,72 @@ def test_within_valve_speed_names_the_peak_speed_and_the_valve_limits():
     assert within_valve_speed(just_below, model)
     too_fast = within_valve_speed(Sine(amplitude=0.05, frequency=2.0, ramp_time=0.0), model)
     assert not too_fast and 'up to 0.628 m/s, faster than the valve' in too_fast.reason
+
+
+EXCITATION_RIGS = {
+    'default': ModelParameters(),
+    'long_heavy': ModelParameters(cylinder_length=1.1, dead_length=0.05, load_mass=400.0,
+                                  piston_area=5e-3, rod_side_area=3e-3, supply_pressure=2e7,
+                                  load_force=5e3),
+    'short_light': ModelParameters(cylinder_length=0.14, dead_length=0.02, load_mass=1.0),
+}
+
+
+@pytest.mark.parametrize('rig', EXCITATION_RIGS)
+def test_excitation_stays_within_the_rigs_stroke_speed_and_force(rig):
+    model = EXCITATION_RIGS[rig]
+    excitation = Excitation()
+    reference = excitation.fitted_to(model)
+    assert reference.frequencies == tuple(excitation.lowest_frequency * h
+                                          for h in excitation.harmonics())
+    assert reference.frequencies[0] == excitation.lowest_frequency
+    assert reference.frequencies[-1] == pytest.approx(excitation.highest_frequency)
+    low, high = model.stroke_limits
+    assert reference.offset == pytest.approx(0.5 * (low + high))
+    times = np.linspace(0.0, 8.0, 40001)  # two periods of the 0.25 Hz base, ramp included
+    samples = np.array([reference.sample(t)[:3] for t in times])
+    # Flat velocity spectrum: every component has the same velocity amplitude.
+    velocities = [a * 2 * math.pi * f for a, f in zip(reference.amplitudes,
+                                                        reference.frequencies, strict=True)]
+    assert np.allclose(velocities, velocities[0])
+    reach = np.abs(samples[:, 0] - reference.offset).max()
+    speed = np.abs(samples[:, 1]).max()
+    acceleration = np.abs(samples[:, 2]).max()
+    from hydro_backstepping.core.reference import _series_no_load_speeds
+    speed_limit = excitation.speed_fraction * min(_series_no_load_speeds(model))
+    force_low, force_high = model.holding_force_range
+    acceleration_limit = (excitation.acceleration_fraction / model.load_mass
+                          * min(force_high - model.load_force, model.load_force - force_low))
+    stroke_limit = excitation.stroke_fraction * 0.5 * (high - low)
+    shares = [reach / stroke_limit, speed / speed_limit, acceleration / acceleration_limit]
+    assert max(shares) == pytest.approx(1.0, abs=0.01)  # the binding budget is used in full
+    assert within_stroke(reference, model)
+    assert within_valve_speed(reference, model)
+
+
+def test_series_no_load_speed_balances_both_edges():
+    from hydro_backstepping.core.reference import _series_no_load_speeds
+    model = ModelParameters(load_force=0.0)
+    extend, retract = _series_no_load_speeds(model)
+    root = model.spool_travel_limit
+    # Extending: the drops across the two edges add up to PS - PT and the forces balance.
+    piston_drop = (extend * model.piston_area / (model.piston_flow_gain * root)) ** 2
+    rod_drop = (extend * model.rod_side_area / (model.rod_flow_gain * root)) ** 2
+    piston_pressure = model.supply_pressure - piston_drop
+    assert piston_pressure * model.piston_area == pytest.approx(rod_drop * model.rod_side_area)
+    assert extend < model.valve_speed_limits[0] and retract < model.valve_speed_limits[1]
+    # Retracting: supply into the rod chamber, the piston chamber to tank.
+    rod_drop = (retract * model.rod_side_area / (model.rod_flow_gain * root)) ** 2
+    piston_drop = (retract * model.piston_area / (model.piston_flow_gain * root)) ** 2
+    assert piston_drop * model.piston_area == pytest.approx(
+        (model.supply_pressure - rod_drop) * model.rod_side_area)
+
+
+def test_excitation_rejects_a_band_upside_down_and_an_immovable_load():
+    with pytest.raises(ValueError, match='highest_frequency .* must be above lowest_frequency'):
+        Excitation(lowest_frequency=2.0, highest_frequency=1.0)
+    with pytest.raises(ValueError, match='Excitation speed_fraction = 0.0 is outside'):
+        Excitation(speed_fraction=0.0)
+    held = ModelParameters().holding_force_range[1]
+    with pytest.raises(ValueError, match='the rig cannot move its load'):
+        Excitation().fitted_to(ModelParameters(load_force=held))

@@ -6,7 +6,9 @@ reference here returns all six from ``sample(t)`` in closed form.  Kinds:
 - ``Sine``: offset + amplitude * sin(2 pi f t + phase), faded in by a smooth ramp;
 - ``MultiSine``: a sum of sines about one offset, with the same ramp;
 - ``PointToPoint``: moves between waypoints along a degree-11 blend, with dwells;
-- ``Hold``: a constant position.
+- ``Hold``: a constant position;
+- ``Excitation``: a multisine for identification whose amplitudes the rig's stroke, valve
+  speed and force decide (``fit_to_rig`` builds it on a model).
 
 A sine that starts at t = 0 at full amplitude asks for a velocity step, which the plant cannot
 follow and the controller answers with a start-up transient.  The ramp multiplies the sines by
@@ -393,12 +395,154 @@ class Hold:
         return (abs(self.position),) + _ZERO_DERIVATIVES
 
 
+def _series_no_load_speeds(model):
+    """Return the no-load piston speeds [m/s] out and in, spool at its stop, edges in series.
+
+    Extending, supply feeds the piston chamber through one edge and the rod chamber drains to
+    tank through the other: Q_P = kP z_max sqrt(PS - PP) = AP v and
+    Q_R = kR z_max sqrt(PR - PT) = AR v, with PP AP - PR AR = FL (no acceleration, the
+    viscous term neglected) fixing the split of PS - PT between the edges.  Retracting, the
+    same with the edges' roles exchanged.  A load the cylinder cannot move gives 0.
+    """
+    root = model.spool_travel_limit
+    supply, tank = model.supply_pressure, model.tank_pressure
+    area_piston, area_rod = model.piston_area, model.rod_side_area
+    load = model.load_force
+    # (12)-(15) and (8): v^2 = kP^2 z^2 (PS - PP) / AP^2 = kR^2 z^2 (PR - PT) / AR^2.
+    piston_weight = (area_piston / model.piston_flow_gain) ** 2
+    rod_weight = (area_rod / model.rod_flow_gain) ** 2
+    # Extending: PR = (PP AP - FL) / AR.
+    piston_pressure = ((rod_weight * supply + piston_weight * (tank + load / area_rod))
+                       / (rod_weight + piston_weight * area_piston / area_rod))
+    extend = (model.piston_flow_gain * root / area_piston
+              * math.sqrt(max(0.0, supply - piston_pressure)))
+    # Retracting: supply into the rod chamber, the piston chamber to tank, PP = (PR AR + FL)/AP.
+    rod_pressure = ((piston_weight * supply + rod_weight * (tank - load / area_piston))
+                    / (piston_weight + rod_weight * area_rod / area_piston))
+    retract = (model.rod_flow_gain * root / area_rod
+               * math.sqrt(max(0.0, supply - rod_pressure)))
+    return extend, retract
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """A multisine for identification, sized to the rig: :meth:`fitted_to` builds it.
+
+    Components at whole multiples of ``lowest_frequency`` spread logarithmically up to
+    ``highest_frequency``, all with the same velocity amplitude (a flat velocity spectrum:
+    slow components move far, fast ones accelerate hard), with Schroeder's phases
+    phi_k = -pi k (k - 1) / n, which keep the crest factor of the sum low.  The amplitudes are
+    the largest that keep, over one period, the position within ``stroke_fraction``
+    of the half stroke about mid stroke, the speed within ``speed_fraction`` of the slower
+    no-load speed of the valve (both metering edges in series), and the acceleration within
+    ``acceleration_fraction`` of what the cylinder's force range left over by the load gives
+    the load mass.  Faded in over ``ramp_time`` like the sines.
+
+    Parameters
+    ----------
+    components : int
+        Number of sines, >= 2.
+    lowest_frequency, highest_frequency : float
+        Band [Hz].
+    stroke_fraction, speed_fraction, acceleration_fraction : float
+        Shares of the rig's stroke, speed and acceleration the reference may use, in [0.01, 1].
+    ramp_time : float
+        Duration of the amplitude ramp-in [s].
+
+    """
+
+    components: int = spec(12, '', 2, 200, 'excitation: number of sines.')
+    lowest_frequency: float = _positive(
+        0.25, 'Hz', 'excitation: lowest component, the base of the harmonic grid.')
+    highest_frequency: float = _positive(
+        8.0, 'Hz', 'excitation: highest component, above lowest_frequency.')
+    stroke_fraction: float = spec(
+        0.7, '', 0.01, 1.0, 'excitation: share of the half stroke about mid stroke it may use.')
+    speed_fraction: float = spec(
+        0.4, '', 0.01, 1.0,
+        'excitation: share of the no-load speed of the valve (both edges in series) it may use.')
+    acceleration_fraction: float = spec(
+        0.3, '', 0.01, 1.0,
+        'excitation: share of the acceleration the force range gives the load it may use.')
+    ramp_time: float = _ramp_time()
+
+    def __post_init__(self):
+        """Validate the parameters."""
+        check_ranges(self, 'Excitation')
+        if self.highest_frequency <= self.lowest_frequency:
+            raise ValueError(f'Excitation highest_frequency ({self.highest_frequency:g} Hz) must '
+                             f'be above lowest_frequency ({self.lowest_frequency:g} Hz)')
+
+    def harmonics(self):
+        """Return the distinct whole multiples of lowest_frequency in the band, log-spaced."""
+        top = self.highest_frequency / self.lowest_frequency
+        spread = [round(top ** (k / (self.components - 1))) for k in range(self.components)]
+        return tuple(sorted(set(spread)))
+
+    def fitted_to(self, model):
+        """Return the MultiSine this excitation makes on ``model``'s rig.
+
+        Raises
+        ------
+        ValueError
+            When the rig cannot move its load (no speed or no acceleration left).
+        """
+        harmonics = self.harmonics()
+        count = len(harmonics)
+        omegas = [2.0 * math.pi * self.lowest_frequency * h for h in harmonics]
+        low, high = model.stroke_limits
+        speed = self.speed_fraction * min(_series_no_load_speeds(model))
+        force_low, force_high = model.holding_force_range
+        spare_force = min(force_high - model.load_force, model.load_force - force_low)
+        acceleration = self.acceleration_fraction * spare_force / model.load_mass
+        if speed <= 0.0 or acceleration <= 0.0:
+            raise ValueError(f'the rig cannot move its load: load_force {model.load_force:g} N '
+                             f'against the force range [{force_low:g}, {force_high:g}] N from PT '
+                             f'and PS; lower load_force or raise supply_pressure')
+        phases = tuple(-math.pi * k * (k - 1) / count for k in range(1, count + 1))
+        frequencies = tuple(self.lowest_frequency * h for h in harmonics)
+        # Unit velocity amplitudes, then scaled to the first of the three budgets reached.
+        unit = MultiSine(tuple(1.0 / w for w in omegas), frequencies, phases, 0.0, 0.0)
+        position, velocity, acceleration_peak = _periodic_peaks(unit, harmonics[-1])
+        scale = min(self.stroke_fraction * 0.5 * (high - low) / position, speed / velocity,
+                    acceleration / acceleration_peak)
+        return MultiSine(tuple(scale / w for w in omegas), frequencies, phases,
+                         0.5 * (low + high), self.ramp_time)
+
+
+EXCITATION_SAMPLES = 64  # samples per period of the fastest component (_periodic_peaks)
+
+
+def _periodic_peaks(reference, highest_harmonic):
+    """Return max |x_d - offset|, |x_d'| and |x_d''| of a ramp-free harmonic multisine.
+
+    Sampled over one period of the base frequency, ``EXCITATION_SAMPLES`` points per period
+    of the fastest component: a sampled peak is below the true one by at most
+    1 - cos(pi / EXCITATION_SAMPLES), 0.12 %.
+    """
+    base = min(reference.frequencies)
+    count = EXCITATION_SAMPLES * highest_harmonic
+    peaks = [0.0, 0.0, 0.0]
+    for k in range(count):
+        sample = reference.sample(k / (count * base))
+        peaks = [max(peak, abs(value)) for peak, value in
+                 zip(peaks, (sample[0] - reference.offset, sample[1], sample[2]), strict=True)]
+    return peaks
+
+
 REFERENCE_KINDS = {
     'sine': Sine,
     'multisine': MultiSine,
     'point_to_point': PointToPoint,
     'hold': Hold,
+    'excitation': Excitation,
 }
+
+
+def fit_to_rig(reference, model):
+    """Return ``reference`` as it runs on ``model``'s rig (an Excitation sizes itself there)."""
+    fitted = getattr(reference, 'fitted_to', None)
+    return reference if fitted is None else fitted(model)
 
 
 def make_reference(kind, **parameters):
@@ -407,13 +551,14 @@ def make_reference(kind, **parameters):
     Parameters
     ----------
     kind : str
-        One of ``REFERENCE_KINDS``: 'sine', 'multisine', 'point_to_point', 'hold'.
+        One of ``REFERENCE_KINDS``: 'sine', 'multisine', 'point_to_point', 'hold',
+        'excitation' (which :func:`fit_to_rig` turns into a multisine on a rig).
     **parameters
         The fields of the chosen class (units as documented there); missing ones take defaults.
 
     Returns
     -------
-    Sine, MultiSine, PointToPoint or Hold
+    Sine, MultiSine, PointToPoint, Hold or Excitation
 
     Raises
     ------

@@ -24,7 +24,12 @@ from hydro_backstepping.core.controller import LAWS, TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import ExtensionGains
 from hydro_backstepping.core.pid import PidGains
-from hydro_backstepping.core.reference import REFERENCE_KINDS, make_reference, within_stroke
+from hydro_backstepping.core.reference import (
+    REFERENCE_KINDS,
+    fit_to_rig,
+    make_reference,
+    within_stroke,
+)
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
     ParameterGroup,
@@ -83,7 +88,7 @@ def _reference(model, kind, **values):
     fields = {name: tuple(values[name]) if not isinstance(values[name], float) else values[name]
               for name in _reference_fields(kind)}
     try:
-        reference = make_reference(kind, **fields)
+        reference = fit_to_rig(make_reference(kind, **fields), model)
     except ValueError as error:
         raise InvalidParameterError(f'reference: {error}') from None
     check = within_stroke(reference, model)
