@@ -9,6 +9,8 @@ import pytest
 
 from hydro_backstepping.core import backstepping
 from hydro_backstepping.core.backstepping import (
+    COUPLING_FRACTIONS,
+    RATE_FRACTIONS,
     BacksteppingGains,
     BacksteppingTuning,
     CompiledLaw,
@@ -20,6 +22,7 @@ from hydro_backstepping.core.backstepping import (
     piston_step,
     spool_step,
 )
+from hydro_backstepping.core.capability import RigFrequencies
 from hydro_backstepping.core.model import (
     ModelDomainError,
     ModelState,
@@ -285,28 +288,34 @@ def test_default_weights_follow_the_documented_scaling():
 
 def test_gains_from_node_parameters():
     """from_parameters maps the node's names (k1 in N*s/m) and refuses unknown ones."""
-    assert BacksteppingGains.from_parameters(MODEL) == BacksteppingGains.default(MODEL)
+    assert BacksteppingGains.from_parameters(MODEL, 1e-3) == BacksteppingGains.default(MODEL)
     assert BacksteppingGains.default(MODEL) == BacksteppingGains.from_rates(MODEL)
-    given = BacksteppingGains.from_parameters(MODEL, k1=3000.0, k4=90.0, coupling_spool=150.0)
+    given = BacksteppingGains.from_parameters(MODEL, 1e-3, k1=3000.0, k4=90.0,
+                                              coupling_spool=150.0)
     assert given == BacksteppingGains.from_rates(
         MODEL, rates=(3000.0 / MODEL.load_mass, 150.0, 150.0, 90.0),
         coupling=(500.0, 150.0, 500.0))
     with pytest.raises(ValueError, match='unknown backstepping parameter.*k5'):
-        BacksteppingGains.from_parameters(MODEL, k5=1.0)
+        BacksteppingGains.from_parameters(MODEL, 1e-3, k5=1.0)
     with pytest.raises(ValueError, match=r'k1 = -1.0 N\*s/m is outside its allowed range'):
-        BacksteppingGains.from_parameters(MODEL, k1=-1.0)
+        BacksteppingGains.from_parameters(MODEL, 1e-3, k1=-1.0)
 
 
-def test_k1_is_one_damping_in_n_s_per_m_whatever_the_load_mass():
-    """The tuned k1 is the gain the law runs with: no round trip through a rate, no scaling."""
-    assert BacksteppingTuning().k1 == 3000.0
-    assert BacksteppingGains.from_parameters(MODEL, k1=3001.7).k1 == 3001.7
-    heavy = MODEL.with_changes(load_mass=40.0)
-    assert BacksteppingGains.default(heavy).k1 == 3000.0
-    assert BacksteppingGains.default(heavy) == BacksteppingGains.from_parameters(heavy)
+def test_default_rates_are_fractions_of_the_slowest_of_the_rig_frequencies():
+    """A heavier load slows the hydraulic mode, a slower loop the sampling: the rates follow."""
+    assert BacksteppingTuning.for_model(MODEL, 1e-3) == BacksteppingTuning()
+    heavy = MODEL.with_changes(load_mass=80.0)  # omega_h halves: 416 rad/s
+    tuning = BacksteppingTuning.for_model(heavy, 1e-3)
+    hydraulic = RigFrequencies.of(heavy, 1e-3).hydraulic
+    assert tuning.alpha == pytest.approx(RATE_FRACTIONS[0] * hydraulic, rel=1e-12)
+    assert tuning.k1 == pytest.approx(tuning.alpha * 80.0, rel=1e-12)
+    assert tuning.coupling_force == pytest.approx(COUPLING_FRACTIONS[0] * hydraulic, rel=1e-12)
+    slow = BacksteppingTuning.for_model(MODEL, 4e-3)
+    assert (slow.k2, slow.coupling_spool) == pytest.approx(
+        (RATE_FRACTIONS[2] / 4e-3, COUPLING_FRACTIONS[2] / 4e-3), rel=1e-12)
+    assert BacksteppingGains.from_parameters(heavy, 1e-3, k1=3001.7).k1 == 3001.7
     controller, _, _ = Scenario(model=heavy).build()
     assert controller._backstepping_gains == BacksteppingGains.default(heavy)
-    assert BacksteppingGains.from_rates(heavy).k1 == 150.0 * 40.0  # a rate study's choice
 
 
 @settings(max_examples=200, deadline=None)

@@ -47,7 +47,7 @@ def test_the_default_config_holds_the_core_defaults():
             flat.update((f'{name}.{field}', inner) for field, inner in value.items())
         else:
             flat[name] = value
-    defaults = {spec.name: spec.default for spec in controller_groups(MODEL).specs}
+    defaults = {spec.name: spec.default for spec in controller_groups(MODEL, 1.0e-3).specs}
     assert set(flat) <= set(defaults)
     assert flat == {name: defaults[name] for name in flat}
     assert {type(value) for value in flat.values()} <= {str, int, float, bool}

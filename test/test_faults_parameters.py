@@ -45,7 +45,7 @@ from support.ros_harness import parameter_nodes
 from support.services import get_parameter, set_parameter
 
 MODEL = ModelParameters()
-CONTROLLER = controller_parameters.controller_groups(MODEL)
+CONTROLLER = controller_parameters.controller_groups(MODEL, 1.0e-3)
 PLANT = plant_node.plant_groups()
 # (group, specs, the core class validating them or None, prefix of the names in that class)
 GROUPS = [
@@ -155,7 +155,7 @@ def test_open_limits_include_the_reference_frequencies_and_times():
 def test_a_group_rejects_a_change_with_the_reason_naming_the_parameter(
         make_node, name, value, reason):
     node = make_node()
-    groups = controller_parameters.controller_groups(MODEL)
+    groups = controller_parameters.controller_groups(MODEL, 1.0e-3)
     for group in groups:
         group.declare(node)
     group = next(group for group in groups if name in group)

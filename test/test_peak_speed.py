@@ -1,22 +1,17 @@
-"""The valve-speed check counts the speed a reference reaches, its fade-in included."""
+"""Peak speed counts the speed a reference reaches, its fade-in included."""
 
 import math
 
 import numpy as np
 import pytest
 
-from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.reference import (
     Hold,
     MultiSine,
     PointToPoint,
     Sine,
     peak_speed,
-    within_valve_speed,
 )
-
-MODEL = ModelParameters()
-LIMIT = min(MODEL.valve_speed_limits)
 
 
 def sampled_peak(reference, duration, samples=200001):
@@ -39,15 +34,6 @@ def test_a_fast_short_ramp_counts_when_it_does_speed_the_reference_up():
     sine = Sine(amplitude=0.05, frequency=0.1, phase=math.pi / 2, ramp_time=0.05)
     assert peak_speed(sine) > 2.0 * 0.05 * 2.0 * math.pi * 0.1
     assert peak_speed(sine) == pytest.approx(sampled_peak(sine, 0.05), rel=1e-4)
-
-
-def test_a_sine_just_below_the_valve_with_its_ramp_is_not_flagged():
-    """The old Leibniz bound added the ramp's rate and warned of a limit never reached."""
-    frequency = 0.95 * LIMIT / (2.0 * math.pi * 0.05)
-    sine = Sine(amplitude=0.05, frequency=frequency, ramp_time=1.0)
-    assert sine.max_abs_derivatives()[1] > LIMIT  # the bound alone would warn
-    assert within_valve_speed(sine, MODEL)
-    assert not within_valve_speed(Sine(amplitude=0.05, frequency=1.1 * frequency), MODEL)
 
 
 def test_other_references_keep_their_peak():

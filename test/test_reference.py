@@ -19,7 +19,6 @@ from hydro_backstepping.core.reference import (
     blend,
     make_reference,
     within_stroke,
-    within_valve_speed,
 )
 
 # Eighth-order central difference of the first derivative (error O(h^8)).
@@ -262,15 +261,3 @@ def test_within_stroke_reports_the_violated_value():
         within_stroke(Hold(), model, margin=-0.001)
 
 
-def test_within_valve_speed_names_the_peak_speed_and_the_valve_limits():
-    model = ModelParameters()
-    extend, retract = model.valve_speed_limits
-    assert extend == pytest.approx(model.piston_flow_gain * model.spool_travel_limit
-                                   * math.sqrt(model.supply_pressure) / model.piston_area)
-    assert within_valve_speed(Sine(), model)  # 0.16 m/s
-    limit = min(extend, retract)
-    just_below = Sine(amplitude=0.05, frequency=0.99 * limit / (2 * math.pi * 0.05),
-                      ramp_time=0.0)
-    assert within_valve_speed(just_below, model)
-    too_fast = within_valve_speed(Sine(amplitude=0.05, frequency=2.0, ramp_time=0.0), model)
-    assert not too_fast and 'up to 0.628 m/s, faster than the valve' in too_fast.reason

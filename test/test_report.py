@@ -321,8 +321,8 @@ hydraulic_plant:
 
 def test_backstepping_gains_default_to_the_default_tuning_and_take_each_given_parameter():
     model = ModelParameters()
-    assert backstepping_gains(model, {}) == BacksteppingGains.default(model)
-    given = backstepping_gains(model, {'backstepping.k1': 3000.0, 'backstepping.k4': 90.0,
+    assert backstepping_gains(model, 1e-3, {}) == BacksteppingGains.default(model)
+    given = backstepping_gains(model, 1e-3, {'backstepping.k1': 3000.0, 'backstepping.k4': 90.0,
                                        'backstepping.coupling_spool': 150.0})
     default = BacksteppingGains.default(model)
     assert given.k1 == 3000.0 and given.k4 == 90.0

@@ -9,13 +9,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from hydro_backstepping.core.capability import within_capability
 from hydro_backstepping.core.controller import FAULT_CONDITION_27
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains, feedforward_gains
-from hydro_backstepping.core.reference import Sine, within_valve_speed
+from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.sim.plant import PlantOptions
 from hydro_backstepping.sim.sensors import SensorOptions
-from hydro_backstepping.sim.simulation import Scenario
+from hydro_backstepping.sim.simulation import RigWarning, Scenario
 
 DURATION = 4.0
 SETTLED = 2.0  # [s]: after the ramp and the start-up transient
@@ -92,11 +93,12 @@ def test_a_load_beyond_the_cylinder_is_flagged_as_27_and_nothing_goes_non_finite
 
 
 def test_a_reference_faster_than_the_valve_saturates_the_force_and_stays_finite():
-    """A 2 Hz, 50 mm sine asks 0.63 m/s of a valve that gives about 0.5: the force limits."""
+    """A 2 Hz, 50 mm sine asks 0.63 m/s of a valve that gives about 0.4: the force limits."""
     model = ModelParameters()
     reference = Sine(frequency=2.0)
-    assert not within_valve_speed(reference, model)
-    trajectory = Scenario(reference=reference).run(2.0)
+    assert not within_capability(model, reference)
+    with pytest.warns(RigWarning, match='asks for 1.. % of what the valve can give'):
+        trajectory = Scenario(reference=reference).run(2.0)
     assert np.all(np.isfinite(trajectory.plant)) and np.all(np.isfinite(trajectory.status))
     force, law_force = (trajectory.status_signal(name) for name in ('force', 'law_force'))
     assert np.abs(force).max() == model.solenoid_force_limit

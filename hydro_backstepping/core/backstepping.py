@@ -33,7 +33,7 @@ complex-step checks) and ``register_jitable``: :class:`CompiledLaw` is the same 
 with numba into one function, which the controller runs.
 """
 
-from dataclasses import astuple, dataclass, field, fields
+from dataclasses import astuple, dataclass, field, fields, replace
 import math
 from typing import NamedTuple
 
@@ -41,6 +41,7 @@ import numba
 from numba.extending import register_jitable
 import numpy as np
 
+from hydro_backstepping.core.capability import RigFrequencies
 from hydro_backstepping.core.model import (
     ModelState,
     check_domain,
@@ -62,6 +63,10 @@ DEFAULT_RATES = (150.0, 150.0, 150.0, 150.0)  # [1/s] k1/mL, k2, k3, k4
 DEFAULT_COUPLING = (500.0, 500.0, 500.0)  # [rad/s] w1, w2, w3
 # k1 [N*s/m] of the default tuning: the first rate times the default load mass (20 kg).
 DEFAULT_K1 = DEFAULT_RATES[0] * ModelParameters.__dataclass_fields__['load_mass'].default
+# The default rates and couplings as fractions of (omega_h, omega_s, 1 / T), the slowest of the
+# three deciding (BacksteppingTuning.for_model; docs/laws.md says how they were chosen).
+RATE_FRACTIONS = (0.2, 0.25, 0.15)
+COUPLING_FRACTIONS = (0.65, 0.8, 0.5)
 _RATE_RANGE = (1e-3, 1e5)  # [1/s]
 _COUPLING_RANGE = (1.0, 1e5)  # [rad/s]
 
@@ -98,6 +103,20 @@ class BacksteppingTuning:
     def __post_init__(self):
         """Reject values outside their ranges."""
         check_ranges(self)
+
+    @classmethod
+    def for_model(cls, model, period):
+        """Return the default tuning of ``model`` controlled every ``period`` [s].
+
+        Every rate (alpha, k1 / mL, k2, k3, k4) is ``RATE_FRACTIONS`` and every coupling
+        ``COUPLING_FRACTIONS`` of the slowest of the hydraulic mode, the spool mode and the
+        control rate (:class:`~hydro_backstepping.core.capability.RigFrequencies`), so a heavy
+        load on a small bore, a slow control rate or a slow spool each slow the law down.
+        """
+        frequencies = RigFrequencies.of(model, period)
+        rate = frequencies.rate(RATE_FRACTIONS)
+        coupling = frequencies.rate(COUPLING_FRACTIONS)
+        return cls(rate, rate * model.load_mass, rate, rate, rate, coupling, coupling, coupling)
 
     def gains(self, model, zeta=None):
         """Return the BacksteppingGains of this tuning on ``model`` (weights as from_rates)."""
@@ -164,22 +183,22 @@ class BacksteppingGains:
         return self.paper(self.alpha, self.k1, self.k2, self.k3, self.k4)
 
     @classmethod
-    def from_parameters(cls, model, **values):
+    def from_parameters(cls, model, period, **values):
         """Gains from the controller's ``backstepping.*`` parameters, by their short names.
 
-        The fields of :class:`BacksteppingTuning` (a missing one takes its default); unknown
-        names are errors.
+        The fields of :class:`BacksteppingTuning` (a missing one takes the model's default at
+        ``period`` [s], :meth:`BacksteppingTuning.for_model`); unknown names are errors.
         """
         unknown = sorted(set(values) - set(GAIN_PARAMETERS))
         if unknown:
             raise ValueError(f'unknown backstepping parameter(s) {", ".join(unknown)}; valid '
                              f'names are: {", ".join(GAIN_PARAMETERS)}')
-        return BacksteppingTuning(**values).gains(model)
+        return replace(BacksteppingTuning.for_model(model, period), **values).gains(model)
 
     @classmethod
-    def default(cls, model):
-        """Return the default gains on ``model``: ``BacksteppingTuning()``'s, as the node's."""
-        return BacksteppingTuning().gains(model)
+    def default(cls, model, period=1.0e-3):
+        """Return the default gains of ``model`` at ``period`` [s], as the node's."""
+        return BacksteppingTuning.for_model(model, period).gains(model)
 
     @classmethod
     def from_rates(cls, model, alpha=DEFAULT_ALPHA, rates=DEFAULT_RATES,

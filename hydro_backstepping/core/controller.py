@@ -14,7 +14,8 @@ ratio, with the load force from the piston observer's disturbance estimate), and
 the middle of the hold, T/2 + ``extension.prediction_lead`` ahead; its memory moves with the
 errors at the sample).  The extended laws integrate their memory once per period (forward
 Euler); the integral holds while the force is limited and the error would deepen the limit
-(clamping, as the PID), and every estimate holds on a step that commands 0 N.  Whatever the
+(clamping, as the PID), theta-hat holds while the command or the spool is at its limit, and
+every estimate holds on a step that commands 0 N.  Whatever the
 law, the backstepping errors are evaluated for monitoring with the configured backstepping
 gains.
 
@@ -61,12 +62,15 @@ from hydro_backstepping.core.monitoring import pressure_margin, spool_margin
 from hydro_backstepping.core.pid import PositionPid
 
 LAWS = ('backstepping', 'backstepping_paper', 'pid', *EXTENDED_LAWS)
+MODEL_BASED_LAWS = tuple(law for law in LAWS if law != 'pid')  # the laws that invert the model
 # The estimator options a law is meant to run with, where they differ from EstimatorOptions():
 # the predictive law trusts the model, with a Kalman spool observer and the pressures filtered
 # through the model (its figures in the README and the robustness benchmark are with these).
 LAW_ESTIMATOR_OPTIONS = {
     'backstepping_predictive': {'spool_drift_density': 0.03, 'pressure_correction': 0.15},
 }
+
+SPOOL_SATURATION = 0.9  # fraction of z_max beyond which the spool counts as at its stop
 
 (FAULT_NONE, FAULT_DOMAIN, FAULT_ZETA, FAULT_NON_FINITE, FAULT_BAD_MEASUREMENT,
  FAULT_CONDITION_27) = range(6)
@@ -369,8 +373,13 @@ class TrackingController:
         bound = extension.load_force_bound
         load_force = min(max(estimates.load_force + period * rates.load_force,
                              model.load_force - bound), model.load_force + bound)
-        flow_ratio = min(max(estimates.flow_ratio + period * rates.flow_ratio,
-                             extension.flow_ratio_min), extension.flow_ratio_max)
+        # theta-hat holds while the command or the spool is at its limit: there the gradient
+        # would read the force the stops withhold as a flow gain too small.
+        saturated = (abs(law_force) > limit or abs(self._last_state[4])
+                     > SPOOL_SATURATION * model.spool_travel_limit)
+        flow_ratio = estimates.flow_ratio if saturated else min(max(
+            estimates.flow_ratio + period * rates.flow_ratio, extension.flow_ratio_min),
+            extension.flow_ratio_max)
         friction = min(max(estimates.friction + period * rates.friction, 0.0),
                        extension.friction_bound)
         self._estimates = estimates._replace(error_integral=integral, load_force=load_force,

@@ -83,8 +83,28 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from hydro_backstepping.core import model as model_functions
-from hydro_backstepping.core.backstepping import evaluate_law, law_with_signals
+from hydro_backstepping.core.backstepping import (
+    BacksteppingTuning,
+    coupling_weights,
+    evaluate_law,
+    law_with_signals,
+    operating_point_zeta,
+)
+from hydro_backstepping.core.capability import (
+    extending_speed,
+    retracting_speed,
+    widest_opening,
+)
 from hydro_backstepping.core.specs import check_ranges, spec
+
+# ExtensionGains.for_model: adaptation rates as fractions of the law's rate lambda, bounds as
+# fractions of the largest force PS AP, v_c as a fraction of the valve's no-load speed.
+FLOW_ADAPTATION = 0.4
+LOAD_ADAPTATION = 0.047
+FRICTION_ADAPTATION = 0.15
+LOAD_FORCE_BOUND = 0.25
+FRICTION_BOUND = 0.12
+FRICTION_VELOCITY = 0.005
 
 EXTENDED_LAWS = ('backstepping_integral', 'backstepping_adaptive', 'backstepping_observer',
                  'backstepping_predictive')
@@ -130,6 +150,38 @@ class ExtensionGains:
     def __post_init__(self):
         """Reject values outside their ranges."""
         check_ranges(self)
+
+    @classmethod
+    def for_model(cls, model, period):
+        """Return the default extension gains of ``model`` controlled every ``period`` [s].
+
+        From the backstepping law's default rate lambda and coupling w1
+        (:meth:`~hydro_backstepping.core.backstepping.BacksteppingTuning.for_model`):
+
+        - kappa = (lambda / 1.5)^2: s^2 + alpha s + kappa with alpha = lambda has its poles at
+          lambda / 1.5 and a damping ratio of 0.75;
+        - Gamma_q = omega_q^2 / (c_f Y0^2), omega_q = ``FLOW_ADAPTATION`` lambda: theta-tilde
+          and eta_f (41) form a loop of natural frequency sqrt(Gamma_q c_f) Y, Y = beta_e g0 z
+          the regressor, here at the operating point with the valve wide open (Y0);
+        - Gamma_L = mL omega_L^2 and Gamma_c = mL omega_c^2 with omega_L, omega_c fractions of
+          lambda: FL-tilde and r (36) form a loop of natural frequency sqrt(Gamma / mL);
+        - the bounds of FL-hat and Fc-hat fractions of the largest force PS AP, and v_c a
+          fraction of the wide-open valve's no-load speed.
+        """
+        tuning = BacksteppingTuning.for_model(model, period)
+        rate = tuning.alpha
+        force_weight = coupling_weights(model, (tuning.coupling_force,) * 3)[0]
+        regressor = model.bulk_modulus * operating_point_zeta(model) * widest_opening(model)
+        largest_force = model.supply_pressure * model.piston_area
+        return cls(
+            integral=(rate / 1.5) ** 2,
+            flow_ratio_rate=(FLOW_ADAPTATION * rate) ** 2 / (force_weight * regressor ** 2),
+            load_force_rate=model.load_mass * (LOAD_ADAPTATION * rate) ** 2,
+            load_force_bound=LOAD_FORCE_BOUND * largest_force,
+            friction_rate=model.load_mass * (FRICTION_ADAPTATION * rate) ** 2,
+            friction_bound=FRICTION_BOUND * largest_force,
+            friction_velocity=FRICTION_VELOCITY * min(extending_speed(model, 0.0),
+                                                      retracting_speed(model, 0.0)))
 
 
 class AdaptedModel:

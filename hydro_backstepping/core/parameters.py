@@ -11,7 +11,6 @@ per metering edge) driving a 1.5 in bore, 5/8 in rod cylinder with a 0.25 m stro
 """
 
 from dataclasses import dataclass, fields, replace
-import math
 
 from hydro_backstepping.core.specs import check_ranges, spec
 
@@ -125,17 +124,6 @@ class ModelParameters:
         """
         return (self.tank_pressure * self.piston_area - self.supply_pressure * self.rod_side_area,
                 self.supply_pressure * self.piston_area - self.tank_pressure * self.rod_side_area)
-
-    @property
-    def valve_speed_limits(self):
-        """Piston speeds [m/s] out and in with the spool at its stop and PS - PT across one edge.
-
-        kP z_max sqrt(PS - PT) / AP and kR z_max sqrt(PS - PT) / AR from (12)-(15): bounds no
-        load or flow through the other edge can raise.
-        """
-        flow_root = self.spool_travel_limit * math.sqrt(self.supply_pressure - self.tank_pressure)
-        return (self.piston_flow_gain * flow_root / self.piston_area,
-                self.rod_flow_gain * flow_root / self.rod_side_area)
 
     def unholdable_load(self, piston_position):
         """Return why the load cannot be held at ``piston_position`` [m], or '' if it can."""

@@ -56,7 +56,13 @@ fields are ignored); ``replace(PidGains(), **feedforward_gains(model))`` is the 
 from dataclasses import dataclass, fields, replace
 import math
 
+from hydro_backstepping.core.backstepping import BacksteppingTuning
+from hydro_backstepping.core.capability import extending_speed, retracting_speed, widest_opening
 from hydro_backstepping.core.specs import check_ranges, spec
+
+# PidGains.for_model: Kp Kq / omega and Kd Kq, which keep the tuned default's phase at any scale.
+PROPORTIONAL_PHASE = 0.38
+DERIVATIVE_PHASE = 0.115
 
 
 @dataclass(frozen=True)
@@ -93,6 +99,27 @@ class PidGains:
     def __post_init__(self):
         """Reject values outside their ranges."""
         check_ranges(self)
+
+    @classmethod
+    def for_model(cls, model, period, model_feedforward=False):
+        """Return the default PID of ``model`` controlled every ``period`` [s].
+
+        The solenoid force u holds the spool at u / ks, which the valve turns into piston
+        velocity at Kq [m/(s*N)]: the mean no-load speed of the wide-open valve
+        (:mod:`~hydro_backstepping.core.capability`) over ks times that opening.  The loop
+        around the integrating plant is Kq (Kp + Ki / s + Kd s) / s: Ki = omega^2 / Kq puts
+        its crossover at omega, the backstepping law's rate lambda (the same limits bind
+        both), and Kp = 0.38 omega / Kq and Kd = 0.115 / Kq give it the phase of the tuned
+        default at any scale.  Tf = T, and u_max = F_max.
+        """
+        rate = BacksteppingTuning.for_model(model, period).alpha
+        velocity_gain = (0.5 * (extending_speed(model, 0.0) + retracting_speed(model, 0.0))
+                         / (model.spool_stiffness * widest_opening(model)))
+        return cls(proportional=PROPORTIONAL_PHASE * rate / velocity_gain,
+                   integral=rate ** 2 / velocity_gain,
+                   derivative=DERIVATIVE_PHASE / velocity_gain,
+                   derivative_filter_time=period, output_limit=model.solenoid_force_limit,
+                   model_feedforward=model_feedforward)
 
 
 def nominal_velocity_gains(model):

@@ -496,27 +496,3 @@ def peak_speed(reference):
     during = max(abs(reference.sample(ramp_time * k / (RAMP_SPEED_SAMPLES - 1))[1])
                  for k in range(RAMP_SPEED_SAMPLES))
     return max(steady, during)
-
-
-def within_valve_speed(reference, model):
-    """Check that the reference's peak speed is one the valve can deliver at all.
-
-    The peak is :func:`peak_speed`, what the reference reaches (its fade-in included); the bound
-    is ``model.valve_speed_limits``: the spool at its stop with the whole of PS - PT across one
-    metering edge.  A reference beyond it cannot be followed whatever the gains;
-    below it, the load and the other edge's drop can still make it unreachable.
-
-    Returns
-    -------
-    ReferenceCheck
-    """
-    extend, retract = model.valve_speed_limits
-    peak = peak_speed(reference)
-    limit = min(extend, retract)
-    if peak > limit:
-        return ReferenceCheck(False, (
-            f'the reference moves at up to {peak:.3g} m/s, faster than the valve can drive the '
-            f'piston ({extend:.3g} m/s out, {retract:.3g} m/s in at full opening): expect the '
-            f'force command at its limit and a large tracking error'))
-    return ReferenceCheck(True, f'peak speed {peak:.3g} m/s within the valve limit '
-                                f'{limit:.3g} m/s')

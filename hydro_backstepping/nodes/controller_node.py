@@ -112,10 +112,10 @@ class ControllerNode(Node):
         super().__init__(topics.CONTROLLER_NODE)
         self.model = declare_model_parameters(self)
         self.clock = declare_clock_parameters(self)
-        self.groups = controller_groups(self.model)
+        self.period = self.clock.control_period
+        self.groups = controller_groups(self.model, self.period)
         built = [group.declare(self) for group in self.groups]
         self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
-        self.period = self.clock.control_period
         reject_unknown(self)
         self.loop = loop_from(self.model, self.period, *built,
                               statistics_window=max(1, round(1.0 / self.period)))

@@ -113,15 +113,22 @@ class ControllerGroups(NamedTuple):
         return tuple(spec for group in self for spec in group.specs)
 
 
-def controller_groups(model):
-    """Return the controller's ControllerGroups on ``model`` (the reference must fit it)."""
+def controller_groups(model, period):
+    """Return the controller's ControllerGroups on ``model`` controlled every ``period`` [s].
+
+    The gains' defaults are the model's (``for_model`` of each gains class), so a parameter
+    left out of the YAML takes the value derived from the configured rig; the reference must
+    fit the stroke.
+    """
     return ControllerGroups(
         ParameterGroup(LOOP_SPECS),
-        ParameterGroup.of(BacksteppingTuning, 'backstepping'),
-        ParameterGroup.of(PidGains, 'pid'),
+        ParameterGroup.of(BacksteppingTuning, 'backstepping',
+                          defaults=BacksteppingTuning.for_model(model, period)),
+        ParameterGroup.of(PidGains, 'pid', defaults=PidGains.for_model(model, period)),
         ParameterGroup(reference_specs(), lambda **values: _reference(model, **values),
                        'reference'),
-        ParameterGroup.of(ExtensionGains, 'extension'),
+        ParameterGroup.of(ExtensionGains, 'extension',
+                          defaults=ExtensionGains.for_model(model, period)),
         ParameterGroup.of(EstimatorOptions, 'estimator', read_only=True))
 
 
@@ -164,7 +171,8 @@ def control_loop(model, period, values, statistics_window=1000):
     InvalidParameterError
         When the values do not make a law, gains, reference or estimator.
     """
-    built = [group.checked(group.values(values)) for group in controller_groups(model)]
+    built = [group.checked(group.values(values))
+             for group in controller_groups(model, period)]
     return loop_from(model, period, *built, statistics_window=statistics_window)
 
 

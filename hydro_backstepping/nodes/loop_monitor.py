@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 
+from hydro_backstepping.core.capability import rig_problems
 from hydro_backstepping.core.control_loop import STATUS_FIELDS, OverrunWatch
-from hydro_backstepping.core.controller import FAULT_NAMES
-from hydro_backstepping.core.reference import within_valve_speed
+from hydro_backstepping.core.controller import FAULT_NAMES, MODEL_BASED_LAWS
 from hydro_backstepping.core.sensor_watch import RUNNING, WAITING
 from hydro_backstepping.nodes.diagnostics import OK, WARN
 from hydro_backstepping.nodes.throttle import LogThrottle
@@ -117,17 +117,15 @@ class LoopMonitor:
             self._logger.warning(f'{name}: invalid sample: {reason}')
 
     def warn_beyond_physics(self, reference):
-        """Warn of a load the cylinder cannot hold or a reference the valve cannot follow.
+        """Warn, a line each, of what the rig cannot do (``capability.rig_problems``).
 
-        Neither is refused: the trial then shows the physics at its limits, which the status
+        Nothing is refused: the trial then shows the physics at its limits, which the status
         (conditions (27), (59), the force limit) and the report flag.
         """
-        load = next(filter(None, map(self._model.unholdable_load, reference.position_range())),
-                    '')
-        speed = within_valve_speed(reference, self._model)
-        for problem in (load, '' if speed else speed.reason):
-            if problem:
-                self._logger.warning(problem)
+        controller = self._loop.controller
+        for problem in rig_problems(self._model, reference, controller.period,
+                                    controller.law in MODEL_BASED_LAWS):
+            self._logger.warning(problem)
 
     def state_text(self):
         """Return the loop state in a few words.

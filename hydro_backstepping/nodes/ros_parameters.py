@@ -256,12 +256,17 @@ class ParameterGroup:
         self._node = None
 
     @classmethod
-    def of(cls, dataclass, prefix='', read_only=False, runtime=None, make=None):
+    def of(cls, dataclass, prefix='', read_only=False, runtime=None, make=None, defaults=None):
         """Group the fields of ``dataclass`` under ``prefix``.
 
         ``runtime``: the field names that stay writable when ``read_only`` is true.
+        ``defaults``: an instance of ``dataclass`` whose values are declared as the defaults
+        (a rig's model defaults) instead of the fields' own.
         """
         specs = specs_from(dataclass, read_only, prefix)
+        if defaults is not None:
+            specs = tuple(spec._replace(default=getattr(defaults, spec.name.rpartition('.')[2]))
+                          for spec in specs)
         if runtime is not None:
             start = f'{prefix}.' if prefix else ''
             specs = tuple(spec._replace(read_only=spec.name.removeprefix(start) not in runtime)

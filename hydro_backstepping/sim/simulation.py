@@ -11,10 +11,12 @@ over a network would (0: the command computed from the sample at t_k acts from t
 
 from dataclasses import dataclass
 import time as wall_clock
+import warnings
 
 import numpy as np
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
+from hydro_backstepping.core.capability import rig_problems
 from hydro_backstepping.core.control_loop import (
     COIL_CURRENT,
     PISTON_POSITION,
@@ -25,7 +27,12 @@ from hydro_backstepping.core.control_loop import (
     control_ratio,
     seconds,
 )
-from hydro_backstepping.core.controller import ControllerStatus, TrackingController
+from hydro_backstepping.core.controller import (
+    LAW_ESTIMATOR_OPTIONS,
+    MODEL_BASED_LAWS,
+    ControllerStatus,
+    TrackingController,
+)
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import ExtensionGains
 from hydro_backstepping.core.parameters import ModelParameters
@@ -39,6 +46,10 @@ from hydro_backstepping.sim.plant import (
     PlantTruth,
 )
 from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
+
+
+class RigWarning(UserWarning):
+    """A rig asked for more than it can do: the trial runs, at the physics' limits."""
 
 
 def simulated_rig(model, options, sensor_options, initial_position, pressures=None,
@@ -199,17 +210,19 @@ class Scenario:
 
     ``model`` is the shared model; ``controller_model`` what the controller believes (the
     same unless a study perturbs it); the true plant is ``model`` with the factors of
-    ``truth`` and the seal ``friction`` (none by default), which only the plant knows.
+    ``truth`` and the seal ``friction`` (none by default), which only the plant knows.  Gains
+    left at None take the believed model's defaults at the control period (``for_model``, as
+    the controller node's parameters do), the estimator the law's own options.
     """
 
     model: ModelParameters = ModelParameters()
     controller_model: ModelParameters = None
     law: str = 'backstepping'
     backstepping_gains: BacksteppingGains = None
-    pid_gains: PidGains = PidGains()
-    extension_gains: ExtensionGains = ExtensionGains()
+    pid_gains: PidGains = None
+    extension_gains: ExtensionGains = None
     reference: object = Sine()
-    estimator: EstimatorOptions = EstimatorOptions()
+    estimator: EstimatorOptions = None
     plant: PlantOptions = PlantOptions()
     truth: PlantTruth = PlantTruth()
     friction: PistonFriction = PistonFriction()
@@ -219,16 +232,28 @@ class Scenario:
 
     def build(self):
         """Return a fresh (controller, plant, sensors) triple for this scenario."""
-        believed = self.controller_model or self.model
-        gains = self.backstepping_gains or BacksteppingGains.default(believed)
-        controller = TrackingController(believed, self.law, gains, self.pid_gains,
-                                        self.reference, self.estimator, self.control_period,
-                                        self.extension_gains)
+        believed, period = self.controller_model or self.model, self.control_period
+        controller = TrackingController(
+            believed, self.law,
+            self.backstepping_gains or BacksteppingGains.default(believed, period),
+            self.pid_gains or PidGains.for_model(believed, period), self.reference,
+            self.estimator or EstimatorOptions(**LAW_ESTIMATOR_OPTIONS.get(self.law, {})),
+            period, self.extension_gains or ExtensionGains.for_model(believed, period))
         start = PlantState.at_rest(self.truth.apply(self.model), self.reference.sample(0.0)[0])
         plant = HydraulicPlant(self.model, self.plant, start, self.truth, self.friction)
         return controller, plant, SensorModel(self.sensors)
 
+    def problems(self):
+        """Return a line for each thing the rig cannot do as configured (``rig_problems``)."""
+        return rig_problems(self.controller_model or self.model, self.reference,
+                            self.control_period, self.law in MODEL_BASED_LAWS)
+
     def run(self, duration, progress=None):
-        """Simulate this scenario for ``duration`` [s]."""
+        """Simulate this scenario for ``duration`` [s]; warn first of what the rig cannot do.
+
+        Each line of :meth:`problems` is a :class:`RigWarning`.
+        """
+        for problem in self.problems():
+            warnings.warn(problem, RigWarning, stacklevel=2)
         controller, plant, sensors = self.build()
         return simulate(controller, plant, sensors, duration, self.command_delay, progress)

@@ -227,10 +227,10 @@ def _stored_parameters(bag):
     return (information.get('custom_data') or {}).get(CUSTOM_DATA_PARAMETERS)
 
 
-def backstepping_gains(model, values):
+def backstepping_gains(model, period, values):
     """Gains the controller node builds from the ``backstepping.*`` entries of ``values``."""
     prefix = 'backstepping.'
-    return BacksteppingGains.from_parameters(model, **{
+    return BacksteppingGains.from_parameters(model, period, **{
         name[len(prefix):]: float(value) for name, value in values.items()
         if name.startswith(prefix)})
 
@@ -261,11 +261,12 @@ def settings_from_values(controller, source, parameters_text=''):
     model = ModelParameters.from_mapping(
         {name: value for name, value in controller.items() if name in model_names})
     law = controller.get('law', 'backstepping')
-    gains = backstepping_gains(model, controller)
+    period = 1.0 / float(controller.get('control_rate', 1000.0))
+    gains = backstepping_gains(model, period, controller)
     if law == 'backstepping_paper':
         gains = gains.paper_form()
-    return TrialSettings(model, law, gains, 1.0 / float(controller.get('control_rate', 1000.0)),
-                         source, controller.get('time_mode', WALL), parameters_text)
+    return TrialSettings(model, law, gains, period, source, controller.get('time_mode', WALL),
+                         parameters_text)
 
 
 def _finite(value):
