@@ -87,9 +87,7 @@ hydraulic_plant:
     #   smoothing_velocity: 1.0e-3  # [m/s] v_t: friction builds up over this speed through 0
 
 # The controller (node backstepping_controller). "runtime": `ros2 param set` works while it
-# runs (validated; a rejected change says why); the rest is read at start-up. backstepping.*
-# are BacksteppingTuning's fields and defaults (the offline simulator's default gains too);
-# pid.* (PidGains) and estimator.* (EstimatorOptions) take their core defaults unless set here
+# runs (validated; a rejected change says why); the rest is read at start-up
 # (`ros2 param describe` gives every unit and range).
 backstepping_controller:
   ros__parameters:
@@ -101,15 +99,12 @@ backstepping_controller:
     coast_limit: 0.1  # [s] late samples keep the last command this long, then 0 N
     restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on
     predict_delay: true  # wall mode: the law runs on the state predicted over the sample's age
-    backstepping:
-      alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
-      k1: 3000.0  # [N*s/m] runtime; (35) r decays at k1 / mL: 150 1/s for 20 kg
-      k2: 150.0  # [1/s] runtime; (39) force error eta_f
-      k3: 150.0  # [1/s] runtime; (51) spool-function error eta_z
-      k4: 150.0  # [1/s] runtime; (56) spool-velocity error eta_1
-      coupling_force: 500.0  # [rad/s] runtime; w1 -> c_f = 1 / (mL w1^2)
-      coupling_spool: 500.0  # [rad/s] runtime; w2 -> c_z = c_f / w2^2
-      coupling_velocity: 500.0  # [rad/s] runtime; w3 -> c_1 = c_z (beta_e zeta0)^2 / w3^2
+    # backstepping.*, pid.* and extension.* default to values derived from the model above and
+    # control_rate (BacksteppingTuning, PidGains and ExtensionGains.for_model, docs/laws.md): a
+    # correctly configured cylinder needs none of them here. `ros2 param get` shows the values
+    # in use; set one here to override it, e.g.
+    # backstepping:
+    #   alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
     reference:
       kind: sine  # runtime; sine | multisine | point_to_point | hold
       amplitude: 0.05  # [m] runtime

@@ -18,6 +18,7 @@ import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.control_loop import STALE_PERIODS, STATUS_FIELDS
+from hydro_backstepping.core.extensions import ExtensionGains
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.nodes.controller_parameters import controller_groups
@@ -51,16 +52,27 @@ def test_the_default_config_holds_the_core_defaults():
     assert set(flat) <= set(defaults)
     assert flat == {name: defaults[name] for name in flat}
     assert {type(value) for value in flat.values()} <= {str, int, float, bool}
-    assert flat['backstepping.k1'] == 3000.0  # N*s/m, as the offline default
+    # The gains come from the model: the file that describes the rig sets none of them.
+    assert not {name for name in flat if name.split('.')[0] in ('backstepping', 'pid',
+                                                                 'extension')}
 
 
 def test_the_default_yaml_gives_the_node_the_offline_default_gains():
-    """k1 means one thing: the node's gains from the default YAML are the simulator's."""
-    loop, *_ = build_twin(config_file().read_text())  # the loop as the node builds it
+    """The node's gains from the default YAML are the simulator's, on any cylinder."""
+    text = config_file().read_text()
+    loop, *_ = build_twin(text)  # the loop as the node builds it
     offline, _, _ = Scenario().build()
     assert loop.controller._backstepping_gains == BacksteppingGains.default(MODEL)
     assert offline._backstepping_gains == BacksteppingGains.default(MODEL)
     assert loop.controller._backstepping_gains.k1 == 3000.0
+    bore_63 = text.replace('piston_area: 1.140e-3', 'piston_area: 3.117e-3').replace(
+        'rod_side_area: 9.42e-4', 'rod_side_area: 2.099e-3')
+    loop, *_ = build_twin(bore_63)
+    model = loop.controller.model
+    assert model.piston_area == 3.117e-3
+    assert loop.controller._backstepping_gains == BacksteppingGains.default(model)
+    assert loop.controller._backstepping_gains != BacksteppingGains.default(MODEL)
+    assert loop.controller._extension_gains == ExtensionGains.for_model(model, 1e-3)
 
 
 @pytest.mark.dds
