@@ -269,6 +269,11 @@ class ParameterGroup:
         return cls(specs, make or dataclass, prefix)
 
     @property
+    def dataclass(self):
+        """The dataclass the group builds (made by :meth:`of`), else None."""
+        return self._make if isinstance(self._make, type) else None
+
+    @property
     def names(self):
         """The parameter names, in declaration order."""
         return tuple(self._specs)
