@@ -1,6 +1,7 @@
 """Run the benchmarks: ``python -m benchmarks NAME [options]``, ``NAME --help`` for its options.
 
-``all`` runs every benchmark with its default output; ``--quick`` is passed on to each.
+``all`` runs every benchmark with its default files; ``--quick`` and ``--markdown`` are passed on
+to each (``--markdown`` writes ``docs/benchmarks/<name>.md``, see :mod:`benchmarks.report`).
 """
 
 import sys
@@ -39,11 +40,12 @@ def main(argv=None):
     if name != 'all':
         BENCHMARKS[name](options)
         return
-    if any(option.startswith('--output') for option in options):
-        sys.exit('`all` writes each benchmark to its default output; run them one by one to '
-                 'choose the paths')
+    unknown = set(options) - {'--quick', '--markdown'}
+    if unknown:
+        sys.exit(f'`all` takes only --quick and --markdown (each benchmark writes its default '
+                 f'files), not {" ".join(sorted(unknown))}; run them one by one to choose more')
     for run in BENCHMARKS.values():
-        run(['--quick'] if '--quick' in options else [])
+        run([option for option in ('--quick', '--markdown') if option in options])
 
 
 if __name__ == '__main__':

@@ -7,28 +7,20 @@ wall second), the offline twin's largest differences, the CPU share of each proc
 messages recorded.  A lockstep trial's result does not depend on the machine; its speed does,
 and this measures it.
 
-Run ``python -m benchmarks lockstep [--quick] [--duration S] [--output FILE]``.
+Run ``python -m benchmarks lockstep [--quick] [--duration S] [--output FILE] [--markdown [FILE]]``.
 """
 
-import argparse
 from pathlib import Path
 import tempfile
 
 from benchmarks.realtime import run_trial
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_table
 
-DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'lockstep.json'
 CASES = ((1000.0, 1000.0), (2000.0, 2000.0), (1000.0, 500.0))  # (sensor, control) [Hz]
 
 
-def main(argv=None):
-    """Run the cases and print one table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--duration', type=float, default=20.0,
-                        help='simulated seconds per case (default 20)')
-    parser.add_argument('--quick', action='store_true', help='2 s at 1 kHz, for the smoke test')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
-    options = parser.parse_args(argv)
+def measure(options):
+    """Run the cases and print one table; return the report."""
     cases, duration = (CASES[:1], 2.0) if options.quick else (CASES, options.duration)
     rows, results = [], []
     with tempfile.TemporaryDirectory() as folder:
@@ -52,8 +44,19 @@ def main(argv=None):
     print_table(f'Lockstep trials over DDS, {duration:g} s simulated per case',
                 ['sensor Hz', 'control Hz', 'real-time factor', 'steps', 'twin max dF N',
                  'twin max de m', 'CPU % of a core', 'settled RMS um'], rows)
-    write_json({'benchmark': 'lockstep', 'quick': options.quick, 'duration': duration,
-                'cases': results}, options.output)
+    return {'benchmark': 'lockstep', 'quick': options.quick, 'duration': duration,
+            'cases': results}
+
+
+def _options(parser):
+    parser.add_argument('--duration', type=float, default=20.0,
+                        help='simulated seconds per case (default 20)')
+
+
+def main(argv=None):
+    """Command line: ``python -m benchmarks lockstep [--quick] ...``."""
+    return command_line('lockstep', __doc__, measure, argv,
+                        quick='2 s at 1 kHz, for the smoke test', options=_options)
 
 
 if __name__ == '__main__':

@@ -21,7 +21,6 @@ periods and latency beside the bare loop's, what the machine lets three rclpy pr
 The cases run one after the other in one invocation, so their numbers compare.
 """
 
-import argparse
 import itertools
 import json
 import math
@@ -36,12 +35,11 @@ import time
 import yaml
 
 from benchmarks.bare_pair import ROLES
-from benchmarks.report import print_table, write_json
+from benchmarks.report import RESULTS, command_line, print_table
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.tools.share import config_file
 
-DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'realtime.json'
-FAILED_LOGS = DEFAULT_OUTPUT.parent / 'failed'  # the node logs of each trial that failed
+FAILED_LOGS = RESULTS / 'failed'  # the node logs of each trial that failed
 CPU_LINE = re.compile(r'CPU during the run: (.*)')
 
 
@@ -138,22 +136,8 @@ def loop_counts(report):
             for name in ('holds', 'coasts', 'restarts')}
 
 
-def main(argv=None):
-    """Run the floor and the trials; print the timing, CPU and completeness tables."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--rates', type=float, nargs='+', default=[1000.0, 2000.0],
-                        help='control and sensor rates [Hz] (default 1000 2000)')
-    parser.add_argument('--duration', type=float, default=60.0,
-                        help='seconds of control per rate (default 60)')
-    parser.add_argument('--executors', nargs='+', choices=EXECUTORS, default=list(EXECUTORS),
-                        help='rclpy executors of both nodes, each run at every rate '
-                             '(default: all)')
-    parser.add_argument('--realtime', type=int, metavar='PRIORITY',
-                        help='also run every case with both loops on SCHED_FIFO at PRIORITY')
-    parser.add_argument('--quick', action='store_true',
-                        help='3 s at 1 kHz per executor, for the smoke test')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
-    options = parser.parse_args(argv)
+def measure(options):
+    """Run the floor and the trials, print the timing, CPU and message tables; return them."""
     rates, duration = ([1000.0], 3.0) if options.quick else (options.rates, options.duration)
     priorities = [None] + ([options.realtime] if options.realtime else [])
     timing_rows, message_rows, cpu_rows, floor_rows, results = [], [], [], [], []
@@ -219,11 +203,30 @@ def main(argv=None):
     print_table('Messages recorded per topic',
                 ['rate Hz', 'executor', 'scheduler', 'topic', 'recorded', 'ticks missing'],
                 message_rows)
-    write_json({'benchmark': 'realtime', 'quick': options.quick, 'duration': duration,
-                'floors': [{'rate': rate, 'realtime_priority': realtime or 0,
-                            'cpu_per_period_s': floor, 'timing': timing}
-                           for (rate, realtime), (floor, timing) in floors.items()],
-                'cases': results}, options.output)
+    return {'benchmark': 'realtime', 'quick': options.quick, 'duration': duration,
+            'floors': [{'rate': rate, 'realtime_priority': realtime or 0,
+                        'cpu_per_period_s': floor, 'timing': timing}
+                       for (rate, realtime), (floor, timing) in floors.items()],
+            'cases': results}
+
+
+def _options(parser):
+    parser.add_argument('--rates', type=float, nargs='+', default=[1000.0, 2000.0],
+                        help='control and sensor rates [Hz] (default 1000 2000)')
+    parser.add_argument('--duration', type=float, default=60.0,
+                        help='seconds of control per rate (default 60)')
+    parser.add_argument('--executors', nargs='+', choices=EXECUTORS, default=list(EXECUTORS),
+                        help='rclpy executors of both nodes, each run at every rate '
+                             '(default: all)')
+    parser.add_argument('--realtime', type=int, metavar='PRIORITY',
+                        help='also run every case with both loops on SCHED_FIFO at PRIORITY')
+
+
+def main(argv=None):
+    """Command line: ``python -m benchmarks realtime [--quick] ...``."""
+    return command_line('realtime', __doc__, measure, argv,
+                        quick='3 s at 1 kHz per executor, for the smoke test',
+                        options=_options)
 
 
 if __name__ == '__main__':

@@ -14,7 +14,6 @@ callback time and peak writer backlog, the bag size; the JSON goes to ``--output
 Uses ROS_DOMAIN_ID if set, else a free one; discovery stays on this host.
 """
 
-import argparse
 import json
 import os
 from pathlib import Path
@@ -26,12 +25,10 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rosbags.rosbag2 import Reader
 
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_table
 from hydro_backstepping.nodes.topics import STREAMING_TOPICS
 from hydro_backstepping.tools.recorder import message_class
 from hydro_backstepping.tools.trial import Child, reserve_domain_id
-
-DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'recorder.json'
 
 
 def sample_message(msgtype):
@@ -88,17 +85,8 @@ def run_rate(node, rate, seconds, depth, folder):
     }
 
 
-def main(args=None):
-    """Run the rates given on the command line; print a table and write the JSON."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--rates', type=float, nargs='+', default=[1000.0],
-                        help='messages per second per topic (default 1000)')
-    parser.add_argument('--seconds', type=float, default=10.0, help='per rate (default 10)')
-    parser.add_argument('--publisher-depth', type=int, default=1000,
-                        help='keep-last history of the publishers (default 1000; the nodes: 10)')
-    parser.add_argument('--quick', action='store_true', help='2 s at 1 kHz, for the smoke test')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
-    options = parser.parse_args(args)
+def measure(options):
+    """Run the rates given on the command line and print a table; return the report."""
     rates, seconds = ([1000.0], 2.0) if options.quick else (options.rates, options.seconds)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if 'ROS_DOMAIN_ID' not in os.environ:
@@ -123,8 +111,21 @@ def main(args=None):
                 [[f'{r["rate_per_topic"]:g}', r['published'], r['recorded'], r['lost'],
                   r['recorder_cpu_percent'], r['mean_callback_us'], r['peak_backlog'],
                   r['bag_megabytes']] for r in results])
-    write_json({'benchmark': 'recorder', 'quick': options.quick, 'rates': results},
-               options.output)
+    return {'benchmark': 'recorder', 'quick': options.quick, 'rates': results}
+
+
+def _options(parser):
+    parser.add_argument('--rates', type=float, nargs='+', default=[1000.0],
+                        help='messages per second per topic (default 1000)')
+    parser.add_argument('--seconds', type=float, default=10.0, help='per rate (default 10)')
+    parser.add_argument('--publisher-depth', type=int, default=1000,
+                        help='keep-last history of the publishers (default 1000; the nodes: 10)')
+
+
+def main(argv=None):
+    """Command line: ``python -m benchmarks recorder [--quick] ...``."""
+    return command_line('recorder', __doc__, measure, argv,
+                        quick='2 s at 1 kHz, for the smoke test', options=_options)
 
 
 if __name__ == '__main__':

@@ -12,14 +12,12 @@ RMS error over that second and the share of it at the force limit.  The defaults
 (``COAST_LIMIT``, ``RESTART_PERIODS``) are the policy with the smallest mean of that largest
 distance over every start and loss.
 
-Run ``python -m benchmarks resume [--quick] [--output FILE]``.
+Run ``python -m benchmarks resume [--quick] [--output FILE] [--markdown [FILE]]``.
 """
 
-import argparse
 import math
-from pathlib import Path
 
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_table
 from hydro_backstepping.core.control_loop import (
     COAST_LIMIT,
     PISTON_POSITION,
@@ -30,8 +28,6 @@ from hydro_backstepping.core.control_loop import (
     ControlLoop,
 )
 from hydro_backstepping.sim.simulation import Scenario
-
-DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'resume.json'
 
 LOSS_STARTS = {2.0: 'peak velocity, x_d = offset', 2.25: 'mid', 2.5: 'reversal, x_d at its peak'}
 LOSS_LENGTHS = (6, 20, 50, 100, 200, 500, 1000)  # [ms]
@@ -86,13 +82,8 @@ def after_loss(loss_start, loss_length, coast_limit, restart_periods):
     return peak, math.sqrt(sum(error ** 2 for error in after) / len(after)), saturated / len(after)
 
 
-def main(argv=None):
-    """Print one table per loss start and write the JSON."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--quick', action='store_true',
-                        help='one loss start, losses of 6 and 200 ms, for the smoke test')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
-    options = parser.parse_args(argv)
+def measure(options):
+    """Print one table per loss start and the means; return the report."""
     starts = dict(list(LOSS_STARTS.items())[:1]) if options.quick else LOSS_STARTS
     lengths = (LOSS_LENGTHS[0], 200) if options.quick else LOSS_LENGTHS
     results = []
@@ -116,8 +107,13 @@ def main(argv=None):
                     ['loss [ms]', *POLICIES], rows)
     print_table('mean over every start and loss of max |x_d - x| [mm]', list(POLICIES),
                 [[f'{1e3 * sum(values) / len(values):.2f}' for values in peaks.values()]])
-    write_json({'benchmark': 'resume', 'quick': options.quick, 'losses': results},
-               options.output)
+    return {'benchmark': 'resume', 'quick': options.quick, 'losses': results}
+
+
+def main(argv=None):
+    """Command line: ``python -m benchmarks resume [--quick] ...``."""
+    return command_line('resume', __doc__, measure, argv,
+                        quick='one loss start, losses of 6 and 200 ms, for the smoke test')
 
 
 if __name__ == '__main__':

@@ -39,20 +39,19 @@ Metrics: RMS and max |e| after ``settle`` (1 s), the fraction of steps at the fo
 (+-F_max), the least margin of (27) over the steps where the law ran, and ``diverged`` when
 the error ever exceeds ``DIVERGED_ERROR`` or the simulation leaves the model's domain.
 
-Run ``python -m benchmarks robustness [--quick] [--tune] [--jobs N] [--output F.json]``.
+Run ``python -m benchmarks robustness [--quick] [--tune] [--jobs N] [--output F.json]
+[--markdown [FILE]]``.
 """
 
-import argparse
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 import math
 import os
-from pathlib import Path
 import time as wall_clock
 
 import numpy as np
 
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.core.backstepping import DEFAULT_ALPHA, BacksteppingGains
 from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS
 from hydro_backstepping.core.estimation import EstimatorOptions
@@ -63,8 +62,6 @@ from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
 from hydro_backstepping.sim.simulation import Scenario, simulate
 from hydro_backstepping.tools.analysis import tracking_metrics
-
-DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'robustness.json'
 
 CASES = {
     'nominal': {},
@@ -285,8 +282,8 @@ def cell(result):
     return f'{result["rms_um"]:.3g} / {result["max_um"]:.3g}'
 
 
-def run(quick=False, tune_laws=False, jobs=None, output=DEFAULT_OUTPUT):
-    """Run the benchmark (and the tuning if asked), print its tables, write its JSON."""
+def run(quick=False, tune_laws=False, jobs=None):
+    """Run the benchmark (and the tuning if asked) and print its tables; return the report."""
     jobs = jobs or min(4, os.cpu_count() or 1)
     duration, settle = (0.5, 0.25) if quick else (10.0, 1.0)
     started = wall_clock.perf_counter()
@@ -335,29 +332,27 @@ def run(quick=False, tune_laws=False, jobs=None, output=DEFAULT_OUTPUT):
                   f'{item["reference_rms_um"]:.3g}', f'{item["ratio"]:.2f}']
                  for name, item in report['ratios'].items()])
     for law, knobs in tuned.items():
-        print(f'{law}: ' + ', '.join(f'{knob} {value:.4g} (default {default:.4g})'
+        print_note(f'{law}: ' + ', '.join(f'{knob} {value:.4g} (default {default:.4g})'
                                      for (knob, value), default in zip(
                                          knobs.items(), default_knobs(law).values(),
                                          strict=True)))
-    print(f'wall time {report["wall_time_s"]:.1f} s')
-    write_json(report, output)
+    print_note(f'wall time {report["wall_time_s"]:.1f} s')
     return report
 
 
-def main(argv=None):
-    """Command line: ``python -m benchmarks robustness [--quick] [--tune] [--jobs N] ...``."""
-    parser = argparse.ArgumentParser(prog='python -m benchmarks robustness',
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument('--quick', action='store_true',
-                        help='0.5 s runs of two cases (smoke test)')
+def _options(parser):
     parser.add_argument('--tune', action='store_true',
                         help='tune every law first (coordinate search, same margins and budget)')
     parser.add_argument('--jobs', type=int, default=None,
                         help='worker processes (default: the CPU count, at most 4)')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT,
-                        help=f'JSON file to write (default {DEFAULT_OUTPUT})')
-    arguments = parser.parse_args(argv)
-    run(arguments.quick, arguments.tune, arguments.jobs, arguments.output)
+
+
+def main(argv=None):
+    """Command line: ``python -m benchmarks robustness [--quick] [--tune] [--jobs N] ...``."""
+    return command_line(
+        'robustness', __doc__,
+        lambda arguments: run(arguments.quick, arguments.tune, arguments.jobs), argv,
+        quick='0.5 s runs of two cases (smoke test)', options=_options)
 
 
 if __name__ == '__main__':

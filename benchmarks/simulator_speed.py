@@ -11,10 +11,9 @@
   samples; each also as a share of the 1 ms period;
 - a cProfile of a short simulation: the top functions by own time.
 
-Run ``python -m benchmarks speed [--quick] [--output PATH]``.
+Run ``python -m benchmarks speed [--quick] [--output PATH] [--markdown [FILE]]``.
 """
 
-import argparse
 import contextlib
 import cProfile
 import io
@@ -24,7 +23,7 @@ import timeit
 
 import numba
 
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.core.backstepping import BacksteppingGains, CompiledLaw, evaluate_law
 from hydro_backstepping.core.estimation import EstimatorOptions, StateEstimator
 from hydro_backstepping.core.model import ModelState
@@ -35,7 +34,6 @@ from hydro_backstepping.sim.plant import HydraulicPlant, PlantOptions, PlantStat
 from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
 from hydro_backstepping.sim.simulation import Scenario
 
-DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'simulator_speed.json'
 PERIOD = 1.0e-3  # [s] the default control period
 SAMPLE_TIME = 2.3  # [s] reference time of the typical state
 
@@ -128,8 +126,8 @@ def profile_summary(duration, count=10):
     return rows, total
 
 
-def run(quick=False, output=DEFAULT_OUTPUT):
-    """Run the speed benchmark, print its tables and write its JSON; return the results."""
+def run(quick=False):
+    """Run the speed benchmark and print its tables; return the results."""
     duration, runs = (0.5, 1) if quick else (10.0, 5)
     trajectories = sorted((Scenario().run(duration) for _ in range(runs)),
                           key=lambda trajectory: trajectory.wall_time)
@@ -147,7 +145,7 @@ def run(quick=False, output=DEFAULT_OUTPUT):
                           / timings['true plant advance 1 ms (numba)']),
         'profile_top': profile, 'profiled_s': profiled_time,
     }
-    print(f'\nSimulator, median of {runs} runs: {duration:g} s simulated in '
+    print_note(f'Simulator, median of {runs} runs: {duration:g} s simulated in '
           f'{trajectory.wall_time:.2f} s, real-time factor {trajectory.real_time_factor:.2f} '
           f'(runs {min(factors):.2f}-{max(factors):.2f}), {step_time:.0f} us per simulated '
           f'1 ms step')
@@ -155,26 +153,19 @@ def run(quick=False, output=DEFAULT_OUTPUT):
                                                      '% of a simulated step'],
                 [[name, f'{value:.1f}', f'{value / (PERIOD * 1e6) * 100:.1f}',
                   f'{value / step_time * 100:.1f}'] for name, value in timings.items()])
-    print(f'numba / py_func speed-up of the true plant: {report["numba_speedup"]:.0f}x')
+    print_note(f'numba / py_func speed-up of the true plant: {report["numba_speedup"]:.0f}x')
     print_table(f'cProfile of a {0.2 if quick else 2.0:g} s simulation, top by own time '
                 f'(total {profiled_time:.2f} s)', ['function', 'calls', 'tottime [s]',
                                                    'cumtime [s]', 'share'],
                 [[row['function'], str(row['calls']), f'{row["tottime_s"]:.3f}',
                   f'{row["cumtime_s"]:.3f}', f'{row["share"] * 100:.1f} %'] for row in profile])
-    write_json(report, output)
     return report
 
 
 def main(argv=None):
-    """Command line: ``python -m benchmarks speed [--quick] [--output PATH]``."""
-    parser = argparse.ArgumentParser(prog='python -m benchmarks speed',
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument('--quick', action='store_true',
-                        help='0.5 s simulation and short timings (smoke test)')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT,
-                        help=f'JSON file to write (default {DEFAULT_OUTPUT})')
-    arguments = parser.parse_args(argv)
-    run(arguments.quick, arguments.output)
+    """Command line: ``python -m benchmarks speed [--quick] [--output PATH] ...``."""
+    return command_line('speed', __doc__, lambda arguments: run(arguments.quick), argv,
+                        quick='0.5 s simulation and short timings (smoke test)')
 
 
 if __name__ == '__main__':

@@ -12,7 +12,6 @@ then each process's RSS at the start and the end of the loop.  ``--quick`` (10 s
 windows) is the smoke test's.
 """
 
-import argparse
 from pathlib import Path
 import re
 import subprocess
@@ -23,11 +22,10 @@ import time
 
 import numpy as np
 
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.tools import analysis
 from hydro_backstepping.tools.report import read_bag, report_record, summary_lines
 
-DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'soak.json'
 STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
 PROGRESS = re.compile(r'^\s*\d+\.\d s  \|e\|')  # the trial's once-a-second line
 
@@ -105,18 +103,8 @@ def windows(record, width, control_period):
     return rows
 
 
-def main(argv=None):
-    """Run the soak trial and print the windows and the memory table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--duration', type=float, default=600.0,
-                        help='seconds of control (default 600)')
-    parser.add_argument('--window', type=float, default=60.0,
-                        help='seconds per reported window (default 60)')
-    parser.add_argument('--sample-period', type=float, default=10.0,
-                        help='seconds between memory samples (default 10)')
-    parser.add_argument('--quick', action='store_true', help='10 s in 2.5 s windows')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
-    options = parser.parse_args(argv)
+def measure(options):
+    """Run the soak trial, print the windows and the memory table; return the report."""
     duration, width, sample_period = ((10.0, 2.5, 1.0) if options.quick else
                                       (options.duration, options.window, options.sample_period))
     with tempfile.TemporaryDirectory() as folder:
@@ -134,7 +122,7 @@ def main(argv=None):
         print('reading the bag ...', flush=True)
         record = read_bag(trial / 'bag')
         report = report_record(record, trial / 'bag', trial)
-    print('\n'.join(summary_lines(report)))
+    print_note('\n'.join(summary_lines(report)))
     rows = windows(record, width, report['timing']['nominal_period'])
     (_, first), (_, last) = watch.samples[0], watch.samples[-1]
     memory = {name: {'start': first.get(name), 'end': last.get(name)} for name in watch.pids}
@@ -154,10 +142,24 @@ def main(argv=None):
                   f'{(values["end"] - values["start"]) / 1e6:+.1f}']
                  for name, values in memory.items()
                  if values['start'] is not None and values['end'] is not None])
-    write_json({'benchmark': 'soak', 'quick': options.quick, 'duration': duration,
-                'window': width, 'windows': rows, 'memory_bytes': memory,
-                'memory_samples': [{'time': t, 'bytes': values}
-                                   for t, values in watch.samples]}, options.output)
+    return {'benchmark': 'soak', 'quick': options.quick, 'duration': duration,
+            'window': width, 'windows': rows, 'memory_bytes': memory,
+            'memory_samples': [{'time': t, 'bytes': values} for t, values in watch.samples]}
+
+
+def _options(parser):
+    parser.add_argument('--duration', type=float, default=600.0,
+                        help='seconds of control (default 600)')
+    parser.add_argument('--window', type=float, default=60.0,
+                        help='seconds per reported window (default 60)')
+    parser.add_argument('--sample-period', type=float, default=10.0,
+                        help='seconds between memory samples (default 10)')
+
+
+def main(argv=None):
+    """Command line: ``python -m benchmarks soak [--quick] ...``."""
+    return command_line('soak', __doc__, measure, argv,
+                        quick='10 s in 2.5 s windows', options=_options)
 
 
 if __name__ == '__main__':

@@ -27,21 +27,19 @@ steps where the law ran, and the number of steps it refused.  A matched plant th
 model's domain stops the trial; it is reported as diverged at that time.  The rate sweep
 halves the backstepping loop's rate from 2 kHz and reports the lowest rate that still tracks.
 
-Run ``python -m benchmarks tracking [--quick] [--jobs N] [--output PATH]``.
+Run ``python -m benchmarks tracking [--quick] [--jobs N] [--output PATH] [--markdown [FILE]]``.
 """
 
-import argparse
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 import math
 import os
-from pathlib import Path
 import random
 import time as wall_clock
 
 import numpy as np
 
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.core.pid import PidGains, nominal_velocity_gains
 from hydro_backstepping.core.reference import MultiSine, PointToPoint, Sine
@@ -49,8 +47,6 @@ from hydro_backstepping.sim.plant import PlantOptions
 from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.sim.simulation import Scenario, simulate
 from hydro_backstepping.tools.analysis import tracking_metrics
-
-DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'tracking.json'
 
 LAW_VARIANTS = ('backstepping', 'backstepping_paper', 'pid', 'pid_feedforward')
 PERTURBED_PARAMETERS = ('load_mass', 'bulk_modulus', 'piston_flow_gain', 'rod_flow_gain',
@@ -181,8 +177,8 @@ def trial_row(trial):
             str(trial['refused_steps'])]
 
 
-def run(quick=False, jobs=2, output=DEFAULT_OUTPUT):
-    """Run the tracking benchmark, print its tables and write its JSON; return the results."""
+def run(quick=False, jobs=2):
+    """Run the tracking benchmark and print its tables; return the results."""
     duration = 0.5 if quick else 10.0
     settle = 0.25 if quick else 1.0
     trials, sweep, perturbations = build_trials(quick)
@@ -217,29 +213,24 @@ def run(quick=False, jobs=2, output=DEFAULT_OUTPUT):
                           for variant in ('pid', 'pid_feedforward'))]
                  for case, pair in ratios.items()])
     for case, factors in perturbations.items():
-        print(f'{case}: ' + ', '.join(f'{name} x{factor:.3f}'
+        print_note(f'{case}: ' + ', '.join(f'{name} x{factor:.3f}'
                                       for name, factor in factors.items()))
     print_table(f'Backstepping control rate sweep (tracks: RMS < {TRACKING_LIMIT * 1e6:g} um, '
                 'no divergence)', ['rate [Hz]', 'RMS e', 'max e', 'refused', 'tracks'],
                 [[f'{trial["rate_hz"]:g}', *trial_row(trial)[2:4], str(trial['refused_steps']),
                   'yes' if trial['tracks'] else 'no'] for trial in sweep_results])
-    print(f'lowest tracking rate: {report["lowest_tracking_rate_hz"]} Hz; '
+    print_note(f'lowest tracking rate: {report["lowest_tracking_rate_hz"]} Hz; '
           f'wall time {report["wall_time_s"]:.1f} s')
-    write_json(report, output)
     return report
 
 
 def main(argv=None):
-    """Command line: ``python -m benchmarks tracking [--quick] [--jobs N] [--output PATH]``."""
-    parser = argparse.ArgumentParser(prog='python -m benchmarks tracking',
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument('--quick', action='store_true',
-                        help='0.5 s runs of the true_realistic case only (smoke test)')
-    parser.add_argument('--jobs', type=int, default=2, help='worker processes (default 2)')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT,
-                        help=f'JSON file to write (default {DEFAULT_OUTPUT})')
-    arguments = parser.parse_args(argv)
-    run(arguments.quick, arguments.jobs, arguments.output)
+    """Command line: ``python -m benchmarks tracking [--quick] [--jobs N] ...``."""
+    return command_line(
+        'tracking', __doc__, lambda arguments: run(arguments.quick, arguments.jobs), argv,
+        quick='0.5 s runs of the true_realistic case only (smoke test)',
+        options=lambda parser: parser.add_argument('--jobs', type=int, default=2,
+                                                   help='worker processes (default 2)'))
 
 
 if __name__ == '__main__':

@@ -32,11 +32,23 @@ TRIAL_KEYS = {'case', 'law', 'rate_hz', 'command_delay', 'reference_peak_velocit
 
 
 def run_benchmark(name, output):
-    """Run ``python -m benchmarks <name> --quick --output <output>``; return its JSON."""
-    result = benchmark_process(name, '--quick', '--output', str(output))
+    """Run ``python -m benchmarks <name> --quick --output <output> --markdown <page>``.
+
+    Returns its JSON, once the markdown page beside it holds the command, the run and tables.
+    """
+    page = output.with_suffix('.md')
+    result = benchmark_process(name, '--quick', '--output', str(output), '--markdown', str(page))
     assert result.returncode == 0, f'{name} failed:\n{result.stdout}\n{result.stderr}'
     assert f'wrote {output}' in result.stdout
-    return json.loads(output.read_text())
+    text = page.read_text()
+    assert text.startswith(f'# Benchmark `{name}`\n')
+    assert f'| command | `python -m benchmarks {name} --quick --output {output}' in text
+    for row in ('| date | ', '| machine | ', '| commit | '):
+        assert row in text, row
+    assert '|---|' in text.split('| JSON |')[1], 'no table after the run'
+    report = json.loads(output.read_text())
+    assert {'command', 'date', 'machine', 'commit'} <= report['run'].keys()
+    return report
 
 
 def test_tracking_quick_writes_every_law(tmp_path):
