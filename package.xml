@@ -36,7 +36,7 @@
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-sympy</test_depend>
   <!-- rosbags and mcap (the recorder and the bag tests) have no rosdep keys: pip install them,
-       as the README says. -->
+       as docs/install.md says. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -33,7 +33,8 @@ one more period of command delay.  The observers' bandwidths are knobs of every 
 sees the estimated position too; for the predictive law the piston bandwidth, the spool's drift
 density and the pressure correction), and the smoothing gamma of (19)-(20) one of every
 backstepping law: the true orifices have none, so it only shapes the controller's model.
-:data:`TUNED_MOVES` holds the result of the last tuning run (date in the README).
+:data:`TUNED_MOVES` holds the result of the last tuning run (its date and results in
+docs/benchmarks/history.md, "Robustness").
 
 Metrics: RMS and max |e| after ``settle`` (1 s), the fraction of steps at the force limit
 (+-F_max), the least margin of (27) over the steps where the law ran, and ``diverged`` when
@@ -98,8 +99,8 @@ KNOBS = {
     'backstepping_observer': (*_BACKSTEPPING_KNOBS, 'integral', 'flow_ratio_rate'),
     'backstepping_predictive': _PREDICTIVE_KNOBS,
 }
-# The last tuning run (``--tune``, full budget; README): each knob's move from its default,
-# in powers of two (the search steps by 2^(+-s)), so that the run reproduces exactly.
+# The last tuning run (``--tune``, full budget; docs/benchmarks/): each knob's move from its
+# default, in powers of two (the search steps by 2^(+-s)), so that the run reproduces exactly.
 TUNED_MOVES = {
     'pid_feedforward': {'proportional': 0.5, 'integral': 0.5, 'derivative': 0.75,
                         'piston_bandwidth': 0.5},

@@ -2,7 +2,7 @@
 <!-- Fast DDS profile: a process that loads it has no shared-memory transport at all. Its
      topics, services and discovery travel over UDP on 127.0.0.1 alone, so that its death by
      SIGKILL (or a SIGSTOP) cannot leave a shared-memory port lock held, its own or a peer's,
-     that blocks the other processes' publish() for a second or more (README, "Topics over UDP
+     that blocks the other processes' publish() for a second or more (docs/install.md, "Topics over UDP
      loopback"). Its peers keep their transports and reach it over UDP. One machine only.
 
      Load it with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT: under LOCALHOST rmw_fastrtps

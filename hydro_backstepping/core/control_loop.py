@@ -33,14 +33,13 @@ PISTON_POSITION, SPOOL_POSITION = 'cylinder/position', 'spool/position'
 PISTON_PRESSURE, ROD_PRESSURE = 'cylinder/piston_pressure', 'cylinder/rod_pressure'
 COIL_CURRENT = 'solenoid/current'
 LATE_PERIOD = 1.5  # a step more than this many periods after the previous one is late
-# Default from the one-core trials of the README (wall mode, taskset -c 0, 2026-12-23): with
-# the law on the state predicted over the sample's age, a stale limit of 5 periods held the
-# loop 108-152 times in 20 s, each a restart, 107-170 um RMS, max 1.7-3.5 mm; 20 held it never,
-# 12 um, max 0.16-0.25 mm.  A real loss is 0 N 15 ms later than with 5, after the coast.
+# The stale limit leaves room for the age of the samples on a machine that cannot hold the
+# rate, where the law runs on the state predicted over that age; a shorter one holds and
+# restarts the loop there (trials in docs/nodes.md, "Controller").
 STALE_PERIODS = 20  # default: a sample older than this many periods is stale
-# Defaults from ``python -m benchmarks resume`` (README, "Riding through a sensor loss"): of the
-# policies measured, bridging late samples with the last command for up to 0.1 s and re-seeding
-# the estimator at every resume gives the smallest mean excursion from the running reference.
+# Bridging late samples with the last command for up to COAST_LIMIT and re-seeding the estimator
+# at every resume is the policy of ``python -m benchmarks resume`` with the smallest mean
+# excursion from the running reference (docs/benchmarks/, "Riding through a sensor loss").
 RESTART_PERIODS = 0  # default: a longer hold restarts the controller from the measured state
 COAST_LIMIT = 0.1  # [s] default: late samples keep the last command this long, then 0 N
 PREDICT_DELAY = True  # default: the law runs on the state predicted over the sample's age

@@ -3,7 +3,7 @@
 - Condition (27): PT < PP, PR < PS.  :func:`pressure_margin` is the distance of the nearest
   chamber pressure to PT or PS as a fraction of the span PS - PT (positive inside).
 - Condition (59): gamma |z| <= 1.  :func:`spool_margin` is 1 - gamma |z| (positive inside).
-  It is only sufficient: zeta (49) stays positive far beyond it (design note in the README).
+  It is only sufficient: zeta (49) stays positive far beyond it (docs/paper.md).
 - Eq. (58), corrected.  With the weighted V of (60), V-dot = -k1 r^2 - k2 c_f eta_f^2
   - k3 c_z eta_z^2 - k4 c_1 eta_1^2 <= -2 mu V with mu = min(k1/mL, k2, k3, k4), so
   V(t) <= V(0) exp(-2 mu t) and |r(t)| <= sqrt(2 V(0) / mL) exp(-mu t).  Integrating

@@ -1,11 +1,10 @@
 """The loop's messages as bytes on the wire, which the plant and the controller publish and take.
 
 rclpy builds a Python message from each sample it takes, field by field through the message
-class's checking setters, and converts each one it publishes back the same way: on a 2-core
-machine a ``JointState`` took 16-34 µs to deserialize and 7 µs to serialize, the five sensor
-messages of a tick 63 µs and 31 µs, where this module decodes a JointState in 5-9 µs, a
-FluidPressure in 2.4-4.7 µs, and packs each in about 3 µs.  So the loop's nodes take these
-topics with ``raw=True`` and publish ``bytes``, through this module.
+class's checking setters, and converts each one it publishes back the same way, at several
+times the cost of this module's decoding and packing (measured in docs/nodes.md, "Topics:
+history and bytes").  So the loop's nodes take these topics with ``raw=True`` and publish
+``bytes``, through this module.
 
 The encoding is what the rmw implementations send for a ROS 2 message: a 4-byte encapsulation
 header (``00 01``: plain CDR, little-endian; ``00 00``: big-endian; then two option bytes) and

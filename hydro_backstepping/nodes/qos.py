@@ -7,25 +7,23 @@ lockstep, where the plant waits for every command and no sample may be lost.
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # Wall mode, the sensor topics, the command, the status and diagnostics: reliable, keep-last 10.
-# Four topics at 1 kHz between two processes here lost nothing at depth 10, reliable or best
-# effort, and 0.4-7 % at depths 1 and 5 (the reader's history overwritten before the executor
-# took the samples): what a reader that must have every sample needs (a listener of the tests);
-# the controller wants the newest one (below).  A reliable writer also serves best-effort
-# readers (the plant's command subscription), lets every subscriber and recorder match and the
-# bag recorder lose nothing.  Keep-last 10 also bounds how old a sample the middleware still
-# repairs for a reader that fell behind: with 1000 kept, readers received repairs up to a second
-# late (the controller must get the newest sample, not an old one).
+# A history of 10 holds what arrives at 1 kHz until the executor takes it, where shallower ones
+# lose samples (docs/nodes.md, "Topics: history and bytes"): what a reader that must have every
+# sample needs (a listener of the tests); the controller wants the newest one (below).  A
+# reliable writer also serves best-effort readers (the plant's command subscription), lets
+# every subscriber and recorder match and the bag recorder lose nothing.  Keep-last 10 also
+# bounds how old a sample the middleware still repairs for a reader that fell behind: a deep
+# history delivers repairs long after they matter (the controller must get the newest sample,
+# not an old one).
 QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                  reliability=ReliabilityPolicy.RELIABLE)
 
 # Wall mode, the controller's sensor readers: reliable, keep-last 1.  The controller steps on
 # the newest complete tick; a deeper history queued the samples of a controller that fell behind,
-# and it worked through them in order, as many periods behind as the history was deep (pinned to
-# one core at 1 kHz, 20 s, four cases each: from the samples' stamps to the step 12-14 ms at the
-# median with 10 kept, 2.4-2.6 ms with 1; 43-93 holds against 1-15).  A sample overwritten
-# before it was taken has a newer one behind it; its tick then goes without a step, which the
-# next tick makes up for (on two cores on the normal scheduler 1.4-3.3x the missed periods, for
-# 11-12 um RMS instead of 151-499 um).
+# and it worked through them in order, as many periods behind as the history was deep.  A sample
+# overwritten before it was taken has a newer one behind it; its tick then goes without a step,
+# which the next tick makes up for: more missed periods, far less tracking error (both measured
+# in docs/benchmarks/history.md, "How it got there").
 SENSOR_READER_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                                reliability=ReliabilityPolicy.RELIABLE)
 

@@ -5,15 +5,13 @@ scheduler at a priority, the thread that spins its executor (the process's main 
 runs the loop's timer and subscriptions) pinned to one CPU, and the process's memory locked
 against page faults (``mlockall``).  SCHED_FIFO goes to every thread of the process, the
 middleware's too: a sample reaches the loop through the DDS threads that take it from the
-transport, so a loop thread on SCHED_FIFO behind DDS threads on the normal scheduler still waits
-for the recorder's share of the CPU (measured at 1 kHz, 20 s, twice each: 865 and 709 of 20 000
-periods late with the loop thread alone, 31 and 44 with the whole process).  Threads made later
-inherit the scheduler.  Each step is tried on its own; what the system does not permit (no
-``CAP_SYS_NICE``, an ``rtprio`` limit of 0, a CPU that is not there) is said in one line, and
-the node runs on without it.  SCHED_FIFO is refused on a process that has a single CPU: there a
-loop on SCHED_FIFO starves the threads that deliver its samples (measured with the loop thread
-alone on it, ``taskset -c 1``: 817 holds and 817 restarts in 20 s, against 2 and 2 on the normal
-scheduler).
+transport, so a loop thread on SCHED_FIFO behind DDS threads on the normal scheduler still
+waits for the recorder's share of the CPU (measured: docs/benchmarks/history.md, "How it got
+there").  Threads made later inherit the scheduler.  Each step is tried on its own; what the
+system does not permit (no ``CAP_SYS_NICE``, an ``rtprio`` limit of 0, a CPU that is not there)
+is said in one line, and the node runs on without it.  SCHED_FIFO is refused on a process that
+has a single CPU: there a loop on SCHED_FIFO starves the threads that deliver its samples
+(measured: docs/benchmarks/history.md, "On a machine that cannot hold the rate").
 
 Parameters, read-only, in each node's section: ``realtime.priority`` (1-99, 0 = the normal
 scheduler, the default), ``realtime.cpu`` (-1 = any) and ``realtime.lock_memory``.

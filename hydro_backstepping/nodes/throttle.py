@@ -1,7 +1,8 @@
 """Throttled logging at the loop's rate: one message of a kind per interval.
 
-rclpy's own ``throttle_duration_sec`` costs about 0.2 ms a call, too much at 1 kHz; the nodes
-use it only where a message is rare, and :class:`LogThrottle` in the loop.
+rclpy's own ``throttle_duration_sec`` costs too much a call for a loop at 1 kHz
+(docs/nodes.md, "Topics: history and bytes"); the nodes use it only where a message is rare,
+and :class:`LogThrottle` in the loop.
 """
 
 import math

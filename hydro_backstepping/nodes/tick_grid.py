@@ -4,10 +4,9 @@ An rcl timer fires on a grid: the time it was made plus whole periods, however l
 came.  Tick k of the plant is due at the grid's k-th point, and its samples are stamped with
 that time.  A call may come more than a period late (the periods between are overruns, and are
 simulated in one step), or, from rclpy's EventsExecutor on a loaded machine, twice for one grid
-point: beside two CPU hogs, 40 of 14 600 calls of a 1 kHz timer in 15 s came before the next
-point was due.  Such a call simulates nothing.  Taken for the next tick, it put the plant a
-period ahead of the clock and stamped its samples a period in the future, until an overrun
-caught up.
+point (how often: docs/nodes.md, "Simulated hardware").  Such a call simulates nothing: taken
+for the next tick, it would put the plant a period ahead of the clock and stamp its samples a
+period in the future, until an overrun caught up.
 """
 
 

@@ -3,13 +3,12 @@
 The plant stamps the samples of one tick alike, with the tick's time.  A control timer of its
 own would step at a phase of its own, another in every trial: the delay from sample to command
 was then anything up to a period, and a step that fell just before the plant's next tick sent a
-command that came after it, a period late, now and then.  At 500 Hz such a phase (the step 1 ms
-after its samples) tracked to 0.24-0.50 mm RMS over 60 s where a step 0.06 ms after them gave
-11 µm.  :class:`WallTrigger` steps the loop when the last of the four stamped samples of a tick
-comes in instead.  A steady timer at the control period keeps the loop's decisions going when
-the samples do not come: it steps once no complete tick came for longer than the stale limit,
-or than ``TIMER_AFTER`` where that is shorter, so that late or missing samples still reach the
-loop's coast and hold, and the commands go on meanwhile.
+command that came after it, a period late, now and then (measured in docs/nodes.md,
+"Controller").  :class:`WallTrigger` steps the loop when the last of the four stamped samples
+of a tick comes in instead.  A steady timer at the control period keeps the loop's decisions
+going when the samples do not come: it steps once no complete tick came for longer than the
+stale limit, or than ``TIMER_AFTER`` where that is shorter, so that late or missing samples
+still reach the loop's coast and hold, and the commands go on meanwhile.
 """
 
 from hydro_backstepping.nodes.sensor_messages import TickAssembly
@@ -18,7 +17,8 @@ from hydro_backstepping.nodes.sensor_messages import TickAssembly
 # command watchdog (command_timeout, 20 ms), so that samples that stop do not stop the
 # commands and trip it.  Where the stale limit is longer (20 periods at 500 Hz is 40 ms) the
 # timer's steps run the law on the newest samples, predicted over their age, until they are
-# stale: at 500 Hz on SCHED_FIFO a 30 ms gap in the samples had tripped the watchdog, 1.8 mm.
+# stale; waiting for the stale limit alone let a gap in the samples trip the watchdog
+# (docs/benchmarks/history.md, "Real-time loop").
 TIMER_AFTER = 0.01
 
 

@@ -35,9 +35,8 @@ stroke) and the spool (630 rad/s).  RK4 is stable for |lambda| h < 2.78 on the r
 2.83 on the imaginary one; the default step of 20 us keeps |lambda| h <= 0.83 for all of them,
 so the fast modes are resolved, not just damped.  Where the vector field has a kink (contact
 with a stop, z = 0 where the metering edges switch, the cavitation floor) RK4 drops to low
-order for the one step that crosses it; such a step is redone in 16 sub-steps.  Against a
-Radau solution at rtol 1e-10 over commands that drive the spool into both stops, the largest
-errors are 1 nm (x), 4 Pa (pressures) and 4 nm (z); one advance over 1 ms takes about 12 us.
+order for the one step that crosses it; such a step is redone in 16 sub-steps.  Its accuracy
+against a Radau solution, and its cost, are in docs/nodes.md ("Simulated hardware").
 
 A *matched* plant is exactly the controller's model instead: it integrates
 :func:`hydro_backstepping.core.model.model_vector_field` (smooth flows (17)-(26), V_P = AP x,

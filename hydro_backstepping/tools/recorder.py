@@ -25,11 +25,9 @@ before the subscription matched), the peak writer backlog and the mean callback 
 stderr: a WARN line with the totals lost so far, at most every ``LOST_POLL`` s, when they grew.
 A recorder not scheduled for longer than about 70 ms loses samples so: over shared memory its
 port holds 512 messages (70 ms of the trial topics' 7000 a second) and the nodes keep 10 of a
-topic for resending.  Paused (SIGSTOP) three times for 0.2 s mid-trial, it reported 375-377
-lost per sensor topic, and the bag's sensor stamps have three gaps of 125-130 ms: the same
-samples.  Stopped while it holds its port's lock, it makes the publishers wait instead: the
-plant published nothing for the whole pause in 2 of 23 pauses (README, "Topics over UDP
-loopback").
+topic for resending; what it reports lost is what is missing from the bag (docs/faults.md).
+Stopped while it holds its port's lock, it makes the publishers wait instead
+(docs/install.md, "Topics over UDP loopback").
 
 ``--params-file`` stores the parameter file of the trial in the bag's ``custom_data``
 (key ``CUSTOM_DATA_PARAMETERS``), so the report knows the gains the nodes ran with.
@@ -178,8 +176,8 @@ class LostMessages:
     event's lock, while the executor takes the event under the event's lock and then, when
     the loss it was told of is already taken, the reader's: a lock-order inversion
     (ros2/rmw_fastrtps#890, fixed after 8.4).  Under a flood of losses that deadlocked the
-    recorder with the GIL held: no signal was handled and the bag stayed open (2 of 2 runs of
-    300 pauses beside two CPU hogs; once in the test suite).  Without a callback the reader
+    recorder with the GIL held: no signal was handled and the bag stayed open (docs/faults.md).
+    Without a callback the reader
     never calls into the event, and a read takes the reader's own count under the two locks
     in order.
 

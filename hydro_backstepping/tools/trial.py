@@ -196,8 +196,8 @@ class TrialMonitor(Node):
 
     The status comes every control period and the monitor wants only the newest, so it reads
     the status through a reader that keeps one, in a node of its own whose executor is spun
-    only when the status is asked for (in lockstep, for each).  Taking each status, at 1 kHz in
-    wall mode, the trial process spent 10 % of a core beside the nodes and the recorder.
+    only when the status is asked for (in lockstep, for each): taking each status at 1 kHz in
+    wall mode cost the trial process a share of a core the loops need (docs/trials.md).
     """
 
     def __init__(self):
