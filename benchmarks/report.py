@@ -4,12 +4,14 @@ Every benchmark's ``main`` is :func:`command_line`: the options all of them take
 ``--output FILE`` for the JSON, ``--markdown [FILE]`` for the page), then the benchmark's own,
 then its measurement.  What the measurement prints with :func:`print_table` and
 :func:`print_note` also goes into the markdown page, under the command, the date, the machine
-(CPU model, cores, memory, Python) and the git commit it ran on: ``--markdown`` alone writes
+(CPU model, cores, memory, load), the software (Python, rclpy, numpy, scipy, numba) and the
+git commit it ran on: ``--markdown`` alone writes
 ``docs/benchmarks/<name>.md``, the page the documentation links.
 """
 
 import argparse
 from datetime import datetime, timezone
+from importlib import metadata
 import json
 import math
 import os
@@ -24,6 +26,8 @@ RESULTS = Path(__file__).resolve().parent / 'results'  # JSON, git-ignored
 PAGES = REPO / 'docs' / 'benchmarks'  # markdown, part of the documentation
 
 _recorded = None  # the blocks of the benchmark that runs, for its markdown page
+# The distributions the results depend on, as requirements.txt names them.
+PACKAGES = ('ros-jazzy-rclpy', 'numpy', 'scipy', 'numba')
 
 
 def print_table(title, header, rows):
@@ -66,7 +70,7 @@ def write_json(report, output):
 
 
 def machine():
-    """Return what the results depend on: CPU model, cores, memory, Python, system, load."""
+    """Return what the results depend on: CPU, cores, memory, Python, packages, system, load."""
     cpu = platform.processor() or platform.machine()
     memory = None
     try:
@@ -82,7 +86,15 @@ def machine():
         pass
     return {'cpu': cpu, 'cores': os.cpu_count(), 'usable_cores': len(os.sched_getaffinity(0)),
             'memory_bytes': memory, 'python': platform.python_version(),
+            'packages': {name: _version(name) for name in PACKAGES},
             'system': platform.platform(), 'load_average': os.getloadavg()}
+
+
+def _version(distribution):
+    try:
+        return metadata.version(distribution)
+    except metadata.PackageNotFoundError:
+        return None
 
 
 def git_commit():
@@ -119,7 +131,10 @@ def markdown(name, description, run, blocks):
              f'| machine | {_cell(computer["cpu"])}, {computer["cores"]} cores '
              f'({computer["usable_cores"]} usable)'
              + (f', {memory / 2 ** 30:.0f} GiB' if memory else '') + ' |',
-             f'| system | Python {computer["python"]}, {_cell(computer["system"])} |',
+             f'| software | Python {computer["python"]}, '
+             + ', '.join(f'{name} {version}' for name, version in computer['packages'].items()
+                         if version)
+             + f'; {_cell(computer["system"])} |',
              '| load average at the start | '
              + ' / '.join(f'{load:.2f}' for load in computer['load_average']) + ' |',
              f'| commit | {run["commit"] or "unknown"} |',
