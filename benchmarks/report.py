@@ -2,11 +2,11 @@
 
 Every benchmark's ``main`` is :func:`command_line`: the options all of them take (``--quick``,
 ``--output FILE`` for the JSON, ``--markdown [FILE]`` for the page), then the benchmark's own,
-then its measurement.  What the measurement prints with :func:`print_table` and
+then its measurement. What the measurement prints with :func:`print_table` and
 :func:`print_note` also goes into the markdown page, under the command, the date, the machine
-(CPU model, cores, memory, load), the software (Python, rclpy, numpy, scipy, numba) and the
-git commit it ran on: ``--markdown`` alone writes
-``docs/benchmarks/<name>.md``, the page the documentation links.
+(CPU model, cores, memory, load), the software (Python, rclpy, numpy, scipy, numba) and the git
+commit it ran on: ``--markdown`` alone writes ``docs/benchmarks/<name>.md``, the page the
+documentation links.
 """
 
 import argparse
