@@ -52,7 +52,7 @@ PERIOD = 1e-3  # [s] the default control period
 HOLD_MARGIN = 0.05  # [s] beyond the stale limit: a period, deliveries, scheduling
 # The trial's controller, the one the restart test kills, talks over UDP (UDP_LOOPBACK_ENV):
 # killed while its topics used shared memory, it left a port lock that blocked the plant's
-# publish() for 1-4.4 s (README, "Topics over UDP loopback"); over UDP the plant's longest tick
+# publish() for 1-4.4 s (docs/install.md, UDP loopback); over UDP the plant's longest tick
 # stayed within 33 ms.
 LONGEST_TICK_MARGIN = 0.5  # [s] around a SIGKILL of the controller
 MEDIAN_ERROR_LIMIT = 5e-3  # [m] after the restart, see the restart test
@@ -160,7 +160,7 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     watchdog_reaction(tape, killed, 'controller SIGKILL -> plant watchdog, coil current 0 A',
                       watchdog_limit(trial['machine']), COMMAND_TIMEOUT)
     # A second of the plant without a controller: a lock the killed one died holding would
-    # stall the plant's publish() now (README, "Topics over UDP loopback"), and the plant
+    # stall the plant's publish() now (docs/install.md, "Topics over UDP loopback"), and the plant
     # reports its longest tick once the stall is over.
     wait_for('plant diagnostics a second after the kill', lambda: plant_diagnostics(
         tape.since('diagnostics', killed + 1.0)), 10.0)
@@ -169,7 +169,7 @@ def test_controller_killed_and_restarted_mid_trial_resumes_with_a_bounded_transi
     print(f'plant: longest tick {1e3 * longest:.1f} ms in the second after the kill')
     assert longest < trial['machine'].limit(0.0, LONGEST_TICK_MARGIN)
     restarted = time.monotonic()
-    # Over shared memory, the default: the profile's UDP costs the loop its timing (README).
+    # Over shared memory, the default: UDP costs the loop its timing (docs/install.md).
     node_process('hydro_backstepping.nodes.controller_node', *PARAMS, name='controller-2')
     listener.wait('the restarted controller', lambda: listener.statuses_since(restarted), 30.0)
     first = listener.statuses[-1]

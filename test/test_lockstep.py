@@ -574,7 +574,7 @@ def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
     """
     output = tmp_path / 'run'
     # Over UDP: stopped over shared memory, the recorder could stop its peers' publish() on its
-    # port's lock for longer than the lockstep timeout (README).
+    # port's lock for longer than the lockstep timeout (docs/faults.md).
     trial = node_process('hydro_backstepping.tools.trial', '--duration', 8, '--output', output,
                          '--no-plots', name='trial', env=UDP_LOOPBACK_ENV)
     wait_for('the first progress line', lambda: ' simulated in ' in trial.stdout_path.read_text()

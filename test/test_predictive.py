@@ -210,7 +210,7 @@ def test_sampled_lyapunov_function_is_ultimately_bounded():
     """V at the samples falls from its start and stays down (uniformly ultimately bounded).
 
     Not lower than without the prediction: on the matched model with the true state and no
-    current lag, V after the transient is 2.5 times the unpredicted loop's (README).
+    current lag, V after the transient is 2.5 times the unpredicted loop's (docs/paper.md).
     """
     _, plain = _hold_errors(False, with_lyapunov=True)
     _, predicted = _hold_errors(True, 2, with_lyapunov=True)

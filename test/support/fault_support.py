@@ -134,7 +134,7 @@ def watchdog_reaction(tape, killed, case, limit, command_timeout, period=1e-3):
     instead: the watchdog timeout, plus a period, plus its longest tick.  The periods its timer
     overran meanwhile are reported, not counted: they are the machine's load (587 once, beside
     three test workers on 2 cores), where a plant whose publish() blocked on the dead
-    participant's shared-memory port (README "Topics over UDP loopback") shows in its longest
+    participant's shared-memory port (docs/install.md, UDP loopback) shows in its longest
     tick and fails the bound.  The tape needs the keys ``current`` (std_msgs/Float64) and
     ``diagnostics``.
     """
