@@ -1,7 +1,7 @@
 """The real-time loop over DDS: trials at 1 and 2 kHz under each executor, timing, CPU, bags.
 
     PYTHONPATH=. python -m benchmarks realtime [--rates 1000 2000] [--duration 60]
-        [--executors events single-threaded] [--quick]
+        [--executors events single-threaded] [--realtime PRIORITY] [--quick] [--markdown [FILE]]
 
 Each rate and executor runs a full trial (``hydro_backstepping.tools.trial``: recorder, plant and
 controller as separate processes over DDS, both nodes spinning in that rclpy executor) with the

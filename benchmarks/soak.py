@@ -1,6 +1,7 @@
 """Soak: one long trial at 1 kHz; rate, latency and tracking over time, memory at start and end.
 
     PYTHONPATH=. python -m benchmarks soak [--duration 600] [--window 60] [--quick]
+        [--markdown [FILE]]
 
 Runs ``hydro_backstepping.tools.trial`` on the default configuration (recorder, plant and
 controller as separate processes over DDS) and samples the resident memory (VmRSS) of each of its
