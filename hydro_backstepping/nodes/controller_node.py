@@ -31,7 +31,7 @@ take doubles: ``300.0``, not ``300``.
 
 Published: ``solenoid/force_command`` (Float64, N), ``controller/status`` (Float64MultiArray,
 the fields of ``STATUS_FIELDS`` in ``layout.dim[0].label``, only on steps where the law ran) and
-``diagnostics``.  Every topic is reliable, keep-last 10 (what loses nothing at 1 kHz here).
+``diagnostics``.  Every topic is reliable, keep-last 10 (nodes/qos.py says why).
 """
 
 import argparse
