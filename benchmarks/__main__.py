@@ -7,6 +7,7 @@ to each (``--markdown`` writes ``docs/benchmarks/<name>.md``, see :mod:`benchmar
 import sys
 
 from benchmarks import (
+    envelope,
     lockstep,
     realtime,
     recorder_throughput,
@@ -20,6 +21,7 @@ from benchmarks import (
 BENCHMARKS = {
     'tracking': tracking.main,  # offline: the laws against each other, cases and rates
     'robustness': robustness.main,  # offline: every law on plants the model gets wrong
+    'envelope': envelope.main,  # offline: every law on rigs drawn from the declared envelope
     'speed': simulator_speed.main,  # offline: simulator real-time factor and its profile
     'realtime': realtime.main,  # over DDS: the control loop at 1 and 2 kHz, bag completeness
     'lockstep': lockstep.main,  # over DDS: simulated time's speed, the offline twin

@@ -9,6 +9,7 @@ one rig offline, on the law's defaults for that rig's model: nothing is tuned pe
 
 from dataclasses import dataclass, replace
 import math
+import warnings
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import MultiSine, PointToPoint, Sine, peak_speed
 from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth
 from hydro_backstepping.sim.sensors import SensorOptions
-from hydro_backstepping.sim.simulation import Scenario
+from hydro_backstepping.sim.simulation import RigWarning, Scenario
 
 # The declared envelope: (low, high) of each drawn quantity, SI units.
 ENVELOPE = {
@@ -224,7 +225,9 @@ def run_rig(rig, law, duration=4.0):
     low, high = rig.reference.position_range()
     lost_at = LOST_FRACTION * 0.5 * (high - low)
     try:
-        trajectory = rig.scenario(law).run(duration)
+        with warnings.catch_warnings():  # the benchmark reports what the warnings say
+            warnings.simplefilter('ignore', RigWarning)
+            trajectory = rig.scenario(law).run(duration)
     except ModelDomainError:
         return {'rms_um': math.inf, 'max_um': math.inf, 'diverged': True}
     error = trajectory.tracking_error[trajectory.time >= SETTLED]

@@ -1,0 +1,113 @@
+"""Every law on rigs drawn from the declared envelope, on its model defaults, against PID.
+
+Run ``python -m benchmarks envelope [--rigs N] [--seed S] [--quick] [--jobs N]
+[--scheduler ADDRESS] [--output F.json] [--markdown [FILE]]``.
+
+The rigs are :func:`hydro_backstepping.sim.envelope.draw_rigs`'s: bore, rod, stroke, mass,
+supply and control rate drawn from ``ENVELOPE``, a valve sized to the cylinder, transducers
+ranged to the supply, a reference drawn from the rig's true capability and a plant that departs
+from the model in one of ``DEVIATIONS``.  Each law runs on the defaults its model gives
+(``for_model``); nothing is tuned per rig.  Ratios are a law's RMS error over that of PID with
+the model's feedforward on the same rig; ``inside`` counts the rigs whose hydraulic mode the
+control rate can follow (omega_h T within ``SAMPLING_LIMIT``), where the model-based laws apply
+and the controller does not warn.
+"""
+
+import statistics
+
+from benchmarks.report import command_line, print_note, print_table
+from hydro_backstepping.core.capability import SAMPLING_LIMIT, RigFrequencies
+from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.sim.envelope import MATCHED, draw_rigs, run_rig
+from hydro_backstepping.tools.engine import add_arguments, evaluate
+
+BASELINE = 'pid'  # with the model's feedforward (Rig.scenario)
+DURATION = 4.0  # [s] of each run, the first second not counted
+QUICK = {'rigs': 6, 'duration': 2.0}
+
+
+def _run(job):
+    """Run one (rig, law, duration) on a worker; rigs are drawn again there from the seed."""
+    seed, count, index, law, duration = job
+    return run_rig(draw_rigs(count, seed)[index], law, duration)
+
+
+def _inside(rig):
+    frequencies = RigFrequencies.of(rig.model, 1.0 / rig.control_rate)
+    return frequencies.hydraulic / rig.control_rate <= SAMPLING_LIMIT
+
+
+def _ratios(rows, law, deviation):
+    """Ratios of ``law`` over the baseline on the rigs whose deviation ``deviation`` accepts."""
+    return [row['laws'][law]['rms_um'] / row['laws'][BASELINE]['rms_um']
+            for row in rows if deviation(row['deviation']) and not row['laws'][BASELINE][
+                'diverged']]
+
+
+def _summary(rows, law):
+    matched = _ratios(rows, law, lambda deviation: deviation == MATCHED)
+    wrong = _ratios(rows, law, lambda deviation: deviation != MATCHED)
+    every = matched + wrong
+    return {'diverged': sum(row['laws'][law]['diverged'] for row in rows),
+            'median_ratio_matched': statistics.median(matched) if matched else None,
+            'median_ratio_model_error': statistics.median(wrong) if wrong else None,
+            'worst_ratio': max(every) if every else None}
+
+
+def _cell(value, digits=3):
+    return '-' if value is None else f'{value:.{digits}g}'
+
+
+def measure(arguments):
+    """Run every law on every rig; print the summaries and the rigs; return the report."""
+    count = QUICK['rigs'] if arguments.quick and arguments.rigs is None else arguments.rigs or 200
+    duration = QUICK['duration'] if arguments.quick else DURATION
+    rigs = draw_rigs(count, arguments.seed)
+    jobs = [(arguments.seed, count, index, law, duration)
+            for index in range(count) for law in LAWS]
+    results = evaluate(_run, jobs, jobs=arguments.jobs, scheduler=arguments.scheduler,
+                       progress=True, label='envelope')
+    rows = []
+    for index, rig in enumerate(rigs):
+        laws = dict(zip(LAWS, results[index * len(LAWS):(index + 1) * len(LAWS)], strict=True))
+        rows.append({**rig.summary(), 'inside': _inside(rig), 'laws': laws})
+    inside = [row for row in rows if row['inside']]
+    summary = {law: _summary(rows, law) for law in LAWS}
+    summary_inside = {law: _summary(inside, law) for law in LAWS}
+    for title, table, subset in (('every rig', summary, rows),
+                                 (f'inside omega_h T <= {SAMPLING_LIMIT:g}', summary_inside,
+                                  inside)):
+        print_table(
+            f"{len(subset)} rigs, {title}: lost loops and RMS error over PID with the model's "
+            f'feedforward (median where the model is right / wrong, worst)',
+            ['law', 'lost', 'median ratio, matched', 'median ratio, model error',
+             'worst ratio'],
+            [[law, str(values['diverged']), _cell(values['median_ratio_matched']),
+              _cell(values['median_ratio_model_error']), _cell(values['worst_ratio'])]
+             for law, values in table.items()])
+    print_table('Rigs: RMS error after the first second [um] ("lost": diverged)',
+                ['rig', 'rate [Hz]', 'deviation', 'omega_h T', *LAWS],
+                [[row['name'], f'{row["control_rate"]:g}', row['deviation'],
+                  f'{RigFrequencies.of(rig.model, 1.0).hydraulic / row["control_rate"]:.2f}',
+                  *('lost' if row['laws'][law]['diverged'] else _cell(row['laws'][law]['rms_um'])
+                    for law in LAWS)]
+                 for rig, row in zip(rigs, rows, strict=True)])
+    print_note(f'{count} rigs drawn with seed {arguments.seed}, {duration:g} s each, every law '
+               f"on its model defaults; ratios against {BASELINE} with the model's feedforward "
+               f'on the same rig, over the rigs where it was not lost itself.')
+    return {'rigs': rows, 'summary': summary, 'summary_inside': summary_inside,
+            'duration': duration, 'seed': arguments.seed}
+
+
+def _options(parser):
+    parser.add_argument('--rigs', type=int, default=None,
+                        help='rigs to draw (default 200; --quick: 6)')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the draw (default 0)')
+    add_arguments(parser)
+
+
+def main(argv=None):
+    """Run the envelope benchmark from its command line."""
+    return command_line('envelope', __doc__, measure, argv,
+                        quick=f'{QUICK["rigs"]} rigs of {QUICK["duration"]:g} s',
+                        options=_options)
