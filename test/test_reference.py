@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import sympy
 
+from hydro_backstepping.core.capability import RigCapability, within_capability
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.reference import (
     REFERENCE_KINDS,
@@ -20,7 +21,6 @@ from hydro_backstepping.core.reference import (
     blend,
     make_reference,
     within_stroke,
-    within_valve_speed,
 )
 
 # Eighth-order central difference of the first derivative (error O(h^8)).
@@ -265,20 +265,6 @@ def test_within_stroke_reports_the_violated_value():
         within_stroke(Hold(), model, margin=-0.001)
 
 
-def test_within_valve_speed_names_the_peak_speed_and_the_valve_limits():
-    model = ModelParameters()
-    extend, retract = model.valve_speed_limits
-    assert extend == pytest.approx(model.piston_flow_gain * model.spool_travel_limit
-                                   * math.sqrt(model.supply_pressure) / model.piston_area)
-    assert within_valve_speed(Sine(), model)  # 0.16 m/s
-    limit = min(extend, retract)
-    just_below = Sine(amplitude=0.05, frequency=0.99 * limit / (2 * math.pi * 0.05),
-                      ramp_time=0.0)
-    assert within_valve_speed(just_below, model)
-    too_fast = within_valve_speed(Sine(amplitude=0.05, frequency=2.0, ramp_time=0.0), model)
-    assert not too_fast and 'up to 0.628 m/s, faster than the valve' in too_fast.reason
-
-
 EXCITATION_RIGS = {
     'default': ModelParameters(),
     'long_heavy': ModelParameters(cylinder_length=1.1, dead_length=0.05, load_mass=400.0,
@@ -308,34 +294,15 @@ def test_excitation_stays_within_the_rigs_stroke_speed_and_force(rig):
     reach = np.abs(samples[:, 0] - reference.offset).max()
     speed = np.abs(samples[:, 1]).max()
     acceleration = np.abs(samples[:, 2]).max()
-    from hydro_backstepping.core.reference import _series_no_load_speeds
-    speed_limit = excitation.speed_fraction * min(_series_no_load_speeds(model))
-    force_low, force_high = model.holding_force_range
-    acceleration_limit = (excitation.acceleration_fraction / model.load_mass
-                          * min(force_high - model.load_force, model.load_force - force_low))
+    capability = RigCapability.of(model)
+    speed_limit = excitation.speed_fraction * min(capability.extending_speed,
+                                                  capability.retracting_speed)
+    acceleration_limit = excitation.acceleration_fraction * capability.acceleration
     stroke_limit = excitation.stroke_fraction * 0.5 * (high - low)
     shares = [reach / stroke_limit, speed / speed_limit, acceleration / acceleration_limit]
     assert max(shares) == pytest.approx(1.0, abs=0.01)  # the binding budget is used in full
     assert within_stroke(reference, model)
-    assert within_valve_speed(reference, model)
-
-
-def test_series_no_load_speed_balances_both_edges():
-    from hydro_backstepping.core.reference import _series_no_load_speeds
-    model = ModelParameters(load_force=0.0)
-    extend, retract = _series_no_load_speeds(model)
-    root = model.spool_travel_limit
-    # Extending: the drops across the two edges add up to PS - PT and the forces balance.
-    piston_drop = (extend * model.piston_area / (model.piston_flow_gain * root)) ** 2
-    rod_drop = (extend * model.rod_side_area / (model.rod_flow_gain * root)) ** 2
-    piston_pressure = model.supply_pressure - piston_drop
-    assert piston_pressure * model.piston_area == pytest.approx(rod_drop * model.rod_side_area)
-    assert extend < model.valve_speed_limits[0] and retract < model.valve_speed_limits[1]
-    # Retracting: supply into the rod chamber, the piston chamber to tank.
-    rod_drop = (retract * model.rod_side_area / (model.rod_flow_gain * root)) ** 2
-    piston_drop = (retract * model.piston_area / (model.piston_flow_gain * root)) ** 2
-    assert piston_drop * model.piston_area == pytest.approx(
-        (model.supply_pressure - rod_drop) * model.rod_side_area)
+    assert within_capability(model, reference)
 
 
 def test_excitation_rejects_a_band_upside_down_and_an_immovable_load():

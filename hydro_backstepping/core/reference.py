@@ -395,35 +395,6 @@ class Hold:
         return (abs(self.position),) + _ZERO_DERIVATIVES
 
 
-def _series_no_load_speeds(model):
-    """Return the no-load piston speeds [m/s] out and in, spool at its stop, edges in series.
-
-    Extending, supply feeds the piston chamber through one edge and the rod chamber drains to
-    tank through the other: Q_P = kP z_max sqrt(PS - PP) = AP v and
-    Q_R = kR z_max sqrt(PR - PT) = AR v, with PP AP - PR AR = FL (no acceleration, the
-    viscous term neglected) fixing the split of PS - PT between the edges.  Retracting, the
-    same with the edges' roles exchanged.  A load the cylinder cannot move gives 0.
-    """
-    root = model.spool_travel_limit
-    supply, tank = model.supply_pressure, model.tank_pressure
-    area_piston, area_rod = model.piston_area, model.rod_side_area
-    load = model.load_force
-    # (12)-(15) and (8): v^2 = kP^2 z^2 (PS - PP) / AP^2 = kR^2 z^2 (PR - PT) / AR^2.
-    piston_weight = (area_piston / model.piston_flow_gain) ** 2
-    rod_weight = (area_rod / model.rod_flow_gain) ** 2
-    # Extending: PR = (PP AP - FL) / AR.
-    piston_pressure = ((rod_weight * supply + piston_weight * (tank + load / area_rod))
-                       / (rod_weight + piston_weight * area_piston / area_rod))
-    extend = (model.piston_flow_gain * root / area_piston
-              * math.sqrt(max(0.0, supply - piston_pressure)))
-    # Retracting: supply into the rod chamber, the piston chamber to tank, PP = (PR AR + FL)/AP.
-    rod_pressure = ((piston_weight * supply + rod_weight * (tank - load / area_piston))
-                    / (piston_weight + rod_weight * area_rod / area_piston))
-    retract = (model.rod_flow_gain * root / area_rod
-               * math.sqrt(max(0.0, supply - rod_pressure)))
-    return extend, retract
-
-
 @dataclass(frozen=True)
 class Excitation:
     """A multisine for identification, sized to the rig: :meth:`fitted_to` builds it.
@@ -434,9 +405,12 @@ class Excitation:
     phi_k = -pi k (k - 1) / n, which keep the crest factor of the sum low.  The amplitudes are
     the largest that keep, over one period, the position within ``stroke_fraction``
     of the half stroke about mid stroke, the speed within ``speed_fraction`` of the slower
-    no-load speed of the valve (both metering edges in series), and the acceleration within
-    ``acceleration_fraction`` of what the cylinder's force range left over by the load gives
-    the load mass.  Faded in over ``ramp_time`` like the sines.
+    no-load speed of the valve (both metering edges in series) and the acceleration within
+    ``acceleration_fraction`` of what the force left over by the load gives the load mass
+    (:class:`~hydro_backstepping.core.capability.RigCapability`).  Faded in over ``ramp_time``
+    like the sines.  Its speed stays far below the capability's ``HEADROOM`` with the default
+    fractions, so the start-up check of the capability passes on any rig that can move its
+    load.
 
     Parameters
     ----------
@@ -487,15 +461,17 @@ class Excitation:
         ValueError
             When the rig cannot move its load (no speed or no acceleration left).
         """
+        from hydro_backstepping.core.capability import RigCapability  # it imports this module
         harmonics = self.harmonics()
         count = len(harmonics)
         omegas = [2.0 * math.pi * self.lowest_frequency * h for h in harmonics]
         low, high = model.stroke_limits
-        speed = self.speed_fraction * min(_series_no_load_speeds(model))
-        force_low, force_high = model.holding_force_range
-        spare_force = min(force_high - model.load_force, model.load_force - force_low)
-        acceleration = self.acceleration_fraction * spare_force / model.load_mass
+        capability = RigCapability.of(model)
+        speed = self.speed_fraction * min(capability.extending_speed,
+                                          capability.retracting_speed)
+        acceleration = self.acceleration_fraction * capability.acceleration
         if speed <= 0.0 or acceleration <= 0.0:
+            force_low, force_high = model.holding_force_range
             raise ValueError(f'the rig cannot move its load: load_force {model.load_force:g} N '
                              f'against the force range [{force_low:g}, {force_high:g}] N from PT '
                              f'and PS; lower load_force or raise supply_pressure')
@@ -641,27 +617,3 @@ def peak_speed(reference):
     during = max(abs(reference.sample(ramp_time * k / (RAMP_SPEED_SAMPLES - 1))[1])
                  for k in range(RAMP_SPEED_SAMPLES))
     return max(steady, during)
-
-
-def within_valve_speed(reference, model):
-    """Check that the reference's peak speed is one the valve can deliver at all.
-
-    The peak is :func:`peak_speed`, what the reference reaches (its fade-in included); the bound
-    is ``model.valve_speed_limits``: the spool at its stop with the whole of PS - PT across one
-    metering edge.  A reference beyond it cannot be followed whatever the gains;
-    below it, the load and the other edge's drop can still make it unreachable.
-
-    Returns
-    -------
-    ReferenceCheck
-    """
-    extend, retract = model.valve_speed_limits
-    peak = peak_speed(reference)
-    limit = min(extend, retract)
-    if peak > limit:
-        return ReferenceCheck(False, (
-            f'the reference moves at up to {peak:.3g} m/s, faster than the valve can drive the '
-            f'piston ({extend:.3g} m/s out, {retract:.3g} m/s in at full opening): expect the '
-            f'force command at its limit and a large tracking error'))
-    return ReferenceCheck(True, f'peak speed {peak:.3g} m/s within the valve limit '
-                                f'{limit:.3g} m/s')
