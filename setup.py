@@ -29,6 +29,7 @@ setup(
             'recorder = hydro_backstepping.tools.recorder:main',
             'report = hydro_backstepping.tools.report:main',
             'trial = hydro_backstepping.tools.trial:main',
+            'identify = hydro_backstepping.tools.identify:main',
         ],
     },
 )

@@ -85,8 +85,8 @@ def reference_specs():
 
 def _reference(model, kind, **values):
     """Return the reference of ``kind`` from its fields in ``values``; it must fit the stroke."""
-    fields = {name: tuple(values[name]) if not isinstance(values[name], float) else values[name]
-              for name in _reference_fields(kind)}
+    fields = {name: tuple(values[name]) if isinstance(values[name], (list, tuple))
+              else values[name] for name in _reference_fields(kind)}
     try:
         reference = fit_to_rig(make_reference(kind, **fields), model)
     except ValueError as error:

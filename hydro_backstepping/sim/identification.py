@@ -101,6 +101,8 @@ class IdentificationOptions:
     smoothing_velocity: float = PistonFriction().smoothing_velocity  # [m/s] v_t, held fixed
     stop_fraction: float = 0.95  # of z_max and F_max: beyond it the spool fit is not linear
     stop_margin: float = 0.03  # [s] left out of the spool fit around a stop or the force limit
+    reversal_speed: float = 3.0e-3  # [m/s] the load fit leaves out where |x'| falls below it
+    reversal_margin: float = 0.015  # [s] ... and this long on either side
 
 
 @dataclass(frozen=True)
@@ -161,8 +163,10 @@ class _Parameters:
 
     def to_vector(self, values):
         values = np.asarray(values, dtype=float)
-        return np.where(self.positive, np.log(np.abs(values) / np.abs(self.initial)),
-                        values / self.scale)
+        vector = values / self.scale
+        positive = self.positive
+        vector[positive] = np.log(np.abs(values[positive]) / np.abs(self.initial[positive]))
+        return vector
 
     def from_vector(self, vector):
         return np.where(self.positive, np.abs(self.initial) * np.exp(vector),
@@ -493,6 +497,15 @@ def _smoothed(record, options):
              ('pr', record.rod_pressure), ('z', record.spool_position))}
 
 
+def _moving(position, period, options):
+    """Mark the samples away from a velocity reversal (see ``reversal_speed``)."""
+    slow = np.abs(_derivative(position, period)) < options.reversal_speed
+    pad = int(round(options.reversal_margin / period))
+    if pad and slow.any():
+        slow = np.convolve(slow, np.ones(2 * pad + 1), mode='same') > 0.0
+    return ~slow
+
+
 def _halves(samples):
     """Return the first and the second half of an index array."""
     middle = len(samples) // 2
@@ -558,10 +571,16 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
     chambers, chamber_estimates = with_variants(
         lambda rows, cutoff: _chamber_fit(record, model, initial, smooth, rows, cutoff, lags),
         CHAMBER_UNITS)
-    load, load_estimates = with_variants(
-        lambda rows, cutoff: _load_fit(record, model, options, initial, smooth, rows, cutoff,
-                                       lags),
-        LOAD_UNITS)
+    moving = _moving(smooth['x'], record.period, options)
+    load_keep = keep[moving[keep]]
+
+    def load_variants(rows, cutoff):
+        return _load_fit(record, model, options, initial, smooth, rows, cutoff, lags)
+
+    load = load_variants(load_keep, cutoffs[0])
+    load_estimates = load.estimates(
+        LOAD_UNITS, [load_variants(load_keep, cutoff).values for cutoff in cutoffs[1:]]
+        + [load_variants(half, cutoffs[0]).values for half in _halves(load_keep)])
     estimates = {**spool_estimates, **_spool_physical(spool_estimates), **chamber_estimates,
                  **load_estimates}
     current, spool_position = spool.simulate(spool.parameters.from_vector(spool.vector))
@@ -577,7 +596,7 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
                         columns['piston_displacement']),
         'rod_flow': (time[keep], columns['rod_displacement'] - rod_flow,
                      columns['rod_displacement']),
-        'piston_force': (time[keep], load.columns['force'],
+        'piston_force': (time[load_keep], load.columns['force'],
                          _load_force(load.columns, load.parameters.from_vector(load.vector))),
     }
     rms = {name: float(np.sqrt(np.mean((measured - predicted) ** 2)))

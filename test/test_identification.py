@@ -1,0 +1,154 @@
+"""Identification: the core on simulated rigs, the identify tool on a bag, the benchmark."""
+
+import math
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Writer
+import yaml
+
+from benchmarks import identification as benchmark
+from hydro_backstepping.core.control_loop import STATUS_FIELDS
+from hydro_backstepping.core.controller import ControllerStatus
+from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, PLANT_NODE, TRIAL_TOPICS
+from hydro_backstepping.sim.identification import RigRecord, identify
+from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
+from hydro_backstepping.sim.simulation import simulate
+from hydro_backstepping.tools.engine import Engine
+from hydro_backstepping.tools.identify import main
+from hydro_backstepping.tools.report import TYPESTORE
+from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.twin import build_twin, node_parameters
+
+TYPES = TYPESTORE.types
+START_NS = 1_700_000_000_000_000_000
+TRUTH = {'piston_flow_gain': 1.1, 'rod_flow_gain': 0.9, 'bulk_modulus': 0.8, 'load_mass': 1.15,
+         'internal_leakage': 2.0, 'external_leakage': 0.5}
+FRICTION = {'coulomb': 150.0, 'breakaway': 250.0, 'stribeck_velocity': 0.01}
+
+
+def excitation_parameters():
+    """Return the default configuration with an excitation reference and a plant off the model."""
+    document = yaml.safe_load(config_file().read_text())
+    document[PLANT_NODE]['ros__parameters'].update(truth=dict(TRUTH), friction=dict(FRICTION))
+    document['backstepping_controller']['ros__parameters']['reference'] = {
+        'kind': 'excitation'}
+    document['/**']['ros__parameters']['time_mode'] = 'lockstep'
+    return yaml.safe_dump(document, sort_keys=False)
+
+
+def header(stamp_ns):
+    return TYPES['std_msgs/msg/Header'](
+        TYPES['builtin_interfaces/msg/Time'](*divmod(stamp_ns, 1_000_000_000)), '')
+
+
+def write_bag(path, parameters, trajectory):
+    """Write the trial topics of an offline trajectory as a lockstep trial records them."""
+    writer = Writer(path, version=9)
+    writer.set_custom_data(CUSTOM_DATA_PARAMETERS, parameters)
+    label = ','.join(STATUS_FIELDS)
+    layout = TYPES['std_msgs/msg/MultiArrayLayout'](
+        [TYPES['std_msgs/msg/MultiArrayDimension'](label, len(label), len(label))], 0)
+    status = np.zeros((len(trajectory.time), len(STATUS_FIELDS)))
+    status[:, :len(ControllerStatus._fields)] = trajectory.status
+    with writer:
+        connections = {t.name: writer.add_connection(f'/{t.name}', t.type, typestore=TYPESTORE)
+                       for t in TRIAL_TOPICS}
+
+        def write(name, receive_ns, msg):
+            connection = connections[name]
+            writer.write(connection, receive_ns,
+                         TYPESTORE.serialize_cdr(msg, connection.msgtype))
+
+        for index, (x, z, pp, pr, current) in enumerate(trajectory.measured):
+            stamp = START_NS + index * 1_000_000
+            for name, joint, value in (('spool/position', 'spool', z),
+                                       ('cylinder/position', 'cylinder', x)):
+                write(name, stamp + 100_000, TYPES['sensor_msgs/msg/JointState'](
+                    header(stamp), [joint], np.array([value]), np.array([]), np.array([])))
+            for name, value in (('cylinder/piston_pressure', pp), ('cylinder/rod_pressure', pr)):
+                write(name, stamp + 100_000, TYPES['sensor_msgs/msg/FluidPressure'](
+                    header(stamp), value, 0.0))
+            write('solenoid/current', stamp + 100_000, TYPES['std_msgs/msg/Float64'](current))
+            write('controller/status', stamp + 300_000,
+                  TYPES['std_msgs/msg/Float64MultiArray'](layout, status[index].copy()))
+    return path
+
+
+@pytest.fixture(scope='module')
+def excitation_bag(tmp_path_factory):
+    parameters = excitation_parameters()
+    loop, plant, sensors, sensor_period = build_twin(parameters)
+    trajectory = simulate(loop.controller, plant, sensors, 8.0, sensor_period=sensor_period,
+                          loop=loop)
+    folder = tmp_path_factory.mktemp('trial')
+    return write_bag(folder / 'bag', parameters, trajectory)
+
+
+def test_identify_writes_a_parameter_file_the_nodes_load_and_a_report(excitation_bag, capsys):
+    main([str(excitation_bag)])
+    printed = capsys.readouterr().out
+    assert 'bulk_modulus' in printed and 'identified.yaml' in printed
+    text = (excitation_bag.parent / 'identified.yaml').read_text()
+    document = yaml.safe_load(text)
+    values = node_parameters(document, 'backstepping_controller')
+    nominal = ModelParameters()
+    model = ModelParameters.from_mapping({name: values[name] for name in
+                                          ModelParameters.__dataclass_fields__})
+    for name, factor in TRUTH.items():
+        if name.endswith('leakage'):
+            continue
+        assert getattr(model, name) == pytest.approx(getattr(nominal, name) * factor,
+                                                     rel=0.03), name
+    assert '# [Pa] 95 %: [' in text  # the intervals as comments
+    plant = node_parameters(document, PLANT_NODE)
+    assert 'truth.bulk_modulus' not in plant
+    assert plant['friction.coulomb'] == pytest.approx(FRICTION['coulomb'], rel=0.15)
+    assert plant['friction.breakaway'] == pytest.approx(FRICTION['breakaway'], rel=0.15)
+    build_twin(text)  # the nodes' parameter binding accepts it
+    report = excitation_bag.parent / 'identification'
+    summary = (report / 'identification.md').read_text()
+    assert '| bulk_modulus |' in summary
+    for name in ('fit_spool_position', 'fit_piston_force', 'twin_piston_position',
+                 'twin_piston_pressure', 'twin_rod_pressure', 'twin_spool_position'):
+        assert (report / f'{name}.png').is_file(), name
+
+
+def test_identify_names_what_is_missing(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / 'nothing')])
+    assert 'does not exist' in capsys.readouterr().err
+
+
+def test_a_record_too_short_or_broken_is_refused():
+    time = np.arange(3000) * 1e-3
+    signals = [np.zeros_like(time)] * 6
+    with pytest.raises(ValueError, match='needs at least'):
+        identify(RigRecord(time, *signals), ModelParameters())
+    broken = list(signals)
+    broken[2] = np.full_like(time, math.nan)
+    with pytest.raises(ValueError, match='piston_pressure has non-finite samples'):
+        RigRecord(time, *broken)
+    with pytest.raises(ValueError, match='spool_position has 10 samples'):
+        RigRecord(time, signals[0], np.zeros(10), *signals[2:])
+
+
+def test_the_plant_truth_of_the_tool_test_is_a_valid_departure():
+    PlantTruth(**TRUTH)
+    PistonFriction(**FRICTION)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_two_envelope_rigs_on_two_workers_as_on_one():
+    jobs = [(0, 20, 1), (0, 20, 4)]  # two rigs the backstepping law steers at 1 kHz
+    with Engine(jobs=2) as engine:
+        rigs = engine.map(benchmark.identify_rig, jobs)
+    alone = benchmark.identify_rig(jobs[1])
+    assert alone['parameters'] == rigs[1]['parameters']
+    summary = benchmark.summarise(rigs)
+    for name, target in benchmark.TARGETS.items():
+        assert summary[name]['worst_error'] <= target, (name, summary[name])
+    covered = [row['covered'] for rig in rigs for row in rig['parameters'].values()]
+    assert np.mean(covered) >= 0.85
