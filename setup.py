@@ -30,6 +30,7 @@ setup(
             'report = hydro_backstepping.tools.report:main',
             'trial = hydro_backstepping.tools.trial:main',
             'identify = hydro_backstepping.tools.identify:main',
+            'tune = hydro_backstepping.tools.tune:main',
         ],
     },
 )

@@ -10,12 +10,12 @@ leakage x0.5-2 (:class:`PlantTruth`), and seals with Coulomb friction of 0.3-2 %
 force PS AP and a Stribeck peak 1.2-2 times it below 5-20 mm/s (:class:`PistonFriction`).
 
 The trial: 20 s of the ``excitation`` reference fitted to the nominal model, tracked at 1 kHz
-by the weighted backstepping law on its model defaults, or by the model's PID where the
-hydraulic mode is too fast for the model-based laws at 1 kHz
-(:func:`~hydro_backstepping.core.capability.sampling_problem`); identification needs a safe
-loop, not a good one.  :func:`~hydro_backstepping.sim.identification.identify` then estimates
-the parameters from the measured signals, starting from the nominal model; per parameter the
-benchmark reports the relative error's median and worst over the rigs and how often the 95 %
+by the PID on its model defaults (``PidGains.for_model``), which holds every rig of the
+envelope, light loads with strong friction and hydraulic modes beyond what the model-based
+laws follow at 1 kHz included: identification needs a safe loop, not a good one.
+:func:`~hydro_backstepping.sim.identification.identify` then estimates the parameters from the
+measured signals, starting from the nominal model; per parameter the benchmark reports the
+relative error's median and worst over the rigs and how often the 95 %
 interval covers the truth.
 
 The rigs run on the engine (:mod:`hydro_backstepping.tools.engine`): ``--jobs N`` local worker
@@ -35,7 +35,7 @@ import warnings
 import numpy as np
 
 from benchmarks.report import print_table, write_json
-from hydro_backstepping.core.capability import RigFrequencies, sampling_problem
+from hydro_backstepping.core.capability import SAMPLING_LIMIT, RigFrequencies
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Excitation
 from hydro_backstepping.sim.envelope import draw_rigs, plant_step
@@ -47,6 +47,7 @@ from hydro_backstepping.tools import engine
 DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'identification.json'
 DURATION = 20.0  # [s] the excitation trial
 PERIOD = 1.0e-3  # [s] control and sample period of the trial
+TRIAL_LAW = 'pid'  # on its model defaults: the loop that holds every rig of the envelope
 
 # The parameters scored, and the targets of the issue (relative error).
 TARGETS = {'piston_flow_gain': 0.03, 'rod_flow_gain': 0.03, 'bulk_modulus': 0.03,
@@ -93,22 +94,22 @@ def true_values(model, truth, friction, options=None):
     return values
 
 
-def trial_law(model):
-    """Return the law of the excitation trial: backstepping, or PID where it cannot steer."""
-    return 'pid' if sampling_problem(model, PERIOD) else 'backstepping'
-
-
 def excitation_trial(model, truth, friction, sensors, duration=DURATION):
     """Simulate the excitation trial of a rig; return its RigRecord."""
-    scenario = Scenario(model=model, law=trial_law(model),
+    scenario = Scenario(model=model, law=TRIAL_LAW,
                         reference=Excitation().fitted_to(model),
                         pid_gains=PidGains.for_model(model, PERIOD),
                         plant=PlantOptions(integration_step=plant_step(model)), truth=truth,
                         friction=friction, sensors=sensors, control_period=PERIOD)
-    with warnings.catch_warnings():  # sampling_problem's warning: the trial runs PID then
+    with warnings.catch_warnings():  # the model-based laws' sampling_problem: not PID's
         warnings.simplefilter('ignore', RigWarning)
         trajectory = scenario.run(duration)
     return RigRecord(trajectory.time, *trajectory.measured.T, trajectory.status_signal('force'))
+
+
+def _inside(model):
+    """Whether the rig's hydraulic mode is one the model-based laws follow at 1 kHz."""
+    return bool(RigFrequencies.of(model, PERIOD).hydraulic * PERIOD <= SAMPLING_LIMIT)
 
 
 def identify_rig(job):
@@ -118,14 +119,18 @@ def identify_rig(job):
     started = wall_clock.perf_counter()
     record = excitation_trial(model, truth, friction, sensors)
     simulated = wall_clock.perf_counter()
-    found = identify(record, model)
+    try:
+        found = identify(record, model)
+    except ValueError as error:  # the trial left too little to fit: scored as a failure
+        return {'index': index, 'inside': _inside(model), 'failed': str(error),
+                'mass': model.load_mass}
     finished = wall_clock.perf_counter()
     truths = true_values(model, truth, friction)
     rows = {name: {'estimate': estimate.value, 'low': estimate.low, 'high': estimate.high,
                    'truth': truths[name], 'error': estimate.value / truths[name] - 1.0,
                    'covered': estimate.covers(truths[name])}
             for name, estimate in found.estimates.items() if name in truths}
-    return {'index': index, 'law': trial_law(model),
+    return {'index': index,
             'hydraulic_frequency': RigFrequencies.of(model, PERIOD).hydraulic / (2.0 * math.pi),
             'bore': math.sqrt(4.0 * model.piston_area / math.pi),
             'stroke': model.cylinder_length - 2.0 * model.dead_length,
@@ -135,12 +140,17 @@ def identify_rig(job):
 
 
 def summarise(rigs):
-    """Per parameter: median and worst |relative error| and the coverage of the intervals."""
-    names = list(rigs[0]['parameters'])
+    """Per parameter: median and worst |relative error| and the coverage of the intervals.
+
+    A rig whose identification failed counts as uncovered, and its error as infinite.
+    """
+    identified = [rig for rig in rigs if 'failed' not in rig]
+    names = list(identified[0]['parameters']) if identified else []
     summary = {}
     for name in names:
-        errors = np.array([abs(rig['parameters'][name]['error']) for rig in rigs])
-        covered = np.mean([rig['parameters'][name]['covered'] for rig in rigs])
+        errors = np.array([abs(rig['parameters'][name]['error']) for rig in identified]
+                          + [math.inf] * (len(rigs) - len(identified)))
+        covered = sum(rig['parameters'][name]['covered'] for rig in identified) / len(rigs)
         summary[name] = {'median_error': float(np.median(errors)),
                          'worst_error': float(errors.max()), 'coverage': float(covered),
                          'target': TARGETS.get(name)}
@@ -155,23 +165,34 @@ def run(rigs=20, seed=0, jobs=None, scheduler=None):
                             progress=True, label='identification')
         wall = wall_clock.perf_counter() - started
         where = place.describe()
-    return {'rigs': results, 'summary': summarise(results), 'wall_time': wall,
+    inside = [rig for rig in results if rig.get('inside')]
+    return {'rigs': results, 'summary': summarise(results),
+            'summary_inside': summarise(inside) if inside else {}, 'inside': len(inside),
+            'wall_time': wall,
+            'failed': sum('failed' in rig for rig in results),
             'engine': where, 'seed': seed, 'machine': platform.platform(),
             'date': wall_clock.strftime('%Y-%m-%d', wall_clock.gmtime())}
 
 
 def print_report(report):
-    """Print the per-parameter table and the wall time."""
+    """Print the per-parameter tables (every rig, the rigs inside) and the wall time."""
+    _print_summary(report['summary'],
+                   f'Identification of {len(report["rigs"])} rigs (seed {report["seed"]}), '
+                   f'{report["engine"]}, {report["wall_time"]:.0f} s')
+    if report['summary_inside']:
+        _print_summary(report['summary_inside'],
+                       f'The {report["inside"]} rigs inside omega_h T <= {SAMPLING_LIMIT:g}')
+
+
+def _print_summary(summary, title):
     rows = []
-    for name, entry in report['summary'].items():
+    for name, entry in summary.items():
         target = entry['target']
         rows.append([name, f'{100 * entry["median_error"]:.2f}',
                      f'{100 * entry["worst_error"]:.2f}',
                      f'{100 * entry["coverage"]:.0f}',
                      '' if target is None else f'{100 * target:.0f}'])
-    print_table(f'Identification of {len(report["rigs"])} rigs (seed {report["seed"]}), '
-                f'{report["engine"]}, {report["wall_time"]:.0f} s',
-                ['parameter', 'median |error| %', 'worst |error| %', 'coverage %',
+    print_table(title, ['parameter', 'median |error| %', 'worst |error| %', 'coverage %',
                  'target %'], rows)
 
 

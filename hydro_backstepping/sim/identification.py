@@ -168,6 +168,12 @@ class _Parameters:
         vector[positive] = np.log(np.abs(values[positive]) / np.abs(self.initial[positive]))
         return vector
 
+    def to_vector_one(self, index, value):
+        """Return one parameter's ``value`` on the solver's scale."""
+        if self.positive[index]:
+            return math.log(abs(value) / abs(self.initial[index]))
+        return value / self.scale[index]
+
     def from_vector(self, vector):
         return np.where(self.positive, np.abs(self.initial) * np.exp(vector),
                         vector * self.scale)
@@ -191,11 +197,18 @@ def _sandwich_covariance(jacobian, residuals, lags):
 class _Fit:
     """One least-squares fit: its parameters, solution, statistical deviations and signals."""
 
-    def __init__(self, parameters, residual_function, lags):
+    def __init__(self, parameters, residual_function, lags, bounds=None):
         self.parameters = parameters
         start = parameters.to_vector(parameters.initial)
+        lower = np.full(len(start), -np.inf)
+        upper = np.full(len(start), np.inf)
+        for name, (low, high) in (bounds or {}).items():
+            index = parameters.names.index(name)
+            lower[index], upper[index] = parameters.to_vector_one(index, low), \
+                parameters.to_vector_one(index, high)
+        start = np.clip(start, lower + 1e-9, upper - 1e-9)
         result = optimize.least_squares(residual_function, start, method='trf',
-                                        x_scale='jac', max_nfev=200)
+                                        x_scale='jac', max_nfev=200, bounds=(lower, upper))
         self.vector = result.x
         self.residuals = result.fun
         covariance = _sandwich_covariance(result.jac, result.fun, lags)
@@ -484,7 +497,8 @@ def _load_fit(record, model, options, initial, smooth, keep, cutoff, lags):
         return (_load_force(columns, parameters.from_vector(vector)) - columns['force']) \
             / force_scale
 
-    fit = _Fit(parameters, residuals, lags)
+    fit = _Fit(parameters, residuals, lags,
+               {'stribeck_velocity': (STRIBECK_GRID[0], STRIBECK_GRID[-1])})
     fit.columns = columns
     return fit
 
@@ -497,10 +511,10 @@ def _smoothed(record, options):
              ('pr', record.rod_pressure), ('z', record.spool_position))}
 
 
-def _moving(position, period, options):
-    """Mark the samples away from a velocity reversal (see ``reversal_speed``)."""
-    slow = np.abs(_derivative(position, period)) < options.reversal_speed
-    pad = int(round(options.reversal_margin / period))
+def _moving(position, period, speed, margin):
+    """Mark the samples farther than ``margin`` [s] from any speed below ``speed`` [m/s]."""
+    slow = np.abs(_derivative(position, period)) < speed
+    pad = int(round(margin / period))
     if pad and slow.any():
         slow = np.convolve(slow, np.ones(2 * pad + 1), mode='same') > 0.0
     return ~slow
@@ -515,9 +529,10 @@ def _halves(samples):
 def identify(record, model, current_time_constant=2.0e-4, options=None):
     """Estimate the rig's parameters from one trial.
 
-    Each fit is repeated on the two halves of the record, and each equation-error fit with its
-    last low-pass at 0.6 and 1.5 times ``cutoff``; how far these moved the estimate widens its
-    interval (:meth:`_Fit.estimates`).
+    Each fit is repeated on the two halves of the record, each equation-error fit with its
+    last low-pass at 0.6 and 1.5 times ``cutoff``, and the load fit with three times the
+    ``reversal_speed``; how far these moved the estimate widens its interval
+    (:meth:`_Fit.estimates`).
 
     Parameters
     ----------
@@ -571,8 +586,12 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
     chambers, chamber_estimates = with_variants(
         lambda rows, cutoff: _chamber_fit(record, model, initial, smooth, rows, cutoff, lags),
         CHAMBER_UNITS)
-    moving = _moving(smooth['x'], record.period, options)
-    load_keep = keep[moving[keep]]
+    load_keep = keep[_moving(smooth['x'], record.period, options.reversal_speed,
+                             options.reversal_margin)[keep]]
+    # The reversals left out at three times the speed: how much the friction's transition
+    # through zero speed moves the estimates.
+    wider = keep[_moving(smooth['x'], record.period, 3.0 * options.reversal_speed,
+                         options.reversal_margin)[keep]]
 
     def load_variants(rows, cutoff):
         return _load_fit(record, model, options, initial, smooth, rows, cutoff, lags)
@@ -580,7 +599,8 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
     load = load_variants(load_keep, cutoffs[0])
     load_estimates = load.estimates(
         LOAD_UNITS, [load_variants(load_keep, cutoff).values for cutoff in cutoffs[1:]]
-        + [load_variants(half, cutoffs[0]).values for half in _halves(load_keep)])
+        + [load_variants(half, cutoffs[0]).values for half in _halves(load_keep)]
+        + [load_variants(wider, cutoffs[0]).values])
     estimates = {**spool_estimates, **_spool_physical(spool_estimates), **chamber_estimates,
                  **load_estimates}
     current, spool_position = spool.simulate(spool.parameters.from_vector(spool.vector))
