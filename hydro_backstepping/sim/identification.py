@@ -103,6 +103,7 @@ class IdentificationOptions:
     stop_margin: float = 0.03  # [s] left out of the spool fit around a stop or the force limit
     reversal_speed: float = 3.0e-3  # [m/s] the load fit leaves out where |x'| falls below it
     reversal_margin: float = 0.015  # [s] ... and this long on either side
+    empty_fraction: float = 0.02  # of PS - PT: a chamber below it is left out of the chamber fit
 
 
 @dataclass(frozen=True)
@@ -520,6 +521,22 @@ def _moving(position, period, speed, margin):
     return ~slow
 
 
+def _filled(record, model, options):
+    """Mark the samples where both chambers are filled: above ``empty_fraction`` of PS - PT.
+
+    A chamber at tank pressure cavitates (its pressure can fall no further, (12)-(13) do not
+    hold) and the transducers clip there, so the piston force read from them is wrong too;
+    padded by ``reversal_margin``.
+    """
+    floor = model.tank_pressure + options.empty_fraction * (model.supply_pressure
+                                                            - model.tank_pressure)
+    empty = (record.piston_pressure < floor) | (record.rod_pressure < floor)
+    pad = int(round(options.reversal_margin / record.period))
+    if pad and empty.any():
+        empty = np.convolve(empty, np.ones(2 * pad + 1), mode='same') > 0.0
+    return ~empty
+
+
 def _halves(samples):
     """Return the first and the second half of an index array."""
     middle = len(samples) // 2
@@ -577,21 +594,24 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
     keep = np.arange(start, len(record.time) - start // 4, options.decimation)  # filter ends
     cutoffs = (options.cutoff, 0.6 * options.cutoff, 1.5 * options.cutoff)
 
-    def with_variants(fit_function, units):
-        main = fit_function(keep, cutoffs[0])
-        variants = [fit_function(keep, cutoff).values for cutoff in cutoffs[1:]]
-        variants += [fit_function(half, cutoffs[0]).values for half in _halves(keep)]
+    def with_variants(rows, fit_function, units):
+        main = fit_function(rows, cutoffs[0])
+        variants = [fit_function(rows, cutoff).values for cutoff in cutoffs[1:]]
+        variants += [fit_function(half, cutoffs[0]).values for half in _halves(rows)]
         return main, main.estimates(units, variants)
 
+    filled = _filled(record, model, options)
+    chamber_keep = keep[filled[keep]]
     chambers, chamber_estimates = with_variants(
+        chamber_keep,
         lambda rows, cutoff: _chamber_fit(record, model, initial, smooth, rows, cutoff, lags),
         CHAMBER_UNITS)
-    load_keep = keep[_moving(smooth['x'], record.period, options.reversal_speed,
-                             options.reversal_margin)[keep]]
+    load_keep = keep[(filled & _moving(smooth['x'], record.period, options.reversal_speed,
+                                       options.reversal_margin))[keep]]
     # The reversals left out at three times the speed: how much the friction's transition
     # through zero speed moves the estimates.
-    wider = keep[_moving(smooth['x'], record.period, 3.0 * options.reversal_speed,
-                         options.reversal_margin)[keep]]
+    wider = keep[(filled & _moving(smooth['x'], record.period, 3.0 * options.reversal_speed,
+                                   options.reversal_margin))[keep]]
 
     def load_variants(rows, cutoff):
         return _load_fit(record, model, options, initial, smooth, rows, cutoff, lags)
@@ -612,9 +632,9 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
         'coil_current': (time[samples], record.coil_current[samples], current[samples]),
         'spool_position': (time[samples], record.spool_position[samples],
                            spool_position[samples]),
-        'piston_flow': (time[keep], columns['piston_displacement'] + piston_flow,
+        'piston_flow': (time[chamber_keep], columns['piston_displacement'] + piston_flow,
                         columns['piston_displacement']),
-        'rod_flow': (time[keep], columns['rod_displacement'] - rod_flow,
+        'rod_flow': (time[chamber_keep], columns['rod_displacement'] - rod_flow,
                      columns['rod_displacement']),
         'piston_force': (time[load_keep], load.columns['force'],
                          _load_force(load.columns, load.parameters.from_vector(load.vector))),
