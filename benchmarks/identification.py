@@ -22,19 +22,16 @@ The rigs run on the engine (:mod:`hydro_backstepping.tools.engine`): ``--jobs N`
 processes, ``--scheduler ADDRESS`` an existing cluster; the results do not depend on which.
 
 Run ``python -m benchmarks identification [--rigs N] [--seed S] [--jobs N]
-[--scheduler ADDRESS] [--output F.json]`` (``--quick``: 4 rigs).
+[--scheduler ADDRESS] [--quick] [--output F.json] [--markdown [FILE]]`` (``--quick``: 4 rigs).
 """
 
-import argparse
 import math
-from pathlib import Path
-import platform
 import time as wall_clock
 import warnings
 
 import numpy as np
 
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.core.capability import SAMPLING_LIMIT, RigFrequencies
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Excitation
@@ -44,7 +41,8 @@ from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTrut
 from hydro_backstepping.sim.simulation import RigWarning, Scenario
 from hydro_backstepping.tools import engine
 
-DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'identification.json'
+RIGS = 20
+QUICK_RIGS = 4
 DURATION = 20.0  # [s] the excitation trial
 PERIOD = 1.0e-3  # [s] control and sample period of the trial
 TRIAL_LAW = 'pid'  # on its model defaults: the loop that holds every rig of the envelope
@@ -170,8 +168,7 @@ def run(rigs=20, seed=0, jobs=None, scheduler=None):
             'summary_inside': summarise(inside) if inside else {}, 'inside': len(inside),
             'wall_time': wall,
             'failed': sum('failed' in rig for rig in results),
-            'engine': where, 'seed': seed, 'machine': platform.platform(),
-            'date': wall_clock.strftime('%Y-%m-%d', wall_clock.gmtime())}
+            'engine': where, 'seed': seed}
 
 
 def print_report(report):
@@ -182,6 +179,11 @@ def print_report(report):
     if report['summary_inside']:
         _print_summary(report['summary_inside'],
                        f'The {report["inside"]} rigs inside omega_h T <= {SAMPLING_LIMIT:g}')
+    failed = [rig for rig in report['rigs'] if 'failed' in rig]
+    print_note(f'{len(report["rigs"])} rigs, {len(failed)} not identified; wall time '
+               f'{report["wall_time"]:.0f} s on {report["engine"]}')
+    for rig in failed:
+        print_note(f'rig {rig["index"]}: {rig["failed"]}')
 
 
 def _print_summary(summary, title):
@@ -196,18 +198,21 @@ def _print_summary(summary, title):
                  'target %'], rows)
 
 
-def main(argv=None):
-    """Command line: ``python -m benchmarks identification --help``."""
-    parser = argparse.ArgumentParser(prog='python -m benchmarks identification',
-                                     description=__doc__.split('\n\n')[0])
-    parser.add_argument('--rigs', type=int, default=20, help='number of rigs (default 20)')
+def _options(parser):
+    parser.add_argument('--rigs', type=int, default=None, help='rigs (default 20; --quick: 4)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the rigs (default 0)')
-    parser.add_argument('--quick', action='store_true', help='4 rigs')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT,
-                        help=f'JSON results (default {DEFAULT_OUTPUT})')
     engine.add_arguments(parser)
-    options = parser.parse_args(argv)
-    report = run(4 if options.quick else options.rigs, options.seed, options.jobs,
-                 options.scheduler)
+
+
+def measure(arguments):
+    """Identify the rigs on the engine, print the tables; return the report."""
+    rigs = arguments.rigs or (QUICK_RIGS if arguments.quick else RIGS)
+    report = run(rigs, arguments.seed, arguments.jobs, arguments.scheduler)
     print_report(report)
-    write_json(report, options.output)
+    return report
+
+
+def main(argv=None):
+    """Run the identification benchmark from its command line."""
+    return command_line('identification', __doc__, measure, argv,
+                        quick=f'{QUICK_RIGS} rigs', options=_options)

@@ -94,8 +94,8 @@ def test_dispatch_rejects_an_unknown_benchmark():
     result = benchmark_process('speeed')
     names = ','.join([*BENCHMARKS, 'all'])
     assert result.returncode != 0 and f'{{{names}}}' in result.stderr
-    assert {'tracking', 'robustness', 'speed', 'realtime', 'lockstep', 'recorder', 'resume',
-            'soak'} == set(BENCHMARKS)
+    assert {'tracking', 'robustness', 'envelope', 'identification', 'speed', 'realtime',
+            'lockstep', 'recorder', 'resume', 'soak'} == set(BENCHMARKS)
 
 
 def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
