@@ -53,6 +53,16 @@ def test_the_parameter_reference_is_the_generation_of_the_specs():
         f'docs/parameters.md differs from the specs: run `{parameter_reference.COMMAND}`')
 
 
+def test_the_reference_command_writes_and_checks_the_page(tmp_path, capsys):
+    page = tmp_path / 'parameters.md'
+    with pytest.raises(SystemExit, match='differs from the parameter specs; run'):
+        parameter_reference.main(['--check', '--output', str(page)])
+    parameter_reference.main(['--write', '--output', str(page)])
+    assert page.read_text() == parameter_reference.render()
+    parameter_reference.main(['--check', '--output', str(page)])  # passes: no SystemExit
+    assert f'wrote {page}' in capsys.readouterr().out
+
+
 def flat(section, prefix=''):
     """``{dotted.name: value}`` of a YAML node section (subsections are prefixes)."""
     values = {}
