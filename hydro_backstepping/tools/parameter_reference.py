@@ -139,7 +139,7 @@ def render():
              'subsection), and `ros2 param describe` shows the same description, unit and '
              'range.', '']
     for node, node_sections in sections().items():
-        lines += [f'## `{node}`', '']
+        lines += [f'## Both nodes: `{node}`' if node == '/**' else f'## `{node}`', '']
         for section in node_sections:
             lines += [f'### {section.title}', '', section.about, '',
                       '| name | unit | default | allowed | changes | description |',
