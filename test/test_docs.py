@@ -18,7 +18,7 @@ from support.services import call
 README_LIMIT = 350  # lines: the README is a map, docs/ holds the rest
 # Pages that other branches add; the README links them already.
 PENDING_PAGES = {'docs/trial-failures.md', 'docs/envelope.md', 'docs/identification.md',
-                 'docs/ros-conventions.md'}
+                 'docs/ros-conventions.md', 'docs/laws.md'}
 LINK = re.compile(r'\]\(([^)#\s]+)(?:#[^)]*)?\)')
 # Declared by rclpy itself on every node, not by the package.
 RCLPY_PARAMETERS = {'use_sim_time', 'start_type_description_service'}

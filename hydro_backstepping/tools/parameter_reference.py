@@ -42,10 +42,14 @@ class Section(NamedTuple):
     specs: tuple
 
 
+def _default(specs, name):
+    """Return the default of the spec called ``name`` among ``specs``."""
+    return next(spec.default for spec in specs if spec.name == name)
+
+
 def _rest_state(model):
     """Return the plant's state at rest at the default initial position, as the node does."""
-    position = next(spec.default for spec in NODE_SPECS
-                    if spec.name == 'initial_piston_position')
+    position = _default(NODE_SPECS, 'initial_piston_position')
     return PlantState.at_rest(PlantTruth().apply(model), position)
 
 
@@ -66,7 +70,8 @@ def _group_sections(groups, node):
 def sections():
     """Return ``{node section of the YAML: [Section, ...]}`` in the nodes' declaration order."""
     model = ModelParameters()
-    plant, controller = plant_groups(), controller_groups(model)
+    period = 1.0 / _default(CLOCK_SPECS, 'control_rate')
+    plant, controller = plant_groups(), controller_groups(model, period)
     return {
         '/**': [
             Section('Model', 'The valve, cylinder and load (`ModelParameters`), shared by both '
@@ -137,7 +142,9 @@ def render():
              '`ros2 param set` (validated), the others are read at start-up. Units are SI. '
              '`config/default.yaml` sets them by these names (a dotted name is a YAML '
              'subsection), and `ros2 param describe` shows the same description, unit and '
-             'range.', '']
+             "range. Where a default follows from the model (the controller's gains, the "
+             'initial pressures), the table gives it for the default model and control rate; '
+             'a node derives it from the model it is given.', '']
     for node, node_sections in sections().items():
         lines += [f'## Both nodes: `{node}`' if node == '/**' else f'## `{node}`', '']
         for section in node_sections:
