@@ -24,7 +24,7 @@ from hydro_backstepping.core.backstepping import (
     model_signals,
     piston_step,
 )
-from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS, LAWS
 from hydro_backstepping.core.estimation import (
     AxisObserver,
     EstimatorOptions,
@@ -293,17 +293,15 @@ def test_pressure_filter_follows_the_model_of_a_moving_plant():
 
 
 def test_predictive_law_beats_the_observer_law_on_the_default_plant():
-    estimator = EstimatorOptions(piston_bandwidth=6400.0, spool_drift_density=0.03,
-                                 pressure_correction=0.15)
+    """Both on the same estimator: what differs is the prediction, and without it they tie."""
+    estimator = EstimatorOptions(**LAW_ESTIMATOR_OPTIONS['backstepping_predictive'])
 
-    def rms(law, options):
-        trajectory = Scenario(law=law, estimator=options).run(2.5)
+    def rms(law):
+        trajectory = Scenario(law=law, estimator=estimator).run(2.5)
         selected = trajectory.time > 1.0
         return float(np.sqrt(np.mean(trajectory.tracking_error[selected] ** 2)))
 
-    observer = rms('backstepping_observer', replace(estimator, spool_drift_density=0.0,
-                                                    pressure_correction=1.0))
-    assert rms('backstepping_predictive', estimator) < 0.5 * observer
+    assert rms('backstepping_predictive') < 0.85 * rms('backstepping_observer')
 
 
 def test_estimator_options_are_validated():

@@ -528,6 +528,36 @@ def _compiled_prediction(model, state, force, horizon):
     return predicted_state(model[0], state, force, horizon)
 
 
+@numba.njit(cache=True, nogil=True)
+def _adapted(model, flow_ratio, load_force):
+    """Return the model record with its flow gains times theta-hat and its load force FL-hat."""
+    adapted = model.copy()
+    adapted[0].piston_flow_gain = model[0].piston_flow_gain * flow_ratio
+    adapted[0].rod_flow_gain = model[0].rod_flow_gain * flow_ratio
+    adapted[0].load_force = load_force
+    return adapted
+
+
+@numba.njit(cache=True, nogil=True)
+def _compiled_adapted_law(model, gains, state, reference, integral, compensation, flow_ratio,
+                          load_force):
+    output, signals = law_with_signals(_adapted(model, flow_ratio, load_force)[0], gains[0],
+                                       state, reference, integral, compensation)
+    return output, signals.spool_gain
+
+
+@numba.njit(cache=True, nogil=True)
+def _compiled_adapted_prediction(model, state, force, horizon, flow_ratio, load_force):
+    return predicted_state(_adapted(model, flow_ratio, load_force)[0], state, force, horizon)
+
+
+@numba.njit(cache=True, nogil=True)
+def _compiled_spool_gain(model, state):
+    parameters = model[0]
+    flow = smooth_flow(parameters, state[4], state[2], state[3])
+    return spool_gain(parameters, state[0], flow).value  # (32)
+
+
 def _record(parameters):
     """Return the fields of a dataclass of floats as a numpy record, which numba reads by name."""
     dtype = np.dtype([(f.name, np.float64) for f in fields(parameters)])
@@ -538,11 +568,13 @@ class CompiledLaw:
     """:func:`evaluate_law` of ``model`` and ``gains``, compiled: call it with (state, reference).
 
     The same arithmetic as the plain functions, a few times faster per call (``python -m
-    benchmarks speed``), and :meth:`predicted_state` the model's prediction, compiled too.
-    numba caches the machine code on disk and keys it on this file only: a cache built before
-    an edit of :mod:`~hydro_backstepping.core.model` would go on running the old model, so
-    construction compares each with its plain function at an operating point and rebuilds it
-    once when they differ.
+    benchmarks speed``); :meth:`predicted_state` the model's prediction, :meth:`adapted` and
+    :meth:`adapted_prediction` the same on the model an extended law adapts (flow gains times
+    theta-hat, FL-hat), and :meth:`spool_gain` g (32), compiled too.  numba caches the
+    machine code on disk and keys it on this file only: a cache built before an edit of
+    :mod:`~hydro_backstepping.core.model` would go on running the old model, so construction
+    compares each with its plain function at an operating point and rebuilds it once when they
+    differ.
     """
 
     def __init__(self, model, gains):
@@ -555,7 +587,24 @@ class CompiledLaw:
              lambda: self(state, reference), lambda: evaluate_law(model, gains, state, reference)),
             ('the prediction differs from predicted_state', _compiled_prediction,
              lambda: self.predicted_state(state, 1.0, 1e-5),
-             lambda: predicted_state(model, state, 1.0, 1e-5)))
+             lambda: predicted_state(model, state, 1.0, 1e-5)),
+            ('the adapted law differs from law_with_signals', _compiled_adapted_law,
+             lambda: self.adapted(state, reference, (1e4, 1e-6), (1.0, 2.0, 3.0, 4.0), 1.1,
+                                  150.0)[0],
+             lambda: law_with_signals(
+                 model.with_changes(piston_flow_gain=model.piston_flow_gain * 1.1,
+                                    rod_flow_gain=model.rod_flow_gain * 1.1, load_force=150.0),
+                 gains, state, reference, (1e4, 1e-6), (1.0, 2.0, 3.0, 4.0))[0]),
+            ('the adapted prediction differs from predicted_state', _compiled_adapted_prediction,
+             lambda: self.adapted_prediction(state, 1.0, 1e-5, 1.1, 150.0),
+             lambda: predicted_state(
+                 model.with_changes(piston_flow_gain=model.piston_flow_gain * 1.1,
+                                    rod_flow_gain=model.rod_flow_gain * 1.1, load_force=150.0),
+                 state, 1.0, 1e-5)),
+            ('the spool gain differs from spool_gain', _compiled_spool_gain,
+             lambda: (self.spool_gain(state),),
+             lambda: (spool_gain(model, state[0], smooth_flow(model, state[4], state[2],
+                                                              state[3])).value,)))
         for what, function, compiled, plain in checks:
             expected = plain()
             if not self._agrees(compiled(), expected):
@@ -578,3 +627,22 @@ class CompiledLaw:
     def __call__(self, state, reference):
         """Return the BacksteppingOutput at ``state`` and ``reference`` (no domain check)."""
         return _compiled_law(self._model, self._gains, state, reference)
+
+    def adapted(self, state, reference, integral, compensation, flow_ratio, load_force):
+        """Return (BacksteppingOutput, g) of :func:`law_with_signals` on the adapted model.
+
+        The model's flow gains times ``flow_ratio`` (theta-hat) and its load force
+        ``load_force`` (FL-hat) [N]; ``integral`` and ``compensation`` as for
+        :func:`piston_step`.
+        """
+        return _compiled_adapted_law(self._model, self._gains, state, reference, integral,
+                                     compensation, flow_ratio, load_force)
+
+    def adapted_prediction(self, state, force, horizon, flow_ratio, load_force):
+        """Return :func:`~hydro_backstepping.core.model.predicted_state` on the adapted model."""
+        return _compiled_adapted_prediction(self._model, state, force, horizon, flow_ratio,
+                                            load_force)
+
+    def spool_gain(self, state):
+        """Return g (32) of the model at ``state``."""
+        return _compiled_spool_gain(self._model, state)

@@ -46,7 +46,6 @@ from hydro_backstepping.core.estimation import StateEstimator
 from hydro_backstepping.core.extensions import (
     EXTENDED_LAWS,
     OBSERVED_LAWS,
-    AdaptedModel,
     ExtensionGains,
     extended_law,
     initial_estimates,
@@ -56,7 +55,6 @@ from hydro_backstepping.core.model import (
     ModelDomainError,
     check_domain,
     guarded_pressure_span,
-    predicted_state,
 )
 from hydro_backstepping.core.monitoring import pressure_margin, spool_margin
 from hydro_backstepping.core.pid import PositionPid
@@ -140,7 +138,9 @@ class TrackingController:
         self._backstepping_gains = backstepping_gains
         self._reference = reference
         self._reseed = False  # the next step seeds the estimator from its measurement
-        self._estimator = StateEstimator(model, period, estimator_options)
+        self._estimator = StateEstimator(
+            model, period, estimator_options,
+            lambda *arguments: self._compiled_law.predicted_state(*arguments))
         self._pid = PositionPid(model, pid_gains, period)
         self._start_time = None
         self._reference_time = 0.0
@@ -318,12 +318,13 @@ class TrackingController:
         return estimates._replace(load_force=model.load_force - model.load_mass
                                   * self._estimator.disturbances[0])
 
-    def _prediction(self, law_model, state, horizon, command=None):
+    def _prediction(self, estimates, state, horizon, command=None):
         """Return the state at t_k + Delta for the predictive law, None outside the domain.
 
-        The state is carried over ``horizon`` (Delta) along ``law_model`` under the applied
-        force the spool observer estimates or, given the ``command`` u [N] of a first pass,
-        under the mean over Delta of the force u gives through the current lag.
+        The state is carried over ``horizon`` (Delta) along the model adapted by
+        ``estimates`` (theta-hat, FL-hat) under the applied force the spool observer estimates
+        or, given the ``command`` u [N] of a first pass, under the mean over Delta of the force
+        u gives through the current lag.
         """
         force = self._estimator.spool.applied_force
         if command is not None:
@@ -333,7 +334,8 @@ class TrackingController:
             force = command + ((force - command) * lag / horizon * -math.expm1(-horizon / lag)
                                if lag > 0.0 else 0.0)
         return self._predicted(
-            lambda state: predicted_state(law_model, state, force, horizon), state)
+            lambda state: self._compiled_law.adapted_prediction(
+                state, force, horizon, estimates.flow_ratio, estimates.load_force), state)
 
     def _predictive_step(self, state, reference, elapsed):
         """Evaluate the predictive law, predicting ``prediction_passes`` times.
@@ -343,24 +345,24 @@ class TrackingController:
         """
         model, gains, extension = self.model, self._law_gains, self._extension_gains
         estimates = self._observed(self._estimates)
-        law_model = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
         horizon = 0.5 * self.period + extension.prediction_lead
         reference_ahead = self._reference.sample(elapsed + horizon)
+        compiled = self._compiled_law
 
         def predicted(command=None):
-            ahead = self._prediction(law_model, state, horizon, command)
+            ahead = self._prediction(estimates, state, horizon, command)
             return None if ahead is None else (ahead, reference_ahead, horizon)
 
         prediction = predicted()
         errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
-                                       estimates)
+                                       estimates, compiled)
         for _ in range(extension.prediction_passes - 1):
             again = prediction and predicted(errors.force)
             if again is None:
                 break
             prediction = again
             errors, rates = predictive_law(model, gains, extension, state, reference,
-                                           prediction, estimates)
+                                           prediction, estimates, compiled)
         return errors, rates
 
     def _advance_estimates(self, rates, law_force, limit):
@@ -438,7 +440,7 @@ class TrackingController:
             elif extended:
                 errors, rates = extended_law(
                     model, self._law_gains, self._extension_gains, law_state, law_reference,
-                    self._observed(self._estimates), self._law)
+                    self._observed(self._estimates), self._law, self._compiled_law)
             else:
                 errors = self._compiled_law(law_state, law_reference)
             if not errors.zeta > 0.0:

@@ -273,6 +273,9 @@ class StateEstimator:
     period : float
         Control period T [s] between updates, > 0.
     options : EstimatorOptions, optional
+    predict : callable, optional
+        ``predict(state, force, horizon)``: the model's
+        :func:`~hydro_backstepping.core.model.predicted_state` (default), or its compiled form.
 
     Notes
     -----
@@ -283,10 +286,11 @@ class StateEstimator:
     measurement (velocities zero unless measured), as ``reset`` does.
     """
 
-    def __init__(self, model, period=1.0e-3, options=None):
+    def __init__(self, model, period=1.0e-3, options=None, predict=None):
         if not (isinstance(period, (int, float)) and 0.0 < period <= 0.1):
             raise ValueError(f'period = {period!r} s must be in (0, 0.1] s')
         self.model = model
+        self._predict = predict or (lambda *arguments: predicted_state(model, *arguments))
         self.period = float(period)
         self.options = EstimatorOptions() if options is None else options
         self.piston = AxisObserver(
@@ -331,8 +335,8 @@ class StateEstimator:
         if self._pressure_correction >= 1.0 or previous is None:
             return measurement
         try:  # the whole model, so that the piston answers the pressures it builds
-            _, _, piston_pressure, rod_pressure, _, _ = predicted_state(
-                self.model, previous, self.spool.applied_force, periods * self.period)
+            _, _, piston_pressure, rod_pressure, _, _ = self._predict(
+                previous, self.spool.applied_force, periods * self.period)
         except (ValueError, ZeroDivisionError, OverflowError):
             return measurement
         low, high = self._pressure_span

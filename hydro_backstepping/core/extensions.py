@@ -73,10 +73,9 @@ the errors on a matched plant, plus O(Delta^2) terms of the discretisation) inst
 delay of T/2 + tau.  V_a-dot gains that perturbation, which the damping terms -k1 r^2 ... -k4
 c_1 eta_1^2 dominate when Delta times the Lipschitz constants is small against the rates k_i:
 the errors are then uniformly ultimately bounded, as for the sampled observer law.  The bound
-is not smaller on every plant: on the matched model with the true state and no current lag the
-predicted loop tracks worse (2.4 against 1.7 um RMS on a 10 mm, 1 Hz sine); on the true plant,
-behind the solenoid lag, the prediction takes the observer law with the same estimator from
-0.59 to 0.26 um (README).  With Delta = 0 it is the observer law.
+is not smaller on every plant (docs/paper.md).  :func:`predictive_law` at a zero horizon is the
+observer law; the controller always predicts at least T/2 ahead, and falls back to the observer
+law only where the prediction leaves the model's domain.
 """
 
 from dataclasses import dataclass
@@ -86,7 +85,6 @@ from hydro_backstepping.core import model as model_functions
 from hydro_backstepping.core.backstepping import (
     BacksteppingTuning,
     coupling_weights,
-    evaluate_law,
     law_with_signals,
     operating_point_zeta,
 )
@@ -105,6 +103,8 @@ FRICTION_ADAPTATION = 0.15
 LOAD_FORCE_BOUND = 0.25
 FRICTION_BOUND = 0.12
 FRICTION_VELOCITY = 0.005
+
+NO_COMPENSATION = (0.0, 0.0, 0.0, 0.0)  # no known force beyond N (10), piston_step
 
 EXTENDED_LAWS = ('backstepping_integral', 'backstepping_adaptive', 'backstepping_observer',
                  'backstepping_predictive')
@@ -200,6 +200,29 @@ class AdaptedModel:
         return getattr(self._model, name)
 
 
+class PlainLaw:
+    """The law on an adapted model in plain Python, as ``CompiledLaw`` evaluates it compiled.
+
+    :func:`extended_law` and :func:`predictive_law` evaluate through either; this one takes
+    complex numbers (the complex-step checks), the compiled one is what the controller runs.
+    """
+
+    def __init__(self, model, gains):
+        self._model, self._gains = model, gains
+
+    def adapted(self, state, reference, integral, compensation, flow_ratio, load_force):
+        """Return (BacksteppingOutput, g) of the law on the model adapted by theta-hat, FL-hat."""
+        output, signals = law_with_signals(AdaptedModel(self._model, flow_ratio, load_force),
+                                           self._gains, state, reference, integral,
+                                           compensation)
+        return output, signals.spool_gain
+
+    def spool_gain(self, state):
+        """Return g (32) of the model at ``state``."""
+        flow = model_functions.smooth_flow(self._model, state[4], state[2], state[3])
+        return model_functions.spool_gain(self._model, state[0], flow).value
+
+
 class Estimates(NamedTuple):
     """The memory of the extended laws."""
 
@@ -255,7 +278,7 @@ def _project(value, rate, low, high):
     return rate
 
 
-def extended_law(model, gains, extension, state, reference, estimates, law):
+def extended_law(model, gains, extension, state, reference, estimates, law, evaluator=None):
     """Evaluate an extended law and the rates of its memory.
 
     Parameters
@@ -271,6 +294,8 @@ def extended_law(model, gains, extension, state, reference, estimates, law):
         For ``backstepping_observer`` the caller puts the observer's load force in.
     law : str
         One of ``EXTENDED_LAWS``.
+    evaluator : CompiledLaw or PlainLaw, optional
+        What evaluates the law on the adapted model (default: ``PlainLaw(model, gains)``).
 
     Returns
     -------
@@ -278,18 +303,19 @@ def extended_law(model, gains, extension, state, reference, estimates, law):
         (BacksteppingOutput, Estimates of the time derivatives [m, N/s, 1/s, N/s]); the
         memory a law does not use has rate 0.
     """
+    evaluator = evaluator or PlainLaw(model, gains)
     integral = (extension.integral, estimates.error_integral)
     if law == 'backstepping_integral':
-        output = evaluate_law(model, gains, state, reference, integral)
+        output, _ = evaluator.adapted(state, reference, integral, NO_COMPENSATION, 1.0,
+                                      model.load_force)
         return output, Estimates(output.tracking_error, 0.0, 0.0, 0.0)
-    law_model = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
     adaptive = law == 'backstepping_adaptive'
-    shape = friction_shape(reference, extension.friction_velocity)
+    shape = friction_shape(reference, extension.friction_velocity) if adaptive else None
     compensation = (tuple(estimates.friction * value for value in shape) if adaptive
-                    else (0.0, 0.0, 0.0, 0.0))
-    output, signals = law_with_signals(law_model, gains, state, reference, integral,
-                                       compensation)
-    model_gain = signals.spool_gain / estimates.flow_ratio  # g0 of (32): the model's kP, kR
+                    else NO_COMPENSATION)
+    output, gain = evaluator.adapted(state, reference, integral, compensation,
+                                     estimates.flow_ratio, estimates.load_force)
+    model_gain = gain / estimates.flow_ratio  # g0 of (32): the model's kP, kR
     flow_rate = -(extension.flow_ratio_rate * gains.force_weight * output.force_error
                   * model.bulk_modulus * model_gain * state[4])
     r = output.filtered_error
@@ -316,7 +342,8 @@ def desired_force(model, gains, state, reference, integral=(0.0, 0.0)):
             + model_functions.load_force(model, x, v) + gains.k1 * r)  # (35)
 
 
-def predictive_law(model, gains, extension, state, reference, predicted, estimates):
+def predictive_law(model, gains, extension, state, reference, predicted, estimates,
+                   evaluator=None):
     """Evaluate ``backstepping_predictive``: the observer law at the predicted state.
 
     Parameters
@@ -326,26 +353,28 @@ def predictive_law(model, gains, extension, state, reference, predicted, estimat
         observer in ``estimates``).
     predicted : tuple or None
         (state, reference, horizon Delta [s]) at t_k + Delta, or None to evaluate at t_k.
+    evaluator : CompiledLaw or PlainLaw, optional
+        As for :func:`extended_law`.
 
     Returns
     -------
     tuple
         (BacksteppingOutput at t_k + Delta, Estimates of the rates evaluated at t_k).
     """
+    evaluator = evaluator or PlainLaw(model, gains)
     if predicted is None:
         return extended_law(model, gains, extension, state, reference, estimates,
-                            'backstepping_observer')
+                            'backstepping_observer', evaluator)
     ahead_state, ahead_reference, horizon = predicted
     error = reference[0] - state[0]
     ahead = estimates._replace(error_integral=estimates.error_integral + horizon * error)
     output, _ = extended_law(model, gains, extension, ahead_state, ahead_reference, ahead,
-                             'backstepping_observer')
+                             'backstepping_observer', evaluator)
     law_model = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
     eta_f = (desired_force(law_model, gains, state, reference,
                            (extension.integral, estimates.error_integral))
              - model_functions.valve_force(model, state[2], state[3]))  # (30) at t_k
-    flow = model_functions.smooth_flow(model, state[4], state[2], state[3])
-    model_gain = model_functions.spool_gain(model, state[0], flow).value  # g0 (32)
+    model_gain = evaluator.spool_gain(state)  # g0 (32)
     flow_rate = -(extension.flow_ratio_rate * gains.force_weight * eta_f
                   * model.bulk_modulus * model_gain * state[4])
     return output, Estimates(

@@ -1,0 +1,65 @@
+"""Rigs of the declared envelope: drawn as declared, and no law lost on its model defaults."""
+
+import math
+
+import pytest
+
+from hydro_backstepping.core.capability import (
+    HEADROOM,
+    SAMPLING_LIMIT,
+    RigFrequencies,
+    reference_demand,
+    within_capability,
+)
+from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.core.reference import within_stroke
+from hydro_backstepping.sim.envelope import DEVIATIONS, ENVELOPE, draw_rigs, run_rig
+
+RIGS = draw_rigs(40, seed=3)
+
+
+def inside(rig):
+    return RigFrequencies.of(rig.model, 1.0).hydraulic / rig.control_rate <= SAMPLING_LIMIT
+
+
+# Eight rigs the model-based laws apply to: bores 29-97 mm, 2.2-164 kg, 6.9-24 MPa, 0.5-2 kHz.
+FIXED = [rig for rig in RIGS if inside(rig)][:8]
+# The paper's unweighted law is ill-conditioned in SI units (docs/paper.md): it is not a
+# default and is not held to the envelope.
+HELD = [law for law in LAWS if law != 'backstepping_paper']
+
+
+def test_the_draw_is_the_declared_envelope_and_repeats_with_its_seed():
+    assert [rig.name for rig in draw_rigs(40, seed=3)] == [rig.name for rig in RIGS]
+    assert [rig.name for rig in draw_rigs(5, seed=4)] != [rig.name for rig in RIGS[:5]]
+    for rig in RIGS:
+        assert ENVELOPE['bore'][0] <= rig.bore <= ENVELOPE['bore'][1]
+        assert ENVELOPE['rod_ratio'][0] <= rig.rod / rig.bore <= ENVELOPE['rod_ratio'][1]
+        assert ENVELOPE['stroke'][0] <= rig.stroke <= ENVELOPE['stroke'][1]
+        assert ENVELOPE['mass'][0] <= rig.model.load_mass <= ENVELOPE['mass'][1]
+        assert ENVELOPE['supply'][0] <= rig.model.supply_pressure <= ENVELOPE['supply'][1]
+        assert rig.sensors.pressure_range_high >= 1.2 * rig.model.supply_pressure
+        assert within_stroke(rig.reference, rig.model)
+        assert within_capability(rig.model, rig.reference)
+        assert reference_demand(rig.model, rig.reference).fraction <= HEADROOM * 0.6 + 1e-9
+    assert {rig.deviation for rig in RIGS} == set(DEVIATIONS)
+
+
+def test_the_fixed_rigs_span_the_envelope():
+    assert len(FIXED) == 8
+    bores = [rig.bore for rig in FIXED]
+    masses = [rig.model.load_mass for rig in FIXED]
+    assert max(bores) / min(bores) > 3 and max(masses) / min(masses) > 50
+    assert len({rig.control_rate for rig in FIXED}) >= 3
+    assert len({rig.deviation for rig in FIXED}) >= 6
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize('rig', FIXED, ids=lambda rig: rig.name.split(':')[0])
+def test_no_law_is_lost_on_its_model_defaults(rig):
+    """Short runs; a loop is lost when |e| exceeds a quarter of the reference's half span."""
+    for law in HELD:
+        result = run_rig(rig, law, duration=2.0)
+        assert not result['diverged'], f'{law} lost on {rig.name} ({rig.deviation}): {result}'
+        assert math.isfinite(result['rms_um'])
