@@ -25,10 +25,10 @@
     external_leakage: 1.0e-14  # [m^3/(s*Pa)] Cep
     supply_pressure: 7.171e+6  # [Pa] PS
     tank_pressure: 0.0  # [Pa] PT
-    # The rig's clocks. wall: steady-clock timers, as hardware runs (a node started by hand).
-    # lockstep: the plant is the clock, advancing once each command arrived (the trial's
-    # default, scripts/trial --time-mode); the control rate is then sensor_rate / N.
-    time_mode: wall
+    # The rig's clocks. time_mode is not set here: a node started by hand runs on wall time
+    # (steady-clock timers, as hardware runs), a trial in lockstep (the plant is the clock,
+    # advancing once each command arrived; the control rate is then sensor_rate / N).  Set
+    # time_mode: wall or lockstep here to fix it for both; scripts/trial --time-mode overrides.
     sensor_rate: 1000.0  # [Hz] sensor topics; the physics advances one period per tick
     control_rate: 1000.0  # [Hz] the control loop and the force command
 

@@ -546,12 +546,14 @@ def plot(record, settings, results, output):
     return paths
 
 
-def write_report(bag, output=None, params_file=None, namespace='/', plots=True):
+def write_report(bag, output=None, params_file=None, namespace='/', plots=True,
+                 incomplete=None):
     """Read ``bag``, analyse it, write report.json and (unless not ``plots``) the plots.
 
-    Returns the results dict.
+    ``incomplete``: why the trial ended early (None for a complete one), reported as
+    ``incomplete`` in the JSON and as the summary's last line.  Returns the results dict.
     """
-    return report_record(read_bag(bag, namespace), bag, output, params_file, plots)
+    return report_record(read_bag(bag, namespace), bag, output, params_file, plots, incomplete)
 
 
 def report_folder(bag, output=None):
@@ -559,7 +561,7 @@ def report_folder(bag, output=None):
     return Path(output) if output is not None else Path(bag).resolve().parent
 
 
-def report_record(record, bag, output=None, params_file=None, plots=True):
+def report_record(record, bag, output=None, params_file=None, plots=True, incomplete=None):
     """:func:`write_report` for a TrialRecord already read from ``bag``."""
     bag = Path(bag)
     output = report_folder(bag, output)
@@ -582,6 +584,7 @@ def report_record(record, bag, output=None, params_file=None, plots=True):
         for reference_time, changed, parameters in record.settings[1:]]}
     results.update(_finite(time_base(record, settings)))
     results['bag'] = str(bag)
+    results['incomplete'] = incomplete
     results['plots'] = ([str(path) for path in plot(record, settings, results, output)]
                         if plots else [])
     (output / 'report.json').write_text(json.dumps(results, indent=2) + '\n')
@@ -672,6 +675,9 @@ def summary_lines(results):
                      f'{twin["max_error_difference"]:.3g} m in tracking error'
                      if twin['steps'] is not None else ''))
     lines += [f'FLAG: {flag}' for flag in results['flags']] or ['no flags']
+    if results.get('incomplete'):
+        lines.append(f'INCOMPLETE: the trial ended early ({results["incomplete"]}); this '
+                     f'reports what the bag holds')
     return lines
 
 

@@ -26,8 +26,10 @@ import argparse
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 import itertools
+import math
 import os
 from pathlib import Path
+import shutil
 import signal
 import sys
 import time
@@ -74,6 +76,7 @@ RECORDER_STOP_TIMEOUTS = (20.0, 5.0)  # [s] the recorder drains and closes the b
 PROGRESS_PERIOD = 1.0  # [s]
 MAX_DOMAIN_ID = 232  # the highest whose DDS ports fit in 16 bits
 EXIT_INTERRUPTED = 130
+EXIT_INPUT = 2  # bad input to the trial itself
 
 
 def reserve_domain_id(domain_ids=DOMAIN_IDS):
@@ -109,18 +112,71 @@ def reserve_domain_id(domain_ids=DOMAIN_IDS):
     return domain_id, reservation
 
 
+class InputError(ValueError):
+    """Bad input to the trial itself: one line on stderr, exit code 2, nothing left behind."""
+
+
+def load_parameters(params_file):
+    """Return the parameter file's document (a dict); InputError when it is not one."""
+    try:
+        document = yaml.safe_load(Path(params_file).read_text())
+    except yaml.YAMLError as error:
+        mark = getattr(error, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        raise InputError(f'--params-file {params_file} is not valid YAML'
+                         f'{where}: {getattr(error, "problem", None) or error}') from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise InputError(f'--params-file {params_file} cannot be read: {error}') from None
+    if document is None:
+        return {}
+    if not isinstance(document, dict):
+        raise InputError(f'--params-file {params_file} holds a {type(document).__name__}, not '
+                         f'sections of ros__parameters (see config/default.yaml)')
+    return document
+
+
+def file_time_modes(document):
+    """Return ``{section: time_mode}`` of the sections of ``document`` that set one."""
+    return {name: section['ros__parameters']['time_mode'] for name, section in document.items()
+            if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict)
+            and 'time_mode' in section['ros__parameters']}
+
+
+def trial_time_mode(document, params_file, given=None):
+    """Return the time mode of the trial: ``given`` (``--time-mode``), else the file's.
+
+    The file's is the ``time_mode`` of its shared section (``/**``), else lockstep.
+    InputError when the file sets a value that is not a time mode, or a node's section sets
+    another than the trial's (the trial sets the mode in ``/**``, which a node's own section
+    would override for that node alone).
+    """
+    modes = file_time_modes(document)
+    for name, value in modes.items():
+        if value not in TIME_MODES:
+            raise InputError(f'--params-file {params_file}: time_mode {value!r} (section '
+                             f'{name}) is not a time mode: use one of {", ".join(TIME_MODES)}')
+    mode = given or modes.get('/**', LOCKSTEP)
+    origin = ('--time-mode' if given else 'its /** section' if '/**' in modes
+              else 'the default')
+    for name, value in modes.items():
+        if name != '/**' and value != mode:
+            raise InputError(f'--params-file {params_file} sets time_mode: {value} in the {name} '
+                             f"section, which contradicts the trial's {mode} (from {origin}): "
+                             f'set time_mode once, in /**')
+    return mode
+
+
 def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=None):
     """Return the parameter file text the nodes run with: ``params_file``, overrides applied.
 
     ``law`` goes into the controller's section, with the estimator options the law is meant
     to run with (``LAW_ESTIMATOR_OPTIONS``) where the file sets none of its own;
     ``time_mode`` goes into the shared section (``/**``), ``realtime_priority`` into both
-    nodes' (``realtime.priority``).
+    nodes' (``realtime.priority``).  InputError when the file is not a parameter file.
     """
-    text = Path(params_file).read_text()
+    document = load_parameters(params_file)
     if law is None and time_mode is None and realtime_priority is None:
-        return text
-    document = yaml.safe_load(text) or {}
+        return Path(params_file).read_text()
 
     def section(name):
         return document.setdefault(name, {}).setdefault('ros__parameters', {})
@@ -137,6 +193,48 @@ def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=No
         for node in (PLANT_NODE, CONTROLLER_NODE):
             section(node).setdefault('realtime', {})['priority'] = realtime_priority
     return yaml.safe_dump(document, sort_keys=False)
+
+
+def create_output(output, params_text):
+    """Create the output folder with ``logs/`` and ``params.yaml``; InputError when it cannot.
+
+    What it created is removed again when a later step fails.
+    """
+    created = output
+    while not created.parent.exists() and created.parent != created:
+        created = created.parent
+    try:
+        output.mkdir(parents=True)
+    except FileExistsError:
+        raise InputError(f'--output {output} exists already; choose a new folder') from None
+    except OSError as error:
+        raise InputError(f'--output {output} cannot be created: {error.strerror}; choose a '
+                         f'folder you can write') from None
+    try:
+        (output / 'logs').mkdir()
+        (output / 'params.yaml').write_text(params_text)
+    except OSError as error:
+        shutil.rmtree(created, ignore_errors=True)
+        raise InputError(f'--output {output} cannot be written: {error.strerror}; choose a '
+                         f'folder you can write') from None
+
+
+def exit_code(returncode):
+    """Return a process's exit code as a shell gives it: 128 + N for death by signal N."""
+    return 128 - returncode if returncode < 0 else returncode
+
+
+class ChildExitError(RuntimeError):
+    """A process of the trial ended before the trial did."""
+
+    def __init__(self, child, during):
+        self.child = child
+        code = child.process.returncode
+        how = (f'was killed by {signal.Signals(-code).name}' if code < 0
+               else f'exited with code {code}')
+        super().__init__(f'{child.name} {how} {during}: {child.last_error()} '
+                         f'(log {child.log_path})')
+        self.exit_code = exit_code(code) or 1
 
 
 class Child(ChildProcess):
@@ -156,6 +254,13 @@ class Child(ChildProcess):
     def log_has(self, text):
         """Whether ``text`` appears in the process's output so far."""
         return text in self.log_path.read_text(errors='replace')
+
+    def last_error(self):
+        """Return the process's last line that names an error, else its last line."""
+        lines = [line.strip() for line in
+                 self.log_path.read_text(errors='replace').splitlines() if line.strip()]
+        errors = [line for line in lines if 'error' in line.lower()]
+        return (errors or lines or ['(no output)'])[-1]
 
     def log_tail(self, lines=15):
         """Return the last lines of the process's output."""
@@ -288,15 +393,22 @@ class Trial:
         self.children.append(child)
         return child
 
+    def check_children(self, during):
+        """Raise ChildExitError when a process of the trial has ended."""
+        for child in self.children:
+            if not child.running():
+                raise ChildExitError(child, during)
+
     def wait_for(self, what, condition, timeout, child):
-        """Spin until ``condition()``; False when interrupted; RuntimeError on timeout or exit."""
+        """Spin until ``condition()``; False when interrupted.
+
+        RuntimeError on timeout (with ``child``'s log), ChildExitError when any process ended.
+        """
         deadline = time.monotonic() + timeout
         while not condition():
             if self.stop_requested.is_set():
                 return False
-            if not child.running():
-                raise RuntimeError(f'{child.name} exited ({child.process.returncode}) while '
-                                   f'waiting for {what}; its log ends with:\n{child.log_tail()}')
+            self.check_children(f'while the trial waited for {what}')
             if time.monotonic() > deadline:
                 raise RuntimeError(f'timed out after {timeout:g} s waiting for {what}; '
                                    f'{child.name} log ends with:\n{child.log_tail()}')
@@ -354,11 +466,7 @@ class Trial:
         while not done():
             if self.stop_requested.is_set():
                 return False
-            for child in self.children:
-                if not child.running():
-                    raise RuntimeError(f'{child.name} exited ({child.process.returncode}) '
-                                       f'during the trial; its log ends with:\n'
-                                       f'{child.log_tail()}')
+            self.check_children('during the trial')
             if lockstep:
                 # Simulated time: woken by each status, the trial stops at the first one past
                 # the duration (not up to a polling interval later, which depends on the machine).
@@ -415,9 +523,17 @@ class Trial:
         self.monitor.destroy_node()
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (and exit code 2)."""
+
+    def error(self, message):
+        """Print ``message`` in one line with a pointer to --help; exit 2."""
+        self.exit(EXIT_INPUT, f'{self.prog}: error: {message} (see --help)\n')
+
+
 def parse_arguments(args=None):
     """Command line of the trial runner."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog='trial', description=__doc__.splitlines()[0])
     parser.add_argument('--duration', type=float, default=DEFAULT_DURATION,
                         help=f'seconds of control, simulated in lockstep (default '
                              f'{DEFAULT_DURATION:g})')
@@ -427,10 +543,11 @@ def parse_arguments(args=None):
     parser.add_argument('--output', type=Path,
                         help='output folder, must not exist (default: trials/<timestamp>)')
     parser.add_argument('--law', choices=LAWS, help='control law (overrides the parameter file)')
-    parser.add_argument('--time-mode', choices=TIME_MODES, default=LOCKSTEP,
+    parser.add_argument('--time-mode', choices=TIME_MODES,
                         help='lockstep: simulated time, the plant waits for every command (the '
                              'result does not depend on the machine); wall: steady-clock '
-                             f'timers, as hardware (default {LOCKSTEP})')
+                             'timers, as hardware.  Overrides the time_mode of --params-file '
+                             f'(default: that time_mode, else {LOCKSTEP})')
     parser.add_argument('--no-report', action='store_true', help='record only')
     parser.add_argument('--no-plots', action='store_true',
                         help='report.json without the plots (they take most of the report)')
@@ -441,8 +558,8 @@ def parse_arguments(args=None):
                         help=f'rclpy executor of the plant and the controller (default '
                              f'{DEFAULT_EXECUTOR})')
     options = parser.parse_args(args)
-    if options.duration <= 0.0:
-        parser.error(f'--duration must be positive, got {options.duration:g}')
+    if not options.duration > 0.0 or not math.isfinite(options.duration):
+        parser.error(f'--duration must be positive and finite, got {options.duration:g}')
     if options.realtime is not None and not 1 <= options.realtime <= 99:
         parser.error(f'--realtime takes a SCHED_FIFO priority from 1 to 99, got '
                      f'{options.realtime}')
@@ -460,14 +577,49 @@ def parse_arguments(args=None):
     return options
 
 
-def main(args=None):
-    """Run a trial from the command line; returns the exit code (130 when interrupted)."""
-    options = parse_arguments(args)
+def prepare(options):
+    """Check the trial's input and create its output folder; return (folder, time mode).
+
+    Raises InputError, having created nothing, when the input is bad.
+    """
+    params_file = options.params_file or config_file()
+    document = load_parameters(params_file)
+    time_mode = trial_time_mode(document, params_file, options.time_mode)
+    in_file = file_time_modes(document).get('/**')
     output = options.output.resolve()
-    (output / 'logs').mkdir(parents=True)
+    create_output(output, trial_parameters(
+        params_file, options.law, None if time_mode == in_file else time_mode,
+        options.realtime))
+    return output, time_mode
+
+
+def report_on(output, plots, incomplete=None):
+    """Write and print the report of the trial's bag; return whether there is one."""
+    try:
+        results = write_report(output / 'bag', output, plots=plots, incomplete=incomplete)
+    except ValueError as error:
+        print(f'no report: {error}; the logs are in {output / "logs"}', file=sys.stderr,
+              flush=True)
+        return False
+    print('\n'.join(summary_lines(results)))
+    plots = ', '.join(Path(path).name for path in results['plots']) or 'none'
+    print(f'report: {output / "report.json"}, plots: {plots}', flush=True)
+    return True
+
+
+def main(args=None):
+    """Run a trial from the command line; return the exit code.
+
+    0 after a complete trial; 2 for bad input; 130 when interrupted; the exit code of a
+    process that ended early (128 + N for signal N); 1 for any other failure.
+    """
+    options = parse_arguments(args)
+    try:
+        output, time_mode = prepare(options)
+    except InputError as error:
+        print(f'trial: {error}', file=sys.stderr, flush=True)
+        return EXIT_INPUT
     params_path = output / 'params.yaml'
-    params_path.write_text(trial_parameters(options.params_file or config_file(), options.law,
-                                            options.time_mode, options.realtime))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_LOG_DIR', str(output / 'logs'))
     domain_reservation = ExitStack()
@@ -481,18 +633,21 @@ def main(args=None):
     print(f'trial in {output}: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, discovery '
           f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, Fast DDS profile '
           f'{os.environ.get(FAST_DDS_PROFILE_VARIABLE) or "none"}, {options.duration:g} s '
-          f'({options.time_mode})',
+          f'({time_mode})',
           flush=True)
 
+    failure, failed_with = None, 1
     try:
         with ros_context() as stop:
             trial = None
             try:
-                trial = Trial(output, params_path, stop, options.executor, options.time_mode)
+                trial = Trial(output, params_path, stop, options.executor, time_mode)
                 completed = trial.run(options.duration)
+            except ChildExitError as error:
+                failure, failed_with, completed = str(error), error.exit_code, None
+                print(f'{failure}: stopping the trial', file=sys.stderr, flush=True)
             except RuntimeError as error:
-                print(f'trial failed: {error}', file=sys.stderr, flush=True)
-                completed = None
+                failure, completed = str(error), None
             finally:
                 if trial is not None:
                     trial.close()
@@ -501,19 +656,18 @@ def main(args=None):
     if completed is False:
         print('interrupted: every process stopped', flush=True)
     print(f'bag: {output / "bag"}', flush=True)
-    if completed is None:
-        return 1
-    if options.no_report:
-        return 0 if completed else EXIT_INTERRUPTED
-    try:
-        results = write_report(output / 'bag', output, plots=not options.no_plots)
-    except ValueError as error:
-        print(f'no report: {error}; the logs are in {output / "logs"}', file=sys.stderr)
-        return 1 if completed else EXIT_INTERRUPTED
-    print('\n'.join(summary_lines(results)))
-    plots = ', '.join(Path(path).name for path in results['plots']) or 'none'
-    print(f'report: {output / "report.json"}, plots: {plots}')
-    return 0 if completed else EXIT_INTERRUPTED
+    code = 0 if completed else EXIT_INTERRUPTED if completed is False else failed_with
+    if completed and options.no_report:
+        return code
+    incomplete = None if completed else failure or 'interrupted'
+    if not (output / 'bag' / 'metadata.yaml').is_file() and not completed:
+        print(f'no report: the bag has no metadata.yaml; the logs are in {output / "logs"}',
+              file=sys.stderr, flush=True)
+    elif not report_on(output, not options.no_plots, incomplete) and completed:
+        code = 1
+    if failure is not None:
+        print(f'trial failed: {failure}', file=sys.stderr, flush=True)
+    return code
 
 
 if __name__ == '__main__':

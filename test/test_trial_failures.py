@@ -1,0 +1,200 @@
+"""The trial's failures, each run as a user runs it: one line, an exit code, nothing silent.
+
+Every test starts ``python -m hydro_backstepping.tools.trial`` (what ``scripts/trial`` runs)
+or the recorder as a process and judges what it prints, its exit code and what it leaves in
+its output folder (docs/trial-failures.md has the table these rows come from).
+"""
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from rosbags.rosbag2 import Reader
+import yaml
+
+from hydro_backstepping.tools.share import config_file
+
+from support.polling import wait_for
+
+pytestmark = pytest.mark.dds  # every test starts the trial as a process
+TRIAL = (sys.executable, '-m', 'hydro_backstepping.tools.trial')
+EARLY_EXIT_LIMIT = 2.0  # [s] from a node's exit to the trial's end (docs/trial-failures.md)
+
+
+def run_trial(*args, timeout=60.0):
+    """Run a trial to its end; return the CompletedProcess (text)."""
+    return subprocess.run([*TRIAL, *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def changed_config(tmp_path, section, **changes):
+    """Write the default configuration with ``changes`` in ``section``; return its path."""
+    document = yaml.safe_load(config_file().read_text())
+    document[section]['ros__parameters'].update(changes)
+    path = tmp_path / 'params.yaml'
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    return path
+
+
+def assert_one_line(completed, *expected):
+    """Exit 2, stderr one line holding each of ``expected``, no traceback."""
+    assert completed.returncode == 2, (completed.stdout, completed.stderr)
+    lines = completed.stderr.strip().splitlines()
+    assert len(lines) == 1, completed.stderr
+    assert 'Traceback' not in completed.stdout + completed.stderr
+    for text in expected:
+        assert text in lines[0], lines[0]
+
+
+def test_a_yaml_syntax_error_is_one_line_and_leaves_no_folder(tmp_path):
+    params = tmp_path / 'broken.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    load_mass: [1\n')
+    output = tmp_path / 'run'
+    assert_one_line(run_trial('--params-file', params, '--output', output),
+                    f'{params} is not valid YAML at line 4')
+    assert not output.exists()
+
+
+def test_an_unwritable_output_is_one_line(tmp_path):
+    blocker = tmp_path / 'a_file'
+    blocker.write_text('')
+    assert_one_line(run_trial('--output', blocker / 'run'),
+                    f'--output {blocker / "run"} cannot be created: Not a directory')
+    assert sorted(tmp_path.iterdir()) == [blocker]
+
+
+@pytest.mark.parametrize('args, expected', [
+    (('--law', 'fuzzy'), "argument --law: invalid choice: 'fuzzy'"),
+    (('--time-mode', 'foo'), "argument --time-mode: invalid choice: 'foo'"),
+    (('--duration', 'nan'), '--duration must be positive and finite'),
+])
+def test_an_unknown_option_value_is_one_line(tmp_path, args, expected):
+    assert_one_line(run_trial('--output', tmp_path / 'run', *args), expected)
+    assert not (tmp_path / 'run').exists()
+
+
+def test_a_time_mode_the_file_does_not_know_is_one_line(tmp_path):
+    params = changed_config(tmp_path, '/**', time_mode='foo')
+    assert_one_line(run_trial('--params-file', params, '--output', tmp_path / 'run'),
+                    "time_mode 'foo' (section /**) is not a time mode")
+    assert not (tmp_path / 'run').exists()
+
+
+def test_a_time_mode_that_contradicts_a_node_section_is_one_line(tmp_path):
+    params = changed_config(tmp_path, 'hydraulic_plant', time_mode='wall')
+    assert_one_line(
+        run_trial('--params-file', params, '--time-mode', 'lockstep', '--output',
+                  tmp_path / 'run'),
+        "time_mode: wall in the hydraulic_plant section, which contradicts the trial's "
+        'lockstep (from --time-mode)')
+    assert_one_line(run_trial('--params-file', params, '--output', tmp_path / 'run'),
+                    "contradicts the trial's lockstep (from the default)")
+
+
+def test_the_file_time_mode_stands_unless_time_mode_is_given(tmp_path):
+    """The trial's first line names the mode; a node refusing the file ends it (no wait)."""
+    params = changed_config(tmp_path, '/**', time_mode='wall', load_mass=-1.0)
+    completed = run_trial('--params-file', params, '--output', tmp_path / 'file', '--no-report')
+    assert '(wall)' in completed.stdout.splitlines()[0], completed.stdout
+    completed = run_trial('--params-file', params, '--output', tmp_path / 'given',
+                          '--time-mode', 'lockstep', '--no-report')
+    assert '(lockstep)' in completed.stdout.splitlines()[0], completed.stdout
+    written = yaml.safe_load((tmp_path / 'given' / 'params.yaml').read_text())
+    assert written['/**']['ros__parameters']['time_mode'] == 'lockstep'
+
+
+@pytest.mark.parametrize('section, change, node, expected', [
+    ('backstepping_controller', {'backstepping.k1': -5.0}, 'controller',
+     'backstepping.k1 is outside its allowed range'),
+    ('backstepping_controller', {'no_such_gain': 1.0}, 'controller', 'no_such_gain'),
+    ('/**', {'load_mass': 'heavy'}, 'controller', 'load_mass'),
+    ('hydraulic_plant', {'command_timeout': -1.0}, 'plant',
+     'command_timeout is outside its allowed range'),
+])
+def test_a_node_that_refuses_its_parameters_ends_the_trial_at_once(tmp_path, section, change,
+                                                                   node, expected):
+    """Its own line on the console and its exit code (2), not a timeout 30 s later.
+
+    In lockstep the controller starts first: a model value both nodes refuse stops it.
+    """
+    params = changed_config(tmp_path, section, **change)
+    output = tmp_path / 'run'
+    started = time.monotonic()
+    completed = run_trial('--params-file', params, '--output', output, '--no-report')
+    elapsed = time.monotonic() - started
+    assert completed.returncode == 2, (completed.stdout, completed.stderr)
+    last = completed.stderr.strip().splitlines()[-1]
+    assert re.match(r'trial failed: \w+ exited with code 2 while the trial waited for', last), \
+        last
+    assert expected in last and 'Traceback' not in completed.stderr, completed.stderr
+    assert last.startswith(f'trial failed: {node} exited'), last
+    assert 'timed out' not in completed.stderr
+    # The node's start and its refusal take a few seconds; the trial's watch adds at most
+    # EARLY_EXIT_LIMIT, well under the 30 s the match wait would take.
+    assert elapsed < 25.0, elapsed
+
+
+class TimedLines:
+    """The lines of a trial's merged stdout and stderr, each with when it came."""
+
+    def __init__(self, *args):
+        self.process = subprocess.Popen([*TRIAL, *map(str, args)], stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True,
+                                        start_new_session=True)
+        self.lines = []  # (time.monotonic(), line)
+
+    def until(self, text, timeout):
+        """Read until a line holds ``text``; return when it came (fail at the end or timeout)."""
+        def read():
+            line = self.process.stdout.readline()
+            assert line, self.text()
+            self.lines.append((time.monotonic(), line.rstrip('\n')))
+            return text in line
+        wait_for(repr(text), read, timeout, period=0.0, seen=self.text)
+        return self.lines[-1][0]
+
+    def finish(self, timeout):
+        """Read to the end; return the exit code."""
+        rest, _ = self.process.communicate(timeout=timeout)
+        self.lines += [(time.monotonic(), line) for line in rest.splitlines()]
+        return self.process.returncode
+
+    def text(self):
+        return '\n'.join(line for _, line in self.lines)
+
+    def kill(self):
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGKILL)
+            self.process.wait()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_a_plant_killed_mid_trial_ends_it_with_a_report_marked_incomplete(tmp_path):
+    """SIGKILL of the plant: the trial says so within EARLY_EXIT_LIMIT and reports the bag."""
+    output = tmp_path / 'run'
+    trial = TimedLines('--duration', 60, '--output', output, '--no-plots')
+    try:
+        trial.until('simulated in', 300.0)
+        plant = int(re.search(r'started plant \(pid (\d+)\)', trial.text()).group(1))
+        os.kill(plant, signal.SIGKILL)
+        killed = time.monotonic()
+        said = trial.until('plant was killed by SIGKILL during the trial', 30.0)
+        returncode = trial.finish(120.0)
+    finally:
+        trial.kill()
+    assert said - killed < EARLY_EXIT_LIMIT, said - killed
+    assert returncode == 128 + signal.SIGKILL, trial.text()
+    last = trial.lines[-1][1]
+    assert last.startswith('trial failed: plant was killed by SIGKILL during the trial'), last
+    report = json.loads((output / 'report.json').read_text())
+    assert 'plant was killed by SIGKILL' in report['incomplete']
+    assert 'INCOMPLETE: the trial ended early' in trial.text()
+    assert (output / 'bag' / 'metadata.yaml').is_file()
+    with Reader(output / 'bag') as reader:
+        assert reader.message_count > 0
