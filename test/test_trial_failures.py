@@ -8,6 +8,7 @@ its output folder (docs/trial-failures.md has the table these rows come from).
 import json
 import os
 import re
+import resource
 import signal
 import subprocess
 import sys
@@ -198,3 +199,48 @@ def test_a_plant_killed_mid_trial_ends_it_with_a_report_marked_incomplete(tmp_pa
     assert (output / 'bag' / 'metadata.yaml').is_file()
     with Reader(output / 'bag') as reader:
         assert reader.message_count > 0
+
+
+RECORDER = (sys.executable, '-m', 'hydro_backstepping.tools.recorder')
+FILE_SIZE_LIMIT = 3 * 2**20  # [bytes] the bag's third chunk (of 1 MiB) does not fit
+
+
+def test_an_existing_bag_folder_is_one_line(tmp_path):
+    completed = subprocess.run([*RECORDER, '--output', str(tmp_path)], capture_output=True,
+                               text=True, timeout=60.0)
+    assert_one_line(completed, f'recorder: {tmp_path} exists already; give a new bag folder')
+
+
+def limit_file_size():
+    """In the child: files stop growing at FILE_SIZE_LIMIT (Python ignores SIGXFSZ: EFBIG)."""
+    resource.setrlimit(resource.RLIMIT_FSIZE, (FILE_SIZE_LIMIT, FILE_SIZE_LIMIT))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_a_write_error_stops_recorder_and_trial_and_the_bag_reads_back(tmp_path):
+    """The bag cannot grow (a file size limit: EFBIG, as ENOSPC on a full disk).
+
+    The recorder stops at once with one line and exit 1, the bag is finalised up to its last
+    chunk written whole, the trial stops and says why, and reports that bag, incomplete.
+    """
+    output = tmp_path / 'run'
+    completed = subprocess.run([*TRIAL, '--duration', '60', '--output', str(output),
+                                '--no-plots'], capture_output=True, text=True, timeout=380.0,
+                               preexec_fn=limit_file_size)
+    last = completed.stderr.strip().splitlines()[-1]
+    assert completed.returncode == 1, (completed.stdout, completed.stderr)
+    assert last.startswith('trial failed: recorder exited with code 1 during the trial: '
+                           f'recorder: writing the bag {output / "bag"} failed: File too '
+                           'large'), last
+    recorder_log = (output / 'logs' / 'recorder.log').read_text().strip().splitlines()
+    assert recorder_log[-1].startswith('recorder: writing the bag'), recorder_log[-3:]
+    assert 'Traceback' not in '\n'.join(recorder_log)
+    summary = json.loads(recorder_log[-2])
+    with Reader(output / 'bag') as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert sum(1 for _ in reader.messages()) == reader.message_count > 0
+    assert counts == summary['counts']
+    report = json.loads((output / 'report.json').read_text())
+    assert 'writing the bag' in report['incomplete']
+    assert report['offline_twin']['max_force_difference'] == 0.0

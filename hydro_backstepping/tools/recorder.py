@@ -38,6 +38,10 @@ Ending: on SIGINT or SIGTERM (or after ``--duration``) the recorder takes what i
 subscriptions still hold until no message came for ``DRAIN_QUIET`` s, writes the queue and
 closes the bag (MCAP summary, metadata.yaml); every message a reliable publisher saw
 acknowledged is in the bag.
+A write that fails (disk full, permissions, a file size limit) stops the recording at once:
+the file is cut back to its last chunk written whole, the bag is finalised with what that
+holds (summary, metadata.yaml), and the recorder prints one line naming the cause and exits
+1.  A bag folder that exists or cannot be created: one line, exit 2.
 After SIGKILL the .mcap file holds every chunk completed so far (the writer closes a chunk
 per MiB, about a second of the trial topics) but no summary and no metadata.yaml: the
 ``mcap`` stream reader reads those chunks, and ``ros2 bag reindex BAG`` recreates
@@ -45,10 +49,13 @@ metadata.yaml on a Jazzy install; the chunk being filled is lost.
 """
 
 import argparse
+from collections import defaultdict
 import importlib
+from io import BytesIO
 import json
 from pathlib import Path
 import queue
+import sys
 import threading
 import time
 
@@ -64,7 +71,8 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.storage_mcap import PendingChunk
 from rosbags.typesys import Stores, get_typestore
 
 from hydro_backstepping.nodes import cdr
@@ -111,8 +119,19 @@ def bag_qos(profile):
                profile.avoid_ros_namespace_conventions)
 
 
+class BagWriteError(RuntimeError):
+    """The bag cannot be created or written: the message names the path and the cause."""
+
+
 class BagWriter:
     """A rosbag2 MCAP bag written from a queue by its own thread; ``put`` never blocks.
+
+    A write that fails (disk full, permissions, a file size limit) stops the writing at once:
+    ``failed`` is set and ``error`` holds the OSError.  ``close`` then finalises the bag up to
+    the last chunk written whole: the file is cut back to its end (which also gives back the
+    space the failed chunk took), and the MCAP summary and metadata.yaml list what it holds.
+    This reaches into rosbags' MCAP writer (its file, chunk index and counters), pinned in
+    requirements.txt.
 
     Parameters
     ----------
@@ -120,17 +139,32 @@ class BagWriter:
         Bag directory to create (must not exist).
     custom_data : dict of str to str
         Written into metadata.yaml and the MCAP metadata record.
+
+    Raises
+    ------
+    BagWriteError
+        When ``path`` exists or cannot be created.
     """
 
     def __init__(self, path, custom_data=None):
-        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        for key, value in (custom_data or {}).items():
-            self._writer.set_custom_data(key, value)
-        self._writer.open()
+        try:
+            self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+            for key, value in (custom_data or {}).items():
+                self._writer.set_custom_data(key, value)
+            self._writer.open()
+        except WriterError:
+            raise BagWriteError(f'{path} exists already; give a new bag folder') from None
+        except OSError as error:
+            raise BagWriteError(f'{path} cannot be created: {error.strerror}') from None
+        self.path = Path(path)
+        self._mcap_path = self._writer.storage.path
         self._lock = threading.Lock()
         self._queue = queue.SimpleQueue()
         self._stop = threading.Event()
+        self.failed = threading.Event()
+        self.error = None  # the OSError that stopped the writing
         self.peak_backlog = 0
+        self._complete = self._written_whole()
         self._thread = threading.Thread(target=self._write_queued, name='bag writer')
         self._thread.start()
 
@@ -143,14 +177,28 @@ class BagWriter:
 
     def put(self, connection, timestamp, data):
         """Queue one serialized message with its receive time [ns since the epoch]."""
-        self._queue.put((connection, timestamp, data))
+        if not self.failed.is_set():
+            self._queue.put((connection, timestamp, data))
 
     def counts(self):
         """Messages written so far per topic."""
         with self._lock:
             return {c.topic: self._writer.counts[c.id] for c in self._writer.connections}
 
+    def _written_whole(self):
+        """Flush the file; return what the bag holds now that its chunks are on disk.
+
+        (file offset, chunks, messages per connection, per channel, first and last times).
+        """
+        storage = self._writer.storage
+        storage.bio.flush()
+        return (storage.bio.tell(), len(storage.chunks), dict(self._writer.counts),
+                dict(storage.channel_stats),
+                self._writer.min_timestamp, self._writer.max_timestamp,
+                storage.message_start_time, storage.message_end_time)
+
     def _write_queued(self):
+        storage = self._writer.storage
         while True:
             try:
                 item = self._queue.get(timeout=WRITER_POLL)
@@ -160,13 +208,60 @@ class BagWriter:
                 continue
             self.peak_backlog = max(self.peak_backlog, self._queue.qsize() + 1)
             with self._lock:
-                self._writer.write(*item)
+                chunks = len(storage.chunks)
+                try:
+                    self._writer.write(*item)
+                    if len(storage.chunks) > chunks:  # a chunk went to the file: flush it
+                        self._complete = self._written_whole()
+                except OSError as error:
+                    self.error = error
+                    self.failed.set()
+                    return
+
+    def failure(self):
+        """One line: what failed writing the bag, and what it holds."""
+        error = self.error
+        return (f'writing the bag {self.path} failed: {error.strerror or error} '
+                f'({error.filename or self._mcap_path}); recording stopped at once; '
+                f'the bag holds the {sum(self._complete[2].values())} messages of its chunks '
+                f'written whole')
+
+    def _cut_back(self):
+        """After a failed write: the file and the counters as they were after the last chunk."""
+        storage = self._writer.storage
+        (offset, chunks, counts, stats, self._writer.min_timestamp, self._writer.max_timestamp,
+         storage.message_start_time, storage.message_end_time) = self._complete
+        del storage.chunks[chunks:]
+        self._writer.counts.update(counts)
+        storage.channel_stats.update(stats)
+        try:
+            storage.bio.close()  # its buffer holds part of the failed chunk: dropped
+        except OSError:
+            pass
+        storage.bio = open(storage.path, 'r+b')  # noqa: SIM115 (the MCAP writer closes it)
+        storage.bio.truncate(offset)
+        storage.bio.seek(offset)
+        storage.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
 
     def close(self):
-        """Write what is queued, then the MCAP summary and metadata.yaml."""
+        """Write what is queued (unless a write failed), then the MCAP summary and metadata.
+
+        Raises
+        ------
+        BagWriteError
+            When even the bag's summary cannot be written.
+        """
         self._stop.set()
         self._thread.join()
-        self._writer.close()
+        try:
+            if self.error is not None:
+                self._cut_back()
+            self._writer.close()
+        except OSError as error:
+            raise BagWriteError(f'the bag {self.path} could not be finalised: '
+                                f'{error.strerror or error}; its chunks written whole stay in '
+                                f'the .mcap file (ros2 bag reindex recreates metadata.yaml)'
+                                ) from None
 
 
 class LostMessages:
@@ -350,7 +445,10 @@ def message_class(msgtype):
 
 
 def main(args=None):
-    """Record until SIGINT/SIGTERM or ``--duration``, then print the per-topic counts."""
+    """Record until SIGINT/SIGTERM or ``--duration``, then print the per-topic counts.
+
+    Returns the exit code: 0, 1 when writing the bag failed, 2 when it cannot be created.
+    """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--output', '-o', type=Path, required=True,
                         help='bag directory to create (must not exist)')
@@ -363,21 +461,33 @@ def main(args=None):
     options, ros_args = parser.parse_known_args(args)
     custom_data = {}
     if options.params_file is not None:
-        custom_data[CUSTOM_DATA_PARAMETERS] = options.params_file.read_text()
-    with ros_context(ros_args) as stop:
+        try:
+            custom_data[CUSTOM_DATA_PARAMETERS] = options.params_file.read_text()
+        except OSError as error:
+            parser.exit(2, f'recorder: --params-file {options.params_file}: {error.strerror}\n')
+    try:
         bag = BagWriter(options.output, custom_data)
+    except BagWriteError as error:
+        parser.exit(2, f'recorder: {error}\n')
+    finalised = None
+    with ros_context(ros_args) as stop:
         recorder = Recorder(bag, simulated_time=options.simulated_time)
         executor = plain_executor(recorder)
         started = time.monotonic()
         try:
             print(f'recording {len(TRIAL_TOPICS)} topics into {options.output}', flush=True)
-            spin_until(executor, stop, None if options.duration is None
-                       else lambda: time.monotonic() - started >= options.duration)
+            spin_until(executor, stop, lambda: bag.failed.is_set() or (
+                options.duration is not None
+                and time.monotonic() - started >= options.duration))
             elapsed = time.monotonic() - started
-            drain(executor, recorder)
+            if not bag.failed.is_set():
+                drain(executor, recorder)
         finally:
             recorder.add_silent_topics()
-            bag.close()
+            try:
+                bag.close()
+            except BagWriteError as error:
+                finalised = error
             lost = recorder.lost_messages()
             executor.shutdown(timeout_sec=1.0)
             recorder.destroy_node()
@@ -387,7 +497,15 @@ def main(args=None):
         'mean_callback_us': round(1e6 * recorder.callback_time
                                   / max(recorder.callback_count, 1), 2)}
     print(json.dumps(summary), flush=True)
+    if bag.error is not None:
+        print(f'recorder: {bag.failure()}' + (f'; {finalised}' if finalised else ''),
+              file=sys.stderr, flush=True)
+        return 1
+    if finalised is not None:
+        print(f'recorder: {finalised}', file=sys.stderr, flush=True)
+        return 1
+    return 0
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
