@@ -69,6 +69,51 @@ def test_a_control_tick_waits_for_the_answer_stamped_with_it():
     assert (lock.answers, lock.ignored_answers) == (1, 2)
 
 
+@pytest.mark.parametrize('control_every', [1, 3])
+def test_with_an_end_tick_the_plant_publishes_exactly_that_many_ticks_and_then_waits(
+        control_every):
+    """Ticks 0 .. end - 1 go out; at the end the plant neither waits, resends nor runs free."""
+    lock = Lockstep(PERIOD_NS, control_every, timeout=2.0, resend_after=0.5, end_tick=7)
+    published = []
+    while not lock.finished:
+        lock.published(wall=0.0)
+        published.append(lock.tick)
+        if lock.awaiting:
+            assert lock.answer(lock.time_ns) == TAKE
+        lock.advanced()
+    assert published == list(range(7))
+    assert lock.answers == len(range(0, 7, control_every))
+    assert [lock.poll(wall) for wall in (0.6, 3.0, 100.0)] == [WAIT] * 3
+    assert not lock.free_running and lock.resends == 0
+    with pytest.raises(ValueError, match='end_tick must be >= 1'):
+        Lockstep(PERIOD_NS, 1, timeout=2.0, resend_after=0.5, end_tick=0)
+
+
+def test_the_plant_runs_no_further_than_the_window_ahead_of_the_recorder():
+    """Each answered tick advances only while the next is within the window of the recorder."""
+    lock = Lockstep(PERIOD_NS, 1, timeout=2.0, resend_after=0.5, recorder_window=3)
+
+    def publish_while_allowed():
+        while True:
+            lock.published(wall=0.0)
+            published.append(lock.tick)
+            assert lock.answer(lock.time_ns) == TAKE
+            if lock.recorder_behind():
+                return
+            lock.advanced()
+
+    published = []
+    publish_while_allowed()
+    assert published == [0, 1, 2]  # nothing confirmed yet: ticks 0 .. window - 1
+    assert [lock.poll(wall) for wall in (0.6, 3.0, 100.0)] == [WAIT] * 3  # no resend, no free run
+    lock.recorded(PERIOD_NS)  # tick 1 taken: ticks up to 4 may go out
+    lock.recorded(0)  # an older confirmation changes nothing
+    assert (lock.confirmed, lock.recorder_behind()) == (1, False)
+    lock.advanced()
+    publish_while_allowed()
+    assert published == [0, 1, 2, 3, 4]
+
+
 def test_ticks_between_control_ticks_do_not_wait():
     lock = Lockstep(PERIOD_NS, control_every=2, timeout=2.0, resend_after=0.5)
     waits = []
@@ -425,7 +470,7 @@ def run_trial(folder, name, *arguments):
 
 @pytest.fixture(scope='module')
 def lockstep_trials(tmp_path_factory):
-    """Run the default law beside two CPU hogs and the PID law on a quiet machine."""
+    """Run the default law beside two CPU hogs and again without, and the PID law."""
     folder = tmp_path_factory.mktemp('lockstep')
     hogs = busy_loops(2)
     try:
@@ -434,19 +479,43 @@ def lockstep_trials(tmp_path_factory):
         for hog in hogs:
             hog.kill()
     return {'backstepping-beside-two-cpu-hogs': loaded,
+            'backstepping': run_trial(folder, 'quiet'),
             'pid': run_trial(folder, 'pid', '--law', 'pid')}
+
+
+# What the machine's speed decides: wall-clock measurements, and the diagnostics (wall rate).
+MACHINE_SECTIONS = ('timing', 'plant', 'controller', 'real_time_factor', 'bag')
 
 
 @pytest.mark.dds
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-@pytest.mark.parametrize('which', ['backstepping-beside-two-cpu-hogs', 'pid'])
+def test_two_lockstep_trials_of_one_configuration_are_the_same_run(lockstep_trials):
+    """Beside two CPU hogs or not: the same steps, statuses and report, bit for bit."""
+    (loaded, loaded_record), (quiet, quiet_record) = (
+        lockstep_trials['backstepping-beside-two-cpu-hogs'], lockstep_trials['backstepping'])
+    assert loaded['offline_twin']['steps'] == quiet['offline_twin']['steps'] \
+        == 1000 * TRIAL_SECONDS
+    assert set(loaded_record.status) == set(quiet_record.status)
+    for name, column in loaded_record.status.items():
+        if name not in ('compute_time', 'sensor_latency'):  # measured on the wall clock
+            assert np.array_equal(column, quiet_record.status[name], equal_nan=True), name
+    for report in loaded, quiet:
+        del report['messages']['diagnostics']
+    assert {key: value for key, value in loaded.items() if key not in MACHINE_SECTIONS} == \
+        {key: value for key, value in quiet.items() if key not in MACHINE_SECTIONS}
+
+
+@pytest.mark.dds
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+@pytest.mark.parametrize('which', ['backstepping-beside-two-cpu-hogs', 'backstepping', 'pid'])
 def test_a_lockstep_trial_equals_its_offline_twin_bit_for_bit(lockstep_trials, which):
     """The twin is offline: two CPU hogs beside the trial change nothing but the wall time."""
     report, record = lockstep_trials[which]
     assert report['time_mode'] == 'lockstep'
     twin = report['offline_twin']
-    assert twin['steps'] >= 1000 * TRIAL_SECONDS
+    assert twin['steps'] == 1000 * TRIAL_SECONDS
     assert twin['max_force_difference'] == 0.0
     assert twin['max_error_difference'] == 0.0
     assert_complete(record, 1000 * TRIAL_SECONDS)
@@ -591,6 +660,52 @@ def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
     report = json.loads((output / 'report.json').read_text())
     assert report['offline_twin']['max_force_difference'] == 0.0
     assert_complete(read_bag(output / 'bag'), 8000)
+
+
+RECORDER_STOP = 30.0  # [s] longer than the publishers' 5 s of simulated history takes to
+# overflow at any rate this machine runs the loop at (the samples lost before the recorder
+# was part of the lock)
+WINDOW_SLACK = 0.5  # [s] simulated: what the recorder may lag at the moment it is stopped
+
+
+def simulated_times(text):
+    """Return the simulated times [s] of the trial's progress lines."""
+    return [float(value) for value in re.findall(r'^\s*([\d.]+) s simulated in', text, re.M)]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_a_recorder_stopped_for_30_s_stalls_the_plant_and_loses_nothing(node_process, tmp_path):
+    """SIGSTOP of the recorder for RECORDER_STOP: the plant holds within its window, resumes.
+
+    The loop runs at most ``lockstep_recorder_window`` (0.5 s) of simulated time beyond what
+    the recorder confirmed before it stopped; every tick is in the bag, the twin is exact, the
+    recorder reports nothing lost and the trial passes.
+    """
+    output = tmp_path / 'run'
+    trial = node_process('hydro_backstepping.tools.trial', '--duration', 6, '--output', output,
+                         '--no-plots', name='trial', env=UDP_LOOPBACK_ENV)
+    wait_for('the first progress line', lambda: ' simulated in ' in trial.stdout_path.read_text()
+             or trial.poll() is not None, 240.0)
+    assert trial.poll() is None, trial.output()
+    recorder = int(re.search(r'started recorder \(pid (\d+)\)',
+                             trial.stdout_path.read_text()).group(1))
+    os.kill(recorder, signal.SIGSTOP)
+    try:
+        at_stop = simulated_times(trial.stdout_path.read_text())[-1]
+        time.sleep(RECORDER_STOP)
+        during = simulated_times(trial.stdout_path.read_text())[-1]
+    finally:
+        os.kill(recorder, signal.SIGCONT)
+    assert during - at_stop <= 0.5 + WINDOW_SLACK + 1.0, (at_stop, during)  # + a progress line
+    assert trial.process.wait(600.0) == 0, trial.output()
+    report = json.loads((output / 'report.json').read_text())
+    assert report['offline_twin']['max_force_difference'] == 0.0
+    assert_complete(read_bag(output / 'bag'), 6000)
+    summary = json.loads((output / 'logs' / 'recorder.log').read_text().strip().splitlines()[-1])
+    assert not {topic: lost for topic, lost in summary['lost'].items()
+                if topic != '/diagnostics'}, summary['lost']
+    assert 'waiting' in (output / 'logs' / 'plant.log').read_text()
 
 
 # Wall mode: a machine that cannot hold the rate says so --------------------------------------

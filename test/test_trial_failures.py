@@ -21,6 +21,7 @@ import yaml
 from hydro_backstepping.tools.share import config_file
 
 from support.polling import wait_for
+from support.services import set_parameter
 
 pytestmark = pytest.mark.dds  # every test starts the trial as a process
 TRIAL = (sys.executable, '-m', 'hydro_backstepping.tools.trial')
@@ -244,3 +245,66 @@ def test_a_write_error_stops_recorder_and_trial_and_the_bag_reads_back(tmp_path)
     report = json.loads((output / 'report.json').read_text())
     assert 'writing the bag' in report['incomplete']
     assert report['offline_twin']['max_force_difference'] == 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_the_twin_replays_every_runtime_change_and_flags_a_jump_of_x_d(ros_node, tmp_path):
+    """``backstepping.k1`` and ``reference.amplitude`` set mid-trial: the twin stays exact.
+
+    The twin applies each change after the control step the controller applied it after
+    (controller/settings), so it differs by 0 N and 0 m; the amplitude change moves x_d at
+    once, which the report flags with its size.
+    """
+    output = tmp_path / 'run'
+    trial = TimedLines('--duration', 4, '--output', output, '--no-plots')
+    try:
+        trial.until('simulated in', 300.0)
+        assert set_parameter(ros_node, 'backstepping.k1', 6000.0).successful
+        trial.until('simulated in', 60.0)
+        assert set_parameter(ros_node, 'reference.amplitude', 0.03).successful
+        returncode = trial.finish(300.0)
+    finally:
+        trial.kill()
+    assert returncode == 0, trial.text()
+    report = json.loads((output / 'report.json').read_text())
+    changes = report['settings']['changes']
+    assert [list(change['parameters']) for change in changes] == [
+        ['backstepping.k1'], ['reference.amplitude']]
+    twin = report['offline_twin']
+    assert (twin['max_force_difference'], twin['max_error_difference']) == (0.0, 0.0), twin
+    (k1_time, k1_jump), (amplitude_time, amplitude_jump) = twin['reference_jumps']
+    assert (k1_time, k1_jump) == (changes[0]['time'], 0.0)
+    assert amplitude_time == changes[1]['time'] and abs(amplitude_jump) > 1e-4
+    assert any(flag.startswith(f'the runtime change at {amplitude_time:.3f} s made the '
+                               f'reference x_d jump') for flag in report['flags']), \
+        report['flags']
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_a_wall_trial_that_lost_samples_says_so_last_and_in_its_exit_code(tmp_path):
+    """The recorder stopped 2 s in wall mode: its publishers keep 10 samples, so it loses.
+
+    The report shows the recorder's lost counts and the ticks missing from every topic, and
+    the trial ends with a line saying what was lost, exit code 3.
+    """
+    output = tmp_path / 'run'
+    trial = TimedLines('--duration', 8, '--time-mode', 'wall', '--output', output,
+                       '--no-plots')
+    try:
+        trial.until(' Hz, ', 300.0)  # the first progress line of a wall trial
+        recorder = int(re.search(r'started recorder \(pid (\d+)\)', trial.text()).group(1))
+        os.kill(recorder, signal.SIGSTOP)
+        time.sleep(2.0)
+        os.kill(recorder, signal.SIGCONT)
+        returncode = trial.finish(300.0)
+    finally:
+        trial.kill()
+    assert returncode == 3, trial.text()
+    last = trial.lines[-1][1]
+    assert last.startswith('trial lost samples: ') and 'lost by the middleware' in last, last
+    report = json.loads((output / 'report.json').read_text())
+    assert sum(report['recorder_lost'].values()) > 0, report['recorder_lost']
+    assert report['ticks']['expected'] == 8000
+    assert any(line.startswith('ticks: 8000 expected, ') for _, line in trial.lines)

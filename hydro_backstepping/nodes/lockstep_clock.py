@@ -4,7 +4,9 @@
 :class:`LockstepClock` wires it to the node: it starts at t = 0 once a controller is there and
 the sensor readers matched, publishes ``/clock`` with each tick, takes the stamped commands on
 ``solenoid/force_command_stamped``, resends an unanswered tick and runs free on a steady-clock
-timer while no controller answers.
+timer while no controller answers.  While a recorder publishes ``recorder/confirmed``, the plant
+holds before any tick beyond the recorder's window, and goes on when the recorder confirms more
+(or says it is done).
 """
 
 import math
@@ -22,6 +24,12 @@ from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE
 
 START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
+END_MESSAGE = 'lockstep: the end is reached'  # logged once when the plant reaches its end tick
+# A recorder that ends publishes this as its last confirmation: it is no part of the lock any
+# more.  One that vanishes without it (SIGKILL, or stopped past its participant lease) still is.
+RECORDER_DONE_NS = (2**31 - 1) * 1_000_000_000
+RECORDER_WAIT_WARNING = 5.0  # [s] of wall time held for the recorder before a warning (then
+# every LOG_THROTTLE)
 
 
 class LockstepClock:
@@ -62,6 +70,9 @@ class LockstepClock:
         self._stamped_commands = node.create_subscription(
             JointState, topics.FORCE_COMMAND_STAMPED.name, self._on_stamped_command,
             LOCKSTEP_READER_QOS, raw=True)
+        self._held_since = None  # steady time [s] the plant began to wait for the recorder
+        self._confirmations = node.create_subscription(
+            ClockMessage, topics.RECORDER_CONFIRMED.name, self._on_confirmed, CLOCK_QOS)
         node.create_timer(LOCKSTEP_POLL, self._poll, clock=steady)
         self._free_run_timer = node.create_timer(period, self._free_run_tick, clock=steady)
         self._free_run_timer.cancel()  # runs only while no controller answers
@@ -89,10 +100,35 @@ class LockstepClock:
             else:
                 self._advance_lockstep()
 
-    def _advance_lockstep(self):
-        """Integrate and publish sensor ticks until one waits for its command."""
+    def _on_confirmed(self, msg):
+        """Note the tick a recorder confirmed; go on if the plant waited for it."""
+        self.lock.recorded(Time.from_msg(msg.clock).nanoseconds)
+        if self._held_since is not None and not self.lock.recorder_behind():
+            self._held_since = None
+            self._advance_lockstep()
+
+    def _held_for_recorder(self):
+        """Whether the next tick must wait for a recorder: one is part of the lock, and behind.
+
+        Part of the lock from when it is matched or has confirmed a tick, until it says it is
+        done (``RECORDER_DONE_NS``): a recorder stopped longer than its participant lease is no
+        longer matched, yet it holds samples the plant must not run past.
+        """
         lock = self.lock
-        while self._advance_one():
+        if not lock.recorder_behind() or (
+                lock.confirmed < 0 and self._confirmations.get_publisher_count() == 0):
+            self._held_since = None
+            return False
+        self._held_since = self._held_since or time.monotonic()
+        return True
+
+    def _advance_lockstep(self):
+        """Integrate and publish sensor ticks until one waits for its command or the recorder."""
+        lock = self.lock
+        while not self._held_for_recorder() and self._advance_one():
+            if lock.finished:
+                self._finish()
+                return
             self._publish_tick()
             if lock.awaiting or lock.free_running:
                 return
@@ -120,6 +156,9 @@ class LockstepClock:
                 self.started = True
                 self._publish_tick()
             return
+        if self._held_since is not None:
+            self._poll_recorder()
+            return
         action = lock.poll(time.monotonic())
         if action == RESEND:
             self._publish_tick(resend=True)
@@ -130,12 +169,38 @@ class LockstepClock:
                 f'answers (timeout {lock.timeouts})', throttle_duration_sec=LOG_THROTTLE)
             self._free_run_timer.reset()
 
+    def _poll_recorder(self):
+        """While held for the recorder: go on once it is done; warn when it takes long."""
+        if not self._held_for_recorder():
+            self._advance_lockstep()
+            return
+        waited = time.monotonic() - self._held_since
+        if waited > RECORDER_WAIT_WARNING:
+            lock = self.lock
+            self._node.get_logger().warning(
+                f'lockstep: waiting {waited:.0f} s for the recorder, which confirmed t = '
+                f'{seconds(max(lock.confirmed, 0) * lock.sensor_period_ns):.3f} s; the plant '
+                f'holds at t = {seconds(lock.time_ns):.3f} s', throttle_duration_sec=LOG_THROTTLE)
+
     def _free_run_tick(self):
         """One sensor period on the steady clock while no controller answers."""
         if not self.lock.free_running:
             self._free_run_timer.cancel()
+        elif self._held_for_recorder():
+            return
         elif self._advance_one():
-            self._publish_tick()
+            if self.lock.finished:
+                self._free_run_timer.cancel()
+                self._finish()
+            else:
+                self._publish_tick()
+
+    def _finish(self):
+        """Log that the end tick is reached (once: nothing is published or advanced from here)."""
+        lock = self.lock
+        self._node.get_logger().info(
+            f'{END_MESSAGE}: t = {seconds(lock.time_ns):.6f} s after {lock.tick} sensor ticks, '
+            f'{lock.answers} commands taken; the plant holds')
 
     def _ready_to_start(self):
         """Whether a controller is there and every sensor reader the graph knows has matched.

@@ -15,7 +15,8 @@ so simulated time keeps up with the steady clock.
 publishes ``/clock`` and samples stamped with simulated time, and advances a control tick only
 once the stamped command that answers it arrived on ``solenoid/force_command_stamped``; plain
 Float64 commands are not taken in lockstep.  No answer within ``lockstep_timeout`` of wall
-time: it runs free under the watchdog until a controller answers again.
+time: it runs free under the watchdog until a controller answers again.  With
+``lockstep_duration`` it stops at that simulated time (a trial's exact length).
 """
 
 import argparse
@@ -77,6 +78,14 @@ NODE_SPECS = (
     ParameterSpec('lockstep_timeout', 10.0, 's', (0.05, 3600.0),
                   'Lockstep: wall time without the awaited command after which the plant runs '
                   'free under the watchdog until a controller answers again.', True),
+    ParameterSpec('lockstep_duration', 0.0, 's', (0.0, 1.0e9),
+                  'Lockstep: simulated time at which the plant stops advancing (it publishes '
+                  'duration x sensor_rate ticks, t = 0 to duration - one period, and holds); '
+                  '0 runs until the node is stopped.', True),
+    ParameterSpec('lockstep_recorder_window', 0.5, 's', (0.01, 4.0),
+                  'Lockstep: how far in simulated time the plant may run ahead of the newest '
+                  'tick a recorder confirmed on recorder/confirmed (within the 5 s its '
+                  'publishers keep for repairs); it waits for a recorder that lags more.', True),
 )
 PRESSURE_RANGE = (-1.0e5, 1.0e8)
 
@@ -159,7 +168,10 @@ class PlantNode(Node):
         if clock.lockstep:
             self._lockstep = LockstepClock(
                 self, Lockstep(self._period_ns, clock.control_every,
-                               settings['lockstep_timeout'], LOCKSTEP_RESEND),
+                               settings['lockstep_timeout'], LOCKSTEP_RESEND,
+                               round(settings['lockstep_duration'] / self._period) or None,
+                               max(1, round(settings['lockstep_recorder_window']
+                                            / self._period))),
                 self._steady, self._period, self._sensor_publishers, self._lockstep_period,
                 self._publish_samples, self._receive)
         else:

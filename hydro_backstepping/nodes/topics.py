@@ -46,6 +46,10 @@ FORCE_COMMAND_STAMPED = Topic(
 CLOCK = Topic(
     '/clock', 'rosgraph_msgs/msg/Clock', (PLANT_NODE,),
     'lockstep only: the simulated time of the newest sensor tick')
+RECORDER_CONFIRMED = Topic(
+    'recorder/confirmed', 'rosgraph_msgs/msg/Clock', ('trial_recorder',),
+    'lockstep only: the newest sensor tick the recorder has taken on every stamped sensor '
+    'topic; the plant runs at most lockstep_recorder_window ahead of it')
 CONTROLLER_STATUS = Topic(
     'controller/status', 'std_msgs/msg/Float64MultiArray', (CONTROLLER_NODE,),
     'one control step: layout.dim[0].label holds the comma-separated field names')
@@ -65,3 +69,6 @@ TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, CONTROLLER_SETTINGS, DIAGNO
 STREAMING_TOPICS = tuple(topic for topic in TRIAL_TOPICS if topic != CONTROLLER_SETTINGS)
 
 CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.core.parameters'  # rosbag2 custom_data key
+# The recorder's count of messages the middleware reported lost, per topic, as JSON.
+CUSTOM_DATA_LOST = 'hydro_backstepping.recorder.lost'
+

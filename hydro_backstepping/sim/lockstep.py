@@ -20,6 +20,18 @@ handshake survives lost, late and repeated messages:
   under the command gate's watchdog (which counts simulated time), until a controller answers
   again; then it waits for the answer to its newest tick and the lockstep goes on.
 
+With an end (``end_tick``, a trial of a set duration) the plant stops once it has integrated
+up to that tick: it publishes ticks 0 to ``end_tick`` - 1 and no more, so a trial of D seconds
+at rate R has exactly D x R sensor ticks on every machine, and two runs of one configuration
+are the same run.
+
+A recorder is part of the lock too: it confirms the newest tick it has taken
+(``recorded``), and while one is there the plant publishes no tick more than
+``recorder_window`` ticks ahead of that.  A recorder that stalls, for however long, stalls the
+plant instead of losing samples that its publishers' history (``qos.LOCKSTEP_QOS``) no longer
+holds; while it waits for the recorder the plant awaits no answer, so it neither resends nor
+runs free.
+
 Before the first answer the plant waits at t = 0 however long it takes: a simulator paused
 until its controller is there.  A stall of the whole loop longer than ``timeout`` (a stopped
 process that holds a shared-memory port's lock can block its peers' ``publish()``) also makes
@@ -45,6 +57,10 @@ class Lockstep:
         Wall time [s] without the awaited answer after which the plant runs free.
     resend_after : float
         Wall time [s] after which the samples of an unanswered tick are sent again.
+    end_tick : int, optional
+        The tick the plant stops at (not published); None runs without end.
+    recorder_window : int
+        Ticks the plant may publish beyond the newest one a recorder confirmed.
 
     Attributes
     ----------
@@ -59,9 +75,17 @@ class Lockstep:
         run free, resends of a tick's samples.
     """
 
-    def __init__(self, sensor_period_ns, control_every, timeout, resend_after):
+    def __init__(self, sensor_period_ns, control_every, timeout, resend_after, end_tick=None,
+                 recorder_window=500):
         if control_every < 1:
             raise ValueError(f'control_every must be >= 1, got {control_every!r}')
+        if end_tick is not None and end_tick < 1:
+            raise ValueError(f'end_tick must be >= 1, got {end_tick!r}')
+        if recorder_window < 1:
+            raise ValueError(f'recorder_window must be >= 1, got {recorder_window!r}')
+        self.end_tick = end_tick
+        self.recorder_window = recorder_window
+        self.confirmed = -1  # the newest tick a recorder confirmed
         self.sensor_period_ns = sensor_period_ns
         self.control_every = control_every
         self.timeout = timeout
@@ -75,6 +99,19 @@ class Lockstep:
         self.resends = 0
         self._published_at = None  # wall time [s] the awaited tick was first published
         self._sent_at = None  # wall time [s] its samples were last sent
+
+    def recorded(self, stamp_ns):
+        """Record that a recorder has taken every sample up to the tick stamped ``stamp_ns``."""
+        self.confirmed = max(self.confirmed, stamp_ns // self.sensor_period_ns)
+
+    def recorder_behind(self):
+        """Whether the next tick would be more than the window ahead of the recorder."""
+        return self.tick + 1 - self.confirmed > self.recorder_window
+
+    @property
+    def finished(self):
+        """Whether the plant has reached its end tick: it publishes and advances no more."""
+        return self.end_tick is not None and self.tick >= self.end_tick
 
     @property
     def time_ns(self):
@@ -117,6 +154,8 @@ class Lockstep:
 
     def poll(self, wall):
         """Say what the plant should do at wall time ``wall`` [s]: WAIT, RESEND or RUN_FREE."""
+        if self.finished:
+            return WAIT
         if self.free_running:
             return RUN_FREE
         if not self.awaiting:

@@ -31,8 +31,15 @@ samples.  Stopped while it holds its port's lock, it makes the publishers wait i
 plant published nothing for the whole pause in 2 of 23 pauses (README, "Topics over UDP
 loopback").
 
+``--simulated-time`` (a lockstep trial) also makes the recorder part of the lock: it confirms
+on ``recorder/confirmed`` the newest tick it has taken on every stamped sensor topic (every
+``CONFIRM_EVERY`` of simulated time), and the plant does not run more than
+``lockstep_recorder_window`` ahead of that.  Stopped, however long, it stalls the plant and
+loses nothing.
+
 ``--params-file`` stores the parameter file of the trial in the bag's ``custom_data``
-(key ``CUSTOM_DATA_PARAMETERS``), so the report knows the gains the nodes ran with.
+(key ``CUSTOM_DATA_PARAMETERS``), so the report knows the gains the nodes ran with; the lost
+counts go there too at the end (``CUSTOM_DATA_LOST``), so the report shows them.
 
 Ending: on SIGINT or SIGTERM (or after ``--duration``) the recorder takes what its
 subscriptions still hold until no message came for ``DRAIN_QUIET`` s, writes the queue and
@@ -59,10 +66,12 @@ import sys
 import threading
 import time
 
+import rclpy
 from rclpy.event_handler import QoSSubscriptionEventType, SubscriptionEventCallbacks
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -74,16 +83,29 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.storage_mcap import PendingChunk
 from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock as ClockMessage
 
 from hydro_backstepping.nodes import cdr
-from hydro_backstepping.nodes.executors import plain_executor, ros_context, spin_until
+from hydro_backstepping.nodes.executors import (
+    plain_executor,
+    ros_context,
+    spin_until,
+    wait_for_acks,
+)
+from hydro_backstepping.nodes.lockstep_clock import RECORDER_DONE_NS
+from hydro_backstepping.nodes.qos import CLOCK_QOS
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_SETTINGS,
+    CUSTOM_DATA_LOST,
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
+    RECORDER_CONFIRMED,
+    STAMPED_SENSORS,
     TRIAL_TOPICS,
 )
 
+CONFIRM_EVERY = 20_000_000  # [ns] of simulated time between two recorder/confirmed messages
+RELEASE_WAIT = 1.0  # [s] at the end, for the plant to take the recorder's last confirmation
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
 LOST_POLL = 1.0  # [s] how often the middleware's counts of lost messages are read
 SUBSCRIPTION_HISTORY = 20000  # samples per topic held until the executor takes them
@@ -243,6 +265,10 @@ class BagWriter:
         storage.bio.seek(offset)
         storage.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
 
+    def set_custom_data(self, key, value):
+        """Set ``custom_data[key]`` of metadata.yaml (before ``close``)."""
+        self._writer.set_custom_data(key, value)
+
     def close(self):
         """Write what is queued (unless a write failed), then the MCAP summary and metadata.
 
@@ -320,6 +346,15 @@ class Recorder(Node):
         self._incompatible = set()
         for name in self._topics:
             self._subscribe(name, ReliabilityPolicy.RELIABLE)
+        # Simulated time: the plant holds before running further than its window ahead of
+        # what this recorder confirms (sim.lockstep), so a stalled recorder loses nothing.
+        self._confirmed_publisher = None
+        self._newest_stamps = {}  # [ns] the newest stamp taken on each stamped sensor topic
+        self._confirmed = -1  # [ns] the newest tick confirmed
+        if simulated_time:
+            self._confirmed_publisher = self.create_publisher(
+                ClockMessage, RECORDER_CONFIRMED.name, CLOCK_QOS)
+            self._confirmation = ClockMessage()
         self.create_timer(RESUBSCRIBE_PERIOD, self._resubscribe_best_effort)
         self.create_timer(LOST_POLL, self._report_lost)
 
@@ -359,10 +394,29 @@ class Recorder(Node):
             self._connections[name] = connection
         return connection
 
+    def _confirm(self, name, stamp):
+        """Note that ``name`` delivered the tick ``stamp`` [ns]; confirm each CONFIRM_EVERY."""
+        self._newest_stamps[name] = stamp
+        if len(self._newest_stamps) < len(STAMPED_SENSORS):
+            return
+        newest = min(self._newest_stamps.values())
+        if newest - self._confirmed >= CONFIRM_EVERY:
+            self._confirmed = newest
+            self._confirmation.clock = Time(nanoseconds=newest).to_msg()
+            self._confirmed_publisher.publish(self._confirmation)
+
+    def release_lock(self):
+        """Tell the plant this recorder is done: no part of the lock any more (simulated time)."""
+        if self._confirmed_publisher is not None:
+            self._confirmation.clock = Time(nanoseconds=RECORDER_DONE_NS).to_msg()
+            self._confirmed_publisher.publish(self._confirmation)
+            wait_for_acks((self._confirmed_publisher,), RELEASE_WAIT)
+
     def _make_callback(self, name):
         put, wall_clock = self.bag.put, time.time_ns
         if self._simulated_time:
             stamped = self._topics[name].type in STAMPED_TYPES
+            confirms = name in {self.resolve_topic_name(t.name) for t in STAMPED_SENSORS}
 
             def clock(data):
                 # The header stamp (the first field) of a stamped message, else the newest
@@ -374,6 +428,8 @@ class Recorder(Node):
                 except ValueError:
                     return self._newest_stamp
                 self._newest_stamp = max(self._newest_stamp, stamp)
+                if confirms:
+                    self._confirm(name, stamp)
                 return stamp
         else:
             def clock(_):
@@ -483,7 +539,10 @@ def main(args=None):
             if not bag.failed.is_set():
                 drain(executor, recorder)
         finally:
+            if rclpy.ok():
+                recorder.release_lock()
             recorder.add_silent_topics()
+            bag.set_custom_data(CUSTOM_DATA_LOST, json.dumps(recorder.lost_messages()))
             try:
                 bag.close()
             except BagWriteError as error:

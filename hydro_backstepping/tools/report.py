@@ -15,7 +15,8 @@ Time axis: receive times in the bag, 0 at the first controller/status message, f
 Gains and model: from ``--params-file``, else from the parameter file the trial stored in the
 bag (custom_data ``CUSTOM_DATA_PARAMETERS``), else from the package's default configuration
 (``params_source`` in the JSON says which).  Parameters a file leaves out take the nodes'
-defaults.  A gain changed with ``ros2 param set`` during the run is not seen.
+defaults.  A change made with ``ros2 param set`` during the run is read from
+``controller/settings`` in the bag: listed, and replayed by the offline twin (lockstep).
 
 Flags (``flags`` in the JSON) name every condition that was violated: (27) pressures inside
 (PT, PS), zeta (49) positive, (59) gamma |z| <= 1 (sufficient only), the law asking more than
@@ -54,6 +55,7 @@ from hydro_backstepping.nodes.topics import (
     CONTROLLER_NODE,
     CONTROLLER_SETTINGS,
     CONTROLLER_STATUS,
+    CUSTOM_DATA_LOST,
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
     FORCE_COMMAND,
@@ -88,6 +90,7 @@ ALARMS = {
                     'reference',
     },
 }
+REFERENCE_JUMP_FLAG = 1e-6  # [m] a runtime change that moves x_d more at one step is flagged
 FIGURE_SIZE = (10.0, 4.5)  # [in]
 TIME_LABEL = 't [s] from the first controller/status message'
 DPI = 110
@@ -119,6 +122,7 @@ class TrialRecord:
     counts: dict
     parameters_text: str = None
     settings: tuple = ()  # (reference time [s], changed names, {name: value}) per message
+    lost: dict = None  # messages the recorder's middleware reported lost per topic, if it said
 
 
 def topic_path(namespace, name):
@@ -212,19 +216,23 @@ def read_bag(bag, namespace='/'):
                 (trial_time([timestamp])[0], int(item.level), item.message,
                  decode_values(item)))
     counts = {topic.name: len(messages[topic.name]) for topic in TRIAL_TOPICS}
+    custom_data = _custom_data(bag)
+    lost = custom_data.get(CUSTOM_DATA_LOST)
     return TrialRecord(trial_time(status_received), status, signals, diagnostics, counts,
-                       _stored_parameters(bag),
+                       custom_data.get(CUSTOM_DATA_PARAMETERS),
                        tuple(decode_settings(msg.data)
-                             for _, msg in messages[CONTROLLER_SETTINGS.name]))
+                             for _, msg in messages[CONTROLLER_SETTINGS.name]),
+                       None if lost is None else {
+                           name.lstrip('/'): count for name, count in json.loads(lost).items()})
 
 
-def _stored_parameters(bag):
-    """Return the parameter file the recorder stored in metadata.yaml, or None."""
+def _custom_data(bag):
+    """Return the custom_data the recorder stored in metadata.yaml ({} if none)."""
     metadata = bag / 'metadata.yaml' if bag.is_dir() else None
     if metadata is None or not metadata.is_file():
-        return None
+        return {}
     information = yaml.safe_load(metadata.read_text())['rosbag2_bagfile_information']
-    return (information.get('custom_data') or {}).get(CUSTOM_DATA_PARAMETERS)
+    return information.get('custom_data') or {}
 
 
 def backstepping_gains(model, values):
@@ -287,7 +295,69 @@ def _counter(entries, key):
     return (values[0], values[-1]) if values else None
 
 
-def analyse(record, settings):
+def duration_text(ticks):
+    """Return 'D s at R Hz' of a tick accounting."""
+    return f'{ticks["duration"]:g} s at {ticks["sensor_rate"]:g} Hz'
+
+
+def tick_accounting(stamped, settings, duration=None):
+    """Compare the sensor ticks expected with those in the bag.
+
+    ``stamped`` maps each stamped sensor topic to its header stamps [ns].  Expected: the
+    trial's ``duration`` [s] (else, in lockstep, the plant's ``lockstep_duration``) times the
+    plant's sensor rate, or None when neither is known.  Recorded: the ticks on any sensor
+    topic.  Missing from every topic: the ticks of the grid between the first (t = 0 in
+    lockstep) and the last expected or recorded one that no topic has, and their spans.
+    """
+    plant = node_parameters(yaml.safe_load(settings.text or '') or {}, PLANT_NODE)
+    rate = float(plant.get('sensor_rate', 1000.0))
+    period_ns = round(1e9 / rate)
+    if duration is None and settings.time_mode == LOCKSTEP:
+        duration = float(plant.get('lockstep_duration', 0.0)) or None
+    expected = None if duration is None else round(duration * rate)
+    recorded = np.unique(np.concatenate(list(stamped.values()))) if stamped else np.array([])
+    indices = np.rint(recorded / period_ns).astype(np.int64)
+    missing = np.array([], dtype=np.int64)
+    if indices.size:
+        first = 0 if settings.time_mode == LOCKSTEP else int(indices[0])
+        last = max(int(indices[-1]), first if expected is None or settings.time_mode != LOCKSTEP
+                   else expected - 1)
+        missing = np.setdiff1d(np.arange(first, last + 1), indices)
+    spans = []
+    if missing.size:
+        breaks = np.flatnonzero(np.diff(missing) > 1)
+        for start, end in zip(np.r_[0, breaks + 1], np.r_[breaks, missing.size - 1],
+                              strict=True):
+            spans.append(f'{missing[start] / rate:.3f}-{missing[end] / rate:.3f} s')
+    return {'expected': expected, 'recorded': int(indices.size),
+            'missing_from_every_topic': int(missing.size),
+            'missing_spans': ', '.join(spans[:5]) + (', ...' if len(spans) > 5 else ''),
+            'duration': duration, 'sensor_rate': rate}
+
+
+def samples_lost(results):
+    """Return one line saying what the trial's bag lacks, or '' when it lacks nothing.
+
+    Ticks missing from every sensor topic, fewer ticks than expected (lockstep), or messages
+    the recorder's middleware reported lost on a topic other than diagnostics (node health
+    at a wall-clock rate, not a tick).
+    """
+    ticks, parts = results['ticks'], []
+    lockstep = results['time_mode'] == LOCKSTEP
+    if lockstep and ticks['missing_from_every_topic']:
+        parts.append(f'{ticks["missing_from_every_topic"]} ticks missing from every sensor topic '
+                     f'({ticks["missing_spans"]})')
+    if lockstep and ticks['expected'] is not None and ticks['recorded'] < ticks['expected']:
+        parts.append(f'{ticks["recorded"]} of {ticks["expected"]} ticks recorded')
+    lost = {name: count for name, count in (results['recorder_lost'] or {}).items()
+            if count and name != DIAGNOSTICS.name}
+    if lost:
+        parts.append('lost by the middleware: ' + ', '.join(
+            f'{name} {count}' for name, count in lost.items()))
+    return '; '.join(parts)
+
+
+def analyse(record, settings, duration=None):
     """Compute the report's numbers and flags from a TrialRecord and the trial's settings.
 
     Returns
@@ -369,6 +439,19 @@ def analyse(record, settings):
                 flags.append(f'{name}: {unmatched} plant ticks recorded on other sensor topics '
                              f'are missing')
 
+    ticks = tick_accounting(stamped, settings, duration)
+    if settings.time_mode == LOCKSTEP and ticks['missing_from_every_topic']:
+        flags.append(f'{ticks["missing_from_every_topic"]} sensor ticks are missing from every '
+                     f'sensor topic: {ticks["missing_spans"]}')
+    if settings.time_mode == LOCKSTEP and ticks['expected'] is not None \
+            and ticks['recorded'] < ticks['expected']:
+        flags.append(f'{ticks["recorded"]} of the {ticks["expected"]} sensor ticks expected '
+                     f'({duration_text(ticks)}) are in the bag')
+    lost = {name: count for name, count in (record.lost or {}).items() if count}
+    if any(name != DIAGNOSTICS.name for name in lost):
+        flags.append('the recorder lost messages (the middleware reported them lost): '
+                     + ', '.join(f'{name} {count}' for name, count in lost.items()))
+
     counters = {node: _counters(record.diagnostics.get(node, []))
                 for node in (PLANT_NODE, CONTROLLER_NODE)}
     for node, alarms in ALARMS.items():
@@ -382,7 +465,8 @@ def analyse(record, settings):
     return _finite({
         'law': settings.law, 'params_source': settings.source,
         'tracking': tracking, 'convergence': convergence, 'conditions': conditions,
-        'timing': timing, 'messages': messages, 'plant': counters[PLANT_NODE],
+        'timing': timing, 'messages': messages, 'ticks': ticks, 'recorder_lost': record.lost,
+        'plant': counters[PLANT_NODE],
         'controller': counters[CONTROLLER_NODE],
         'flags': flags})
 
@@ -547,13 +631,15 @@ def plot(record, settings, results, output):
 
 
 def write_report(bag, output=None, params_file=None, namespace='/', plots=True,
-                 incomplete=None):
+                 incomplete=None, duration=None):
     """Read ``bag``, analyse it, write report.json and (unless not ``plots``) the plots.
 
     ``incomplete``: why the trial ended early (None for a complete one), reported as
-    ``incomplete`` in the JSON and as the summary's last line.  Returns the results dict.
+    ``incomplete`` in the JSON and as the summary's last line.  ``duration`` [s]: the trial's,
+    for the ticks expected.  Returns the results dict.
     """
-    return report_record(read_bag(bag, namespace), bag, output, params_file, plots, incomplete)
+    return report_record(read_bag(bag, namespace), bag, output, params_file, plots, incomplete,
+                         duration)
 
 
 def report_folder(bag, output=None):
@@ -561,7 +647,8 @@ def report_folder(bag, output=None):
     return Path(output) if output is not None else Path(bag).resolve().parent
 
 
-def report_record(record, bag, output=None, params_file=None, plots=True, incomplete=None):
+def report_record(record, bag, output=None, params_file=None, plots=True, incomplete=None,
+                  duration=None):
     """:func:`write_report` for a TrialRecord already read from ``bag``."""
     bag = Path(bag)
     output = report_folder(bag, output)
@@ -578,11 +665,16 @@ def report_record(record, bag, output=None, params_file=None, plots=True, incomp
                                         f'{CONTROLLER_SETTINGS.name} in the bag', settings.text)
     if settings.time_mode == LOCKSTEP:
         record = in_simulated_time(record)
-    results = analyse(record, settings)
+    results = analyse(record, settings, duration)
     results['settings'] = {'source': settings.source, 'changes': [
         {'time': reference_time, 'parameters': {name: parameters[name] for name in changed}}
         for reference_time, changed, parameters in record.settings[1:]]}
     results.update(_finite(time_base(record, settings)))
+    results['flags'].extend(
+        f'the runtime change at {time:.3f} s made the reference x_d jump {1e3 * jump:+.3g} mm '
+        f'(the tracking error jumps with it)'
+        for time, jump in results['offline_twin']['reference_jumps']
+        if abs(jump) > REFERENCE_JUMP_FLAG)
     results['bag'] = str(bag)
     results['incomplete'] = incomplete
     results['plots'] = ([str(path) for path in plot(record, settings, results, output)]
@@ -624,9 +716,10 @@ def time_base(record, settings):
     A lockstep trial must equal the offline simulation of its parameter file step for step;
     in wall mode the twin's values are None (the loop there runs on the machine's timing).
     """
-    twin = {'steps': None, 'max_force_difference': None, 'max_error_difference': None}
+    twin = {'steps': None, 'max_force_difference': None, 'max_error_difference': None,
+            'reference_jumps': []}
     if settings.time_mode == LOCKSTEP:
-        comparison = offline_twin(settings.text, record.status)
+        comparison = offline_twin(settings.text, record.status, record.settings[1:])
         twin = {key: comparison[key] for key in twin}
     return {'time_mode': settings.time_mode, 'real_time_factor': real_time_factor(record),
             'offline_twin': twin}
@@ -663,9 +756,17 @@ def summary_lines(results):
         f'latency p50/p99/max {times(timing["sensor_latency"])} µs; step '
         f'{times(timing["compute_time"])} µs',
     ]
-    lines += [f'runtime change at {change["time"]:.3f} s: ' + ', '.join(
+    lines += [f'runtime change at {change["time"]:.3f} s: ' + (', '.join(
         f'{name} = {value!r}' for name, value in change['parameters'].items())
+        or 'the controller started again with its settings')
         for change in results['settings']['changes']]
+    ticks = results['ticks']
+    lost = results['recorder_lost']
+    lines.append(
+        f'ticks: {"?" if ticks["expected"] is None else ticks["expected"]} expected, '
+        f'{ticks["recorded"]} recorded, {ticks["missing_from_every_topic"]} missing from every '
+        f'sensor topic; recorder lost: ' + ('n/a' if lost is None else ', '.join(
+            f'{name} {count}' for name, count in lost.items() if count) or 'nothing'))
     twin = results['offline_twin']
     factor = results['real_time_factor']
     lines.append(f'time: {results["time_mode"]}, real-time factor '

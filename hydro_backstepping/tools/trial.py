@@ -47,6 +47,7 @@ import yaml
 from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS, LAWS
 from hydro_backstepping.nodes.diagnostics import decode_values
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_context
+from hydro_backstepping.nodes.lockstep_clock import END_MESSAGE
 from hydro_backstepping.nodes.qos import NEWEST_QOS
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
 from hydro_backstepping.nodes.status import decode
@@ -57,7 +58,7 @@ from hydro_backstepping.nodes.topics import (
     PLANT_NODE,
     TRIAL_TOPICS,
 )
-from hydro_backstepping.tools.report import summary_lines, write_report
+from hydro_backstepping.tools.report import samples_lost, summary_lines, write_report
 from hydro_backstepping.tools.share import config_file
 from hydro_backstepping.tools.supervisor import ChildProcess
 
@@ -74,9 +75,13 @@ NODE_STOP_TIMEOUTS = (10.0, 3.0)  # [s] after SIGINT (a lockstep node waits up t
 RECORDER_NICENESS = 10  # wall mode: the recorder yields to the plant and the controller
 RECORDER_STOP_TIMEOUTS = (20.0, 5.0)  # [s] the recorder drains and closes the bag
 PROGRESS_PERIOD = 1.0  # [s]
+END_POLL = 0.05  # [s] how often a lockstep trial reads the plant's log for its end
+LOCKSTEP_STALL_LIMIT = 120.0  # [s] of wall time without a control step: the trial stops (a
+# recorder stopped that long holds the plant, which waits for it instead of losing samples)
 MAX_DOMAIN_ID = 232  # the highest whose DDS ports fit in 16 bits
 EXIT_INTERRUPTED = 130
 EXIT_INPUT = 2  # bad input to the trial itself
+EXIT_LOST = 3  # the trial ran to its end, but its bag lacks samples
 
 
 def reserve_domain_id(domain_ids=DOMAIN_IDS):
@@ -166,16 +171,19 @@ def trial_time_mode(document, params_file, given=None):
     return mode
 
 
-def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=None):
+def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=None,
+                     lockstep_duration=None):
     """Return the parameter file text the nodes run with: ``params_file``, overrides applied.
 
     ``law`` goes into the controller's section, with the estimator options the law is meant
     to run with (``LAW_ESTIMATOR_OPTIONS``) where the file sets none of its own;
     ``time_mode`` goes into the shared section (``/**``), ``realtime_priority`` into both
-    nodes' (``realtime.priority``).  InputError when the file is not a parameter file.
+    nodes' (``realtime.priority``), ``lockstep_duration`` into the plant's (where the trial
+    ends in lockstep).  InputError when the file is not a parameter file.
     """
     document = load_parameters(params_file)
-    if law is None and time_mode is None and realtime_priority is None:
+    if law is None and time_mode is None and realtime_priority is None \
+            and lockstep_duration is None:
         return Path(params_file).read_text()
 
     def section(name):
@@ -192,6 +200,8 @@ def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=No
     if realtime_priority is not None:
         for node in (PLANT_NODE, CONTROLLER_NODE):
             section(node).setdefault('realtime', {})['priority'] = realtime_priority
+    if lockstep_duration is not None:
+        section(PLANT_NODE)['lockstep_duration'] = lockstep_duration
     return yaml.safe_dump(document, sort_keys=False)
 
 
@@ -459,14 +469,30 @@ class Trial:
         next_report = started + PROGRESS_PERIOD
         overload_said = False
 
+        end_check = started
+
         def done():
-            if lockstep:
-                return self.monitor.simulated_time() >= duration
-            return time.monotonic() - started >= duration
+            nonlocal end_check
+            now = time.monotonic()
+            if not lockstep:
+                return now - started >= duration
+            if now < end_check:
+                return False
+            end_check = now + END_POLL
+            return plant.log_has(END_MESSAGE)  # it stops at the duration (lockstep_duration)
+        stepped_at, stepped_to = started, None
         while not done():
             if self.stop_requested.is_set():
                 return False
             self.check_children('during the trial')
+            if lockstep:
+                now, simulated = time.monotonic(), self.monitor.simulated_time()
+                if simulated != stepped_to:
+                    stepped_at, stepped_to = now, simulated
+                elif now - stepped_at > LOCKSTEP_STALL_LIMIT:
+                    raise RuntimeError(
+                        f'lockstep stalled: no control step for {LOCKSTEP_STALL_LIMIT:g} s at '
+                        f't = {simulated:.3f} s; the plant says: {plant.log_tail(1)}')
             if lockstep:
                 # Simulated time: woken by each status, the trial stops at the first one past
                 # the duration (not up to a polling interval later, which depends on the machine).
@@ -589,29 +615,31 @@ def prepare(options):
     output = options.output.resolve()
     create_output(output, trial_parameters(
         params_file, options.law, None if time_mode == in_file else time_mode,
-        options.realtime))
+        options.realtime, options.duration if time_mode == LOCKSTEP else None))
     return output, time_mode
 
 
-def report_on(output, plots, incomplete=None):
-    """Write and print the report of the trial's bag; return whether there is one."""
+def report_on(output, plots, duration, incomplete=None):
+    """Write and print the report of the trial's bag; return its results (None: no report)."""
     try:
-        results = write_report(output / 'bag', output, plots=plots, incomplete=incomplete)
+        results = write_report(output / 'bag', output, plots=plots, incomplete=incomplete,
+                               duration=duration)
     except ValueError as error:
         print(f'no report: {error}; the logs are in {output / "logs"}', file=sys.stderr,
               flush=True)
-        return False
+        return None
     print('\n'.join(summary_lines(results)))
     plots = ', '.join(Path(path).name for path in results['plots']) or 'none'
     print(f'report: {output / "report.json"}, plots: {plots}', flush=True)
-    return True
+    return results
 
 
 def main(args=None):
     """Run a trial from the command line; return the exit code.
 
-    0 after a complete trial; 2 for bad input; 130 when interrupted; the exit code of a
-    process that ended early (128 + N for signal N); 1 for any other failure.
+    0 after a complete trial; 2 for bad input; 3 when the bag lacks samples
+    (``report.samples_lost``); 130 when interrupted; the exit code of a process that ended
+    early (128 + N for signal N); 1 for any other failure.
     """
     options = parse_arguments(args)
     try:
@@ -663,8 +691,14 @@ def main(args=None):
     if not (output / 'bag' / 'metadata.yaml').is_file() and not completed:
         print(f'no report: the bag has no metadata.yaml; the logs are in {output / "logs"}',
               file=sys.stderr, flush=True)
-    elif not report_on(output, not options.no_plots, incomplete) and completed:
-        code = 1
+    else:
+        results = report_on(output, not options.no_plots, options.duration, incomplete)
+        lost = results and samples_lost(results)
+        if results is None and completed:
+            code = 1
+        elif lost and completed:
+            print(f'trial lost samples: {lost}', file=sys.stderr, flush=True)
+            code = EXIT_LOST
     if failure is not None:
         print(f'trial failed: {failure}', file=sys.stderr, flush=True)
     return code

@@ -5,7 +5,10 @@ same parameter file (same model, plant, sensors and seed, same law, gains and re
 control and sensor periods) must give the same command and the same tracking error at every
 control step.  :func:`offline_twin` builds that simulation from the parameter file the trial
 ran with, the way the two nodes build theirs (their parameter declarations give every
-default), runs it and compares it with the bag's ``controller/status``.
+default), runs it and compares it with the bag's ``controller/status``.  Every runtime change
+the controller accepted (``controller/settings``) is applied to the twin after the control step
+the controller applied it after, so the twin stays exact across retunes; how far each change
+moved the reference x_d at the next step is reported.
 """
 
 import numpy as np
@@ -13,7 +16,11 @@ import yaml
 
 from hydro_backstepping.core.controller import ControllerStatus
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.nodes.controller_parameters import control_loop
+from hydro_backstepping.nodes.controller_parameters import (
+    control_loop,
+    controller_groups,
+    runtime_config,
+)
 from hydro_backstepping.nodes.plant_node import plant_groups
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE
@@ -74,7 +81,38 @@ def build_twin(parameters_text):
     return loop, plant, sensors, clock.sensor_period
 
 
-def offline_twin(parameters_text, status):
+class RetunedLoop:
+    """A ControlLoop that takes runtime changes after the steps the controller took them after.
+
+    ``changes``: (reference time [s], {name: value} of every parameter after the change), in
+    order.  ``reference_jumps`` lists (time [s], x_d jump [m]) of each change applied: the new
+    reference at the next step less the old one there.
+    """
+
+    def __init__(self, loop, model, changes):
+        self._loop, self._model = loop, model
+        self._changes = list(changes)
+        self.sample = loop.sample
+        self.reference_jumps = []
+
+    def step(self, now):
+        """Step the loop at ``now`` [s]; then apply the changes due after this step."""
+        output = self._loop.step(now)
+        controller = self._loop.controller
+        while self._changes and self._changes[0][0] <= controller.reference_time:
+            time, values = self._changes.pop(0)
+            config = runtime_config(self._model, *(group.checked(group.values(values))
+                                                   for group in controller_groups(
+                                                       self._model).runtime))
+            following = controller.reference_time + controller.period
+            before = controller.reference.sample(following)[0]
+            controller.configure(*config)
+            self.reference_jumps.append((time, controller.reference.sample(following)[0]
+                                         - before))
+        return output
+
+
+def offline_twin(parameters_text, status, changes=()):
     """Run the offline twin for as many control steps as ``status`` has; compare.
 
     Parameters
@@ -84,17 +122,23 @@ def offline_twin(parameters_text, status):
     status : dict of str to ndarray
         The trial's controller/status columns; each row is matched to the twin's step by its
         ``time`` (a step missing from the bag is not compared).
+    changes : sequence
+        The runtime changes the controller published on ``controller/settings`` after its
+        start-up settings: (reference time [s], changed names, {name: value}) each.
 
     Returns
     -------
     dict
-        ``steps`` compared, and ``max_force_difference`` [N], ``max_error_difference`` [m];
-        the twin under ``trajectory``.
+        ``steps`` compared, ``max_force_difference`` [N], ``max_error_difference`` [m],
+        ``reference_jumps`` (time [s], x_d jump [m]) of each change; the twin under
+        ``trajectory``.
     """
     loop, plant, sensors, sensor_period = build_twin(parameters_text)
+    retuned = RetunedLoop(loop, loop.controller.model,
+                          [(time, values) for time, _, values in changes])
     rows = np.rint(np.asarray(status['time']) / loop.period).astype(int)
     trajectory = simulate(loop.controller, plant, sensors, (rows.max() + 1) * loop.period,
-                          sensor_period=sensor_period, loop=loop)
+                          sensor_period=sensor_period, loop=retuned)
     differences = {}
     for name in COMPARED:
         twin = trajectory.status[rows, ControllerStatus._fields.index(name)]
@@ -102,4 +146,5 @@ def offline_twin(parameters_text, status):
     return {'steps': len(rows),
             'max_force_difference': differences['force'],
             'max_error_difference': differences['tracking_error'],
+            'reference_jumps': retuned.reference_jumps,
             'trajectory': trajectory}
