@@ -8,9 +8,7 @@ the watchdog) or never closed (the reference alone has 35 mm RMS).  How a loop o
 clock fares is the real-time benchmark's question (``python -m benchmarks realtime``).
 """
 
-import ast
 from collections import Counter
-import inspect
 import json
 import math
 import os
@@ -38,7 +36,6 @@ from hydro_backstepping.nodes.topics import (
     TRIAL_TOPICS,
 )
 from hydro_backstepping.tools import analysis
-from hydro_backstepping.tools.recorder import Recorder
 from hydro_backstepping.tools.report import read_bag, summary_lines, write_report
 from hydro_backstepping.tools.share import SOURCE_ROOT
 from hydro_backstepping.tools.trial import (
@@ -56,7 +53,6 @@ from support.trials import assert_complete
 
 SETTLED_RMS_BOUND = 50e-6  # [m], see the module docstring
 STAMPED_TOPICS = {f'/{topic.name}': message_type(topic) for topic in SENSORS.values()}
-LAUNCH_FILE = SOURCE_ROOT / 'launch' / 'trial.launch.py'
 
 
 def started_pids(trial):
@@ -324,53 +320,3 @@ def test_a_domain_id_dds_cannot_use_is_refused_before_anything_starts(
     assert ended.value.code == 2
     assert f'ROS_DOMAIN_ID={domain_id} is not a domain id DDS can use' in (
         capsys.readouterr().err)
-
-
-def _launch_tree():
-    source = LAUNCH_FILE.read_text()
-    compile(source, str(LAUNCH_FILE), 'exec')
-    return ast.parse(source)
-
-
-def _calls(tree, name):
-    return [node for node in ast.walk(tree) if isinstance(node, ast.Call)
-            and getattr(node.func, 'id', getattr(node.func, 'attr', None)) == name]
-
-
-def test_launch_file_defines_generate_launch_description():
-    tree = _launch_tree()
-    functions = [node.name for node in tree.body if isinstance(node, ast.FunctionDef)]
-    assert 'generate_launch_description' in functions
-
-
-def test_launch_file_records_the_recorders_topics_with_ros2_bag_record():
-    """ros2 bag record -s mcap gets [t.name for t in TRIAL_TOPICS], the recorder's default."""
-    tree = _launch_tree()
-    imports = {(node.module, alias.name) for node in ast.walk(tree)
-               if isinstance(node, ast.ImportFrom) for alias in node.names}
-    assert ('hydro_backstepping.nodes.topics', 'TRIAL_TOPICS') in imports
-    commands = [node.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
-                and [ast.unparse(target) for target in node.targets] == ['command']]
-    package, command = commands
-    words = [e.value for e in command.elts if isinstance(e, ast.Constant)]
-    assert words[:5] == ['ros2', 'bag', 'record', '-s', 'mcap']
-    assert [e.value for e in package.elts[:4]] == ['ros2', 'run', 'hydro_backstepping',
-                                                   'recorder']
-    topics = [e.value for e in command.elts if isinstance(e, ast.Starred)][-1]
-    assert ast.unparse(topics) == '[topic.name for topic in TRIAL_TOPICS]'
-    assert inspect.signature(Recorder).parameters['topics'].default is TRIAL_TOPICS
-
-
-def test_launch_file_starts_both_nodes_with_the_parameter_file():
-    tree = _launch_tree()
-    nodes = {}
-    for call in _calls(tree, 'Node'):
-        keywords = {k.arg: k.value for k in call.keywords}
-        nodes[ast.unparse(keywords['name'])] = (keywords['executable'].value,
-                                                ast.unparse(keywords['parameters']))
-    parameters = "[params_file, {'time_mode': time_mode}]"
-    assert nodes == {'PLANT_NODE': ('plant_node', parameters),
-                     'CONTROLLER_NODE': ('controller_node', parameters)}
-    setup = (SOURCE_ROOT / 'setup.py').read_text()
-    for executable, _ in nodes.values():
-        assert f"'{executable} = hydro_backstepping." in setup

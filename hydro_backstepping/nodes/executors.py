@@ -85,6 +85,7 @@ def readers_matched(node, publisher, at_least=0):
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+EXIT_INTERRUPTED = 130  # 128 + SIGINT
 SPIN_TIMEOUT = 0.1  # [s] longest wait of one spin, between two checks of the stop flag
 
 
@@ -147,18 +148,23 @@ def run_node(node_name, make_node, args=None, make_executor=plain_executor, fina
     Returns
     -------
     int
-        0, or 2 after a start-up failure.
+        0; 2 after a start-up failure; 130 when a SIGINT came before rclpy's handlers were
+        set, or the context was shut down from outside while the node was being built (a
+        launch that ends while the node starts): without a traceback.
     """
-    with ros_context(args, signals) as stop:
-        try:
-            node = make_node()
-        except InvalidParameterError as error:
-            return startup_failure(node_name, error)
-        executor = make_executor(node)
-        try:
-            spin_until(executor, stop)
-        finally:
-            if final is not None:
-                final(node, executor)
-            node.destroy_node()
+    try:
+        with ros_context(args, signals) as stop:
+            try:
+                node = make_node()
+            except InvalidParameterError as error:
+                return startup_failure(node_name, error)
+            executor = make_executor(node)
+            try:
+                spin_until(executor, stop)
+            finally:
+                if final is not None:
+                    final(node, executor)
+                node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return EXIT_INTERRUPTED
     return 0
