@@ -7,10 +7,10 @@
 
 The plant and the controller read the same parameter file (default: config/default.yaml of
 the installed package) with ``time_mode`` set by the argument (default ``lockstep``: the plant
-is the clock, see docs/time-modes.md).  ``record:=package`` (the default) records with the package's
-recorder (a node of this launch, so it gets the launch's signal itself and closes the bag),
-which stores the parameter file in the bag; ``record:=ros2bag`` runs ``ros2 bag record -s
-mcap`` on the topics of ``hydro_backstepping.nodes.topics.TRIAL_TOPICS`` (give the report
+is the clock, see docs/time-modes.md).  ``record:=package`` (the default) records with the
+package's recorder (a node of this launch, so it gets the launch's signal itself and closes
+the bag), which stores the parameter file in the bag; ``record:=ros2bag`` runs ``ros2 bag
+record -s mcap`` on the topics of ``hydro_backstepping.nodes.topics.TRIAL_TOPICS`` (give the report
 ``--params-file`` then); ``record:=none`` records nothing.  Both recorders log in simulated
 time in lockstep.  ``namespace:=NS`` puts the nodes, their topics and the recorder under
 ``/NS`` and remaps ``/clock`` to ``/NS/clock``, so two rigs share a domain.
