@@ -24,6 +24,7 @@ from hydro_backstepping.tools.report import (
     main,
     node_parameters,
     read_bag,
+    trial_settings,
     write_report,
 )
 from hydro_backstepping.tools.share import config_file
@@ -345,3 +346,16 @@ def test_a_lockstep_record_is_put_on_simulated_time_by_its_stamps():
     restarted = TrialRecord(lagging, {'time': np.array([0.0, 1e-3, 0.0, 1e-3, 2e-3])}, {}, {},
                             {})
     assert in_simulated_time(restarted) is restarted
+
+
+def test_a_reference_beyond_the_rig_is_flagged_from_the_parameters():
+    """The report rebuilds the reference the controller ran and checks it as the node does."""
+    document = yaml.safe_load(config_file().read_text())
+    controller = document['backstepping_controller']['ros__parameters']
+    assert trial_settings(yaml.safe_dump(document), 'test').rig_problems() == []
+    controller['reference']['frequency'] = 1.3  # 0.41 m/s, more than the rig gives
+    problems = trial_settings(yaml.safe_dump(document), 'test').rig_problems()
+    assert len(problems) == 1 and 'of what the valve can give' in problems[0]
+    controller['law'] = 'pid'
+    document['/**']['ros__parameters']['load_mass'] = 1.0  # omega_h T = 3.7: pid does not mind
+    assert len(trial_settings(yaml.safe_dump(document), 'test').rig_problems()) == 1

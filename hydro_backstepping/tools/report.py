@@ -39,13 +39,20 @@ from rosbags.typesys import Stores, get_typestore
 import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
-from hydro_backstepping.core.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
+from hydro_backstepping.core.capability import rig_problems
+from hydro_backstepping.core.controller import (
+    FAULT_BAD_MEASUREMENT,
+    FAULT_NAMES,
+    FAULT_ZETA,
+    MODEL_BASED_LAWS,
+)
 from hydro_backstepping.core.monitoring import (
     convergence_rate,
     tracking_error_bound,
     tracking_error_rate,
 )
 from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.nodes.controller_parameters import controller_groups
 from hydro_backstepping.nodes.diagnostics import decode_values
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, WALL
 from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
@@ -254,6 +261,14 @@ class TrialSettings:
     source: str
     time_mode: str = WALL
     text: str = ''  # the parameter file
+    reference: object = None  # x_d(t) at the start, None where the parameters give none
+
+    def rig_problems(self):
+        """Return a line for each thing the rig was asked and cannot do (``rig_problems``)."""
+        if self.reference is None:
+            return []
+        return rig_problems(self.model, self.reference, self.control_period,
+                            self.law in MODEL_BASED_LAWS)
 
 
 def trial_settings(parameters_text, source):
@@ -273,8 +288,13 @@ def settings_from_values(controller, source, parameters_text=''):
     gains = backstepping_gains(model, period, controller)
     if law == 'backstepping_paper':
         gains = gains.paper_form()
+    group = controller_groups(model, period).reference
+    try:
+        reference = group.checked(group.values(controller))
+    except ValueError:  # one the controller refused: it ran none
+        reference = None
     return TrialSettings(model, law, gains, period, source, controller.get('time_mode', WALL),
-                         parameters_text)
+                         parameters_text, reference)
 
 
 def _finite(value):
@@ -420,6 +440,7 @@ def analyse(record, settings, duration=None):
                      f'{100 * conditions["force_limited_fraction"]:.3g} % of the steps: the '
                      f'reference or the load asks more than the valve can deliver')
     flags.extend(f'controller fault on {count} steps: {name}' for name, count in faults.items())
+    flags.extend(f'beyond the rig: {problem}' for problem in settings.rig_problems())
 
     timing = analysis.loop_timing(status['period'][1:], status['compute_time'],
                                   status['sensor_latency'], settings.control_period)
