@@ -27,9 +27,8 @@ QUICK = {'rigs': 6, 'duration': 2.0}
 
 
 def _run(job):
-    """Run one (rig, law, duration) on a worker; rigs are drawn again there from the seed."""
-    seed, count, index, law, duration = job
-    return run_rig(draw_rigs(count, seed)[index], law, duration)
+    """Run one (rig, law, duration) on a worker."""
+    return run_rig(*job)
 
 
 def _inside(rig):
@@ -63,8 +62,7 @@ def measure(arguments):
     count = QUICK['rigs'] if arguments.quick and arguments.rigs is None else arguments.rigs or 200
     duration = QUICK['duration'] if arguments.quick else DURATION
     rigs = draw_rigs(count, arguments.seed)
-    jobs = [(arguments.seed, count, index, law, duration)
-            for index in range(count) for law in LAWS]
+    jobs = [(rig, law, duration) for rig in rigs for law in LAWS]
     results = evaluate(_run, jobs, jobs=arguments.jobs, scheduler=arguments.scheduler,
                        progress=True, label='envelope')
     rows = []
