@@ -6,23 +6,25 @@ import pytest
 
 from hydro_backstepping.core.capability import (
     HEADROOM,
-    SAMPLING_LIMIT,
-    RigFrequencies,
     reference_demand,
+    sampling_problem,
     within_capability,
 )
 from hydro_backstepping.core.controller import LAWS
 from hydro_backstepping.core.reference import within_stroke
 from hydro_backstepping.sim.envelope import DEVIATIONS, ENVELOPE, draw_rigs, run_rig
 
-RIGS = draw_rigs(40, seed=3)
+RIGS = draw_rigs(40, seed=11)
 
 
 def inside(rig):
-    return RigFrequencies.of(rig.model, 1.0).hydraulic / rig.control_rate <= SAMPLING_LIMIT
+    """Whether the controller of ``rig`` runs the model-based laws without a warning."""
+    scenario = rig.scenario('backstepping')
+    return not sampling_problem(rig.model, scenario.control_period,
+                                scenario.estimator_options().current_time_constant)
 
 
-# Eight rigs the model-based laws apply to: bores 29-97 mm, 2.2-164 kg, 6.9-24 MPa, 0.5-2 kHz.
+# Eight rigs the model-based laws apply to, at every control rate of the envelope.
 FIXED = [rig for rig in RIGS if inside(rig)][:8]
 # The paper's unweighted law is ill-conditioned in SI units (docs/paper.md): it is not a
 # default and is not held to the envelope.
@@ -30,7 +32,7 @@ HELD = [law for law in LAWS if law != 'backstepping_paper']
 
 
 def test_the_draw_is_the_declared_envelope_and_repeats_with_its_seed():
-    assert [rig.name for rig in draw_rigs(40, seed=3)] == [rig.name for rig in RIGS]
+    assert [rig.name for rig in draw_rigs(40, seed=11)] == [rig.name for rig in RIGS]
     assert [rig.name for rig in draw_rigs(5, seed=4)] != [rig.name for rig in RIGS[:5]]
     for rig in RIGS:
         assert ENVELOPE['bore'][0] <= rig.bore <= ENVELOPE['bore'][1]
@@ -50,7 +52,7 @@ def test_the_fixed_rigs_span_the_envelope():
     bores = [rig.bore for rig in FIXED]
     masses = [rig.model.load_mass for rig in FIXED]
     assert max(bores) / min(bores) > 3 and max(masses) / min(masses) > 50
-    assert len({rig.control_rate for rig in FIXED}) >= 3
+    assert len({rig.control_rate for rig in FIXED}) == 4
     assert len({rig.deviation for rig in FIXED}) >= 6
 
 

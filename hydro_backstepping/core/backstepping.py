@@ -63,10 +63,10 @@ DEFAULT_RATES = (150.0, 150.0, 150.0, 150.0)  # [1/s] k1/mL, k2, k3, k4
 DEFAULT_COUPLING = (500.0, 500.0, 500.0)  # [rad/s] w1, w2, w3
 # k1 [N*s/m] of the default tuning: the first rate times the default load mass (20 kg).
 DEFAULT_K1 = DEFAULT_RATES[0] * ModelParameters.__dataclass_fields__['load_mass'].default
-# The default rates and couplings as fractions of (omega_h, omega_s, 1 / T), the slowest of the
-# three deciding (BacksteppingTuning.for_model; docs/laws.md says how they were chosen).
-RATE_FRACTIONS = (0.2, 0.25, 0.15)
-COUPLING_FRACTIONS = (0.65, 0.8, 0.5)
+# The default rates and couplings as fractions of (omega_s, 1 / T), the slower of the two
+# deciding (BacksteppingTuning.for_model; docs/laws.md says how they were chosen).
+RATE_FRACTIONS = (0.25, 0.15)
+COUPLING_FRACTIONS = (0.8, 0.5)
 _RATE_RANGE = (1e-3, 1e5)  # [1/s]
 _COUPLING_RANGE = (1.0, 1e5)  # [rad/s]
 
@@ -109,9 +109,10 @@ class BacksteppingTuning:
         """Return the default tuning of ``model`` controlled every ``period`` [s].
 
         Every rate (alpha, k1 / mL, k2, k3, k4) is ``RATE_FRACTIONS`` and every coupling
-        ``COUPLING_FRACTIONS`` of the slowest of the hydraulic mode, the spool mode and the
-        control rate (:class:`~hydro_backstepping.core.capability.RigFrequencies`), so a heavy
-        load on a small bore, a slow control rate or a slow spool each slow the law down.
+        ``COUPLING_FRACTIONS`` of the slower of the spool mode and the control rate
+        (:class:`~hydro_backstepping.core.capability.RigFrequencies`).  The hydraulic mode
+        does not bound them: the law cancels it, and a slow one (a heavy load on a small
+        bore) wants the law as fast as the valve and the samples allow.
         """
         frequencies = RigFrequencies.of(model, period)
         rate = frequencies.rate(RATE_FRACTIONS)

@@ -168,6 +168,11 @@ class TrackingController:
         return self._reference
 
     @property
+    def command_lag(self):
+        """The solenoid's current lag tau [s] the estimator assumes."""
+        return self._estimator.options.current_time_constant
+
+    @property
     def estimates(self):
         """Memory of the extended laws (Estimates: integral of e, FL-hat, theta-hat, Fc-hat)."""
         return self._estimates

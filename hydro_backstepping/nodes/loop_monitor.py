@@ -124,7 +124,7 @@ class LoopMonitor:
         """
         controller = self._loop.controller
         for problem in rig_problems(self._model, reference, controller.period,
-                                    controller.law in MODEL_BASED_LAWS):
+                                    controller.command_lag, controller.law in MODEL_BASED_LAWS):
             self._logger.warning(problem)
 
     def state_text(self):

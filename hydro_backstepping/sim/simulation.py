@@ -237,16 +237,21 @@ class Scenario:
             believed, self.law,
             self.backstepping_gains or BacksteppingGains.default(believed, period),
             self.pid_gains or PidGains.for_model(believed, period), self.reference,
-            self.estimator or EstimatorOptions(**LAW_ESTIMATOR_OPTIONS.get(self.law, {})),
-            period, self.extension_gains or ExtensionGains.for_model(believed, period))
+            self.estimator_options(), period,
+            self.extension_gains or ExtensionGains.for_model(believed, period))
         start = PlantState.at_rest(self.truth.apply(self.model), self.reference.sample(0.0)[0])
         plant = HydraulicPlant(self.model, self.plant, start, self.truth, self.friction)
         return controller, plant, SensorModel(self.sensors)
 
+    def estimator_options(self):
+        """Return the estimator's options: ``estimator``, else the law's own."""
+        return self.estimator or EstimatorOptions(**LAW_ESTIMATOR_OPTIONS.get(self.law, {}))
+
     def problems(self):
         """Return a line for each thing the rig cannot do as configured (``rig_problems``)."""
         return rig_problems(self.controller_model or self.model, self.reference,
-                            self.control_period, self.law in MODEL_BASED_LAWS)
+                            self.control_period, self.estimator_options().current_time_constant,
+                            self.law in MODEL_BASED_LAWS)
 
     def run(self, duration, progress=None):
         """Simulate this scenario for ``duration`` [s]; warn first of what the rig cannot do.

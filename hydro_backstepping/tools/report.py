@@ -46,6 +46,7 @@ from hydro_backstepping.core.controller import (
     FAULT_ZETA,
     MODEL_BASED_LAWS,
 )
+from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.monitoring import (
     convergence_rate,
     tracking_error_bound,
@@ -262,12 +263,13 @@ class TrialSettings:
     time_mode: str = WALL
     text: str = ''  # the parameter file
     reference: object = None  # x_d(t) at the start, None where the parameters give none
+    command_lag: float = 0.0  # [s] the current lag the controller's estimator assumed
 
     def rig_problems(self):
         """Return a line for each thing the rig was asked and cannot do (``rig_problems``)."""
         if self.reference is None:
             return []
-        return rig_problems(self.model, self.reference, self.control_period,
+        return rig_problems(self.model, self.reference, self.control_period, self.command_lag,
                             self.law in MODEL_BASED_LAWS)
 
 
@@ -288,13 +290,14 @@ def settings_from_values(controller, source, parameters_text=''):
     gains = backstepping_gains(model, period, controller)
     if law == 'backstepping_paper':
         gains = gains.paper_form()
-    group = controller_groups(model, period).reference
+    groups = controller_groups(model, period)
     try:
-        reference = group.checked(group.values(controller))
-    except ValueError:  # one the controller refused: it ran none
-        reference = None
+        reference = groups.reference.checked(groups.reference.values(controller))
+        estimator = groups.estimator.checked(groups.estimator.values(controller))
+    except ValueError:  # parameters the controller refused: it ran none
+        reference, estimator = None, EstimatorOptions()
     return TrialSettings(model, law, gains, period, source, controller.get('time_mode', WALL),
-                         parameters_text, reference)
+                         parameters_text, reference, estimator.current_time_constant)
 
 
 def _finite(value):
