@@ -18,7 +18,7 @@ from support.services import call
 README_LIMIT = 350  # lines: the README is a map, docs/ holds the rest
 # Pages that other branches add; the README links them already.
 PENDING_PAGES = {'docs/trial-failures.md', 'docs/envelope.md', 'docs/identification.md',
-                 'docs/ros-conventions.md'}
+                 'docs/ros-conventions.md', 'docs/laws.md'}
 LINK = re.compile(r'\]\(([^)#\s]+)(?:#[^)]*)?\)')
 # Declared by rclpy itself on every node, not by the package.
 RCLPY_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
@@ -51,6 +51,16 @@ def test_the_parameter_reference_is_the_generation_of_the_specs():
     written = (REPO / parameter_reference.REFERENCE).read_text()
     assert written == parameter_reference.render(), (
         f'docs/parameters.md differs from the specs: run `{parameter_reference.COMMAND}`')
+
+
+def test_the_reference_command_writes_and_checks_the_page(tmp_path, capsys):
+    page = tmp_path / 'parameters.md'
+    with pytest.raises(SystemExit, match='differs from the parameter specs; run'):
+        parameter_reference.main(['--check', '--output', str(page)])
+    parameter_reference.main(['--write', '--output', str(page)])
+    assert page.read_text() == parameter_reference.render()
+    parameter_reference.main(['--check', '--output', str(page)])  # passes: no SystemExit
+    assert f'wrote {page}' in capsys.readouterr().out
 
 
 def flat(section, prefix=''):

@@ -63,10 +63,10 @@ DEFAULT_RATES = (150.0, 150.0, 150.0, 150.0)  # [1/s] k1/mL, k2, k3, k4
 DEFAULT_COUPLING = (500.0, 500.0, 500.0)  # [rad/s] w1, w2, w3
 # k1 [N*s/m] of the default tuning: the first rate times the default load mass (20 kg).
 DEFAULT_K1 = DEFAULT_RATES[0] * ModelParameters.__dataclass_fields__['load_mass'].default
-# The default rates and couplings as fractions of (omega_h, omega_s, 1 / T), the slowest of the
-# three deciding (BacksteppingTuning.for_model; docs/laws.md says how they were chosen).
-RATE_FRACTIONS = (0.2, 0.25, 0.15)
-COUPLING_FRACTIONS = (0.65, 0.8, 0.5)
+# The default rates and couplings as fractions of (omega_s, 1 / T), the slower of the two
+# deciding (BacksteppingTuning.for_model; docs/laws.md says how they were chosen).
+RATE_FRACTIONS = (0.25, 0.15)
+COUPLING_FRACTIONS = (0.8, 0.5)
 _RATE_RANGE = (1e-3, 1e5)  # [1/s]
 _COUPLING_RANGE = (1.0, 1e5)  # [rad/s]
 
@@ -109,9 +109,10 @@ class BacksteppingTuning:
         """Return the default tuning of ``model`` controlled every ``period`` [s].
 
         Every rate (alpha, k1 / mL, k2, k3, k4) is ``RATE_FRACTIONS`` and every coupling
-        ``COUPLING_FRACTIONS`` of the slowest of the hydraulic mode, the spool mode and the
-        control rate (:class:`~hydro_backstepping.core.capability.RigFrequencies`), so a heavy
-        load on a small bore, a slow control rate or a slow spool each slow the law down.
+        ``COUPLING_FRACTIONS`` of the slower of the spool mode and the control rate
+        (:class:`~hydro_backstepping.core.capability.RigFrequencies`).  The hydraulic mode
+        does not bound them: the law cancels it, and a slow one (a heavy load on a small
+        bore) wants the law as fast as the valve and the samples allow.
         """
         frequencies = RigFrequencies.of(model, period)
         rate = frequencies.rate(RATE_FRACTIONS)
@@ -528,6 +529,36 @@ def _compiled_prediction(model, state, force, horizon):
     return predicted_state(model[0], state, force, horizon)
 
 
+@numba.njit(cache=True, nogil=True)
+def _adapted(model, flow_ratio, load_force):
+    """Return the model record with its flow gains times theta-hat and its load force FL-hat."""
+    adapted = model.copy()
+    adapted[0].piston_flow_gain = model[0].piston_flow_gain * flow_ratio
+    adapted[0].rod_flow_gain = model[0].rod_flow_gain * flow_ratio
+    adapted[0].load_force = load_force
+    return adapted
+
+
+@numba.njit(cache=True, nogil=True)
+def _compiled_adapted_law(model, gains, state, reference, integral, compensation, flow_ratio,
+                          load_force):
+    output, signals = law_with_signals(_adapted(model, flow_ratio, load_force)[0], gains[0],
+                                       state, reference, integral, compensation)
+    return output, signals.spool_gain
+
+
+@numba.njit(cache=True, nogil=True)
+def _compiled_adapted_prediction(model, state, force, horizon, flow_ratio, load_force):
+    return predicted_state(_adapted(model, flow_ratio, load_force)[0], state, force, horizon)
+
+
+@numba.njit(cache=True, nogil=True)
+def _compiled_spool_gain(model, state):
+    parameters = model[0]
+    flow = smooth_flow(parameters, state[4], state[2], state[3])
+    return spool_gain(parameters, state[0], flow).value  # (32)
+
+
 def _record(parameters):
     """Return the fields of a dataclass of floats as a numpy record, which numba reads by name."""
     dtype = np.dtype([(f.name, np.float64) for f in fields(parameters)])
@@ -538,11 +569,13 @@ class CompiledLaw:
     """:func:`evaluate_law` of ``model`` and ``gains``, compiled: call it with (state, reference).
 
     The same arithmetic as the plain functions, a few times faster per call (``python -m
-    benchmarks speed``), and :meth:`predicted_state` the model's prediction, compiled too.
-    numba caches the machine code on disk and keys it on this file only: a cache built before
-    an edit of :mod:`~hydro_backstepping.core.model` would go on running the old model, so
-    construction compares each with its plain function at an operating point and rebuilds it
-    once when they differ.
+    benchmarks speed``); :meth:`predicted_state` the model's prediction, :meth:`adapted` and
+    :meth:`adapted_prediction` the same on the model an extended law adapts (flow gains times
+    theta-hat, FL-hat), and :meth:`spool_gain` g (32), compiled too.  numba caches the
+    machine code on disk and keys it on this file only: a cache built before an edit of
+    :mod:`~hydro_backstepping.core.model` would go on running the old model, so construction
+    compares each with its plain function at an operating point and rebuilds it once when they
+    differ.
     """
 
     def __init__(self, model, gains):
@@ -555,7 +588,24 @@ class CompiledLaw:
              lambda: self(state, reference), lambda: evaluate_law(model, gains, state, reference)),
             ('the prediction differs from predicted_state', _compiled_prediction,
              lambda: self.predicted_state(state, 1.0, 1e-5),
-             lambda: predicted_state(model, state, 1.0, 1e-5)))
+             lambda: predicted_state(model, state, 1.0, 1e-5)),
+            ('the adapted law differs from law_with_signals', _compiled_adapted_law,
+             lambda: self.adapted(state, reference, (1e4, 1e-6), (1.0, 2.0, 3.0, 4.0), 1.1,
+                                  150.0)[0],
+             lambda: law_with_signals(
+                 model.with_changes(piston_flow_gain=model.piston_flow_gain * 1.1,
+                                    rod_flow_gain=model.rod_flow_gain * 1.1, load_force=150.0),
+                 gains, state, reference, (1e4, 1e-6), (1.0, 2.0, 3.0, 4.0))[0]),
+            ('the adapted prediction differs from predicted_state', _compiled_adapted_prediction,
+             lambda: self.adapted_prediction(state, 1.0, 1e-5, 1.1, 150.0),
+             lambda: predicted_state(
+                 model.with_changes(piston_flow_gain=model.piston_flow_gain * 1.1,
+                                    rod_flow_gain=model.rod_flow_gain * 1.1, load_force=150.0),
+                 state, 1.0, 1e-5)),
+            ('the spool gain differs from spool_gain', _compiled_spool_gain,
+             lambda: (self.spool_gain(state),),
+             lambda: (spool_gain(model, state[0], smooth_flow(model, state[4], state[2],
+                                                              state[3])).value,)))
         for what, function, compiled, plain in checks:
             expected = plain()
             if not self._agrees(compiled(), expected):
@@ -578,3 +628,22 @@ class CompiledLaw:
     def __call__(self, state, reference):
         """Return the BacksteppingOutput at ``state`` and ``reference`` (no domain check)."""
         return _compiled_law(self._model, self._gains, state, reference)
+
+    def adapted(self, state, reference, integral, compensation, flow_ratio, load_force):
+        """Return (BacksteppingOutput, g) of :func:`law_with_signals` on the adapted model.
+
+        The model's flow gains times ``flow_ratio`` (theta-hat) and its load force
+        ``load_force`` (FL-hat) [N]; ``integral`` and ``compensation`` as for
+        :func:`piston_step`.
+        """
+        return _compiled_adapted_law(self._model, self._gains, state, reference, integral,
+                                     compensation, flow_ratio, load_force)
+
+    def adapted_prediction(self, state, force, horizon, flow_ratio, load_force):
+        """Return :func:`~hydro_backstepping.core.model.predicted_state` on the adapted model."""
+        return _compiled_adapted_prediction(self._model, state, force, horizon, flow_ratio,
+                                            load_force)
+
+    def spool_gain(self, state):
+        """Return g (32) of the model at ``state``."""
+        return _compiled_spool_gain(self._model, state)
