@@ -32,7 +32,7 @@ import warnings
 import numpy as np
 
 from benchmarks.report import command_line, print_note, print_table
-from hydro_backstepping.core.capability import SAMPLING_LIMIT, RigFrequencies
+from hydro_backstepping.core.capability import RigFrequencies, sampling_problem
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Excitation
 from hydro_backstepping.sim.envelope import draw_rigs, plant_step
@@ -107,7 +107,7 @@ def excitation_trial(model, truth, friction, sensors, duration=DURATION):
 
 def _inside(model):
     """Whether the rig's hydraulic mode is one the model-based laws follow at 1 kHz."""
-    return bool(RigFrequencies.of(model, PERIOD).hydraulic * PERIOD <= SAMPLING_LIMIT)
+    return not sampling_problem(model, PERIOD, PlantOptions().current_time_constant)
 
 
 def identify_rig(job):
@@ -178,7 +178,8 @@ def print_report(report):
                    f'{report["engine"]}, {report["wall_time"]:.0f} s')
     if report['summary_inside']:
         _print_summary(report['summary_inside'],
-                       f'The {report["inside"]} rigs inside omega_h T <= {SAMPLING_LIMIT:g}')
+                       f'The {report["inside"]} rigs whose hydraulic mode the model-based laws '
+                       f'follow at 1 kHz (no sampling_problem)')
     failed = [rig for rig in report['rigs'] if 'failed' in rig]
     print_note(f'{len(report["rigs"])} rigs, {len(failed)} not identified; wall time '
                f'{report["wall_time"]:.0f} s on {report["engine"]}')
