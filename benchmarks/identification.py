@@ -10,9 +10,10 @@ leakage x0.5-2 (:class:`PlantTruth`), and seals with Coulomb friction of 0.3-2 %
 force PS AP and a Stribeck peak 1.2-2 times it below 5-20 mm/s (:class:`PistonFriction`).
 
 The trial: 20 s of the ``excitation`` reference fitted to the nominal model, tracked at 1 kHz
-by the PID on its model defaults (``PidGains.for_model``), which holds every rig of the
-envelope, light loads with strong friction and hydraulic modes beyond what the model-based
-laws follow at 1 kHz included: identification needs a safe loop, not a good one.
+by the weighted backstepping law on its model defaults, or where that loop sits at the spool
+stops or the force limit (light loads with strong friction, hydraulic modes too fast for the
+law at 1 kHz) by the PID on its model defaults (:func:`excitation_trial`): identification
+needs a loop that holds the rig, not a good one.
 :func:`~hydro_backstepping.sim.identification.identify` then estimates the parameters from the
 measured signals, starting from the nominal model; per parameter the benchmark reports the
 relative error's median and worst over the rigs and how often the 95 %
@@ -45,7 +46,9 @@ RIGS = 20
 QUICK_RIGS = 4
 DURATION = 20.0  # [s] the excitation trial
 PERIOD = 1.0e-3  # [s] control and sample period of the trial
-TRIAL_LAW = 'pid'  # on its model defaults: the loop that holds every rig of the envelope
+# The laws tried for the excitation trial, on their model defaults, in turn (excitation_trial).
+TRIAL_LAWS = ('backstepping', 'pid')
+HELD_FRACTION = 0.01  # of the record at the spool stops or the force limit, at most
 
 # The parameters scored, and the targets of the issue (relative error).
 TARGETS = {'piston_flow_gain': 0.03, 'rod_flow_gain': 0.03, 'bulk_modulus': 0.03,
@@ -93,16 +96,32 @@ def true_values(model, truth, friction, options=None):
 
 
 def excitation_trial(model, truth, friction, sensors, duration=DURATION):
-    """Simulate the excitation trial of a rig; return its RigRecord."""
-    scenario = Scenario(model=model, law=TRIAL_LAW,
-                        reference=Excitation().fitted_to(model),
-                        pid_gains=PidGains.for_model(model, PERIOD),
-                        plant=PlantOptions(integration_step=plant_step(model)), truth=truth,
-                        friction=friction, sensors=sensors, control_period=PERIOD)
-    with warnings.catch_warnings():  # the model-based laws' sampling_problem: not PID's
-        warnings.simplefilter('ignore', RigWarning)
-        trajectory = scenario.run(duration)
-    return RigRecord(trajectory.time, *trajectory.measured.T, trajectory.status_signal('force'))
+    """Simulate the excitation trial of a rig; return (law, RigRecord).
+
+    The first of :data:`TRIAL_LAWS` that keeps the spool off its stops and the solenoid off
+    its force limit (``HELD_FRACTION`` of the record at most) runs the trial; if none does,
+    the one that comes closest.
+    """
+    trials = []
+    for law in TRIAL_LAWS:
+        scenario = Scenario(model=model, law=law, reference=Excitation().fitted_to(model),
+                            pid_gains=PidGains.for_model(model, PERIOD),
+                            plant=PlantOptions(integration_step=plant_step(model)),
+                            truth=truth, friction=friction, sensors=sensors,
+                            control_period=PERIOD)
+        with warnings.catch_warnings():  # sampling_problem: the next law is tried then
+            warnings.simplefilter('ignore', RigWarning)
+            trajectory = scenario.run(duration)
+        record = RigRecord(trajectory.time, *trajectory.measured.T,
+                           trajectory.status_signal('force'))
+        nonlinear = np.mean((np.abs(record.spool_position) > 0.95 * model.spool_travel_limit)
+                            | (np.abs(record.force_command)
+                               >= 0.95 * model.solenoid_force_limit))
+        trials.append((nonlinear, law, record))
+        if nonlinear <= HELD_FRACTION:
+            break
+    _, law, record = min(trials, key=lambda trial: trial[0])
+    return law, record
 
 
 def _inside(model):
@@ -115,12 +134,12 @@ def identify_rig(job):
     seed, count, index = job
     model, truth, friction, sensors = draw_rig(seed, count, index)
     started = wall_clock.perf_counter()
-    record = excitation_trial(model, truth, friction, sensors)
+    law, record = excitation_trial(model, truth, friction, sensors)
     simulated = wall_clock.perf_counter()
     try:
         found = identify(record, model)
     except ValueError as error:  # the trial left too little to fit: scored as a failure
-        return {'index': index, 'inside': _inside(model), 'failed': str(error),
+        return {'index': index, 'inside': _inside(model), 'law': law, 'failed': str(error),
                 'mass': model.load_mass}
     finished = wall_clock.perf_counter()
     truths = true_values(model, truth, friction)

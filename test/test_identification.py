@@ -142,7 +142,7 @@ def test_the_plant_truth_of_the_tool_test_is_a_valid_departure():
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_two_envelope_rigs_on_two_workers_as_on_one():
-    jobs = [(0, 20, 1), (0, 20, 4)]  # two rigs the backstepping law steers at 1 kHz
+    jobs = [(0, 20, 4), (0, 20, 9)]  # two rigs the backstepping law steers at 1 kHz
     with Engine(jobs=2) as engine:
         rigs = engine.map(benchmark.identify_rig, jobs)
     alone = benchmark.identify_rig(jobs[1])

@@ -116,8 +116,9 @@ class Engine:
             return self
         from distributed import Client, LocalCluster
         if self.scheduler is None:
+            # The scheduler's HTTP server on a free port: studies side by side never collide.
             self._cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1,
-                                         processes=True, dashboard_address=None,
+                                         processes=True, dashboard_address=':0',
                                          silence_logs=logging.ERROR)
             self._client = Client(self._cluster)
         else:
