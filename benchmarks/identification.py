@@ -147,7 +147,7 @@ def identify_rig(job):
                    'truth': truths[name], 'error': estimate.value / truths[name] - 1.0,
                    'covered': estimate.covers(truths[name])}
             for name, estimate in found.estimates.items() if name in truths}
-    return {'index': index,
+    return {'index': index, 'inside': _inside(model), 'law': law,
             'hydraulic_frequency': RigFrequencies.of(model, PERIOD).hydraulic / (2.0 * math.pi),
             'bore': math.sqrt(4.0 * model.piston_area / math.pi),
             'stroke': model.cylinder_length - 2.0 * model.dead_length,

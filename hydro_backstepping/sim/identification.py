@@ -166,7 +166,9 @@ class _Parameters:
         values = np.asarray(values, dtype=float)
         vector = values / self.scale
         positive = self.positive
-        vector[positive] = np.log(np.abs(values[positive]) / np.abs(self.initial[positive]))
+        with np.errstate(divide='ignore'):  # a value driven to 0: an unbounded interval
+            vector[positive] = np.log(np.abs(values[positive])
+                                      / np.abs(self.initial[positive]))
         return vector
 
     def to_vector_one(self, index, value):
