@@ -193,7 +193,8 @@ def tune(parameters_text, law, budget=DEFAULT_BUDGET, seed=0, duration=6.0, jobs
     defaults = {knob.name: knob.value for knob in found}
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     generation = 4 + int(3 * math.log(len(found)))  # CMA-ES's own default population
-    sampler = optuna.samplers.CmaEsSampler(x0=dict(defaults), seed=seed, popsize=generation,
+    # The search starts at the centre of the log ranges: the configured values.
+    sampler = optuna.samplers.CmaEsSampler(seed=seed, popsize=generation,
                                            warn_independent_sampling=False)
     study = optuna.create_study(sampler=sampler, direction='minimize')
     study.enqueue_trial(defaults)
