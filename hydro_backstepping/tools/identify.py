@@ -57,6 +57,7 @@ COMPARED = (('piston_position', CYLINDER_POSITION, 'm'),
             ('spool_position', SPOOL_POSITION, 'm'),
             ('piston_pressure', PISTON_PRESSURE, 'Pa'),
             ('rod_pressure', ROD_PRESSURE, 'Pa'))
+MODEL_SPECS_BY_NAME = {spec.name: spec for spec in MODEL_SPECS}
 # Columns of Trajectory.measured, in order.
 MEASURED_COLUMNS = ('piston_position', 'spool_position', 'piston_pressure', 'rod_pressure',
                     'coil_current')
@@ -158,9 +159,6 @@ def identified_parameters(parameters_text, model, found):
     return '\n'.join(lines) + '\n'
 
 
-MODEL_SPECS_BY_NAME = {spec.name: spec for spec in MODEL_SPECS}
-
-
 def twin_comparison(identified_text, record):
     """Run the identified file's offline twin for the record's duration; measured vs twin."""
     loop, plant, sensors, sensor_period = build_twin(identified_text)
@@ -231,7 +229,13 @@ def write_fit_report(folder, found, compared, source):
 
 
 def identify_bag(bag, params_file=None, output=None, report=None, namespace='/'):
-    """Identify the rig of ``bag``; write the parameter file and the report; return both paths.
+    """Identify the rig of ``bag``; write the parameter file and the report.
+
+    Returns
+    -------
+    (Path, Path, Identification, dict)
+        The parameter file, the report folder, the estimates, and the RMS of measured minus
+        twin per compared signal.
 
     Raises
     ------
@@ -256,7 +260,7 @@ def identify_bag(bag, params_file=None, output=None, report=None, namespace='/')
     record = rig_record(trial)
     found = identify(record, model, current_time_constant=max(float(lag), 1e-5))
     text = identified_parameters(parameters_text, model, found)
-    base = bag.parent if bag.is_dir() else bag.parent
+    base = bag.parent  # beside the bag folder (or the .mcap file)
     output = Path(output) if output else base / 'identified.yaml'
     output.write_text(text)
     folder = Path(report) if report else base / 'identification'
