@@ -8,15 +8,12 @@ supply and control rate drawn from ``ENVELOPE``, a valve sized to the cylinder, 
 ranged to the supply, a reference drawn from the rig's true capability and a plant that departs
 from the model in one of ``DEVIATIONS``.  Each law runs on the defaults its model gives
 (``for_model``); nothing is tuned per rig.  Ratios are a law's RMS error over that of PID with
-the model's feedforward on the same rig; ``inside`` counts the rigs whose hydraulic mode the
-control rate can follow (omega_h (T/2 + tau) within ``SAMPLING_LIMIT``), where the model-based
-laws apply and the controller does not warn.
+the model's feedforward on the same rig.
 """
 
 import statistics
 
 from benchmarks.report import command_line, print_note, print_table
-from hydro_backstepping.core.capability import SAMPLING_LIMIT, hydraulic_phase_lag
 from hydro_backstepping.core.controller import LAWS
 from hydro_backstepping.sim.envelope import MATCHED, draw_rigs, run_rig
 from hydro_backstepping.tools.engine import add_arguments, evaluate
@@ -29,13 +26,6 @@ QUICK = {'rigs': 6, 'duration': 2.0}
 def _run(job):
     """Run one (rig, law, duration) on a worker."""
     return run_rig(*job)
-
-
-def _phase_lag(rig):
-    """omega_h (T/2 + tau) of the rig as its controller sees it (``sampling_problem``)."""
-    scenario = rig.scenario(LAWS[0])
-    return hydraulic_phase_lag(rig.model, scenario.control_period,
-                               scenario.estimator_options().current_time_constant)
 
 
 def _ratios(rows, law, deviation):
@@ -70,34 +60,25 @@ def measure(arguments):
     rows = []
     for index, rig in enumerate(rigs):
         laws = dict(zip(LAWS, results[index * len(LAWS):(index + 1) * len(LAWS)], strict=True))
-        rows.append({**rig.summary(), 'phase_lag': _phase_lag(rig),
-                     'inside': _phase_lag(rig) <= SAMPLING_LIMIT, 'laws': laws})
-    inside = [row for row in rows if row['inside']]
+        rows.append({**rig.summary(), 'laws': laws})
     summary = {law: _summary(rows, law) for law in LAWS}
-    summary_inside = {law: _summary(inside, law) for law in LAWS}
-    for title, table, subset in (('every rig', summary, rows),
-                                 (f'inside omega_h (T/2 + tau) <= {SAMPLING_LIMIT:g} rad',
-                                  summary_inside,
-                                  inside)):
-        print_table(
-            f"{len(subset)} rigs, {title}: lost loops and RMS error over PID with the model's "
-            f'feedforward (median where the model is right / wrong, worst)',
-            ['law', 'lost', 'median ratio, matched', 'median ratio, model error',
-             'worst ratio'],
-            [[law, str(values['diverged']), _cell(values['median_ratio_matched']),
-              _cell(values['median_ratio_model_error']), _cell(values['worst_ratio'])]
-             for law, values in table.items()])
+    print_table(
+        f"{count} rigs: lost loops and RMS error over PID with the model's feedforward (median "
+        f'where the model is right / wrong, worst)',
+        ['law', 'lost', 'median ratio, matched', 'median ratio, model error', 'worst ratio'],
+        [[law, str(values['diverged']), _cell(values['median_ratio_matched']),
+          _cell(values['median_ratio_model_error']), _cell(values['worst_ratio'])]
+         for law, values in summary.items()])
     print_table('Rigs: RMS error after the first second [um] ("lost": diverged)',
-                ['rig', 'rate [Hz]', 'deviation', 'omega_h (T/2 + tau) [rad]', *LAWS],
+                ['rig', 'rate [Hz]', 'deviation', *LAWS],
                 [[row['name'], f'{row["control_rate"]:g}', row['deviation'],
-                  f'{row["phase_lag"]:.2f}',
                   *('lost' if row['laws'][law]['diverged'] else _cell(row['laws'][law]['rms_um'])
                     for law in LAWS)]
                  for row in rows])
     print_note(f'{count} rigs drawn with seed {arguments.seed}, {duration:g} s each, every law '
                f"on its model defaults; ratios against {BASELINE} with the model's feedforward "
                f'on the same rig, over the rigs where it was not lost itself.')
-    return {'rigs': rows, 'summary': summary, 'summary_inside': summary_inside,
+    return {'rigs': rows, 'summary': summary,
             'duration': duration, 'seed': arguments.seed}
 
 

@@ -10,7 +10,7 @@ import pytest
 from hydro_backstepping.core import backstepping
 from hydro_backstepping.core.backstepping import (
     COUPLING_FRACTIONS,
-    RATE_FRACTIONS,
+    RATE_FRACTION,
     BacksteppingGains,
     BacksteppingTuning,
     CompiledLaw,
@@ -301,21 +301,24 @@ def test_gains_from_node_parameters():
         BacksteppingGains.from_parameters(MODEL, 1e-3, k1=-1.0)
 
 
-def test_default_rates_are_fractions_of_the_slower_of_the_spool_and_the_samples():
-    """A slower loop or a slower spool slows the law; a heavier load only raises k1."""
+def test_default_rates_follow_the_spool_and_the_couplings_the_faster_mode():
+    """Rates from the spool the law drives; couplings from the faster of it and omega_h."""
     assert BacksteppingTuning.for_model(MODEL, 1e-3) == BacksteppingTuning()
-    heavy_model = MODEL.with_changes(load_mass=80.0)
+    assert BacksteppingTuning.for_model(MODEL, 4e-3) == BacksteppingTuning()  # T does not enter
+    heavy_model = MODEL.with_changes(load_mass=80.0)  # omega_h 416 rad/s: the spool decides
     heavy = BacksteppingTuning.for_model(heavy_model, 1e-3)
     assert (heavy.alpha, heavy.coupling_force) == (150.0, 500.0)
     assert heavy.k1 == pytest.approx(150.0 * 80.0, rel=1e-12)
-    slow = BacksteppingTuning.for_model(MODEL, 4e-3)
-    assert (slow.k2, slow.coupling_spool) == pytest.approx(
-        (RATE_FRACTIONS[1] / 4e-3, COUPLING_FRACTIONS[1] / 4e-3), rel=1e-12)
+    light_model = MODEL.with_changes(load_mass=2.0)  # omega_h 2631 rad/s: it decides
+    light = BacksteppingTuning.for_model(light_model, 1e-3)
+    hydraulic = RigFrequencies.of(light_model, 1e-3).hydraulic
+    assert light.alpha == 150.0
+    assert light.coupling_spool == pytest.approx(COUPLING_FRACTIONS[0] * hydraulic, rel=1e-12)
     soft_spool = MODEL.with_changes(spool_mass=0.2)  # omega_s halves: 316 rad/s
     spool = RigFrequencies.of(soft_spool, 1e-3).spool
     tuning = BacksteppingTuning.for_model(soft_spool, 1e-3)
-    assert (tuning.k3, tuning.coupling_velocity) == pytest.approx(
-        (RATE_FRACTIONS[0] * spool, COUPLING_FRACTIONS[0] * spool), rel=1e-12)
+    assert tuning.k3 == pytest.approx(RATE_FRACTION * spool, rel=1e-12) == 75.0
+    assert tuning.coupling_velocity == pytest.approx(COUPLING_FRACTIONS[0] * 832.12, rel=1e-4)
     assert BacksteppingGains.from_parameters(heavy_model, 1e-3, k1=3001.7).k1 == 3001.7
     controller, _, _ = Scenario(model=heavy_model).build()
     assert controller._backstepping_gains == BacksteppingGains.default(heavy_model)

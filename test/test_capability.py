@@ -11,11 +11,9 @@ from hydro_backstepping.core.capability import (
     RigCapability,
     RigFrequencies,
     extending_speed,
-    hydraulic_phase_lag,
     reference_demand,
     retracting_speed,
     rig_problems,
-    sampling_problem,
     widest_opening,
     within_capability,
 )
@@ -92,18 +90,13 @@ def test_the_default_sine_is_beyond_a_63_36_cylinder():
     assert 'retracting at' in check.reason or 'extending at' in check.reason
 
 
-def test_a_hydraulic_mode_faster_than_the_samples_is_a_problem_for_the_model_based_laws():
-    """omega_h (T/2 + tau): 0.58 rad on the default rig, 2.6 on a 1 kg load."""
-    assert hydraulic_phase_lag(MODEL, 1e-3, 2e-4) == pytest.approx(0.5825, abs=1e-4)
-    assert sampling_problem(MODEL, 1e-3, 2e-4) == ''
-    light = MODEL.with_changes(load_mass=1.0)  # omega_h = 3.7e3 rad/s
-    problem = sampling_problem(light, 1e-3, 2e-4)
-    assert 'raise control_rate to 7277 Hz or more, or use law pid' in problem
-    assert sampling_problem(light, 1.0 / 7277, 2e-4) == ''
-    assert sampling_problem(light, 1.0 / 7276, 2e-4) != ''
-    assert 'no control rate makes up' in sampling_problem(light, 1e-3, 3e-4)
-    assert rig_problems(light, Sine(), 1e-3, 2e-4, model_based=False) == []
-    assert rig_problems(light, Sine(), 1e-3, 2e-4) == [problem]
+def test_rig_problems_name_the_load_first_and_the_reference_else():
+    assert rig_problems(MODEL, Sine()) == []
+    too_fast = Sine(frequency=2.0)
+    assert rig_problems(MODEL, too_fast) == [within_capability(MODEL, too_fast).reason]
+    unholdable = MODEL.with_changes(load_force=9000.0)
+    problems = rig_problems(unholdable, too_fast)
+    assert len(problems) == 1 and 'beyond what the cylinder can hold' in problems[0]
 
 
 def test_frequencies_of_the_default_rig():

@@ -4,28 +4,22 @@ import math
 
 import pytest
 
-from hydro_backstepping.core.capability import (
-    HEADROOM,
-    reference_demand,
-    sampling_problem,
-    within_capability,
-)
+from hydro_backstepping.core.capability import HEADROOM, reference_demand, within_capability
 from hydro_backstepping.core.controller import LAWS
 from hydro_backstepping.core.reference import within_stroke
-from hydro_backstepping.sim.envelope import DEVIATIONS, ENVELOPE, draw_rigs, run_rig
+from hydro_backstepping.sim.envelope import (
+    DEVIATIONS,
+    ENVELOPE,
+    draw_rigs,
+    moving_mass,
+    run_rig,
+)
 
 RIGS = draw_rigs(40, seed=11)
 
 
-def inside(rig):
-    """Whether the controller of ``rig`` runs the model-based laws without a warning."""
-    scenario = rig.scenario('backstepping')
-    return not sampling_problem(rig.model, scenario.control_period,
-                                scenario.estimator_options().current_time_constant)
-
-
-# Eight rigs the model-based laws apply to, at every control rate of the envelope.
-FIXED = [rig for rig in RIGS if inside(rig)][:8]
+# Eight rigs at every control rate of the envelope.
+FIXED = RIGS[:8]
 # The paper's unweighted law is ill-conditioned in SI units (docs/paper.md): it is not a
 # default and is not held to the envelope.
 HELD = [law for law in LAWS if law != 'backstepping_paper']
@@ -38,7 +32,8 @@ def test_the_draw_is_the_declared_envelope_and_repeats_with_its_seed():
         assert ENVELOPE['bore'][0] <= rig.bore <= ENVELOPE['bore'][1]
         assert ENVELOPE['rod_ratio'][0] <= rig.rod / rig.bore <= ENVELOPE['rod_ratio'][1]
         assert ENVELOPE['stroke'][0] <= rig.stroke <= ENVELOPE['stroke'][1]
-        assert ENVELOPE['mass'][0] <= rig.model.load_mass <= ENVELOPE['mass'][1]
+        load = rig.model.load_mass - moving_mass(rig.bore, rig.rod, rig.stroke)
+        assert ENVELOPE['mass'][0] <= load * (1 + 1e-12) and load <= ENVELOPE['mass'][1]
         assert ENVELOPE['supply'][0] <= rig.model.supply_pressure <= ENVELOPE['supply'][1]
         assert rig.sensors.pressure_range_high >= 1.2 * rig.model.supply_pressure
         assert within_stroke(rig.reference, rig.model)
@@ -50,7 +45,7 @@ def test_the_draw_is_the_declared_envelope_and_repeats_with_its_seed():
 def test_the_fixed_rigs_span_the_envelope():
     assert len(FIXED) == 8
     bores = [rig.bore for rig in FIXED]
-    masses = [rig.model.load_mass for rig in FIXED]
+    masses = [rig.model.load_mass - moving_mass(rig.bore, rig.rod, rig.stroke) for rig in FIXED]
     assert max(bores) / min(bores) > 3 and max(masses) / min(masses) > 50
     assert len({rig.control_rate for rig in FIXED}) == 4
     assert len({rig.deviation for rig in FIXED}) >= 6

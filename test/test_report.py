@@ -356,6 +356,3 @@ def test_a_reference_beyond_the_rig_is_flagged_from_the_parameters():
     controller['reference']['frequency'] = 1.3  # 0.41 m/s, more than the rig gives
     problems = trial_settings(yaml.safe_dump(document), 'test').rig_problems()
     assert len(problems) == 1 and 'of what the valve can give' in problems[0]
-    controller['law'] = 'pid'
-    document['/**']['ros__parameters']['load_mass'] = 1.0  # omega_h T = 3.7: pid does not mind
-    assert len(trial_settings(yaml.safe_dump(document), 'test').rig_problems()) == 1

@@ -63,10 +63,13 @@ DEFAULT_RATES = (150.0, 150.0, 150.0, 150.0)  # [1/s] k1/mL, k2, k3, k4
 DEFAULT_COUPLING = (500.0, 500.0, 500.0)  # [rad/s] w1, w2, w3
 # k1 [N*s/m] of the default tuning: the first rate times the default load mass (20 kg).
 DEFAULT_K1 = DEFAULT_RATES[0] * ModelParameters.__dataclass_fields__['load_mass'].default
-# The default rates and couplings as fractions of (omega_s, 1 / T), the slower of the two
-# deciding (BacksteppingTuning.for_model; docs/laws.md says how they were chosen).
-RATE_FRACTIONS = (0.25, 0.15)
-COUPLING_FRACTIONS = (0.8, 0.5)
+# The default rates as a fraction of omega_s, the couplings as fractions of (omega_h, omega_s),
+# the larger product deciding (BacksteppingTuning.for_model; docs/laws.md says how they were
+# chosen): the spool's fractions carry the default rig's tuned 150 1/s and 500 rad/s to any
+# spool.
+_DEFAULT_SPOOL_MODE = RigFrequencies.of(ModelParameters(), 1.0).spool  # [rad/s]
+RATE_FRACTION = 150.0 / _DEFAULT_SPOOL_MODE
+COUPLING_FRACTIONS = (0.6, 500.0 / _DEFAULT_SPOOL_MODE)
 _RATE_RANGE = (1e-3, 1e5)  # [1/s]
 _COUPLING_RANGE = (1.0, 1e5)  # [rad/s]
 
@@ -108,15 +111,17 @@ class BacksteppingTuning:
     def for_model(cls, model, period):
         """Return the default tuning of ``model`` controlled every ``period`` [s].
 
-        Every rate (alpha, k1 / mL, k2, k3, k4) is ``RATE_FRACTIONS`` and every coupling
-        ``COUPLING_FRACTIONS`` of the slower of the spool mode and the control rate
-        (:class:`~hydro_backstepping.core.capability.RigFrequencies`).  The hydraulic mode
-        does not bound them: the law cancels it, and a slow one (a heavy load on a small
-        bore) wants the law as fast as the valve and the samples allow.
+        Every rate (alpha, k1 / mL, k2, k3, k4) is ``RATE_FRACTION`` of the spool mode, which
+        the law drives, and every coupling the larger of ``COUPLING_FRACTIONS`` of the
+        hydraulic and the spool mode (:class:`~hydro_backstepping.core.capability
+        .RigFrequencies`): the cross terms tie the errors of the modes the law inverts, and
+        ties slower than either mode are what it loses loops to.  The control period does not
+        enter (250 Hz to 2 kHz in the envelope benchmark).
         """
         frequencies = RigFrequencies.of(model, period)
-        rate = frequencies.rate(RATE_FRACTIONS)
-        coupling = frequencies.rate(COUPLING_FRACTIONS)
+        rate = RATE_FRACTION * frequencies.spool
+        hydraulic, spool = COUPLING_FRACTIONS
+        coupling = max(hydraulic * frequencies.hydraulic, spool * frequencies.spool)
         return cls(rate, rate * model.load_mass, rate, rate, rate, coupling, coupling, coupling)
 
     def gains(self, model, zeta=None):

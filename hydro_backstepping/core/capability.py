@@ -22,9 +22,8 @@ at the force that instant asks for, mL x_d-ddot + bL x_d-dot + kL x_d + FL (8)-(
 How fast: the hydraulic natural frequency, the oil columns of both chambers as springs on the
 load, omega_h^2 = beta_e / mL (AP / x + AR / (L - x)) from (8), (12)-(13) linearised, at its
 lowest over the stroke, x = L sqrt(AP) / (sqrt(AP) + sqrt(AR)); the spool's natural frequency
-omega_s = sqrt(ks / ms) (5); and the control rate 1 / T.  The laws' default rates are
-fractions of the slower of the last two (:class:`RigFrequencies`); omega_h decides whether
-the control rate can follow the hydraulic mode at all (:func:`sampling_problem`).
+omega_s = sqrt(ks / ms) (5); and the control rate 1 / T (:class:`RigFrequencies`), from which
+the laws' default rates follow (docs/laws.md).
 """
 
 from dataclasses import dataclass
@@ -35,10 +34,6 @@ from hydro_backstepping.core.reference import ReferenceCheck
 CAPABILITY_SAMPLES = 4001  # samples of a reference over the window of reference_demand
 DEMAND_WINDOW = 20.0  # [s] longest stretch of a reference checked against the capability
 HEADROOM = 0.9  # fraction of the capability a reference may use; the rest is the loop's
-# The phase [rad] the command's mean delay T/2 + tau (the hold and the solenoid's current lag)
-# costs at the hydraulic mode, omega_h (T/2 + tau), beyond which a law that cancels the mode
-# (every backstepping law) is lost (docs/envelope.md: where the envelope's rigs are lost).
-SAMPLING_LIMIT = 1.0
 
 
 @dataclass(frozen=True)
@@ -60,10 +55,6 @@ class RigFrequencies:
         return cls(math.sqrt(model.bulk_modulus * stiffness / model.load_mass),
                    math.sqrt(model.spool_stiffness / model.spool_mass), 1.0 / period)
 
-    def rate(self, fractions):
-        """Return the smaller of ``fractions`` = (of omega_s, of 1/T) times each."""
-        spool, sampling = fractions
-        return min(spool * self.spool, sampling * self.sampling)
 
 
 def widest_opening(model):
@@ -203,43 +194,14 @@ def within_capability(model, reference):
                                 f'what the valve can give')
 
 
-def hydraulic_phase_lag(model, period, lag):
-    """Return omega_h (T/2 + tau) [rad]: the phase the command's mean delay costs at omega_h.
-
-    A command computed from the sample at t_k acts over [t_k, t_k + T] through the solenoid's
-    current lag ``lag`` (tau) [s]: on average T/2 + tau late.
-    """
-    return RigFrequencies.of(model, period).hydraulic * (0.5 * period + lag)
-
-
-def sampling_problem(model, period, lag):
-    """Return why the model-based laws cannot steer ``model`` every ``period`` [s], or ''.
-
-    The backstepping laws cancel the hydraulic mode; beyond SAMPLING_LIMIT of
-    :func:`hydraulic_phase_lag` the mode moves too far while a command waits to act.
-    """
-    phase = hydraulic_phase_lag(model, period, lag)
-    if phase <= SAMPLING_LIMIT:
-        return ''
-    hydraulic = RigFrequencies.of(model, period).hydraulic
-    needed = 0.5 / (SAMPLING_LIMIT / hydraulic - lag) if SAMPLING_LIMIT / hydraulic > lag else 0
-    cure = (f'raise control_rate to {math.ceil(needed)} Hz or more, or use law pid' if needed
-            else 'no control rate makes up for the current lag here: use law pid')
-    return (f'the hydraulic mode (omega_h = {hydraulic:.0f} rad/s) is too fast for control '
-            f'every {1e3 * period:g} ms behind a {1e3 * lag:g} ms current lag (omega_h (T/2 + '
-            f'tau) = {phase:.2f} rad > {SAMPLING_LIMIT:g}): the backstepping laws will lose '
-            f'this rig; {cure}')
-
-
-def rig_problems(model, reference, period, lag, model_based=True):
+def rig_problems(model, reference):
     """Return one line for each reason the rig cannot do what it is asked, none if it can.
 
     A load the cylinder cannot hold anywhere on the reference, else a reference beyond
-    :func:`within_capability`; and for a ``model_based`` law :func:`sampling_problem` with the
-    current lag ``lag`` [s] the controller assumes.
+    :func:`within_capability`.
     """
     load = next(filter(None, map(model.unholdable_load, reference.position_range())), '')
-    capability = within_capability(model, reference) if not load else None
-    problems = [load, '' if load or capability else capability.reason,
-                sampling_problem(model, period, lag) if model_based else '']
-    return [problem for problem in problems if problem]
+    if load:
+        return [load]
+    capability = within_capability(model, reference)
+    return [] if capability else [capability.reason]

@@ -60,7 +60,6 @@ from hydro_backstepping.core.monitoring import pressure_margin, spool_margin
 from hydro_backstepping.core.pid import PositionPid
 
 LAWS = ('backstepping', 'backstepping_paper', 'pid', *EXTENDED_LAWS)
-MODEL_BASED_LAWS = tuple(law for law in LAWS if law != 'pid')  # the laws that invert the model
 # The estimator options a law is meant to run with, where they differ from EstimatorOptions():
 # the predictive law trusts the model, with a Kalman spool observer and the pressures filtered
 # through the model (its figures in the README and the robustness benchmark are with these).
@@ -166,11 +165,6 @@ class TrackingController:
     def reference(self):
         """The reference x_d(t) in use."""
         return self._reference
-
-    @property
-    def command_lag(self):
-        """The solenoid's current lag tau [s] the estimator assumes."""
-        return self._estimator.options.current_time_constant
 
     @property
     def estimates(self):

@@ -53,14 +53,21 @@ times them give 0.52 and 0.45 um), and Ka anywhere in [0, 0.1] N*s^2/m changes i
 fields are ignored); ``replace(PidGains(), **feedforward_gains(model))`` is the same, typed.
 """
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import astuple, dataclass, fields, replace
 import math
 
-from hydro_backstepping.core.backstepping import BacksteppingTuning
-from hydro_backstepping.core.capability import extending_speed, retracting_speed, widest_opening
+from hydro_backstepping.core.capability import (
+    RigFrequencies,
+    extending_speed,
+    retracting_speed,
+    widest_opening,
+)
 from hydro_backstepping.core.specs import check_ranges, spec
 
-# PidGains.for_model: Kp Kq / omega and Kd Kq, which keep the tuned default's phase at any scale.
+# PidGains.for_model: the crossover as fractions of (omega_h, omega_s, 1 / T), the smallest
+# deciding (150 1/s on the default rig, its tuned crossover), and Kp Kq / omega and Kd Kq,
+# which keep the tuned default's phase at any scale.
+BANDWIDTH_FRACTIONS = (0.18, 0.2372, 0.15)
 PROPORTIONAL_PHASE = 0.38
 DERIVATIVE_PHASE = 0.115
 
@@ -108,11 +115,15 @@ class PidGains:
         velocity at Kq [m/(s*N)]: the mean no-load speed of the wide-open valve
         (:mod:`~hydro_backstepping.core.capability`) over ks times that opening.  The loop
         around the integrating plant is Kq (Kp + Ki / s + Kd s) / s: Ki = omega^2 / Kq puts
-        its crossover at omega, the backstepping law's rate lambda (the same limits bind
-        both), and Kp = 0.38 omega / Kq and Kd = 0.115 / Kq give it the phase of the tuned
-        default at any scale.  Tf = T, and u_max = F_max.
+        its crossover at omega, and Kp = 0.38 omega / Kq and Kd = 0.115 / Kq give it the phase
+        of the tuned default at any scale.  Unlike the backstepping laws the PID inverts
+        nothing, so every mode of the plant bounds its crossover: omega is the smallest of
+        ``BANDWIDTH_FRACTIONS`` of the hydraulic mode, the spool mode and the control rate.
+        Tf = T, and u_max = F_max.
         """
-        rate = BacksteppingTuning.for_model(model, period).alpha
+        frequencies = RigFrequencies.of(model, period)
+        rate = min(fraction * frequency for fraction, frequency in zip(
+            BANDWIDTH_FRACTIONS, astuple(frequencies), strict=True))
         velocity_gain = (0.5 * (extending_speed(model, 0.0) + retracting_speed(model, 0.0))
                          / (model.spool_stiffness * widest_opening(model)))
         return cls(proportional=PROPORTIONAL_PHASE * rate / velocity_gain,

@@ -13,7 +13,7 @@ import numpy as np
 
 from hydro_backstepping.core.capability import rig_problems
 from hydro_backstepping.core.control_loop import STATUS_FIELDS, OverrunWatch
-from hydro_backstepping.core.controller import FAULT_NAMES, MODEL_BASED_LAWS
+from hydro_backstepping.core.controller import FAULT_NAMES
 from hydro_backstepping.core.sensor_watch import RUNNING, WAITING
 from hydro_backstepping.nodes.diagnostics import OK, WARN
 from hydro_backstepping.nodes.throttle import LogThrottle
@@ -122,9 +122,7 @@ class LoopMonitor:
         Nothing is refused: the trial then shows the physics at its limits, which the status
         (conditions (27), (59), the force limit) and the report flag.
         """
-        controller = self._loop.controller
-        for problem in rig_problems(self._model, reference, controller.period,
-                                    controller.command_lag, controller.law in MODEL_BASED_LAWS):
+        for problem in rig_problems(self._model, reference):
             self._logger.warning(problem)
 
     def state_text(self):

@@ -27,12 +27,15 @@ ENVELOPE = {
     'bore': (0.025, 0.125),  # [m]
     'rod_ratio': (0.4, 0.7),  # rod diameter over bore
     'stroke': (0.1, 1.0),  # [m]
-    'mass': (1.0, 500.0),  # [kg]
+    'mass': (1.0, 500.0),  # [kg] of the load, beyond the piston and the rod (moving_mass)
     'supply': (5.0e6, 25.0e6),  # [Pa]
     'valve_speed': (0.2, 0.8),  # [m/s] extending speed of the wide-open valve, no load
     'reference_speed': (0.2, 0.6),  # fraction of that speed the reference reaches at its peak
 }
 CONTROL_RATES = (250.0, 500.0, 1000.0, 2000.0)  # [Hz]
+STEEL_DENSITY = 7850.0  # [kg/m^3] of the piston and the rod, which move with the load
+PISTON_LENGTH = 0.4  # piston length over the bore
+ROD_OVERHANG = 0.1  # [m] of rod outside the cylinder at full retraction
 TRANSDUCER_RANGES = (10.0e6, 16.0e6, 25.0e6, 40.0e6)  # [Pa] full scales a transducer comes in
 TRANSDUCER_NOISE = 1.0e-3  # standard deviation over the full scale
 REFERENCE_KINDS = ('sine', 'multisine', 'point_to_point')
@@ -127,6 +130,17 @@ def _cylinder(bore, rod):
     return piston_area, piston_area - 0.25 * math.pi * rod ** 2
 
 
+def moving_mass(bore, rod, stroke):
+    """Return the mass [kg] of a steel piston and rod: mL is the load's and theirs (8).
+
+    The rod spans the stroke and ``ROD_OVERHANG`` beyond it; the piston is a disc
+    ``PISTON_LENGTH`` bores long.
+    """
+    piston = 0.25 * math.pi * bore ** 2 * PISTON_LENGTH * bore
+    rod_volume = 0.25 * math.pi * rod ** 2 * (stroke + ROD_OVERHANG)
+    return STEEL_DENSITY * (piston + rod_volume)
+
+
 def _model(generator, bore, rod, stroke, mass, supply):
     """Return the rig's shared model: the default spool, flow gains sized to the cylinder."""
     piston_area, rod_side_area = _cylinder(bore, rod)
@@ -135,7 +149,8 @@ def _model(generator, bore, rod, stroke, mass, supply):
     scale = piston_area / default.piston_area
     model = default.with_changes(
         piston_area=piston_area, rod_side_area=rod_side_area,
-        cylinder_length=stroke + 2.0 * dead_length, dead_length=dead_length, load_mass=mass,
+        cylinder_length=stroke + 2.0 * dead_length, dead_length=dead_length,
+        load_mass=mass + moving_mass(bore, rod, stroke),
         supply_pressure=supply, load_damping=default.load_damping * scale
         * _log_uniform(generator, 0.5, 2.0),
         load_force=generator.uniform(0.0, 0.1) * supply * rod_side_area,
@@ -209,7 +224,7 @@ def draw_rigs(count, seed=0):
         kind = REFERENCE_KINDS[int(generator.integers(len(REFERENCE_KINDS)))]
         rigs.append(Rig(
             f'rig {index}: bore {1e3 * bore:.0f} mm, rod {1e3 * rod:.0f} mm, stroke '
-            f'{1e3 * stroke:.0f} mm, {mass:.3g} kg, {1e-6 * supply:.1f} MPa',
+            f'{1e3 * stroke:.0f} mm, load {mass:.3g} kg, {1e-6 * supply:.1f} MPa',
             model, CONTROL_RATES[int(generator.integers(len(CONTROL_RATES)))],
             _reference(generator, model, kind), deviations[index % len(deviations)],
             _sensors(model, seed=index + 1), bore, rod, stroke))

@@ -29,7 +29,6 @@ from hydro_backstepping.core.control_loop import (
 )
 from hydro_backstepping.core.controller import (
     LAW_ESTIMATOR_OPTIONS,
-    MODEL_BASED_LAWS,
     ControllerStatus,
     TrackingController,
 )
@@ -249,9 +248,7 @@ class Scenario:
 
     def problems(self):
         """Return a line for each thing the rig cannot do as configured (``rig_problems``)."""
-        return rig_problems(self.controller_model or self.model, self.reference,
-                            self.control_period, self.estimator_options().current_time_constant,
-                            self.law in MODEL_BASED_LAWS)
+        return rig_problems(self.controller_model or self.model, self.reference)
 
     def run(self, duration, progress=None):
         """Simulate this scenario for ``duration`` [s]; warn first of what the rig cannot do.

@@ -40,13 +40,7 @@ import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.capability import rig_problems
-from hydro_backstepping.core.controller import (
-    FAULT_BAD_MEASUREMENT,
-    FAULT_NAMES,
-    FAULT_ZETA,
-    MODEL_BASED_LAWS,
-)
-from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
 from hydro_backstepping.core.monitoring import (
     convergence_rate,
     tracking_error_bound,
@@ -263,14 +257,10 @@ class TrialSettings:
     time_mode: str = WALL
     text: str = ''  # the parameter file
     reference: object = None  # x_d(t) at the start, None where the parameters give none
-    command_lag: float = 0.0  # [s] the current lag the controller's estimator assumed
 
     def rig_problems(self):
         """Return a line for each thing the rig was asked and cannot do (``rig_problems``)."""
-        if self.reference is None:
-            return []
-        return rig_problems(self.model, self.reference, self.control_period, self.command_lag,
-                            self.law in MODEL_BASED_LAWS)
+        return [] if self.reference is None else rig_problems(self.model, self.reference)
 
 
 def trial_settings(parameters_text, source):
@@ -290,14 +280,13 @@ def settings_from_values(controller, source, parameters_text=''):
     gains = backstepping_gains(model, period, controller)
     if law == 'backstepping_paper':
         gains = gains.paper_form()
-    groups = controller_groups(model, period)
+    group = controller_groups(model, period).reference
     try:
-        reference = groups.reference.checked(groups.reference.values(controller))
-        estimator = groups.estimator.checked(groups.estimator.values(controller))
-    except ValueError:  # parameters the controller refused: it ran none
-        reference, estimator = None, EstimatorOptions()
+        reference = group.checked(group.values(controller))
+    except ValueError:  # one the controller refused: it ran none
+        reference = None
     return TrialSettings(model, law, gains, period, source, controller.get('time_mode', WALL),
-                         parameters_text, reference, estimator.current_time_constant)
+                         parameters_text, reference)
 
 
 def _finite(value):
