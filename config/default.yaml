@@ -25,6 +25,9 @@
     external_leakage: 1.0e-14  # [m^3/(s*Pa)] Cep
     supply_pressure: 7.171e+6  # [Pa] PS
     tank_pressure: 0.0  # [Pa] PT
+    # The model's pressures are gauge; sensor_msgs/FluidPressure is absolute: the plant adds
+    # the ambient pressure to what it publishes, the controller subtracts it.
+    ambient_pressure: 101325.0  # [Pa]
     # The rig's clocks. wall: steady-clock timers, as hardware runs (a node started by hand).
     # lockstep: the plant is the clock, advancing once each command arrived (the trial's
     # default, scripts/trial --time-mode); the control rate is then sensor_rate / N.
@@ -61,6 +64,11 @@ hydraulic_plant:
     current_noise: 1.0e-3  # [A] runtime; standard deviation
     measure_velocities: false  # runtime; also publish the true velocities
     seed: 1  # noise generator seed: the same seed repeats the same noise
+    sensor_frames:  # header.frame_id of each stamped sensor topic
+      spool_position: spool_position_sensor  # LVDT, spool/position
+      cylinder_position: cylinder_position_sensor  # encoder, cylinder/position
+      piston_pressure: piston_pressure_sensor  # cylinder/piston_pressure
+      rod_pressure: rod_pressure_sensor  # cylinder/rod_pressure
     diagnostics_rate: 10.0  # [Hz]
     command_timeout: 0.02  # [s] runtime; watchdog: no valid command for this long gives 0 N
     initial_piston_position: 0.15  # [m] at rest, valve centred

@@ -81,14 +81,16 @@ def test_a_packed_joint_state_is_what_rclpy_and_rosbags_read(stamp, frame_id, na
     assert packed == bytes(expected)
 
 
-@given(STAMPS, st.floats(allow_nan=False), st.floats(allow_nan=False))
-def test_a_fluid_pressure_packs_and_decodes_as_rclpy_does(stamp, pressure, variance):
-    packed = cdr.fluid_pressure_template().pack(stamp_ns(stamp), pressure, variance)
+@given(STAMPS, NAMES, st.floats(allow_nan=False), st.floats(allow_nan=False))
+def test_a_fluid_pressure_packs_and_decodes_as_rclpy_does(stamp, frame_id, pressure, variance):
+    """The frame id's length moves the doubles and their alignment padding."""
+    packed = cdr.fluid_pressure_template(frame_id).pack(stamp_ns(stamp), pressure, variance)
     assert cdr.header_stamp_ns(packed) == stamp_ns(stamp)
     message = deserialize_message(packed, FluidPressure)
-    assert ((message.header.stamp.sec, message.header.stamp.nanosec), message.fluid_pressure,
-            message.variance) == (stamp, pressure, variance)
+    assert ((message.header.stamp.sec, message.header.stamp.nanosec), message.header.frame_id,
+            message.fluid_pressure, message.variance) == (stamp, frame_id, pressure, variance)
     written = stamped(FluidPressure(fluid_pressure=pressure, variance=variance), stamp)
+    written.header.frame_id = frame_id
     assert (cdr.fluid_pressure(bytes(serialize_message(written)))
             == cdr.FluidPressureSample(stamp_ns(stamp), pressure, variance))
     assert len(packed) == len(TYPESTORE.serialize_cdr(
@@ -111,6 +113,7 @@ def test_a_float64_and_the_status_are_what_rclpy_reads_and_a_short_float64_is_ma
 @pytest.mark.parametrize('decode_bytes, template', [
     (cdr.joint_state, cdr.joint_state_template(['spool', 'cylinder'], 2, 2, 0, 'base')),
     (cdr.fluid_pressure, cdr.fluid_pressure_template()),
+    (cdr.fluid_pressure, cdr.fluid_pressure_template('piston_pressure_sensor')),
 ])
 def test_every_truncation_and_a_foreign_encapsulation_raise_a_value_error_naming_the_type(
         decode_bytes, template):

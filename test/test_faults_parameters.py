@@ -36,6 +36,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     reject_unknown,
     specs_from,
 )
+from hydro_backstepping.nodes.sensor_messages import AMBIENT_PRESSURE
 from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantState, PlantTruth
 from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.tools.share import config_file
@@ -51,6 +52,7 @@ PLANT = plant_node.plant_groups()
 GROUPS = [
     ('model', MODEL_SPECS, ModelParameters, ''),
     ('clock', CLOCK_SPECS, None, ''),
+    ('pressure reference', (AMBIENT_PRESSURE,), None, ''),
     ('plant', PLANT.plant.specs, PlantOptions, ''),
     ('truth', PLANT.truth.specs, PlantTruth, 'truth.'),
     ('friction', PLANT.friction.specs, PistonFriction, 'friction.'),

@@ -111,7 +111,7 @@ def stop_recorder_and_read(trial, sig):
     stop(trial, 'recorder', sig, RECORDER_STOP_MARGIN)
     counts = read_bag(trial['bag'])
     print(f'bag: {counts}')
-    assert {f'/{topic.name}' for topic in TRIAL_TOPICS} <= set(counts)
+    assert {topic.path() for topic in TRIAL_TOPICS} <= set(counts)
     # Not asserted: that every topic has messages.  A recorder that matches a node late (seen
     # when it was started first, as the trial starts it, and the nodes after it) at times
     # records none of that node's topics; test_trial checks completeness of a whole trial.
@@ -258,7 +258,7 @@ def test_a_recorder_paused_mid_trial_loses_only_what_it_reports_or_stalls_the_pl
     seen = [nanoseconds(item.msg.header.stamp) for item in tape['spool']]
     missing = len({stamp for stamp in seen if recorded[0] <= stamp <= recorded[-1]}
                   - set(recorded))
-    reported = lost.get(f'/{SPOOL_POSITION.name}', 0)
+    reported = lost.get(SPOOL_POSITION.path(), 0)
     gap = max(later - earlier for earlier, later in zip(recorded, recorded[1:], strict=False))
     print(f'recorder paused {PAUSE} s: {missing} spool samples missing from the bag, '
           f'{reported} reported lost; longest gap in the bag {gap / 1e9:.3f} s')

@@ -36,10 +36,11 @@ from hydro_backstepping.core.control_loop import (
 )
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.sensor_watch import HOLDING, RUNNING, WAITING
-from hydro_backstepping.nodes.diagnostics import decode_values
+from hydro_backstepping.nodes.diagnostics import decode_values, status_node
 from hydro_backstepping.nodes.loop_monitor import LoopMonitor
 from hydro_backstepping.nodes.ros_parameters import rig_clock
 from hydro_backstepping.nodes.status import decode
+from hydro_backstepping.nodes.topics import DIAGNOSTICS
 from hydro_backstepping.sim.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
 from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_problem
 from hydro_backstepping.sim.simulation import Scenario
@@ -479,15 +480,21 @@ def start_node(node_process, module, params, name, *ros_args, env=None):
 
 
 class Diagnostics:
-    """The newest diagnostics values of each node, as a test node receives them."""
+    """The newest diagnostics values of each node under ``namespace``, as a test node gets them.
 
-    def __init__(self, test_node, topic='diagnostics'):
+    Every rig publishes on the one ``/diagnostics``; the status names tell the rigs apart.
+    """
+
+    def __init__(self, test_node, namespace='/'):
         self.latest = {}
-        test_node.node.create_subscription(DiagnosticArray, topic, self._on_message, 10)
+        self._namespace = namespace.rstrip('/')
+        test_node.node.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_message,
+                                           10)
 
     def _on_message(self, msg):
         for status in msg.status:
-            self.latest[status.name] = decode_values(status)
+            if status.name.split(': ', 1)[0].rsplit('/', 1)[0] == self._namespace:
+                self.latest[status_node(status.name)] = decode_values(status)
 
     def value(self, node, key, default=None):
         return self.latest.get(node, {}).get(key, default)
@@ -547,7 +554,7 @@ def test_two_rigs_in_one_domain_each_keep_their_own_clock(node_process, tmp_path
                             '-r', f'/clock:=/{rig}/clock')
                  for rig in rigs for module in ('controller_node', 'plant_node')]
     with TestNode('rigs_watcher') as test_node:
-        watchers = {rig: Diagnostics(test_node, f'/{rig}/diagnostics') for rig in rigs}
+        watchers = {rig: Diagnostics(test_node, f'/{rig}') for rig in rigs}
         for rig, diagnostics in watchers.items():
             diagnostics.wait(f'{rig} running', lambda d=diagnostics: int(d.value(
                 'hydraulic_plant', 'lockstep_answers', 0)) >= 1000)

@@ -20,7 +20,11 @@ from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes import cdr, plant_node
 from hydro_backstepping.nodes.qos import COMMAND_QOS
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS
-from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
+from hydro_backstepping.nodes.sensor_messages import (
+    AMBIENT_PRESSURE,
+    SENSOR_FRAMES,
+    stamp_nanoseconds,
+)
 from hydro_backstepping.sim.plant import PlantState
 
 from support.fault_support import Tape, diagnostics_topic, plant_status
@@ -37,14 +41,17 @@ SENSORS = [(topic.name, message_type(topic)) for topic in PLANT_TOPICS]
 
 def test_yaml_section_holds_every_plant_parameter_with_its_default():
     config = yaml.safe_load(CONFIG.read_text())
-    section = config['hydraulic_plant']['ros__parameters']
+    section = dict(config['hydraulic_plant']['ros__parameters'])
+    assert section.pop('sensor_frames') == {
+        name.split('.')[1]: default for name, default in SENSOR_FRAMES.values()}
     groups = plant_node.plant_groups()
     specs = groups.plant.specs + groups.sensors.specs + groups.node.specs
     assert {name: type(value) for name, value in section.items()} == {
         spec.name: type(spec.default) for spec in specs}
     assert section == {spec.name: spec.default for spec in specs}
     shared = config['/**']['ros__parameters']
-    assert set(shared) == {spec.name for spec in MODEL_SPECS + CLOCK_SPECS}
+    assert set(shared) == {spec.name for spec in MODEL_SPECS + CLOCK_SPECS + (AMBIENT_PRESSURE,)}
+    assert shared[AMBIENT_PRESSURE.name] == AMBIENT_PRESSURE.default
     assert {spec.name: shared[spec.name] for spec in CLOCK_SPECS} == {
         spec.name: spec.default for spec in CLOCK_SPECS}  # wall: a node started by hand
 
@@ -66,6 +73,8 @@ def test_help_prints_the_usage_and_exits_without_ros():
     ('matched: 1', 'matched must be true or false'),
     ('rod_side_area: 2.0e-3', 'must be smaller than piston_area'),
     ('initial_piston_position: 0.29', 'outside the stroke [0.025, 0.275] m'),
+    ('sensor_frames: {rod_pressure: /rod}', 'sensor_frames.rod_pressure must be a frame name'),
+    ('ambient_pressure: 3.0e+5', 'ambient_pressure is outside its allowed range'),
 ])
 def test_invalid_start_parameters_end_with_one_clear_message(tmp_path, setting, message):
     override = tmp_path / 'override.yaml'
@@ -102,15 +111,19 @@ def test_sensor_topics_at_their_rate_with_types_and_units(node_process, ros_node
                                       f'{msg_type.__name__}']
     rest = PlantState.at_rest(MODEL)
     assert all(msg.name == ['cylinder'] and len(msg.velocity) == 0 for msg in cylinder)
+    assert cylinder[-1].header.frame_id == 'cylinder_position_sensor'
     position = cylinder[-1].position[0]
     assert position == pytest.approx(rest.piston_position, abs=1e-3)  # [m], creeping
     assert position / 1e-6 == pytest.approx(round(position / 1e-6), abs=1e-6)  # 1 um counts
     spool = received['spool/position'][-1]
     assert spool.name == ['spool'] and abs(spool.position[0]) < 1e-5  # [m], centred
+    assert spool.header.frame_id == 'spool_position_sensor'
     for topic in ('cylinder/piston_pressure', 'cylinder/rod_pressure'):
         pressure = received[topic][-1]
+        # Absolute (test_sensor_messages.py), an atmosphere above the model's gauge pressure.
         assert 1.0e6 < pressure.fluid_pressure < MODEL.supply_pressure  # [Pa]
         assert pressure.variance == pytest.approx(1.0e4 ** 2)
+        assert pressure.header.frame_id == topic.split('/')[1] + '_sensor'
     current = [msg.data for msg in received['solenoid/current']]
     assert abs(sum(current) / len(current)) < 1e-3  # [A]: no command, 1 mA noise
     assert 2e-4 < max(current) - min(current) < 1e-2

@@ -85,7 +85,7 @@ def publish_indexed(ros_node, recorder, topics, count, rate_hz=1000.0):
     publishers = [ros_node.node.create_publisher(
         message_class(t.type), t.name,
         SETTINGS_QOS if t == CONTROLLER_SETTINGS else PUBLISHER_DEPTH) for t in topics]
-    expected = {f'matched /{t.name}:' for t in topics}
+    expected = {f'matched {t.path()}:' for t in topics}
     wait_for('the recorder to match the publishers', lambda: all(
         p.get_subscription_count() > 0 for p in publishers) and all(
         line in recorder.stdout_path.read_text() for line in expected), 10.0,
@@ -97,7 +97,7 @@ def publish_indexed(ros_node, recorder, topics, count, rate_hz=1000.0):
             publisher.publish(indexed_message(topic.type, index))
     for publisher in publishers:
         assert publisher.wait_for_all_acked(Duration(seconds=10.0)), publisher.topic_name
-    return {f'/{t.name}': count for t in topics}
+    return {t.path(): count for t in topics}
 
 
 def read_indices(bag):
@@ -137,7 +137,7 @@ def test_every_message_published_at_1khz_is_recorded_in_order_or_reported_lost(
         assert len(missing) <= lost.get(topic, 0), \
             f'{topic}: missing {missing} silently\n{recorder.output()}'
     # Every topic is subscribed; only the streaming ones were published here.
-    assert report['counts'] == {f'/{CONTROLLER_SETTINGS.name}': 0,
+    assert report['counts'] == {CONTROLLER_SETTINGS.path(): 0,
                                 **{topic: len(values) for topic, values in indices.items()}}
 
 
@@ -155,7 +155,7 @@ def test_bag_is_a_jazzy_rosbag2_mcap_bag_with_the_advertised_type_hashes(
     recorder = start_recorder(node_process, bag, '--params-file', params)
     topics = [t for t in TRIAL_TOPICS if t != DIAGNOSTICS]
     published = publish_indexed(ros_node, recorder, topics, 100)
-    advertised = {f'/{t.name}': ros_node.node.get_publishers_info_by_topic(t.name)[0]
+    advertised = {t.path(): ros_node.node.get_publishers_info_by_topic(t.name)[0]
                   for t in topics}
     assert recorder.terminate(signal.SIGINT).returncode == 0, recorder.output()
     metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -165,7 +165,7 @@ def test_bag_is_a_jazzy_rosbag2_mcap_bag_with_the_advertised_type_hashes(
     assert metadata['custom_data'] == {CUSTOM_DATA_PARAMETERS: params.read_text()}
     listed = {entry['topic_metadata']['name']: entry for entry in
               metadata['topics_with_message_count']}
-    assert set(listed) == {f'/{t.name}' for t in TRIAL_TOPICS}
+    assert set(listed) == {t.path() for t in TRIAL_TOPICS}
     assert listed['/diagnostics']['message_count'] == 0
     for name, info in advertised.items():
         topic = listed[name]['topic_metadata']
@@ -174,7 +174,7 @@ def test_bag_is_a_jazzy_rosbag2_mcap_bag_with_the_advertised_type_hashes(
         assert topic['type_description_hash'] == str(info.topic_type_hash)
         assert topic['serialization_format'] == 'cdr'
         (offered,) = topic['offered_qos_profiles']
-        durability = 'transient_local' if name == f'/{CONTROLLER_SETTINGS.name}' else 'volatile'
+        durability = 'transient_local' if name == CONTROLLER_SETTINGS.path() else 'volatile'
         assert (offered['reliability'], offered['durability']) == ('reliable', durability)
         assert offered['deadline'] == {'sec': 9223372036, 'nsec': 854775807}  # infinite
 
@@ -212,7 +212,7 @@ def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros
                     channels[record.id] = (record.topic, record.schema_id)
                 elif isinstance(record, Message):
                     topic, _ = channels[record.channel_id]
-                    msgtype = next(t.type for t in TRIAL_TOPICS if f'/{t.name}' == topic)
+                    msgtype = next(t.type for t in TRIAL_TOPICS if t.path() == topic)
                     msg = TYPESTORE.deserialize_cdr(record.data, msgtype)
                     indices[topic].append(message_index(msgtype, msg))
         except Exception as truncated:  # the stream ends inside the chunk being written
@@ -220,7 +220,7 @@ def test_after_sigkill_the_completed_chunks_read_back_in_order(node_process, ros
     counts = Counter({topic: len(values) for topic, values in indices.items()})
     print(f'after SIGKILL: {sum(counts.values())} of {sum(published.values())} messages read '
           f'back, {min(counts.values())}-{max(counts.values())} per topic')
-    assert set(counts) == {f'/{t.name}' for t in STREAMING_TOPICS}
+    assert set(counts) == {t.path() for t in STREAMING_TOPICS}
     assert sum(counts.values()) > 8 * 1000
     for topic, values in indices.items():
         assert values == sorted(set(values)) and values[0] == 0, f'{topic}\n{recorder.output()}'

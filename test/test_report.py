@@ -14,7 +14,8 @@ from hydro_backstepping.core.controller import FAULT_DOMAIN, FAULT_NAMES
 from hydro_backstepping.core.monitoring import tracking_error_rate
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.diagnostics import value_text
-from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
+from hydro_backstepping.nodes.settings import settings_message
+from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
 from hydro_backstepping.tools.report import (
     TYPESTORE,
     Series,
@@ -70,17 +71,19 @@ def diagnostics_message(name, values, level=0):
 
 
 def write_trial_bag(path, columns, namespace='', parameters=None, dropped=(),
-                    storage=StoragePlugin.MCAP, extra_topics=False):
+                    storage=StoragePlugin.MCAP, extra_topics=False, ambient_pressure=None):
     """Write a bag of every trial topic as the nodes would publish them, 1 kHz.
 
-    ``dropped`` are tick indices missing from cylinder/piston_pressure alone.  Returns the
+    ``dropped`` are tick indices missing from cylinder/piston_pressure alone.  With an
+    ``ambient_pressure`` [Pa] the pressures are written absolute and controller/settings
+    says so; without, they are gauge and there are no settings (an older bag).  Returns the
     bag path.
     """
     writer = Writer(path, version=9, storage_plugin=storage)
     if parameters is not None:
         writer.set_custom_data(CUSTOM_DATA_PARAMETERS, parameters)
     with writer:
-        connections = {t.name: writer.add_connection(f'{namespace}/{t.name}', t.type,
+        connections = {t.name: writer.add_connection(t.path(namespace or '/'), t.type,
                                                      typestore=TYPESTORE)
                        for t in TRIAL_TOPICS}
         if extra_topics:  # what `ros2 bag record -a` adds
@@ -95,6 +98,9 @@ def write_trial_bag(path, columns, namespace='', parameters=None, dropped=(),
             writer.write(connection, receive_ns,
                          TYPESTORE.serialize_cdr(msg, connection.msgtype))
 
+        if ambient_pressure is not None:
+            write('controller/settings', START_NS, TYPES['std_msgs/msg/String'](
+                settings_message({'ambient_pressure': ambient_pressure}, 0.0).data))
         label = ','.join(STATUS_FIELDS)
         layout = TYPES['std_msgs/msg/MultiArrayLayout'](
             [TYPES['std_msgs/msg/MultiArrayDimension'](label, len(label), len(label))], 0)
@@ -112,19 +118,19 @@ def write_trial_bag(path, columns, namespace='', parameters=None, dropped=(),
                 if name == 'cylinder/piston_pressure' and index in dropped:
                     continue
                 write(name, sensor_ns, TYPES['sensor_msgs/msg/FluidPressure'](
-                    header(sensor_ns), value, 1e8))
+                    header(sensor_ns), value + (ambient_pressure or 0.0), 1e8))
             write('solenoid/current', sensor_ns, TYPES['std_msgs/msg/Float64'](0.2))
             write('solenoid/force_command', tick_ns,
                   TYPES['std_msgs/msg/Float64'](columns['force'][index]))
             write('controller/status', tick_ns,
                   TYPES['std_msgs/msg/Float64MultiArray'](layout, row.copy()))
             if index % 100 == 0:
-                write('diagnostics', tick_ns, diagnostics_message(
+                write(DIAGNOSTICS.name, tick_ns, diagnostics_message(
                     'hydraulic_plant', {'watchdog_trips': 1 + 2 * (index >= 2000),
                                         'rejected_non_finite': 0,
                                         'commands_received': index, 'watchdog_active': False}))
-                write('diagnostics', tick_ns, diagnostics_message(
-                    'backstepping_controller', {'late_periods': 3 * (index >= 2600),
+                write(DIAGNOSTICS.name, tick_ns, diagnostics_message(
+                    '/backstepping_controller: control loop', {'late_periods': 3 * (index >= 2600),
                                                 'state': 'running'}))
     return path
 
@@ -216,7 +222,7 @@ def test_timing_and_message_counts(trial):
     assert messages['controller/status'] == {'count': 3000}
     assert messages['cylinder/piston_pressure'] == {'count': 2998, 'unmatched_stamps': 2}
     assert messages['cylinder/rod_pressure'] == {'count': 3000, 'unmatched_stamps': 0}
-    assert messages['diagnostics'] == {'count': 60}
+    assert messages[DIAGNOSTICS.name] == {'count': 60}
 
 
 def test_report_json_and_plots_are_written_next_to_the_bag(trial):
@@ -229,6 +235,20 @@ def test_report_json_and_plots_are_written_next_to_the_bag(trial):
     for path in results['plots']:
         with open(path, 'rb') as png:
             assert png.read(8) == b'\x89PNG\r\n\x1a\n'
+
+
+def test_pressures_read_gauge_from_an_absolute_bag_and_from_an_older_gauge_one(tmp_path,
+                                                                              columns):
+    short = {name: values[:300] for name, values in columns.items()}
+    old = read_bag(write_trial_bag(tmp_path / 'old', short))
+    new_bag = write_trial_bag(tmp_path / 'new', short, ambient_pressure=101325.0)
+    new = read_bag(new_bag)
+    assert (old.ambient_pressure, new.ambient_pressure) == (0.0, 101325.0)
+    for name, gauge in (('cylinder/piston_pressure', 3e6), ('cylinder/rod_pressure', 3.2e6)):
+        assert np.all(old.signals[name].value == gauge)
+        assert np.all(new.signals[name].value == gauge)
+    assert write_report(new_bag, plots=False)['pressure_reference'] == {
+        'on_the_wire': 'absolute', 'ambient_pressure': 101325.0}
 
 
 def test_periods_apart_only_by_rounding_are_plotted(tmp_path):

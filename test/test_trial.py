@@ -55,7 +55,7 @@ from support.services import set_parameter
 from support.trials import assert_complete
 
 SETTLED_RMS_BOUND = 50e-6  # [m], see the module docstring
-STAMPED_TOPICS = {f'/{topic.name}': message_type(topic) for topic in SENSORS.values()}
+STAMPED_TOPICS = {topic.path(): message_type(topic) for topic in SENSORS.values()}
 LAUNCH_FILE = SOURCE_ROOT / 'launch' / 'trial.launch.py'
 
 
@@ -130,7 +130,7 @@ def test_short_trial_bag_reads_back_complete(short_trial):
         listed = {c.topic: c.msgcount for c in reader.connections}
     mcap = read_mcap(bag)
     mcap_counts = {topic: len(messages) for topic, messages in mcap.items()}
-    expected_topics = {f'/{t.name}' for t in TRIAL_TOPICS}
+    expected_topics = {t.path() for t in TRIAL_TOPICS}
     assert set(mcap_counts) == set(rosbags_counts) == expected_topics
     assert mcap_counts == dict(rosbags_counts) == listed
     assert all(count > 0 for count in mcap_counts.values()), mcap_counts
@@ -229,7 +229,7 @@ class RecorderLog:
     """Stands in for the recorder process: its log, as ``matched TOPIC: N publisher(s)``."""
 
     def __init__(self, *matches):
-        self.text = '\n'.join(f'matched /{topic.name}: {count} publisher(s)'
+        self.text = '\n'.join(f'matched {topic.path()}: {count} publisher(s)'
                                for topic, count in matches)
 
     def log_has(self, text):
@@ -256,7 +256,7 @@ def test_the_monitor_takes_the_newest_status_when_asked_and_no_callback_a_status
     rclpy.init()
     monitor = TrialMonitor()
     try:
-        assert [item.topic_name for item in monitor.subscriptions] == [f'/{DIAGNOSTICS.name}']
+        assert [item.topic_name for item in monitor.subscriptions] == [DIAGNOSTICS.path()]
         publisher = ros_node.node.create_publisher(Float64MultiArray, CONTROLLER_STATUS.name, QOS)
         message = status_template(('time', 'tracking_error'))
 

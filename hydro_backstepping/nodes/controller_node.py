@@ -49,13 +49,13 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 
 from hydro_backstepping.core.control_loop import COIL_CURRENT, seconds
 from hydro_backstepping.core.sensor_watch import RUNNING
-from hydro_backstepping.nodes import cdr, topics
+from hydro_backstepping.nodes import cdr, loop_monitor, topics
 from hydro_backstepping.nodes.controller_parameters import (
     controller_groups,
     loop_from,
     runtime_config,
 )
-from hydro_backstepping.nodes.diagnostics import diagnostics_message
+from hydro_backstepping.nodes.diagnostics import diagnostics_message, status_name
 from hydro_backstepping.nodes.executors import (
     LOCKSTEP_POLL,
     add_executor_argument,
@@ -81,7 +81,11 @@ from hydro_backstepping.nodes.ros_parameters import (
     non_ros_arguments,
     reject_unknown,
 )
-from hydro_backstepping.nodes.sensor_messages import JOINTS, joint_reading
+from hydro_backstepping.nodes.sensor_messages import (
+    JOINTS,
+    declare_pressure_reference,
+    joint_reading,
+)
 from hydro_backstepping.nodes.settings import settings_message
 from hydro_backstepping.nodes.status import status_template
 from hydro_backstepping.nodes.wall_trigger import WallTrigger
@@ -112,6 +116,7 @@ class ControllerNode(Node):
         super().__init__(topics.CONTROLLER_NODE)
         self.model = declare_model_parameters(self)
         self.clock = declare_clock_parameters(self)
+        self._gauge = declare_pressure_reference(self).gauge
         self.groups = controller_groups(self.model)
         built = [group.declare(self) for group in self.groups]
         self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
@@ -237,7 +242,7 @@ class ControllerNode(Node):
             return
         stamp = seconds(msg.stamp_ns)
         self._took(name, msg.stamp_ns, self.loop.sample(name, self._receipt(stamp), stamp,
-                                                        msg.fluid_pressure))
+                                                        self._gauge(msg.fluid_pressure)))
 
     def _decoded(self, name, decode, data):
         """Return ``decode(data)``; None after rejecting a sample of ``name`` it cannot decode.
@@ -304,7 +309,8 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self):
         self._diagnostics_publisher.publish(diagnostics_message(
-            topics.CONTROLLER_NODE, 'hydro_backstepping', *self.monitor.diagnostics(),
+            status_name(self, loop_monitor.TASK), loop_monitor.HARDWARE_ID,
+            *self.monitor.diagnostics(),
             self.get_clock().now().to_msg()))
 
     def publish_command(self, force, stamp=None):

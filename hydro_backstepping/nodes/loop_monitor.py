@@ -4,7 +4,8 @@
 after each period: it logs holds, coasting, restarts, steps of the sensors' clock, law faults
 and a violent start (throttled, :mod:`~hydro_backstepping.nodes.throttle`), tells in wall mode
 when the machine does not hold the control rate, and builds the values of the node's
-``diagnostics`` status.
+``diagnostics`` status (task ``TASK``; levels as :mod:`~hydro_backstepping.nodes.diagnostics`
+defines them).
 """
 
 import time
@@ -15,9 +16,11 @@ from hydro_backstepping.core.control_loop import STATUS_FIELDS, OverrunWatch
 from hydro_backstepping.core.controller import FAULT_NAMES
 from hydro_backstepping.core.reference import within_valve_speed
 from hydro_backstepping.core.sensor_watch import RUNNING, WAITING
-from hydro_backstepping.nodes.diagnostics import OK, WARN
+from hydro_backstepping.nodes.diagnostics import ERROR, NO_HARDWARE, OK, STALE, WARN
 from hydro_backstepping.nodes.throttle import LogThrottle
 
+TASK = 'control loop'  # the diagnostics status: "<node>: control loop"
+HARDWARE_ID = NO_HARDWARE  # the controller drives the valve through the plant's topics
 PLANT_SILENCE = 2.0  # [s] lockstep: no sample for this long is reported on diagnostics
 START_ERROR = 5e-3  # [m] a larger tracking error at the reference's start is warned of
 OVERRUN_THROTTLE = 10.0  # [s] between repeated warnings that the machine does not hold the rate
@@ -129,24 +132,27 @@ class LoopMonitor:
             if problem:
                 self._logger.warning(problem)
 
-    def state_text(self):
-        """Return the loop state in a few words.
+    def summary(self):
+        """Return the loop's diagnostics level and its state in a few words.
 
-        ``running``, ``waiting for sensors: <sensors>``, ``coasting: stale <sensor>`` (late
-        samples, the last command kept) or ``holding: stale <sensor>`` (or ``invalid
-        <sensor>``: 0 N).
+        STALE ``lockstep: no samples ...`` (the plant, the rig's clock, is silent) or
+        ``waiting for sensors: <sensors>``; OK ``running``; WARN ``coasting: stale <sensor>``
+        (late samples, the last command kept); ERROR ``holding: stale <sensor>`` (or
+        ``invalid <sensor>``: 0 N, not controlling).
         """
         state = self._loop.watch.state
         silence = 0.0 if self._silence is None else self._silence()
         if silence > PLANT_SILENCE:
-            return (f'lockstep: no samples for {silence:.1f} s, waiting for the plant '
-                    f'(the clock of the rig)')
+            return STALE, (f'lockstep: no samples for {silence:.1f} s, waiting for the plant '
+                           f'(the clock of the rig)')
         if state == RUNNING:
-            return 'running'
+            return OK, 'running'
         if state == WAITING:
-            return 'waiting for sensors: ' + ', '.join(name for name, _ in self._problems)
+            return STALE, 'waiting for sensors: ' + ', '.join(name for name, _ in self._problems)
         problems = ', '.join(f'{reason.split(":")[0]} {name}' for name, reason in self._problems)
-        return ('coasting: ' if self._coasting else 'holding: ') + problems
+        if self._coasting:
+            return WARN, 'coasting: ' + problems
+        return ERROR, 'holding: ' + problems
 
     def _judge_overrun(self):
         """In wall mode: say once a while when this machine does not hold the control rate."""
@@ -163,8 +169,8 @@ class LoopMonitor:
     def diagnostics(self):
         """Return the diagnostics ``(level, message, values)`` since the previous call.
 
-        The level is WARN while the loop holds or waits, when the law faulted since the
-        previous call or while the machine does not hold the control rate; OK otherwise.
+        The level is that of :meth:`summary`, raised from OK to WARN when the law faulted
+        since the previous call or while the machine does not hold the control rate.
         """
         self._judge_overrun()
         loop, watch = self._loop, self._loop.watch
@@ -200,9 +206,8 @@ class LoopMonitor:
                       if code)
         values['last_fault'] = FAULT_NAMES[loop.last_fault]
         faults = loop.steps - loop.fault_counts[0]
-        # WARN while holding, waiting, or when the law faulted since the previous message.
-        message = self.state_text()
-        level = OK if message == 'running' and faults == self._faults_reported \
-            and not self._overload else WARN
+        level, message = self.summary()
+        if level == OK and (faults != self._faults_reported or self._overload):
+            level = WARN
         self._faults_reported = faults
         return level, message, values

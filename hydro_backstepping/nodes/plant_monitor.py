@@ -2,7 +2,8 @@
 
 :class:`PlantMonitor` logs what the gate does with the force commands (rejected, limited, the
 watchdog tripped or released; throttled) and builds the values of the node's ``diagnostics``
-status: the gate's counters, the rates, the true state and, in lockstep, the protocol's counts.
+status (task ``TASK``): the gate's counters, the rates, the true state and, in lockstep, the
+protocol's counts; levels as :mod:`~hydro_backstepping.nodes.diagnostics` defines them.
 """
 
 import math
@@ -10,6 +11,9 @@ import math
 from hydro_backstepping.nodes.diagnostics import ERROR, OK, WARN
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 from hydro_backstepping.sim.command_gate import CommandGate
+
+TASK = 'rig'  # the diagnostics status: "<node>: rig"
+HARDWARE_ID = 'simulated valve and cylinder'
 
 
 class PlantMonitor:
@@ -39,6 +43,7 @@ class PlantMonitor:
         self._rate_window = (0, started_ns)  # (ticks, steady time)
         self._achieved_rate = math.nan
         self._tick_time_max = 0.0  # [s] longest tick since the last diagnostics
+        self._refused_reported = 0  # commands rejected or limited, by the last diagnostics
 
     def tick_took(self, duration):
         """Note that a wall tick took ``duration`` [s]."""
@@ -78,6 +83,10 @@ class PlantMonitor:
     def diagnostics(self, now_ns, plant, force, fault, overruns, ticks):
         """Return the diagnostics ``(level, message, values)`` at steady time ``now_ns`` [ns].
 
+        ERROR once a model fault stopped the physics; WARN while the lockstep runs free, the
+        watchdog holds 0 N, or when commands were rejected or limited since the previous
+        call; OK otherwise (waiting for a controller at t = 0 too).
+
         Parameters
         ----------
         now_ns : int
@@ -112,8 +121,13 @@ class PlantMonitor:
             level = WARN
             message = (f'watchdog active: no valid force command within '
                        f'{1e3 * self._gate.timeout:g} ms, holding 0 N')
+        elif counters.rejected_non_finite + counters.limited != self._refused_reported:
+            level = WARN
+            message = (f'commands refused since the last status: {counters.rejected_non_finite} '
+                       f'non-finite, {counters.limited} limited so far')
         else:
             level, message = OK, 'running'
+        self._refused_reported = counters.rejected_non_finite + counters.limited
         values = {
             'commands_received': counters.received,
             'rejected_non_finite': counters.rejected_non_finite,

@@ -30,7 +30,7 @@ from std_msgs.msg import Float64
 
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.nodes import cdr, topics
-from hydro_backstepping.nodes.diagnostics import diagnostics_message
+from hydro_backstepping.nodes.diagnostics import diagnostics_message, status_name
 from hydro_backstepping.nodes.executors import (
     add_executor_argument,
     loop_executor,
@@ -38,7 +38,7 @@ from hydro_backstepping.nodes.executors import (
     wait_for_acks,
 )
 from hydro_backstepping.nodes.lockstep_clock import LockstepClock
-from hydro_backstepping.nodes.plant_monitor import PlantMonitor
+from hydro_backstepping.nodes.plant_monitor import HARDWARE_ID, TASK, PlantMonitor
 from hydro_backstepping.nodes.qos import COMMAND_QOS, LOCKSTEP_QOS, QOS
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
@@ -52,7 +52,12 @@ from hydro_backstepping.nodes.ros_parameters import (
     parameter_errors,
     reject_unknown,
 )
-from hydro_backstepping.nodes.sensor_messages import SENSOR_TOPICS, SensorMessages
+from hydro_backstepping.nodes.sensor_messages import (
+    SENSOR_TOPICS,
+    SensorMessages,
+    declare_pressure_reference,
+    declare_sensor_frames,
+)
 from hydro_backstepping.nodes.tick_grid import TickGrid
 from hydro_backstepping.sim.command_gate import CommandGate
 from hydro_backstepping.sim.lockstep import Lockstep
@@ -126,10 +131,12 @@ class PlantNode(Node):
         super().__init__(topics.PLANT_NODE)
         model = declare_model_parameters(self)
         clock = declare_clock_parameters(self)
+        pressure_reference = declare_pressure_reference(self)
         self._groups = plant_groups()
         options, truth, friction, sensor_options, settings = (
             group.declare(self) for group in self._groups)
         self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
+        frames = declare_sensor_frames(self)
         with parameter_errors():
             rest = PlantState.at_rest(truth.apply(model), settings['initial_piston_position'])
         pressures = ParameterGroup(initial_pressure_specs(rest)).declare(self)
@@ -153,7 +160,7 @@ class PlantNode(Node):
         sensor_qos = LOCKSTEP_QOS if clock.lockstep else QOS
         self._sensor_publishers = tuple(self.create_publisher(msg_type, topic.name, sensor_qos)
                                         for topic, msg_type in SENSOR_TOPICS)
-        self._samples = SensorMessages(self._sensor_publishers)
+        self._samples = SensorMessages(self._sensor_publishers, frames, pressure_reference)
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
         self._lockstep = None
         if clock.lockstep:
@@ -248,7 +255,7 @@ class PlantNode(Node):
                                   self._sensors.options)
     def _publish_diagnostics(self):
         self._diagnostics.publish(diagnostics_message(
-            topics.PLANT_NODE, 'simulated valve and cylinder', *self._monitor.diagnostics(
+            status_name(self, TASK), HARDWARE_ID, *self._monitor.diagnostics(
                 self._steady.now().nanoseconds, self._plant, self._force, self._fault,
                 self._grid.overruns if self._lockstep is None else 0, self._ticks),
             self.get_clock().now().to_msg()))

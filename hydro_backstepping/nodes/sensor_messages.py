@@ -4,17 +4,119 @@ Two ``JointState`` (joints ``spool`` and ``cylinder``: position, and velocity on
 sensors measure it), two ``FluidPressure`` (the variance is the transducer noise squared) and
 one ``Float64`` (the coil current, no header), in the order of ``SENSOR_TOPICS``.  The plant
 publishes them, and the controller takes them, as bytes (:mod:`~hydro_backstepping.nodes.cdr`).
+
+``sensor_msgs/FluidPressure`` is *absolute* pressure by its definition, and its ``frame_id``
+names the sensor.  The model, the sensors and the law work in gauge pressure (tank 0 Pa), so
+the nodes convert at the edge with the shared ``ambient_pressure``: the plant publishes
+``gauge + ambient``, the controller takes ``absolute - ambient``
+(:class:`PressureReference`).  That round trip rounds (the sum has the coarser floating-point
+spacing), so the offline twin reads its pressures through the same two operations
+(:class:`WireSensors`) and stays equal to a lockstep trial bit for bit.  Each stamped sensor's
+``header.frame_id`` is a plant parameter (``SENSOR_FRAMES``).
 """
 
+from typing import NamedTuple
+
+from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
 from hydro_backstepping.nodes import cdr, topics
+from hydro_backstepping.nodes.ros_parameters import InvalidParameterError, ParameterSpec, declare
 
 SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
                  (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
                  (topics.SOLENOID_CURRENT, Float64))
 JOINTS = ((topics.SPOOL_POSITION, 'spool'), (topics.CYLINDER_POSITION, 'cylinder'))
+
+STANDARD_ATMOSPHERE = 101325.0  # [Pa]
+# In the shared section (/**): the plant and the controller must convert with one value.
+AMBIENT_PRESSURE = ParameterSpec(
+    'ambient_pressure', STANDARD_ATMOSPHERE, 'Pa', (0.0, 2.0e5),
+    'Ambient pressure: the pressure topics carry absolute pressure (sensor_msgs/FluidPressure), '
+    'the model gauge pressure; the plant adds it, the controller subtracts it.', True)
+# The plant's parameter of each stamped sensor's header.frame_id, with its default.
+SENSOR_FRAMES = {topics.SPOOL_POSITION: ('sensor_frames.spool_position', 'spool_position_sensor'),
+                 topics.CYLINDER_POSITION: ('sensor_frames.cylinder_position',
+                                            'cylinder_position_sensor'),
+                 topics.PISTON_PRESSURE: ('sensor_frames.piston_pressure',
+                                          'piston_pressure_sensor'),
+                 topics.ROD_PRESSURE: ('sensor_frames.rod_pressure', 'rod_pressure_sensor')}
+
+
+class PressureReference(NamedTuple):
+    """Gauge pressure in the model, absolute pressure on the wire: ``ambient`` [Pa] apart."""
+
+    ambient: float = STANDARD_ATMOSPHERE
+
+    def absolute(self, gauge):
+        """Return the absolute pressure [Pa] of a gauge pressure [Pa], as the plant sends it."""
+        return gauge + self.ambient
+
+    def gauge(self, absolute):
+        """Return the gauge pressure [Pa] of an absolute one [Pa], as the controller takes it."""
+        return absolute - self.ambient
+
+    def received(self, gauge):
+        """Return the gauge pressure [Pa] the controller takes when the plant sent ``gauge``."""
+        return self.gauge(self.absolute(gauge))
+
+
+def declare_pressure_reference(node):
+    """Declare the shared ``ambient_pressure`` (read-only); return the PressureReference."""
+    return PressureReference(declare(node, (AMBIENT_PRESSURE,))[AMBIENT_PRESSURE.name])
+
+
+def bag_pressure_reference(settings_parameters):
+    """Return the PressureReference of a bag's pressures from its controller settings.
+
+    ``settings_parameters`` are the parameters of the bag's first ``controller/settings``
+    message (None: the bag has none).  A controller that declares ``ambient_pressure`` took
+    absolute pressures; a bag without it was recorded when the topics carried gauge pressure:
+    ambient 0 Pa.
+    """
+    return PressureReference(float((settings_parameters or {}).get(AMBIENT_PRESSURE.name, 0.0)))
+
+
+class WireSensors:
+    """A sensor model whose pressures read as the controller takes them off the wire.
+
+    The offline twin's sensors: ``measure`` gives what ``sensors.measure`` gives, each chamber
+    pressure passed through :meth:`PressureReference.received`.
+    """
+
+    def __init__(self, sensors, reference):
+        self.sensors = sensors
+        self._received = reference.received
+
+    def measure(self, state):
+        """Return the Measurement of ``state`` as the controller reads it."""
+        measurement = self.sensors.measure(state)
+        return measurement._replace(
+            piston_pressure=self._received(measurement.piston_pressure),
+            rod_pressure=self._received(measurement.rod_pressure))
+
+
+def declare_sensor_frames(node):
+    """Declare each stamped sensor's frame parameter (read-only); return ``{topic: frame_id}``.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a frame that is not a non-empty name without spaces or a leading ``/`` (tf2's rule).
+    """
+    frames = {}
+    for topic, (name, default) in SENSOR_FRAMES.items():
+        value = node.declare_parameter(name, default, ParameterDescriptor(
+            description=f'header.frame_id of {topic.name}: where the sensor sits',
+            read_only=True)).value
+        if not isinstance(value, str) or not value or value.startswith('/') \
+                or any(character.isspace() for character in value):
+            raise InvalidParameterError(
+                f'{name} must be a frame name without spaces or a leading "/" (as tf2 '
+                f'wants), e.g. {default!r}; got {value!r}')
+        frames[topic] = value
+    return frames
 
 
 class TickAssembly:
@@ -65,14 +167,21 @@ class SensorMessages:
     ----------
     publishers : sequence of rclpy.publisher.Publisher
         One per topic of ``SENSOR_TOPICS``, in its order.
+    frames : dict of Topic to str
+        The ``header.frame_id`` of each stamped sensor (:func:`declare_sensor_frames`).
+    reference : PressureReference
+        The ambient pressure the pressures go out above.
     """
 
-    def __init__(self, publishers):
+    def __init__(self, publishers, frames, reference):
         self._publishers = publishers
         # Each joint's message with and without a velocity.
-        self._joints = tuple({measured: cdr.joint_state_template([joint], 1, int(measured))
-                              for measured in (False, True)} for _, joint in JOINTS)
-        self._pressure = cdr.fluid_pressure_template()
+        self._joints = tuple({measured: cdr.joint_state_template([joint], 1, int(measured),
+                                                                 frame_id=frames[topic])
+                              for measured in (False, True)} for topic, joint in JOINTS)
+        self._pressures = tuple(cdr.fluid_pressure_template(frames[topic])
+                                for topic in (topics.PISTON_PRESSURE, topics.ROD_PRESSURE))
+        self._absolute = reference.absolute
         self._messages = ()
 
     def publish(self, measurement, stamp_ns, options):
@@ -81,6 +190,8 @@ class SensorMessages:
         ``options`` are the SensorOptions: whether velocities are measured, the pressure noise.
         """
         spool, cylinder = (joint[options.measure_velocities] for joint in self._joints)
+        piston, rod = self._pressures
+        absolute = self._absolute
         variance = options.pressure_noise ** 2
         velocities = options.measure_velocities
         self._messages = (
@@ -88,8 +199,8 @@ class SensorMessages:
                        *((measurement.spool_velocity,) if velocities else ())),
             cylinder.pack(stamp_ns, measurement.piston_position,
                           *((measurement.piston_velocity,) if velocities else ())),
-            self._pressure.pack(stamp_ns, measurement.piston_pressure, variance),
-            self._pressure.pack(stamp_ns, measurement.rod_pressure, variance),
+            piston.pack(stamp_ns, absolute(measurement.piston_pressure), variance),
+            rod.pack(stamp_ns, absolute(measurement.rod_pressure), variance),
             cdr.float64_bytes(measurement.coil_current))
         self.publish_again()
 

@@ -1,8 +1,9 @@
 """Node names, topic names and message types: the contract and what a trial records.
 
-Names are relative, so a namespace or a remapping moves them all; only ``/clock`` sits at the
-root, where ROS time looks for it (two rigs in one domain remap it).  Types are spelled as
-rosbag2 stores them (``package/msg/Type``).  The recorder, the launch file's
+Names are relative, so a namespace or a remapping moves them all; only ``/clock`` and
+``/diagnostics`` sit at the root, where ROS time and the diagnostics tools look for them (two
+rigs in one domain remap ``/clock``; their diagnostics differ by the status names).  Types are
+spelled as rosbag2 stores them (``package/msg/Type``).  The recorder, the launch file's
 ``ros2 bag record`` and the report all take their topic list from ``TRIAL_TOPICS``.  A trial
 bag also carries the trial's parameter file in its metadata under ``CUSTOM_DATA_PARAMETERS``.
 """
@@ -20,6 +21,10 @@ class Topic(NamedTuple):
     type: str
     publishers: tuple
     doc: str
+
+    def path(self, namespace='/'):
+        """Return the fully qualified name under ``namespace`` (an absolute name stays)."""
+        return self.name if self.name.startswith('/') else f'{namespace.rstrip("/")}/{self.name}'
 
 
 SPOOL_POSITION = Topic(
@@ -53,8 +58,9 @@ CONTROLLER_SETTINGS = Topic(
     'controller/settings', 'std_msgs/msg/String', (CONTROLLER_NODE,),
     'the effective parameters as JSON, at the start and after every accepted change (latched)')
 DIAGNOSTICS = Topic(
-    'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', (PLANT_NODE, CONTROLLER_NODE),
-    'node health and counters (watchdog trips, rejected commands, missed periods)')
+    '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', (PLANT_NODE, CONTROLLER_NODE),
+    'node health and counters (watchdog trips, rejected commands, missed periods); status '
+    '"<node>: rig" and "<node>: control loop", as diagnostic_updater names them')
 
 # The sensors whose samples of one tick carry one stamp: the tick is complete once each came.
 STAMPED_SENSORS = (CYLINDER_POSITION, SPOOL_POSITION, PISTON_PRESSURE, ROD_PRESSURE)

@@ -9,6 +9,11 @@ recorder, or one that ``ros2 bag record`` made of the same topics (MCAP or sqlit
 namespace with ``--namespace``).  Writes ``report.json`` and PNG plots (not with
 ``--no-plots``) into ``--output`` (default: the folder that holds the bag) and prints a summary.
 
+Pressures: the pressure topics carry absolute pressure (``sensor_msgs/FluidPressure``) when the
+bag's ``controller/settings`` has ``ambient_pressure``, and the report subtracts it; a bag
+without it is from when they carried gauge pressure, and is read as it is
+(``pressure_reference`` in the JSON says which).
+
 Time axis: receive times in the bag, 0 at the first controller/status message, for every topic
 (the controller's own ``time`` field starts over when it restarts after stale sensors).
 
@@ -45,9 +50,9 @@ from hydro_backstepping.core.monitoring import (
     tracking_error_rate,
 )
 from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.nodes.diagnostics import decode_values
+from hydro_backstepping.nodes.diagnostics import ERROR, decode_values, status_node
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, WALL
-from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
+from hydro_backstepping.nodes.sensor_messages import bag_pressure_reference, stamp_nanoseconds
 from hydro_backstepping.nodes.settings import decode_settings
 from hydro_backstepping.nodes.status import field_names
 from hydro_backstepping.nodes.topics import (
@@ -57,7 +62,9 @@ from hydro_backstepping.nodes.topics import (
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
     FORCE_COMMAND,
+    PISTON_PRESSURE,
     PLANT_NODE,
+    ROD_PRESSURE,
     TRIAL_TOPICS,
 )
 from hydro_backstepping.tools import analysis
@@ -110,6 +117,8 @@ class TrialRecord:
     ``status`` maps each controller/status field to its column; ``signals`` maps the relative
     name of each plant and command topic to a Series; ``diagnostics`` maps a status name to
     its messages as (time, level, message, {key: value}); ``counts`` the messages per topic.
+    The pressure signals are gauge pressure [Pa] whichever convention the bag used;
+    ``ambient_pressure`` [Pa] is what its pressure topics carried above gauge (0: gauge).
     """
 
     time: np.ndarray
@@ -119,11 +128,7 @@ class TrialRecord:
     counts: dict
     parameters_text: str = None
     settings: tuple = ()  # (reference time [s], changed names, {name: value}) per message
-
-
-def topic_path(namespace, name):
-    """Fully qualified topic name of relative ``name`` under ``namespace``."""
-    return f'{namespace.rstrip("/")}/{name}'
+    ambient_pressure: float = 0.0  # [Pa]
 
 
 def _stamp(msg):
@@ -162,7 +167,7 @@ def read_bag(bag, namespace='/'):
         controller/status is missing or incomplete.
     """
     bag = Path(bag)
-    wanted = {topic_path(namespace, topic.name): topic for topic in TRIAL_TOPICS}
+    wanted = {topic.path(namespace): topic for topic in TRIAL_TOPICS}
     messages = {topic.name: [] for topic in TRIAL_TOPICS}
     try:
         reader = Reader(bag)
@@ -185,11 +190,14 @@ def read_bag(bag, namespace='/'):
                 (timestamp, TYPESTORE.deserialize_cdr(data, connection.msgtype)))
     status_messages = messages[CONTROLLER_STATUS.name]
     if not status_messages:
-        raise ValueError(f'{bag}: no {topic_path(namespace, CONTROLLER_STATUS.name)} messages; '
+        raise ValueError(f'{bag}: no {CONTROLLER_STATUS.path(namespace)} messages; '
                          f'the controller did not run its law, or the topic was recorded under '
                          f'another namespace (see --namespace; topics in the bag: {in_bag})')
     status_received, status = _status_table(status_messages, bag)
     origin = status_received[0]
+    settings = tuple(decode_settings(msg.data) for _, msg in messages[CONTROLLER_SETTINGS.name])
+    pressure_reference = bag_pressure_reference(settings[0][2] if settings else None)
+    gauge = {PISTON_PRESSURE.name, ROD_PRESSURE.name}
 
     def trial_time(timestamps):
         return (np.asarray(timestamps, dtype=np.int64) - origin) * 1e-9
@@ -200,22 +208,21 @@ def read_bag(bag, namespace='/'):
             continue
         received = messages[topic.name]
         has_header = topic.type.startswith('sensor_msgs')
+        values = np.array([_scalar(topic.type, msg) for _, msg in received], dtype=float)
         signals[topic.name] = Series(
             trial_time([t for t, _ in received]),
-            np.array([_scalar(topic.type, msg) for _, msg in received], dtype=float),
+            pressure_reference.gauge(values) if topic.name in gauge else values,
             np.array([_stamp(msg) for _, msg in received], dtype=np.int64) if has_header
             else None)
     diagnostics = {}
     for timestamp, msg in messages[DIAGNOSTICS.name]:
         for item in msg.status:
-            diagnostics.setdefault(item.name.lstrip('/'), []).append(
+            diagnostics.setdefault(status_node(item.name), []).append(
                 (trial_time([timestamp])[0], int(item.level), item.message,
                  decode_values(item)))
     counts = {topic.name: len(messages[topic.name]) for topic in TRIAL_TOPICS}
     return TrialRecord(trial_time(status_received), status, signals, diagnostics, counts,
-                       _stored_parameters(bag),
-                       tuple(decode_settings(msg.data)
-                             for _, msg in messages[CONTROLLER_SETTINGS.name]))
+                       _stored_parameters(bag), settings, pressure_reference.ambient)
 
 
 def _stored_parameters(bag):
@@ -377,7 +384,7 @@ def analyse(record, settings):
                 flags.append(f'{meaning}: {counters[node][key]["during_trial"]:g} times during '
                              f'the trial')
     for name, entries in record.diagnostics.items():
-        errors = {message for _, level, message, _ in entries if level >= 2}
+        errors = {message for _, level, message, _ in entries if level == ord(ERROR)}
         flags.extend(f'{name} diagnostics at ERROR: {message}' for message in sorted(errors))
     return _finite({
         'law': settings.law, 'params_source': settings.source,
@@ -581,6 +588,9 @@ def report_record(record, bag, output=None, params_file=None, plots=True):
         {'time': reference_time, 'parameters': {name: parameters[name] for name in changed}}
         for reference_time, changed, parameters in record.settings[1:]]}
     results.update(_finite(time_base(record, settings)))
+    results['pressure_reference'] = {
+        'on_the_wire': 'absolute' if record.ambient_pressure else 'gauge',
+        'ambient_pressure': record.ambient_pressure}
     results['bag'] = str(bag)
     results['plots'] = ([str(path) for path in plot(record, settings, results, output)]
                         if plots else [])

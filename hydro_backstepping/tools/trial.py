@@ -43,7 +43,7 @@ from std_msgs.msg import Float64MultiArray
 import yaml
 
 from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS, LAWS
-from hydro_backstepping.nodes.diagnostics import decode_values
+from hydro_backstepping.nodes.diagnostics import decode_values, status_node
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_context
 from hydro_backstepping.nodes.qos import NEWEST_QOS
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
@@ -186,7 +186,7 @@ def recorder_matched(recorder, node_names):
     """
     for topic in TRIAL_TOPICS:
         publishers = sum(name in node_names for name in topic.publishers)
-        if publishers and not recorder.log_has(f'matched /{topic.name}: {publishers} publisher'):
+        if publishers and not recorder.log_has(f'matched {topic.path()}: {publishers} publisher'):
             return False
     return True
 
@@ -223,7 +223,7 @@ class TrialMonitor(Node):
 
     def _on_diagnostics(self, msg):
         for status in msg.status:
-            self.diagnostics[status.name.lstrip('/')] = (
+            self.diagnostics[status_node(status.name)] = (
                 status.message, decode_values(status))
 
     def latest_status(self, wait=0.0):

@@ -16,6 +16,11 @@ from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.controller_parameters import control_loop
 from hydro_backstepping.nodes.plant_node import plant_groups
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
+from hydro_backstepping.nodes.sensor_messages import (
+    AMBIENT_PRESSURE,
+    PressureReference,
+    WireSensors,
+)
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE
 from hydro_backstepping.sim.simulation import simulate, simulated_rig
 
@@ -71,7 +76,8 @@ def build_twin(parameters_text):
                                    settings['initial_piston_position'], pressures, truth,
                                    friction)
     loop = control_loop(model, clock.control_period, controller_values)
-    return loop, plant, sensors, clock.sensor_period
+    ambient = _declared((AMBIENT_PRESSURE,), controller_values)[AMBIENT_PRESSURE.name]
+    return loop, plant, WireSensors(sensors, PressureReference(ambient)), clock.sensor_period
 
 
 def offline_twin(parameters_text, status):

@@ -15,7 +15,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 
 from hydro_backstepping.nodes.diagnostics import decode_values, find_status
-from hydro_backstepping.nodes.topics import PLANT_NODE
+from hydro_backstepping.nodes.topics import DIAGNOSTICS, PLANT_NODE
 
 from support.polling import wait_for
 from support.ros_harness import Received
@@ -113,7 +113,7 @@ def plant_status(tape, since, condition=lambda values: True, what='plant diagnos
 
 def diagnostics_topic():
     """Tape entry of the diagnostics topic."""
-    return ('diagnostics', DiagnosticArray, DIAGNOSTICS_QOS)
+    return (DIAGNOSTICS.name, DiagnosticArray, DIAGNOSTICS_QOS)
 
 
 def reaction(case, seconds, limit):

@@ -6,7 +6,8 @@ Each topic carries a constant value: the default model at rest at x = 0.15 m, sp
 the chamber pressures that hold the load.  Parameters per sensor (``spool``, ``cylinder``,
 ``piston_pressure``, ``rod_pressure``), changeable while running:
 
-- ``<sensor>.value``: the value sent [m or Pa];
+- ``<sensor>.value``: the value sent [m, or gauge Pa: a pressure goes out absolute, over the
+  default ``ambient_pressure``];
 - ``<sensor>.fault``: ``none``, ``silent`` (send nothing), ``nan``, ``out_of_range`` (1e9),
   ``backwards`` (each stamp 1 ms before the previous one), ``no_joint`` (JointState
   without the expected joint name) or ``truncated`` (the first 10 bytes of the serialized
@@ -26,9 +27,11 @@ from hydro_backstepping.core.backstepping import holding_pressures
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.executors import run_node
 from hydro_backstepping.nodes.qos import QOS
+from hydro_backstepping.nodes.sensor_messages import PressureReference
 
 from support.nodes import SENSOR_TOPICS
 
+ABSOLUTE = PressureReference().absolute
 FAULTS = ('none', 'silent', 'nan', 'out_of_range', 'backwards', 'no_joint', 'truncated')
 PISTON_PRESSURE, ROD_PRESSURE = holding_pressures(ModelParameters())
 # sensor -> (topic, joint or None for FluidPressure, value at rest)
@@ -84,7 +87,7 @@ class SensorFeed(Node):
             else:
                 self._backwards_stamp.pop(sensor, None)
             if joint is None:
-                msg = FluidPressure(fluid_pressure=value)
+                msg = FluidPressure(fluid_pressure=ABSOLUTE(value))
             else:
                 name = 'other' if fault == 'no_joint' else joint
                 msg = JointState(name=[name], position=[value])
