@@ -22,7 +22,7 @@ PACKAGE = 'hydro_backstepping'
 REPO = Path(__file__).resolve().parents[1]
 COLCON = Path(sys.executable).with_name('colcon')
 NOT_SOURCES = shutil.ignore_patterns(
-    '.git', '.venv', 'build', 'install', 'log', 'trials', '__pycache__', '*.egg-info',
+    '.git', '.venv', '.venv-*', 'build', 'install', 'log', 'trials', '__pycache__', '*.egg-info',
     '.pytest_cache', '.ruff_cache', '.hypothesis')
 
 
