@@ -48,6 +48,7 @@ from hydro_backstepping.tools.trial import (
     trial_parameters,
 )
 
+from support.layouts import check_foxglove, check_plotjuggler, first_messages
 from support.nodes import SENSORS, message_type
 from support.polling import wait_for
 from support.ros_harness import NodeProcess
@@ -103,6 +104,18 @@ def short_trial(tmp_path_factory):
     finally:
         process.terminate()
     return process, output
+
+
+@pytest.mark.dds
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_the_plotting_layouts_name_what_the_trial_bag_holds(short_trial):
+    """config/plotjuggler_trial.xml and config/foxglove_trial.json against a real trial's bag."""
+    process, output = short_trial
+    assert process.process.returncode == 0, process.output()
+    messages = first_messages(output / 'bag')
+    check_plotjuggler(messages)
+    check_foxglove(messages)
 
 
 @pytest.mark.dds
