@@ -86,6 +86,26 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall
     return json.loads((output / 'report.json').read_text()), cpu
 
 
+def bare_roles(rate, duration, realtime=None, control_every=None):
+    """Run the bare roles at ``rate`` [Hz] for ``duration`` s; return each one's JSON result.
+
+    ``realtime`` is a trial's SCHED_FIFO priority; ``control_every`` runs the lockstep
+    handshake with that many sensor ticks per control tick instead of the wall-clock timer.
+    """
+    lockstep = () if control_every is None else ('--lockstep', '--control-every',
+                                                 str(control_every))
+    processes = [subprocess.Popen(
+        [sys.executable, '-m', 'benchmarks.bare_pair', '--role', role, '--rate', str(rate),
+         '--duration', str(duration), '--realtime', str(realtime or 0), *lockstep],
+        stdout=subprocess.PIPE, text=True) for role in ROLES]
+    results = {}
+    for process in processes:
+        output, _ = process.communicate(timeout=duration + 120.0)
+        result = json.loads(output.strip().splitlines()[-1])
+        results[result['role']] = result
+    return results
+
+
 def bare_floor(rate, duration, realtime=None):
     """Run the bare roles at ``rate`` [Hz] for ``duration`` s, ``realtime`` as a trial's.
 
@@ -95,17 +115,9 @@ def bare_floor(rate, duration, realtime=None):
         CPU per period [s] of each role, and the bare loop's timing (``loop_timing``'s keys
         but the step time).
     """
-    processes = [subprocess.Popen(
-        [sys.executable, '-m', 'benchmarks.bare_pair', '--role', role, '--rate', str(rate),
-         '--duration', str(duration), '--realtime', str(realtime or 0)],
-        stdout=subprocess.PIPE, text=True) for role in ROLES]
-    per_period, timing = {}, None
-    for process in processes:
-        output, _ = process.communicate(timeout=duration + 120.0)
-        result = json.loads(output.strip().splitlines()[-1])
-        per_period[result['role']] = result['cpu_seconds'] / max(1, result['periods'])
-        timing = result.get('timing', timing)
-    return per_period, timing
+    results = bare_roles(rate, duration, realtime)
+    return ({role: result['cpu_seconds'] / max(1, result['periods'])
+             for role, result in results.items()}, results['controller']['timing'])
 
 
 def scheduler_name(realtime):

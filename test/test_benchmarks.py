@@ -112,6 +112,11 @@ def test_lockstep_quick_runs_a_trial_that_equals_its_twin(tmp_path):
     assert case['real_time_factor'] > 0.0
     assert case['offline_twin']['max_force_difference'] == 0.0
     assert set(case['cpu_percent']) == {'recorder', 'plant', 'controller'}
+    # The bare handshake of the same processes ran before and after it: the floor beside it.
+    assert case['ticks_per_second'] == case['real_time_factor'] * 1000.0
+    for floor in (case['floor_before'], case['floor_after']):
+        assert floor['ticks_per_second'] > 0.0
+        assert set(floor['cpu_percent']) == {'recorder', 'plant', 'controller'}
 
 
 def test_recorder_quick_records_every_topic(tmp_path):
