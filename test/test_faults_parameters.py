@@ -33,6 +33,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     MODEL_SPECS,
     InvalidParameterError,
     declare,
+    declare_clock_parameters,
     reject_unknown,
     specs_from,
 )
@@ -104,6 +105,30 @@ def make_node(parameter_context):
     """Make nodes with overrides; the test's nodes are destroyed when it ends."""
     yield parameter_context.make
     parameter_context.destroy_nodes()
+
+
+@pytest.mark.parametrize('time_mode', ['wall', 'lockstep'])
+def test_use_sim_time_follows_the_time_mode_and_a_change_while_running_is_refused(
+        make_node, time_mode):
+    node = make_node(time_mode=time_mode)
+    lockstep = declare_clock_parameters(node).lockstep
+    assert node.get_parameter('use_sim_time').value is lockstep
+    assert node.describe_parameter('use_sim_time').read_only
+    (result,) = node.set_parameters([Parameter('use_sim_time', value=not lockstep)])
+    assert not result.successful and 'read-only' in result.reason
+    assert node.get_parameter('use_sim_time').value is lockstep
+
+
+@pytest.mark.parametrize('time_mode, given', [('wall', True), ('lockstep', False)])
+def test_a_start_up_use_sim_time_against_the_time_mode_is_refused(make_node, time_mode, given):
+    node = make_node(time_mode=time_mode, use_sim_time=given)
+    with pytest.raises(InvalidParameterError,
+                       match=f'use_sim_time {str(given).lower()} contradicts time_mode '
+                             f'{time_mode}: the clock follows the time mode'):
+        declare_clock_parameters(node)
+    # Given as the time mode has it, it is taken.
+    agreeing = make_node(time_mode=time_mode, use_sim_time=not given)
+    assert declare_clock_parameters(agreeing).lockstep is (not given)
 
 
 def test_every_group_has_ranged_parameters_and_every_ranged_one_is_checked():

@@ -19,7 +19,12 @@ import difflib
 import sys
 from typing import NamedTuple, Optional
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
@@ -162,14 +167,33 @@ def rig_clock(values):
     return RigClock(time_mode, sensor_period, control_period, control_every)
 
 
+USE_SIM_TIME = 'use_sim_time'  # rclpy's own parameter: the node's clock follows /clock
+
+
 def declare_clock_parameters(node):
     """Declare the shared clock parameters (read-only); return the RigClock.
 
-    In lockstep this also turns on ``use_sim_time``: the node's clock follows ``/clock``.
+    ``use_sim_time`` follows the time mode: true in lockstep (the node's clock follows
+    ``/clock``), false in wall; it is then read-only, so a change while running is refused.
+
+    Raises
+    ------
+    InvalidParameterError
+        When a start-up ``use_sim_time`` contradicts the time mode.
     """
     clock = rig_clock(declare(node, CLOCK_SPECS))
-    if clock.lockstep:
-        node.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+    given = node.get_parameter(USE_SIM_TIME).value
+    # rclpy has no public accessor for the overrides given to this node.
+    if USE_SIM_TIME in node._parameter_overrides and given != clock.lockstep:
+        raise InvalidParameterError(
+            f'{USE_SIM_TIME} {str(given).lower()} contradicts time_mode {clock.time_mode}: '
+            f'the clock follows the time mode (lockstep: simulated time from /clock, wall: '
+            f'the system clock); leave {USE_SIM_TIME} out, or set time_mode')
+    node.set_parameters([Parameter(USE_SIM_TIME, Parameter.Type.BOOL, clock.lockstep)])
+    node.set_descriptor(USE_SIM_TIME, ParameterDescriptor(
+        type=ParameterType.PARAMETER_BOOL, read_only=True,
+        description='Whether the node runs on simulated time from /clock: follows time_mode '
+                    '(true in lockstep, false in wall).'))
     return clock
 
 
