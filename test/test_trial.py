@@ -45,6 +45,7 @@ from hydro_backstepping.tools.trial import (
     trial_parameters,
 )
 
+from support.layouts import check_foxglove, check_plotjuggler, first_messages
 from support.nodes import SENSORS, message_type
 from support.polling import wait_for
 from support.ros_harness import NodeProcess
@@ -52,7 +53,7 @@ from support.services import set_parameter
 from support.trials import assert_complete
 
 SETTLED_RMS_BOUND = 50e-6  # [m], see the module docstring
-STAMPED_TOPICS = {f'/{topic.name}': message_type(topic) for topic in SENSORS.values()}
+STAMPED_TOPICS = {topic.path(): message_type(topic) for topic in SENSORS.values()}
 
 
 def started_pids(trial):
@@ -104,6 +105,18 @@ def short_trial(tmp_path_factory):
 @pytest.mark.dds
 @pytest.mark.slow
 @pytest.mark.timeout(300)
+def test_the_plotting_layouts_name_what_the_trial_bag_holds(short_trial):
+    """config/plotjuggler_trial.xml and config/foxglove_trial.json against a real trial's bag."""
+    process, output = short_trial
+    assert process.process.returncode == 0, process.output()
+    messages = first_messages(output / 'bag')
+    check_plotjuggler(messages)
+    check_foxglove(messages)
+
+
+@pytest.mark.dds
+@pytest.mark.slow
+@pytest.mark.timeout(300)
 def test_short_trial_bag_reads_back_complete(short_trial):
     """Plant, controller and recorder as separate processes over DDS for 4 s of control.
 
@@ -126,7 +139,7 @@ def test_short_trial_bag_reads_back_complete(short_trial):
         listed = {c.topic: c.msgcount for c in reader.connections}
     mcap = read_mcap(bag)
     mcap_counts = {topic: len(messages) for topic, messages in mcap.items()}
-    expected_topics = {f'/{t.name}' for t in TRIAL_TOPICS}
+    expected_topics = {t.path() for t in TRIAL_TOPICS}
     assert set(mcap_counts) == set(rosbags_counts) == expected_topics
     assert mcap_counts == dict(rosbags_counts) == listed
     assert all(count > 0 for count in mcap_counts.values()), mcap_counts
@@ -225,7 +238,7 @@ class RecorderLog:
     """Stands in for the recorder process: its log, as ``matched TOPIC: N publisher(s)``."""
 
     def __init__(self, *matches):
-        self.text = '\n'.join(f'matched /{topic.name}: {count} publisher(s)'
+        self.text = '\n'.join(f'matched {topic.path()}: {count} publisher(s)'
                                for topic, count in matches)
 
     def log_has(self, text):
@@ -252,7 +265,7 @@ def test_the_monitor_takes_the_newest_status_when_asked_and_no_callback_a_status
     rclpy.init()
     monitor = TrialMonitor()
     try:
-        assert [item.topic_name for item in monitor.subscriptions] == [f'/{DIAGNOSTICS.name}']
+        assert [item.topic_name for item in monitor.subscriptions] == [DIAGNOSTICS.path()]
         publisher = ros_node.node.create_publisher(Float64MultiArray, CONTROLLER_STATUS.name, QOS)
         message = status_template(('time', 'tracking_error'))
 
