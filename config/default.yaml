@@ -65,6 +65,8 @@ hydraulic_plant:
     command_timeout: 0.02  # [s] runtime; watchdog: no valid command for this long gives 0 N
     initial_piston_position: 0.15  # [m] at rest, valve centred
     lockstep_timeout: 10.0  # [s] of wall time without a command before the plant runs free
+    lockstep_duration: 0.0  # [s] simulated: the plant stops there (a trial sets it); 0 = no end
+    lockstep_recorder_window: 0.5  # [s] simulated: how far the plant may run ahead of a recorder
     # initial_piston_pressure and initial_rod_pressure default to the pressures that hold the
     # load at rest (2.699e+6 and 3.054e+6 Pa with this model); set them to start elsewhere.
     # What only the plant knows (read-only; these defaults change nothing): factors by which the

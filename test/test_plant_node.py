@@ -44,9 +44,12 @@ def test_yaml_section_holds_every_plant_parameter_with_its_default():
         spec.name: type(spec.default) for spec in specs}
     assert section == {spec.name: spec.default for spec in specs}
     shared = config['/**']['ros__parameters']
-    assert set(shared) == {spec.name for spec in MODEL_SPECS + CLOCK_SPECS}
-    assert {spec.name: shared[spec.name] for spec in CLOCK_SPECS} == {
-        spec.name: spec.default for spec in CLOCK_SPECS}  # wall: a node started by hand
+    # time_mode is left to its default (wall: a node started by hand) and to the trial
+    # (lockstep unless --time-mode or a file says otherwise).
+    clock = [spec for spec in CLOCK_SPECS if spec.name != 'time_mode']
+    assert set(shared) == {spec.name for spec in MODEL_SPECS + tuple(clock)}
+    assert {spec.name: shared[spec.name] for spec in clock} == {
+        spec.name: spec.default for spec in clock}
 
 
 @pytest.mark.dds

@@ -19,6 +19,7 @@ import yaml
 from hydro_backstepping.nodes.qos import SETTINGS_QOS
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_SETTINGS,
+    CUSTOM_DATA_LOST,
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
     STREAMING_TOPICS,
@@ -162,7 +163,8 @@ def test_bag_is_a_jazzy_rosbag2_mcap_bag_with_the_advertised_type_hashes(
     assert metadata['version'] == 9
     assert metadata['storage_identifier'] == 'mcap'
     assert metadata['relative_file_paths'] == ['bag.mcap']
-    assert metadata['custom_data'] == {CUSTOM_DATA_PARAMETERS: params.read_text()}
+    assert metadata['custom_data'] == {CUSTOM_DATA_PARAMETERS: params.read_text(),
+                                       CUSTOM_DATA_LOST: '{}'}  # nothing lost
     listed = {entry['topic_metadata']['name']: entry for entry in
               metadata['topics_with_message_count']}
     assert set(listed) == {f'/{t.name}' for t in TRIAL_TOPICS}

@@ -12,7 +12,9 @@ destroyed before the context shuts down (rclpy's own handlers would shut it down
 
 from contextlib import contextmanager
 import gc
+import io
 import signal
+import sys
 import threading
 import time
 
@@ -152,6 +154,9 @@ def run_node(node_name, make_node, args=None, make_executor=plain_executor, fina
         set, or the context was shut down from outside while the node was being built (a
         launch that ends while the node starts): without a traceback.
     """
+    # Redirected to a file or a pipe (a trial, ros2 launch), each line goes out when written.
+    if isinstance(sys.stdout, io.TextIOWrapper):
+        sys.stdout.reconfigure(line_buffering=True)
     try:
         with ros_context(args, signals) as stop:
             try:

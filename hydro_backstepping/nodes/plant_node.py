@@ -20,6 +20,7 @@ time: it runs free under the watchdog until a controller answers again.  With
 """
 
 import argparse
+import array
 import sys
 from typing import NamedTuple
 
@@ -277,6 +278,11 @@ class PlantNode(Node):
     def _validate_change(self, parameters):
         """Check a runtime change: the sensors and the watchdog are built whole, and kept."""
         changes = {parameter.name: parameter.value for parameter in parameters}
+        if 'use_sim_time' in changes:
+            return SetParametersResult(
+                successful=False,
+                reason='use_sim_time is set at start: time_mode decides the clock (the plant is '
+                       'the clock in lockstep); restart the node to change it')
         if self._matched and any(name in self._groups.sensors for name in changes):
             return SetParametersResult(
                 successful=False,
@@ -294,8 +300,13 @@ class PlantNode(Node):
         self._gate.timeout = settings['command_timeout']
         if sensor_options != self._sensors.options:
             self._sensors.reconfigure(sensor_options)
-        changes = {parameter.name: parameter.value for parameter in parameters}
-        self.get_logger().info(f'parameters changed: {changes}')
+        self.get_logger().info('parameters changed: ' + ', '.join(
+            f'{parameter.name} = {plain(parameter.value)!r}' for parameter in parameters))
+
+
+def plain(value):
+    """Return a parameter value as the YAML of a parameter file writes it (a list, not array)."""
+    return list(value) if isinstance(value, (array.array, tuple)) else value
 
 
 def parse_arguments(argv):

@@ -289,12 +289,6 @@ def _finite(value):
     return value
 
 
-def _counter(entries, key):
-    """First and last numeric value of a diagnostics key, or None when never reported."""
-    values = [float(values[key]) for _, _, _, values in entries if key in values]
-    return (values[0], values[-1]) if values else None
-
-
 def duration_text(ticks):
     """Return 'D s at R Hz' of a tick accounting."""
     return f'{ticks["duration"]:g} s at {ticks["sensor_rate"]:g} Hz'
@@ -472,15 +466,24 @@ def analyse(record, settings, duration=None):
 
 
 def _counters(entries):
-    """Numeric diagnostics values: the last one and its growth over the recording."""
+    """Numeric diagnostics values: the last, and the growth of those that never decrease.
+
+    Counters and clocks (``watchdog_trips``, ``simulated_time [s]``) never decrease: their
+    ``during_trial`` is the growth over the recording.  A value that does (a rate, a position)
+    is a reading: ``min`` and ``max`` instead, as a difference of two readings means nothing.
+    """
     keys = {key for _, _, _, values in entries for key in values}
     counters = {}
     for key in sorted(keys):
         try:
-            first, last = _counter(entries, key)
+            values = np.array([float(values[key]) for _, _, _, values in entries
+                               if key in values])
         except ValueError:
             continue  # not a number (state, law, problems)
-        counters[key] = {'last': last, 'during_trial': last - first}
+        if np.all(np.diff(values) >= 0.0):
+            counters[key] = {'last': values[-1], 'during_trial': values[-1] - values[0]}
+        else:
+            counters[key] = {'last': values[-1], 'min': values.min(), 'max': values.max()}
     return counters
 
 
@@ -666,9 +669,15 @@ def report_record(record, bag, output=None, params_file=None, plots=True, incomp
     if settings.time_mode == LOCKSTEP:
         record = in_simulated_time(record)
     results = analyse(record, settings, duration)
-    results['settings'] = {'source': settings.source, 'changes': [
+    # After the start-up settings: the changes, and the settings a controller that started
+    # again published (nothing changed).
+    restarts = [reference_time for reference_time, changed, _ in record.settings[1:]
+                if not changed]
+    results['settings'] = {'source': settings.source, 'restarts': restarts, 'changes': [
         {'time': reference_time, 'parameters': {name: parameters[name] for name in changed}}
-        for reference_time, changed, parameters in record.settings[1:]]}
+        for reference_time, changed, parameters in record.settings[1:] if changed]}
+    results['flags'].extend(f'the controller started again (its settings published anew at '
+                            f'reference time {time:.3f} s)' for time in restarts)
     results.update(_finite(time_base(record, settings)))
     results['flags'].extend(
         f'the runtime change at {time:.3f} s made the reference x_d jump {1e3 * jump:+.3g} mm '
@@ -719,7 +728,8 @@ def time_base(record, settings):
     twin = {'steps': None, 'max_force_difference': None, 'max_error_difference': None,
             'reference_jumps': []}
     if settings.time_mode == LOCKSTEP:
-        comparison = offline_twin(settings.text, record.status, record.settings[1:])
+        comparison = offline_twin(settings.text, record.status,
+                                  [change for change in record.settings[1:] if change[1]])
         twin = {key: comparison[key] for key in twin}
     return {'time_mode': settings.time_mode, 'real_time_factor': real_time_factor(record),
             'offline_twin': twin}
@@ -756,9 +766,8 @@ def summary_lines(results):
         f'latency p50/p99/max {times(timing["sensor_latency"])} µs; step '
         f'{times(timing["compute_time"])} µs',
     ]
-    lines += [f'runtime change at {change["time"]:.3f} s: ' + (', '.join(
+    lines += [f'runtime change at {change["time"]:.3f} s: ' + ', '.join(
         f'{name} = {value!r}' for name, value in change['parameters'].items())
-        or 'the controller started again with its settings')
         for change in results['settings']['changes']]
     ticks = results['ticks']
     lost = results['recorder_lost']
