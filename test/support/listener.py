@@ -14,6 +14,9 @@ from hydro_backstepping.nodes.status import decode
 from support.polling import wait_for
 from support.ros_harness import Received
 
+NOMINAL_RATE = 1000.0  # [Hz] the control rate of the tests' configuration
+STALL_FACTOR = 4.0  # a wait on the loop's progress lasts at most this many times its timeout
+
 
 class Listener:
     """Keep everything the controller publishes, with receive times (time.monotonic())."""
@@ -67,8 +70,23 @@ class Listener:
                 return status.message, decode_values(status)
         return None, {}
 
-    def wait_for_state(self, state, timeout=5.0):
-        """Wait for diagnostics saying ``state`` exactly; return (message, values)."""
-        self.wait(f'diagnostics state {state!r}',
-                  lambda: self.last_diagnostics()[0] == state, timeout)
+    def wait_for_state(self, state, timeout=5.0, rate=NOMINAL_RATE):
+        """Wait for diagnostics saying ``state`` exactly; return (message, values).
+
+        ``timeout`` [s] counts the loop's progress, not wall time: the wait fails once the
+        controller has sent ``timeout x rate`` commands (one a control period, 0 N while it
+        holds) since it began, so a loop that the machine slows down gets the periods it
+        needs (a restart after bad samples waits for a number of good periods).  A loop that
+        stalls fails it after STALL_FACTOR x ``timeout`` of wall time.
+        """
+        first, budget = len(self.commands), round(timeout * rate)
+
+        def reached():
+            if self.last_diagnostics()[0] == state:
+                return True
+            assert len(self.commands) - first < budget, (
+                f'{budget} control periods without diagnostics state {state!r}; last '
+                f'diagnostics: {self.last_diagnostics()}')
+            return False
+        self.wait(f'diagnostics state {state!r}', reached, STALL_FACTOR * timeout)
         return self.last_diagnostics()
