@@ -1,11 +1,13 @@
 """Run the benchmarks: ``python -m benchmarks NAME [options]``, ``NAME --help`` for its options.
 
-``all`` runs every benchmark with its default output; ``--quick`` is passed on to each.
+``all`` runs every benchmark with its default files; ``--quick`` and ``--markdown`` are passed on
+to each (``--markdown`` writes ``docs/benchmarks/<name>.md``, see :mod:`benchmarks.report`).
 """
 
 import sys
 
 from benchmarks import (
+    envelope,
     lockstep,
     realtime,
     recorder_throughput,
@@ -19,6 +21,7 @@ from benchmarks import (
 BENCHMARKS = {
     'tracking': tracking.main,  # offline: the laws against each other, cases and rates
     'robustness': robustness.main,  # offline: every law on plants the model gets wrong
+    'envelope': envelope.main,  # offline: every law on rigs drawn from the declared envelope
     'speed': simulator_speed.main,  # offline: simulator real-time factor and its profile
     'realtime': realtime.main,  # over DDS: the control loop at 1 and 2 kHz, bag completeness
     'lockstep': lockstep.main,  # over DDS: simulated time's speed, the offline twin
@@ -39,11 +42,12 @@ def main(argv=None):
     if name != 'all':
         BENCHMARKS[name](options)
         return
-    if any(option.startswith('--output') for option in options):
-        sys.exit('`all` writes each benchmark to its default output; run them one by one to '
-                 'choose the paths')
+    unknown = set(options) - {'--quick', '--markdown'}
+    if unknown:
+        sys.exit(f'`all` takes only --quick and --markdown (each benchmark writes its default '
+                 f'files), not {" ".join(sorted(unknown))}; run them one by one to choose more')
     for run in BENCHMARKS.values():
-        run(['--quick'] if '--quick' in options else [])
+        run([option for option in ('--quick', '--markdown') if option in options])
 
 
 if __name__ == '__main__':

@@ -31,7 +31,7 @@ take doubles: ``300.0``, not ``300``.
 
 Published: ``solenoid/force_command`` (Float64, N), ``controller/status`` (Float64MultiArray,
 the fields of ``STATUS_FIELDS`` in ``layout.dim[0].label``, only on steps where the law ran) and
-``diagnostics``.  Every topic is reliable, keep-last 10 (what loses nothing at 1 kHz here).
+``diagnostics``.  Every topic is reliable, keep-last 10 (nodes/qos.py says why).
 """
 
 import argparse
@@ -112,10 +112,10 @@ class ControllerNode(Node):
         super().__init__(topics.CONTROLLER_NODE)
         self.model = declare_model_parameters(self)
         self.clock = declare_clock_parameters(self)
-        self.groups = controller_groups(self.model)
+        self.period = self.clock.control_period
+        self.groups = controller_groups(self.model, self.period)
         built = [group.declare(self) for group in self.groups]
         self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
-        self.period = self.clock.control_period
         reject_unknown(self)
         self.loop = loop_from(self.model, self.period, *built,
                               statistics_window=max(1, round(1.0 / self.period)))

@@ -256,17 +256,27 @@ class ParameterGroup:
         self._node = None
 
     @classmethod
-    def of(cls, dataclass, prefix='', read_only=False, runtime=None, make=None):
+    def of(cls, dataclass, prefix='', read_only=False, runtime=None, make=None, defaults=None):
         """Group the fields of ``dataclass`` under ``prefix``.
 
         ``runtime``: the field names that stay writable when ``read_only`` is true.
+        ``defaults``: an instance of ``dataclass`` whose values are declared as the defaults
+        (a rig's model defaults) instead of the fields' own.
         """
         specs = specs_from(dataclass, read_only, prefix)
+        if defaults is not None:
+            specs = tuple(spec._replace(default=getattr(defaults, spec.name.rpartition('.')[2]))
+                          for spec in specs)
         if runtime is not None:
             start = f'{prefix}.' if prefix else ''
             specs = tuple(spec._replace(read_only=spec.name.removeprefix(start) not in runtime)
                           for spec in specs)
         return cls(specs, make or dataclass, prefix)
+
+    @property
+    def dataclass(self):
+        """The dataclass the group builds (made by :meth:`of`), else None."""
+        return self._make if isinstance(self._make, type) else None
 
     @property
     def names(self):
