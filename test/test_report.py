@@ -1,5 +1,6 @@
 """The report on synthetic trial bags written with rosbags: numbers, flags, settings, plots."""
 
+from dataclasses import replace
 import json
 import math
 
@@ -15,6 +16,7 @@ from hydro_backstepping.core.monitoring import tracking_error_rate
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.diagnostics import value_text
 from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, TRIAL_TOPICS
+from hydro_backstepping.tools import report
 from hydro_backstepping.tools.report import (
     TYPESTORE,
     Series,
@@ -359,3 +361,27 @@ def test_a_reference_beyond_the_rig_is_flagged_from_the_parameters():
     controller['law'] = 'pid'
     document['/**']['ros__parameters']['load_mass'] = 1.0  # omega_h T = 3.7: pid does not mind
     assert len(trial_settings(yaml.safe_dump(document), 'test').rig_problems()) == 1
+
+
+def test_a_reading_that_falls_gets_its_range_not_a_growth():
+    """A rate that fell is no -603 Hz: only values that never decrease are differenced."""
+    entries = [(0.0, 0, 'ok', {'achieved_rate [Hz]': '1000.0', 'watchdog_trips': '1'}),
+               (1.0, 0, 'ok', {'achieved_rate [Hz]': '397.0', 'watchdog_trips': '4'})]
+    counters = report._counters(entries)
+    assert counters['achieved_rate [Hz]'] == {'last': 397.0, 'min': 397.0, 'max': 1000.0}
+    assert counters['watchdog_trips'] == {'last': 4.0, 'during_trial': 3.0}
+
+
+def test_settings_published_anew_by_a_restarted_controller_are_a_restart_not_a_change(
+        tmp_path, columns):
+    bag = write_trial_bag(tmp_path / 'bag', columns, parameters=parameters_text())
+    values = {'law': 'backstepping', 'control_rate': 1000.0}
+    record = replace(read_bag(bag), settings=(
+        (0.0, [], values), (1.5, ['law'], dict(values, law='pid')), (0.0, [], values)))
+    results = report.report_record(record, bag, tmp_path / 'out', plots=False)
+    assert results['settings']['changes'] == [{'time': 1.5, 'parameters': {'law': 'pid'}}]
+    assert results['settings']['restarts'] == [0.0]
+    assert any(flag.startswith('the controller started again') for flag in results['flags'])
+    lines = report.summary_lines(results)
+    assert [line for line in lines if line.startswith('runtime change')] == [
+        "runtime change at 1.500 s: law = 'pid'"]

@@ -101,9 +101,9 @@ class RetunedLoop:
         controller = self._loop.controller
         while self._changes and self._changes[0][0] <= controller.reference_time:
             time, values = self._changes.pop(0)
+            groups = controller_groups(self._model, controller.period)
             config = runtime_config(self._model, *(group.checked(group.values(values))
-                                                   for group in controller_groups(
-                                                       self._model).runtime))
+                                                   for group in groups.runtime))
             following = controller.reference_time + controller.period
             before = controller.reference.sample(following)[0]
             controller.configure(*config)
