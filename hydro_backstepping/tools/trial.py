@@ -625,7 +625,9 @@ def report_on(output, plots, duration, incomplete=None):
         results = write_report(output / 'bag', output, plots=plots, incomplete=incomplete,
                                duration=duration)
     except ValueError as error:
-        print(f'no report: {error}; the logs are in {output / "logs"}', file=sys.stderr,
+        # After a failure the reason is the trial's last line: here only what the bag lacks.
+        reason = str(error) if incomplete is None else str(error).split(';')[0]
+        print(f'no report: {reason}; the logs are in {output / "logs"}', file=sys.stderr,
               flush=True)
         return None
     print('\n'.join(summary_lines(results)))
