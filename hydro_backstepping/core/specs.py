@@ -101,6 +101,10 @@ def check_value(name, value, default, unit, allowed):
             raise ValueError(f'{name} {value!r} is unknown; valid values are: '
                              f'{", ".join(allowed.choices)}')
         return
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ValueError(f'{name} must be a string, got {value!r}')
+        return
     if allowed.low is None:
         if not isinstance(value, bool):
             raise ValueError(f'{name} must be true or false, got {value!r}')

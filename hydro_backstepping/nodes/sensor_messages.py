@@ -17,7 +17,6 @@ spacing), so the offline twin reads its pressures through the same two operation
 
 from typing import NamedTuple
 
-from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
@@ -42,6 +41,9 @@ SENSOR_FRAMES = {topics.SPOOL_POSITION: ('sensor_frames.spool_position', 'spool_
                  topics.PISTON_PRESSURE: ('sensor_frames.piston_pressure',
                                           'piston_pressure_sensor'),
                  topics.ROD_PRESSURE: ('sensor_frames.rod_pressure', 'rod_pressure_sensor')}
+SENSOR_FRAME_SPECS = tuple(
+    ParameterSpec(name, default, '', None, f'header.frame_id of {topic.name}: where the '
+                  'sensor sits.', True) for topic, (name, default) in SENSOR_FRAMES.items())
 
 
 class PressureReference(NamedTuple):
@@ -105,11 +107,9 @@ def declare_sensor_frames(node):
     InvalidParameterError
         For a frame that is not a non-empty name without spaces or a leading ``/`` (tf2's rule).
     """
-    frames = {}
+    frames, values = {}, declare(node, SENSOR_FRAME_SPECS)
     for topic, (name, default) in SENSOR_FRAMES.items():
-        value = node.declare_parameter(name, default, ParameterDescriptor(
-            description=f'header.frame_id of {topic.name}: where the sensor sits',
-            read_only=True)).value
+        value = values[name]
         if not isinstance(value, str) or not value or value.startswith('/') \
                 or any(character.isspace() for character in value):
             raise InvalidParameterError(

@@ -28,6 +28,7 @@ from hydro_backstepping.nodes.plant_node import (
 )
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS
+from hydro_backstepping.nodes.sensor_messages import AMBIENT_PRESSURE, SENSOR_FRAME_SPECS
 from hydro_backstepping.sim.plant import PlantState, PlantTruth
 
 REFERENCE = Path('docs') / 'parameters.md'
@@ -77,10 +78,14 @@ def sections():
             Section('Model', 'The valve, cylinder and load (`ModelParameters`), shared by both '
                     'nodes.', MODEL_SPECS),
             Section('Clock', 'What drives the loop, and its rates ([time modes](time-modes.md)).',
-                    CLOCK_SPECS)],
+                    CLOCK_SPECS),
+            Section('Pressures on the wire', 'The model is gauge, the pressure topics absolute.',
+                    (AMBIENT_PRESSURE,))],
         topics.PLANT_NODE: [
             *_group_sections(plant, topics.PLANT_NODE),
             Section('`realtime`', 'Scheduling of the node.', REALTIME_SPECS),
+            Section('`sensor_frames`', "Each stamped sensor's `header.frame_id`.",
+                    SENSOR_FRAME_SPECS),
             Section('Initial pressures', 'Declared after the rest; their defaults hold the '
                     'load at rest at `initial_piston_position`, here for the default model.',
                     initial_pressure_specs(_rest_state(model)))],
