@@ -174,7 +174,9 @@ def test_a_load_beyond_the_cylinder_is_warned_of_flagged_as_27_and_nothing_is_no
 def test_a_reference_faster_than_the_valve_is_warned_of_and_flagged_at_the_force_limit(
         tmp_path):
     report, output = run_trial(tmp_path, controller_section={'reference': {'frequency': 2.0}})
-    assert 'faster than the valve can drive the piston' in output
+    assert 'of what the valve can give' in output  # the controller's line at start
     assert any(flag.startswith('the law asked for more than the solenoid force limit')
+               for flag in report['flags'])
+    assert any(flag.startswith('beyond the rig: the reference asks for')
                for flag in report['flags'])
     assert report['conditions']['force_limited_fraction'] > 0.05
