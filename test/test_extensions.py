@@ -10,6 +10,7 @@
 """
 
 from dataclasses import replace
+import math
 
 import numpy as np
 import pytest
@@ -20,9 +21,11 @@ from hydro_backstepping.core.backstepping import (
     force_step,
     holding_pressures,
     model_signals,
+    operating_point_zeta,
     piston_step,
     spool_step,
 )
+from hydro_backstepping.core.capability import widest_opening
 from hydro_backstepping.core.controller import LAWS, TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import (
@@ -359,3 +362,19 @@ def test_extension_gains_are_validated():
         ExtensionGains(integral=-1.0)
     with pytest.raises(ValueError, match='flow_ratio_min'):
         ExtensionGains(flow_ratio_min=1.5)
+
+
+def test_extension_defaults_follow_the_model_and_the_rate():
+    """The adaptation loops scale with the law's rate and the load; one pass on a slow loop."""
+    default = ExtensionGains.for_model(MODEL, 1e-3)
+    assert default.integral == pytest.approx((150.0 / 1.5) ** 2)
+    assert default.load_force_rate == pytest.approx(MODEL.load_mass * (0.047 * 150.0) ** 2)
+    heavy = ExtensionGains.for_model(MODEL.with_changes(load_mass=80.0), 1e-3)
+    assert heavy.load_force_rate == pytest.approx(4.0 * default.load_force_rate)
+    # theta-tilde and eta_f form a loop of natural frequency sqrt(Gamma_q c_f) Y0 = 0.4 lambda
+    gains = BacksteppingGains.default(MODEL)
+    regressor = MODEL.bulk_modulus * operating_point_zeta(MODEL) * widest_opening(MODEL)
+    assert math.sqrt(default.flow_ratio_rate * gains.force_weight) * regressor == \
+        pytest.approx(0.4 * 150.0)
+    assert [ExtensionGains.for_model(MODEL, 1.0 / rate).prediction_passes
+            for rate in (250.0, 500.0, 1000.0, 2000.0)] == [1, 2, 2, 2]

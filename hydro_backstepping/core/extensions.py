@@ -89,6 +89,7 @@ from hydro_backstepping.core.backstepping import (
     operating_point_zeta,
 )
 from hydro_backstepping.core.capability import (
+    RigFrequencies,
     extending_speed,
     retracting_speed,
     widest_opening,
@@ -103,6 +104,7 @@ FRICTION_ADAPTATION = 0.15
 LOAD_FORCE_BOUND = 0.25
 FRICTION_BOUND = 0.12
 FRICTION_VELOCITY = 0.005
+PASS_LIMIT = 1.0  # [rad] of the spool's mode over T/2 below which the prediction passes twice
 
 NO_COMPENSATION = (0.0, 0.0, 0.0, 0.0)  # no known force beyond N (10), piston_step
 
@@ -166,7 +168,11 @@ class ExtensionGains:
         - Gamma_L = mL omega_L^2 and Gamma_c = mL omega_c^2 with omega_L, omega_c fractions of
           lambda: FL-tilde and r (36) form a loop of natural frequency sqrt(Gamma / mL);
         - the bounds of FL-hat and Fc-hat fractions of the largest force PS AP, and v_c a
-          fraction of the wide-open valve's no-load speed.
+          fraction of the wide-open valve's no-load speed;
+        - a second prediction pass where the spool moves less than ``PASS_LIMIT`` radians of
+          its mode over the horizon T/2 (omega_s T/2): the second pass is a fixed-point step
+          on the command the spool answers within the hold, which diverges on a slow loop
+          (250 Hz against the default spool's 632 rad/s).
         """
         tuning = BacksteppingTuning.for_model(model, period)
         rate = tuning.alpha
@@ -181,7 +187,9 @@ class ExtensionGains:
             friction_rate=model.load_mass * (FRICTION_ADAPTATION * rate) ** 2,
             friction_bound=FRICTION_BOUND * largest_force,
             friction_velocity=FRICTION_VELOCITY * min(extending_speed(model, 0.0),
-                                                      retracting_speed(model, 0.0)))
+                                                      retracting_speed(model, 0.0)),
+            prediction_passes=2 if 0.5 * period * RigFrequencies.of(model, period).spool
+            <= PASS_LIMIT else 1)
 
 
 class AdaptedModel:
