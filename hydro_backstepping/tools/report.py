@@ -9,6 +9,11 @@ recorder, or one that ``ros2 bag record`` made of the same topics (MCAP or sqlit
 namespace with ``--namespace``).  Writes ``report.json`` and PNG plots (not with
 ``--no-plots``) into ``--output`` (default: the folder that holds the bag) and prints a summary.
 
+Pressures: the pressure topics carry absolute pressure (``sensor_msgs/FluidPressure``) when the
+bag's ``controller/settings`` has ``ambient_pressure``, and the report subtracts it; a bag
+without it is from when they carried gauge pressure, and is read as it is
+(``pressure_reference`` in the JSON says which).
+
 Time axis: receive times in the bag, 0 at the first controller/status message, for every topic
 (the controller's own ``time`` field starts over when it restarts after stale sensors).
 
@@ -40,13 +45,7 @@ import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.capability import rig_problems
-from hydro_backstepping.core.controller import (
-    FAULT_BAD_MEASUREMENT,
-    FAULT_NAMES,
-    FAULT_ZETA,
-    MODEL_BASED_LAWS,
-)
-from hydro_backstepping.core.estimation import EstimatorOptions
+from hydro_backstepping.core.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
 from hydro_backstepping.core.monitoring import (
     convergence_rate,
     tracking_error_bound,
@@ -54,9 +53,9 @@ from hydro_backstepping.core.monitoring import (
 )
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.controller_parameters import controller_groups
-from hydro_backstepping.nodes.diagnostics import decode_values
+from hydro_backstepping.nodes.diagnostics import ERROR, decode_values, status_node
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, WALL
-from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
+from hydro_backstepping.nodes.sensor_messages import bag_pressure_reference, stamp_nanoseconds
 from hydro_backstepping.nodes.settings import decode_settings
 from hydro_backstepping.nodes.status import field_names
 from hydro_backstepping.nodes.topics import (
@@ -67,7 +66,9 @@ from hydro_backstepping.nodes.topics import (
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
     FORCE_COMMAND,
+    PISTON_PRESSURE,
     PLANT_NODE,
+    ROD_PRESSURE,
     TRIAL_TOPICS,
 )
 from hydro_backstepping.tools import analysis
@@ -121,6 +122,8 @@ class TrialRecord:
     ``status`` maps each controller/status field to its column; ``signals`` maps the relative
     name of each plant and command topic to a Series; ``diagnostics`` maps a status name to
     its messages as (time, level, message, {key: value}); ``counts`` the messages per topic.
+    The pressure signals are gauge pressure [Pa] whichever convention the bag used;
+    ``ambient_pressure`` [Pa] is what its pressure topics carried above gauge (0: gauge).
     """
 
     time: np.ndarray
@@ -131,11 +134,7 @@ class TrialRecord:
     parameters_text: str = None
     settings: tuple = ()  # (reference time [s], changed names, {name: value}) per message
     lost: dict = None  # messages the recorder's middleware reported lost per topic, if it said
-
-
-def topic_path(namespace, name):
-    """Fully qualified topic name of relative ``name`` under ``namespace``."""
-    return f'{namespace.rstrip("/")}/{name}'
+    ambient_pressure: float = 0.0  # [Pa]
 
 
 def _stamp(msg):
@@ -174,7 +173,7 @@ def read_bag(bag, namespace='/'):
         controller/status is missing or incomplete.
     """
     bag = Path(bag)
-    wanted = {topic_path(namespace, topic.name): topic for topic in TRIAL_TOPICS}
+    wanted = {topic.path(namespace): topic for topic in TRIAL_TOPICS}
     messages = {topic.name: [] for topic in TRIAL_TOPICS}
     try:
         reader = Reader(bag)
@@ -197,11 +196,14 @@ def read_bag(bag, namespace='/'):
                 (timestamp, TYPESTORE.deserialize_cdr(data, connection.msgtype)))
     status_messages = messages[CONTROLLER_STATUS.name]
     if not status_messages:
-        raise ValueError(f'{bag}: no {topic_path(namespace, CONTROLLER_STATUS.name)} messages; '
+        raise ValueError(f'{bag}: no {CONTROLLER_STATUS.path(namespace)} messages; '
                          f'the controller did not run its law, or the topic was recorded under '
                          f'another namespace (see --namespace; topics in the bag: {in_bag})')
     status_received, status = _status_table(status_messages, bag)
     origin = status_received[0]
+    settings = tuple(decode_settings(msg.data) for _, msg in messages[CONTROLLER_SETTINGS.name])
+    pressure_reference = bag_pressure_reference(settings[0][2] if settings else None)
+    gauge = {PISTON_PRESSURE.name, ROD_PRESSURE.name}
 
     def trial_time(timestamps):
         return (np.asarray(timestamps, dtype=np.int64) - origin) * 1e-9
@@ -212,26 +214,26 @@ def read_bag(bag, namespace='/'):
             continue
         received = messages[topic.name]
         has_header = topic.type.startswith('sensor_msgs')
+        values = np.array([_scalar(topic.type, msg) for _, msg in received], dtype=float)
         signals[topic.name] = Series(
             trial_time([t for t, _ in received]),
-            np.array([_scalar(topic.type, msg) for _, msg in received], dtype=float),
+            pressure_reference.gauge(values) if topic.name in gauge else values,
             np.array([_stamp(msg) for _, msg in received], dtype=np.int64) if has_header
             else None)
     diagnostics = {}
     for timestamp, msg in messages[DIAGNOSTICS.name]:
         for item in msg.status:
-            diagnostics.setdefault(item.name.lstrip('/'), []).append(
+            diagnostics.setdefault(status_node(item.name), []).append(
                 (trial_time([timestamp])[0], int(item.level), item.message,
                  decode_values(item)))
     counts = {topic.name: len(messages[topic.name]) for topic in TRIAL_TOPICS}
     custom_data = _custom_data(bag)
     lost = custom_data.get(CUSTOM_DATA_LOST)
     return TrialRecord(trial_time(status_received), status, signals, diagnostics, counts,
-                       custom_data.get(CUSTOM_DATA_PARAMETERS),
-                       tuple(decode_settings(msg.data)
-                             for _, msg in messages[CONTROLLER_SETTINGS.name]),
+                       custom_data.get(CUSTOM_DATA_PARAMETERS), settings,
                        None if lost is None else {
-                           name.lstrip('/'): count for name, count in json.loads(lost).items()})
+                           name.lstrip('/'): count for name, count in json.loads(lost).items()},
+                       pressure_reference.ambient)
 
 
 def _custom_data(bag):
@@ -263,14 +265,10 @@ class TrialSettings:
     time_mode: str = WALL
     text: str = ''  # the parameter file
     reference: object = None  # x_d(t) at the start, None where the parameters give none
-    command_lag: float = 0.0  # [s] the current lag the controller's estimator assumed
 
     def rig_problems(self):
         """Return a line for each thing the rig was asked and cannot do (``rig_problems``)."""
-        if self.reference is None:
-            return []
-        return rig_problems(self.model, self.reference, self.control_period, self.command_lag,
-                            self.law in MODEL_BASED_LAWS)
+        return [] if self.reference is None else rig_problems(self.model, self.reference)
 
 
 def trial_settings(parameters_text, source):
@@ -290,14 +288,13 @@ def settings_from_values(controller, source, parameters_text=''):
     gains = backstepping_gains(model, period, controller)
     if law == 'backstepping_paper':
         gains = gains.paper_form()
-    groups = controller_groups(model, period)
+    group = controller_groups(model, period).reference
     try:
-        reference = groups.reference.checked(groups.reference.values(controller))
-        estimator = groups.estimator.checked(groups.estimator.values(controller))
-    except ValueError:  # parameters the controller refused: it ran none
-        reference, estimator = None, EstimatorOptions()
+        reference = group.checked(group.values(controller))
+    except ValueError:  # one the controller refused: it ran none
+        reference = None
     return TrialSettings(model, law, gains, period, source, controller.get('time_mode', WALL),
-                         parameters_text, reference, estimator.current_time_constant)
+                         parameters_text, reference)
 
 
 def _finite(value):
@@ -311,12 +308,6 @@ def _finite(value):
     if isinstance(value, np.integer):
         return int(value)
     return value
-
-
-def _counter(entries, key):
-    """First and last numeric value of a diagnostics key, or None when never reported."""
-    values = [float(values[key]) for _, _, _, values in entries if key in values]
-    return (values[0], values[-1]) if values else None
 
 
 def duration_text(ticks):
@@ -485,7 +476,7 @@ def analyse(record, settings, duration=None):
                 flags.append(f'{meaning}: {counters[node][key]["during_trial"]:g} times during '
                              f'the trial')
     for name, entries in record.diagnostics.items():
-        errors = {message for _, level, message, _ in entries if level >= 2}
+        errors = {message for _, level, message, _ in entries if level == ord(ERROR)}
         flags.extend(f'{name} diagnostics at ERROR: {message}' for message in sorted(errors))
     return _finite({
         'law': settings.law, 'params_source': settings.source,
@@ -497,15 +488,24 @@ def analyse(record, settings, duration=None):
 
 
 def _counters(entries):
-    """Numeric diagnostics values: the last one and its growth over the recording."""
+    """Numeric diagnostics values: the last, and the growth of those that never decrease.
+
+    Counters and clocks (``watchdog_trips``, ``simulated_time [s]``) never decrease: their
+    ``during_trial`` is the growth over the recording.  A value that does (a rate, a position)
+    is a reading: ``min`` and ``max`` instead, as a difference of two readings means nothing.
+    """
     keys = {key for _, _, _, values in entries for key in values}
     counters = {}
     for key in sorted(keys):
         try:
-            first, last = _counter(entries, key)
+            values = np.array([float(values[key]) for _, _, _, values in entries
+                               if key in values])
         except ValueError:
             continue  # not a number (state, law, problems)
-        counters[key] = {'last': last, 'during_trial': last - first}
+        if np.all(np.diff(values) >= 0.0):
+            counters[key] = {'last': values[-1], 'during_trial': values[-1] - values[0]}
+        else:
+            counters[key] = {'last': values[-1], 'min': values.min(), 'max': values.max()}
     return counters
 
 
@@ -691,15 +691,24 @@ def report_record(record, bag, output=None, params_file=None, plots=True, incomp
     if settings.time_mode == LOCKSTEP:
         record = in_simulated_time(record)
     results = analyse(record, settings, duration)
-    results['settings'] = {'source': settings.source, 'changes': [
+    # After the start-up settings: the changes, and the settings a controller that started
+    # again published (nothing changed).
+    restarts = [reference_time for reference_time, changed, _ in record.settings[1:]
+                if not changed]
+    results['settings'] = {'source': settings.source, 'restarts': restarts, 'changes': [
         {'time': reference_time, 'parameters': {name: parameters[name] for name in changed}}
-        for reference_time, changed, parameters in record.settings[1:]]}
+        for reference_time, changed, parameters in record.settings[1:] if changed]}
+    results['flags'].extend(f'the controller started again (its settings published anew at '
+                            f'reference time {time:.3f} s)' for time in restarts)
     results.update(_finite(time_base(record, settings)))
     results['flags'].extend(
         f'the runtime change at {time:.3f} s made the reference x_d jump {1e3 * jump:+.3g} mm '
         f'(the tracking error jumps with it)'
         for time, jump in results['offline_twin']['reference_jumps']
         if abs(jump) > REFERENCE_JUMP_FLAG)
+    results['pressure_reference'] = {
+        'on_the_wire': 'absolute' if record.ambient_pressure else 'gauge',
+        'ambient_pressure': record.ambient_pressure}
     results['bag'] = str(bag)
     results['incomplete'] = incomplete
     results['plots'] = ([str(path) for path in plot(record, settings, results, output)]
@@ -744,7 +753,8 @@ def time_base(record, settings):
     twin = {'steps': None, 'max_force_difference': None, 'max_error_difference': None,
             'reference_jumps': []}
     if settings.time_mode == LOCKSTEP:
-        comparison = offline_twin(settings.text, record.status, record.settings[1:])
+        comparison = offline_twin(settings.text, record.status,
+                                  [change for change in record.settings[1:] if change[1]])
         twin = {key: comparison[key] for key in twin}
     return {'time_mode': settings.time_mode, 'real_time_factor': real_time_factor(record),
             'offline_twin': twin}
@@ -781,9 +791,8 @@ def summary_lines(results):
         f'latency p50/p99/max {times(timing["sensor_latency"])} µs; step '
         f'{times(timing["compute_time"])} µs',
     ]
-    lines += [f'runtime change at {change["time"]:.3f} s: ' + (', '.join(
+    lines += [f'runtime change at {change["time"]:.3f} s: ' + ', '.join(
         f'{name} = {value!r}' for name, value in change['parameters'].items())
-        or 'the controller started again with its settings')
         for change in results['settings']['changes']]
     ticks = results['ticks']
     lost = results['recorder_lost']
