@@ -33,7 +33,7 @@ import warnings
 import numpy as np
 
 from benchmarks.report import command_line, print_note, print_table
-from hydro_backstepping.core.capability import RigFrequencies, sampling_problem
+from hydro_backstepping.core.capability import RigFrequencies
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Excitation
 from hydro_backstepping.sim.envelope import draw_rigs, plant_step
@@ -49,6 +49,7 @@ PERIOD = 1.0e-3  # [s] control and sample period of the trial
 # The laws tried for the excitation trial, on their model defaults, in turn (excitation_trial).
 TRIAL_LAWS = ('backstepping', 'pid')
 HELD_FRACTION = 0.01  # of the record at the spool stops or the force limit, at most
+HEAVY_MASS = 40.0  # [kg] the rigs whose inertia a trial shows against the seals' friction
 
 # The parameters scored, and the targets of the issue (relative error).
 TARGETS = {'piston_flow_gain': 0.03, 'rod_flow_gain': 0.03, 'bulk_modulus': 0.03,
@@ -109,7 +110,7 @@ def excitation_trial(model, truth, friction, sensors, duration=DURATION):
                             plant=PlantOptions(integration_step=plant_step(model)),
                             truth=truth, friction=friction, sensors=sensors,
                             control_period=PERIOD)
-        with warnings.catch_warnings():  # sampling_problem: the next law is tried then
+        with warnings.catch_warnings():  # what the rig cannot do: the next law is tried then
             warnings.simplefilter('ignore', RigWarning)
             trajectory = scenario.run(duration)
         record = RigRecord(trajectory.time, *trajectory.measured.T,
@@ -124,11 +125,6 @@ def excitation_trial(model, truth, friction, sensors, duration=DURATION):
     return law, record
 
 
-def _inside(model):
-    """Whether the rig's hydraulic mode is one the model-based laws follow at 1 kHz."""
-    return not sampling_problem(model, PERIOD, PlantOptions().current_time_constant)
-
-
 def identify_rig(job):
     """Draw, simulate and identify rig ``index`` of ``(seed, count, index)``; its scores."""
     seed, count, index = job
@@ -139,7 +135,7 @@ def identify_rig(job):
     try:
         found = identify(record, model)
     except ValueError as error:  # the trial left too little to fit: scored as a failure
-        return {'index': index, 'inside': _inside(model), 'law': law, 'failed': str(error),
+        return {'index': index, 'law': law, 'failed': str(error),
                 'mass': model.load_mass}
     finished = wall_clock.perf_counter()
     truths = true_values(model, truth, friction)
@@ -147,7 +143,7 @@ def identify_rig(job):
                    'truth': truths[name], 'error': estimate.value / truths[name] - 1.0,
                    'covered': estimate.covers(truths[name])}
             for name, estimate in found.estimates.items() if name in truths}
-    return {'index': index, 'inside': _inside(model), 'law': law,
+    return {'index': index, 'law': law,
             'hydraulic_frequency': RigFrequencies.of(model, PERIOD).hydraulic / (2.0 * math.pi),
             'bore': math.sqrt(4.0 * model.piston_area / math.pi),
             'stroke': model.cylinder_length - 2.0 * model.dead_length,
@@ -182,23 +178,22 @@ def run(rigs=20, seed=0, jobs=None, scheduler=None):
                             progress=True, label='identification')
         wall = wall_clock.perf_counter() - started
         where = place.describe()
-    inside = [rig for rig in results if rig.get('inside')]
+    heavy = [rig for rig in results if rig['mass'] >= HEAVY_MASS]
     return {'rigs': results, 'summary': summarise(results),
-            'summary_inside': summarise(inside) if inside else {}, 'inside': len(inside),
+            'summary_heavy': summarise(heavy) if heavy else {}, 'heavy': len(heavy),
             'wall_time': wall,
             'failed': sum('failed' in rig for rig in results),
             'engine': where, 'seed': seed}
 
 
 def print_report(report):
-    """Print the per-parameter tables (every rig, the rigs inside) and the wall time."""
+    """Print the per-parameter tables (every rig, the heavy ones) and the wall time."""
     _print_summary(report['summary'],
                    f'Identification of {len(report["rigs"])} rigs (seed {report["seed"]}), '
                    f'{report["engine"]}, {report["wall_time"]:.0f} s')
-    if report['summary_inside']:
-        _print_summary(report['summary_inside'],
-                       f'The {report["inside"]} rigs whose hydraulic mode the model-based laws '
-                       f'follow at 1 kHz (no sampling_problem)')
+    if report['summary_heavy']:
+        _print_summary(report['summary_heavy'],
+                       f'The {report["heavy"]} rigs of {HEAVY_MASS:g} kg and more')
     failed = [rig for rig in report['rigs'] if 'failed' in rig]
     print_note(f'{len(report["rigs"])} rigs, {len(failed)} not identified; wall time '
                f'{report["wall_time"]:.0f} s on {report["engine"]}')
