@@ -54,7 +54,7 @@ def run_rate(node, rate, seconds, depth, folder):
     messages = [sample_message(t.type) for t in STREAMING_TOPICS]
     deadline = time.monotonic() + 30.0
     while not (all(p.get_subscription_count() for p in publishers)
-               and all(recorder.log_has(f'matched /{t.name}:') for t in STREAMING_TOPICS)):
+               and all(recorder.log_has(f'matched {t.path()}:') for t in STREAMING_TOPICS)):
         if time.monotonic() > deadline:
             raise RuntimeError(f'the recorder did not match within 30 s:\n{recorder.log_tail()}')
         time.sleep(0.01)
