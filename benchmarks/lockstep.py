@@ -17,17 +17,15 @@ share of their mean.  On a machine whose load changes the two floors differ, and
 much.
 
 Run ``python -m benchmarks lockstep [--quick] [--duration S] [--floor-duration S]
-[--output FILE]``.
+[--output FILE] [--markdown [FILE]]``.
 """
 
-import argparse
 from pathlib import Path
 import tempfile
 
 from benchmarks.realtime import bare_roles, run_trial
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_table
 
-DEFAULT_OUTPUT = Path(__file__).parent / 'results' / 'lockstep.json'
 CASES = ((1000.0, 1000.0), (2000.0, 2000.0), (1000.0, 500.0))  # (sensor, control) [Hz]
 
 
@@ -42,17 +40,8 @@ def bare_handshake(sensor_rate, control_every, duration):
                             for role, result in results.items()}}
 
 
-def main(argv=None):
-    """Run the floor and the trial of each case; print the tables."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--duration', type=float, default=20.0,
-                        help='simulated seconds per case (default 20)')
-    parser.add_argument('--floor-duration', type=float, default=10.0,
-                        help='wall seconds of each bare handshake (default 10)')
-    parser.add_argument('--quick', action='store_true',
-                        help='2 s at 1 kHz, 3 s floors, for the smoke test')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
-    options = parser.parse_args(argv)
+def measure(options):
+    """Run the floor and the trial of each case; print the tables; return the report."""
     cases, duration, floor_duration = ((CASES[:1], 2.0, 3.0) if options.quick
                                        else (CASES, options.duration, options.floor_duration))
     rows, floor_rows, results = [], [], []
@@ -94,8 +83,21 @@ def main(argv=None):
                 f'(the floor, {floor_duration:g} s each)',
                 ['sensor Hz', 'control Hz', 'bare ticks/s before / after', 'package ticks/s',
                  '% of floor', 'bare CPU % of a core (before)'], floor_rows)
-    write_json({'benchmark': 'lockstep', 'quick': options.quick, 'duration': duration,
-                'floor_duration': floor_duration, 'cases': results}, options.output)
+    return {'benchmark': 'lockstep', 'quick': options.quick, 'duration': duration,
+            'floor_duration': floor_duration, 'cases': results}
+
+
+def _options(parser):
+    parser.add_argument('--duration', type=float, default=20.0,
+                        help='simulated seconds per case (default 20)')
+    parser.add_argument('--floor-duration', type=float, default=10.0,
+                        help='wall seconds of each bare handshake (default 10)')
+
+
+def main(argv=None):
+    """Command line: ``python -m benchmarks lockstep [--quick] ...``."""
+    return command_line('lockstep', __doc__, measure, argv,
+                        quick='2 s at 1 kHz, 3 s floors, for the smoke test', options=_options)
 
 
 if __name__ == '__main__':

@@ -3,6 +3,7 @@
 - real-time factor of :class:`~hydro_backstepping.sim.simulation.Scenario` defaults (weighted
   backstepping at 1 kHz on the true plant with realistic sensors) over ``duration``, the
   median of five runs and their range (timing on a shared machine swings between runs);
+- the same for the recommended law, ``backstepping_predictive``;
 - time per call [us], best of several ``timeit`` repeats, of the law (``evaluate_law`` at
   mid stroke, holding pressures, on the reference at t = 2.3 s, and ``CompiledLaw``, the same
   compiled, as the controller runs it), a full controller step, the true plant's ``advance``
@@ -11,10 +12,9 @@
   samples; each also as a share of the 1 ms period;
 - a cProfile of a short simulation: the top functions by own time.
 
-Run ``python -m benchmarks speed [--quick] [--output PATH]``.
+Run ``python -m benchmarks speed [--quick] [--output PATH] [--markdown [FILE]]``.
 """
 
-import argparse
 import contextlib
 import cProfile
 import io
@@ -24,7 +24,7 @@ import timeit
 
 import numba
 
-from benchmarks.report import print_table, write_json
+from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.core.backstepping import BacksteppingGains, CompiledLaw, evaluate_law
 from hydro_backstepping.core.estimation import EstimatorOptions, StateEstimator
 from hydro_backstepping.core.model import ModelState
@@ -35,9 +35,11 @@ from hydro_backstepping.sim.plant import HydraulicPlant, PlantOptions, PlantStat
 from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
 from hydro_backstepping.sim.simulation import Scenario
 
-DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'simulator_speed.json'
 PERIOD = 1.0e-3  # [s] the default control period
 SAMPLE_TIME = 2.3  # [s] reference time of the typical state
+
+
+RECOMMENDED = 'backstepping_predictive'  # the law docs/laws.md recommends
 
 
 @contextlib.contextmanager
@@ -79,6 +81,8 @@ def component_timings(quick):
     law = CompiledLaw(model, gains)
     controller, _, _ = Scenario().build()
     controller.step(0.0, measurement)
+    predictive, _, _ = Scenario(law=RECOMMENDED).build()
+    predictive.step(0.0, measurement)
     steps = iter(range(1, 10 ** 9))
     estimator = StateEstimator(model, PERIOD, EstimatorOptions())
     estimator.reset(measurement)
@@ -92,6 +96,8 @@ def component_timings(quick):
         'law (CompiledLaw)': microseconds_per_call(lambda: law(state, reference), repeats),
         'controller step': microseconds_per_call(
             lambda: controller.step(next(steps) * PERIOD, measurement), repeats),
+        f'controller step ({RECOMMENDED})': microseconds_per_call(
+            lambda: predictive.step(next(steps) * PERIOD, measurement), repeats),
         'estimator update': microseconds_per_call(
             lambda: estimator.update(measurement, 0.0), repeats),
         'sensor measure': microseconds_per_call(lambda: sensors.measure(start), repeats),
@@ -128,53 +134,51 @@ def profile_summary(duration, count=10):
     return rows, total
 
 
-def run(quick=False, output=DEFAULT_OUTPUT):
-    """Run the speed benchmark, print its tables and write its JSON; return the results."""
+def run(quick=False):
+    """Run the speed benchmark and print its tables; return the results."""
     duration, runs = (0.5, 1) if quick else (10.0, 5)
     trajectories = sorted((Scenario().run(duration) for _ in range(runs)),
                           key=lambda trajectory: trajectory.wall_time)
     trajectory = trajectories[len(trajectories) // 2]  # the median run
     factors = [simulated.real_time_factor for simulated in trajectories]
+    recommended = sorted(Scenario(law=RECOMMENDED).run(duration).real_time_factor
+                         for _ in range(runs))
+    recommended_factor = recommended[len(recommended) // 2]
     timings = component_timings(quick)
     profile, profiled_time = profile_summary(0.2 if quick else 2.0)
     step_time = trajectory.wall_time / len(trajectory.time) * 1e6
     report = {
         'benchmark': 'simulator_speed', 'quick': quick, 'simulated_s': duration,
         'wall_time_s': trajectory.wall_time, 'real_time_factor': trajectory.real_time_factor,
-        'real_time_factors': factors,
+        'real_time_factors': factors, 'recommended_law': RECOMMENDED,
+        'recommended_real_time_factor': recommended_factor,
         'simulated_step_us': step_time, 'component_us': timings,
         'numba_speedup': (timings['true plant advance 1 ms (py_func)']
                           / timings['true plant advance 1 ms (numba)']),
         'profile_top': profile, 'profiled_s': profiled_time,
     }
-    print(f'\nSimulator, median of {runs} runs: {duration:g} s simulated in '
+    print_note(f'Simulator, median of {runs} runs: {duration:g} s simulated in '
           f'{trajectory.wall_time:.2f} s, real-time factor {trajectory.real_time_factor:.2f} '
           f'(runs {min(factors):.2f}-{max(factors):.2f}), {step_time:.0f} us per simulated '
-          f'1 ms step')
+          f'1 ms step; {RECOMMENDED}: real-time factor {recommended_factor:.2f} (median of '
+          f'{runs})')
     print_table('Time per call (best of repeats)', ['piece', 'us', '% of 1 ms',
                                                      '% of a simulated step'],
                 [[name, f'{value:.1f}', f'{value / (PERIOD * 1e6) * 100:.1f}',
                   f'{value / step_time * 100:.1f}'] for name, value in timings.items()])
-    print(f'numba / py_func speed-up of the true plant: {report["numba_speedup"]:.0f}x')
+    print_note(f'numba / py_func speed-up of the true plant: {report["numba_speedup"]:.0f}x')
     print_table(f'cProfile of a {0.2 if quick else 2.0:g} s simulation, top by own time '
                 f'(total {profiled_time:.2f} s)', ['function', 'calls', 'tottime [s]',
                                                    'cumtime [s]', 'share'],
                 [[row['function'], str(row['calls']), f'{row["tottime_s"]:.3f}',
                   f'{row["cumtime_s"]:.3f}', f'{row["share"] * 100:.1f} %'] for row in profile])
-    write_json(report, output)
     return report
 
 
 def main(argv=None):
-    """Command line: ``python -m benchmarks speed [--quick] [--output PATH]``."""
-    parser = argparse.ArgumentParser(prog='python -m benchmarks speed',
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument('--quick', action='store_true',
-                        help='0.5 s simulation and short timings (smoke test)')
-    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT,
-                        help=f'JSON file to write (default {DEFAULT_OUTPUT})')
-    arguments = parser.parse_args(argv)
-    run(arguments.quick, arguments.output)
+    """Command line: ``python -m benchmarks speed [--quick] [--output PATH] ...``."""
+    return command_line('speed', __doc__, lambda arguments: run(arguments.quick), argv,
+                        quick='0.5 s simulation and short timings (smoke test)')
 
 
 if __name__ == '__main__':

@@ -28,10 +28,10 @@
     # The model's pressures are gauge; sensor_msgs/FluidPressure is absolute: the plant adds
     # the ambient pressure to what it publishes, the controller subtracts it.
     ambient_pressure: 101325.0  # [Pa]
-    # The rig's clocks. wall: steady-clock timers, as hardware runs (a node started by hand).
-    # lockstep: the plant is the clock, advancing once each command arrived (the trial's
-    # default, scripts/trial --time-mode); the control rate is then sensor_rate / N.
-    time_mode: wall
+    # The rig's clocks. time_mode is not set here: a node started by hand runs on wall time
+    # (steady-clock timers, as hardware runs), a trial in lockstep (the plant is the clock,
+    # advancing once each command arrived; the control rate is then sensor_rate / N).  Set
+    # time_mode: wall or lockstep here to fix it for both; scripts/trial --time-mode overrides.
     sensor_rate: 1000.0  # [Hz] sensor topics; the physics advances one period per tick
     control_rate: 1000.0  # [Hz] the control loop and the force command
 
@@ -73,6 +73,8 @@ hydraulic_plant:
     command_timeout: 0.02  # [s] runtime; watchdog: no valid command for this long gives 0 N
     initial_piston_position: 0.15  # [m] at rest, valve centred
     lockstep_timeout: 10.0  # [s] of wall time without a command before the plant runs free
+    lockstep_duration: 0.0  # [s] simulated: the plant stops there (a trial sets it); 0 = no end
+    lockstep_recorder_window: 0.5  # [s] simulated: how far the plant may run ahead of a recorder
     # initial_piston_pressure and initial_rod_pressure default to the pressures that hold the
     # load at rest (2.699e+6 and 3.054e+6 Pa with this model); set them to start elsewhere.
     # What only the plant knows (read-only; these defaults change nothing): factors by which the
@@ -95,9 +97,7 @@ hydraulic_plant:
     #   smoothing_velocity: 1.0e-3  # [m/s] v_t: friction builds up over this speed through 0
 
 # The controller (node backstepping_controller). "runtime": `ros2 param set` works while it
-# runs (validated; a rejected change says why); the rest is read at start-up. backstepping.*
-# are BacksteppingTuning's fields and defaults (the offline simulator's default gains too);
-# pid.* (PidGains) and estimator.* (EstimatorOptions) take their core defaults unless set here
+# runs (validated; a rejected change says why); the rest is read at start-up
 # (`ros2 param describe` gives every unit and range).
 backstepping_controller:
   ros__parameters:
@@ -109,15 +109,12 @@ backstepping_controller:
     coast_limit: 0.1  # [s] late samples keep the last command this long, then 0 N
     restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on
     predict_delay: true  # wall mode: the law runs on the state predicted over the sample's age
-    backstepping:
-      alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
-      k1: 3000.0  # [N*s/m] runtime; (35) r decays at k1 / mL: 150 1/s for 20 kg
-      k2: 150.0  # [1/s] runtime; (39) force error eta_f
-      k3: 150.0  # [1/s] runtime; (51) spool-function error eta_z
-      k4: 150.0  # [1/s] runtime; (56) spool-velocity error eta_1
-      coupling_force: 500.0  # [rad/s] runtime; w1 -> c_f = 1 / (mL w1^2)
-      coupling_spool: 500.0  # [rad/s] runtime; w2 -> c_z = c_f / w2^2
-      coupling_velocity: 500.0  # [rad/s] runtime; w3 -> c_1 = c_z (beta_e zeta0)^2 / w3^2
+    # backstepping.*, pid.* and extension.* default to values derived from the model above and
+    # control_rate (BacksteppingTuning, PidGains and ExtensionGains.for_model, docs/laws.md): a
+    # correctly configured cylinder needs none of them here. `ros2 param get` shows the values
+    # in use; set one here to override it, e.g.
+    # backstepping:
+    #   alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
     reference:
       kind: sine  # runtime; sine | multisine | point_to_point | hold
       amplitude: 0.05  # [m] runtime

@@ -9,6 +9,8 @@ import pytest
 
 from hydro_backstepping.core import backstepping
 from hydro_backstepping.core.backstepping import (
+    COUPLING_FRACTIONS,
+    RATE_FRACTION,
     BacksteppingGains,
     BacksteppingTuning,
     CompiledLaw,
@@ -20,6 +22,7 @@ from hydro_backstepping.core.backstepping import (
     piston_step,
     spool_step,
 )
+from hydro_backstepping.core.capability import RigFrequencies
 from hydro_backstepping.core.model import (
     ModelDomainError,
     ModelState,
@@ -285,28 +288,40 @@ def test_default_weights_follow_the_documented_scaling():
 
 def test_gains_from_node_parameters():
     """from_parameters maps the node's names (k1 in N*s/m) and refuses unknown ones."""
-    assert BacksteppingGains.from_parameters(MODEL) == BacksteppingGains.default(MODEL)
+    assert BacksteppingGains.from_parameters(MODEL, 1e-3) == BacksteppingGains.default(MODEL)
     assert BacksteppingGains.default(MODEL) == BacksteppingGains.from_rates(MODEL)
-    given = BacksteppingGains.from_parameters(MODEL, k1=3000.0, k4=90.0, coupling_spool=150.0)
+    given = BacksteppingGains.from_parameters(MODEL, 1e-3, k1=3000.0, k4=90.0,
+                                              coupling_spool=150.0)
     assert given == BacksteppingGains.from_rates(
         MODEL, rates=(3000.0 / MODEL.load_mass, 150.0, 150.0, 90.0),
         coupling=(500.0, 150.0, 500.0))
     with pytest.raises(ValueError, match='unknown backstepping parameter.*k5'):
-        BacksteppingGains.from_parameters(MODEL, k5=1.0)
+        BacksteppingGains.from_parameters(MODEL, 1e-3, k5=1.0)
     with pytest.raises(ValueError, match=r'k1 = -1.0 N\*s/m is outside its allowed range'):
-        BacksteppingGains.from_parameters(MODEL, k1=-1.0)
+        BacksteppingGains.from_parameters(MODEL, 1e-3, k1=-1.0)
 
 
-def test_k1_is_one_damping_in_n_s_per_m_whatever_the_load_mass():
-    """The tuned k1 is the gain the law runs with: no round trip through a rate, no scaling."""
-    assert BacksteppingTuning().k1 == 3000.0
-    assert BacksteppingGains.from_parameters(MODEL, k1=3001.7).k1 == 3001.7
-    heavy = MODEL.with_changes(load_mass=40.0)
-    assert BacksteppingGains.default(heavy).k1 == 3000.0
-    assert BacksteppingGains.default(heavy) == BacksteppingGains.from_parameters(heavy)
-    controller, _, _ = Scenario(model=heavy).build()
-    assert controller._backstepping_gains == BacksteppingGains.default(heavy)
-    assert BacksteppingGains.from_rates(heavy).k1 == 150.0 * 40.0  # a rate study's choice
+def test_default_rates_follow_the_spool_and_the_couplings_the_faster_mode():
+    """Rates from the spool the law drives; couplings from the faster of it and omega_h."""
+    assert BacksteppingTuning.for_model(MODEL, 1e-3) == BacksteppingTuning()
+    assert BacksteppingTuning.for_model(MODEL, 4e-3) == BacksteppingTuning()  # T does not enter
+    heavy_model = MODEL.with_changes(load_mass=80.0)  # omega_h 416 rad/s: the spool decides
+    heavy = BacksteppingTuning.for_model(heavy_model, 1e-3)
+    assert (heavy.alpha, heavy.coupling_force) == (150.0, 500.0)
+    assert heavy.k1 == pytest.approx(150.0 * 80.0, rel=1e-12)
+    light_model = MODEL.with_changes(load_mass=2.0)  # omega_h 2631 rad/s: it decides
+    light = BacksteppingTuning.for_model(light_model, 1e-3)
+    hydraulic = RigFrequencies.of(light_model, 1e-3).hydraulic
+    assert light.alpha == 150.0
+    assert light.coupling_spool == pytest.approx(COUPLING_FRACTIONS[0] * hydraulic, rel=1e-12)
+    soft_spool = MODEL.with_changes(spool_mass=0.2)  # omega_s halves: 316 rad/s
+    spool = RigFrequencies.of(soft_spool, 1e-3).spool
+    tuning = BacksteppingTuning.for_model(soft_spool, 1e-3)
+    assert tuning.k3 == pytest.approx(RATE_FRACTION * spool, rel=1e-12) == 75.0
+    assert tuning.coupling_velocity == pytest.approx(COUPLING_FRACTIONS[0] * 832.12, rel=1e-4)
+    assert BacksteppingGains.from_parameters(heavy_model, 1e-3, k1=3001.7).k1 == 3001.7
+    controller, _, _ = Scenario(model=heavy_model).build()
+    assert controller._backstepping_gains == BacksteppingGains.default(heavy_model)
 
 
 @settings(max_examples=200, deadline=None)

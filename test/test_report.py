@@ -1,5 +1,6 @@
 """The report on synthetic trial bags written with rosbags: numbers, flags, settings, plots."""
 
+from dataclasses import replace
 import json
 import math
 
@@ -16,6 +17,7 @@ from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.diagnostics import value_text
 from hydro_backstepping.nodes.settings import settings_message
 from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
+from hydro_backstepping.tools import report
 from hydro_backstepping.tools.report import (
     TYPESTORE,
     Series,
@@ -25,6 +27,7 @@ from hydro_backstepping.tools.report import (
     main,
     node_parameters,
     read_bag,
+    trial_settings,
     write_report,
 )
 from hydro_backstepping.tools.share import config_file
@@ -341,8 +344,8 @@ hydraulic_plant:
 
 def test_backstepping_gains_default_to_the_default_tuning_and_take_each_given_parameter():
     model = ModelParameters()
-    assert backstepping_gains(model, {}) == BacksteppingGains.default(model)
-    given = backstepping_gains(model, {'backstepping.k1': 3000.0, 'backstepping.k4': 90.0,
+    assert backstepping_gains(model, 1e-3, {}) == BacksteppingGains.default(model)
+    given = backstepping_gains(model, 1e-3, {'backstepping.k1': 3000.0, 'backstepping.k4': 90.0,
                                        'backstepping.coupling_spool': 150.0})
     default = BacksteppingGains.default(model)
     assert given.k1 == 3000.0 and given.k4 == 90.0
@@ -365,3 +368,37 @@ def test_a_lockstep_record_is_put_on_simulated_time_by_its_stamps():
     restarted = TrialRecord(lagging, {'time': np.array([0.0, 1e-3, 0.0, 1e-3, 2e-3])}, {}, {},
                             {})
     assert in_simulated_time(restarted) is restarted
+
+
+def test_a_reference_beyond_the_rig_is_flagged_from_the_parameters():
+    """The report rebuilds the reference the controller ran and checks it as the node does."""
+    document = yaml.safe_load(config_file().read_text())
+    controller = document['backstepping_controller']['ros__parameters']
+    assert trial_settings(yaml.safe_dump(document), 'test').rig_problems() == []
+    controller['reference']['frequency'] = 1.3  # 0.41 m/s, more than the rig gives
+    problems = trial_settings(yaml.safe_dump(document), 'test').rig_problems()
+    assert len(problems) == 1 and 'of what the valve can give' in problems[0]
+
+
+def test_a_reading_that_falls_gets_its_range_not_a_growth():
+    """A rate that fell is no -603 Hz: only values that never decrease are differenced."""
+    entries = [(0.0, 0, 'ok', {'achieved_rate [Hz]': '1000.0', 'watchdog_trips': '1'}),
+               (1.0, 0, 'ok', {'achieved_rate [Hz]': '397.0', 'watchdog_trips': '4'})]
+    counters = report._counters(entries)
+    assert counters['achieved_rate [Hz]'] == {'last': 397.0, 'min': 397.0, 'max': 1000.0}
+    assert counters['watchdog_trips'] == {'last': 4.0, 'during_trial': 3.0}
+
+
+def test_settings_published_anew_by_a_restarted_controller_are_a_restart_not_a_change(
+        tmp_path, columns):
+    bag = write_trial_bag(tmp_path / 'bag', columns, parameters=parameters_text())
+    values = {'law': 'backstepping', 'control_rate': 1000.0}
+    record = replace(read_bag(bag), settings=(
+        (0.0, [], values), (1.5, ['law'], dict(values, law='pid')), (0.0, [], values)))
+    results = report.report_record(record, bag, tmp_path / 'out', plots=False)
+    assert results['settings']['changes'] == [{'time': 1.5, 'parameters': {'law': 'pid'}}]
+    assert results['settings']['restarts'] == [0.0]
+    assert any(flag.startswith('the controller started again') for flag in results['flags'])
+    lines = report.summary_lines(results)
+    assert [line for line in lines if line.startswith('runtime change')] == [
+        "runtime change at 1.500 s: law = 'pid'"]

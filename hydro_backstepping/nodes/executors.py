@@ -12,7 +12,9 @@ destroyed before the context shuts down (rclpy's own handlers would shut it down
 
 from contextlib import contextmanager
 import gc
+import io
 import signal
+import sys
 import threading
 import time
 
@@ -85,6 +87,7 @@ def readers_matched(node, publisher, at_least=0):
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+EXIT_INTERRUPTED = 130  # 128 + SIGINT
 SPIN_TIMEOUT = 0.1  # [s] longest wait of one spin, between two checks of the stop flag
 
 
@@ -147,18 +150,26 @@ def run_node(node_name, make_node, args=None, make_executor=plain_executor, fina
     Returns
     -------
     int
-        0, or 2 after a start-up failure.
+        0; 2 after a start-up failure; 130 when a SIGINT came before rclpy's handlers were
+        set, or the context was shut down from outside while the node was being built (a
+        launch that ends while the node starts): without a traceback.
     """
-    with ros_context(args, signals) as stop:
-        try:
-            node = make_node()
-        except InvalidParameterError as error:
-            return startup_failure(node_name, error)
-        executor = make_executor(node)
-        try:
-            spin_until(executor, stop)
-        finally:
-            if final is not None:
-                final(node, executor)
-            node.destroy_node()
+    # Redirected to a file or a pipe (a trial, ros2 launch), each line goes out when written.
+    if isinstance(sys.stdout, io.TextIOWrapper):
+        sys.stdout.reconfigure(line_buffering=True)
+    try:
+        with ros_context(args, signals) as stop:
+            try:
+                node = make_node()
+            except InvalidParameterError as error:
+                return startup_failure(node_name, error)
+            executor = make_executor(node)
+            try:
+                spin_until(executor, stop)
+            finally:
+                if final is not None:
+                    final(node, executor)
+                node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return EXIT_INTERRUPTED
     return 0

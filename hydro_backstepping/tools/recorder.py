@@ -25,19 +25,28 @@ before the subscription matched), the peak writer backlog and the mean callback 
 stderr: a WARN line with the totals lost so far, at most every ``LOST_POLL`` s, when they grew.
 A recorder not scheduled for longer than about 70 ms loses samples so: over shared memory its
 port holds 512 messages (70 ms of the trial topics' 7000 a second) and the nodes keep 10 of a
-topic for resending.  Paused (SIGSTOP) three times for 0.2 s mid-trial, it reported 375-377
-lost per sensor topic, and the bag's sensor stamps have three gaps of 125-130 ms: the same
-samples.  Stopped while it holds its port's lock, it makes the publishers wait instead: the
-plant published nothing for the whole pause in 2 of 23 pauses (README, "Topics over UDP
-loopback").
+topic for resending; what it reports lost is what is missing from the bag (docs/faults.md).
+Stopped while it holds its port's lock, it makes the publishers wait instead
+(docs/install.md, "Topics over UDP loopback").
+
+``--simulated-time`` (a lockstep trial) also makes the recorder part of the lock: it confirms
+on ``recorder/confirmed`` the newest tick it has taken on every stamped sensor topic (every
+``CONFIRM_EVERY`` of simulated time), and the plant does not run more than
+``lockstep_recorder_window`` ahead of that.  Stopped, however long, it stalls the plant and
+loses nothing.
 
 ``--params-file`` stores the parameter file of the trial in the bag's ``custom_data``
-(key ``CUSTOM_DATA_PARAMETERS``), so the report knows the gains the nodes ran with.
+(key ``CUSTOM_DATA_PARAMETERS``), so the report knows the gains the nodes ran with; the lost
+counts go there too at the end (``CUSTOM_DATA_LOST``), so the report shows them.
 
 Ending: on SIGINT or SIGTERM (or after ``--duration``) the recorder takes what its
 subscriptions still hold until no message came for ``DRAIN_QUIET`` s, writes the queue and
 closes the bag (MCAP summary, metadata.yaml); every message a reliable publisher saw
 acknowledged is in the bag.
+A write that fails (disk full, permissions, a file size limit) stops the recording at once:
+the file is cut back to its last chunk written whole, the bag is finalised with what that
+holds (summary, metadata.yaml), and the recorder prints one line naming the cause and exits
+1.  A bag folder that exists or cannot be created: one line, exit 2.
 After SIGKILL the .mcap file holds every chunk completed so far (the writer closes a chunk
 per MiB, about a second of the trial topics) but no summary and no metadata.yaml: the
 ``mcap`` stream reader reads those chunks, and ``ros2 bag reindex BAG`` recreates
@@ -45,17 +54,22 @@ metadata.yaml on a Jazzy install; the chunk being filled is lost.
 """
 
 import argparse
+from collections import defaultdict
 import importlib
+from io import BytesIO
 import json
 from pathlib import Path
 import queue
+import sys
 import threading
 import time
 
+import rclpy
 from rclpy.event_handler import QoSSubscriptionEventType, SubscriptionEventCallbacks
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -64,18 +78,32 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.storage_mcap import PendingChunk
 from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock as ClockMessage
 
 from hydro_backstepping.nodes import cdr
-from hydro_backstepping.nodes.executors import plain_executor, ros_context, spin_until
+from hydro_backstepping.nodes.executors import (
+    plain_executor,
+    ros_context,
+    spin_until,
+    wait_for_acks,
+)
+from hydro_backstepping.nodes.lockstep_clock import RECORDER_DONE_NS
+from hydro_backstepping.nodes.qos import CLOCK_QOS
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_SETTINGS,
+    CUSTOM_DATA_LOST,
     CUSTOM_DATA_PARAMETERS,
     DIAGNOSTICS,
+    RECORDER_CONFIRMED,
+    STAMPED_SENSORS,
     TRIAL_TOPICS,
 )
 
+CONFIRM_EVERY = 20_000_000  # [ns] of simulated time between two recorder/confirmed messages
+RELEASE_WAIT = 1.0  # [s] at the end, for the plant to take the recorder's last confirmation
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
 LOST_POLL = 1.0  # [s] how often the middleware's counts of lost messages are read
 SUBSCRIPTION_HISTORY = 20000  # samples per topic held until the executor takes them
@@ -111,8 +139,19 @@ def bag_qos(profile):
                profile.avoid_ros_namespace_conventions)
 
 
+class BagWriteError(RuntimeError):
+    """The bag cannot be created or written: the message names the path and the cause."""
+
+
 class BagWriter:
     """A rosbag2 MCAP bag written from a queue by its own thread; ``put`` never blocks.
+
+    A write that fails (disk full, permissions, a file size limit) stops the writing at once:
+    ``failed`` is set and ``error`` holds the OSError.  ``close`` then finalises the bag up to
+    the last chunk written whole: the file is cut back to its end (which also gives back the
+    space the failed chunk took), and the MCAP summary and metadata.yaml list what it holds.
+    This reaches into rosbags' MCAP writer (its file, chunk index and counters), pinned in
+    requirements.txt.
 
     Parameters
     ----------
@@ -120,17 +159,32 @@ class BagWriter:
         Bag directory to create (must not exist).
     custom_data : dict of str to str
         Written into metadata.yaml and the MCAP metadata record.
+
+    Raises
+    ------
+    BagWriteError
+        When ``path`` exists or cannot be created.
     """
 
     def __init__(self, path, custom_data=None):
-        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        for key, value in (custom_data or {}).items():
-            self._writer.set_custom_data(key, value)
-        self._writer.open()
+        try:
+            self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+            for key, value in (custom_data or {}).items():
+                self._writer.set_custom_data(key, value)
+            self._writer.open()
+        except WriterError:
+            raise BagWriteError(f'{path} exists already; give a new bag folder') from None
+        except OSError as error:
+            raise BagWriteError(f'{path} cannot be created: {error.strerror}') from None
+        self.path = Path(path)
+        self._mcap_path = self._writer.storage.path
         self._lock = threading.Lock()
         self._queue = queue.SimpleQueue()
         self._stop = threading.Event()
+        self.failed = threading.Event()
+        self.error = None  # the OSError that stopped the writing
         self.peak_backlog = 0
+        self._complete = self._written_whole()
         self._thread = threading.Thread(target=self._write_queued, name='bag writer')
         self._thread.start()
 
@@ -143,14 +197,28 @@ class BagWriter:
 
     def put(self, connection, timestamp, data):
         """Queue one serialized message with its receive time [ns since the epoch]."""
-        self._queue.put((connection, timestamp, data))
+        if not self.failed.is_set():
+            self._queue.put((connection, timestamp, data))
 
     def counts(self):
         """Messages written so far per topic."""
         with self._lock:
             return {c.topic: self._writer.counts[c.id] for c in self._writer.connections}
 
+    def _written_whole(self):
+        """Flush the file; return what the bag holds now that its chunks are on disk.
+
+        (file offset, chunks, messages per connection, per channel, first and last times).
+        """
+        storage = self._writer.storage
+        storage.bio.flush()
+        return (storage.bio.tell(), len(storage.chunks), dict(self._writer.counts),
+                dict(storage.channel_stats),
+                self._writer.min_timestamp, self._writer.max_timestamp,
+                storage.message_start_time, storage.message_end_time)
+
     def _write_queued(self):
+        storage = self._writer.storage
         while True:
             try:
                 item = self._queue.get(timeout=WRITER_POLL)
@@ -160,13 +228,64 @@ class BagWriter:
                 continue
             self.peak_backlog = max(self.peak_backlog, self._queue.qsize() + 1)
             with self._lock:
-                self._writer.write(*item)
+                chunks = len(storage.chunks)
+                try:
+                    self._writer.write(*item)
+                    if len(storage.chunks) > chunks:  # a chunk went to the file: flush it
+                        self._complete = self._written_whole()
+                except OSError as error:
+                    self.error = error
+                    self.failed.set()
+                    return
+
+    def failure(self):
+        """One line: what failed writing the bag, and what it holds."""
+        error = self.error
+        return (f'writing the bag {self.path} failed: {error.strerror or error} '
+                f'({error.filename or self._mcap_path}); recording stopped at once; '
+                f'the bag holds the {sum(self._complete[2].values())} messages of its chunks '
+                f'written whole')
+
+    def _cut_back(self):
+        """After a failed write: the file and the counters as they were after the last chunk."""
+        storage = self._writer.storage
+        (offset, chunks, counts, stats, self._writer.min_timestamp, self._writer.max_timestamp,
+         storage.message_start_time, storage.message_end_time) = self._complete
+        del storage.chunks[chunks:]
+        self._writer.counts.update(counts)
+        storage.channel_stats.update(stats)
+        try:
+            storage.bio.close()  # its buffer holds part of the failed chunk: dropped
+        except OSError:
+            pass
+        storage.bio = open(storage.path, 'r+b')  # noqa: SIM115 (the MCAP writer closes it)
+        storage.bio.truncate(offset)
+        storage.bio.seek(offset)
+        storage.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+
+    def set_custom_data(self, key, value):
+        """Set ``custom_data[key]`` of metadata.yaml (before ``close``)."""
+        self._writer.set_custom_data(key, value)
 
     def close(self):
-        """Write what is queued, then the MCAP summary and metadata.yaml."""
+        """Write what is queued (unless a write failed), then the MCAP summary and metadata.
+
+        Raises
+        ------
+        BagWriteError
+            When even the bag's summary cannot be written.
+        """
         self._stop.set()
         self._thread.join()
-        self._writer.close()
+        try:
+            if self.error is not None:
+                self._cut_back()
+            self._writer.close()
+        except OSError as error:
+            raise BagWriteError(f'the bag {self.path} could not be finalised: '
+                                f'{error.strerror or error}; its chunks written whole stay in '
+                                f'the .mcap file (ros2 bag reindex recreates metadata.yaml)'
+                                ) from None
 
 
 class LostMessages:
@@ -178,8 +297,8 @@ class LostMessages:
     event's lock, while the executor takes the event under the event's lock and then, when
     the loss it was told of is already taken, the reader's: a lock-order inversion
     (ros2/rmw_fastrtps#890, fixed after 8.4).  Under a flood of losses that deadlocked the
-    recorder with the GIL held: no signal was handled and the bag stayed open (2 of 2 runs of
-    300 pauses beside two CPU hogs; once in the test suite).  Without a callback the reader
+    recorder with the GIL held: no signal was handled and the bag stayed open (docs/faults.md).
+    Without a callback the reader
     never calls into the event, and a read takes the reader's own count under the two locks
     in order.
 
@@ -225,6 +344,15 @@ class Recorder(Node):
         self._incompatible = set()
         for name in self._topics:
             self._subscribe(name, ReliabilityPolicy.RELIABLE)
+        # Simulated time: the plant holds before running further than its window ahead of
+        # what this recorder confirms (sim.lockstep), so a stalled recorder loses nothing.
+        self._confirmed_publisher = None
+        self._newest_stamps = {}  # [ns] the newest stamp taken on each stamped sensor topic
+        self._confirmed = -1  # [ns] the newest tick confirmed
+        if simulated_time:
+            self._confirmed_publisher = self.create_publisher(
+                ClockMessage, RECORDER_CONFIRMED.name, CLOCK_QOS)
+            self._confirmation = ClockMessage()
         self.create_timer(RESUBSCRIBE_PERIOD, self._resubscribe_best_effort)
         self.create_timer(LOST_POLL, self._report_lost)
 
@@ -264,10 +392,29 @@ class Recorder(Node):
             self._connections[name] = connection
         return connection
 
+    def _confirm(self, name, stamp):
+        """Note that ``name`` delivered the tick ``stamp`` [ns]; confirm each CONFIRM_EVERY."""
+        self._newest_stamps[name] = stamp
+        if len(self._newest_stamps) < len(STAMPED_SENSORS):
+            return
+        newest = min(self._newest_stamps.values())
+        if newest - self._confirmed >= CONFIRM_EVERY:
+            self._confirmed = newest
+            self._confirmation.clock = Time(nanoseconds=newest).to_msg()
+            self._confirmed_publisher.publish(self._confirmation)
+
+    def release_lock(self):
+        """Tell the plant this recorder is done: no part of the lock any more (simulated time)."""
+        if self._confirmed_publisher is not None:
+            self._confirmation.clock = Time(nanoseconds=RECORDER_DONE_NS).to_msg()
+            self._confirmed_publisher.publish(self._confirmation)
+            wait_for_acks((self._confirmed_publisher,), RELEASE_WAIT)
+
     def _make_callback(self, name):
         put, wall_clock = self.bag.put, time.time_ns
         if self._simulated_time:
             stamped = self._topics[name].type in STAMPED_TYPES
+            confirms = name in {self.resolve_topic_name(t.name) for t in STAMPED_SENSORS}
 
             def clock(data):
                 # The header stamp (the first field) of a stamped message, else the newest
@@ -279,6 +426,8 @@ class Recorder(Node):
                 except ValueError:
                     return self._newest_stamp
                 self._newest_stamp = max(self._newest_stamp, stamp)
+                if confirms:
+                    self._confirm(name, stamp)
                 return stamp
         else:
             def clock(_):
@@ -350,7 +499,10 @@ def message_class(msgtype):
 
 
 def main(args=None):
-    """Record until SIGINT/SIGTERM or ``--duration``, then print the per-topic counts."""
+    """Record until SIGINT/SIGTERM or ``--duration``, then print the per-topic counts.
+
+    Returns the exit code: 0, 1 when writing the bag failed, 2 when it cannot be created.
+    """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--output', '-o', type=Path, required=True,
                         help='bag directory to create (must not exist)')
@@ -363,21 +515,36 @@ def main(args=None):
     options, ros_args = parser.parse_known_args(args)
     custom_data = {}
     if options.params_file is not None:
-        custom_data[CUSTOM_DATA_PARAMETERS] = options.params_file.read_text()
-    with ros_context(ros_args) as stop:
+        try:
+            custom_data[CUSTOM_DATA_PARAMETERS] = options.params_file.read_text()
+        except OSError as error:
+            parser.exit(2, f'recorder: --params-file {options.params_file}: {error.strerror}\n')
+    try:
         bag = BagWriter(options.output, custom_data)
+    except BagWriteError as error:
+        parser.exit(2, f'recorder: {error}\n')
+    finalised = None
+    with ros_context(ros_args) as stop:
         recorder = Recorder(bag, simulated_time=options.simulated_time)
         executor = plain_executor(recorder)
         started = time.monotonic()
         try:
             print(f'recording {len(TRIAL_TOPICS)} topics into {options.output}', flush=True)
-            spin_until(executor, stop, None if options.duration is None
-                       else lambda: time.monotonic() - started >= options.duration)
+            spin_until(executor, stop, lambda: bag.failed.is_set() or (
+                options.duration is not None
+                and time.monotonic() - started >= options.duration))
             elapsed = time.monotonic() - started
-            drain(executor, recorder)
+            if not bag.failed.is_set():
+                drain(executor, recorder)
         finally:
+            if rclpy.ok():
+                recorder.release_lock()
             recorder.add_silent_topics()
-            bag.close()
+            bag.set_custom_data(CUSTOM_DATA_LOST, json.dumps(recorder.lost_messages()))
+            try:
+                bag.close()
+            except BagWriteError as error:
+                finalised = error
             lost = recorder.lost_messages()
             executor.shutdown(timeout_sec=1.0)
             recorder.destroy_node()
@@ -387,7 +554,15 @@ def main(args=None):
         'mean_callback_us': round(1e6 * recorder.callback_time
                                   / max(recorder.callback_count, 1), 2)}
     print(json.dumps(summary), flush=True)
+    if bag.error is not None:
+        print(f'recorder: {bag.failure()}' + (f'; {finalised}' if finalised else ''),
+              file=sys.stderr, flush=True)
+        return 1
+    if finalised is not None:
+        print(f'recorder: {finalised}', file=sys.stderr, flush=True)
+        return 1
+    return 0
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
