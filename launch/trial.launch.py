@@ -103,7 +103,12 @@ class TrialEnd:
 
 
 def namespaced(namespace, name):
-    """Return the absolute name of ``name`` under ``namespace`` ('' for the root)."""
+    """Return the absolute name of ``name`` under ``namespace`` ('' for the root).
+
+    An absolute ``name`` (``/diagnostics``) stays as it is.
+    """
+    if name.startswith('/'):
+        return name
     return f'/{namespace.strip("/")}/{name}' if namespace.strip('/') else f'/{name}'
 
 

@@ -13,7 +13,7 @@ from rclpy.executors import ExternalShutdownException
 
 from hydro_backstepping.nodes.executors import run_node
 from hydro_backstepping.nodes.lockstep_clock import END_MESSAGE
-from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE, TRIAL_TOPICS
+from hydro_backstepping.nodes.topics import CONTROLLER_NODE, DIAGNOSTICS, PLANT_NODE, TRIAL_TOPICS
 from hydro_backstepping.tools.recorder import Recorder
 from hydro_backstepping.tools.share import SOURCE_ROOT
 
@@ -141,7 +141,7 @@ def test_ros2_bag_record_gets_the_trial_topics_the_recorder_records(launch_file)
     command = recorder.cmd
     assert command[:7] == ['ros2', 'bag', 'record', '-s', 'mcap', '-o', 'b']
     assert command[7] == '--use-sim-time'
-    assert command[8:] == [f'/{topic.name}' for topic in TRIAL_TOPICS]
+    assert command[8:] == [topic.path() for topic in TRIAL_TOPICS]
     assert inspect.signature(Recorder).parameters['topics'].default is TRIAL_TOPICS
 
 
@@ -167,6 +167,7 @@ def test_a_namespace_moves_the_nodes_the_recorder_and_the_clock(launch_file):
     controller, _, bag_record = processes(trial_actions(launch_file, namespace='rig1',
                                                         record='ros2bag'))
     assert f'/rig1/{TRIAL_TOPICS[0].name}' in bag_record.cmd
+    assert DIAGNOSTICS.name in bag_record.cmd  # absolute: the diagnostics tools look there
     controller, _, _ = processes(trial_actions(launch_file))
     assert controller.remappings == []
 

@@ -502,7 +502,7 @@ def test_two_lockstep_trials_of_one_configuration_are_the_same_run(lockstep_tria
         if name not in ('compute_time', 'sensor_latency'):  # measured on the wall clock
             assert np.array_equal(column, quiet_record.status[name], equal_nan=True), name
     for report in loaded, quiet:
-        del report['messages']['diagnostics']
+        del report['messages'][DIAGNOSTICS.name]
     assert {key: value for key, value in loaded.items() if key not in MACHINE_SECTIONS} == \
         {key: value for key, value in quiet.items() if key not in MACHINE_SECTIONS}
 

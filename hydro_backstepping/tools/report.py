@@ -232,7 +232,8 @@ def read_bag(bag, namespace='/'):
     return TrialRecord(trial_time(status_received), status, signals, diagnostics, counts,
                        custom_data.get(CUSTOM_DATA_PARAMETERS), settings,
                        None if lost is None else {
-                           name.lstrip('/'): count for name, count in json.loads(lost).items()},
+                           wanted[name].name if name in wanted else name: count
+                           for name, count in json.loads(lost).items()},
                        pressure_reference.ambient)
 
 
