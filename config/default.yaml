@@ -11,7 +11,7 @@
     solenoid_force_constant: 25.0  # [N/A] K_i
     piston_flow_gain: 2.138e-4  # [m^2/(s*Pa^0.5)] kP
     rod_flow_gain: 2.138e-4  # [m^2/(s*Pa^0.5)] kR
-    flow_smoothing: 1.0e+4  # [1/m] gamma of (19)-(20); the paper uses 1000, see README
+    flow_smoothing: 1.0e+4  # [1/m] gamma of (19)-(20); the paper uses 1000, docs/paper.md
     piston_area: 1.140e-3  # [m^2] AP
     rod_side_area: 9.42e-4  # [m^2] AR
     cylinder_length: 0.3  # [m] L in V_P = AP x and V_R = AR (L - x)
@@ -104,7 +104,7 @@ backstepping_controller:
     law: backstepping  # runtime; backstepping | backstepping_paper | pid | backstepping_integral
     # | backstepping_adaptive | backstepping_observer | backstepping_predictive (gains:
     # extension.*, ExtensionGains; the predictive law wants estimator.spool_drift_density 0.03
-    # and estimator.pressure_correction 0.15, README, which trial --law sets)
+    # and estimator.pressure_correction 0.15, docs/paper.md, which trial --law sets)
     stale_periods: 20  # a sensor sample older than this many periods is late: the law pauses
     coast_limit: 0.1  # [s] late samples keep the last command this long, then 0 N
     restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on

@@ -218,19 +218,9 @@ class BacksteppingGains:
         c_f = 1/(mL w1^2), c_z = c_f/w2^2, c_1 = c_z (beta_e zeta0)^2 / w3^2, with zeta0 the
         value of zeta (49) at the operating point (default: :func:`operating_point_zeta`).
 
-        The defaults (every rate 150 1/s, couplings 500 rad/s) come from a sweep on the offline
-        simulator at 1 kHz, default plant and sensors, with 0 to 3 periods of command delay
-        (what a network adds).  RMS error of the default trial's sine, in um:
-
-            rates, couplings    delay 0   1 ms   2 ms   3 ms
-            250, 500              8.4     10.2    632   1132
-            200, 500              8.5     11.9    390    843
-            150, 500              8.8     15.4     25   1608
-            150, 450              9.5     20.1     31   1400
-            150, 300             73       96     771   9178
-
-        Faster rates track a little better without delay but lose stability at 2 ms; couplings
-        above about 550 rad/s lose it at any delay.  150/500 keeps a 2 ms margin.
+        The defaults (every rate 150 1/s, couplings 500 rad/s) are the default rig's tuned
+        values (docs/design-notes.md); :meth:`BacksteppingTuning.for_model` carries them to
+        any rig.
         """
         force_weight, spool_weight, velocity_weight = coupling_weights(model, coupling, zeta)
         return cls(alpha, rates[0] * model.load_mass, rates[1], rates[2], rates[3],

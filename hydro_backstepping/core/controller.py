@@ -62,7 +62,7 @@ from hydro_backstepping.core.pid import PositionPid
 LAWS = ('backstepping', 'backstepping_paper', 'pid', *EXTENDED_LAWS)
 # The estimator options a law is meant to run with, where they differ from EstimatorOptions():
 # the predictive law trusts the model, with a Kalman spool observer and the pressures filtered
-# through the model (its figures in the README and the robustness benchmark are with these).
+# through the model (its figures in docs/paper.md and the robustness benchmark are with these).
 LAW_ESTIMATOR_OPTIONS = {
     'backstepping_predictive': {'spool_drift_density': 0.03, 'pressure_correction': 0.15},
 }

@@ -21,36 +21,16 @@ dp across the piston-side edge follows from the pressures the chambers settle to
 motion: Q_P / Q_R = AP / AR with both edges open by z gives (PS - PP) / (PR - PT) =
 (kR AP / (kP AR))^2 when extending and (PP - PT) / (PS - PR) = the same when retracting,
 and the force balance PP AP - PR AR = FL closes each pair (:func:`nominal_velocity_gains`).
-With the default parameters that is 50.4 N*s/m extending and 54.0 N*s/m retracting, so the
-velocity feedforward has a mean gain Kv and an asymmetry a: Kv (1 - a) x_d' when x_d' > 0,
-Kv (1 + a) x_d' otherwise (continuous through x_d' = 0).  Ka x_d'' makes up for the lag of
-the spool (bs / ks), the current loop and the hold.  :func:`feedforward_gains` derives all
-three from a model.
+The two differ on a single-rod cylinder, so the velocity feedforward has a mean gain Kv and an
+asymmetry a: Kv (1 - a) x_d' when x_d' > 0, Kv (1 + a) x_d' otherwise (continuous through
+x_d' = 0).  Ka x_d'' makes up for the lag of the spool (bs / ks), the current loop and the
+hold.  :func:`feedforward_gains` derives all three from a model.
 
-Tuning, on the offline simulator (:mod:`hydro_backstepping.sim.simulation`: default true plant,
-default realistic sensors, 1 kHz zero-order hold, the default 0.05 m / 0.5 Hz sine about
-x = 0.15 m with its 1 s ramp; cost: RMS of the true error over 2-6 s, three noise seeds for
-the finalists).  Grids over Kp in [2e3, 2.5e4] N/m, Ki in [0, 3e6] N/(m*s) (up to 500 Kp),
-Kd in [0, 30] N*s/m and Tf in [0.5, 2] ms, refined around the best.  A candidate counts only
-if the loop also stays stable (bounded error, no saturation) with all feedback gains halved
-and doubled, gain margins of 6 dB both ways (the valve's velocity gain moves with supply
-pressure and load, and an integral-dominated loop on this integrating plant loses stability
-when its gain drops as well as when it rises), and with one more period of command delay (a
-network hop can add that).  Findings: the plant integrates force into velocity, so the error
-on the sine is set by Ki alone, e ~ Kv x_d'' / Ki, and Kp and Kd only damp; the hydraulic
-(~130 Hz) and spool (100 Hz) modes cap Kp alone between 1e4 and 1.5e4 N/m.  Result, the
-defaults: Kp = 3000 N/m, Ki = 1.25e6 N/(m*s), Kd = 6 N*s/m, Tf = 1 ms, which track with
-14.7 um RMS (22 um max), 29.3 um at half and 7.4 um at double the gains, 14.7 um with the
-extra delay.  Without the delay requirement the search goes to Ki = 2e6 (9.2 um RMS), but
-that loop goes unstable with 0.5 ms more lag in the solenoid driver.  The feedforward was
-then tuned with the feedback fixed: the RMS is least at the nominal gains (0.98 and 1.02
-times them give 0.52 and 0.45 um), and Ka anywhere in [0, 0.1] N*s^2/m changes it by under
-5 %, so :func:`feedforward_gains` is the tuned feedforward: 0.39 um RMS (3.0 um max; 0.85 and
-0.79 um at half and double feedback gains, 0.77 um with the extra delay).  One symmetric Kv
-(a = 0) gives 0.62 um.  ``PidGains()`` is the PID without feedforward;
-``PidGains(model_feedforward=True)`` the PID with it, derived from the model it runs with
-(any cylinder: Kv, a and Ka then follow from :func:`feedforward_gains`, and the three typed
-fields are ignored); ``replace(PidGains(), **feedforward_gains(model))`` is the same, typed.
+The feedback gains are :meth:`PidGains.for_model`'s; how the default rig's were tuned, and
+what the tuning found, is in docs/design-notes.md.  ``PidGains()`` is the PID without
+feedforward; ``PidGains(model_feedforward=True)`` the PID with it, derived from the model it
+runs with (any cylinder: Kv, a and Ka then follow from :func:`feedforward_gains`, and the three
+typed fields are ignored); ``replace(PidGains(), **feedforward_gains(model))`` is the same, typed.
 """
 
 from dataclasses import astuple, dataclass, fields, replace
