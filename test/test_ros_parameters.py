@@ -1,10 +1,12 @@
 """Parameter declaration with descriptors and start-up errors, on an in-process rclpy node."""
 
+import array
 import io
 
 import pytest
 
 from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.specs import Allowed
 from hydro_backstepping.nodes.ros_parameters import (
     MODEL_SPECS,
     InvalidParameterError,
@@ -12,6 +14,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     build,
     declare,
     declare_model_parameters,
+    plain,
     startup_failure,
 )
 from hydro_backstepping.sim.sensors import SensorOptions
@@ -71,3 +74,11 @@ def test_startup_failure_prints_one_line_and_returns_2():
     code = startup_failure('hydraulic_plant', InvalidParameterError('x is wrong'), stream)
     assert code == 2
     assert stream.getvalue() == 'hydraulic_plant: invalid parameter: x is wrong\n'
+
+
+def test_integer_ranges_print_whole_and_arrays_as_lists():
+    """A seed's range is [0, 2147483647], not [0, 2.14748e+09]; a change logs a list."""
+    assert Allowed(0, 2147483647).interval() == '[0, 2147483647]'
+    assert Allowed(0.0, 1e8).interval() == '[0, 1e+08]'
+    assert plain(array.array('d', [0.5, 2.0])) == [0.5, 2.0]
+    assert plain(3.0) == 3.0

@@ -32,8 +32,8 @@ class Allowed(NamedTuple):
 
     def interval(self):
         """Return the range as text: ``[0, inf)``, ``(0, 1e+03]``."""
-        return (f'{"(" if self.open_low else "["}{self.low:g}, '
-                f'{self.high:g}{")" if self.open_high else "]"}')
+        return (f'{"(" if self.open_low else "["}{_shown(self.low)}, '
+                f'{_shown(self.high)}{")" if self.open_high else "]"}')
 
     def describe(self):
         """Return the allowed values as a sentence for a parameter's description."""
@@ -80,6 +80,11 @@ def _check_number(name, value, unit, allowed, expected=(int, float)):
     if math.isnan(value) or not inside:
         raise ValueError(f'{name} = {value!r}{unit} is outside its allowed range '
                          f'{allowed.interval()}')
+
+
+def _shown(bound):
+    """Return a bound as text: an integer whole (a seed's 2147483647), a float as ``:g``."""
+    return str(bound) if isinstance(bound, int) else f'{bound:g}'
 
 
 def check_value(name, value, default, unit, allowed):

@@ -79,6 +79,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     declare_clock_parameters,
     declare_model_parameters,
     non_ros_arguments,
+    plain,
     reject_unknown,
 )
 from hydro_backstepping.nodes.sensor_messages import (
@@ -339,7 +340,8 @@ class ControllerNode(Node):
 
 def _assignments(parameters):
     """Return ``name = value, ...`` of a parameter change."""
-    return ', '.join(f'{parameter.name} = {parameter.value!r}' for parameter in parameters)
+    return ', '.join(f'{parameter.name} = {plain(parameter.value)!r}'
+                     for parameter in parameters)
 
 
 def main(args=None):

@@ -20,7 +20,6 @@ time: it runs free under the watchdog until a controller answers again.  With
 """
 
 import argparse
-import array
 import sys
 from typing import NamedTuple
 
@@ -52,6 +51,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     declare_model_parameters,
     non_ros_arguments,
     parameter_errors,
+    plain,
     reject_unknown,
 )
 from hydro_backstepping.nodes.sensor_messages import (
@@ -309,11 +309,6 @@ class PlantNode(Node):
             self._sensors.reconfigure(sensor_options)
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{parameter.name} = {plain(parameter.value)!r}' for parameter in parameters))
-
-
-def plain(value):
-    """Return a parameter value as the YAML of a parameter file writes it (a list, not array)."""
-    return list(value) if isinstance(value, (array.array, tuple)) else value
 
 
 def parse_arguments(argv):

@@ -13,6 +13,7 @@ node, as control_toolbox's ``PidROS`` does a ``Pid``: both nodes declare, valida
 their parameters through it.
 """
 
+import array
 from contextlib import contextmanager
 from dataclasses import fields
 import difflib
@@ -361,6 +362,11 @@ class ParameterGroup:
         for name, value in mine.items():
             self._specs[name].check(value)
         return self.build({**self.current(), **mine})
+
+
+def plain(value):
+    """Return a parameter value as the YAML of a parameter file writes it (a list, not array)."""
+    return list(value) if isinstance(value, (array.array, tuple)) else value
 
 
 def declare_model_parameters(node):
