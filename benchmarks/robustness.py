@@ -154,9 +154,9 @@ def law_scenario(scenario, law, knobs=None):
         if law != 'backstepping_predictive':
             return scenario
         knobs = default_knobs(law)  # its estimator is part of the law
-    estimator = replace(scenario.estimator, piston_bandwidth=knobs['piston_bandwidth'],
-                        spool_bandwidth=knobs.get('spool_bandwidth',
-                                                  scenario.estimator.spool_bandwidth))
+    options = scenario.estimator_options()
+    estimator = replace(options, piston_bandwidth=knobs['piston_bandwidth'],
+                        spool_bandwidth=knobs.get('spool_bandwidth', options.spool_bandwidth))
     if 'spool_drift_density' in knobs:
         estimator = replace(estimator, spool_drift_density=knobs['spool_drift_density'],
                             pressure_correction=min(1.0, knobs['pressure_correction']))
@@ -169,7 +169,8 @@ def law_scenario(scenario, law, knobs=None):
     believed = (scenario.controller_model or scenario.model).with_changes(
         flow_smoothing=knobs['flow_smoothing'])
     gains = BacksteppingGains.from_rates(believed, rate, (rate,) * 4, (coupling,) * 3)
-    extension = scenario.extension_gains
+    extension = scenario.extension_gains or ExtensionGains.for_model(believed,
+                                                                     scenario.control_period)
     if 'integral' in knobs:
         extension = replace(extension, integral=knobs['integral'])
     if 'flow_ratio_rate' in knobs:

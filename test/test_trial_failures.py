@@ -282,6 +282,7 @@ def test_the_twin_replays_every_runtime_change_and_flags_a_jump_of_x_d(ros_node,
 
 
 @pytest.mark.slow
+@pytest.mark.timing  # a loaded machine misses the plant's own ticks: no loss to report then
 @pytest.mark.timeout(600)
 def test_a_wall_trial_that_lost_samples_says_so_last_and_in_its_exit_code(tmp_path):
     """The recorder stopped 2 s in wall mode: its publishers keep 10 samples, so it loses.
