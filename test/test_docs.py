@@ -17,8 +17,6 @@ from support.services import call
 
 README_LIMIT = 350  # lines: the README is a map, docs/ holds the rest
 # Pages that other branches add; the README links them already.
-PENDING_PAGES = {'docs/trial-failures.md', 'docs/envelope.md', 'docs/identification.md',
-                 'docs/ros-conventions.md', 'docs/laws.md'}
 LINK = re.compile(r'\]\(([^)#\s]+)(?:#[^)]*)?\)')
 # Declared by rclpy itself on every node, not by the package.
 RCLPY_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
@@ -42,7 +40,7 @@ def test_every_relative_link_names_a_file_of_the_repository(page):
         if re.match(r'[a-z]+:', target):
             continue  # https:, mailto:
         path = (page.parent / target).resolve()
-        if not path.exists() and str(path.relative_to(REPO)) not in PENDING_PAGES:
+        if not path.exists():
             missing.append(target)
     assert not missing, f'{page.name} links to files that do not exist: {missing}'
 
