@@ -10,6 +10,7 @@ from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.ros_parameters import InvalidParameterError
 from hydro_backstepping.tools import parameter_reference
 from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.twin import flat_parameters
 
 from support.nodes import start_plant
 from support.paths import REPO
@@ -61,24 +62,13 @@ def test_the_reference_command_writes_and_checks_the_page(tmp_path, capsys):
     assert f'wrote {page}' in capsys.readouterr().out
 
 
-def flat(section, prefix=''):
-    """``{dotted.name: value}`` of a YAML node section (subsections are prefixes)."""
-    values = {}
-    for key, value in section.items():
-        if isinstance(value, dict):
-            values.update(flat(value, f'{prefix}{key}.'))
-        else:
-            values[f'{prefix}{key}'] = value
-    return values
-
-
 def test_every_key_of_the_default_yaml_is_a_declared_parameter_inside_its_range():
     config = yaml.safe_load(config_file().read_text())
     specs = parameter_reference.node_specs()
     assert set(config) <= set(specs), f'sections of no node: {set(config) - set(specs)}'
     for section, content in config.items():
         declared = {spec.name: spec for spec in specs[section]}
-        for name, value in flat(content['ros__parameters']).items():
+        for name, value in flat_parameters(content['ros__parameters']).items():
             assert name in declared, f'{section}: {name} is not a parameter of {section}'
             try:
                 declared[name].check(value)

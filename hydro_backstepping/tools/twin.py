@@ -46,16 +46,16 @@ def node_parameters(document, node_name):
     """
     values = {}
     for key in ('/**', f'/**/{node_name}', node_name, f'/{node_name}'):
-        values.update(_flatten((document.get(key) or {}).get('ros__parameters') or {}))
+        values.update(flat_parameters((document.get(key) or {}).get('ros__parameters') or {}))
     return values
 
 
-def _flatten(section, prefix=''):
-    """Nested ros__parameters dicts to dotted names, as ROS declares them."""
+def flat_parameters(section, prefix=''):
+    """Return nested ros__parameters dicts as ``{dotted.name: value}``, as ROS declares them."""
     flat = {}
     for key, value in section.items():
         if isinstance(value, dict):
-            flat.update(_flatten(value, f'{prefix}{key}.'))
+            flat.update(flat_parameters(value, f'{prefix}{key}.'))
         else:
             flat[f'{prefix}{key}'] = value
     return flat
