@@ -23,6 +23,7 @@ from std_msgs.msg import Float64
 from hydro_backstepping.core.control_loop import COAST_LIMIT, STALE_PERIODS
 from hydro_backstepping.nodes.diagnostics import decode_values, find_status
 from hydro_backstepping.nodes.qos import QOS
+from hydro_backstepping.nodes.sensor_messages import PressureReference
 from hydro_backstepping.tools.share import config_file
 
 from support.fault_support import Tape, reaction
@@ -69,7 +70,9 @@ def holding(node_process, ros_node, tmp_path):
 
 
 def value_of(msg):
-    return msg.fluid_pressure if isinstance(msg, FluidPressure) else msg.position[0]
+    """Return the value a sample carries, a pressure as the model's gauge pressure."""
+    return (PressureReference().gauge(msg.fluid_pressure) if isinstance(msg, FluidPressure)
+            else msg.position[0])
 
 
 def stamp_of(msg):
