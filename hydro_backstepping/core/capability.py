@@ -56,7 +56,6 @@ class RigFrequencies:
                    math.sqrt(model.spool_stiffness / model.spool_mass), 1.0 / period)
 
 
-
 def widest_opening(model):
     """Return the largest spool opening z [m] the solenoid can hold: min(z_max, F_max / ks)."""
     return min(model.spool_travel_limit, model.solenoid_force_limit / model.spool_stiffness)
