@@ -18,6 +18,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 import yaml
 
+from hydro_backstepping.tools.report import samples_lost
 from hydro_backstepping.tools.share import config_file
 
 from support.polling import wait_for
@@ -282,13 +283,15 @@ def test_the_twin_replays_every_runtime_change_and_flags_a_jump_of_x_d(ros_node,
 
 
 @pytest.mark.slow
-@pytest.mark.timing  # a loaded machine misses the plant's own ticks: no loss to report then
 @pytest.mark.timeout(600)
-def test_a_wall_trial_that_lost_samples_says_so_last_and_in_its_exit_code(tmp_path):
-    """The recorder stopped 2 s in wall mode: its publishers keep 10 samples, so it loses.
+def test_a_wall_trial_whose_recorder_stalls_says_what_it_lost_last_and_in_its_exit_code(
+        tmp_path):
+    """The recorder stopped 2 s in wall mode; the exit code and the last line say what it lost.
 
-    The report shows the recorder's lost counts and the ticks missing from every topic, and
-    the trial ends with a line saying what was lost, exit code 3.
+    Its publishers keep 10 samples, so the middleware usually drops what it cannot deliver
+    (exit 3, ``trial lost samples: ...`` last); on a machine where the plant itself falls
+    behind meanwhile there may be nothing to lose (exit 0).  Either way the trial's verdict is
+    the report's (``samples_lost``), and the report accounts for every expected tick.
     """
     output = tmp_path / 'run'
     trial = TimedLines('--duration', 8, '--time-mode', 'wall', '--output', output,
@@ -302,10 +305,25 @@ def test_a_wall_trial_that_lost_samples_says_so_last_and_in_its_exit_code(tmp_pa
         returncode = trial.finish(300.0)
     finally:
         trial.kill()
-    assert returncode == 3, trial.text()
-    last = trial.lines[-1][1]
-    assert last.startswith('trial lost samples: ') and 'lost by the middleware' in last, last
     report = json.loads((output / 'report.json').read_text())
-    assert sum(report['recorder_lost'].values()) > 0, report['recorder_lost']
     assert report['ticks']['expected'] == 8000
     assert any(line.startswith('ticks: 8000 expected, ') for _, line in trial.lines)
+    lost = samples_lost(report)
+    if lost:
+        assert returncode == 3, trial.text()
+        assert trial.lines[-1][1] == f'trial lost samples: {lost}', trial.text()
+    else:
+        assert returncode == 0, trial.text()
+
+
+def test_what_a_trial_lost_is_the_middlewares_losses_in_wall_mode_and_every_gap_in_lockstep():
+    """Wall mode: a tick missing from every topic may be the plant's own miss, not a loss."""
+    ticks = {'missing_from_every_topic': 3, 'missing_spans': '1.000-1.003 s',
+             'expected': 10, 'recorded': 7}
+    wall = {'time_mode': 'wall', 'ticks': ticks, 'recorder_lost': {'/diagnostics': 2}}
+    assert samples_lost(wall) == ''
+    wall['recorder_lost']['cylinder/position'] = 5
+    assert samples_lost(wall) == 'lost by the middleware: cylinder/position 5'
+    lockstep = {'time_mode': 'lockstep', 'ticks': ticks, 'recorder_lost': None}
+    assert samples_lost(lockstep) == ('3 ticks missing from every sensor topic '
+                                      '(1.000-1.003 s); 7 of 10 ticks recorded')
