@@ -578,6 +578,12 @@ class CompiledLaw:
         x = 0.5 * model.cylinder_length
         state = ModelState(x, 0.01, *holding_pressures(model), 1e-5, 1e-3)
         reference = (x + 1e-3, 0.02, 0.1, 1.0, 10.0, 100.0)
+        # An extended law's memory: integral action, a known force, theta-hat and FL-hat.
+        integral, compensation = (1e4, 1e-6), (1.0, 2.0, 3.0, 4.0)
+        flow_ratio, load_force = 1.1, 150.0
+        adapted = model.with_changes(piston_flow_gain=model.piston_flow_gain * flow_ratio,
+                                     rod_flow_gain=model.rod_flow_gain * flow_ratio,
+                                     load_force=load_force)
         checks = (  # (what, its numba function, the compiled call, the plain call)
             ('the backstepping law differs from evaluate_law', _compiled_law,
              lambda: self(state, reference), lambda: evaluate_law(model, gains, state, reference)),
@@ -585,18 +591,13 @@ class CompiledLaw:
              lambda: self.predicted_state(state, 1.0, 1e-5),
              lambda: predicted_state(model, state, 1.0, 1e-5)),
             ('the adapted law differs from law_with_signals', _compiled_adapted_law,
-             lambda: self.adapted(state, reference, (1e4, 1e-6), (1.0, 2.0, 3.0, 4.0), 1.1,
-                                  150.0)[0],
-             lambda: law_with_signals(
-                 model.with_changes(piston_flow_gain=model.piston_flow_gain * 1.1,
-                                    rod_flow_gain=model.rod_flow_gain * 1.1, load_force=150.0),
-                 gains, state, reference, (1e4, 1e-6), (1.0, 2.0, 3.0, 4.0))[0]),
+             lambda: self.adapted(state, reference, integral, compensation, flow_ratio,
+                                  load_force)[0],
+             lambda: law_with_signals(adapted, gains, state, reference, integral,
+                                      compensation)[0]),
             ('the adapted prediction differs from predicted_state', _compiled_adapted_prediction,
-             lambda: self.adapted_prediction(state, 1.0, 1e-5, 1.1, 150.0),
-             lambda: predicted_state(
-                 model.with_changes(piston_flow_gain=model.piston_flow_gain * 1.1,
-                                    rod_flow_gain=model.rod_flow_gain * 1.1, load_force=150.0),
-                 state, 1.0, 1e-5)),
+             lambda: self.adapted_prediction(state, 1.0, 1e-5, flow_ratio, load_force),
+             lambda: predicted_state(adapted, state, 1.0, 1e-5)),
             ('the spool gain differs from spool_gain', _compiled_spool_gain,
              lambda: (self.spool_gain(state),),
              lambda: (spool_gain(model, state[0], smooth_flow(model, state[4], state[2],
