@@ -640,6 +640,17 @@ def test_two_rigs_in_one_domain_each_keep_their_own_clock(node_process, tmp_path
         assert process.terminate().returncode == 0, process.output()
 
 
+def running_trial(node_process, output, duration):
+    """Start a lockstep trial over UDP; return it and its recorder's pid once it runs."""
+    trial = node_process('hydro_backstepping.tools.trial', '--duration', duration, '--output',
+                         output, '--no-plots', name='trial', env=UDP_LOOPBACK_ENV)
+    wait_for('the first progress line', lambda: ' simulated in ' in trial.stdout_path.read_text()
+             or trial.poll() is not None, 240.0)
+    assert trial.poll() is None, trial.output()
+    return trial, int(re.search(r'started recorder \(pid (\d+)\)',
+                                trial.stdout_path.read_text()).group(1))
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
@@ -651,13 +662,7 @@ def test_a_starved_recorder_still_records_every_sample(node_process, tmp_path):
     output = tmp_path / 'run'
     # Over UDP: stopped over shared memory, the recorder could stop its peers' publish() on its
     # port's lock for longer than the lockstep timeout (docs/faults.md).
-    trial = node_process('hydro_backstepping.tools.trial', '--duration', 8, '--output', output,
-                         '--no-plots', name='trial', env=UDP_LOOPBACK_ENV)
-    wait_for('the first progress line', lambda: ' simulated in ' in trial.stdout_path.read_text()
-             or trial.poll() is not None, 240.0)
-    assert trial.poll() is None, trial.output()
-    recorder = int(re.search(r'started recorder \(pid (\d+)\)',
-                             trial.stdout_path.read_text()).group(1))
+    trial, recorder = running_trial(node_process, output, 8)
     for _ in range(3):
         os.kill(recorder, signal.SIGSTOP)
         time.sleep(1.0)
@@ -690,13 +695,7 @@ def test_a_recorder_stopped_for_30_s_stalls_the_plant_and_loses_nothing(node_pro
     recorder reports nothing lost and the trial passes.
     """
     output = tmp_path / 'run'
-    trial = node_process('hydro_backstepping.tools.trial', '--duration', 6, '--output', output,
-                         '--no-plots', name='trial', env=UDP_LOOPBACK_ENV)
-    wait_for('the first progress line', lambda: ' simulated in ' in trial.stdout_path.read_text()
-             or trial.poll() is not None, 240.0)
-    assert trial.poll() is None, trial.output()
-    recorder = int(re.search(r'started recorder \(pid (\d+)\)',
-                             trial.stdout_path.read_text()).group(1))
+    trial, recorder = running_trial(node_process, output, 6)
     os.kill(recorder, signal.SIGSTOP)
     try:
         at_stop = simulated_times(trial.stdout_path.read_text())[-1]
