@@ -11,7 +11,8 @@ sensor-to-command latency and step compute time (p50/p99/max), CPU per process, 
 the messages recorded and the plant ticks missing on a sensor topic that the others recorded.
 ``--realtime PRIORITY`` runs every case again with both loops on SCHED_FIFO at that priority.
 A case whose trial fails is reported as failed, with the trial's logs kept in
-``benchmarks/results/failed/<case>/``.
+``benchmarks/results/failed/<case>/``; a trial that ran to its end but whose bag lacks samples
+(a loaded machine, in wall mode) is reported with its numbers and what it lost.
 
 The floor: at each rate and on each scheduler, a bare rclpy plant, controller and recorder with
 the package's traffic and nothing else (:mod:`benchmarks.bare_pair`) run as long as a case; the
@@ -38,6 +39,8 @@ from benchmarks.bare_pair import ROLES
 from benchmarks.report import RESULTS, command_line, print_table
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS
 from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.report import samples_lost
+from hydro_backstepping.tools.trial import EXIT_LOST
 
 FAILED_LOGS = RESULTS / 'failed'  # the node logs of each trial that failed
 CPU_LINE = re.compile(r'CPU during the run: (.*)')
@@ -65,7 +68,9 @@ def run_trial(rate, duration, folder, executor=DEFAULT_EXECUTOR, time_mode='wall
          '--time-mode', time_mode, '--no-plots',
          *(('--realtime', str(realtime)) if realtime else ())],
         capture_output=True, text=True, timeout=20 * duration + 300.0)
-    if finished.returncode != 0:
+    # A wall trial on a loaded machine may run to its end and lose samples: a result, not a
+    # failure. Lockstep loses nothing, or it failed.
+    if finished.returncode not in ((0, EXIT_LOST) if time_mode == 'wall' else (0,)):
         # The trial's own line comes first on its stderr; the log it quotes follows.
         reason = (finished.stderr.strip().splitlines() or ['no message'])[0]
         kept = FAILED_LOGS / name
@@ -180,11 +185,14 @@ def measure(options):
                                    + [''] * 8)
                 continue
             timing = report['timing']
+            lost = samples_lost(report)
+            if lost:
+                print(f'  the bag lacks samples: {lost}', flush=True)
             per_period = cpu_per_period(cpu, report, rate)
             counts = loop_counts(report)
             results.append(dict(case, timing=timing, cpu_percent=cpu, loop_counts=counts,
                                 cpu_per_period_s=per_period, floor_per_period_s=floor,
-                                floor_timing=floor_timing,
+                                floor_timing=floor_timing, samples_lost=lost,
                                 messages=report['messages'], tracking=report['tracking']))
             timing_rows.append([
                 f'{rate:g}', executor, scheduler, f'{timing["rate"]:.1f}',

@@ -103,7 +103,9 @@ def test_realtime_quick_runs_a_trial_over_dds(tmp_path):
     assert [(case['rate'], case['executor']) for case in report['cases']] == [
         (1000.0, 'events'), (1000.0, 'single-threaded')]
     for case in report['cases']:
+        assert 'failed' not in case, case['failed']
         timing = case['timing']
+        assert isinstance(case['samples_lost'], str)  # '' unless the machine was too busy
         assert timing['rate'] > 0 and {'p50', 'p99', 'max'} <= timing['sensor_latency'].keys()
         assert set(case['cpu_percent']) == {'recorder', 'plant', 'controller'}
         assert set(case['loop_counts']) == {'holds', 'coasts', 'restarts'}

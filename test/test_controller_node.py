@@ -303,8 +303,9 @@ def test_sensor_loss_keeps_the_command_then_holds_zero_force_names_the_sensor_an
      'cylinder/position invalid: value nan m is not finite'),
     ('piston_pressure', 'out_of_range', 'holding: invalid cylinder/piston_pressure',
      'cylinder/piston_pressure invalid: value 1e+09 Pa is outside its physical range'),
+    # each stamp 1 ms before the last: the step seen grows with the time the controller stalls
     ('rod_pressure', 'backwards', 'holding: invalid cylinder/rod_pressure',
-     'cylinder/rod_pressure invalid: timestamp went backwards by 0.00'),
+     'cylinder/rod_pressure invalid: timestamp went backwards by '),
     ('spool', 'no_joint', 'holding: invalid spool/position',
      "spool/position invalid: no joint 'spool' in the message (joints: ['other'])"),
     ('rod_pressure', 'truncated', 'holding: invalid cylinder/rod_pressure',
