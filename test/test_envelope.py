@@ -67,7 +67,7 @@ def _cases():
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize(('rig', 'law'), _cases())
+@pytest.mark.parametrize(('rig', 'law'), list(_cases()))
 def test_no_law_is_lost_on_its_model_defaults(rig, law):
     """Short runs; a loop is lost when |e| exceeds a quarter of the reference's half span."""
     result = run_rig(rig, law, duration=2.0)

@@ -45,11 +45,13 @@ from hydro_backstepping.core.capability import (
 from hydro_backstepping.core.specs import check_ranges, spec
 
 # PidGains.for_model: the crossover as fractions of (omega_h, omega_s, 1 / T), the smallest
-# deciding (150 1/s on the default rig, its tuned crossover), and Kp Kq / omega and Kd Kq,
-# which keep the tuned default's phase at any scale.
+# deciding (150 1/s on the default rig, its tuned crossover); Kp Kq / omega, which keeps the
+# tuned default's phase at any scale; Kd Kq, the derivative's loop gain, and the corner of its
+# filter below the hydraulic mode, omega_h / DERIVATIVE_CORNER (docs/laws.md).
 BANDWIDTH_FRACTIONS = (0.18, 0.2372, 0.15)
 PROPORTIONAL_PHASE = 0.38
-DERIVATIVE_PHASE = 0.115
+DERIVATIVE_LOOP_GAIN = 0.0345
+DERIVATIVE_CORNER = 10.0
 
 
 @dataclass(frozen=True)
@@ -95,11 +97,14 @@ class PidGains:
         velocity at Kq [m/(s*N)]: the mean no-load speed of the wide-open valve
         (:mod:`~hydro_backstepping.core.capability`) over ks times that opening.  The loop
         around the integrating plant is Kq (Kp + Ki / s + Kd s) / s: Ki = omega^2 / Kq puts
-        its crossover at omega, and Kp = 0.38 omega / Kq and Kd = 0.115 / Kq give it the phase
-        of the tuned default at any scale.  Unlike the backstepping laws the PID inverts
-        nothing, so every mode of the plant bounds its crossover: omega is the smallest of
+        its crossover at omega, and Kp = 0.38 omega / Kq gives it the phase of the tuned
+        default at any scale.  Unlike the backstepping laws the PID inverts nothing, so every
+        mode of the plant bounds its crossover: omega is the smallest of
         ``BANDWIDTH_FRACTIONS`` of the hydraulic mode, the spool mode and the control rate.
-        Tf = T, and u_max = F_max.
+        The derivative adds a flat loop gain Kq Kd up to 1 / Tf; passed on through the lightly
+        damped hydraulic mode it loses loops, so Kd = 0.0345 / Kq damps the slow motion (the
+        stick-slip of friction) and Tf = max(T, 10 / omega_h) rolls it off a decade below that
+        mode.  u_max = F_max.
         """
         frequencies = RigFrequencies.of(model, period)
         rate = min(fraction * frequency for fraction, frequency in zip(
@@ -108,8 +113,9 @@ class PidGains:
                          / (model.spool_stiffness * widest_opening(model)))
         return cls(proportional=PROPORTIONAL_PHASE * rate / velocity_gain,
                    integral=rate ** 2 / velocity_gain,
-                   derivative=DERIVATIVE_PHASE / velocity_gain,
-                   derivative_filter_time=period, output_limit=model.solenoid_force_limit,
+                   derivative=DERIVATIVE_LOOP_GAIN / velocity_gain,
+                   derivative_filter_time=max(period, DERIVATIVE_CORNER / frequencies.hydraulic),
+                   output_limit=model.solenoid_force_limit,
                    model_feedforward=model_feedforward)
 
 
