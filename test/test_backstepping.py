@@ -286,19 +286,8 @@ def test_default_weights_follow_the_documented_scaling():
     assert gains.k1 == pytest.approx(200.0 * MODEL.load_mass)
 
 
-def test_gains_from_node_parameters():
-    """from_parameters maps the node's names (k1 in N*s/m) and refuses unknown ones."""
-    assert BacksteppingGains.from_parameters(MODEL, 1e-3) == BacksteppingGains.default(MODEL)
+def test_the_default_gains_are_the_default_rates_and_couplings():
     assert BacksteppingGains.default(MODEL) == BacksteppingGains.from_rates(MODEL)
-    given = BacksteppingGains.from_parameters(MODEL, 1e-3, k1=3000.0, k4=90.0,
-                                              coupling_spool=150.0)
-    assert given == BacksteppingGains.from_rates(
-        MODEL, rates=(3000.0 / MODEL.load_mass, 150.0, 150.0, 90.0),
-        coupling=(500.0, 150.0, 500.0))
-    with pytest.raises(ValueError, match='unknown backstepping parameter.*k5'):
-        BacksteppingGains.from_parameters(MODEL, 1e-3, k5=1.0)
-    with pytest.raises(ValueError, match=r'k1 = -1.0 N\*s/m is outside its allowed range'):
-        BacksteppingGains.from_parameters(MODEL, 1e-3, k1=-1.0)
 
 
 def test_default_rates_follow_the_spool_and_the_couplings_the_faster_mode():
@@ -319,7 +308,6 @@ def test_default_rates_follow_the_spool_and_the_couplings_the_faster_mode():
     tuning = BacksteppingTuning.for_model(soft_spool, 1e-3)
     assert tuning.k3 == pytest.approx(RATE_FRACTION * spool, rel=1e-12) == 75.0
     assert tuning.coupling_velocity == pytest.approx(COUPLING_FRACTIONS[0] * 832.12, rel=1e-4)
-    assert BacksteppingGains.from_parameters(heavy_model, 1e-3, k1=3001.7).k1 == 3001.7
     controller, _, _ = Scenario(model=heavy_model).build()
     assert controller._backstepping_gains == BacksteppingGains.default(heavy_model)
 

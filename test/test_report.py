@@ -22,11 +22,11 @@ from hydro_backstepping.tools.report import (
     TYPESTORE,
     Series,
     TrialRecord,
-    backstepping_gains,
     in_simulated_time,
     main,
     node_parameters,
     read_bag,
+    settings_from_values,
     trial_settings,
     write_report,
 )
@@ -342,15 +342,21 @@ hydraulic_plant:
         'backstepping.k2': 300.0, 'backstepping.k3': 400.0}
 
 
-def test_backstepping_gains_default_to_the_default_tuning_and_take_each_given_parameter():
+def test_the_gains_default_to_the_model_and_take_each_given_parameter_as_the_node_does():
     model = ModelParameters()
-    assert backstepping_gains(model, 1e-3, {}) == BacksteppingGains.default(model)
-    given = backstepping_gains(model, 1e-3, {'backstepping.k1': 3000.0, 'backstepping.k4': 90.0,
-                                       'backstepping.coupling_spool': 150.0})
+    assert settings_from_values({}, 'test').gains == BacksteppingGains.default(model)
+    heavy = settings_from_values({'load_mass': 80.0}, 'test')
+    assert heavy.gains == BacksteppingGains.default(heavy.model)  # the model's, not the default's
+    given = settings_from_values({'backstepping.k1': 3000.0, 'backstepping.k4': 90.0,
+                                  'backstepping.coupling_spool': 150.0}, 'test').gains
     default = BacksteppingGains.default(model)
     assert given.k1 == 3000.0 and given.k4 == 90.0
     assert given.spool_weight == pytest.approx(default.force_weight / 150.0 ** 2, rel=1e-12)
     assert (given.alpha, given.k2, given.k3) == (default.alpha, default.k2, default.k3)
+    with pytest.raises(ValueError, match=r'k1.*-1.*outside'):
+        settings_from_values({'backstepping.k1': -1.0}, 'test')
+    paper = settings_from_values({'law': 'backstepping_paper'}, 'test').gains
+    assert paper == default.paper_form()
 
 
 def test_a_lockstep_record_is_put_on_simulated_time_by_its_stamps():

@@ -33,7 +33,7 @@ complex-step checks) and ``register_jitable``: :class:`CompiledLaw` is the same 
 with numba into one function, which the controller runs.
 """
 
-from dataclasses import astuple, dataclass, field, fields, replace
+from dataclasses import astuple, dataclass, field, fields
 import math
 from typing import NamedTuple
 
@@ -187,19 +187,6 @@ class BacksteppingGains:
     def paper_form(self):
         """Return the paper's law with these alpha and k: every weight set to one."""
         return self.paper(self.alpha, self.k1, self.k2, self.k3, self.k4)
-
-    @classmethod
-    def from_parameters(cls, model, period, **values):
-        """Gains from the controller's ``backstepping.*`` parameters, by their short names.
-
-        The fields of :class:`BacksteppingTuning` (a missing one takes the model's default at
-        ``period`` [s], :meth:`BacksteppingTuning.for_model`); unknown names are errors.
-        """
-        unknown = sorted(set(values) - set(GAIN_PARAMETERS))
-        if unknown:
-            raise ValueError(f'unknown backstepping parameter(s) {", ".join(unknown)}; valid '
-                             f'names are: {", ".join(GAIN_PARAMETERS)}')
-        return replace(BacksteppingTuning.for_model(model, period), **values).gains(model)
 
     @classmethod
     def default(cls, model, period=1.0e-3):

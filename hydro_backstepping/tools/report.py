@@ -246,14 +246,6 @@ def _custom_data(bag):
     return information.get('custom_data') or {}
 
 
-def backstepping_gains(model, period, values):
-    """Gains the controller node builds from the ``backstepping.*`` entries of ``values``."""
-    prefix = 'backstepping.'
-    return BacksteppingGains.from_parameters(model, period, **{
-        name[len(prefix):]: float(value) for name, value in values.items()
-        if name.startswith(prefix)})
-
-
 @dataclass(frozen=True)
 class TrialSettings:
     """Model, law, gains, period and time mode of the trial; where they were read from."""
@@ -286,12 +278,13 @@ def settings_from_values(controller, source, parameters_text=''):
         {name: value for name, value in controller.items() if name in model_names})
     law = controller.get('law', 'backstepping')
     period = 1.0 / float(controller.get('control_rate', 1000.0))
-    gains = backstepping_gains(model, period, controller)
+    groups = controller_groups(model, period)
+    # The node's route: its parameter group gives the tuning, the tuning the gains.
+    gains = groups.backstepping.checked(groups.backstepping.values(controller)).gains(model)
     if law == 'backstepping_paper':
         gains = gains.paper_form()
-    group = controller_groups(model, period).reference
     try:
-        reference = group.checked(group.values(controller))
+        reference = groups.reference.checked(groups.reference.values(controller))
     except ValueError:  # one the controller refused: it ran none
         reference = None
     return TrialSettings(model, law, gains, period, source, controller.get('time_mode', WALL),
