@@ -57,7 +57,7 @@ hydraulic_plant:
     encoder_resolution: 1.0e-6  # [m] runtime; cylinder encoder count
     lvdt_noise: 1.0e-6  # [m] runtime; standard deviation
     lvdt_bias: 0.0  # [m] runtime
-    pressure_noise: 1.0e+4  # [Pa] runtime; 0.1 % of the 10 MPa transducer range
+    pressure_noise_fraction: 1.0e-3  # runtime; standard deviation over the full scale
     pressure_bias: 0.0  # [Pa] runtime
     pressure_range_low: 0.0  # [Pa] runtime; transducer range, readings saturate
     pressure_range_high: 1.0e+7  # [Pa] runtime

@@ -36,7 +36,7 @@ def test_encoder_without_resolution_is_exact():
 
 
 def test_noise_has_the_configured_mean_and_standard_deviation():
-    options = SensorOptions(lvdt_noise=2e-6, lvdt_bias=5e-6, pressure_noise=3e4,
+    options = SensorOptions(lvdt_noise=2e-6, lvdt_bias=5e-6, pressure_noise_fraction=3e-3,
                             pressure_bias=-2e4, current_noise=4e-3, seed=11)
     count = 20000
     values = readings(options, count)
@@ -56,7 +56,7 @@ def test_noise_has_the_configured_mean_and_standard_deviation():
 
 
 def test_pressure_readings_saturate_at_the_transducer_range():
-    sensors = SensorModel(SensorOptions(pressure_noise=0.0))
+    sensors = SensorModel(SensorOptions(pressure_noise_fraction=0.0))
     high = sensors.measure(STATE._replace(piston_pressure=12e6, rod_pressure=-5e4))
     assert high.piston_pressure == 10e6
     assert high.rod_pressure == 0.0
@@ -110,3 +110,12 @@ def test_options_are_validated():
         SensorOptions(seed=1.5)
     with pytest.raises(ValueError, match='encoder_resolution = nan'):
         SensorOptions(encoder_resolution=math.nan)
+
+
+def test_pressure_noise_follows_the_transducer_range():
+    assert SensorOptions().pressure_noise == pytest.approx(1.0e4, rel=1e-12)  # 0.1 % of 10 MPa
+    wide = SensorOptions(pressure_range_low=-1.0e5, pressure_range_high=4.0e7)
+    assert wide.pressure_noise == pytest.approx(1.0e-3 * 4.01e7, rel=1e-12)
+    assert SensorOptions.ideal().pressure_noise == 0.0
+    with pytest.raises(ValueError, match='pressure_noise_fraction.*unbounded'):
+        SensorOptions(pressure_range_high=math.inf)

@@ -37,7 +37,6 @@ STEEL_DENSITY = 7850.0  # [kg/m^3] of the piston and the rod, which move with th
 PISTON_LENGTH = 0.4  # piston length over the bore
 ROD_OVERHANG = 0.1  # [m] of rod outside the cylinder at full retraction
 TRANSDUCER_RANGES = (10.0e6, 16.0e6, 25.0e6, 40.0e6)  # [Pa] full scales a transducer comes in
-TRANSDUCER_NOISE = 1.0e-3  # standard deviation over the full scale
 REFERENCE_KINDS = ('sine', 'multisine', 'point_to_point')
 RAMP_TIME = 1.0  # [s] fade-in of every drawn reference; the error counts after it
 SETTLED = 1.0  # [s] the error counts from this time on
@@ -165,8 +164,7 @@ def _model(generator, bore, rod, stroke, mass, supply):
 def _sensors(model, seed):
     full_scale = next((value for value in TRANSDUCER_RANGES
                        if value >= 1.2 * model.supply_pressure), TRANSDUCER_RANGES[-1])
-    return SensorOptions(pressure_noise=TRANSDUCER_NOISE * full_scale,
-                         pressure_range_high=full_scale, seed=seed)
+    return SensorOptions(pressure_range_high=full_scale, seed=seed)  # noise 0.1 % of it
 
 
 def _reference(generator, model, kind):

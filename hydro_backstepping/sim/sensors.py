@@ -6,8 +6,8 @@
   standard deviation is 0.1 % of the +-1 mm travel, what the LVDT of an NG6 servo-solenoid
   valve and its demodulator deliver.
 - Pressure transducers on both chambers: a 0-10 MPa (100 bar) class, above the 7.17 MPa
-  supply, with 0.1 % of full scale noise (10 kPa standard deviation) and a bias; like a real
-  transducer the reading saturates at the ends of its range.
+  supply, with noise a fraction of the full scale (0.1 %: 10 kPa standard deviation) and a
+  bias; like a real transducer the reading saturates at the ends of its range.
 - Coil current from the solenoid driver, 1 mA noise standard deviation.
 
 Every noise term comes from one numpy Generator seeded with ``seed``, four draws per
@@ -37,9 +37,10 @@ class SensorOptions:
     lvdt_bias: float = spec(
         0.0, 'm', -1.0e-4, 1.0e-4,
         'Offset of the spool LVDT.')
-    pressure_noise: float = spec(
-        1.0e4, 'Pa', 0.0, 1.0e6,
-        'Standard deviation of the pressure transducer noise: 0.1 % of a 10 MPa full scale.')
+    pressure_noise_fraction: float = spec(
+        1.0e-3, '', 0.0, 0.1,
+        'Standard deviation of the pressure transducer noise over its full scale '
+        '(pressure_range_high - pressure_range_low).')
     pressure_bias: float = spec(
         0.0, 'Pa', -1.0e6, 1.0e6,
         'Offset of both pressure transducers.')
@@ -65,11 +66,26 @@ class SensorOptions:
         if not self.pressure_range_low < self.pressure_range_high:
             raise ValueError(f'pressure_range_low ({self.pressure_range_low:g} Pa) must be '
                              f'below pressure_range_high ({self.pressure_range_high:g} Pa)')
+        if self.pressure_noise_fraction and math.isinf(self.full_scale):
+            raise ValueError('pressure_noise_fraction is a fraction of the transducer range, '
+                             'which is unbounded: set pressure_range_low and '
+                             'pressure_range_high, or pressure_noise_fraction 0')
+
+    @property
+    def full_scale(self):
+        """The span a pressure transducer reads [Pa] (inf when unbounded)."""
+        return self.pressure_range_high - self.pressure_range_low
+
+    @property
+    def pressure_noise(self):
+        """Standard deviation of the pressure transducer noise [Pa]."""
+        fraction = self.pressure_noise_fraction
+        return fraction * self.full_scale if fraction else 0.0
 
     @classmethod
     def ideal(cls, seed=1):
         """Return sensors that report the true state and both velocities."""
-        return cls(encoder_resolution=0.0, lvdt_noise=0.0, pressure_noise=0.0,
+        return cls(encoder_resolution=0.0, lvdt_noise=0.0, pressure_noise_fraction=0.0,
                    pressure_range_low=-math.inf, pressure_range_high=math.inf,
                    current_noise=0.0, measure_velocities=True, seed=seed)
 
