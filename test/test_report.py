@@ -16,7 +16,12 @@ from hydro_backstepping.core.monitoring import tracking_error_rate
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.diagnostics import value_text
 from hydro_backstepping.nodes.settings import settings_message
-from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, DIAGNOSTICS, TRIAL_TOPICS
+from hydro_backstepping.nodes.topics import (
+    CUSTOM_DATA_PARAMETERS,
+    CUSTOM_DATA_PARAMETERS_EARLIER,
+    DIAGNOSTICS,
+    TRIAL_TOPICS,
+)
 from hydro_backstepping.tools import report
 from hydro_backstepping.tools.report import (
     TYPESTORE,
@@ -74,7 +79,8 @@ def diagnostics_message(name, values, level=0):
 
 
 def write_trial_bag(path, columns, namespace='', parameters=None, dropped=(),
-                    storage=StoragePlugin.MCAP, extra_topics=False, ambient_pressure=None):
+                    storage=StoragePlugin.MCAP, extra_topics=False, ambient_pressure=None,
+                    parameters_key=CUSTOM_DATA_PARAMETERS):
     """Write a bag of every trial topic as the nodes would publish them, 1 kHz.
 
     ``dropped`` are tick indices missing from cylinder/piston_pressure alone.  With an
@@ -84,7 +90,7 @@ def write_trial_bag(path, columns, namespace='', parameters=None, dropped=(),
     """
     writer = Writer(path, version=9, storage_plugin=storage)
     if parameters is not None:
-        writer.set_custom_data(CUSTOM_DATA_PARAMETERS, parameters)
+        writer.set_custom_data(parameters_key, parameters)
     with writer:
         connections = {t.name: writer.add_connection(t.path(namespace or '/'), t.type,
                                                      typestore=TYPESTORE)
@@ -189,6 +195,14 @@ def test_transient_fit_and_theorem_rate_from_the_stored_parameters(trial, column
     assert convergence['theorem_rate'] == tracking_error_rate(model, gains) == 30.0
     assert results['params_source'] == 'stored in the bag'
     assert not any('converged' in flag for flag in results['flags'])
+
+
+def test_a_bag_recorded_before_the_parameter_file_had_its_own_key_still_gives_it(tmp_path,
+                                                                               columns):
+    text = parameters_text(alpha=30.0)
+    bag = write_trial_bag(tmp_path / 'bag', columns, parameters=text,
+                          parameters_key=CUSTOM_DATA_PARAMETERS_EARLIER)
+    assert read_bag(bag).parameters_text == text
 
 
 def test_flags_name_every_violation_and_nothing_else(trial):

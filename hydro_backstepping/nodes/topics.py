@@ -74,7 +74,10 @@ TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, CONTROLLER_SETTINGS, DIAGNO
 # The trial topics that stream at the loop's rate (the settings come once per change).
 STREAMING_TOPICS = tuple(topic for topic in TRIAL_TOPICS if topic != CONTROLLER_SETTINGS)
 
-CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.core.parameters'  # rosbag2 custom_data key
+# rosbag2 custom_data keys: names of what they hold, not of a module.
+CUSTOM_DATA_PARAMETERS = 'hydro_backstepping.parameter_file'
+# The key of the parameter file in the bags recorded before it had its own name.
+CUSTOM_DATA_PARAMETERS_EARLIER = 'hydro_backstepping.core.parameters'
 # The recorder's count of messages the middleware reported lost, per topic, as JSON.
 CUSTOM_DATA_LOST = 'hydro_backstepping.recorder.lost'
 

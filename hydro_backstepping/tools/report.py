@@ -64,6 +64,7 @@ from hydro_backstepping.nodes.topics import (
     CONTROLLER_STATUS,
     CUSTOM_DATA_LOST,
     CUSTOM_DATA_PARAMETERS,
+    CUSTOM_DATA_PARAMETERS_EARLIER,
     DIAGNOSTICS,
     FORCE_COMMAND,
     PISTON_PRESSURE,
@@ -230,7 +231,9 @@ def read_bag(bag, namespace='/'):
     custom_data = _custom_data(bag)
     lost = custom_data.get(CUSTOM_DATA_LOST)
     return TrialRecord(trial_time(status_received), status, signals, diagnostics, counts,
-                       custom_data.get(CUSTOM_DATA_PARAMETERS), settings,
+                       custom_data.get(CUSTOM_DATA_PARAMETERS,
+                                       custom_data.get(CUSTOM_DATA_PARAMETERS_EARLIER)),
+                       settings,
                        None if lost is None else {
                            wanted[name].name if name in wanted else name: count
                            for name, count in json.loads(lost).items()},
