@@ -14,7 +14,7 @@ the model's feedforward on the same rig.
 import statistics
 
 from benchmarks.report import command_line, print_note, print_table
-from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.sim.envelope import MATCHED, draw_rigs, run_rig
 from hydro_backstepping.tools.engine import add_arguments, evaluate
 

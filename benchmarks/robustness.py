@@ -18,7 +18,7 @@ their default gains, ``pid`` (default feedback, no feedforward), ``pid_feedforwa
 with the model's feedforward, ``PidGains(model_feedforward=True)``), and the extended laws
 ``backstepping_integral``, ``backstepping_adaptive``, ``backstepping_observer`` and
 ``backstepping_predictive`` with their default gains (the predictive law with its estimator,
-``controller.LAW_ESTIMATOR_OPTIONS``); ``<law>_tuned`` runs a law with the knobs of the last
+its record in ``core.laws``); ``<law>_tuned`` runs a law with the knobs of the last
 tuning run.
 
 Tuning (``--tune``; the same method, margins and budget for every law).  Coordinate search in
@@ -54,9 +54,9 @@ import numpy as np
 
 from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.core.backstepping import DEFAULT_ALPHA, BacksteppingGains
-from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS
 from hydro_backstepping.core.estimation import EstimatorOptions
-from hydro_backstepping.core.extensions import EXTENDED_LAWS, ExtensionGains
+from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.laws import EXTENDED_LAWS, REGISTRY
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
@@ -131,7 +131,7 @@ def default_knobs(law):
               'spool_bandwidth': estimator.spool_bandwidth,
               'integral': extension.integral, 'flow_ratio_rate': extension.flow_ratio_rate,
               'proportional': pid.proportional, 'derivative': pid.derivative,
-              **LAW_ESTIMATOR_OPTIONS['backstepping_predictive']}
+              **REGISTRY['backstepping_predictive'].estimator_options}
     if law == 'pid_feedforward':
         values['integral'] = pid.integral
     return {knob: values[knob] for knob in KNOBS[law]}

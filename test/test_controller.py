@@ -10,11 +10,11 @@ from hydro_backstepping.core.controller import (
     FAULT_CONDITION_27,
     FAULT_DOMAIN,
     FAULT_NONE,
-    LAWS,
     ControllerStatus,
     TrackingController,
 )
 from hydro_backstepping.core.estimation import EstimatorOptions, Measurement
+from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.model import ModelState, predicted_state
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains

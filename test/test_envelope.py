@@ -5,7 +5,7 @@ import math
 import pytest
 
 from hydro_backstepping.core.capability import HEADROOM, reference_demand, within_capability
-from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.reference import within_stroke
 from hydro_backstepping.sim.envelope import (
     DEVIATIONS,

@@ -26,7 +26,7 @@ from hydro_backstepping.core.backstepping import (
     spool_step,
 )
 from hydro_backstepping.core.capability import widest_opening
-from hydro_backstepping.core.controller import LAWS, TrackingController
+from hydro_backstepping.core.controller import TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import (
     AdaptedModel,
@@ -36,6 +36,7 @@ from hydro_backstepping.core.extensions import (
     friction_shape,
     initial_estimates,
 )
+from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.model import ModelState, model_vector_field
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains

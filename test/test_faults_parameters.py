@@ -21,9 +21,9 @@ import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingTuning
 from hydro_backstepping.core.control_loop import STALE_PERIODS
-from hydro_backstepping.core.controller import LAWS
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import REFERENCE_KINDS

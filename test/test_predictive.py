@@ -24,7 +24,6 @@ from hydro_backstepping.core.backstepping import (
     model_signals,
     piston_step,
 )
-from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS, LAWS
 from hydro_backstepping.core.estimation import (
     AxisObserver,
     EstimatorOptions,
@@ -39,6 +38,7 @@ from hydro_backstepping.core.extensions import (
     extended_law,
     predictive_law,
 )
+from hydro_backstepping.core.laws import LAWS, REGISTRY
 from hydro_backstepping.core.model import ModelState, model_vector_field, predicted_state
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
@@ -294,7 +294,7 @@ def test_pressure_filter_follows_the_model_of_a_moving_plant():
 
 def test_predictive_law_beats_the_observer_law_on_the_default_plant():
     """Both on the same estimator: what differs is the prediction, and without it they tie."""
-    estimator = EstimatorOptions(**LAW_ESTIMATOR_OPTIONS['backstepping_predictive'])
+    estimator = EstimatorOptions(**REGISTRY['backstepping_predictive'].estimator_options)
 
     def rms(law):
         trajectory = Scenario(law=law, estimator=estimator).run(2.5)

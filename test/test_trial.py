@@ -25,7 +25,7 @@ from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS
+from hydro_backstepping.core.laws import REGISTRY
 from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.nodes.status import decode, status_template
 from hydro_backstepping.nodes.topics import (
@@ -295,7 +295,7 @@ def test_law_override_lands_in_the_controller_section(tmp_path):
 def test_a_law_override_brings_the_estimator_the_law_is_meant_for(tmp_path):
     """Unless the file sets the estimator: then its values stand, nested or dotted."""
     source = SOURCE_ROOT / 'config' / 'default.yaml'
-    wanted = LAW_ESTIMATOR_OPTIONS['backstepping_predictive']
+    wanted = REGISTRY['backstepping_predictive'].estimator_options
     controller = yaml.safe_load(trial_parameters(source, 'backstepping_predictive'))[
         CONTROLLER_NODE]['ros__parameters']
     assert controller['estimator'] == wanted

@@ -4,7 +4,7 @@ import pytest
 import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingTuning
-from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.tools.share import config_file

@@ -4,8 +4,9 @@
 monitoring of Theorem 1's conditions.  The controller node and the offline simulator both drive
 this same object, so what is tuned offline is what runs over DDS.
 
-Laws (``LAWS``): ``backstepping`` (weighted, the default), ``backstepping_paper`` (all weights
-one, as printed), ``pid`` (the baseline), and the extensions of
+Laws (``LAWS``, one record each in :mod:`hydro_backstepping.core.laws`, which the step
+dispatches through): ``backstepping`` (weighted, the default), ``backstepping_paper`` (all
+weights one, as printed), ``pid`` (the baseline), and the extensions of
 :mod:`hydro_backstepping.core.extensions`: ``backstepping_integral`` (integral action in the first
 step), ``backstepping_adaptive`` (that, with online estimates of the flow-gain ratio, the load
 force and a friction force) and ``backstepping_observer`` (the integral and the flow-gain
@@ -43,29 +44,16 @@ from typing import NamedTuple
 
 from hydro_backstepping.core.backstepping import CompiledLaw
 from hydro_backstepping.core.estimation import StateEstimator
-from hydro_backstepping.core.extensions import (
-    EXTENDED_LAWS,
-    OBSERVED_LAWS,
-    ExtensionGains,
-    extended_law,
-    initial_estimates,
-    predictive_law,
+from hydro_backstepping.core.extensions import ExtensionGains, initial_estimates
+from hydro_backstepping.core.laws import (
+    LawInputs,
+    inside_condition_27,
+    law_named,
+    predicted_within,
 )
-from hydro_backstepping.core.model import (
-    ModelDomainError,
-    check_domain,
-    guarded_pressure_span,
-)
+from hydro_backstepping.core.model import ModelDomainError, check_domain
 from hydro_backstepping.core.monitoring import pressure_margin, spool_margin
 from hydro_backstepping.core.pid import PositionPid
-
-LAWS = ('backstepping', 'backstepping_paper', 'pid', *EXTENDED_LAWS)
-# The estimator options a law is meant to run with, where they differ from EstimatorOptions():
-# the predictive law trusts the model, with a Kalman spool observer and the pressures filtered
-# through the model (its figures in docs/paper.md and the robustness benchmark are with these).
-LAW_ESTIMATOR_OPTIONS = {
-    'backstepping_predictive': {'spool_drift_density': 0.03, 'pressure_correction': 0.15},
-}
 
 SPOOL_SATURATION = 0.9  # fraction of z_max beyond which the spool counts as at its stop
 
@@ -107,6 +95,57 @@ class ControllerStatus(NamedTuple):
     fault: float  # FAULT_* code, 0 when the law ran
 
 
+class CommandHistory:
+    """The commands sent, each with the time [s] it acts from, in the clock of the stamps."""
+
+    def __init__(self):
+        self.forget()
+
+    def forget(self):
+        """Start the history over: 0 N since ever."""
+        self._times, self._forces = [-math.inf], [0.0]
+
+    def sent(self, time, force, latest_stamp):
+        """Record that ``force`` [N] acts from ``time`` [s] on.
+
+        What acted only before ``latest_stamp`` [s] (the start of the next interval) is
+        dropped; None keeps all.
+        """
+        times, forces = self._times, self._forces
+        if force == forces[-1]:
+            return  # the same force acts on
+        if time < times[-1]:  # a clock that went back: the newest command is all there is
+            times[:], forces[:] = [-math.inf], forces[-1:]
+        times.append(time)
+        forces.append(force)
+        if latest_stamp is not None:
+            first = bisect_right(times, latest_stamp) - 1
+            if first > 0:
+                del times[:first], forces[:first]
+
+    def segments(self, start, end):
+        """(duration [s], force [N]) of each command that acted within [start, end].
+
+        The first is the command acting at ``start``, also over an empty interval.
+        """
+        times, forces = self._times, self._forces
+        index = bisect_right(times, start) - 1
+        while True:
+            following = times[index + 1] if index + 1 < len(times) else math.inf
+            until = min(following, end)
+            yield until - start, forces[index]
+            if until >= end:
+                return
+            start, index = until, index + 1
+
+    def mean(self, start, end):
+        """Return the mean command [N] over [start, end]: what the estimator takes as held."""
+        segments = list(self.segments(start, end))
+        if len(segments) == 1:  # one command: exactly its value
+            return segments[0][1]
+        return sum(duration * force for duration, force in segments) / (end - start)
+
+
 class TrackingController:
     """Reference, state estimation, control law and monitoring for one cylinder.
 
@@ -115,7 +154,7 @@ class TrackingController:
     model : ModelParameters
         The controller's model of the plant.
     law : str
-        One of ``LAWS``.
+        One of ``LAWS`` (:mod:`hydro_backstepping.core.laws`).
     backstepping_gains : BacksteppingGains
     pid_gains : PidGains
     reference
@@ -125,15 +164,18 @@ class TrackingController:
         Control period T [s].
     extension_gains : ExtensionGains, optional
         Gains of the extended laws; the defaults if not given.
+
+    Attributes
+    ----------
+    reference_time : float
+        Reference time [s] of the latest step, 0 before the clock starts.
     """
 
     def __init__(self, model, law, backstepping_gains, pid_gains, reference,
                  estimator_options, period, extension_gains=None):
-        if law not in LAWS:
-            raise ValueError(f'unknown law {law!r}; valid laws are: {", ".join(LAWS)}')
+        self._law = law_named(law)
         self.model = model
         self.period = period
-        self._law = law
         self._backstepping_gains = backstepping_gains
         self._reference = reference
         self._reseed = False  # the next step seeds the estimator from its measurement
@@ -142,8 +184,8 @@ class TrackingController:
             lambda *arguments: self._compiled_law.predicted_state(*arguments))
         self._pid = PositionPid(model, pid_gains, period)
         self._start_time = None
-        self._reference_time = 0.0
-        self._forget_commands()
+        self.reference_time = 0.0
+        self._commands = CommandHistory()
         self._last_stamp = None  # of the measurement of the latest step [s]
         self._last_state = None
         self._use_gains_of_law()
@@ -153,13 +195,13 @@ class TrackingController:
     def _use_gains_of_law(self):
         """Set the gains the law evaluates with (the paper form drops every weight to one)."""
         gains = self._backstepping_gains
-        self._law_gains = gains.paper_form() if self._law == 'backstepping_paper' else gains
+        self._law_gains = gains.paper_form() if self._law.paper_form else gains
         self._compiled_law = CompiledLaw(self.model, self._law_gains)
 
     @property
     def law(self):
         """Name of the law in use."""
-        return self._law
+        return self._law.name
 
     @property
     def reference(self):
@@ -170,16 +212,6 @@ class TrackingController:
     def estimates(self):
         """Memory of the extended laws (Estimates: integral of e, FL-hat, theta-hat, Fc-hat)."""
         return self._estimates
-
-    @property
-    def reference_time(self):
-        """Reference time [s] of the latest step, 0 before the clock starts."""
-        return self._reference_time
-
-    @property
-    def started(self):
-        """Whether the reference clock runs."""
-        return self._start_time is not None
 
     def restart(self, clock_step=0.0):
         """Forget the estimator and integrator state; the reference clock runs on.
@@ -195,7 +227,7 @@ class TrackingController:
             self._start_time += clock_step
         self._reseed = True
         if clock_step:
-            self._forget_commands()
+            self._commands.forget()
         self._pid.reset()
         self._estimates = initial_estimates(self.model)
 
@@ -204,101 +236,17 @@ class TrackingController:
 
         ``time`` is in the clock of the measurements' stamps.
         """
-        self._sent(time, 0.0)
-
-    def _forget_commands(self):
-        """Start the history of the commands over: 0 N since ever."""
-        self._command_times, self._command_forces = [-math.inf], [0.0]
-
-    def _sent(self, time, force):
-        """Record that ``force`` [N] acts from ``time`` [s] (the stamps' clock) on."""
-        times, forces = self._command_times, self._command_forces
-        if force == forces[-1]:
-            return  # the same force acts on
-        if time < times[-1]:  # a clock that went back: the newest command is all there is
-            times[:], forces[:] = [-math.inf], forces[-1:]
-        times.append(time)
-        forces.append(force)
-        # The next interval starts at the latest stamp: drop what acted only before it.
-        if self._last_stamp is not None:
-            first = bisect_right(times, self._last_stamp) - 1
-            if first > 0:
-                del times[:first], forces[:first]
-
-    def _segments(self, start, end):
-        """(duration [s], force [N]) of each command that acted within [start, end].
-
-        The first is the command acting at ``start``, also over an empty interval.
-        """
-        times, forces = self._command_times, self._command_forces
-        index = bisect_right(times, start) - 1
-        while True:
-            following = times[index + 1] if index + 1 < len(times) else math.inf
-            until = min(following, end)
-            yield until - start, forces[index]
-            if until >= end:
-                return
-            start, index = until, index + 1
-
-    def _held_force(self, start, end):
-        """Return the mean command [N] over [start, end]: what the estimator takes as held."""
-        segments = list(self._segments(start, end))
-        if len(segments) == 1:  # one command: exactly its value
-            return segments[0][1]
-        return sum(duration * force for duration, force in segments) / (end - start)
-
-    def _carried(self, state, start, lead):
-        """``state`` at ``start`` [s] carried over ``lead`` [s] under the commands sent.
-
-        Along the model's vector field, each command held while it acted; None where the state
-        leaves the model's domain or the span of (27) on the way.
-        """
-        def carry(state):
-            for duration, force in self._segments(start, start + lead):
-                state = self._compiled_law.predicted_state(state, force, duration)
-            return state
-
-        return self._predicted(carry, state)
-
-    def _predicted(self, predict, state):
-        """``predict(state)``, or None where that leaves the model's domain or (27)."""
-        try:
-            ahead = predict(state)
-            check_domain(self.model, ahead)
-        except (ModelDomainError, ValueError, ZeroDivisionError, OverflowError):
-            return None
-        return ahead if self._inside_condition_27(ahead) is ahead else None
-
-    def _inside_condition_27(self, state):
-        """Return ``state``, or a copy with its pressures moved PRESSURE_GUARD inside (27)."""
-        low, high = guarded_pressure_span(self.model)
-        piston_pressure, rod_pressure = state.piston_pressure, state.rod_pressure
-        if low <= piston_pressure <= high and low <= rod_pressure <= high:
-            return state
-        return state._replace(piston_pressure=min(max(piston_pressure, low), high),
-                              rod_pressure=min(max(rod_pressure, low), high))
-
-    def _refuse(self, now, fault, lead):
-        """Command 0 N without touching the estimator; report the last good estimate."""
-        self._sent(now + lead, 0.0)
-        elapsed = 0.0 if self._start_time is None else now - self._start_time
-        self._reference_time = elapsed
-        reference = self._reference.sample(elapsed)
-        x, v, w = (0.0, 0.0, 0.0) if self._last_state is None else (
-            self._last_state[0], self._last_state[1], self._last_state[5])
-        return ControllerStatus(elapsed, reference[0], reference[1], reference[2], x, v, w,
-                                reference[0] - x, *(0.0,) * 8, 0.0, 0.0, float(fault))
+        self._commands.sent(time, 0.0, self._last_stamp)
 
     def configure(self, law=None, backstepping_gains=None, pid_gains=None, reference=None,
                   extension_gains=None):
         """Swap the law, gains or reference whole; a running loop never sees half a change."""
         if law is not None:
-            if law not in LAWS:
-                raise ValueError(f'unknown law {law!r}; valid laws are: {", ".join(LAWS)}')
-            if law != self._law:
+            record = law_named(law)
+            if record is not self._law:
                 self._pid.reset()
                 self._estimates = initial_estimates(self.model)
-            self._law = law
+            self._law = record
         if extension_gains is not None:
             self._extension_gains = extension_gains
         if backstepping_gains is not None:
@@ -309,82 +257,45 @@ class TrackingController:
         if reference is not None:
             self._reference = reference
 
-    def _observed(self, estimates):
-        """Return the estimates with FL-hat = FL - mL d-hat from the piston observer."""
-        if self._law not in OBSERVED_LAWS:
-            return estimates
-        model = self.model
-        return estimates._replace(load_force=model.load_force - model.load_mass
-                                  * self._estimator.disturbances[0])
+    def _refuse(self, now, fault, lead):
+        """Command 0 N without touching the estimator; report the last good estimate."""
+        self._commands.sent(now + lead, 0.0, self._last_stamp)
+        elapsed = 0.0 if self._start_time is None else now - self._start_time
+        self.reference_time = elapsed
+        reference = self._reference.sample(elapsed)
+        x, v, w = (0.0, 0.0, 0.0) if self._last_state is None else (
+            self._last_state[0], self._last_state[1], self._last_state[5])
+        return ControllerStatus(elapsed, reference[0], reference[1], reference[2], x, v, w,
+                                reference[0] - x, *(0.0,) * 8, 0.0, 0.0, float(fault))
 
-    def _prediction(self, estimates, state, horizon, command=None):
-        """Return the state at t_k + Delta for the predictive law, None outside the domain.
+    def _estimate(self, now, measurement, periods):
+        """Update the estimator with ``measurement``; return the state and the reference time.
 
-        The state is carried over ``horizon`` (Delta) along the model adapted by
-        ``estimates`` (theta-hat, FL-hat) under the applied force the spool observer estimates
-        or, given the ``command`` u [N] of a first pass, under the mean over Delta of the force
-        u gives through the current lag.
+        The first step, and the first after a restart, seeds the estimator from it.
         """
-        force = self._estimator.spool.applied_force
-        if command is not None:
-            limit = self.model.solenoid_force_limit
-            command = min(max(command, -limit), limit)
-            lag = self._estimator.options.current_time_constant
-            force = command + ((force - command) * lag / horizon * -math.expm1(-horizon / lag)
-                               if lag > 0.0 else 0.0)
-        return self._predicted(
-            lambda state: self._compiled_law.adapted_prediction(
-                state, force, horizon, estimates.flow_ratio, estimates.load_force), state)
+        if self._start_time is None:
+            self._start_time = now
+            self._reseed = True
+        interval_start = self._last_stamp
+        if self._reseed:
+            self._reseed = False
+            self._last_state = self._estimator.reset(measurement)
+            self._pid.reset()
+            periods = 1  # from the seed, which is this measurement
+            interval_start = now - self.period
+        elapsed = self.reference_time = now - self._start_time
+        held = self._commands.mean(interval_start, now)
+        self._last_stamp = now
+        state = self._last_state = self._estimator.update(measurement, held, periods)
+        return state, elapsed
 
-    def _predictive_step(self, state, reference, elapsed):
-        """Evaluate the predictive law, predicting ``prediction_passes`` times.
-
-        Delta = T/2 + prediction_lead; the adapted model and the reference at t_k + Delta are
-        the same for every pass.
-        """
-        model, gains, extension = self.model, self._law_gains, self._extension_gains
-        estimates = self._observed(self._estimates)
-        horizon = 0.5 * self.period + extension.prediction_lead
-        reference_ahead = self._reference.sample(elapsed + horizon)
-        compiled = self._compiled_law
-
-        def predicted(command=None):
-            ahead = self._prediction(estimates, state, horizon, command)
-            return None if ahead is None else (ahead, reference_ahead, horizon)
-
-        prediction = predicted()
-        errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
-                                       estimates, compiled)
-        for _ in range(extension.prediction_passes - 1):
-            again = prediction and predicted(errors.force)
-            if again is None:
-                break
-            prediction = again
-            errors, rates = predictive_law(model, gains, extension, state, reference,
-                                           prediction, estimates, compiled)
-        return errors, rates
-
-    def _advance_estimates(self, rates, law_force, limit):
-        """One forward-Euler period of the extended laws' memory, with clamping anti-windup."""
-        period, estimates = self.period, self._estimates
-        deepens = ((law_force > limit and rates.error_integral > 0.0)
-                   or (law_force < -limit and rates.error_integral < 0.0))
-        integral = estimates.error_integral + (0.0 if deepens else period * rates.error_integral)
-        extension, model = self._extension_gains, self.model
-        bound = extension.load_force_bound
-        load_force = min(max(estimates.load_force + period * rates.load_force,
-                             model.load_force - bound), model.load_force + bound)
-        # theta-hat holds while the command or the spool is at its limit: there the gradient
-        # would read the force the stops withhold as a flow gain too small.
-        saturated = (abs(law_force) > limit or abs(self._last_state[4])
-                     > SPOOL_SATURATION * model.spool_travel_limit)
-        flow_ratio = estimates.flow_ratio if saturated else min(max(
-            estimates.flow_ratio + period * rates.flow_ratio, extension.flow_ratio_min),
-            extension.flow_ratio_max)
-        friction = min(max(estimates.friction + period * rates.friction, 0.0),
-                       extension.friction_bound)
-        self._estimates = estimates._replace(error_integral=integral, load_force=load_force,
-                                             flow_ratio=flow_ratio, friction=friction)
+    def _law_inputs(self):
+        estimates, model = self._estimates, self.model
+        if self._law.observed:  # FL-hat = FL - mL d-hat from the piston observer
+            estimates = estimates._replace(load_force=model.load_force - model.load_mass
+                                           * self._estimator.disturbances[0])
+        return LawInputs(model, self._law_gains, self._extension_gains, estimates,
+                         self._compiled_law, self._estimator, self._reference, self.period)
 
     def step(self, now, measurement, periods=1, lead=0.0):
         """Compute the force command for a measurement taken at time ``now`` [s] (its stamp).
@@ -405,48 +316,27 @@ class TrackingController:
         for value in measurement:
             if value is not None and not math.isfinite(value):
                 return self._refuse(now, FAULT_BAD_MEASUREMENT, lead)
-        if self._start_time is None:
-            self._start_time = now
-            self._reseed = True
-        interval_start = self._last_stamp
-        if self._reseed:
-            self._reseed = False
-            self._last_state = self._estimator.reset(measurement)
-            self._pid.reset()
-            periods = 1  # from the seed, which is this measurement
-            interval_start = now - self.period
-        elapsed = self._reference_time = now - self._start_time
+        state, elapsed = self._estimate(now, measurement, periods)
         reference = self._reference.sample(elapsed)
-        held = self._held_force(interval_start, now)
-        self._last_stamp = now
-        state = self._estimator.update(measurement, held, periods)
-        self._last_state = state
-        model = self.model
-        law_state = self._inside_condition_27(state)
+        model, law = self.model, self._law
+        law_state = inside_condition_27(model, state)
         fault = FAULT_NONE if law_state is state else FAULT_CONDITION_27
         acting_state, law_time, law_reference = state, elapsed, reference
         if lead > 0.0:
-            ahead = self._carried(law_state, now, lead)
+            ahead = carried(model, self._compiled_law, self._commands, law_state, now,
+                            lead)
             if ahead is not None:
                 acting_state = law_state = ahead
                 law_time = elapsed + lead
                 law_reference = self._reference.sample(law_time)
-        extended = self._law in EXTENDED_LAWS
         try:
             check_domain(model, law_state)
-            if self._law == 'backstepping_predictive':
-                errors, rates = self._predictive_step(law_state, law_reference, law_time)
-            elif extended:
-                errors, rates = extended_law(
-                    model, self._law_gains, self._extension_gains, law_state, law_reference,
-                    self._observed(self._estimates), self._law, self._compiled_law)
-            else:
-                errors = self._compiled_law(law_state, law_reference)
+            errors, rates = law.evaluate(self._law_inputs(), law_state, law_reference, law_time)
             if not errors.zeta > 0.0:
                 fault = FAULT_ZETA
         except ModelDomainError:
             fault, errors = FAULT_DOMAIN, None
-        if self._law == 'pid':
+        if law.positions_only:
             # The baseline needs positions only; the model's domain matters to monitoring.
             fault = FAULT_NONE
             law_force = self._pid.update(acting_state, law_reference)
@@ -458,17 +348,58 @@ class TrackingController:
             fault, law_force = FAULT_NON_FINITE, 0.0
         limit = model.solenoid_force_limit
         force = min(max(law_force, -limit), limit)
-        self._sent(now + lead, force)
-        if extended and fault not in REFUSING_FAULTS:
-            self._advance_estimates(rates, law_force, limit)
-        if errors is None:
-            r = eta_f = eta_z = eta_1 = zeta = lyapunov = 0.0
-        else:
-            r, eta_f, eta_z, eta_1, zeta, lyapunov = errors[2:]
-        x, v, piston_pressure, rod_pressure, z, w = state
-        return ControllerStatus(
-            elapsed, reference[0], reference[1], reference[2], x, v, w, reference[0] - x,
-            r, eta_f, eta_z, eta_1, lyapunov, zeta,
-            pressure_margin(model, piston_pressure, rod_pressure), spool_margin(model, z),
-            law_force, force, float(fault))
+        self._commands.sent(now + lead, force, self._last_stamp)
+        if law.extended and fault not in REFUSING_FAULTS:
+            self._estimates = advanced_estimates(
+                model, self._extension_gains, self._estimates, rates, law_force,
+                self._last_state[4], self.period)
+        return _status(model, elapsed, reference, state, errors, law_force, force, fault)
 
+def carried(model, compiled, commands, state, start, lead):
+    """``state`` at ``start`` [s] carried over ``lead`` [s] under the ``commands`` sent.
+
+    Along the model's vector field (``compiled``'s prediction), each command held while it
+    acted; None where the state leaves the model's domain or the span of (27) on the way.
+    """
+    def carry(state):
+        for duration, force in commands.segments(start, start + lead):
+            state = compiled.predicted_state(state, force, duration)
+        return state
+
+    return predicted_within(model, carry, state)
+
+
+def _status(model, elapsed, reference, state, errors, law_force, force, fault):
+    """Return the ControllerStatus of a step (``errors`` None: outside the law's domain)."""
+    if errors is None:
+        r = eta_f = eta_z = eta_1 = zeta = lyapunov = 0.0
+    else:
+        r, eta_f, eta_z, eta_1, zeta, lyapunov = errors[2:]
+    x, v, piston_pressure, rod_pressure, z, w = state
+    return ControllerStatus(
+        elapsed, reference[0], reference[1], reference[2], x, v, w, reference[0] - x,
+        r, eta_f, eta_z, eta_1, lyapunov, zeta,
+        pressure_margin(model, piston_pressure, rod_pressure), spool_margin(model, z),
+        law_force, force, float(fault))
+
+
+def advanced_estimates(model, extension, estimates, rates, law_force, spool_position, period):
+    """One forward-Euler period of the extended laws' memory, with clamping anti-windup."""
+    limit = model.solenoid_force_limit
+    deepens = ((law_force > limit and rates.error_integral > 0.0)
+               or (law_force < -limit and rates.error_integral < 0.0))
+    integral = estimates.error_integral + (0.0 if deepens else period * rates.error_integral)
+    bound = extension.load_force_bound
+    load_force = min(max(estimates.load_force + period * rates.load_force,
+                         model.load_force - bound), model.load_force + bound)
+    # theta-hat holds while the command or the spool is at its limit: there the gradient
+    # would read the force the stops withhold as a flow gain too small.
+    saturated = (abs(law_force) > limit
+                 or abs(spool_position) > SPOOL_SATURATION * model.spool_travel_limit)
+    flow_ratio = estimates.flow_ratio if saturated else min(max(
+        estimates.flow_ratio + period * rates.flow_ratio, extension.flow_ratio_min),
+        extension.flow_ratio_max)
+    friction = min(max(estimates.friction + period * rates.friction, 0.0),
+                   extension.friction_bound)
+    return estimates._replace(error_integral=integral, load_force=load_force,
+                              flow_ratio=flow_ratio, friction=friction)

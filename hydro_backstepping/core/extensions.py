@@ -108,9 +108,6 @@ PASS_LIMIT = 1.0  # [rad] of the spool's mode over T/2 below which the predictio
 
 NO_COMPENSATION = (0.0, 0.0, 0.0, 0.0)  # no known force beyond N (10), piston_step
 
-EXTENDED_LAWS = ('backstepping_integral', 'backstepping_adaptive', 'backstepping_observer',
-                 'backstepping_predictive')
-OBSERVED_LAWS = ('backstepping_observer', 'backstepping_predictive')  # FL-hat from d-hat
 
 
 @dataclass(frozen=True)
@@ -301,7 +298,7 @@ def extended_law(model, gains, extension, state, reference, estimates, law, eval
     estimates : Estimates
         For ``backstepping_observer`` the caller puts the observer's load force in.
     law : str
-        One of ``EXTENDED_LAWS``.
+        ``backstepping_integral``, ``backstepping_adaptive`` or ``backstepping_observer``.
     evaluator : CompiledLaw or PlainLaw, optional
         What evaluates the law on the adapted model (default: ``PlainLaw(model, gains)``).
 

@@ -20,9 +20,10 @@ from hydro_backstepping.core.control_loop import (
     STALE_PERIODS,
     ControlLoop,
 )
-from hydro_backstepping.core.controller import LAWS, TrackingController
+from hydro_backstepping.core.controller import TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import (
     REFERENCE_KINDS,

@@ -27,13 +27,10 @@ from hydro_backstepping.core.control_loop import (
     control_ratio,
     seconds,
 )
-from hydro_backstepping.core.controller import (
-    LAW_ESTIMATOR_OPTIONS,
-    ControllerStatus,
-    TrackingController,
-)
+from hydro_backstepping.core.controller import ControllerStatus, TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.laws import law_named
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Sine
@@ -244,7 +241,7 @@ class Scenario:
 
     def estimator_options(self):
         """Return the estimator's options: ``estimator``, else the law's own."""
-        return self.estimator or EstimatorOptions(**LAW_ESTIMATOR_OPTIONS.get(self.law, {}))
+        return self.estimator or EstimatorOptions(**law_named(self.law).estimator_options)
 
     def problems(self):
         """Return a line for each thing the rig cannot do as configured (``rig_problems``)."""

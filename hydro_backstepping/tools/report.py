@@ -46,6 +46,7 @@ import yaml
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.capability import rig_problems
 from hydro_backstepping.core.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
+from hydro_backstepping.core.laws import REGISTRY
 from hydro_backstepping.core.monitoring import (
     convergence_rate,
     tracking_error_bound,
@@ -80,7 +81,6 @@ matplotlib.use('Agg')
 from matplotlib import pyplot  # noqa: E402  (after choosing the file-only backend)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-BACKSTEPPING_LAWS = ('backstepping', 'backstepping_paper')
 STATUS_FIELDS_USED = (
     'time', 'reference_position', 'estimated_position', 'tracking_error', 'lyapunov', 'zeta',
     'pressure_margin', 'spool_margin', 'law_force', 'force', 'fault', 'period', 'compute_time',
@@ -284,7 +284,7 @@ def settings_from_values(controller, source, parameters_text=''):
     groups = controller_groups(model, period)
     # The node's route: its parameter group gives the tuning, the tuning the gains.
     gains = groups.backstepping.checked(groups.backstepping.values(controller)).gains(model)
-    if law == 'backstepping_paper':
+    if REGISTRY[law].paper_form:
         gains = gains.paper_form()
     try:
         reference = groups.reference.checked(groups.reference.values(controller))
@@ -388,7 +388,7 @@ def analyse(record, settings, duration=None):
     fit = analysis.fit_decay_rate(time, error)
     convergence = {'fitted_rate': fit.rate if fit else None,
                    'fit': fit._asdict() if fit else None}
-    if settings.law in BACKSTEPPING_LAWS:
+    if REGISTRY[settings.law].theorem_1:
         theorem_rate = tracking_error_rate(model, gains)
         bound = tracking_error_bound(model, gains, error[0], status['lyapunov'][0],
                                      time - time[0])

@@ -44,7 +44,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS, LAWS
+from hydro_backstepping.core.laws import LAWS, REGISTRY
 from hydro_backstepping.nodes.diagnostics import decode_values, status_node
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_context
 from hydro_backstepping.nodes.lockstep_clock import END_MESSAGE
@@ -176,7 +176,8 @@ def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=No
     """Return the parameter file text the nodes run with: ``params_file``, overrides applied.
 
     ``law`` goes into the controller's section, with the estimator options the law is meant
-    to run with (``LAW_ESTIMATOR_OPTIONS``) where the file sets none of its own;
+    to run with (its record's in :mod:`~hydro_backstepping.core.laws`) where the file sets
+    none of its own;
     ``time_mode`` goes into the shared section (``/**``), ``realtime_priority`` into both
     nodes' (``realtime.priority``), ``lockstep_duration`` into the plant's (where the trial
     ends in lockstep).  InputError when the file is not a parameter file.
@@ -192,7 +193,7 @@ def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=No
     if law is not None:
         controller = section(CONTROLLER_NODE)
         controller['law'] = law
-        for name, value in LAW_ESTIMATOR_OPTIONS.get(law, {}).items():
+        for name, value in REGISTRY[law].estimator_options.items():
             if f'estimator.{name}' not in controller:
                 controller.setdefault('estimator', {}).setdefault(name, value)
     if time_mode is not None:

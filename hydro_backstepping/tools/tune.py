@@ -38,8 +38,7 @@ import warnings
 import numpy as np
 import yaml
 
-from hydro_backstepping.core.controller import LAWS
-from hydro_backstepping.core.extensions import EXTENDED_LAWS
+from hydro_backstepping.core.laws import LAWS, REGISTRY
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes.controller_parameters import controller_groups
@@ -52,7 +51,7 @@ from hydro_backstepping.tools.twin import build_twin, node_parameters
 
 # The controller's parameter groups each law reads its gains from.
 LAW_GROUPS = {law: ('pid',) if law == 'pid' else
-              ('backstepping', 'extension') if law in EXTENDED_LAWS else ('backstepping',)
+              ('backstepping', 'extension') if REGISTRY[law].extended else ('backstepping',)
               for law in LAWS}
 # The plants a tuned law must stay stable on: flow-gain factors and extra periods of delay.
 MARGINS = {'flow gains x0.5': (0.5, 0), 'flow gains x2': (2.0, 0),

@@ -1,0 +1,153 @@
+"""The control laws, one record each, which the controller dispatches through.
+
+:class:`~hydro_backstepping.core.controller.TrackingController` evaluates a law through its
+record; the report, the trial and the tuner read what it needs from there too.
+
+A record names the law, says how to evaluate it and what it needs: the paper's unit weights,
+the memory and ``extension.*`` gains of the extended laws, the load force from the piston
+observer, whether Theorem 1's rate and bound apply, whether the force comes from positions
+alone (the PID; the backstepping errors are then evaluated for monitoring only), and the
+estimator options it is meant to run with.  Adding a law is a record here and its evaluation
+(docs/laws.md shows one).
+
+An evaluation takes a :class:`LawInputs` and the state, reference and reference time the law
+runs at, and returns (BacksteppingOutput, Estimates of the rates of its memory, or None).
+"""
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+import math
+from typing import NamedTuple
+
+from hydro_backstepping.core.extensions import extended_law, predictive_law
+from hydro_backstepping.core.model import ModelDomainError, check_domain, guarded_pressure_span
+
+
+class LawInputs(NamedTuple):
+    """What a law's evaluation reads of the controller at one step."""
+
+    model: object  # ModelParameters
+    gains: object  # BacksteppingGains the law evaluates with
+    extension: object  # ExtensionGains
+    estimates: object  # Estimates, FL-hat from the observer where the law says so
+    compiled: object  # CompiledLaw of model and gains
+    estimator: object  # StateEstimator
+    reference: object  # x_d(t)
+    period: float  # [s]
+
+
+@dataclass(frozen=True)
+class Law:
+    """One control law and what it needs."""
+
+    name: str
+    evaluate: Callable
+    paper_form: bool = False  # evaluated with every weight one, as printed
+    extended: bool = False  # memory (Estimates) and the extension.* gains
+    observed: bool = False  # FL-hat = FL - mL d-hat from the piston observer
+    theorem_1: bool = False  # Theorem 1's rate and bound apply
+    positions_only: bool = False  # the force comes from positions; errors for monitoring
+    estimator_options: dict = field(default_factory=dict)  # EstimatorOptions fields
+
+
+def inside_condition_27(model, state):
+    """Return ``state``, or a copy with its pressures moved PRESSURE_GUARD inside (27)."""
+    low, high = guarded_pressure_span(model)
+    piston_pressure, rod_pressure = state.piston_pressure, state.rod_pressure
+    if low <= piston_pressure <= high and low <= rod_pressure <= high:
+        return state
+    return state._replace(piston_pressure=min(max(piston_pressure, low), high),
+                          rod_pressure=min(max(rod_pressure, low), high))
+
+
+def predicted_within(model, predict, state):
+    """``predict(state)``, or None where that leaves the model's domain or (27)."""
+    try:
+        ahead = predict(state)
+        check_domain(model, ahead)
+    except (ModelDomainError, ValueError, ZeroDivisionError, OverflowError):
+        return None
+    return ahead if inside_condition_27(model, ahead) is ahead else None
+
+
+def _backstepping(inputs, state, reference, time):
+    return inputs.compiled(state, reference), None
+
+
+def _extended(name):
+    def evaluate(inputs, state, reference, time):
+        return extended_law(inputs.model, inputs.gains, inputs.extension, state, reference,
+                            inputs.estimates, name, inputs.compiled)
+    return evaluate
+
+
+def _prediction(inputs, state, horizon, command=None):
+    """Return the state at t_k + Delta for the predictive law, None outside the domain.
+
+    The state is carried over ``horizon`` (Delta) along the model adapted by the estimates
+    (theta-hat, FL-hat) under the applied force the spool observer estimates or, given the
+    ``command`` u [N] of a first pass, under the mean over Delta of the force u gives through
+    the current lag.
+    """
+    model, estimates, estimator = inputs.model, inputs.estimates, inputs.estimator
+    force = estimator.spool.applied_force
+    if command is not None:
+        limit = model.solenoid_force_limit
+        command = min(max(command, -limit), limit)
+        lag = estimator.options.current_time_constant
+        force = command + ((force - command) * lag / horizon * -math.expm1(-horizon / lag)
+                           if lag > 0.0 else 0.0)
+    return predicted_within(model, lambda state: inputs.compiled.adapted_prediction(
+        state, force, horizon, estimates.flow_ratio, estimates.load_force), state)
+
+
+def _predictive(inputs, state, reference, time):
+    """Evaluate the predictive law, predicting ``prediction_passes`` times.
+
+    Delta = T/2 + prediction_lead; the adapted model and the reference at t_k + Delta are the
+    same for every pass.
+    """
+    model, gains, extension = inputs.model, inputs.gains, inputs.extension
+    horizon = 0.5 * inputs.period + extension.prediction_lead
+    reference_ahead = inputs.reference.sample(time + horizon)
+
+    def predicted(command=None):
+        ahead = _prediction(inputs, state, horizon, command)
+        return None if ahead is None else (ahead, reference_ahead, horizon)
+
+    prediction = predicted()
+    errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
+                                   inputs.estimates, inputs.compiled)
+    for _ in range(extension.prediction_passes - 1):
+        again = prediction and predicted(errors.force)
+        if again is None:
+            break
+        prediction = again
+        errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
+                                       inputs.estimates, inputs.compiled)
+    return errors, rates
+
+
+REGISTRY = {law.name: law for law in (
+    Law('backstepping', _backstepping, theorem_1=True),
+    Law('backstepping_paper', _backstepping, paper_form=True, theorem_1=True),
+    Law('pid', _backstepping, positions_only=True),
+    Law('backstepping_integral', _extended('backstepping_integral'), extended=True),
+    Law('backstepping_adaptive', _extended('backstepping_adaptive'), extended=True),
+    Law('backstepping_observer', _extended('backstepping_observer'), extended=True,
+        observed=True),
+    # It trusts the model: a Kalman spool observer and the pressures filtered through the
+    # model (its figures in docs/paper.md and the robustness benchmark are with these).
+    Law('backstepping_predictive', _predictive, extended=True, observed=True,
+        estimator_options={'spool_drift_density': 0.03, 'pressure_correction': 0.15}),
+)}
+LAWS = tuple(REGISTRY)
+EXTENDED_LAWS = tuple(name for name, law in REGISTRY.items() if law.extended)
+
+
+def law_named(name):
+    """Return the Law called ``name``; a ValueError names the valid ones."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise ValueError(f'unknown law {name!r}; valid laws are: {", ".join(LAWS)}') from None
