@@ -378,29 +378,53 @@ def analyse(record, settings, duration=None):
         JSON-ready: ``tracking`` [m], ``convergence`` [1/s], ``conditions``, ``timing`` [s],
         ``messages``, ``plant`` and ``controller`` counters, and ``flags``.
     """
-    status, model, gains = record.status, settings.model, settings.gains
-    time, error = record.time, status['tracking_error']
+    status, time, error = record.status, record.time, record.status['tracking_error']
     flags = []
     settled_after = analysis.transient_end(time, error)
     tracking = dict(analysis.tracking_metrics(time, error, settled_after),
                     transient_end=settled_after, duration=float(time[-1] - time[0]))
+    convergence = _convergence(record, settings, flags)
+    conditions = _conditions(status, flags)
+    flags.extend(f'beyond the rig: {problem}' for problem in settings.rig_problems())
+    timing = analysis.loop_timing(status['period'][1:], status['compute_time'],
+                                  status['sensor_latency'], settings.control_period)
+    if timing['missed_periods']:
+        flags.append(f'{timing["missed_periods"]} control periods missed (longer than 1.5 x '
+                     f'{1e3 * settings.control_period:g} ms)')
+    messages, ticks = _messages(record, settings, duration, flags)
+    counters = _node_counters(record, flags)
+    return _finite({
+        'law': settings.law, 'params_source': settings.source,
+        'tracking': tracking, 'convergence': convergence, 'conditions': conditions,
+        'timing': timing, 'messages': messages, 'ticks': ticks, 'recorder_lost': record.lost,
+        'plant': counters[PLANT_NODE],
+        'controller': counters[CONTROLLER_NODE],
+        'flags': flags})
 
+
+def _convergence(record, settings, flags):
+    """Return the decay rate of |e|, and Theorem 1's rate and bound for a law it is about."""
+    status, model, gains = record.status, settings.model, settings.gains
+    time, error = record.time, status['tracking_error']
     fit = analysis.fit_decay_rate(time, error)
     convergence = {'fitted_rate': fit.rate if fit else None,
                    'fit': fit._asdict() if fit else None}
-    if REGISTRY[settings.law].theorem_1:
-        theorem_rate = tracking_error_rate(model, gains)
-        bound = tracking_error_bound(model, gains, error[0], status['lyapunov'][0],
-                                     time - time[0])
-        convergence.update(
-            theorem_rate=theorem_rate, alpha=gains.alpha, mu=convergence_rate(model, gains),
-            bound_exceeded_fraction=float(np.mean(np.abs(error) > bound)))
-        if fit and fit.rate < theorem_rate:
-            flags.append(f'|e| converged at {fit.rate:.3g}/s, slower than the {theorem_rate:.3g}'
-                         f'/s Theorem 1 predicts')
-    else:
-        convergence['theorem_rate'] = None  # Theorem 1 is about the backstepping law
+    if not REGISTRY[settings.law].theorem_1:
+        convergence['theorem_rate'] = None
+        return convergence
+    theorem_rate = tracking_error_rate(model, gains)
+    bound = tracking_error_bound(model, gains, error[0], status['lyapunov'][0], time - time[0])
+    convergence.update(
+        theorem_rate=theorem_rate, alpha=gains.alpha, mu=convergence_rate(model, gains),
+        bound_exceeded_fraction=float(np.mean(np.abs(error) > bound)))
+    if fit and fit.rate < theorem_rate:
+        flags.append(f'|e| converged at {fit.rate:.3g}/s, slower than the {theorem_rate:.3g}'
+                     f'/s Theorem 1 predicts')
+    return convergence
 
+
+def _conditions(status, flags):
+    """Return the margins of (27), (49), (59), the force limit and the faults over the steps."""
     faults = {FAULT_NAMES[code]: int(np.count_nonzero(status['fault'] == code))
               for code in FAULT_NAMES if code and np.any(status['fault'] == code)}
     # A step refused for a bad measurement reports no margins; one whose state left the model
@@ -431,14 +455,11 @@ def analyse(record, settings, duration=None):
                      f'{100 * conditions["force_limited_fraction"]:.3g} % of the steps: the '
                      f'reference or the load asks more than the valve can deliver')
     flags.extend(f'controller fault on {count} steps: {name}' for name, count in faults.items())
-    flags.extend(f'beyond the rig: {problem}' for problem in settings.rig_problems())
+    return conditions
 
-    timing = analysis.loop_timing(status['period'][1:], status['compute_time'],
-                                  status['sensor_latency'], settings.control_period)
-    if timing['missed_periods']:
-        flags.append(f'{timing["missed_periods"]} control periods missed (longer than 1.5 x '
-                     f'{1e3 * settings.control_period:g} ms)')
 
+def _messages(record, settings, duration, flags):
+    """Return the messages per topic and the ticks; flag what is missing or was lost."""
     messages = {name: {'count': count} for name, count in record.counts.items()}
     # Bags from before the settings topic have none: the parameter file stands in for it.
     flags.extend(f'no messages on {name}' for name, count in record.counts.items()
@@ -451,7 +472,6 @@ def analyse(record, settings, duration=None):
             if unmatched:
                 flags.append(f'{name}: {unmatched} plant ticks recorded on other sensor topics '
                              f'are missing')
-
     ticks = tick_accounting(stamped, settings, duration)
     if settings.time_mode == LOCKSTEP and ticks['missing_from_every_topic']:
         flags.append(f'{ticks["missing_from_every_topic"]} sensor ticks are missing from every '
@@ -464,7 +484,11 @@ def analyse(record, settings, duration=None):
     if any(name != DIAGNOSTICS.name for name in lost):
         flags.append('the recorder lost messages (the middleware reported them lost): '
                      + ', '.join(f'{name} {count}' for name, count in lost.items()))
+    return messages, ticks
 
+
+def _node_counters(record, flags):
+    """Return each node's diagnostics counters; flag their alarms and any ERROR."""
     counters = {node: _counters(record.diagnostics.get(node, []))
                 for node in (PLANT_NODE, CONTROLLER_NODE)}
     for node, alarms in ALARMS.items():
@@ -475,13 +499,7 @@ def analyse(record, settings, duration=None):
     for name, entries in record.diagnostics.items():
         errors = {message for _, level, message, _ in entries if level == ord(ERROR)}
         flags.extend(f'{name} diagnostics at ERROR: {message}' for message in sorted(errors))
-    return _finite({
-        'law': settings.law, 'params_source': settings.source,
-        'tracking': tracking, 'convergence': convergence, 'conditions': conditions,
-        'timing': timing, 'messages': messages, 'ticks': ticks, 'recorder_lost': record.lost,
-        'plant': counters[PLANT_NODE],
-        'controller': counters[CONTROLLER_NODE],
-        'flags': flags})
+    return counters
 
 
 def _counters(entries):
@@ -545,21 +563,30 @@ def _to_the_nanosecond(seconds):
 
 
 def plot(record, settings, results, output):
-    """Write the PNG plots into ``output``; returns their paths."""
-    status, model = record.status, settings.model
+    """Write the PNG plots into ``output`` (one per function of ``PLOTS``); return their paths."""
+    return [draw(record, settings, results, output) for draw in PLOTS]
+
+
+def _plot_position(record, settings, results, output):
+    """Plot the piston position against the reference."""
+    status = record.status
     time = record.time
     span = (time[0], time[-1])
     signals = record.signals
-    error = np.abs(status['tracking_error'])
-    convergence, tracking = results['convergence'], results['tracking']
-    paths = []
-
     figure, axes = _figure('Piston position and reference', 'position x [mm]', span)
     axes.plot(time, 1e3 * status['reference_position'], label='reference $x_d$', lw=2.0)
     cylinder = signals['cylinder/position']
     axes.plot(cylinder.time, 1e3 * cylinder.value, '--', label='measured x (encoder)')
-    paths.append(_save(figure, axes, output / 'position.png'))
+    return _save(figure, axes, output / 'position.png')
 
+
+def _plot_tracking_error(record, settings, results, output):
+    """Plot |e| on a log scale with the bound of (58) and the fitted envelope."""
+    status, model = record.status, settings.model
+    time = record.time
+    span = (time[0], time[-1])
+    convergence, tracking = results['convergence'], results['tracking']
+    error = np.abs(status['tracking_error'])
     figure, axes = _figure('Tracking error |e| = |x_d - x| and the bound of eq. (58)',
                            '|e| [m]', span)
     axes.semilogy(time, error, lw=0.8, label='|e| (controller/status)')
@@ -580,8 +607,15 @@ def plot(record, settings, results, output):
     axes.axvline(tracking['transient_end'], color='grey', lw=0.8, ls='-.',
                  label=f'transient end {tracking["transient_end"]:.2f} s')
     _log_limits(axes, error, top)
-    paths.append(_save(figure, axes, output / 'tracking_error.png'))
+    return _save(figure, axes, output / 'tracking_error.png')
 
+
+def _plot_pressures(record, settings, results, output):
+    """Plot the chamber pressures between PT and PS, condition (27)."""
+    model = settings.model
+    time = record.time
+    span = (time[0], time[-1])
+    signals = record.signals
     figure, axes = _figure('Chamber pressures and condition (27): PT < PP, PR < PS',
                            'pressure [MPa]', span)
     for name, label in (('cylinder/piston_pressure', 'piston side $P_P$'),
@@ -589,8 +623,15 @@ def plot(record, settings, results, output):
         axes.plot(signals[name].time, 1e-6 * signals[name].value, lw=0.8, label=label)
     axes.axhline(1e-6 * model.supply_pressure, color='r', ls='--', label='supply $P_S$')
     axes.axhline(1e-6 * model.tank_pressure, color='b', ls='--', label='tank $P_T$')
-    paths.append(_save(figure, axes, output / 'pressures.png'))
+    return _save(figure, axes, output / 'pressures.png')
 
+
+def _plot_spool(record, settings, results, output):
+    """Plot the spool position against +-1/gamma (59) and its stops."""
+    model = settings.model
+    time = record.time
+    span = (time[0], time[-1])
+    signals = record.signals
     figure, axes = _figure('Spool position and condition (59): |z| <= 1/gamma',
                            'spool position z [mm]', span)
     spool = signals['spool/position']
@@ -600,8 +641,15 @@ def plot(record, settings, results, output):
                      label='$\\pm 1/\\gamma$' if sign > 0 else None)
         axes.axhline(sign * 1e3 * model.spool_travel_limit, color='r', ls=':',
                      label='spool stops $\\pm z_{max}$' if sign > 0 else None)
-    paths.append(_save(figure, axes, output / 'spool.png'))
+    return _save(figure, axes, output / 'spool.png')
 
+
+def _plot_force(record, settings, results, output):
+    """Plot the force command against +-F_max, and the coil current."""
+    model = settings.model
+    time = record.time
+    span = (time[0], time[-1])
+    signals = record.signals
     figure, (force_axes, current_axes) = pyplot.subplots(
         2, 1, figsize=(FIGURE_SIZE[0], 1.4 * FIGURE_SIZE[1]), sharex=True, layout='constrained')
     force_axes.set_title('Solenoid force command and coil current')
@@ -619,8 +667,15 @@ def plot(record, settings, results, output):
     current_axes.set_xlim(*span)
     for each in (force_axes, current_axes):
         each.grid(True, alpha=0.3)
-    paths.append(_save(figure, (force_axes, current_axes), output / 'force.png'))
+    return _save(figure, (force_axes, current_axes), output / 'force.png')
 
+
+def _plot_lyapunov(record, settings, results, output):
+    """Plot V (60) against V(0) exp(-2 mu t)."""
+    status = record.status
+    time = record.time
+    span = (time[0], time[-1])
+    convergence = results['convergence']
     figure, axes = _figure('Lyapunov function V of eq. (60), weighted', 'V [J]', span)
     lyapunov = np.where(status['lyapunov'] > 0.0, status['lyapunov'], np.nan)  # 0: not run
     axes.semilogy(time, lyapunov, lw=0.8, label='V (steps where the law ran)')
@@ -629,8 +684,12 @@ def plot(record, settings, results, output):
         axes.semilogy(time, status['lyapunov'][0] * np.exp(-2.0 * mu * (time - time[0])), 'k--',
                       label=f'V(0) exp(-2 mu t), mu = {mu:.0f}/s')
     _log_limits(axes, lyapunov, status['lyapunov'][0])
-    paths.append(_save(figure, axes, output / 'lyapunov.png'))
+    return _save(figure, axes, output / 'lyapunov.png')
 
+
+def _plot_timing(record, settings, results, output):
+    """Plot the loop's periods, latencies and compute times."""
+    status = record.status
     figure, (period_axes, latency_axes) = pyplot.subplots(
         1, 2, figsize=FIGURE_SIZE, layout='constrained')
     figure.suptitle('Control-loop timing (controller/status)')
@@ -648,8 +707,11 @@ def plot(record, settings, results, output):
     latency_axes.set_xlabel('time [µs]')
     for each in (period_axes, latency_axes):
         each.grid(True, alpha=0.3)
-    paths.append(_save(figure, (period_axes, latency_axes), output / 'timing.png'))
-    return paths
+    return _save(figure, (period_axes, latency_axes), output / 'timing.png')
+
+
+PLOTS = (_plot_position, _plot_tracking_error, _plot_pressures, _plot_spool, _plot_force,
+         _plot_lyapunov, _plot_timing)
 
 
 def write_report(bag, output=None, params_file=None, namespace='/', plots=True,
