@@ -3,7 +3,7 @@
 - real-time factor of :class:`~hydro_backstepping.sim.simulation.Scenario` defaults (weighted
   backstepping at 1 kHz on the true plant with realistic sensors) over ``duration``, the
   median of five runs and their range (timing on a shared machine swings between runs);
-- the same for the recommended law, ``backstepping_predictive``;
+- the same for the best law beyond the paper, ``backstepping_predictive``;
 - time per call [us], best of several ``timeit`` repeats, of the law (``evaluate_law`` at
   mid stroke, holding pressures, on the reference at t = 2.3 s, and ``CompiledLaw``, the same
   compiled, as the controller runs it), a full controller step, the true plant's ``advance``
@@ -39,7 +39,7 @@ PERIOD = 1.0e-3  # [s] the default control period
 SAMPLE_TIME = 2.3  # [s] reference time of the typical state
 
 
-RECOMMENDED = 'backstepping_predictive'  # the law docs/laws.md recommends
+BEST_EXTENDED = 'backstepping_predictive'  # the best law beyond the paper, docs/laws.md
 
 
 @contextlib.contextmanager
@@ -81,7 +81,7 @@ def component_timings(quick):
     law = CompiledLaw(model, gains)
     controller, _, _ = Scenario().build()
     controller.step(0.0, measurement)
-    predictive, _, _ = Scenario(law=RECOMMENDED).build()
+    predictive, _, _ = Scenario(law=BEST_EXTENDED).build()
     predictive.step(0.0, measurement)
     steps = iter(range(1, 10 ** 9))
     estimator = StateEstimator(model, PERIOD, EstimatorOptions())
@@ -96,7 +96,7 @@ def component_timings(quick):
         'law (CompiledLaw)': microseconds_per_call(lambda: law(state, reference), repeats),
         'controller step': microseconds_per_call(
             lambda: controller.step(next(steps) * PERIOD, measurement), repeats),
-        f'controller step ({RECOMMENDED})': microseconds_per_call(
+        f'controller step ({BEST_EXTENDED})': microseconds_per_call(
             lambda: predictive.step(next(steps) * PERIOD, measurement), repeats),
         'estimator update': microseconds_per_call(
             lambda: estimator.update(measurement, 0.0), repeats),
@@ -141,17 +141,17 @@ def run(quick=False):
                           key=lambda trajectory: trajectory.wall_time)
     trajectory = trajectories[len(trajectories) // 2]  # the median run
     factors = [simulated.real_time_factor for simulated in trajectories]
-    recommended = sorted(Scenario(law=RECOMMENDED).run(duration).real_time_factor
+    best_extended = sorted(Scenario(law=BEST_EXTENDED).run(duration).real_time_factor
                          for _ in range(runs))
-    recommended_factor = recommended[len(recommended) // 2]
+    best_extended_factor = best_extended[len(best_extended) // 2]
     timings = component_timings(quick)
     profile, profiled_time = profile_summary(0.2 if quick else 2.0)
     step_time = trajectory.wall_time / len(trajectory.time) * 1e6
     report = {
         'benchmark': 'simulator_speed', 'quick': quick, 'simulated_s': duration,
         'wall_time_s': trajectory.wall_time, 'real_time_factor': trajectory.real_time_factor,
-        'real_time_factors': factors, 'recommended_law': RECOMMENDED,
-        'recommended_real_time_factor': recommended_factor,
+        'real_time_factors': factors, 'best_extended_law': BEST_EXTENDED,
+        'best_extended_real_time_factor': best_extended_factor,
         'simulated_step_us': step_time, 'component_us': timings,
         'numba_speedup': (timings['true plant advance 1 ms (py_func)']
                           / timings['true plant advance 1 ms (numba)']),
@@ -160,7 +160,7 @@ def run(quick=False):
     print_note(f'Simulator, median of {runs} runs: {duration:g} s simulated in '
           f'{trajectory.wall_time:.2f} s, real-time factor {trajectory.real_time_factor:.2f} '
           f'(runs {min(factors):.2f}-{max(factors):.2f}), {step_time:.0f} us per simulated '
-          f'1 ms step; {RECOMMENDED}: real-time factor {recommended_factor:.2f} (median of '
+          f'1 ms step; {BEST_EXTENDED}: real-time factor {best_extended_factor:.2f} (median of '
           f'{runs})')
     print_table('Time per call (best of repeats)', ['piece', 'us', '% of 1 ms',
                                                      '% of a simulated step'],
