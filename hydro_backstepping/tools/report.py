@@ -164,17 +164,12 @@ def _status_table(messages, bag):
     return received, {name: rows[:, index] for index, name in enumerate(labels)}
 
 
-def read_bag(bag, namespace='/'):
-    """Read a trial bag into a TrialRecord.
+def _messages_of(bag, wanted):
+    """Return the deserialised messages of each trial topic, and every topic in the bag.
 
-    Raises
-    ------
-    ValueError
-        When there is no readable bag at ``bag``, a topic has an unexpected type or
-        controller/status is missing or incomplete.
+    ``wanted`` maps each topic's path to its Topic; a wanted topic of another type is a
+    ValueError, as is a bag that cannot be read.
     """
-    bag = Path(bag)
-    wanted = {topic.path(namespace): topic for topic in TRIAL_TOPICS}
     messages = {topic.name: [] for topic in TRIAL_TOPICS}
     try:
         reader = Reader(bag)
@@ -195,6 +190,21 @@ def read_bag(bag, namespace='/'):
                 if connections else ():
             messages[wanted[connection.topic].name].append(
                 (timestamp, TYPESTORE.deserialize_cdr(data, connection.msgtype)))
+    return messages, in_bag
+
+
+def read_bag(bag, namespace='/'):
+    """Read a trial bag into a TrialRecord.
+
+    Raises
+    ------
+    ValueError
+        When there is no readable bag at ``bag``, a topic has an unexpected type or
+        controller/status is missing or incomplete.
+    """
+    bag = Path(bag)
+    wanted = {topic.path(namespace): topic for topic in TRIAL_TOPICS}
+    messages, in_bag = _messages_of(bag, wanted)
     status_messages = messages[CONTROLLER_STATUS.name]
     if not status_messages:
         raise ValueError(f'{bag}: no {CONTROLLER_STATUS.path(namespace)} messages; '
