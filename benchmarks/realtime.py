@@ -38,8 +38,8 @@ import yaml
 from benchmarks.bare_pair import ROLES
 from benchmarks.report import RESULTS, command_line, print_table
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import samples_lost
-from hydro_backstepping.tools.share import config_file
 from hydro_backstepping.tools.trial import EXIT_LOST
 
 FAILED_LOGS = RESULTS / 'failed'  # the node logs of each trial that failed

@@ -55,10 +55,10 @@ import numpy as np
 from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.core.backstepping import DEFAULT_ALPHA, BacksteppingGains
 from hydro_backstepping.core.estimation import EstimatorOptions
-from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.extended_laws import ExtensionGains
 from hydro_backstepping.core.laws import EXTENDED_LAWS, REGISTRY
 from hydro_backstepping.core.model import ModelDomainError
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
 from hydro_backstepping.sim.simulation import Scenario, simulate

@@ -28,7 +28,7 @@ from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.core.backstepping import BacksteppingGains, CompiledLaw, evaluate_law
 from hydro_backstepping.core.estimation import EstimatorOptions, StateEstimator
 from hydro_backstepping.core.model import ModelState
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import MultiSine, PointToPoint, Sine
 from hydro_backstepping.sim import plant as plant_module
 from hydro_backstepping.sim.plant import HydraulicPlant, PlantOptions, PlantState

@@ -32,7 +32,7 @@ import threading
 
 import pytest
 
-from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.trial import reserve_domain_id
 
 from support import nodes, timing

@@ -33,7 +33,7 @@ from hydro_backstepping.core.model import (
     smooth_flow,
     spool_gain,
 )
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.sim.simulation import Scenario
 
 from support.law_checks import ComplexStep, PolynomialReference, assert_close, random_states

@@ -17,7 +17,7 @@ from hydro_backstepping.core.capability import (
     widest_opening,
     within_capability,
 )
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.sim.plant import HydraulicPlant, PlantOptions, PlantState
 from hydro_backstepping.sim.simulation import RigWarning, Scenario

@@ -10,9 +10,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from hydro_backstepping.core.backstepping import BacksteppingGains, evaluate_law, holding_pressures
+from hydro_backstepping.core.conditions import tracking_error_bound
 from hydro_backstepping.core.model import ModelState, model_vector_field
-from hydro_backstepping.core.monitoring import tracking_error_bound
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
 
 from support.law_checks import ComplexSine, ComplexStep

@@ -18,13 +18,13 @@ import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.control_loop import STALE_PERIODS, STATUS_FIELDS
-from hydro_backstepping.core.extensions import ExtensionGains
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.extended_laws import ExtensionGains
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.nodes.controller_parameters import controller_groups
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.sim.simulation import Scenario
-from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.twin import build_twin
 
 from support.listener import Listener

@@ -19,8 +19,9 @@ from hydro_backstepping.core.control_loop import (
     ControlLoop,
     seconds,
 )
-from hydro_backstepping.nodes import loop_monitor, plant_monitor, topics
+from hydro_backstepping.nodes import controller_reporting, plant_reporting, topics
 from hydro_backstepping.nodes.controller_node import DIAGNOSTICS_PERIOD
+from hydro_backstepping.nodes.controller_reporting import LoopMonitor
 from hydro_backstepping.nodes.diagnostics import (
     ERROR,
     LEVEL_NAMES,
@@ -31,11 +32,10 @@ from hydro_backstepping.nodes.diagnostics import (
     status_name,
     status_node,
 )
-from hydro_backstepping.nodes.loop_monitor import LoopMonitor
 from hydro_backstepping.nodes.plant_node import NODE_SPECS
 from hydro_backstepping.nodes.ros_parameters import rig_clock
 from hydro_backstepping.sim.simulation import Scenario
-from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.installed_files import config_file
 
 ANALYZER_TYPES = ('diagnostic_aggregator/GenericAnalyzer', 'diagnostic_aggregator/AnalyzerGroup')
 PLANT_DIAGNOSTICS_PERIOD = 1.0 / next(spec.default for spec in NODE_SPECS
@@ -54,9 +54,9 @@ class Named:
 
 def published_names(namespace=''):
     """Return the status names the two nodes publish under ``namespace``, with each node."""
-    return {status_name(Named(f'{namespace}/{topics.PLANT_NODE}'), plant_monitor.TASK):
+    return {status_name(Named(f'{namespace}/{topics.PLANT_NODE}'), plant_reporting.TASK):
             topics.PLANT_NODE,
-            status_name(Named(f'{namespace}/{topics.CONTROLLER_NODE}'), loop_monitor.TASK):
+            status_name(Named(f'{namespace}/{topics.CONTROLLER_NODE}'), controller_reporting.TASK):
             topics.CONTROLLER_NODE}
 
 
@@ -91,7 +91,7 @@ def test_a_status_is_named_node_colon_task_and_found_by_its_node_old_names_too()
     assert find_status(array, 'backstepping_controller') is array.status[0]
     assert find_status(array, 'hydraulic_plant') is None
     assert topics.DIAGNOSTICS.name == '/diagnostics' == topics.DIAGNOSTICS.path('/rig1')
-    assert plant_monitor.HARDWARE_ID and loop_monitor.HARDWARE_ID == 'none'
+    assert plant_reporting.HARDWARE_ID and controller_reporting.HARDWARE_ID == 'none'
     assert LEVEL_NAMES == {b'\x00': 'OK', b'\x01': 'WARN', b'\x02': 'ERROR', b'\x03': 'STALE'}
 
 

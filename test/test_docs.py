@@ -9,7 +9,7 @@ import yaml
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.ros_parameters import InvalidParameterError
 from hydro_backstepping.tools import parameter_reference
-from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.twin import flat_parameters
 
 from support.nodes import start_plant

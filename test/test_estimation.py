@@ -12,7 +12,7 @@ import pytest
 from scipy.signal import cont2discrete
 
 from hydro_backstepping.core.estimation import EstimatorOptions, Measurement, StateEstimator
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 
 MODEL = ModelParameters()
 PERIOD = 1.0e-3

@@ -26,9 +26,8 @@ from hydro_backstepping.core.backstepping import (
     spool_step,
 )
 from hydro_backstepping.core.capability import widest_opening
-from hydro_backstepping.core.controller import TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
-from hydro_backstepping.core.extensions import (
+from hydro_backstepping.core.extended_laws import (
     AdaptedModel,
     Estimates,
     ExtensionGains,
@@ -38,9 +37,10 @@ from hydro_backstepping.core.extensions import (
 )
 from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.model import ModelState, model_vector_field
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Sine
+from hydro_backstepping.core.tracking_controller import TrackingController
 from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
 from hydro_backstepping.sim.simulation import Scenario, simulate
 

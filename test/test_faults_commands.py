@@ -11,7 +11,7 @@ import time
 import pytest
 from std_msgs.msg import Float64
 
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.nodes.qos import COMMAND_QOS
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS
 from hydro_backstepping.nodes.topics import PLANT_NODE

@@ -22,9 +22,9 @@ import yaml
 from hydro_backstepping.core.backstepping import BacksteppingTuning
 from hydro_backstepping.core.control_loop import STALE_PERIODS
 from hydro_backstepping.core.estimation import EstimatorOptions
-from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.extended_laws import ExtensionGains
 from hydro_backstepping.core.laws import LAWS
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import REFERENCE_KINDS
 from hydro_backstepping.nodes import controller_parameters, plant_node
@@ -40,7 +40,7 @@ from hydro_backstepping.nodes.ros_parameters import (
 from hydro_backstepping.nodes.sensor_messages import AMBIENT_PRESSURE
 from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantState, PlantTruth
 from hydro_backstepping.sim.sensors import SensorOptions
-from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.installed_files import config_file
 
 from support.nodes import start_plant
 from support.ros_harness import parameter_nodes

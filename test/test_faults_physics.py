@@ -19,10 +19,10 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 import yaml
 
-from hydro_backstepping.core.controller import FAULT_CONDITION_27, FAULT_NAMES
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.tracking_controller import FAULT_CONDITION_27, FAULT_NAMES
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import TYPESTORE
-from hydro_backstepping.tools.share import config_file
 
 from support.fault_support import Tape, reaction
 from support.nodes import start_plant, start_talker

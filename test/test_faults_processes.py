@@ -19,12 +19,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from hydro_backstepping.core.control_loop import COAST_LIMIT
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import SPOOL_POSITION, TRIAL_TOPICS
 from hydro_backstepping.tools import report
-from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.installed_files import config_file
 
 from support.fault_support import (
     COMMAND_TIMEOUT,

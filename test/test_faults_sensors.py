@@ -24,7 +24,7 @@ from hydro_backstepping.core.control_loop import COAST_LIMIT, STALE_PERIODS
 from hydro_backstepping.nodes.diagnostics import decode_values, find_status
 from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.nodes.sensor_messages import PressureReference
-from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.installed_files import config_file
 
 from support.fault_support import Tape, reaction
 from support.listener import Listener

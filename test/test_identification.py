@@ -9,16 +9,16 @@ import yaml
 
 from benchmarks import identification as benchmark
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
-from hydro_backstepping.core.controller import ControllerStatus
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.tracking_controller import ControllerStatus
 from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, PLANT_NODE, TRIAL_TOPICS
 from hydro_backstepping.sim.identification import RigRecord, identify
 from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
 from hydro_backstepping.sim.simulation import simulate
 from hydro_backstepping.tools.engine import Engine
 from hydro_backstepping.tools.identify import main
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import TYPESTORE
-from hydro_backstepping.tools.share import config_file
 from hydro_backstepping.tools.twin import build_twin, node_parameters
 
 TYPES = TYPESTORE.types

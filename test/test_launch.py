@@ -14,8 +14,8 @@ from rclpy.executors import ExternalShutdownException
 from hydro_backstepping.nodes.executors import run_node
 from hydro_backstepping.nodes.lockstep_clock import END_MESSAGE
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, DIAGNOSTICS, PLANT_NODE, TRIAL_TOPICS
+from hydro_backstepping.tools.installed_files import SOURCE_ROOT
 from hydro_backstepping.tools.recorder import Recorder
-from hydro_backstepping.tools.share import SOURCE_ROOT
 
 from support.launch_stubs import SHARE, stubbed_launch, trial_actions
 

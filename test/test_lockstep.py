@@ -34,18 +34,18 @@ from hydro_backstepping.core.control_loop import (
     control_ratio,
     seconds,
 )
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.sensor_watch import HOLDING, RUNNING, WAITING
+from hydro_backstepping.nodes.controller_reporting import LoopMonitor
 from hydro_backstepping.nodes.diagnostics import decode_values, status_node
-from hydro_backstepping.nodes.loop_monitor import LoopMonitor
 from hydro_backstepping.nodes.ros_parameters import rig_clock
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import DIAGNOSTICS
 from hydro_backstepping.sim.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
 from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_problem
 from hydro_backstepping.sim.simulation import Scenario
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import read_bag
-from hydro_backstepping.tools.share import config_file
 from hydro_backstepping.tools.twin import offline_twin
 
 from support.nodes import UDP_LOOPBACK_ENV

@@ -8,7 +8,7 @@ from scipy.optimize import fsolve
 from scipy.signal import lsim
 
 from hydro_backstepping.core.model import ModelState
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import (
     PidGains,
     PositionPid,

@@ -5,7 +5,7 @@ from dataclasses import replace
 import pytest
 
 from hydro_backstepping.core.model import ModelState
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains, PositionPid, feedforward_gains
 
 # A bigger cylinder with a thinner rod, stiffer spool spring and another load.

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from hydro_backstepping.core.model import model_vector_field
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.sim.plant import (
     HydraulicPlant,
     PlantOptions,

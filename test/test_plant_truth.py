@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.sim.plant import (
     HydraulicPlant,
     PistonFriction,

@@ -30,7 +30,7 @@ from hydro_backstepping.core.estimation import (
     Measurement,
     StateEstimator,
 )
-from hydro_backstepping.core.extensions import (
+from hydro_backstepping.core.extended_laws import (
     AdaptedModel,
     Estimates,
     ExtensionGains,
@@ -40,7 +40,7 @@ from hydro_backstepping.core.extensions import (
 )
 from hydro_backstepping.core.laws import LAWS, REGISTRY
 from hydro_backstepping.core.model import ModelState, model_vector_field, predicted_state
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.sim.simulation import Scenario

@@ -10,7 +10,7 @@ import pytest
 import sympy
 
 from hydro_backstepping.core.capability import RigCapability, within_capability
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import (
     REFERENCE_KINDS,
     Excitation,

@@ -10,12 +10,12 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
+from hydro_backstepping.core.conditions import tracking_error_rate
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
-from hydro_backstepping.core.controller import FAULT_DOMAIN, FAULT_NAMES
-from hydro_backstepping.core.monitoring import tracking_error_rate
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.tracking_controller import FAULT_DOMAIN, FAULT_NAMES
 from hydro_backstepping.nodes.diagnostics import value_text
-from hydro_backstepping.nodes.settings import settings_message
+from hydro_backstepping.nodes.settings_topic import settings_message
 from hydro_backstepping.nodes.topics import (
     CUSTOM_DATA_PARAMETERS,
     CUSTOM_DATA_PARAMETERS_EARLIER,
@@ -23,6 +23,7 @@ from hydro_backstepping.nodes.topics import (
     TRIAL_TOPICS,
 )
 from hydro_backstepping.tools import report
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import (
     TYPESTORE,
     Series,
@@ -35,7 +36,6 @@ from hydro_backstepping.tools.report import (
     trial_settings,
     write_report,
 )
-from hydro_backstepping.tools.share import config_file
 
 PERIOD = 1e-3  # [s]
 START_NS = 1_700_000_000_000_000_000  # receive time of the first status message [ns]

@@ -5,7 +5,7 @@ import io
 
 import pytest
 
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.specs import Allowed
 from hydro_backstepping.nodes.ros_parameters import (
     MODEL_SPECS,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hydro_backstepping.core.estimation import Measurement
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.sim.plant import PlantState
 from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
 

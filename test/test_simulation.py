@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from hydro_backstepping.core.capability import within_capability
-from hydro_backstepping.core.controller import FAULT_CONDITION_27
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains, feedforward_gains
 from hydro_backstepping.core.reference import Sine
+from hydro_backstepping.core.tracking_controller import FAULT_CONDITION_27
 from hydro_backstepping.sim.plant import PlantOptions
 from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.sim.simulation import RigWarning, Scenario

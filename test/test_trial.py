@@ -36,8 +36,8 @@ from hydro_backstepping.nodes.topics import (
     TRIAL_TOPICS,
 )
 from hydro_backstepping.tools import analysis
+from hydro_backstepping.tools.installed_files import SOURCE_ROOT
 from hydro_backstepping.tools.report import read_bag, summary_lines, write_report
-from hydro_backstepping.tools.share import SOURCE_ROOT
 from hydro_backstepping.tools.trial import (
     TrialMonitor,
     parse_arguments,

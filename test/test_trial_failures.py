@@ -18,8 +18,8 @@ import pytest
 from rosbags.rosbag2 import Reader
 import yaml
 
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import samples_lost
-from hydro_backstepping.tools.share import config_file
 
 from support.polling import wait_for
 from support.services import set_parameter

@@ -5,9 +5,9 @@ import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingTuning
 from hydro_backstepping.core.laws import LAWS
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
-from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.tune import (
     MARGINS,
     PENALTY,

@@ -55,7 +55,7 @@ from hydro_backstepping.core.model import (
     spool_spring_force,
     valve_force,
 )
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.specs import check_ranges, spec
 
 DEFAULT_ALPHA = 150.0  # [1/s], see BacksteppingGains.from_rates

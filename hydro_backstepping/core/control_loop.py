@@ -3,17 +3,17 @@
 :class:`ControlLoop` is what the controller node runs and what the offline simulation runs: it
 keeps the newest sample of each sensor in a
 :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`, decides each period whether the
-law may run, steps the :class:`~hydro_backstepping.core.controller.TrackingController` and
+law may run, steps the :class:`~hydro_backstepping.core.tracking_controller.TrackingController` and
 keeps the loop's statistics.  It never reads a clock for its decisions: every call says what
 time it is, in the clock of the caller (the steady clock in ``wall`` mode, simulated time in
 ``lockstep`` and offline), so the same sequence of calls gives the same commands on any
 machine.  Only ``compute_time`` in the status is measured, on the performance counter.
 
 Status (``STATUS_FIELDS``): the
-:class:`~hydro_backstepping.core.controller.ControllerStatus` of the step, then ``period`` (time
-since the previous step), ``compute_time`` (from the call to the force) and ``sensor_latency``
-(from the stamp of the encoder sample the law ran on to the step, in the stamps' clock: the
-age of the state it commanded on), all in seconds.
+:class:`~hydro_backstepping.core.tracking_controller.ControllerStatus` of the step, then
+``period`` (time since the previous step), ``compute_time`` (from the call to the force) and
+``sensor_latency`` (from the stamp of the encoder sample the law ran on to the step, in the
+stamps' clock: the age of the state it commanded on), all in seconds.
 Non-finite values are sent as 0 and counted.
 """
 
@@ -21,9 +21,9 @@ import math
 import time
 from typing import NamedTuple, Optional
 
-from hydro_backstepping.core.controller import FAULT_NAMES, ControllerStatus
 from hydro_backstepping.core.estimation import Measurement
 from hydro_backstepping.core.sensor_watch import RUNNING, SensorWatch, sensor_channels
+from hydro_backstepping.core.tracking_controller import FAULT_NAMES, ControllerStatus
 
 TIMING_FIELDS = ('period', 'compute_time', 'sensor_latency')
 STATUS_FIELDS = ControllerStatus._fields + TIMING_FIELDS

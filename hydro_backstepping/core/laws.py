@@ -1,7 +1,7 @@
 """The control laws, one record each, which the controller dispatches through.
 
-:class:`~hydro_backstepping.core.controller.TrackingController` evaluates a law through its
-record; the report, the trial and the tuner read what it needs from there too.
+:class:`~hydro_backstepping.core.tracking_controller.TrackingController` evaluates a law
+through its record; the report, the trial and the tuner read what it needs from there too.
 
 A record names the law, says how to evaluate it and what it needs: the paper's unit weights,
 the memory and ``extension.*`` gains of the extended laws, the load force from the piston
@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import math
 from typing import NamedTuple
 
-from hydro_backstepping.core.extensions import extended_law, predictive_law
+from hydro_backstepping.core.extended_laws import extended_law, predictive_law
 from hydro_backstepping.core.model import ModelDomainError, check_domain, guarded_pressure_span
 
 

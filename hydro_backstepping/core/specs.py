@@ -1,7 +1,7 @@
 """Dataclass fields that carry their unit, allowed values and description.
 
 The option sets of the plant, the sensors, the laws and the references declare their fields with
-:func:`spec`, as :class:`~hydro_backstepping.core.parameters.ModelParameters` does, so that
+:func:`spec`, as :class:`~hydro_backstepping.core.model_parameters.ModelParameters` does, so that
 :func:`constraints` lists them and the nodes build their ROS parameter descriptors from the same
 table that validates the values (:func:`check_ranges`, :func:`check_value`).
 

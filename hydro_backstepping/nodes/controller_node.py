@@ -5,8 +5,9 @@
     ros2 param set /backstepping_controller law pid
     ros2 param set /backstepping_controller reference.amplitude 0.03
 
-A thin adapter over :class:`~hydro_backstepping.core.controller.TrackingController`: it keeps the
-newest sample of each sensor topic in a :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`,
+A thin adapter over
+:class:`~hydro_backstepping.core.tracking_controller.TrackingController`: it keeps the newest
+sample of each sensor topic in a :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`,
 and runs one control step per period, which publishes the force command: in ``wall`` mode when
 the samples of a sensor tick are complete, and on a steady-clock timer once none came for
 longer than the stale limit (:mod:`~hydro_backstepping.nodes.wall_trigger`).
@@ -49,12 +50,13 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 
 from hydro_backstepping.core.control_loop import COIL_CURRENT, seconds
 from hydro_backstepping.core.sensor_watch import RUNNING
-from hydro_backstepping.nodes import cdr, loop_monitor, topics
+from hydro_backstepping.nodes import cdr, controller_reporting, topics
 from hydro_backstepping.nodes.controller_parameters import (
     controller_groups,
     loop_from,
     runtime_config,
 )
+from hydro_backstepping.nodes.controller_reporting import LoopMonitor
 from hydro_backstepping.nodes.diagnostics import diagnostics_message, status_name
 from hydro_backstepping.nodes.executors import (
     LOCKSTEP_POLL,
@@ -64,7 +66,6 @@ from hydro_backstepping.nodes.executors import (
     wait_for_acks,
 )
 from hydro_backstepping.nodes.lockstep_answers import LockstepAnswers
-from hydro_backstepping.nodes.loop_monitor import LoopMonitor
 from hydro_backstepping.nodes.qos import (
     LOCKSTEP_QOS,
     LOCKSTEP_READER_QOS,
@@ -87,7 +88,7 @@ from hydro_backstepping.nodes.sensor_messages import (
     declare_pressure_reference,
     joint_reading,
 )
-from hydro_backstepping.nodes.settings import settings_message
+from hydro_backstepping.nodes.settings_topic import settings_message
 from hydro_backstepping.nodes.status import status_template
 from hydro_backstepping.nodes.wall_trigger import WallTrigger
 
@@ -310,7 +311,7 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self):
         self._diagnostics_publisher.publish(diagnostics_message(
-            status_name(self, loop_monitor.TASK), loop_monitor.HARDWARE_ID,
+            status_name(self, controller_reporting.TASK), controller_reporting.HARDWARE_ID,
             *self.monitor.diagnostics(),
             self.get_clock().now().to_msg()))
 

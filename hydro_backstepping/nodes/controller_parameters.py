@@ -20,9 +20,8 @@ from hydro_backstepping.core.control_loop import (
     STALE_PERIODS,
     ControlLoop,
 )
-from hydro_backstepping.core.controller import TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
-from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.extended_laws import ExtensionGains
 from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import (
@@ -31,6 +30,7 @@ from hydro_backstepping.core.reference import (
     make_reference,
     within_stroke,
 )
+from hydro_backstepping.core.tracking_controller import TrackingController
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
     ParameterGroup,

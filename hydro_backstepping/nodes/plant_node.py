@@ -39,7 +39,7 @@ from hydro_backstepping.nodes.executors import (
     wait_for_acks,
 )
 from hydro_backstepping.nodes.lockstep_clock import LockstepClock
-from hydro_backstepping.nodes.plant_monitor import HARDWARE_ID, TASK, PlantMonitor
+from hydro_backstepping.nodes.plant_reporting import HARDWARE_ID, TASK, PlantMonitor
 from hydro_backstepping.nodes.qos import COMMAND_QOS, LOCKSTEP_QOS, QOS
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (

@@ -1,7 +1,7 @@
 """Declare the package's parameter sets as ROS parameters with descriptors, and read them back.
 
-Every field of :class:`~hydro_backstepping.core.parameters.ModelParameters` (and of any dataclass
-whose fields carry ``unit``, ``range`` and ``doc`` metadata, see
+Every field of :class:`~hydro_backstepping.core.model_parameters.ModelParameters` (and of any
+dataclass whose fields carry ``unit``, ``range`` and ``doc`` metadata, see
 :mod:`hydro_backstepping.core.specs`) becomes a parameter of the same name whose descriptor holds
 the description with its unit, the allowed range and, where asked, ``read_only``.  Values that
 are out of range, of the wrong type or inconsistent raise :class:`InvalidParameterError` with
@@ -31,7 +31,7 @@ from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
 from hydro_backstepping.core.control_loop import control_ratio
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.specs import Allowed, check_value, constraints
 
 STARTUP_EXIT_CODE = 2

@@ -15,7 +15,7 @@ import numpy as np
 
 from hydro_backstepping.core.capability import HEADROOM, RigCapability, reference_demand
 from hydro_backstepping.core.model import ModelDomainError
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import MultiSine, PointToPoint, Sine, peak_speed
 from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth

@@ -1,9 +1,9 @@
 """Offline closed-loop simulation: the true plant, sampled sensors and a sampled controller.
 
-No ROS: the same :class:`~hydro_backstepping.core.controller.TrackingController` the controller
-node drives runs here at a fixed period with a zero-order hold on its command, against the
-:class:`~hydro_backstepping.sim.plant.HydraulicPlant` and the configured sensors.  For tuning,
-sweeps and the tests; it runs far faster than real time.
+No ROS: the same :class:`~hydro_backstepping.core.tracking_controller.TrackingController` the
+controller node drives runs here at a fixed period with a zero-order hold on its command,
+against the :class:`~hydro_backstepping.sim.plant.HydraulicPlant` and the configured sensors.
+For tuning, sweeps and the tests; it runs far faster than real time.
 
 ``command_delay`` holds each command back by whole periods, as a sensor-to-actuator latency
 over a network would (0: the command computed from the sample at t_k acts from t_k on).
@@ -27,13 +27,13 @@ from hydro_backstepping.core.control_loop import (
     control_ratio,
     seconds,
 )
-from hydro_backstepping.core.controller import ControllerStatus, TrackingController
 from hydro_backstepping.core.estimation import EstimatorOptions
-from hydro_backstepping.core.extensions import ExtensionGains
+from hydro_backstepping.core.extended_laws import ExtensionGains
 from hydro_backstepping.core.laws import law_named
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Sine
+from hydro_backstepping.core.tracking_controller import ControllerStatus, TrackingController
 from hydro_backstepping.sim.plant import (
     HydraulicPlant,
     PistonFriction,

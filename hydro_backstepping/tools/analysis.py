@@ -7,7 +7,7 @@ first time after which |e| never again exceeds that peak (:func:`transient_end`)
 tuning and is at most the middle of the run.
 
 Convergence rate.  Theorem 1 bounds |e(t)| by a decreasing function B(t) (eq. 58 as corrected in
-:mod:`hydro_backstepping.core.monitoring`), so |e(s)| <= B(s) <= B(t) for every s >= t: the upper
+:mod:`hydro_backstepping.core.conditions`), so |e(s)| <= B(s) <= B(t) for every s >= t: the upper
 envelope E(t) = max over s >= t of |e(s)| obeys the same bound.  :func:`fit_decay_rate` fits
 log E(t) = log E0 - lambda t by least squares over the transient, from the peak of |e| down to
 ten times the steady level, where the steady error would start to bend it.  Fitting the

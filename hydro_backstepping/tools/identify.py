@@ -33,7 +33,7 @@ import matplotlib
 import numpy as np
 import yaml
 
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.nodes.ros_parameters import MODEL_SPECS, build
 from hydro_backstepping.nodes.topics import (
     CYLINDER_POSITION,

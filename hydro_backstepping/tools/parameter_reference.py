@@ -18,7 +18,7 @@ import re
 import sys
 from typing import NamedTuple
 
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.controller_parameters import controller_groups
 from hydro_backstepping.nodes.plant_node import (

@@ -45,19 +45,23 @@ import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.capability import rig_problems
-from hydro_backstepping.core.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
-from hydro_backstepping.core.laws import REGISTRY
-from hydro_backstepping.core.monitoring import (
+from hydro_backstepping.core.conditions import (
     convergence_rate,
     tracking_error_bound,
     tracking_error_rate,
 )
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.laws import REGISTRY
+from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.tracking_controller import (
+    FAULT_BAD_MEASUREMENT,
+    FAULT_NAMES,
+    FAULT_ZETA,
+)
 from hydro_backstepping.nodes.controller_parameters import controller_groups
 from hydro_backstepping.nodes.diagnostics import ERROR, decode_values, status_node
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, WALL
 from hydro_backstepping.nodes.sensor_messages import bag_pressure_reference, stamp_nanoseconds
-from hydro_backstepping.nodes.settings import decode_settings
+from hydro_backstepping.nodes.settings_topic import decode_settings
 from hydro_backstepping.nodes.status import field_names
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_NODE,
@@ -74,7 +78,7 @@ from hydro_backstepping.nodes.topics import (
     TRIAL_TOPICS,
 )
 from hydro_backstepping.tools import analysis
-from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.twin import node_parameters, offline_twin
 
 matplotlib.use('Agg')

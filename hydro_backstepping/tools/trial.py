@@ -58,8 +58,8 @@ from hydro_backstepping.nodes.topics import (
     PLANT_NODE,
     TRIAL_TOPICS,
 )
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import samples_lost, summary_lines, write_report
-from hydro_backstepping.tools.share import config_file
 from hydro_backstepping.tools.supervisor import ChildProcess
 
 DEFAULT_DURATION = 10.0  # [s] of control

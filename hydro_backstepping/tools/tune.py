@@ -40,7 +40,7 @@ import yaml
 
 from hydro_backstepping.core.laws import LAWS, REGISTRY
 from hydro_backstepping.core.model import ModelDomainError
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.nodes.controller_parameters import controller_groups
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS, build, rig_clock
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE

@@ -14,8 +14,8 @@ moved the reference x_d at the next step is reported.
 import numpy as np
 import yaml
 
-from hydro_backstepping.core.controller import ControllerStatus
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.tracking_controller import ControllerStatus
 from hydro_backstepping.nodes.controller_parameters import (
     control_loop,
     controller_groups,

@@ -22,8 +22,8 @@ import yaml
 
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.nodes import topics
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import TYPESTORE
-from hydro_backstepping.tools.share import config_file
 
 PLOTJUGGLER = 'plotjuggler_trial.xml'
 FOXGLOVE = 'foxglove_trial.json'

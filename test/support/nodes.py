@@ -10,8 +10,8 @@ import json
 import yaml
 
 from hydro_backstepping.nodes import topics
+from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.recorder import message_class
-from hydro_backstepping.tools.share import config_file
 from hydro_backstepping.tools.trial import FAST_DDS_PROFILE_VARIABLE
 
 from support.services import set_parameters

@@ -24,7 +24,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import FluidPressure, JointState
 
 from hydro_backstepping.core.backstepping import holding_pressures
-from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.nodes.executors import run_node
 from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.nodes.sensor_messages import PressureReference

@@ -6,11 +6,11 @@ this same object, so what is tuned offline is what runs over DDS.
 
 Laws (``LAWS``, one record each in :mod:`hydro_backstepping.core.laws`, which the step
 dispatches through): ``backstepping`` (weighted, the default), ``backstepping_paper`` (all
-weights one, as printed), ``pid`` (the baseline), and the extensions of
-:mod:`hydro_backstepping.core.extensions`: ``backstepping_integral`` (integral action in the first
-step), ``backstepping_adaptive`` (that, with online estimates of the flow-gain ratio, the load
-force and a friction force) and ``backstepping_observer`` (the integral and the flow-gain
-ratio, with the load force from the piston observer's disturbance estimate), and
+weights one, as printed), ``pid`` (the baseline), and the laws of
+:mod:`hydro_backstepping.core.extended_laws`: ``backstepping_integral`` (integral action in
+the first step), ``backstepping_adaptive`` (that, with online estimates of the flow-gain
+ratio, the load force and a friction force) and ``backstepping_observer`` (the integral and
+the flow-gain ratio, with the load force from the piston observer's disturbance estimate), and
 ``backstepping_predictive`` (the observer law evaluated at the state the model predicts for
 the middle of the hold, T/2 + ``extension.prediction_lead`` ahead; its memory moves with the
 errors at the sample).  The extended laws integrate their memory once per period (forward
@@ -43,8 +43,9 @@ import math
 from typing import NamedTuple
 
 from hydro_backstepping.core.backstepping import CompiledLaw
+from hydro_backstepping.core.conditions import pressure_margin, spool_margin
 from hydro_backstepping.core.estimation import StateEstimator
-from hydro_backstepping.core.extensions import ExtensionGains, initial_estimates
+from hydro_backstepping.core.extended_laws import ExtensionGains, initial_estimates
 from hydro_backstepping.core.laws import (
     LawInputs,
     inside_condition_27,
@@ -52,7 +53,6 @@ from hydro_backstepping.core.laws import (
     predicted_within,
 )
 from hydro_backstepping.core.model import ModelDomainError, check_domain
-from hydro_backstepping.core.monitoring import pressure_margin, spool_margin
 from hydro_backstepping.core.pid import PositionPid
 
 SPOOL_SATURATION = 0.9  # fraction of z_max beyond which the spool counts as at its stop

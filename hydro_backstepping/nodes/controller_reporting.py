@@ -14,8 +14,8 @@ import numpy as np
 
 from hydro_backstepping.core.capability import rig_problems
 from hydro_backstepping.core.control_loop import STATUS_FIELDS, OverrunWatch
-from hydro_backstepping.core.controller import FAULT_NAMES
 from hydro_backstepping.core.sensor_watch import RUNNING, WAITING
+from hydro_backstepping.core.tracking_controller import FAULT_NAMES
 from hydro_backstepping.nodes.diagnostics import ERROR, NO_HARDWARE, OK, STALE, WARN
 from hydro_backstepping.nodes.throttle import LogThrottle
 
