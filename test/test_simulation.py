@@ -81,7 +81,8 @@ def test_simulator_is_repeatable():
 def test_a_load_beyond_the_cylinder_is_flagged_as_27_and_nothing_goes_non_finite(load):
     """The load wins into an end stop; the law runs on guarded pressures and says (27)."""
     model = ModelParameters(load_force=load)
-    trajectory = Scenario(model=model).run(3.0)
+    with pytest.warns(RigWarning, match='beyond what the cylinder can hold'):
+        trajectory = Scenario(model=model).run(3.0)
     assert np.all(np.isfinite(trajectory.plant)) and np.all(np.isfinite(trajectory.status))
     low, high = model.stroke_limits
     x = trajectory.plant_signal('piston_position')
