@@ -195,27 +195,8 @@ class ControlLoop:
         if verdict.restart:
             self.controller.restart()
             self.restarts += 1
-        samples = watch.samples  # RUNNING: every required sample is usable
-        x, z = samples[PISTON_POSITION], samples[SPOOL_POSITION]
-        piston_pressure, rod_pressure = samples[PISTON_PRESSURE], samples[ROD_PRESSURE]
-        current = samples[COIL_CURRENT]  # the newest valid one, fresh or not: the law omits it
-        measurement = Measurement(
-            x.value, z.value, piston_pressure.value, rod_pressure.value,
-            None if current is None else current.value, x.velocity, z.velocity)
-        # The sensors are sampled together: the encoder's stamps time the estimator's update.
-        periods = 1 if self._last_stamp is None else max(
-            0, round((x.stamp - self._last_stamp) / self.period))
-        if periods > 1:
-            # Stamps further on than the time that passed here, by more than the stale limit:
-            # the sensors' clock was set forward (a driver's clock stepped), nothing moved that
-            # far.  The estimator starts again from this measurement (it cannot predict across
-            # hours), and the reference runs on from where it was.
-            clock_step = (x.stamp - self._last_stamp) - (now - self._last_law_step)
-            if clock_step > watch.stale_limit:
-                self.controller.restart(clock_step)
-                self.clock_steps += 1
-                self.last_clock_step = clock_step
-        self._last_stamp, self._last_law_step = x.stamp, now
+        x, measurement = self._measurement()
+        periods = self._periods_since_last_law_step(x.stamp, now)
         # The law runs at the time the encoder sampled, not at the step or the receipt: the
         # state and the reference belong to one instant, however the two loops are phased and
         # however long the sample took to come.  With predict_delay it runs at now, where the
@@ -238,6 +219,36 @@ class ControlLoop:
                     self.non_finite_outputs += 1
         self._last_force = self.finite(status.force)
         return LoopOutput(self._last_force, values, verdict)
+
+    def _measurement(self):
+        """Return the encoder's sample and the Measurement of the usable samples."""
+        samples = self.watch.samples  # RUNNING: every required sample is usable
+        x, z = samples[PISTON_POSITION], samples[SPOOL_POSITION]
+        piston_pressure, rod_pressure = samples[PISTON_PRESSURE], samples[ROD_PRESSURE]
+        current = samples[COIL_CURRENT]  # the newest valid one, fresh or not: the law omits it
+        return x, Measurement(
+            x.value, z.value, piston_pressure.value, rod_pressure.value,
+            None if current is None else current.value, x.velocity, z.velocity)
+
+    def _periods_since_last_law_step(self, stamp, now):
+        """Return the control periods the encoder's ``stamp`` [s] is past the previous one.
+
+        The sensors are sampled together: the encoder's stamps time the estimator's update.
+        Stamps further on than the time that passed here, by more than the stale limit: the
+        sensors' clock was set forward (a driver's clock stepped), nothing moved that far.  The
+        estimator then starts again from this measurement (it cannot predict across hours),
+        and the reference runs on from where it was.
+        """
+        periods = 1 if self._last_stamp is None else max(
+            0, round((stamp - self._last_stamp) / self.period))
+        if periods > 1:
+            clock_step = (stamp - self._last_stamp) - (now - self._last_law_step)
+            if clock_step > self.watch.stale_limit:
+                self.controller.restart(clock_step)
+                self.clock_steps += 1
+                self.last_clock_step = clock_step
+        self._last_stamp, self._last_law_step = stamp, now
+        return periods
 
     def finite(self, force):
         """Return ``force`` [N], or 0 N (counted) when it is not finite."""
