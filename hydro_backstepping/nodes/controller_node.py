@@ -43,7 +43,6 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 
@@ -65,6 +64,7 @@ from hydro_backstepping.nodes.executors import (
 )
 from hydro_backstepping.nodes.lockstep_answers import LockstepAnswers
 from hydro_backstepping.nodes.loop_monitor import LoopMonitor
+from hydro_backstepping.nodes.managed import ManagedNode
 from hydro_backstepping.nodes.qos import (
     LOCKSTEP_QOS,
     LOCKSTEP_READER_QOS,
@@ -104,29 +104,37 @@ DIAGNOSTICS_PERIOD = 0.2  # [s]
 FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 
 
-class ControllerNode(Node):
+class ControllerNode(ManagedNode):
     """Sensor topics in, ``solenoid/force_command`` out once per control period.
 
     In ``wall`` mode the complete samples of a sensor tick run the period, and a steady-clock
     timer does once none came for longer than the stale limit; in ``lockstep`` the complete set
     of samples of a control tick does (each stamped with the tick's simulated time), and the
     command also goes out stamped with that tick on ``solenoid/force_command_stamped``.
+
+    A managed node (:mod:`~hydro_backstepping.nodes.managed`): configuring builds the law and
+    the publishers; active, it commands; deactivating sends one 0 N and then nothing (the
+    plant's watchdog holds 0 N from there, and another controller may take the valve), and
+    the next activation starts afresh from the measured state, as at a first start.
     """
 
     def __init__(self):
         super().__init__(topics.CONTROLLER_NODE)
+        self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
+        if self.autostart:
+            self.start()
+
+    def configure(self):
+        """Check the parameters, build the law and loop, make the publishers and timers."""
         self.model = declare_model_parameters(self)
         self.clock = declare_clock_parameters(self)
         self.period = self.clock.control_period
         self._gauge = declare_pressure_reference(self).gauge
         self.groups = controller_groups(self.model, self.period)
         built = [group.declare(self) for group in self.groups]
-        self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
         reject_unknown(self)
-        self.loop = loop_from(self.model, self.period, *built,
-                              statistics_window=max(1, round(1.0 / self.period)))
+        self._build_loop(built)
         self._pending = None  # the RuntimeConfig of the change validated last
-        self.controller, self.watch = self.loop.controller, self.loop.watch
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -149,8 +157,9 @@ class ControllerNode(Node):
         self.create_subscription(Float64, topics.SOLENOID_CURRENT.name, self._on_current,
                                  reader_qos, raw=True)
         qos = LOCKSTEP_QOS if lockstep else QOS
-        self._command_publisher = self.create_publisher(Float64, topics.FORCE_COMMAND.name, qos)
-        self._status_publisher = self.create_publisher(
+        self._command_publisher = self.create_lifecycle_publisher(
+            Float64, topics.FORCE_COMMAND.name, qos)
+        self._status_publisher = self.create_lifecycle_publisher(
             Float64MultiArray, topics.CONTROLLER_STATUS.name, qos)
         self._diagnostics_publisher = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
@@ -159,33 +168,62 @@ class ControllerNode(Node):
         self._status = status_template()
         self._stamped_publisher = None
         if lockstep:
-            self._stamped_publisher = self.create_publisher(
+            self._stamped_publisher = self.create_lifecycle_publisher(
                 JointState, topics.FORCE_COMMAND_STAMPED.name, LOCKSTEP_QOS)
             self._stamped = cdr.joint_state_template(['spool'], efforts=1)
-            self._stamped_command = self._stamped.pack(0, 0.0)
-            self._handshake = LockstepAnswers(
-                self, round(1e9 * self.period), self.control_step,
-                lambda: self._stamped_publisher.publish(self._stamped_command),
-                (self._stamped_publisher, self._command_publisher, self._status_publisher))
-
-        self.monitor = LoopMonitor(self.loop, self.get_logger(), self.model, self.clock,
-                                   self._handshake.silence if lockstep else None)
+        self._new_run()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        if lockstep:
-            self.create_timer(LOCKSTEP_POLL, self._handshake.poll, clock=steady)
-        else:
-            self._trigger = WallTrigger(round(1e9 * self.period),
-                                        round(1e9 * self.clock.sensor_period),
-                                        self.watch.stale_limit)
-            self.create_timer(self.period, self._wall_timer, clock=steady)
+        self._loop_timer = self.create_timer(
+            LOCKSTEP_POLL if lockstep else self.period,
+            lambda: self._handshake.poll() if lockstep else self._wall_timer(), clock=steady)
+        self._loop_timer.cancel()  # runs while active
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
-        required = [channel.name for channel in self.watch.channels.values() if channel.required]
         self._publish_settings()
         self.monitor.warn_beyond_physics(self.controller.reference)
         self.get_logger().info(
             f'{self.controller.law} law at {1.0 / self.period:g} Hz ({self.clock.time_mode}), '
             f'stale after {1e3 * self.watch.stale_limit:g} ms, last command kept for '
-            f'{1e3 * self.loop.coast_limit:g} ms; waiting for {", ".join(required)}')
+            f'{1e3 * self.loop.coast_limit:g} ms')
+
+    def _build_loop(self, built):
+        """Build the control loop from the groups' values ``built`` (what they made)."""
+        self.loop = loop_from(self.model, self.period, *built,
+                              statistics_window=max(1, round(1.0 / self.period)))
+        self.controller, self.watch = self.loop.controller, self.loop.watch
+
+    def _new_run(self):
+        """Make the monitor and the trigger or handshake of a run of the loop built last."""
+        lockstep = self._stamped_publisher is not None
+        if lockstep:
+            self._stamped_command = self._stamped.pack(0, 0.0)
+            self._handshake = LockstepAnswers(
+                self, round(1e9 * self.period), self.control_step,
+                lambda: self._stamped_publisher.publish(self._stamped_command),
+                (self._stamped_publisher, self._command_publisher, self._status_publisher))
+        else:
+            self._trigger = WallTrigger(round(1e9 * self.period),
+                                        round(1e9 * self.clock.sensor_period),
+                                        self.watch.stale_limit)
+        self.monitor = LoopMonitor(self.loop, self.get_logger(), self.model, self.clock,
+                                   self._handshake.silence if lockstep else None)
+
+    def activate(self):
+        """Start the loop: it runs once every sensor has been heard from."""
+        self._loop_timer.reset()
+        required = [channel.name for channel in self.watch.channels.values() if channel.required]
+        self.get_logger().info(f'waiting for {", ".join(required)}')
+
+    def deactivate(self):
+        """Send 0 N once, stop the loop; the next activation starts from the measured state."""
+        self._loop_timer.cancel()
+        self.publish_final_zero()
+        self._build_loop([group.build(group.current()) for group in self.groups])
+        self._new_run()
+
+    def cleanup(self):
+        """Drop the law and the loop; the parameters stay declared, with their values."""
+        self.remove_on_set_parameters_callback(self._validate_parameters)
+        self.remove_post_set_parameters_callback(self._apply_parameters)
 
     # Parameters ------------------------------------------------------------------------------
 
@@ -225,6 +263,8 @@ class ControllerNode(Node):
         return stamp if self._stamped_publisher is not None else time.monotonic()
 
     def _on_joint_state(self, name, joint, data):
+        if not self.active:
+            return
         msg = self._decoded(name, cdr.joint_state, data)
         if msg is None:
             return
@@ -238,6 +278,8 @@ class ControllerNode(Node):
         self._took(name, msg.stamp_ns, reason)
 
     def _on_fluid_pressure(self, name, data):
+        if not self.active:
+            return
         msg = self._decoded(name, cdr.fluid_pressure, data)
         if msg is None:
             return
@@ -281,6 +323,8 @@ class ControllerNode(Node):
             self.control_step(time.monotonic())
 
     def _on_current(self, data):
+        if not self.active:
+            return
         # Float64 has no header: stamped on receipt, in lockstep at the newest tick seen.
         now = time.monotonic() if self._stamped_publisher is None else self._handshake.newest
         current = self._decoded(COIL_CURRENT, cdr.float64, data)
@@ -357,8 +401,8 @@ def main(args=None):
 
 
 def _final_zero(node, executor):
-    """After the spin: the final 0 N, while the context still runs."""
-    if rclpy.ok():
+    """After the spin: the final 0 N, while the context still runs and the node commands."""
+    if rclpy.ok() and node.active:
         node.publish_final_zero()
 
 

@@ -73,12 +73,34 @@ class LockstepClock:
         self._held_since = None  # steady time [s] the plant began to wait for the recorder
         self._confirmations = node.create_subscription(
             ClockMessage, topics.RECORDER_CONFIRMED.name, self._on_confirmed, CLOCK_QOS)
-        node.create_timer(LOCKSTEP_POLL, self._poll, clock=steady)
+        self.running = False  # the node is active: see resume() and pause()
+        self._poll_timer = node.create_timer(LOCKSTEP_POLL, self._poll, clock=steady)
+        self._poll_timer.cancel()
         self._free_run_timer = node.create_timer(period, self._free_run_tick, clock=steady)
         self._free_run_timer.cancel()  # runs only while no controller answers
 
+    def resume(self):
+        """Run (the node is activated): wait for t = 0, or go on from the tick it stood at.
+
+        A tick that awaits its command goes out again, and its wait for the answer starts
+        anew.
+        """
+        self.running = True
+        self._poll_timer.reset()
+        if self.started and self.lock.awaiting:
+            self.lock.resumed(time.monotonic())
+            self._publish_tick(resend=True)
+
+    def pause(self):
+        """Stand still (the node is deactivated): no tick, no resend, commands ignored."""
+        self.running = False
+        self._poll_timer.cancel()
+        self._free_run_timer.cancel()
+
     def _on_stamped_command(self, data):
-        """Take, ignore or resume on a stamped command (sim.lockstep judges it)."""
+        """Take, ignore or resume on a stamped command (sim.lockstep judges it); paused: none."""
+        if not self.running:
+            return
         try:
             msg = cdr.joint_state(data)
         except ValueError as error:
@@ -103,7 +125,7 @@ class LockstepClock:
     def _on_confirmed(self, msg):
         """Note the tick a recorder confirmed; go on if the plant waited for it."""
         self.lock.recorded(Time.from_msg(msg.clock).nanoseconds)
-        if self._held_since is not None and not self.lock.recorder_behind():
+        if self.running and self._held_since is not None and not self.lock.recorder_behind():
             self._held_since = None
             self._advance_lockstep()
 

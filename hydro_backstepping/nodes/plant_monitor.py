@@ -16,6 +16,9 @@ TASK = 'rig'  # the diagnostics status: "<node>: rig"
 HARDWARE_ID = 'simulated valve and cylinder'
 
 
+INACTIVE_MESSAGE = 'inactive: the simulation stands still, valve force 0 N, commands ignored'
+
+
 class PlantMonitor:
     """The log and the diagnostics of the simulated rig.
 
@@ -80,12 +83,12 @@ class PlantMonitor:
                                    throttle_duration_sec=LOG_THROTTLE)
         self._watchdog_was_active = active
 
-    def diagnostics(self, now_ns, plant, force, fault, overruns, ticks):
+    def diagnostics(self, now_ns, plant, force, fault, overruns, ticks, active=True):
         """Return the diagnostics ``(level, message, values)`` at steady time ``now_ns`` [ns].
 
         ERROR once a model fault stopped the physics; WARN while the lockstep runs free, the
         watchdog holds 0 N, or when commands were rejected or limited since the previous
-        call; OK otherwise (waiting for a controller at t = 0 too).
+        call; OK otherwise (waiting for a controller at t = 0, or inactive, too).
 
         Parameters
         ----------
@@ -101,6 +104,8 @@ class PlantMonitor:
             Sensor periods the wall ticks missed.
         ticks : int
             Periods simulated (wall: timer ticks).
+        active : bool
+            Whether the node is active (inactive: the simulation stands still at 0 N).
         """
         ticks_then, since_ns = self._rate_window
         if now_ns > since_ns:
@@ -111,6 +116,8 @@ class PlantMonitor:
         lock = None if self._lockstep is None else self._lockstep.lock
         if fault is not None:
             level, message = ERROR, fault
+        elif not active:
+            level, message = OK, INACTIVE_MESSAGE
         elif lock is not None and not self._lockstep.started:
             level, message = OK, 'lockstep: waiting for a controller at t = 0'
         elif lock is not None and lock.free_running:

@@ -26,7 +26,6 @@ from typing import NamedTuple
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from hydro_backstepping.core.model import ModelDomainError
@@ -39,6 +38,7 @@ from hydro_backstepping.nodes.executors import (
     wait_for_acks,
 )
 from hydro_backstepping.nodes.lockstep_clock import LockstepClock
+from hydro_backstepping.nodes.managed import ManagedNode
 from hydro_backstepping.nodes.plant_monitor import HARDWARE_ID, TASK, PlantMonitor
 from hydro_backstepping.nodes.qos import COMMAND_QOS, LOCKSTEP_QOS, QOS
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
@@ -128,24 +128,36 @@ def initial_pressure_specs(rest):
                           f'PR {doc}', True))
 
 
-class PlantNode(Node):
+class PlantNode(ManagedNode):
     """Simulated hardware driver: physics on a steady-clock timer, sensors, command gate.
+
+    A managed node (:mod:`~hydro_backstepping.nodes.managed`): configuring builds the plant,
+    its sensors and publishers; active, it simulates and publishes; inactive, the simulation
+    stands still with the valve force at 0 N, commands are ignored and only the diagnostics
+    go on (they say so).
 
     Raises
     ------
     InvalidParameterError
-        When a start-up parameter is out of range, of the wrong type or inconsistent.
+        When a start-up parameter is out of range, of the wrong type or inconsistent (from
+        the constructor with ``autostart``, else from configure, which then fails).
     """
 
     def __init__(self):
         super().__init__(topics.PLANT_NODE)
+        self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
+        self._lockstep = None
+        if self.autostart:
+            self.start()
+
+    def configure(self):
+        """Check the parameters, build the rig and its publishers, subscriptions, timers."""
         model = declare_model_parameters(self)
         clock = declare_clock_parameters(self)
         pressure_reference = declare_pressure_reference(self)
         self._groups = plant_groups()
         options, truth, friction, sensor_options, settings = (
             group.declare(self) for group in self._groups)
-        self.realtime = RealtimeSettings.from_values(declare(self, REALTIME_SPECS))
         frames = declare_sensor_frames(self)
         with parameter_errors():
             rest = PlantState.at_rest(truth.apply(model), settings['initial_piston_position'])
@@ -168,11 +180,12 @@ class PlantNode(Node):
         self._ticks = 0
 
         sensor_qos = LOCKSTEP_QOS if clock.lockstep else QOS
-        self._sensor_publishers = tuple(self.create_publisher(msg_type, topic.name, sensor_qos)
-                                        for topic, msg_type in SENSOR_TOPICS)
+        self._sensor_publishers = tuple(
+            self.create_lifecycle_publisher(msg_type, topic.name, sensor_qos)
+            for topic, msg_type in SENSOR_TOPICS)
         self._samples = SensorMessages(self._sensor_publishers, frames, pressure_reference)
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
-        self._lockstep = None
+        self._lockstep = self._grid = None
         if clock.lockstep:
             self._lockstep = LockstepClock(
                 self, Lockstep(self._period_ns, clock.control_every,
@@ -185,10 +198,8 @@ class PlantNode(Node):
         else:
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._on_command,
                                      COMMAND_QOS, raw=True)
-            tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
-            # Tick k is due at the grid's origin + k periods, and stamped with that time.
-            self._grid = TickGrid.of_timer(tick_timer, self._steady, self.get_clock(),
-                                           self._period_ns)
+            self._tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
+            self._tick_timer.cancel()  # runs while active
         self._monitor = PlantMonitor(self.get_logger(), self._gate, self._lockstep, self._period,
                                      self._matched, started_ns)
         self.create_timer(1.0 / settings['diagnostics_rate'], self._publish_diagnostics,
@@ -203,10 +214,37 @@ class PlantNode(Node):
         self.get_logger().info(
             f'simulating the {"matched model" if self._matched else "true plant"} at '
             f'{1.0 / self._period:g} Hz ({clock.time_mode}) from x = '
-            f'{rest.piston_position:g} m; watchdog {1e3 * self._gate.timeout:g} ms'
-            + ('; waiting for a controller at t = 0' if clock.lockstep else ''))
+            f'{rest.piston_position:g} m; watchdog {1e3 * self._gate.timeout:g} ms')
+
+    def activate(self):
+        """Run the simulation: the wall timer on a new grid, or the lockstep clock."""
+        if self._lockstep is not None:
+            self._lockstep.resume()
+            if not self._lockstep.started:
+                self.get_logger().info('lockstep: waiting for a controller at t = 0')
+            return
+        self._tick_timer.reset()
+        # Tick k is due at the grid's origin + k periods, and stamped with that time.
+        self._grid = TickGrid.of_timer(self._tick_timer, self._steady, self.get_clock(),
+                                       self._period_ns)
+
+    def deactivate(self):
+        """Stop the simulation where it is; the valve force is 0 N until activated again."""
+        if self._lockstep is not None:
+            self._lockstep.pause()
+        else:
+            self._tick_timer.cancel()
+        self._force = 0.0
+
+    def cleanup(self):
+        """Drop the rig; the parameters stay declared, with their current values."""
+        self.remove_on_set_parameters_callback(self._validate_change)
+        self.remove_post_set_parameters_callback(self._apply_change)
+        self._lockstep = None
 
     def _on_command(self, data):
+        if not self.active:
+            return
         now = self._steady.now().nanoseconds * 1e-9
         try:
             force = cdr.float64(data)
@@ -270,7 +308,8 @@ class PlantNode(Node):
         self._diagnostics.publish(diagnostics_message(
             status_name(self, TASK), HARDWARE_ID, *self._monitor.diagnostics(
                 self._steady.now().nanoseconds, self._plant, self._force, self._fault,
-                self._grid.overruns if self._lockstep is None else 0, self._ticks),
+                self._grid.overruns if self._grid is not None else 0, self._ticks,
+                self.active),
             self.get_clock().now().to_msg()))
 
     def flush(self):

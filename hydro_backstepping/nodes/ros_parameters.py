@@ -190,6 +190,8 @@ def declare_clock_parameters(node):
             f'{USE_SIM_TIME} {str(given).lower()} contradicts time_mode {clock.time_mode}: '
             f'the clock follows the time mode (lockstep: simulated time from /clock, wall: '
             f'the system clock); leave {USE_SIM_TIME} out, or set time_mode')
+    if node.describe_parameter(USE_SIM_TIME).read_only:
+        return clock  # set by an earlier configure of this managed node
     node.set_parameters([Parameter(USE_SIM_TIME, Parameter.Type.BOOL, clock.lockstep)])
     node.set_descriptor(USE_SIM_TIME, ParameterDescriptor(
         type=ParameterType.PARAMETER_BOOL, read_only=True,
@@ -213,6 +215,9 @@ def _type_hint(default):
 def declare(node, specs):
     """Declare ``specs`` on ``node`` and return their values, ``{name: value}``.
 
+    A parameter declared already (a managed node configured again after a cleanup) keeps its
+    declaration: its current value is returned, checked as a start-up value is.
+
     Raises
     ------
     InvalidParameterError
@@ -221,6 +226,10 @@ def declare(node, specs):
     """
     values = {}
     for spec in specs:
+        if node.has_parameter(spec.name):
+            values[spec.name] = node.get_parameter(spec.name).value
+            spec.check(values[spec.name])
+            continue
         try:
             values[spec.name] = node.declare_parameter(
                 spec.name, spec.default, spec.descriptor()).value

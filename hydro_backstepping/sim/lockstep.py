@@ -129,6 +129,13 @@ class Lockstep:
             self._published_at = wall
         self.awaiting = not self.free_running and self.is_control_tick()
 
+    def resumed(self, wall):
+        """Restart the wait for the awaited tick's command at wall time ``wall`` [s].
+
+        After a pause of the plant, its timeout counts from when it runs again.
+        """
+        self._published_at = self._sent_at = wall
+
     def advanced(self):
         """Record that the plant integrated one sensor period: the next tick is current."""
         self.tick += 1

@@ -21,6 +21,7 @@ from typing import NamedTuple
 from hydro_backstepping.core.parameters import ModelParameters
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.controller_parameters import controller_groups
+from hydro_backstepping.nodes.managed import AUTOSTART
 from hydro_backstepping.nodes.plant_node import (
     NODE_SPECS,
     initial_pressure_specs,
@@ -68,6 +69,11 @@ def _group_sections(groups, node):
         yield Section(f'`{name}`', about, group.specs)
 
 
+LIFECYCLE = Section('Lifecycle', '`autostart` and `realtime.*` are read when the node starts, '
+                    'every other parameter when it is configured '
+                    '([managed nodes](nodes.md#managed-nodes)).', (AUTOSTART,))
+
+
 def sections():
     """Return ``{node section of the YAML: [Section, ...]}`` in the nodes' declaration order."""
     model = ModelParameters()
@@ -82,6 +88,7 @@ def sections():
             Section('Pressures on the wire', 'The model is gauge, the pressure topics absolute.',
                     (AMBIENT_PRESSURE,))],
         topics.PLANT_NODE: [
+            LIFECYCLE,
             *_group_sections(plant, topics.PLANT_NODE),
             Section('`realtime`', 'Scheduling of the node.', REALTIME_SPECS),
             Section('`sensor_frames`', "Each stamped sensor's `header.frame_id`.",
@@ -90,6 +97,7 @@ def sections():
                     'load at rest at `initial_piston_position`, here for the default model.',
                     initial_pressure_specs(_rest_state(model)))],
         topics.CONTROLLER_NODE: [
+            LIFECYCLE,
             *_group_sections(controller, topics.CONTROLLER_NODE),
             Section('`realtime`', 'Scheduling of the node.', REALTIME_SPECS)],
     }
