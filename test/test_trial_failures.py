@@ -121,9 +121,11 @@ def test_the_file_time_mode_stands_unless_time_mode_is_given(tmp_path):
 ])
 def test_a_node_that_refuses_its_parameters_ends_the_trial_at_once(tmp_path, section, change,
                                                                    node, expected):
-    """Its own line on the console and its exit code (2), not a timeout 30 s later.
+    """Its own line on the console and exit code 2, not a timeout 30 s later.
 
-    In lockstep the controller starts first: a model value both nodes refuse stops it.
+    The node refuses to configure (it stays unconfigured: the trial names its reason and
+    stops it).  In lockstep the controller starts first: a model value both nodes refuse
+    stops it.
     """
     params = changed_config(tmp_path, section, **change)
     output = tmp_path / 'run'
@@ -132,10 +134,10 @@ def test_a_node_that_refuses_its_parameters_ends_the_trial_at_once(tmp_path, sec
     elapsed = time.monotonic() - started
     assert completed.returncode == 2, (completed.stdout, completed.stderr)
     last = completed.stderr.strip().splitlines()[-1]
-    assert re.match(r'trial failed: \w+ exited with code 2 while the trial waited for', last), \
+    assert re.match(r'trial failed: \w+ failed to configure while the trial waited for', last), \
         last
     assert expected in last and 'Traceback' not in completed.stderr, completed.stderr
-    assert last.startswith(f'trial failed: {node} exited'), last
+    assert last.startswith(f'trial failed: {node} failed'), last
     assert 'timed out' not in completed.stderr
     # The node's start and its refusal take a few seconds; the trial's watch adds at most
     # EARLY_EXIT_LIMIT, well under the 30 s the match wait would take.

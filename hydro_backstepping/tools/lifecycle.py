@@ -12,6 +12,7 @@ first, and sends the transition again only if the node has not reached the trans
 """
 
 import itertools
+import time
 
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
@@ -23,6 +24,7 @@ GOALS = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive'
          'cleanup': 'unconfigured', 'shutdown': 'finalized'}
 SERVICE_TIMEOUT = 30.0  # [s] for the services to appear and for a transition to complete
 ATTEMPTS = 5  # requests within a timeout
+CHECK_PERIOD = 0.1  # [s] between two calls of a client's check while it waits
 
 
 class LifecycleError(RuntimeError):
@@ -38,12 +40,16 @@ class LifecycleClient:
         The node's fully qualified name, e.g. ``/hydraulic_plant``.
     context : rclpy.context.Context, optional
         The context to make the client's node in (default: the global one).
+    check : callable, optional
+        Called every ``CHECK_PERIOD`` while the client waits; an exception it raises ends the
+        wait (a trial checks that the node's process still runs).
     """
 
     _names = itertools.count()
 
-    def __init__(self, target, context=None):
+    def __init__(self, target, context=None, check=None):
         self.target = target
+        self._check = check or (lambda: None)
         self._node = Node(f'lifecycle_client_{next(self._names)}', context=context,
                           start_parameter_services=False)
         self._executor = SingleThreadedExecutor(context=context)
@@ -59,16 +65,22 @@ class LifecycleClient:
     def _answer(self, client, request, timeout):
         """Send ``request`` once; return the response, None when none came in ``timeout`` s."""
         future = client.call_async(request)
-        self._executor.spin_until_future_complete(future, timeout_sec=timeout)
+        deadline = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < deadline:
+            self._check()
+            self._executor.spin_until_future_complete(future, timeout_sec=CHECK_PERIOD)
         if not future.done():
             client.remove_pending_request(future)
             return None
         return future.result()
 
     def _ready(self, client, timeout):
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise LifecycleError(f'{client.srv_name} did not appear within {timeout:g} s: is '
-                                 f'{self.target} running, and a managed node?')
+        deadline = time.monotonic() + timeout
+        while not client.wait_for_service(timeout_sec=CHECK_PERIOD):
+            self._check()
+            if time.monotonic() > deadline:
+                raise LifecycleError(f'{client.srv_name} did not appear within {timeout:g} s: '
+                                     f'is {self.target} running, and a managed node?')
 
     def state(self, timeout=SERVICE_TIMEOUT):
         """Return the node's state label (``unconfigured``, ``inactive``, ``active``, ...)."""

@@ -4,10 +4,13 @@
     scripts/trial --duration 30 --law backstepping_paper --output trials/paper
     ros2 run hydro_backstepping trial --params-file my.yaml --no-report
 
-Starts the recorder, then the plant node, waits until the plant publishes (its first start
-compiles the simulation, which can take a minute) and the recorder has matched its topics,
-then the controller node, and runs for ``--duration`` seconds of control counted from when the
-recorder has matched the controller's topics too.  A line per second shows the elapsed time,
+Starts the recorder, then the plant node, brings it up (configure, then activate, through its
+lifecycle services: its first configure compiles the simulation, which can take a minute),
+waits until the plant publishes and the recorder has matched its topics, then the controller
+node the same way (in lockstep the controller first), and runs for ``--duration`` seconds of
+control counted from when the recorder has matched the controller's topics too.  The nodes
+start with ``autostart`` false; a transition a node refuses (configure: its parameters) ends
+the trial with the node's reason.  A line per second shows the elapsed time,
 the controller's current |e|, its loop rate and state, and the commands the plant received.
 Then it stops the controller (which sends a last 0 N) and the plant together, then the
 recorder, each by SIGINT to its process group, SIGTERM and SIGKILL after timeouts, also when
@@ -58,6 +61,7 @@ from hydro_backstepping.nodes.topics import (
     PLANT_NODE,
     TRIAL_TOPICS,
 )
+from hydro_backstepping.tools.lifecycle import LifecycleClient, LifecycleError
 from hydro_backstepping.tools.report import samples_lost, summary_lines, write_report
 from hydro_backstepping.tools.share import config_file
 from hydro_backstepping.tools.supervisor import ChildProcess
@@ -66,8 +70,9 @@ DEFAULT_DURATION = 10.0  # [s] of control
 DOMAIN_IDS = range(20, 101)
 # Fast DDS 2.14 (Jazzy's) loads the XML profile this names, e.g. config/fastdds_loopback.xml.
 FAST_DDS_PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
-PLANT_START_TIMEOUT = 180.0  # [s] the first start compiles the numba simulation
-CONTROLLER_START_TIMEOUT = 60.0  # [s] until the first controller/status message
+PLANT_START_TIMEOUT = 180.0  # [s] the first configure compiles the numba simulation
+CONTROLLER_START_TIMEOUT = 60.0  # [s] for its transitions; until the first controller/status
+BRING_UP = ('configure', 'activate')  # the lifecycle transitions the trial drives
 RECORDER_START_TIMEOUT = 30.0  # [s]
 RECORDER_MATCH_TIMEOUT = 30.0  # [s] until the recorder matched a node's publishers
 NODE_STOP_TIMEOUTS = (10.0, 3.0)  # [s] after SIGINT (a lockstep node waits up to 3 s for a
@@ -245,6 +250,19 @@ class ChildExitError(RuntimeError):
         super().__init__(f'{child.name} {how} {during}: {child.last_error()} '
                          f'(log {child.log_path})')
         self.exit_code = exit_code(code) or 1
+
+
+class TransitionError(RuntimeError):
+    """A node of the trial refused a lifecycle transition (configure: its parameters)."""
+
+    def __init__(self, child, transition, during):
+        super().__init__(f'{child.name} failed to {transition} {during}: {child.last_error()} '
+                         f'(log {child.log_path})')
+        self.exit_code = EXIT_INPUT if transition == 'configure' else 1
+
+
+class StopRequestedError(Exception):
+    """The trial was asked to stop (SIGINT, SIGTERM) while it waited."""
 
 
 class Child(ChildProcess):
@@ -425,7 +443,38 @@ class Trial:
             self.executor.spin_once(timeout_sec=0.05)
         return True
 
+    def bring_up(self, child, node_name, timeout):
+        """Configure and activate ``node_name`` (of ``child``) through its lifecycle services.
+
+        Raises TransitionError when the node refuses a transition, ChildExitError when a
+        process ends, StopRequestedError when the trial is asked to stop, RuntimeError on timeout.
+        """
+        during = f'while the trial waited for {node_name} to {" and ".join(BRING_UP)}'
+
+        def check():
+            if self.stop_requested.is_set():
+                raise StopRequestedError
+            self.check_children(during)
+
+        client = LifecycleClient(f'/{node_name}', check=check)
+        try:
+            for transition in BRING_UP:
+                if not client.change(transition, timeout):
+                    raise TransitionError(child, transition, during)
+        except LifecycleError as error:
+            raise RuntimeError(f'{error}; {child.name} log ends with:\n{child.log_tail()}') \
+                from None
+        finally:
+            client.close()
+
     def run(self, duration):
+        """Start everything and run ``duration`` s of control; False when interrupted."""
+        try:
+            return self._run(duration)
+        except StopRequestedError:
+            return False
+
+    def _run(self, duration):
         """Start everything and run ``duration`` s of control; False when interrupted.
 
         In lockstep the controller starts before the plant (the plant is the clock: nothing
@@ -449,7 +498,8 @@ class Trial:
             return False
         plant = self.start('plant', 'hydro_backstepping.nodes.plant_node', *self._node_args())
         self.nodes.add(PLANT_NODE)
-        print('waiting for the plant (its first start compiles the simulation)', flush=True)
+        print('bringing the plant up (its first configure compiles the simulation)', flush=True)
+        self.bring_up(plant, PLANT_NODE, PLANT_START_TIMEOUT)
         if not self.wait_for('plant diagnostics', lambda: PLANT_NODE in self.monitor.diagnostics,
                              PLANT_START_TIMEOUT, plant):
             return False
@@ -516,12 +566,14 @@ class Trial:
 
     def _node_args(self):
         return ('--executor', self.node_executor, '--ros-args', '--params-file',
-                self.params_path)
+                self.params_path, '-p', 'autostart:=false')
 
     def _start_controller(self, recorder):
-        """Start the controller; wait until the recorder matched its topics."""
-        self.start('controller', 'hydro_backstepping.nodes.controller_node', *self._node_args())
+        """Start and bring up the controller; wait until the recorder matched its topics."""
+        controller = self.start('controller', 'hydro_backstepping.nodes.controller_node',
+                                *self._node_args())
         self.nodes.add(CONTROLLER_NODE)
+        self.bring_up(controller, CONTROLLER_NODE, CONTROLLER_START_TIMEOUT)
         # Each participant discovers a new one in its own time: the recorder may match the
         # controller after this monitor does, and what the controller publishes before that
         # is not in the bag.
@@ -673,7 +725,7 @@ def main(args=None):
             try:
                 trial = Trial(output, params_path, stop, options.executor, time_mode)
                 completed = trial.run(options.duration)
-            except ChildExitError as error:
+            except (ChildExitError, TransitionError) as error:
                 failure, failed_with, completed = str(error), error.exit_code, None
                 print(f'{failure}: stopping the trial', file=sys.stderr, flush=True)
             except RuntimeError as error:
