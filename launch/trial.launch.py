@@ -5,7 +5,10 @@
         duration:=30.0 time_mode:=wall record:=ros2bag namespace:=rig1
     ros2 run hydro_backstepping report trials/run1
 
-The plant and the controller read the same parameter file (default: config/default.yaml of
+The plant and the controller are managed nodes (``LifecycleNode``, docs/nodes.md): with
+``autostart:=true`` (the default) each configures and activates itself; ``autostart:=false``
+leaves them unconfigured for a lifecycle manager or ``ros2 lifecycle set <node> configure``,
+then ``activate``.  They read the same parameter file (default: config/default.yaml of
 the installed package) with ``time_mode`` set by the argument (default ``lockstep``: the plant
 is the clock, see docs/time-modes.md).  ``record:=package`` (the default) records with the
 package's recorder (a node of this launch, so it gets the launch's signal itself and closes
@@ -41,7 +44,7 @@ from launch.event_handlers import OnProcessExit, OnProcessIO
 from launch.events import matches_action
 from launch.events.process import ShutdownProcess
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
 
 from hydro_backstepping.nodes.lockstep_clock import END_MESSAGE
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE, TRIAL_TOPICS
@@ -138,10 +141,13 @@ def _trial(context):
     duration = float(argument('duration'))
     remappings = [('/clock', namespaced(namespace, 'clock'))] if namespace.strip('/') else []
 
+    autostart = argument('autostart') == 'true'
+
     def node(executable, name, **extra):
-        return Node(package='hydro_backstepping', executable=executable, name=name,
-                    namespace=namespace, remappings=remappings, output='screen',
-                    parameters=[params_file, {'time_mode': time_mode, **extra}])
+        return LifecycleNode(package='hydro_backstepping', executable=executable, name=name,
+                             namespace=namespace, remappings=remappings, output='screen',
+                             parameters=[params_file, {'time_mode': time_mode,
+                                                       'autostart': autostart, **extra}])
 
     controller = node('controller_node', CONTROLLER_NODE)
     plant = node('plant_node', PLANT_NODE,
@@ -181,6 +187,10 @@ def generate_launch_description():
         DeclareLaunchArgument('duration', default_value='10.0',
                               description='seconds of control: simulated in lockstep, wall '
                                           'time in wall mode (as scripts/trial)'),
+        DeclareLaunchArgument('autostart', default_value='true', choices=['true', 'false'],
+                              description='true: each node configures and activates itself; '
+                                          'false: they wait unconfigured for a lifecycle '
+                                          'manager or ros2 lifecycle set'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of the nodes and topics; /clock is '
                                           'remapped under it'),

@@ -37,7 +37,7 @@ def of_kind(actions, name):
 def processes(actions):
     """Return the controller, plant and recorder actions."""
     nodes = {action.kwargs.get('name'): action for action in actions
-             if kind(action) in ('Node', 'ExecuteProcess')}
+             if kind(action) in ('Node', 'LifecycleNode', 'ExecuteProcess')}
     return nodes[CONTROLLER_NODE], nodes[PLANT_NODE], nodes.get('trial_recorder') or nodes.get(
         'ros2_bag_record')
 
@@ -68,6 +68,7 @@ def test_the_recorder_is_a_node_of_the_launch_with_the_parameter_file(launch_fil
     assert recorder.arguments == ['--output', 'run1', '--params-file', params,
                                   '--simulated-time']
     for node, executable in ((controller, 'controller_node'), (plant, 'plant_node')):
+        assert kind(node) == 'LifecycleNode'  # managed: ros2 lifecycle and launch see states
         assert node.executable == executable
         assert node.parameters[0] == params
     setup = (SOURCE_ROOT / 'setup.py').read_text()
@@ -79,14 +80,21 @@ def test_duration_is_simulated_time_in_lockstep_and_wall_time_in_wall_mode(launc
     """As scripts/trial: lockstep hands the duration to the plant, wall mode to a timer."""
     actions = trial_actions(launch_file, duration='6.0')
     _, plant, _ = processes(actions)
-    assert plant.parameters[1] == {'time_mode': 'lockstep', 'lockstep_duration': 6.0}
+    assert plant.parameters[1] == {'time_mode': 'lockstep', 'autostart': True,
+                                   'lockstep_duration': 6.0}
     assert not of_kind(actions, 'TimerAction')
     actions = trial_actions(launch_file, duration='6.0', time_mode='wall')
     _, plant, recorder = processes(actions)
-    assert plant.parameters[1] == {'time_mode': 'wall'}
+    assert plant.parameters[1] == {'time_mode': 'wall', 'autostart': True}
     assert '--simulated-time' not in recorder.arguments
     (timer,) = of_kind(actions, 'TimerAction')
     assert timer.period == 6.0
+
+
+def test_autostart_false_leaves_both_nodes_to_a_lifecycle_manager(launch_file):
+    controller, plant, _ = processes(trial_actions(launch_file, autostart='false'))
+    assert controller.parameters[1]['autostart'] is False
+    assert plant.parameters[1]['autostart'] is False
 
 
 def test_a_normal_end_stops_the_nodes_then_the_recorder_then_the_launch(launch_file):
