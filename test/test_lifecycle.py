@@ -65,10 +65,15 @@ def start_managed(node_process, module, name, *parameters):
 
 
 def quiet(ros_node, topic, msg_type):
-    """Return the messages on ``topic`` within QUIET s from now (a subscription of its own)."""
+    """Return the messages on ``topic`` within QUIET s of a subscription matching its publisher.
+
+    The publisher exists (a configured node made it): only a matched reader can tell silence.
+    """
     received = []
     subscription = ros_node.node.create_subscription(msg_type, topic, received.append, 10)
     try:
+        wait_for(f'a match on {topic}', lambda: subscription.get_publisher_count() > 0,
+                 EVENT_TIMEOUT)
         time.sleep(QUIET)
     finally:
         ros_node.node.destroy_subscription(subscription)

@@ -4,6 +4,7 @@
     ros2 param set /backstepping_controller backstepping.k2 300.0
     ros2 param set /backstepping_controller law pid
     ros2 param set /backstepping_controller reference.amplitude 0.03
+    ros2 lifecycle set /backstepping_controller deactivate   # one last 0 N, then nothing
 
 A thin adapter over :class:`~hydro_backstepping.core.controller.TrackingController`: it keeps the
 newest sample of each sensor topic in a :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`,

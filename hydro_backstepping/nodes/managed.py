@@ -20,6 +20,8 @@ when it is made, so ``ros2 run`` gives a running node; a configure that fails th
 InvalidParameterError, which ends the process with one line and exit code 2 as before.
 """
 
+import traceback
+
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.timer import Timer
 
@@ -97,6 +99,11 @@ class ManagedNode(LifecycleNode):
                     f'unconfigured: correct the value in the parameter file (read-only '
                     f'parameters are read at start) and start the node again')
             return TransitionCallbackReturn.FAILURE
+        except Exception:
+            # rclpy turns an exception of a transition into ERROR without a word.
+            self.get_logger().error(f'configure failed:\n{traceback.format_exc()}')
+            self._destroy_made()
+            return TransitionCallbackReturn.ERROR
         self.get_logger().info('configured')
         return super().on_configure(state)
 

@@ -3,6 +3,7 @@
     ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml
     ros2 param set /hydraulic_plant command_timeout 0.05
     ros2 topic echo /diagnostics
+    ros2 lifecycle set /hydraulic_plant deactivate   # holds 0 N, stands still (docs/nodes.md)
 
 ``time_mode: wall``: every sensor period (``sensor_rate``, on the steady clock) the node
 advances the true plant (:mod:`hydro_backstepping.sim.plant`) by one period under the gated force
