@@ -14,6 +14,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
@@ -21,6 +22,7 @@ from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.diagnostics import find_status
 from hydro_backstepping.nodes.managed import AUTOSTART
 from hydro_backstepping.nodes.plant_monitor import INACTIVE_MESSAGE
+from hydro_backstepping.nodes.qos import CLOCK_QOS
 from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
 from hydro_backstepping.tools.lifecycle import LifecycleClient
 from hydro_backstepping.tools.share import config_file
@@ -40,6 +42,7 @@ QUIET = 1.0  # [s] a window in which a node that should publish nothing is liste
 TALKER_FORCE = 20.0  # [N] the talker's command, within the force limit
 EVENT_TIMEOUT = 30.0  # [s] for anything another process does
 OK = DiagnosticStatus.OK
+LOCKSTEP_TIMEOUT = 5.0  # [s] the plant's, shorter than its pause in the lockstep test
 
 
 @pytest.fixture
@@ -150,6 +153,42 @@ def test_the_plant_through_every_state(node_process, ros_node, lifecycle):
     assert plant.state() == 'finalized'
     publishers_gone(ros_node, 'cylinder/position')
     assert plant_process.process.poll() is None  # still answering, finalized
+
+
+def test_a_lockstep_plant_stands_still_while_inactive_and_goes_on_from_there(
+        node_process, ros_node, lifecycle):
+    """The clock stops; activated again, the awaited tick goes out anew and its wait restarts.
+
+    Inactive for longer than ``lockstep_timeout``, the plant would run free when its first
+    poll after the resume came before the controller's answer, if the wait counted from
+    before the pause (test_lockstep.py checks the wait itself, without a race).
+    """
+    lockstep = 'time_mode:=lockstep'
+    node_process(CONTROLLER_MODULE, '--ros-args', '--params-file', config_file(), '-p',
+                 lockstep, name='controller')
+    start_managed(node_process, PLANT_MODULE, 'plant', lockstep,
+                  f'lockstep_timeout:={LOCKSTEP_TIMEOUT}')
+    tape = Tape(ros_node, {'diagnostics': diagnostics_topic(),
+                           'clock': ('/clock', Clock, CLOCK_QOS)})
+    plant = lifecycle(PLANT)
+    assert plant.change('configure') and plant.change('activate')
+    wait_for('the lockstep to run', lambda: len(tape['clock']) >= 100, EVENT_TIMEOUT)
+
+    assert plant.change('deactivate')
+    values, _ = inactive_status(tape, time.monotonic())
+    time.sleep(LOCKSTEP_TIMEOUT + QUIET)
+    later, _ = inactive_status(tape, time.monotonic())
+    assert later['simulated_time [s]'] == values['simulated_time [s]']
+    stood = float(values['simulated_time [s]'])
+
+    assert plant.change('activate')
+    resumed = time.monotonic()
+    going, _ = plant_status(
+        tape, resumed, lambda found: float(found['simulated_time [s]']) > stood + 0.1,
+        'the lockstep to go on', timeout=EVENT_TIMEOUT)
+    assert (going['lockstep_timeouts'], going['lockstep_free_running']) == ('0', 'false')
+    clocks = np.array([stamp_nanoseconds(item.msg.clock) for item in tape.since('clock', resumed)])
+    assert np.all(np.diff(clocks) >= 0) and clocks[0] >= round((stood - 0.01) * 1e9)
 
 
 def test_an_invalid_parameter_fails_configure_and_the_node_stays_unconfigured(

@@ -158,6 +158,21 @@ def test_no_answer_within_the_timeout_runs_free_until_a_controller_answers():
     assert lock.awaiting and lock.answer(lock.time_ns) == TAKE
 
 
+def test_after_a_pause_the_wait_for_the_awaited_tick_counts_from_the_resume():
+    """A plant deactivated while it awaits a tick does not run free the moment it resumes."""
+    lock = Lockstep(PERIOD_NS, control_every=1, timeout=2.0, resend_after=0.5)
+    lock.published(wall=0.0)
+    assert lock.answer(0) == TAKE
+    lock.advanced()
+    lock.published(wall=1.0)  # tick 1 awaits its command; the node is paused here
+    lock.resumed(wall=60.0)
+    lock.published(wall=60.0)  # sent again at the resume
+    assert lock.poll(60.4) == WAIT
+    assert lock.poll(60.6) == RESEND
+    assert lock.poll(62.1) == RUN_FREE  # 2 s after the resume, not at once
+    assert lock.timeouts == 1
+
+
 def test_the_control_period_is_a_whole_number_of_sensor_periods():
     assert control_ratio(1e-3, 1e-3) == 1
     assert control_ratio(2e-3, 1e-3) == 2

@@ -174,9 +174,10 @@ class ControllerNode(ManagedNode):
             self._stamped = cdr.joint_state_template(['spool'], efforts=1)
         self._new_run()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._loop_timer = self.create_timer(
-            LOCKSTEP_POLL if lockstep else self.period,
-            lambda: self._handshake.poll() if lockstep else self._wall_timer(), clock=steady)
+        # The handshake of each run is new (deactivate): the lockstep timer looks it up.
+        self._loop_timer = (
+            self.create_timer(LOCKSTEP_POLL, lambda: self._handshake.poll(), clock=steady)
+            if lockstep else self.create_timer(self.period, self._wall_timer, clock=steady))
         self._loop_timer.cancel()  # runs while active
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self._publish_settings()
