@@ -20,6 +20,7 @@ from std_msgs.msg import Float64
 
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.diagnostics import find_status
+from hydro_backstepping.nodes.loop_monitor import INACTIVE_MESSAGE as INACTIVE_COMMANDS
 from hydro_backstepping.nodes.managed import AUTOSTART
 from hydro_backstepping.nodes.plant_monitor import INACTIVE_MESSAGE
 from hydro_backstepping.nodes.qos import CLOCK_QOS
@@ -223,6 +224,7 @@ def test_the_controller_commands_only_while_active(node_process, ros_node, lifec
     ros_node.wait_for_publishers(topics.FORCE_COMMAND.name, timeout=EVENT_TIMEOUT)
     assert quiet(ros_node, topics.FORCE_COMMAND.name, Float64) == []
 
+    tape = Tape(ros_node, {'diagnostics': diagnostics_topic()})
     commands = Tape(ros_node, {'command': (topics.FORCE_COMMAND.name, Float64, 10)})
     commands.wait_matched(EVENT_TIMEOUT)
     for _ in range(2):  # activate again after a deactivate: it starts afresh
@@ -232,9 +234,13 @@ def test_the_controller_commands_only_while_active(node_process, ros_node, lifec
         assert all(math.isfinite(item.msg.data) for item in commands['command'])
         assert controller.change('deactivate')
         assert controller.state() == 'inactive'
-        # One last 0 N, then nothing.
+        # One last 0 N, then nothing; the diagnostics say so.
         wait_for('the last 0 N', lambda: commands['command'][-1].msg.data == 0.0,
                  EVENT_TIMEOUT)
+        deactivated = time.monotonic()
+        tape.wait_first('diagnostics', lambda msg: getattr(
+            find_status(msg, topics.CONTROLLER_NODE), 'message', '') == INACTIVE_COMMANDS,
+            deactivated, 'the inactive controller diagnostics', EVENT_TIMEOUT)
         count = len(commands['command'])
         time.sleep(QUIET)
         assert len(commands['command']) == count

@@ -55,7 +55,7 @@ from hydro_backstepping.nodes.controller_parameters import (
     loop_from,
     runtime_config,
 )
-from hydro_backstepping.nodes.diagnostics import diagnostics_message, status_name
+from hydro_backstepping.nodes.diagnostics import OK, diagnostics_message, status_name
 from hydro_backstepping.nodes.executors import (
     LOCKSTEP_POLL,
     add_executor_argument,
@@ -355,10 +355,12 @@ class ControllerNode(ManagedNode):
             self._status_publisher.publish(self._status.pack(None, *output.status))
 
     def _publish_diagnostics(self):
+        level, message, values = self.monitor.diagnostics()
+        if not self.active:
+            level, message = OK, loop_monitor.INACTIVE_MESSAGE
         self._diagnostics_publisher.publish(diagnostics_message(
-            status_name(self, loop_monitor.TASK), loop_monitor.HARDWARE_ID,
-            *self.monitor.diagnostics(),
-            self.get_clock().now().to_msg()))
+            status_name(self, loop_monitor.TASK), loop_monitor.HARDWARE_ID, level, message,
+            values, self.get_clock().now().to_msg()))
 
     def publish_command(self, force, stamp=None):
         """Publish the solenoid force command [N] (non-finite: 0 N); stamped in lockstep."""

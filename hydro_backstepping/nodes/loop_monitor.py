@@ -24,6 +24,7 @@ HARDWARE_ID = NO_HARDWARE  # the controller drives the valve through the plant's
 PLANT_SILENCE = 2.0  # [s] lockstep: no sample for this long is reported on diagnostics
 START_ERROR = 5e-3  # [m] a larger tracking error at the reference's start is warned of
 OVERRUN_THROTTLE = 10.0  # [s] between repeated warnings that the machine does not hold the rate
+INACTIVE_MESSAGE = 'inactive: no commands (the last was 0 N)'  # the node's diagnostics, inactive
 
 
 class LoopMonitor:
