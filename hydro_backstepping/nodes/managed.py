@@ -42,11 +42,12 @@ INACTIVE = 'inactive'
 class ManagedNode(LifecycleNode):
     """A lifecycle node that calls ``configure``, ``activate``, ``deactivate``, ``cleanup``.
 
+    A subclass calls :meth:`start` at the end of its constructor when ``autostart`` is set.
+
     Raises
     ------
     InvalidParameterError
-        From the constructor: ``autostart`` is not a bool, or with autostart the configure
-        failed on a parameter.
+        From the constructor when ``autostart`` is not a bool.
     """
 
     def __init__(self, node_name):
