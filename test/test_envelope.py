@@ -5,7 +5,7 @@ import math
 import pytest
 
 from hydro_backstepping.core.capability import HEADROOM, reference_demand, within_capability
-from hydro_backstepping.core.controller import LAWS
+from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.reference import within_stroke
 from hydro_backstepping.sim.envelope import (
     DEVIATIONS,
@@ -67,7 +67,7 @@ def _cases():
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize(('rig', 'law'), _cases())
+@pytest.mark.parametrize(('rig', 'law'), list(_cases()))
 def test_no_law_is_lost_on_its_model_defaults(rig, law):
     """Short runs; a loop is lost when |e| exceeds a quarter of the reference's half span."""
     result = run_rig(rig, law, duration=2.0)

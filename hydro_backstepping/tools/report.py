@@ -46,6 +46,7 @@ import yaml
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.capability import rig_problems
 from hydro_backstepping.core.controller import FAULT_BAD_MEASUREMENT, FAULT_NAMES, FAULT_ZETA
+from hydro_backstepping.core.laws import REGISTRY
 from hydro_backstepping.core.monitoring import (
     convergence_rate,
     tracking_error_bound,
@@ -64,6 +65,7 @@ from hydro_backstepping.nodes.topics import (
     CONTROLLER_STATUS,
     CUSTOM_DATA_LOST,
     CUSTOM_DATA_PARAMETERS,
+    CUSTOM_DATA_PARAMETERS_EARLIER,
     DIAGNOSTICS,
     FORCE_COMMAND,
     PISTON_PRESSURE,
@@ -79,7 +81,6 @@ matplotlib.use('Agg')
 from matplotlib import pyplot  # noqa: E402  (after choosing the file-only backend)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-BACKSTEPPING_LAWS = ('backstepping', 'backstepping_paper')
 STATUS_FIELDS_USED = (
     'time', 'reference_position', 'estimated_position', 'tracking_error', 'lyapunov', 'zeta',
     'pressure_margin', 'spool_margin', 'law_force', 'force', 'fault', 'period', 'compute_time',
@@ -230,7 +231,9 @@ def read_bag(bag, namespace='/'):
     custom_data = _custom_data(bag)
     lost = custom_data.get(CUSTOM_DATA_LOST)
     return TrialRecord(trial_time(status_received), status, signals, diagnostics, counts,
-                       custom_data.get(CUSTOM_DATA_PARAMETERS), settings,
+                       custom_data.get(CUSTOM_DATA_PARAMETERS,
+                                       custom_data.get(CUSTOM_DATA_PARAMETERS_EARLIER)),
+                       settings,
                        None if lost is None else {
                            wanted[name].name if name in wanted else name: count
                            for name, count in json.loads(lost).items()},
@@ -244,14 +247,6 @@ def _custom_data(bag):
         return {}
     information = yaml.safe_load(metadata.read_text())['rosbag2_bagfile_information']
     return information.get('custom_data') or {}
-
-
-def backstepping_gains(model, period, values):
-    """Gains the controller node builds from the ``backstepping.*`` entries of ``values``."""
-    prefix = 'backstepping.'
-    return BacksteppingGains.from_parameters(model, period, **{
-        name[len(prefix):]: float(value) for name, value in values.items()
-        if name.startswith(prefix)})
 
 
 @dataclass(frozen=True)
@@ -286,12 +281,13 @@ def settings_from_values(controller, source, parameters_text=''):
         {name: value for name, value in controller.items() if name in model_names})
     law = controller.get('law', 'backstepping')
     period = 1.0 / float(controller.get('control_rate', 1000.0))
-    gains = backstepping_gains(model, period, controller)
-    if law == 'backstepping_paper':
+    groups = controller_groups(model, period)
+    # The node's route: its parameter group gives the tuning, the tuning the gains.
+    gains = groups.backstepping.checked(groups.backstepping.values(controller)).gains(model)
+    if REGISTRY[law].paper_form:
         gains = gains.paper_form()
-    group = controller_groups(model, period).reference
     try:
-        reference = group.checked(group.values(controller))
+        reference = groups.reference.checked(groups.reference.values(controller))
     except ValueError:  # one the controller refused: it ran none
         reference = None
     return TrialSettings(model, law, gains, period, source, controller.get('time_mode', WALL),
@@ -392,7 +388,7 @@ def analyse(record, settings, duration=None):
     fit = analysis.fit_decay_rate(time, error)
     convergence = {'fitted_rate': fit.rate if fit else None,
                    'fit': fit._asdict() if fit else None}
-    if settings.law in BACKSTEPPING_LAWS:
+    if REGISTRY[settings.law].theorem_1:
         theorem_rate = tracking_error_rate(model, gains)
         bound = tracking_error_bound(model, gains, error[0], status['lyapunov'][0],
                                      time - time[0])
