@@ -21,48 +21,47 @@ with the model's feedforward, ``PidGains(model_feedforward=True)``), and the ext
 ``controller.LAW_ESTIMATOR_OPTIONS``); ``<law>_tuned`` runs a law with the knobs of the last
 tuning run.
 
-Tuning (``--tune``; the same method, margins and budget for every law).  Coordinate search in
-log scale over each law's knobs (:data:`KNOBS`), from its defaults: each knob in turn is tried
-at x2^s and x2^-s of its best value, a move is kept when it lowers the RMS error of the
-``nominal`` case (6 s runs, after 1 s) and the candidate passes the margins; after a round
-without a move s halves (1, 1/2, 1/4).  Budget: ``TUNING_BUDGET`` candidate evaluations per
-law.  Margins: the loop must stay stable (|e| bounded by ``DIVERGED_ERROR``, fewer than
-``SATURATED_FRACTION`` of the steps at the force limit) with the plant's flow gains halved and
-doubled (6 dB of valve gain either way: supply pressure and load move it in service) and with
-one more period of command delay.  The observers' bandwidths are knobs of every law (the PID
-sees the estimated position too; for the predictive law the piston bandwidth, the spool's drift
-density and the pressure correction), and the smoothing gamma of (19)-(20) one of every
-backstepping law: the true orifices have none, so it only shapes the controller's model.
-:data:`TUNED_MOVES` holds the result of the last tuning run (its date and results in
-docs/benchmarks/history.md, "Robustness").
+Tuning (``--tune``): the package's tuner, :func:`hydro_backstepping.tools.tune.tune` (Optuna's
+CMA-ES, seeded; the same margins and budget for every law), tunes each law of
+:data:`TUNED_LAWS` on the default trial's parameter file (``config/default.yaml``: the
+``nominal`` case's rig, sensors and sine) running that law (:func:`law_parameters`), over the
+law's parameter groups (``backstepping.*``, ``pid.*``, ``extension.*``: every positive gain,
+from a quarter to four times its model-derived default).  A candidate costs its nominal RMS
+error after 1 s of a 6 s run, and must stay stable with the plant's flow gains halved and
+doubled and with one more period of command delay (``tune.MARGINS``).  The generations run on
+the engine (:mod:`hydro_backstepping.tools.engine`) with the benchmark's runs.  The tuned
+values then run every case as ``<law>_tuned``; :data:`TUNED` holds those of the last full
+tuning run (its date and results in docs/benchmarks/history.md, "Robustness"), so that the
+benchmark without ``--tune`` runs them.
 
 Metrics: RMS and max |e| after ``settle`` (1 s), the fraction of steps at the force limit
 (+-F_max), the least margin of (27) over the steps where the law ran, and ``diverged`` when
 the error ever exceeds ``DIVERGED_ERROR`` or the simulation leaves the model's domain.
 
-Run ``python -m benchmarks robustness [--quick] [--tune] [--jobs N] [--output F.json]
-[--markdown [FILE]]``.
+Run ``python -m benchmarks robustness [--quick] [--tune] [--budget N] [--jobs N]
+[--scheduler ADDRESS] [--output F.json] [--markdown [FILE]]`` (``--quick``: 0.5 s runs of two
+cases; with ``--tune``, 2 candidates of 1.5 s runs per law).
 """
 
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 import math
-import os
 import time as wall_clock
 
 import numpy as np
+import yaml
 
 from benchmarks.report import command_line, print_note, print_table
-from hydro_backstepping.core.backstepping import DEFAULT_ALPHA, BacksteppingGains
-from hydro_backstepping.core.controller import LAW_ESTIMATOR_OPTIONS
-from hydro_backstepping.core.estimation import EstimatorOptions
-from hydro_backstepping.core.extensions import EXTENDED_LAWS, ExtensionGains
+from hydro_backstepping.core.extensions import EXTENDED_LAWS
 from hydro_backstepping.core.model import ModelDomainError
-from hydro_backstepping.core.parameters import ModelParameters
-from hydro_backstepping.core.pid import PidGains
+from hydro_backstepping.nodes.controller_parameters import controller_groups
+from hydro_backstepping.nodes.topics import CONTROLLER_NODE
 from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
 from hydro_backstepping.sim.simulation import Scenario, simulate
+from hydro_backstepping.tools import engine
+from hydro_backstepping.tools import tune as tuner
 from hydro_backstepping.tools.analysis import tracking_metrics
+from hydro_backstepping.tools.share import config_file
+from hydro_backstepping.tools.trial import trial_parameters
 
 CASES = {
     'nominal': {},
@@ -83,104 +82,55 @@ QUICK_CASES = ('nominal', 'flow_gain_+20')
 BASE_LAWS = ('backstepping', 'backstepping_paper', 'pid', 'pid_feedforward', *EXTENDED_LAWS)
 BACKSTEPPING_FAMILY = ('backstepping', 'backstepping_paper', *EXTENDED_LAWS)
 
-# Knobs the tuner moves, per law; every value is a positive number tuned in log scale.
-_OBSERVER_KNOBS = ('piston_bandwidth', 'spool_bandwidth')
-_BACKSTEPPING_KNOBS = ('rate', 'coupling', 'flow_smoothing', *_OBSERVER_KNOBS)
-# The predictive law runs with the model-trusting estimator: a Kalman spool observer (its
-# drift density replaces the spool bandwidth) and pressures filtered through the model.
-_PREDICTIVE_KNOBS = ('rate', 'coupling', 'flow_smoothing', 'piston_bandwidth',
-                     'spool_drift_density', 'pressure_correction', 'integral',
-                     'flow_ratio_rate')
-KNOBS = {
-    'pid_feedforward': ('proportional', 'integral', 'derivative', *_OBSERVER_KNOBS),
-    'backstepping': _BACKSTEPPING_KNOBS,
-    'backstepping_integral': (*_BACKSTEPPING_KNOBS, 'integral'),
-    'backstepping_adaptive': (*_BACKSTEPPING_KNOBS, 'integral', 'flow_ratio_rate'),
-    'backstepping_observer': (*_BACKSTEPPING_KNOBS, 'integral', 'flow_ratio_rate'),
-    'backstepping_predictive': _PREDICTIVE_KNOBS,
-}
-# The last tuning run (``--tune``, full budget; docs/benchmarks/): each knob's move from its
-# default, in powers of two (the search steps by 2^(+-s)), so that the run reproduces exactly.
-TUNED_MOVES = {
-    'pid_feedforward': {'proportional': 0.5, 'integral': 0.5, 'derivative': 0.75,
-                        'piston_bandwidth': 0.5},
-    'backstepping': {'rate': 0.5, 'flow_smoothing': 1.5, 'piston_bandwidth': 2.5,
-                     'spool_bandwidth': 2.5},
-    'backstepping_integral': {'flow_smoothing': 3.0, 'piston_bandwidth': 4.0,
-                              'spool_bandwidth': 4.0, 'integral': -1.0},
-    'backstepping_adaptive': {},
-    'backstepping_observer': {'flow_smoothing': 3.0, 'piston_bandwidth': 3.0,
-                              'spool_bandwidth': 3.0, 'flow_ratio_rate': 1.0},
-    'backstepping_predictive': {'rate': -1.0, 'flow_smoothing': 3.0, 'piston_bandwidth': 2.0,
-                                'spool_drift_density': -1.0, 'pressure_correction': -2.0,
-                                'flow_ratio_rate': -1.0},
-}
-TUNING_BUDGET = 48  # candidate evaluations per law
+# The laws the tuner tunes: each runs every case with its tuned values as ``<law>_tuned``.
+TUNED_LAWS = ('pid_feedforward', 'backstepping', *EXTENDED_LAWS)
+# The last full tuning run (``--tune``, default budget; docs/benchmarks/history.md): per law,
+# the tuned value of every parameter the tuner moved, by its dotted name.
+TUNED = {law: {} for law in TUNED_LAWS}
+QUICK_TUNING = {'budget': 2, 'duration': 1.5}  # per law, with --quick --tune
 TUNING_DURATION = 6.0  # [s] per run while tuning
-SATURATED_FRACTION = 0.01  # a stable loop spends fewer of its steps at +-F_max (margins)
-DIVERGED_ERROR = 5.0e-3  # [m] any larger |e| after the ramp counts as diverged
+DIVERGED_ERROR = tuner.DIVERGED_ERROR  # [m] any larger |e| after the ramp counts as diverged
 
 
-def default_knobs(law):
-    """Return the package defaults of a law's knobs (what ``<law>`` runs untuned)."""
-    pid, extension = PidGains(), ExtensionGains()
-    estimator = EstimatorOptions()
-    values = {'rate': DEFAULT_ALPHA, 'coupling': 500.0,
-              'flow_smoothing': ModelParameters().flow_smoothing,
-              'piston_bandwidth': estimator.piston_bandwidth,
-              'spool_bandwidth': estimator.spool_bandwidth,
-              'integral': extension.integral, 'flow_ratio_rate': extension.flow_ratio_rate,
-              'proportional': pid.proportional, 'derivative': pid.derivative,
-              **LAW_ESTIMATOR_OPTIONS['backstepping_predictive']}
+def controller_law(law):
+    """Return the controller's law of a benchmark law ('pid_feedforward' is the PID)."""
+    return 'pid' if law == 'pid_feedforward' else law
+
+
+def law_parameters(law):
+    """Return the default trial's parameter file running ``law``, as ``trial --law`` does.
+
+    The predictive law gets its estimator options (``LAW_ESTIMATOR_OPTIONS``), the PID with
+    feedforward ``pid.model_feedforward: true``.
+    """
+    document = yaml.safe_load(trial_parameters(config_file(), law=controller_law(law)))
     if law == 'pid_feedforward':
-        values['integral'] = pid.integral
-    return {knob: values[knob] for knob in KNOBS[law]}
+        controller = document[CONTROLLER_NODE]['ros__parameters']
+        controller.setdefault('pid', {})['model_feedforward'] = True
+    return yaml.safe_dump(document, sort_keys=False)
 
 
-def tuned_knobs(law):
-    """Return the knobs of the last tuning run (:data:`TUNED_MOVES`) for ``law``."""
-    moves = TUNED_MOVES[law]
-    return {knob: value * 2.0 ** moves.get(knob, 0.0)
-            for knob, value in default_knobs(law).items()}
+def law_scenario(scenario, law, values=None):
+    """``scenario`` running ``law`` with the controller's parameter values ``values``.
+
+    ``values`` maps dotted parameter names (``backstepping.alpha``, ``pid.proportional``,
+    ``extension.integral``, as the tuner writes them) to values; the others take the
+    defaults the controller derives from the scenario's model and control period, and the
+    gains are built by the controller's own parameter groups.
+    """
+    groups = controller_groups(scenario.controller_model or scenario.model,
+                               scenario.control_period)
+    given = {**(values or {}), 'pid.model_feedforward': law == 'pid_feedforward'}
+    tuning, pid, extension = (group.checked(group.values(given)) for group in (
+        groups.backstepping, groups.pid, groups.extension))
+    return replace(scenario, law=controller_law(law),
+                   backstepping_gains=tuning.gains(scenario.controller_model or scenario.model),
+                   pid_gains=pid, extension_gains=extension)
 
 
-def law_scenario(scenario, law, knobs=None):
-    """``scenario`` running ``law`` ('pid_feedforward' included) with the given knobs."""
-    name = 'pid' if law == 'pid_feedforward' else law
-    scenario = replace(scenario, law=name)
-    if law == 'pid_feedforward':
-        scenario = replace(scenario, pid_gains=PidGains(model_feedforward=True))
-    if not knobs:
-        if law != 'backstepping_predictive':
-            return scenario
-        knobs = default_knobs(law)  # its estimator is part of the law
-    options = scenario.estimator_options()
-    estimator = replace(options, piston_bandwidth=knobs['piston_bandwidth'],
-                        spool_bandwidth=knobs.get('spool_bandwidth', options.spool_bandwidth))
-    if 'spool_drift_density' in knobs:
-        estimator = replace(estimator, spool_drift_density=knobs['spool_drift_density'],
-                            pressure_correction=min(1.0, knobs['pressure_correction']))
-    if law == 'pid_feedforward':
-        return replace(scenario, estimator=estimator, pid_gains=replace(
-            scenario.pid_gains, proportional=knobs['proportional'],
-            integral=knobs['integral'], derivative=knobs['derivative']))
-    rate, coupling = knobs['rate'], knobs['coupling']
-    # gamma of (19)-(20) is the controller's alone: the true plant's orifices have none
-    believed = (scenario.controller_model or scenario.model).with_changes(
-        flow_smoothing=knobs['flow_smoothing'])
-    gains = BacksteppingGains.from_rates(believed, rate, (rate,) * 4, (coupling,) * 3)
-    extension = scenario.extension_gains or ExtensionGains.for_model(believed,
-                                                                     scenario.control_period)
-    if 'integral' in knobs:
-        extension = replace(extension, integral=knobs['integral'])
-    if 'flow_ratio_rate' in knobs:
-        extension = replace(extension, flow_ratio_rate=knobs['flow_ratio_rate'])
-    return replace(scenario, controller_model=believed, estimator=estimator,
-                   backstepping_gains=gains, extension_gains=extension)
-
-
-def run_case(name, law, scenario, duration, settle):
-    """Simulate one (case, law) and return its metrics, errors in um."""
+def run_case(job):
+    """Simulate one (case, law, scenario, duration, settle); return its metrics, errors in um."""
+    name, law, scenario, duration, settle = job
     controller, plant, sensors = scenario.build()
     result = {'case': name, 'law': law}
     try:
@@ -204,47 +154,30 @@ def run_case(name, law, scenario, duration, settle):
             'diverged': bool(diverged)}
 
 
-def _stable(law, knobs, scenario, duration):
-    """Whether a law with these knobs stays stable on ``scenario`` (a margin test)."""
-    outcome = run_case('margin', law, law_scenario(scenario, law, knobs), duration, 1.0)
-    return not outcome['diverged'] and outcome['limited_fraction'] < SATURATED_FRACTION
+def moved(result):
+    """Return the tuned values of a tuner's result that differ from their defaults."""
+    return {name: value for name, value in result['values'].items()
+            if not math.isclose(value, result['defaults'][name], rel_tol=1e-3)}
 
 
-def margin_scenarios():
-    """Return the plants a tuned law must stay stable on: valve gain x0.5, x2, more delay."""
-    return (Scenario(truth=PlantTruth(piston_flow_gain=0.5, rod_flow_gain=0.5)),
-            Scenario(truth=PlantTruth(piston_flow_gain=2.0, rod_flow_gain=2.0)),
-            Scenario(command_delay=1))
+def tune_laws(place, budget, duration, seed=0):
+    """Tune every law of :data:`TUNED_LAWS` with the package's tuner on ``place``.
 
-
-def tune(law, budget=TUNING_BUDGET, duration=TUNING_DURATION):
-    """Tune one law by the module's coordinate search; return (knobs, cost [um], history)."""
-    best = default_knobs(law)
-
-    def cost(knobs):
-        outcome = run_case('nominal', law, law_scenario(Scenario(), law, knobs), duration, 1.0)
-        return math.inf if outcome['diverged'] else outcome['rms_um']
-
-    best_cost, spent, history = cost(best), 1, []
-    step = 1.0
-    while spent < budget and step >= 0.25:
-        moved = False
-        for knob in KNOBS[law]:
-            for sign in (1.0, -1.0):
-                if spent >= budget:
-                    break
-                candidate = {**best, knob: best[knob] * 2.0 ** (sign * step)}
-                value = cost(candidate)
-                spent += 1
-                accepted = value < best_cost and all(
-                    _stable(law, candidate, plant, duration) for plant in margin_scenarios())
-                history.append({'knobs': candidate, 'rms_um': value, 'accepted': accepted})
-                if accepted:
-                    best, best_cost, moved = candidate, value, True
-                    break
-        if not moved:
-            step *= 0.5
-    return best, best_cost, history
+    Returns
+    -------
+    dict
+        Per law: the tuner's result (``values``, ``defaults``, ``cost_before``,
+        ``cost_after`` [um], ``history``).
+    """
+    results = {}
+    for law in TUNED_LAWS:
+        result = tuner.tune(law_parameters(law), controller_law(law), budget, seed, duration,
+                            place=place)
+        results[law] = result
+        print(f'tuned {law}: nominal RMS {result["cost_before"]:.3g} -> '
+              f'{result["cost_after"]:.3g} um in {len(result["history"])} candidates',
+              flush=True)
+    return results
 
 
 def build_runs(quick, tuned):
@@ -284,32 +217,24 @@ def cell(result):
     return f'{result["rms_um"]:.3g} / {result["max_um"]:.3g}'
 
 
-def run(quick=False, tune_laws=False, jobs=None):
+def run(quick=False, tune_laws_first=False, jobs=None, scheduler=None, budget=None):
     """Run the benchmark (and the tuning if asked) and print its tables; return the report."""
-    jobs = jobs or min(4, os.cpu_count() or 1)
     duration, settle = (0.5, 0.25) if quick else (10.0, 1.0)
+    tuning_budget, tuning_duration = (
+        (QUICK_TUNING['budget'], QUICK_TUNING['duration']) if quick
+        else (tuner.DEFAULT_BUDGET, TUNING_DURATION))
+    tuning_budget = budget or tuning_budget
     started = wall_clock.perf_counter()
-    tuned, tuning = {law: tuned_knobs(law) for law in KNOBS}, {}
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        if tune_laws:
-            budget = 3 if quick else TUNING_BUDGET
-            futures = {law: pool.submit(tune, law, budget, 1.5 if quick else TUNING_DURATION)
-                       for law in KNOBS}
-            for law, future in futures.items():
-                knobs, cost, history = future.result()
-                tuned[law] = knobs
-                tuning[law] = {'default': default_knobs(law), 'tuned': knobs,
-                               'nominal_rms_um': cost, 'evaluations': len(history) + 1,
-                               'history': history}
-                print(f'tuned {law}: nominal RMS {cost:.3g} um after {len(history) + 1} '
-                      f'evaluations ({wall_clock.perf_counter() - started:.0f} s)', flush=True)
-        futures = [pool.submit(run_case, name, law, scenario, duration, settle)
-                   for name, law, scenario in build_runs(quick, tuned)]
-        for done, _ in enumerate(as_completed(futures), 1):
-            if done % 20 == 0 or done == len(futures):
-                print(f'{done} of {len(futures)} runs '
-                      f'({wall_clock.perf_counter() - started:.0f} s)', flush=True)
-        outcomes = [future.result() for future in futures]
+    tuned, tuning = dict(TUNED), {}
+    with engine.Engine(jobs, scheduler) as place:
+        if tune_laws_first:
+            tuning = tune_laws(place, tuning_budget, tuning_duration)
+            tuned = {law: moved(result) for law, result in tuning.items()}
+        tuning_time = wall_clock.perf_counter() - started
+        outcomes = place.map(run_case, [(*run, duration, settle)
+                                        for run in build_runs(quick, tuned)],
+                             progress=True, label='robustness')
+        where = place.describe()
     cases = []
     for outcome in outcomes:
         if not cases or cases[-1]['name'] != outcome['case']:
@@ -317,8 +242,9 @@ def run(quick=False, tune_laws=False, jobs=None):
         cases[-1]['laws'][outcome['law']] = {key: value for key, value in outcome.items()
                                             if key not in ('case', 'law')}
     report = {'benchmark': 'robustness', 'quick': quick, 'duration_s': duration,
-              'settle_s': settle, 'cpu_count': os.cpu_count(), 'jobs': jobs,
-              'cases': cases, 'tuned': tuned, 'tuning': tuning, 'ratios': ratios(cases),
+              'settle_s': settle, 'engine': where, 'cases': cases, 'tuned': tuned,
+              'tuning': tuning, 'tuning_budget': tuning_budget if tuning else None,
+              'ratios': ratios(cases), 'tuning_time_s': tuning_time if tuning else None,
               'wall_time_s': wall_clock.perf_counter() - started}
     laws = list(cases[0]['laws'])
     print_table(f'RMS / max error after {settle:g} s of {duration:g} s runs [um]',
@@ -333,27 +259,35 @@ def run(quick=False, tune_laws=False, jobs=None):
                 [[name, item['best_law'], f'{item["rms_um"]:.3g}',
                   f'{item["reference_rms_um"]:.3g}', f'{item["ratio"]:.2f}']
                  for name, item in report['ratios'].items()])
-    for law, knobs in tuned.items():
-        print_note(f'{law}: ' + ', '.join(f'{knob} {value:.4g} (default {default:.4g})'
-                                     for (knob, value), default in zip(
-                                         knobs.items(), default_knobs(law).values(),
-                                         strict=True)))
-    print_note(f'wall time {report["wall_time_s"]:.1f} s')
+    for law, result in tuning.items():
+        print_note(f'{law} tuned ({result["budget"]} candidates, seed {result["seed"]}, '
+                   f'{result["duration"]:g} s runs): nominal RMS {result["cost_before"]:.4g} '
+                   f'-> {result["cost_after"]:.4g} um; ' + ', '.join(
+                       f'{name} {value:.4g} (default {result["defaults"][name]:.4g})'
+                       for name, value in moved(result).items()))
+    if not tuning:
+        print_note('tuned laws: the values of the last tuning run (TUNED in '
+                   'benchmarks/robustness.py)')
+    print_note(f'wall time {report["wall_time_s"]:.1f} s on {where}'
+               + (f', of which tuning {tuning_time:.1f} s' if tuning else ''))
     return report
 
 
 def _options(parser):
     parser.add_argument('--tune', action='store_true',
-                        help='tune every law first (coordinate search, same margins and budget)')
-    parser.add_argument('--jobs', type=int, default=None,
-                        help='worker processes (default: the CPU count, at most 4)')
+                        help="tune every law first with the package's tuner (tools/tune.py)")
+    parser.add_argument('--budget', type=int, default=None,
+                        help=f'candidates per law with --tune (default {tuner.DEFAULT_BUDGET}; '
+                             f'--quick: {QUICK_TUNING["budget"]})')
+    engine.add_arguments(parser)
 
 
 def main(argv=None):
     """Command line: ``python -m benchmarks robustness [--quick] [--tune] [--jobs N] ...``."""
     return command_line(
         'robustness', __doc__,
-        lambda arguments: run(arguments.quick, arguments.tune, arguments.jobs), argv,
+        lambda arguments: run(arguments.quick, arguments.tune, arguments.jobs,
+                              arguments.scheduler, arguments.budget), argv,
         quick='0.5 s runs of two cases (smoke test)', options=_options)
 
 

@@ -6,12 +6,19 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+import yaml
 
+from benchmarks import robustness
 from benchmarks.__main__ import BENCHMARKS
 from benchmarks.resume_after_loss import POLICIES
-from benchmarks.robustness import BASE_LAWS, KNOBS, QUICK_CASES
+from benchmarks.robustness import BASE_LAWS, QUICK_CASES, TUNED_LAWS
 from benchmarks.tracking import LAW_VARIANTS
+from hydro_backstepping.sim.simulation import Scenario, simulate
+from hydro_backstepping.tools.engine import Engine
+from hydro_backstepping.tools.tune import PENALTY, candidate_document
+from hydro_backstepping.tools.twin import build_twin
 
 from support.paths import REPO, python_path
 
@@ -68,13 +75,37 @@ def test_robustness_quick_writes_every_law_of_every_case(tmp_path):
     assert report['benchmark'] == 'robustness' and report['quick'] is True
     assert [case['name'] for case in report['cases']] == list(QUICK_CASES)
     for case in report['cases']:
-        assert set(BASE_LAWS) | {f'{law}_tuned' for law in KNOBS} == set(case['laws'])
+        assert set(BASE_LAWS) | {f'{law}_tuned' for law in TUNED_LAWS} == set(case['laws'])
         for law, result in case['laws'].items():
             assert {'rms_um', 'max_um', 'limited_fraction', 'min_pressure_margin',
                     'diverged'} <= result.keys(), law
             if not result['diverged']:
                 assert 0.0 < result['rms_um'] <= result['max_um'], law
     assert report['ratios']['nominal']['best_law'].startswith('backstepping')
+
+
+def test_robustness_tunes_with_the_package_tuner():
+    with Engine(jobs=1) as place:
+        results = robustness.tune_laws(place, budget=1, duration=1.5)
+    assert set(results) == set(TUNED_LAWS)
+    for law, result in results.items():  # the first candidate is the configured values
+        assert result['values'] == result['defaults'] and result['cost_after'] < PENALTY, law
+        assert robustness.moved(result) == {}
+
+
+@pytest.mark.parametrize('law, values', [
+    ('backstepping', {'backstepping.alpha': 200.0, 'backstepping.coupling_spool': 400.0}),
+    ('pid_feedforward', {'pid.proportional': 4000.0}),
+    ('backstepping_predictive', {'extension.integral': 5000.0})])
+def test_a_tuned_law_runs_the_nominal_case_as_its_tuned_file_runs(law, values):
+    """The benchmark's nominal case with the tuner's values is the twin of the tuned file."""
+    document = candidate_document(yaml.safe_load(robustness.law_parameters(law)),
+                                  robustness.controller_law(law), values)
+    loop, plant, sensors, sensor_period = build_twin(yaml.safe_dump(document))
+    twin = simulate(loop.controller, plant, sensors, 0.3, sensor_period=sensor_period,
+                    loop=loop)
+    benchmark = simulate(*robustness.law_scenario(Scenario(), law, values).build(), 0.3)
+    np.testing.assert_array_equal(benchmark.status_signal('force'), twin.status_signal('force'))
 
 
 def test_speed_quick_writes_timings_and_profile(tmp_path):

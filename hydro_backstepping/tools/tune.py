@@ -28,6 +28,7 @@ package version).
 """
 
 import argparse
+import contextlib
 import copy
 from dataclasses import dataclass
 from importlib import metadata
@@ -169,8 +170,11 @@ def _cost(outcomes):
 
 
 def tune(parameters_text, law, budget=DEFAULT_BUDGET, seed=0, duration=6.0, jobs=None,
-         scheduler=None, progress=True):
+         scheduler=None, progress=True, place=None):
     """Tune ``law`` on the rig of a parameter file; return the result (plain data).
+
+    ``place``: an entered :class:`~hydro_backstepping.tools.engine.Engine` to run on (a study
+    that tunes several laws keeps one); ``jobs`` and ``scheduler`` are then not used.
 
     Returns
     -------
@@ -200,7 +204,9 @@ def tune(parameters_text, law, budget=DEFAULT_BUDGET, seed=0, duration=6.0, jobs
     study.enqueue_trial(defaults)
     history = []
     line = ProgressLine(f'tune {law}') if progress else None
-    with Engine(jobs, scheduler) as place:
+    with contextlib.ExitStack() as stack:
+        if place is None:
+            place = stack.enter_context(Engine(jobs, scheduler))
         while len(history) < budget:
             trials = [study.ask(distributions)
                       for _ in range(min(generation, budget - len(history)))]
