@@ -141,8 +141,26 @@ def moving_mass(bore, rod, stroke):
     return STEEL_DENSITY * (piston + rod_volume)
 
 
-def _model(generator, bore, rod, stroke, mass, supply):
-    """Return the rig's shared model: the default spool, flow gains sized to the cylinder."""
+def sized_model(bore, rod, stroke, mass, supply, valve_speed, load_damping_factor=1.0,
+                load_force_fraction=0.0):
+    """Return the shared model of a cylinder: the default spool, flow gains sized to it.
+
+    Parameters
+    ----------
+    bore, rod, stroke : float
+        Piston and rod diameters and stroke [m]; the dead lengths are a tenth of the stroke
+        within 10-50 mm.
+    mass : float
+        The load [kg], beyond the piston and the rod (:func:`moving_mass`).
+    supply : float
+        Supply pressure [Pa].
+    valve_speed : float
+        Extending speed [m/s] of the wide-open valve without load: it sets both flow gains.
+    load_damping_factor : float
+        The load's viscous damping over the default's scaled by the piston area.
+    load_force_fraction : float
+        The load force over PS AR.
+    """
     piston_area, rod_side_area = _cylinder(bore, rod)
     default = ModelParameters()
     dead_length = min(max(0.1 * stroke, 0.01), 0.05)
@@ -152,17 +170,28 @@ def _model(generator, bore, rod, stroke, mass, supply):
         cylinder_length=stroke + 2.0 * dead_length, dead_length=dead_length,
         load_mass=mass + moving_mass(bore, rod, stroke),
         supply_pressure=supply, load_damping=default.load_damping * scale
-        * _log_uniform(generator, 0.5, 2.0),
-        load_force=generator.uniform(0.0, 0.1) * supply * rod_side_area,
+        * load_damping_factor, load_force=load_force_fraction * supply * rod_side_area,
         internal_leakage=default.internal_leakage * scale,
         external_leakage=default.external_leakage * scale)
-    wanted = _log_uniform(generator, *ENVELOPE['valve_speed'])
-    flow = wanted / RigCapability.of(model).extending_speed
+    flow = valve_speed / RigCapability.of(model).extending_speed
     return model.with_changes(piston_flow_gain=model.piston_flow_gain * flow,
                               rod_flow_gain=model.rod_flow_gain * flow)
 
 
-def _sensors(model, seed):
+def _model(generator, bore, rod, stroke, mass, supply):
+    """Return a drawn rig's shared model: damping, load force and valve speed drawn."""
+    damping = _log_uniform(generator, 0.5, 2.0)
+    force = generator.uniform(0.0, 0.1)
+    wanted = _log_uniform(generator, *ENVELOPE['valve_speed'])
+    return sized_model(bore, rod, stroke, mass, supply, wanted, damping, force)
+
+
+def ranged_sensors(model, seed):
+    """Return the default sensors with pressure transducers ranged to the rig's supply.
+
+    The full scale is the smallest of ``TRANSDUCER_RANGES`` at or above 1.2 PS, its noise
+    ``TRANSDUCER_NOISE`` of the full scale.
+    """
     full_scale = next((value for value in TRANSDUCER_RANGES
                        if value >= 1.2 * model.supply_pressure), TRANSDUCER_RANGES[-1])
     return SensorOptions(pressure_noise=TRANSDUCER_NOISE * full_scale,
@@ -227,7 +256,7 @@ def draw_rigs(count, seed=0):
             f'{1e3 * stroke:.0f} mm, load {mass:.3g} kg, {1e-6 * supply:.1f} MPa',
             model, CONTROL_RATES[int(generator.integers(len(CONTROL_RATES)))],
             _reference(generator, model, kind), deviations[index % len(deviations)],
-            _sensors(model, seed=index + 1), bore, rod, stroke))
+            ranged_sensors(model, seed=index + 1), bore, rod, stroke))
     return rigs
 
 
