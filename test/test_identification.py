@@ -11,9 +11,10 @@ from benchmarks import identification as benchmark
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.core.controller import ControllerStatus
 from hydro_backstepping.core.parameters import ModelParameters
+from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, PLANT_NODE, TRIAL_TOPICS
-from hydro_backstepping.sim.identification import RigRecord, identify
-from hydro_backstepping.sim.plant import PistonFriction, PlantTruth
+from hydro_backstepping.sim.identification import Estimate, Identification, RigRecord, identify
+from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth
 from hydro_backstepping.sim.simulation import simulate
 from hydro_backstepping.tools.engine import Engine
 from hydro_backstepping.tools.identify import main
@@ -152,3 +153,33 @@ def test_two_envelope_rigs_on_two_workers_as_on_one():
         assert summary[name]['worst_error'] <= target, (name, summary[name])
     covered = [row['covered'] for rig in rigs for row in rig['parameters'].values()]
     assert np.mean(covered) >= 0.85
+
+
+def test_a_negative_leakage_estimate_becomes_no_leakage():
+    found = Identification({'external_leakage': Estimate(-3e-14, -9e-14, 2e-14, 'm^3/(s*Pa)'),
+                            'internal_leakage': Estimate(2e-13, 1e-13, 3e-13, 'm^3/(s*Pa)')})
+    assert found.model_changes() == {'external_leakage': 0.0, 'internal_leakage': 2e-13}
+    ModelParameters().with_changes(**found.model_changes())
+
+
+def test_every_tracking_rig_is_a_parameter_file_the_twin_loads():
+    for name in benchmark.TRACKING_RIGS:
+        model, sensors = benchmark.tracking_rig(name)
+        reference = benchmark.tracking_reference(model)
+        text = benchmark.rig_parameters(model, sensors, PlantOptions(), reference)
+        loop, plant, _, _ = build_twin(text)
+        assert loop.controller.model == model and loop.controller.law == 'backstepping'
+        assert loop.controller.reference.sample(1.7)[0] == pytest.approx(
+            reference.sample(1.7)[0], abs=1e-12)
+    default = benchmark.tracking_reference(ModelParameters())
+    for name in ('amplitude', 'frequency', 'offset'):  # the default sine on the default rig
+        assert getattr(default, name) == pytest.approx(getattr(Sine(), name))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_the_identified_model_tracks_within_the_target_of_the_true_one():
+    rig = benchmark.track_rig((0, 'default rig (20 kg)', 0, 1.5, 3.0))
+    assert not any(run['lost'] for run in rig['runs'].values())
+    assert rig['ratio'] <= benchmark.TRACKING_TARGET
+    assert rig['runs']['identified']['rms_um'] < rig['runs']['nominal']['rms_um']

@@ -134,9 +134,13 @@ class Identification:
     residual_rms: dict = field(default_factory=dict)
 
     def model_changes(self):
-        """Return the ModelParameters fields estimated, as {name: value}."""
-        return {name: estimate.value for name, estimate in self.estimates.items()
-                if name in MODEL_ESTIMATES}
+        """Return the ModelParameters fields estimated, as {name: value}.
+
+        The leakages are fitted with either sign; a negative estimate (a leak too small for
+        the record to show) becomes 0, the least a ModelParameters leakage can be.
+        """
+        return {name: max(0.0, estimate.value) if name in LEAKAGES else estimate.value
+                for name, estimate in self.estimates.items() if name in MODEL_ESTIMATES}
 
     def friction(self):
         """Return the estimated PistonFriction."""
@@ -147,6 +151,7 @@ class Identification:
                                   1e-5, self.estimates['stribeck_velocity'].value)))
 
 
+LEAKAGES = ('internal_leakage', 'external_leakage')
 MODEL_ESTIMATES = ('solenoid_force_constant', 'spool_mass', 'spool_stiffness', 'spool_damping',
                    'piston_flow_gain', 'rod_flow_gain', 'bulk_modulus', 'internal_leakage',
                    'external_leakage', 'load_mass', 'load_damping', 'load_force')
