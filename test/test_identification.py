@@ -17,7 +17,7 @@ from hydro_backstepping.sim.identification import Estimate, Identification, RigR
 from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth
 from hydro_backstepping.sim.simulation import simulate
 from hydro_backstepping.tools.engine import Engine
-from hydro_backstepping.tools.identify import main
+from hydro_backstepping.tools.identify import identified_parameters, main
 from hydro_backstepping.tools.report import TYPESTORE
 from hydro_backstepping.tools.share import config_file
 from hydro_backstepping.tools.twin import build_twin, node_parameters
@@ -183,3 +183,16 @@ def test_the_identified_model_tracks_within_the_target_of_the_true_one():
     assert not any(run['lost'] for run in rig['runs'].values())
     assert rig['ratio'] <= benchmark.TRACKING_TARGET
     assert rig['runs']['identified']['rms_um'] < rig['runs']['nominal']['rms_um']
+
+
+def test_the_identified_file_reads_back_every_value_as_a_float():
+    """A round value (a 10 MPa supply, a 1e-14 leakage) must not come back as a string."""
+    model = ModelParameters().with_changes(supply_pressure=1.0e7, external_leakage=1.0e-14)
+    found = Identification({name: Estimate(value, value, value, '') for name, value in {
+        'current_time_constant': 2.0e-4, 'coulomb': 100.0, 'breakaway': 200.0,
+        'stribeck_velocity': 0.01, 'bulk_modulus': 1.0e9}.items()})
+    text = identified_parameters(config_file().read_text(), model, found)
+    values = node_parameters(yaml.safe_load(text), 'backstepping_controller')
+    assert values['supply_pressure'] == 1.0e7 and values['bulk_modulus'] == 1.0e9
+    assert values['external_leakage'] == 1.0e-14
+    build_twin(text)

@@ -99,9 +99,11 @@ def rig_record(trial):
 
 
 def _number(value):
-    """Format a float for YAML so that it reads back as a float."""
-    text = f'{value:.6g}'
-    return text if any(c in text for c in '.en') else f'{text}.0'
+    """Format a finite float for YAML so that it reads back as a float (1.0e+07, not 1e+07)."""
+    mantissa, exponent, power = f'{value:.6g}'.partition('e')
+    if '.' not in mantissa:
+        mantissa += '.0'
+    return mantissa + exponent + power
 
 
 def identified_parameters(parameters_text, model, found):
