@@ -31,8 +31,8 @@ error after 1 s of a 6 s run, and must stay stable with the plant's flow gains h
 doubled and with one more period of command delay (``tune.MARGINS``).  The generations run on
 the engine (:mod:`hydro_backstepping.tools.engine`) with the benchmark's runs.  The tuned
 values then run every case as ``<law>_tuned``; :data:`TUNED` holds those of the last full
-tuning run (its date and results in docs/benchmarks/history.md, "Robustness"), so that the
-benchmark without ``--tune`` runs them.
+tuning run (its date and results in docs/benchmarks/robustness.md), so that the benchmark
+without ``--tune`` runs them.
 
 Metrics: RMS and max |e| after ``settle`` (1 s), the fraction of steps at the force limit
 (+-F_max), the least margin of (27) over the steps where the law ran, and ``diverged`` when
@@ -84,9 +84,51 @@ BACKSTEPPING_FAMILY = ('backstepping', 'backstepping_paper', *EXTENDED_LAWS)
 
 # The laws the tuner tunes: each runs every case with its tuned values as ``<law>_tuned``.
 TUNED_LAWS = ('pid_feedforward', 'backstepping', *EXTENDED_LAWS)
-# The last full tuning run (``--tune``, default budget; docs/benchmarks/history.md): per law,
-# the tuned value of every parameter the tuner moved, by its dotted name.
-TUNED = {law: {} for law in TUNED_LAWS}
+# The last full tuning run (``--tune``, default budget; docs/benchmarks/robustness.md): per
+# law, the tuned value of every parameter the tuner moved, by its dotted name (none: no
+# candidate beat the defaults on every margin).
+TUNED = {
+    'pid_feedforward': {
+        'pid.proportional': 4056.432136750502,
+        'pid.integral': 1274544.916352814,
+        'pid.derivative': 5.472946907442482,
+        'pid.derivative_filter_time': 0.0026083155772891058,
+        'pid.output_limit': 61.88224252542751,
+        'pid.velocity_feedforward_asymmetry': 0.09667903896548594,
+    },
+    'backstepping': {
+        'backstepping.alpha': 203.9149947736886,
+        'backstepping.k1': 3083.303351338417,
+        'backstepping.k2': 215.37594255826934,
+        'backstepping.k3': 70.73013431003302,
+        'backstepping.k4': 235.135531320867,
+        'backstepping.coupling_force': 398.7085364480879,
+        'backstepping.coupling_spool': 290.13948643712615,
+        'backstepping.coupling_velocity': 640.5094186887278,
+    },
+    'backstepping_integral': {},
+    'backstepping_adaptive': {},
+    'backstepping_observer': {},
+    'backstepping_predictive': {
+        'backstepping.alpha': 392.17462191626976,
+        'backstepping.k1': 10947.320635348948,
+        'backstepping.k2': 165.60915810200515,
+        'backstepping.k3': 81.89672982068126,
+        'backstepping.k4': 124.22750854417501,
+        'backstepping.coupling_force': 731.2394902902555,
+        'backstepping.coupling_spool': 562.0168347309478,
+        'backstepping.coupling_velocity': 538.2262483813714,
+        'extension.integral': 28525.92279004785,
+        'extension.flow_ratio_rate': 0.0006217619312781737,
+        'extension.flow_ratio_min': 0.7083952179127577,
+        'extension.flow_ratio_max': 2.273115457959687,
+        'extension.load_force_rate': 1684.3715068302774,
+        'extension.load_force_bound': 1054.974662524931,
+        'extension.friction_rate': 9911.1571318283,
+        'extension.friction_bound': 1110.6907984603865,
+        'extension.friction_velocity': 0.0022282825288930837,
+    },
+}
 QUICK_TUNING = {'budget': 2, 'duration': 1.5}  # per law, with --quick --tune
 TUNING_DURATION = 6.0  # [s] per run while tuning
 DIVERGED_ERROR = tuner.DIVERGED_ERROR  # [m] any larger |e| after the ramp counts as diverged
