@@ -18,7 +18,7 @@ their default gains, ``pid`` (default feedback, no feedforward), ``pid_feedforwa
 with the model's feedforward, ``PidGains(model_feedforward=True)``), and the extended laws
 ``backstepping_integral``, ``backstepping_adaptive``, ``backstepping_observer`` and
 ``backstepping_predictive`` with their default gains (the predictive law with its estimator,
-``controller.LAW_ESTIMATOR_OPTIONS``); ``<law>_tuned`` runs a law with the knobs of the last
+its record in ``core.laws``); ``<law>_tuned`` runs a law with the knobs of the last
 tuning run.
 
 Tuning (``--tune``): the package's tuner, :func:`hydro_backstepping.tools.tune.tune` (Optuna's
@@ -51,7 +51,7 @@ import numpy as np
 import yaml
 
 from benchmarks.report import command_line, print_note, print_table
-from hydro_backstepping.core.extensions import EXTENDED_LAWS
+from hydro_backstepping.core.laws import EXTENDED_LAWS
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.nodes.controller_parameters import controller_groups
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE
@@ -142,7 +142,7 @@ def controller_law(law):
 def law_parameters(law):
     """Return the default trial's parameter file running ``law``, as ``trial --law`` does.
 
-    The predictive law gets its estimator options (``LAW_ESTIMATOR_OPTIONS``), the PID with
+    The predictive law gets its estimator options (its record in ``core.laws``), the PID with
     feedforward ``pid.model_feedforward: true``.
     """
     document = yaml.safe_load(trial_parameters(config_file(), law=controller_law(law)))
