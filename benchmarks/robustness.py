@@ -13,13 +13,13 @@ the plant is wrong (:class:`~hydro_backstepping.sim.plant.PlantTruth`,
 - ``delay_1``: one control period of command delay;
 - ``rate_250``, ``rate_500``, ``rate_2000``: the loop at 250 Hz, 500 Hz and 2 kHz.
 
-Laws: the paper's ``backstepping`` (weighted) and ``backstepping_paper`` (unit weights) with
-their default gains, ``pid`` (default feedback, no feedforward), ``pid_feedforward`` (the same
-with the model's feedforward, ``PidGains(model_feedforward=True)``), and the extended laws
-``backstepping_integral``, ``backstepping_adaptive``, ``backstepping_observer`` and
-``backstepping_predictive`` with their default gains (the predictive law with its estimator,
-its record in ``core.laws``); ``<law>_tuned`` runs a law with the knobs of the last
-tuning run.
+Laws: the paper's ``backstepping`` (weighted) and ``backstepping_paper`` (unit weights),
+``pid`` (no feedforward), ``pid_feedforward`` (the same with the model's feedforward,
+``pid.model_feedforward``), and the extended laws ``backstepping_integral``,
+``backstepping_adaptive``, ``backstepping_observer`` and ``backstepping_predictive`` (with its
+estimator, its record in ``core.laws``), each on the gains the controller derives from the
+model and the control period (its parameter groups' defaults, :func:`law_scenario`);
+``<law>_tuned`` runs a law with the values of the last tuning run.
 
 Tuning (``--tune``): the package's tuner, :func:`hydro_backstepping.tools.tune.tune` (Optuna's
 CMA-ES, seeded; the same margins and budget for every law), tunes each law of
