@@ -290,6 +290,7 @@ class TrackingController:
         return state, elapsed
 
     def _law_inputs(self):
+        """Return what the law's evaluation reads this step (LawInputs)."""
         estimates, model = self._estimates, self.model
         if self._law.observed:  # FL-hat = FL - mL d-hat from the piston observer
             estimates = estimates._replace(load_force=model.load_force - model.load_mass
