@@ -21,6 +21,7 @@ import yaml
 
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.tracking_controller import FAULT_CONDITION_27, FAULT_NAMES
+from hydro_backstepping.nodes.sensor_messages import PressureReference
 from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import TYPESTORE
 
@@ -30,6 +31,7 @@ from support.polling import wait_for
 from support.ros_harness import NodeProcess
 
 MODEL = ModelParameters()
+GAUGE = PressureReference().gauge  # the default ambient_pressure, as the plant runs
 STROKE_LOW, STROKE_HIGH = MODEL.stroke_limits
 STOP_DEPTH = 1e-5  # [m] end stop compression at full supply (8 um) and an encoder count
 HOLD_OFFSET = 5e-4  # [m] how far the piston may come off the stop as the spool centres
@@ -54,6 +56,7 @@ def floats(value):
     elif is_dataclass(value):
         for field in fields(value):
             yield from floats(getattr(value, field.name))
+
 
 
 def non_finite_messages(bag):
@@ -96,9 +99,9 @@ def test_a_piston_held_in_its_end_stop_stays_there_finite_and_holds_when_command
         assert all(map(math.isfinite, values)), key
     # Held against the stop with the valve open: one chamber at supply, the other at tank.
     high_side = 'pp' if force > 0.0 else 'pr'
-    held = tape.since(high_side, arrived.time + 0.5)
-    assert all(abs(item.msg.fluid_pressure - MODEL.supply_pressure)
-               < 0.02 * MODEL.supply_pressure for item in held)
+    held = [GAUGE(item.msg.fluid_pressure) for item in tape.since(high_side, arrived.time + 0.5)]
+    assert held and max(abs(pressure - MODEL.supply_pressure) for pressure in held) \
+        < 0.02 * MODEL.supply_pressure, (min(held), max(held))  # absolute on the wire
 
     talker.kill()
     # How soon the watchdog answers a killed sender is timed in test_faults_commands; here what
