@@ -540,6 +540,11 @@ def _counters(entries):
 
 # Plots -------------------------------------------------------------------------------------
 
+def _span(record):
+    """Return (first, last) [s] of the control run: every time plot's x range."""
+    return record.time[0], record.time[-1]
+
+
 def _figure(title, ylabel, span):
     """One time plot over ``span`` = (first, last) [s] of the control run."""
     figure, axes = pyplot.subplots(figsize=FIGURE_SIZE, layout='constrained')
@@ -584,8 +589,7 @@ def plot(record, settings, results, output):
 def _plot_position(record, settings, results, output):
     """Plot the piston position against the reference."""
     status = record.status
-    time = record.time
-    span = (time[0], time[-1])
+    time, span = record.time, _span(record)
     signals = record.signals
     figure, axes = _figure('Piston position and reference', 'position x [mm]', span)
     axes.plot(time, 1e3 * status['reference_position'], label='reference $x_d$', lw=2.0)
@@ -597,8 +601,7 @@ def _plot_position(record, settings, results, output):
 def _plot_tracking_error(record, settings, results, output):
     """Plot |e| on a log scale with the bound of (58) and the fitted envelope."""
     status, model = record.status, settings.model
-    time = record.time
-    span = (time[0], time[-1])
+    time, span = record.time, _span(record)
     convergence, tracking = results['convergence'], results['tracking']
     error = np.abs(status['tracking_error'])
     figure, axes = _figure('Tracking error |e| = |x_d - x| and the bound of eq. (58)',
@@ -627,8 +630,7 @@ def _plot_tracking_error(record, settings, results, output):
 def _plot_pressures(record, settings, results, output):
     """Plot the chamber pressures between PT and PS, condition (27)."""
     model = settings.model
-    time = record.time
-    span = (time[0], time[-1])
+    span = _span(record)
     signals = record.signals
     figure, axes = _figure('Chamber pressures and condition (27): PT < PP, PR < PS',
                            'pressure [MPa]', span)
@@ -643,8 +645,7 @@ def _plot_pressures(record, settings, results, output):
 def _plot_spool(record, settings, results, output):
     """Plot the spool position against +-1/gamma (59) and its stops."""
     model = settings.model
-    time = record.time
-    span = (time[0], time[-1])
+    span = _span(record)
     signals = record.signals
     figure, axes = _figure('Spool position and condition (59): |z| <= 1/gamma',
                            'spool position z [mm]', span)
@@ -661,8 +662,7 @@ def _plot_spool(record, settings, results, output):
 def _plot_force(record, settings, results, output):
     """Plot the force command against +-F_max, and the coil current."""
     model = settings.model
-    time = record.time
-    span = (time[0], time[-1])
+    span = _span(record)
     signals = record.signals
     figure, (force_axes, current_axes) = pyplot.subplots(
         2, 1, figsize=(FIGURE_SIZE[0], 1.4 * FIGURE_SIZE[1]), sharex=True, layout='constrained')
@@ -687,8 +687,7 @@ def _plot_force(record, settings, results, output):
 def _plot_lyapunov(record, settings, results, output):
     """Plot V (60) against V(0) exp(-2 mu t)."""
     status = record.status
-    time = record.time
-    span = (time[0], time[-1])
+    time, span = record.time, _span(record)
     convergence = results['convergence']
     figure, axes = _figure('Lyapunov function V of eq. (60), weighted', 'V [J]', span)
     lyapunov = np.where(status['lyapunov'] > 0.0, status['lyapunov'], np.nan)  # 0: not run
