@@ -25,7 +25,7 @@ def test_each_law_has_one_record_and_the_records_say_what_each_needs():
         law_named('nope')
 
 
-def _half_backstepping(inputs, state, reference, time):
+def _half_backstepping(inputs, estimates, state, reference, time):
     """Evaluate a law for the test: the weighted backstepping law's force, halved."""
     errors = inputs.compiled(state, reference)
     return errors._replace(force=0.5 * errors.force), None

@@ -10,8 +10,9 @@ alone (the PID; the backstepping errors are then evaluated for monitoring only),
 estimator options it is meant to run with.  Adding a law is a record here and its evaluation
 (docs/laws.md shows one).
 
-An evaluation takes a :class:`LawInputs` and the state, reference and reference time the law
-runs at, and returns (BacksteppingOutput, Estimates of the rates of its memory, or None).
+An evaluation takes a :class:`LawInputs`, the estimates of the extended laws' memory and the
+state, reference and reference time the law runs at, and returns (BacksteppingOutput,
+Estimates of the rates of its memory, or None).
 """
 
 from collections.abc import Callable
@@ -24,12 +25,11 @@ from hydro_backstepping.core.model import ModelDomainError, check_domain, guarde
 
 
 class LawInputs(NamedTuple):
-    """What a law's evaluation reads of the controller at one step."""
+    """What a law's evaluation reads of the controller, as it stands between changes."""
 
     model: object  # ModelParameters
     gains: object  # BacksteppingGains the law evaluates with
     extension: object  # ExtensionGains
-    estimates: object  # Estimates, FL-hat from the observer where the law says so
     compiled: object  # CompiledLaw of model and gains
     estimator: object  # StateEstimator
     reference: object  # x_d(t)
@@ -70,26 +70,26 @@ def predicted_within(model, predict, state):
     return ahead if inside_condition_27(model, ahead) is ahead else None
 
 
-def _backstepping(inputs, state, reference, time):
+def _backstepping(inputs, estimates, state, reference, time):
     return inputs.compiled(state, reference), None
 
 
 def _extended(name):
-    def evaluate(inputs, state, reference, time):
+    def evaluate(inputs, estimates, state, reference, time):
         return extended_law(inputs.model, inputs.gains, inputs.extension, state, reference,
-                            inputs.estimates, name, inputs.compiled)
+                            estimates, name, inputs.compiled)
     return evaluate
 
 
-def _prediction(inputs, state, horizon, command=None):
+def _prediction(inputs, estimates, state, horizon, command=None):
     """Return the state at t_k + Delta for the predictive law, None outside the domain.
 
-    The state is carried over ``horizon`` (Delta) along the model adapted by the estimates
+    The state is carried over ``horizon`` (Delta) along the model adapted by ``estimates``
     (theta-hat, FL-hat) under the applied force the spool observer estimates or, given the
     ``command`` u [N] of a first pass, under the mean over Delta of the force u gives through
     the current lag.
     """
-    model, estimates, estimator = inputs.model, inputs.estimates, inputs.estimator
+    model, estimator = inputs.model, inputs.estimator
     force = estimator.spool.applied_force
     if command is not None:
         limit = model.solenoid_force_limit
@@ -101,7 +101,7 @@ def _prediction(inputs, state, horizon, command=None):
         state, force, horizon, estimates.flow_ratio, estimates.load_force), state)
 
 
-def _predictive(inputs, state, reference, time):
+def _predictive(inputs, estimates, state, reference, time):
     """Evaluate the predictive law, predicting ``prediction_passes`` times.
 
     Delta = T/2 + prediction_lead; the adapted model and the reference at t_k + Delta are the
@@ -112,19 +112,19 @@ def _predictive(inputs, state, reference, time):
     reference_ahead = inputs.reference.sample(time + horizon)
 
     def predicted(command=None):
-        ahead = _prediction(inputs, state, horizon, command)
+        ahead = _prediction(inputs, estimates, state, horizon, command)
         return None if ahead is None else (ahead, reference_ahead, horizon)
 
     prediction = predicted()
     errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
-                                   inputs.estimates, inputs.compiled)
+                                   estimates, inputs.compiled)
     for _ in range(extension.prediction_passes - 1):
         again = prediction and predicted(errors.force)
         if again is None:
             break
         prediction = again
         errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
-                                       inputs.estimates, inputs.compiled)
+                                       estimates, inputs.compiled)
     return errors, rates
 
 

@@ -188,15 +188,18 @@ class TrackingController:
         self._commands = CommandHistory()
         self._last_stamp = None  # of the measurement of the latest step [s]
         self._last_state = None
-        self._use_gains_of_law()
         self._extension_gains = ExtensionGains() if extension_gains is None else extension_gains
         self._estimates = initial_estimates(model)
+        self._take_settings()
 
-    def _use_gains_of_law(self):
-        """Set the gains the law evaluates with (the paper form drops every weight to one)."""
+    def _take_settings(self):
+        """Set what the law evaluates with (the paper form drops every weight to one)."""
         gains = self._backstepping_gains
         self._law_gains = gains.paper_form() if self._law.paper_form else gains
         self._compiled_law = CompiledLaw(self.model, self._law_gains)
+        self._inputs = LawInputs(self.model, self._law_gains, self._extension_gains,
+                                 self._compiled_law, self._estimator, self._reference,
+                                 self.period)
 
     @property
     def law(self):
@@ -251,11 +254,11 @@ class TrackingController:
             self._extension_gains = extension_gains
         if backstepping_gains is not None:
             self._backstepping_gains = backstepping_gains
-        self._use_gains_of_law()
         if pid_gains is not None:
             self._pid.swap_gains(pid_gains)
         if reference is not None:
             self._reference = reference
+        self._take_settings()
 
     def _refuse(self, now, fault, lead):
         """Command 0 N without touching the estimator; report the last good estimate."""
@@ -289,14 +292,13 @@ class TrackingController:
         state = self._last_state = self._estimator.update(measurement, held, periods)
         return state, elapsed
 
-    def _law_inputs(self):
-        """Return what the law's evaluation reads this step (LawInputs)."""
+    def _law_estimates(self):
+        """Return the estimates the law runs on: FL-hat from the observer where it says so."""
         estimates, model = self._estimates, self.model
         if self._law.observed:  # FL-hat = FL - mL d-hat from the piston observer
             estimates = estimates._replace(load_force=model.load_force - model.load_mass
                                            * self._estimator.disturbances[0])
-        return LawInputs(model, self._law_gains, self._extension_gains, estimates,
-                         self._compiled_law, self._estimator, self._reference, self.period)
+        return estimates
 
     def step(self, now, measurement, periods=1, lead=0.0):
         """Compute the force command for a measurement taken at time ``now`` [s] (its stamp).
@@ -332,7 +334,8 @@ class TrackingController:
                 law_reference = self._reference.sample(law_time)
         try:
             check_domain(model, law_state)
-            errors, rates = law.evaluate(self._law_inputs(), law_state, law_reference, law_time)
+            errors, rates = law.evaluate(self._inputs, self._law_estimates(), law_state,
+                                         law_reference, law_time)
             if not errors.zeta > 0.0:
                 fault = FAULT_ZETA
         except ModelDomainError:
