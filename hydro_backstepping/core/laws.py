@@ -49,6 +49,10 @@ class Law:
     positions_only: bool = False  # the force comes from positions; errors for monitoring
     estimator_options: dict = field(default_factory=dict)  # EstimatorOptions fields
 
+    def gains_of(self, gains):
+        """Return the gains this law evaluates with: ``gains``, every weight one if paper form."""
+        return gains.paper_form() if self.paper_form else gains
+
 
 def inside_condition_27(model, state):
     """Return ``state``, or a copy with its pressures moved PRESSURE_GUARD inside (27)."""

@@ -194,8 +194,7 @@ class TrackingController:
 
     def _take_settings(self):
         """Set what the law evaluates with (the paper form drops every weight to one)."""
-        gains = self._backstepping_gains
-        self._law_gains = gains.paper_form() if self._law.paper_form else gains
+        self._law_gains = self._law.gains_of(self._backstepping_gains)
         self._compiled_law = CompiledLaw(self.model, self._law_gains)
         self._inputs = LawInputs(self.model, self._law_gains, self._extension_gains,
                                  self._compiled_law, self._estimator, self._reference,

@@ -50,7 +50,7 @@ from hydro_backstepping.core.conditions import (
     tracking_error_bound,
     tracking_error_rate,
 )
-from hydro_backstepping.core.laws import REGISTRY
+from hydro_backstepping.core.laws import law_named
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.tracking_controller import (
     FAULT_BAD_MEASUREMENT,
@@ -296,10 +296,10 @@ def settings_from_values(controller, source, parameters_text=''):
     law = controller.get('law', 'backstepping')
     period = 1.0 / float(controller.get('control_rate', 1000.0))
     groups = controller_groups(model, period)
-    # The node's route: its parameter group gives the tuning, the tuning the gains.
-    gains = groups.backstepping.checked(groups.backstepping.values(controller)).gains(model)
-    if REGISTRY[law].paper_form:
-        gains = gains.paper_form()
+    # The node's route: its parameter group gives the tuning, the tuning the gains, the law
+    # the gains it evaluates with.
+    gains = law_named(law).gains_of(
+        groups.backstepping.checked(groups.backstepping.values(controller)).gains(model))
     try:
         reference = groups.reference.checked(groups.reference.values(controller))
     except ValueError:  # one the controller refused: it ran none
@@ -423,7 +423,7 @@ def _convergence(record, settings, flags):
     fit = analysis.fit_decay_rate(time, error)
     convergence = {'fitted_rate': fit.rate if fit else None,
                    'fit': fit._asdict() if fit else None}
-    if not REGISTRY[settings.law].theorem_1:
+    if not law_named(settings.law).theorem_1:
         convergence['theorem_rate'] = None
         return convergence
     theorem_rate = tracking_error_rate(model, gains)
