@@ -8,13 +8,15 @@ supply and control rate drawn from ``ENVELOPE``, a valve sized to the cylinder, 
 ranged to the supply, a reference drawn from the rig's true capability and a plant that departs
 from the model in one of ``DEVIATIONS``.  Each law runs on the defaults its model gives
 (``for_model``); nothing is tuned per rig.  Ratios are a law's RMS error over that of PID with
-the model's feedforward on the same rig.
+the model's feedforward on the same rig.  Each summary is given over every rig and over the rigs
+whose control rate the law is declared for (``Rig.within_rates``): a loop lost outside those
+is one the start-up check warned of.
 """
 
 import statistics
 
 from benchmarks.report import command_line, print_note, print_table
-from hydro_backstepping.core.laws import LAWS
+from hydro_backstepping.core.laws import LAWS, MODE_TURN_LIMIT
 from hydro_backstepping.sim.envelope import MATCHED, draw_rigs, run_rig
 from hydro_backstepping.tools.engine import add_arguments, evaluate
 
@@ -39,10 +41,22 @@ def _summary(rows, law):
     matched = _ratios(rows, law, lambda deviation: deviation == MATCHED)
     wrong = _ratios(rows, law, lambda deviation: deviation != MATCHED)
     every = matched + wrong
-    return {'diverged': sum(row['laws'][law]['diverged'] for row in rows),
+    return {'rigs': len(rows), 'diverged': sum(row['laws'][law]['diverged'] for row in rows),
             'median_ratio_matched': statistics.median(matched) if matched else None,
             'median_ratio_model_error': statistics.median(wrong) if wrong else None,
             'worst_ratio': max(every) if every else None}
+
+
+def _summaries(rows, rigs, law):
+    """Return the law's summary over every rig, that over the rigs within its rates inside."""
+    within = [row for row, rig in zip(rows, rigs, strict=True) if rig.within_rates(law)]
+    return {**_summary(rows, law), 'within_rates': _summary(within, law)}
+
+
+def _summary_row(law, values):
+    return [law, f'{values["diverged"]} of {values["rigs"]}',
+            _cell(values['median_ratio_matched']), _cell(values['median_ratio_model_error']),
+            _cell(values['worst_ratio'])]
 
 
 def _cell(value, digits=3):
@@ -61,14 +75,18 @@ def measure(arguments):
     for index, rig in enumerate(rigs):
         laws = dict(zip(LAWS, results[index * len(LAWS):(index + 1) * len(LAWS)], strict=True))
         rows.append({**rig.summary(), 'laws': laws})
-    summary = {law: _summary(rows, law) for law in LAWS}
+    summary = {law: _summaries(rows, rigs, law) for law in LAWS}
+    columns = ['law', 'lost', 'median ratio, matched', 'median ratio, model error',
+               'worst ratio']
     print_table(
         f"{count} rigs: lost loops and RMS error over PID with the model's feedforward (median "
-        f'where the model is right / wrong, worst)',
-        ['law', 'lost', 'median ratio, matched', 'median ratio, model error', 'worst ratio'],
-        [[law, str(values['diverged']), _cell(values['median_ratio_matched']),
-          _cell(values['median_ratio_model_error']), _cell(values['worst_ratio'])]
-         for law, values in summary.items()])
+        f'where the model is right / wrong, worst)', columns,
+        [_summary_row(law, values) for law, values in summary.items()])
+    print_table(
+        f'The same over the rigs whose control rate each law is declared for (every mode it '
+        f'inverts turns at most {MODE_TURN_LIMIT:g} rad a period; beyond, the start-up check '
+        f'warns)', columns,
+        [_summary_row(law, values['within_rates']) for law, values in summary.items()])
     print_table('Rigs: RMS error after the first second [um] ("lost": diverged)',
                 ['rig', 'rate [Hz]', 'deviation', *LAWS],
                 [[row['name'], f'{row["control_rate"]:g}', row['deviation'],

@@ -1,6 +1,7 @@
-"""Rigs of the declared envelope: drawn as declared; no law lost on its defaults but the known."""
+"""Rigs of the declared envelope: drawn as declared; no law lost on its defaults unwarned."""
 
 import math
+import statistics
 
 import pytest
 
@@ -18,11 +19,14 @@ from hydro_backstepping.sim.envelope import (
 RIGS = draw_rigs(40, seed=11)
 
 
-# Eight rigs at every control rate of the envelope.
+# Eight rigs at every control rate of the envelope, and eight whose control rate the laws are
+# declared for (every mode they invert turns at most 1 rad a period).
 FIXED = RIGS[:8]
+WITHIN = [rig for rig in RIGS if rig.within_rates('backstepping')][:8]
 # The paper's unweighted law is ill-conditioned in SI units (docs/paper.md): it is not a
 # default and is not held to the envelope.
 HELD = [law for law in LAWS if law != 'backstepping_paper']
+RECOMMENDED = 'backstepping_predictive'  # within its rates (docs/laws.md)
 
 
 def test_the_draw_is_the_declared_envelope_and_repeats_with_its_seed():
@@ -51,25 +55,47 @@ def test_the_fixed_rigs_span_the_envelope():
     assert len({rig.deviation for rig in FIXED}) >= 6
 
 
-# Loops the envelope benchmark loses too (docs/envelope.md): the predictive law at 250 Hz on a
-# light load behind a large bore.  strict: a fix shows here as an unexpected pass.
-KNOWN_LOST = {('rig 4', 'backstepping_predictive'), ('rig 5', 'backstepping_predictive')}
+def test_the_rigs_within_the_rates_are_a_spread_and_the_rest_warn():
+    assert len(WITHIN) == 8 and len({rig.control_rate for rig in WITHIN}) == 2
+    masses = [rig.model.load_mass for rig in WITHIN]
+    assert max(masses) / min(masses) > 20
+    for rig in FIXED:
+        for law in HELD:
+            problems = rig.scenario(law).problems()
+            assert rig.within_rates(law) == (not problems), problems
+            if problems:
+                assert f'law {law} at {rig.control_rate:g} Hz inverts the' in problems[0]
+                assert 'raise control_rate' in problems[0]
+        assert rig.scenario('pid').problems() == []
 
 
 def _cases():
-    for rig in FIXED:
+    for rig in FIXED + [rig for rig in WITHIN if rig not in FIXED]:
         name = rig.name.split(':')[0]
         for law in HELD:
-            marks = (pytest.mark.xfail(strict=True, reason='lost on its defaults, '
-                                       'docs/envelope.md'),) if (name, law) in KNOWN_LOST else ()
-            yield pytest.param(rig, law, id=f'{name}-{law}', marks=marks)
+            yield pytest.param(rig, law, id=f'{name}-{law}')
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize(('rig', 'law'), list(_cases()))
-def test_no_law_is_lost_on_its_model_defaults(rig, law):
-    """Short runs; a loop is lost when |e| exceeds a quarter of the reference's half span."""
+def test_no_loop_is_lost_without_a_warning(rig, law):
+    """Short runs; a loop is lost when |e| exceeds a quarter of the reference's half span.
+
+    Within the law's rates none may be lost; beyond them the start-up check has warned.
+    """
     result = run_rig(rig, law, duration=2.0)
-    assert not result['diverged'], f'{law} lost on {rig.name} ({rig.deviation}): {result}'
-    assert math.isfinite(result['rms_um'])
+    warned = rig.scenario(law).problems()
+    assert warned or not result['diverged'], \
+        f'{law} lost on {rig.name} ({rig.deviation}) with no warning: {result}'
+    assert warned or math.isfinite(result['rms_um'])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_the_recommended_law_beats_pid_within_its_rates_where_the_model_is_wrong():
+    """RMS over PID with the model's feedforward: the median over the model-error rigs < 1."""
+    ratios = [run_rig(rig, RECOMMENDED, 2.0)['rms_um'] / run_rig(rig, 'pid', 2.0)['rms_um']
+              for rig in WITHIN if rig.deviation != 'none']
+    assert len(ratios) >= 6
+    assert statistics.median(ratios) < 1.0, ratios

@@ -5,8 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from hydro_backstepping.core.capability import RigFrequencies
 from hydro_backstepping.core.estimation import Measurement
-from hydro_backstepping.core.laws import LAWS, REGISTRY, Law, law_named
+from hydro_backstepping.core.laws import LAWS, MODE_TURN_LIMIT, REGISTRY, Law, law_named
+from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.sim.simulation import Scenario
 
 
@@ -23,6 +25,26 @@ def test_each_law_has_one_record_and_the_records_say_what_each_needs():
         name for name in LAWS if name.startswith('backstepping_') and name != 'backstepping_paper'}
     with pytest.raises(ValueError, match="unknown law 'nope'; valid laws are: backstepping, "):
         law_named('nope')
+
+
+def test_a_law_that_inverts_the_modes_names_those_its_rate_does_not_resolve():
+    """Each mode it inverts turns at most 1 rad a period; the PID inverts none; one line."""
+    model = ModelParameters()
+    frequencies = RigFrequencies.of(model, 1.0)
+    assert law_named('pid').sampling_problems(model, 1.0 / 100.0) == []
+    for name in LAWS:
+        if name != 'pid':
+            law = law_named(name)
+            assert law.sampling_problems(model, 1.0e-3) == []
+            # The hydraulic mode is the faster: at its rate exactly nothing is beyond.
+            assert law.sampling_problems(model, MODE_TURN_LIMIT / frequencies.hydraulic) == []
+    between, = law_named('backstepping').sampling_problems(model, 1.0 / 700.0)
+    assert between.startswith('law backstepping at 700 Hz inverts the hydraulic mode (832 '
+                              'rad/s, 1.2 rad a period), beyond the 1 rad a period')
+    assert 'spool' not in between and 'raise control_rate to 833 Hz or more' in between
+    slow, = law_named('backstepping_predictive').sampling_problems(model, 1.0 / 250.0)
+    assert 'hydraulic mode (832 rad/s, 3.3 rad a period) and the spool mode (632 rad/s, 2.5 ' \
+           'rad a period)' in slow and 'raise control_rate to 833 Hz' in slow
 
 
 def _half_backstepping(inputs, estimates, state, reference, time):

@@ -398,6 +398,10 @@ def test_a_reference_beyond_the_rig_is_flagged_from_the_parameters():
     controller['reference']['frequency'] = 1.3  # 0.41 m/s, more than the rig gives
     problems = trial_settings(yaml.safe_dump(document), 'test').rig_problems()
     assert len(problems) == 1 and 'of what the valve can give' in problems[0]
+    controller['reference']['frequency'] = 1.0
+    document['/**']['ros__parameters']['control_rate'] = 250.0
+    problems = trial_settings(yaml.safe_dump(document), 'test').rig_problems()
+    assert len(problems) == 1 and problems[0].startswith('law backstepping at 250 Hz inverts')
 
 
 def test_a_reading_that_falls_gets_its_range_not_a_growth():

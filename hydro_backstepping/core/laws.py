@@ -10,6 +10,11 @@ alone (the PID; the backstepping errors are then evaluated for monitoring only),
 estimator options it is meant to run with.  Adding a law is a record here and its evaluation
 (docs/laws.md shows one).
 
+Every law but the PID inverts the hydraulic and the spool mode along the measured state.  A
+sampled law follows a mode of natural frequency omega only while it turns through at most
+``MODE_TURN_LIMIT`` radians in a control period, omega T <= 1: the control rates a law is
+declared for (:meth:`Law.sampling_problems`; docs/envelope.md shows the loops lost beyond).
+
 An evaluation takes a :class:`LawInputs`, the estimates of the extended laws' memory and the
 state, reference and reference time the law runs at, and returns (BacksteppingOutput,
 Estimates of the rates of its memory, or None).
@@ -20,8 +25,11 @@ from dataclasses import dataclass, field
 import math
 from typing import NamedTuple
 
+from hydro_backstepping.core.capability import RigFrequencies, rig_problems
 from hydro_backstepping.core.extended_laws import extended_law, predictive_law
 from hydro_backstepping.core.model import ModelDomainError, check_domain, guarded_pressure_span
+
+MODE_TURN_LIMIT = 1.0  # [rad] a mode the law inverts may turn through in one control period
 
 
 class LawInputs(NamedTuple):
@@ -52,6 +60,28 @@ class Law:
     def gains_of(self, gains):
         """Return the gains this law evaluates with: ``gains``, every weight one if paper form."""
         return gains.paper_form() if self.paper_form else gains
+
+    def sampling_problems(self, model, period):
+        """Return a line naming the modes this law inverts that ``period`` [s] does not resolve.
+
+        A mode resolves when omega T <= ``MODE_TURN_LIMIT``; the PID inverts none (its
+        feedforward runs along the reference), so it has no such line.  None if all resolve.
+        """
+        if self.positions_only:
+            return []
+        frequencies = RigFrequencies.of(model, period)
+        beyond = [(mode, omega) for mode, omega in (('hydraulic', frequencies.hydraulic),
+                                                    ('spool', frequencies.spool))
+                  if omega * period > MODE_TURN_LIMIT]
+        if not beyond:
+            return []
+        modes = ' and the '.join(f'{mode} mode ({omega:.0f} rad/s, {omega * period:.2g} rad '
+                                 f'a period)' for mode, omega in beyond)
+        fastest = max(omega for _, omega in beyond)
+        return [f'law {self.name} at {1.0 / period:g} Hz inverts the {modes}, beyond the '
+                f'{MODE_TURN_LIMIT:g} rad a period it is declared for, and can lose the loop: '
+                f'raise control_rate to {math.ceil(fastest / MODE_TURN_LIMIT):d} Hz or more, '
+                f'or use law: pid with pid.model_feedforward: true']
 
 
 def inside_condition_27(model, state):
@@ -147,6 +177,15 @@ REGISTRY = {law.name: law for law in (
 )}
 LAWS = tuple(REGISTRY)
 EXTENDED_LAWS = tuple(name for name, law in REGISTRY.items() if law.extended)
+
+
+def configuration_problems(model, reference, law, period):
+    """Return a line for each thing the rig cannot do as configured, none if it can.
+
+    What the rig cannot be asked (:func:`~hydro_backstepping.core.capability.rig_problems`),
+    then the modes ``law`` runs too slowly for at ``period`` [s] (:meth:`Law.sampling_problems`).
+    """
+    return rig_problems(model, reference) + law_named(law).sampling_problems(model, period)
 
 
 def law_named(name):

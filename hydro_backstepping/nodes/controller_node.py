@@ -182,7 +182,7 @@ class ControllerNode(ManagedNode):
         self._loop_timer.cancel()  # runs while active
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self._publish_settings()
-        self.monitor.warn_beyond_physics(self.controller.reference)
+        self.monitor.warn_beyond_physics(self.controller.reference, self.controller.law)
         self.get_logger().info(
             f'{self.controller.law} law at {1.0 / self.period:g} Hz ({self.clock.time_mode}), '
             f'stale after {1e3 * self.watch.stale_limit:g} ms, last command kept for '
@@ -250,7 +250,7 @@ class ControllerNode(ManagedNode):
         self.controller.configure(*config)
         self.get_logger().info(f'applied {_assignments(parameters)}')
         self._publish_settings([parameter.name for parameter in parameters])
-        self.monitor.warn_beyond_physics(config.reference)
+        self.monitor.warn_beyond_physics(config.reference, config.law)
 
     def _publish_settings(self, changed=()):
         """Publish every parameter's value on the latched settings topic (settings.py)."""

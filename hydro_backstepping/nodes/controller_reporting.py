@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from hydro_backstepping.core.capability import rig_problems
 from hydro_backstepping.core.control_loop import STATUS_FIELDS, OverrunWatch
+from hydro_backstepping.core.laws import configuration_problems
 from hydro_backstepping.core.sensor_watch import RUNNING, WAITING
 from hydro_backstepping.core.tracking_controller import FAULT_NAMES
 from hydro_backstepping.nodes.diagnostics import ERROR, NO_HARDWARE, OK, STALE, WARN
@@ -120,13 +120,13 @@ class LoopMonitor:
         if reason is not None and self._log_due(name):
             self._logger.warning(f'{name}: invalid sample: {reason}')
 
-    def warn_beyond_physics(self, reference):
-        """Warn, a line each, of what the rig cannot do (``capability.rig_problems``).
+    def warn_beyond_physics(self, reference, law):
+        """Warn, a line each, of what the rig cannot do (``laws.configuration_problems``).
 
         Nothing is refused: the trial then shows the physics at its limits, which the status
         (conditions (27), (59), the force limit) and the report flag.
         """
-        for problem in rig_problems(self._model, reference):
+        for problem in configuration_problems(self._model, reference, law, self._period):
             self._logger.warning(problem)
 
     def summary(self):

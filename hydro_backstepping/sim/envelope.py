@@ -14,6 +14,7 @@ import warnings
 import numpy as np
 
 from hydro_backstepping.core.capability import HEADROOM, RigCapability, reference_demand
+from hydro_backstepping.core.laws import law_named
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
@@ -91,6 +92,10 @@ class Rig:
             pid_gains=PidGains.for_model(self.model, period, model_feedforward=True),
             plant=PlantOptions(integration_step=plant_step(self.model)), truth=truth,
             friction=friction, sensors=self.sensors, command_delay=changes.get('delay', 0))
+
+    def within_rates(self, law):
+        """Whether ``law`` is declared for this rig's control rate (``Law.sampling_problems``)."""
+        return not law_named(law).sampling_problems(self.model, 1.0 / self.control_rate)
 
     def summary(self):
         """Return the rig's drawn quantities, as the envelope benchmark records them."""

@@ -16,7 +16,6 @@ import warnings
 import numpy as np
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
-from hydro_backstepping.core.capability import rig_problems
 from hydro_backstepping.core.control_loop import (
     COIL_CURRENT,
     PISTON_POSITION,
@@ -29,7 +28,7 @@ from hydro_backstepping.core.control_loop import (
 )
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extended_laws import ExtensionGains
-from hydro_backstepping.core.laws import law_named
+from hydro_backstepping.core.laws import configuration_problems, law_named
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Sine
@@ -244,8 +243,12 @@ class Scenario:
         return self.estimator or EstimatorOptions(**law_named(self.law).estimator_options)
 
     def problems(self):
-        """Return a line for each thing the rig cannot do as configured (``rig_problems``)."""
-        return rig_problems(self.controller_model or self.model, self.reference)
+        """Return a line for each thing the rig cannot do as configured.
+
+        ``laws.configuration_problems`` of the believed model, the reference and the law.
+        """
+        return configuration_problems(self.controller_model or self.model, self.reference,
+                                      self.law, self.control_period)
 
     def run(self, duration, progress=None):
         """Simulate this scenario for ``duration`` [s]; warn first of what the rig cannot do.

@@ -44,13 +44,12 @@ from rosbags.typesys import Stores, get_typestore
 import yaml
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
-from hydro_backstepping.core.capability import rig_problems
 from hydro_backstepping.core.conditions import (
     convergence_rate,
     tracking_error_bound,
     tracking_error_rate,
 )
-from hydro_backstepping.core.laws import law_named
+from hydro_backstepping.core.laws import configuration_problems, law_named
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.tracking_controller import (
     FAULT_BAD_MEASUREMENT,
@@ -277,8 +276,12 @@ class TrialSettings:
     reference: object = None  # x_d(t) at the start, None where the parameters give none
 
     def rig_problems(self):
-        """Return a line for each thing the rig was asked and cannot do (``rig_problems``)."""
-        return [] if self.reference is None else rig_problems(self.model, self.reference)
+        """Return a line for each thing the rig was asked and cannot do as configured.
+
+        ``laws.configuration_problems``; none where the parameters give no reference.
+        """
+        return [] if self.reference is None else configuration_problems(
+            self.model, self.reference, self.law, self.control_period)
 
 
 def trial_settings(parameters_text, source):
