@@ -325,3 +325,16 @@ def test_bad_sensor_input_holds_zero_force_and_resumes(running, ros_node, sensor
     assert all(math.isfinite(item.msg.data) for item in listener.commands)
     assert all(all(math.isfinite(value) for value in item.msg.data)
                for item in listener.statuses)
+
+
+@pytest.mark.timeout(60)
+def test_a_control_rate_the_law_is_not_declared_for_is_warned_of_in_one_line(start_controller):
+    """At 250 Hz the law inverts modes of 832 and 632 rad/s: the node says so, and the fix."""
+    process = start_controller(control_rate=250.0)
+    wait_for('the warning', lambda: 'law backstepping at 250 Hz inverts' in process.output(),
+             30.0)
+    line = next(line for line in process.output().splitlines()
+                if 'law backstepping at 250 Hz inverts' in line)
+    assert '[WARN]' in line and 'raise control_rate to 833 Hz or more' in line
+    ended = process.terminate()
+    assert ended.returncode == 0, process.output()
