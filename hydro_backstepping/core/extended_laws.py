@@ -370,11 +370,30 @@ def predictive_law(model, gains, extension, state, reference, predicted, estimat
     if predicted is None:
         return extended_law(model, gains, extension, state, reference, estimates,
                             'backstepping_observer', evaluator)
+    return (predicted_output(extension, state, reference, predicted, estimates, evaluator),
+            predictive_rates(model, gains, extension, state, reference, estimates, evaluator))
+
+
+def predicted_output(extension, state, reference, predicted, estimates, evaluator):
+    """Return the predictive law's BacksteppingOutput: the observer law at t_k + Delta.
+
+    ``predicted`` is (state, reference, horizon Delta [s]) at t_k + Delta; epsilon is carried
+    over Delta by the error at t_k.
+    """
     ahead_state, ahead_reference, horizon = predicted
-    error = reference[0] - state[0]
-    ahead = estimates._replace(error_integral=estimates.error_integral + horizon * error)
-    output, _ = extended_law(model, gains, extension, ahead_state, ahead_reference, ahead,
-                             'backstepping_observer', evaluator)
+    error_integral = estimates.error_integral + horizon * (reference[0] - state[0])
+    output, _ = evaluator.adapted(ahead_state, ahead_reference,
+                                  (extension.integral, error_integral), NO_COMPENSATION,
+                                  estimates.flow_ratio, estimates.load_force)
+    return output
+
+
+def predictive_rates(model, gains, extension, state, reference, estimates, evaluator):
+    """Return the Estimates of the rates of the predictive law's memory, at t_k.
+
+    epsilon-dot = e and the theta-hat update from eta_f (30) at t_k, as estimated; a
+    prediction pass does not change them.
+    """
     law_model = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
     eta_f = (desired_force(law_model, gains, state, reference,
                            (extension.integral, estimates.error_integral))
@@ -382,7 +401,7 @@ def predictive_law(model, gains, extension, state, reference, predicted, estimat
     model_gain = evaluator.spool_gain(state)  # g0 (32)
     flow_rate = -(extension.flow_ratio_rate * gains.force_weight * eta_f
                   * model.bulk_modulus * model_gain * state[4])
-    return output, Estimates(
-        error, 0.0,
+    return Estimates(
+        reference[0] - state[0], 0.0,
         _project(estimates.flow_ratio, flow_rate, extension.flow_ratio_min,
                  extension.flow_ratio_max), 0.0)

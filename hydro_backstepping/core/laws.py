@@ -26,7 +26,12 @@ import math
 from typing import NamedTuple
 
 from hydro_backstepping.core.capability import RigFrequencies, rig_problems
-from hydro_backstepping.core.extended_laws import extended_law, predictive_law
+from hydro_backstepping.core.extended_laws import (
+    extended_law,
+    predicted_output,
+    predictive_law,
+    predictive_rates,
+)
 from hydro_backstepping.core.model import ModelDomainError, check_domain, guarded_pressure_span
 
 MODE_TURN_LIMIT = 1.0  # [rad] a mode the law inverts may turn through in one control period
@@ -138,8 +143,8 @@ def _prediction(inputs, estimates, state, horizon, command=None):
 def _predictive(inputs, estimates, state, reference, time):
     """Evaluate the predictive law, predicting ``prediction_passes`` times.
 
-    Delta = T/2 + prediction_lead; the adapted model and the reference at t_k + Delta are the
-    same for every pass.
+    Delta = T/2 + prediction_lead; the adapted model, the reference at t_k + Delta and the
+    rates of the memory (at t_k) are the same for every pass.
     """
     model, gains, extension = inputs.model, inputs.gains, inputs.extension
     horizon = 0.5 * inputs.period + extension.prediction_lead
@@ -150,16 +155,19 @@ def _predictive(inputs, estimates, state, reference, time):
         return None if ahead is None else (ahead, reference_ahead, horizon)
 
     prediction = predicted()
-    errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
-                                   estimates, inputs.compiled)
+    if prediction is None:
+        return predictive_law(model, gains, extension, state, reference, None, estimates,
+                              inputs.compiled)
+    evaluator = inputs.compiled
+    errors = predicted_output(extension, state, reference, prediction, estimates, evaluator)
     for _ in range(extension.prediction_passes - 1):
-        again = prediction and predicted(errors.force)
-        if again is None:
+        prediction = predicted(errors.force)
+        if prediction is None:
             break
-        prediction = again
-        errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
-                                       estimates, inputs.compiled)
-    return errors, rates
+        errors = predicted_output(extension, state, reference, prediction, estimates,
+                                  evaluator)
+    return errors, predictive_rates(model, gains, extension, state, reference, estimates,
+                                    evaluator)
 
 
 REGISTRY = {law.name: law for law in (
