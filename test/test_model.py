@@ -2,6 +2,8 @@
 
 import math
 
+from hypothesis import given
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
@@ -9,9 +11,11 @@ from hydro_backstepping.core.model import (
     ModelDomainError,
     ModelState,
     check_domain,
+    guarded_pressure_span,
     model_vector_field,
     smooth_flow,
     spool_gain,
+    within_guarded_domain,
 )
 from hydro_backstepping.core.model_parameters import ModelParameters
 
@@ -125,3 +129,32 @@ def test_domain_check_names_the_violation(state, what):
     """States outside (16) or (27), or non-finite ones, raise a clear ModelDomainError."""
     with pytest.raises(ModelDomainError, match=what):
         check_domain(MODEL, state)
+
+
+def _passes_check_domain(state):
+    try:
+        check_domain(MODEL, state)
+    except ModelDomainError:
+        return False
+    return True
+
+
+_PS = MODEL.supply_pressure
+_SPAN = guarded_pressure_span(MODEL)
+_SPECIAL = st.sampled_from([math.nan, math.inf, -math.inf, 0.0])
+
+
+@given(st.tuples(
+    st.one_of(st.floats(-0.1, 0.4), _SPECIAL, st.sampled_from([MODEL.cylinder_length])),
+    st.one_of(st.floats(-1.0, 1.0), _SPECIAL),
+    *(st.one_of(st.floats(-0.1 * _PS, 1.1 * _PS), _SPECIAL, st.sampled_from(_SPAN))
+      for _ in range(2)),
+    st.one_of(st.floats(-1e-3, 1e-3), _SPECIAL),
+    st.one_of(st.floats(-1.0, 1.0), _SPECIAL)))
+def test_the_guarded_domain_is_check_domain_with_the_pressures_in_the_guarded_span(values):
+    """What the compiled predictions test: check_domain passes and PP, PR lie in the span."""
+    state = ModelState(*values)
+    low, high = _SPAN
+    expected = (_passes_check_domain(state) and low <= state.piston_pressure <= high
+                and low <= state.rod_pressure <= high)
+    assert within_guarded_domain(MODEL, state) == expected

@@ -54,6 +54,7 @@ from hydro_backstepping.core.model import (
     spool_gain,
     spool_spring_force,
     valve_force,
+    within_guarded_domain,
 )
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.specs import check_ranges, spec
@@ -535,6 +536,11 @@ def _compiled_adapted_prediction(model, state, force, horizon, flow_ratio, load_
 
 
 @numba.njit(cache=True, nogil=True)
+def _compiled_within_guarded_domain(model, state):
+    return within_guarded_domain(model[0], state)
+
+
+@numba.njit(cache=True, nogil=True)
 def _compiled_spool_gain(model, state):
     parameters = model[0]
     flow = smooth_flow(parameters, state[4], state[2], state[3])
@@ -553,11 +559,11 @@ class CompiledLaw:
     The same arithmetic as the plain functions, a few times faster per call (``python -m
     benchmarks speed``); :meth:`predicted_state` the model's prediction, :meth:`adapted` and
     :meth:`adapted_prediction` the same on the model an extended law adapts (flow gains times
-    theta-hat, FL-hat), and :meth:`spool_gain` g (32), compiled too.  numba caches the
-    machine code on disk and keys it on this file only: a cache built before an edit of
-    :mod:`~hydro_backstepping.core.model` would go on running the old model, so construction
-    compares each with its plain function at an operating point and rebuilds it once when they
-    differ.
+    theta-hat, FL-hat), :meth:`spool_gain` g (32) and :meth:`within_guarded_domain`, compiled
+    too.  numba caches the machine code on disk and keys it on this file only: a cache built
+    before an edit of :mod:`~hydro_backstepping.core.model` would go on running the old model,
+    so construction compares each with its plain function at an operating point and rebuilds it
+    once when they differ.
     """
 
     def __init__(self, model, gains):
@@ -588,7 +594,13 @@ class CompiledLaw:
             ('the spool gain differs from spool_gain', _compiled_spool_gain,
              lambda: (self.spool_gain(state),),
              lambda: (spool_gain(model, state[0], smooth_flow(model, state[4], state[2],
-                                                              state[3])).value,)))
+                                                              state[3])).value,)),
+            ('the domain test differs from within_guarded_domain',
+             _compiled_within_guarded_domain,
+             lambda: (float(self.within_guarded_domain(state)),
+                      float(self.within_guarded_domain(state._replace(rod_pressure=0.0)))),
+             lambda: (float(within_guarded_domain(model, state)),
+                      float(within_guarded_domain(model, state._replace(rod_pressure=0.0))))))
         for what, function, compiled, plain in checks:
             expected = plain()
             if not self._agrees(compiled(), expected):
@@ -630,3 +642,7 @@ class CompiledLaw:
     def spool_gain(self, state):
         """Return g (32) of the model at ``state``."""
         return _compiled_spool_gain(self._model, state)
+
+    def within_guarded_domain(self, state):
+        """Return :func:`~hydro_backstepping.core.model.within_guarded_domain` on the model."""
+        return _compiled_within_guarded_domain(self._model, state)

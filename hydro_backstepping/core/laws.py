@@ -32,7 +32,7 @@ from hydro_backstepping.core.extended_laws import (
     predictive_law,
     predictive_rates,
 )
-from hydro_backstepping.core.model import ModelDomainError, check_domain, guarded_pressure_span
+from hydro_backstepping.core.model import guarded_pressure_span
 
 MODE_TURN_LIMIT = 1.0  # [rad] a mode the law inverts may turn through in one control period
 
@@ -99,14 +99,16 @@ def inside_condition_27(model, state):
                           rod_pressure=min(max(rod_pressure, low), high))
 
 
-def predicted_within(model, predict, state):
-    """``predict(state)``, or None where that leaves the model's domain or (27)."""
+def predicted_within(compiled, predict, state):
+    """``predict(state)``, or None where that leaves the model's guarded domain (16), (27).
+
+    ``compiled`` (the CompiledLaw) tests the domain (``within_guarded_domain``).
+    """
     try:
         ahead = predict(state)
-        check_domain(model, ahead)
-    except (ModelDomainError, ValueError, ZeroDivisionError, OverflowError):
+    except (ValueError, ZeroDivisionError, OverflowError):  # ModelDomainError is a ValueError
         return None
-    return ahead if inside_condition_27(model, ahead) is ahead else None
+    return ahead if compiled.within_guarded_domain(ahead) else None
 
 
 def _backstepping(inputs, estimates, state, reference, time):
@@ -136,7 +138,7 @@ def _prediction(inputs, estimates, state, horizon, command=None):
         lag = estimator.options.current_time_constant
         force = command + ((force - command) * lag / horizon * -math.expm1(-horizon / lag)
                            if lag > 0.0 else 0.0)
-    return predicted_within(model, lambda state: inputs.compiled.adapted_prediction(
+    return predicted_within(inputs.compiled, lambda state: inputs.compiled.adapted_prediction(
         state, force, horizon, estimates.flow_ratio, estimates.load_force), state)
 
 

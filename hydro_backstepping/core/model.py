@@ -58,10 +58,25 @@ def check_domain(model, state):
                 f'({model.tank_pressure:g}, {model.supply_pressure:g}) Pa, condition (27)')
 
 
+@register_jitable
 def guarded_pressure_span(model):
     """Return (PT + d, PS - d) [Pa], d = PRESSURE_GUARD (PS - PT): (27) with a margin."""
     guard = PRESSURE_GUARD * (model.supply_pressure - model.tank_pressure)
     return model.tank_pressure + guard, model.supply_pressure - guard
+
+
+@register_jitable
+def within_guarded_domain(model, state):
+    """Whether ``state`` is finite, 0 < x < L (16) and both pressures in the guarded span (27).
+
+    The span is :func:`guarded_pressure_span`, inside (PT, PS): where this holds,
+    :func:`check_domain` passes too.
+    """
+    x, velocity, piston_pressure, rod_pressure, spool, spool_velocity = state
+    low, high = guarded_pressure_span(model)
+    return (isfinite(velocity) and isfinite(spool) and isfinite(spool_velocity)
+            and 0.0 < x < model.cylinder_length and low <= piston_pressure <= high
+            and low <= rod_pressure <= high)
 
 
 @register_jitable

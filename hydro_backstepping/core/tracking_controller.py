@@ -325,8 +325,7 @@ class TrackingController:
         fault = FAULT_NONE if law_state is state else FAULT_CONDITION_27
         acting_state, law_time, law_reference = state, elapsed, reference
         if lead > 0.0:
-            ahead = carried(model, self._compiled_law, self._commands, law_state, now,
-                            lead)
+            ahead = carried(self._compiled_law, self._commands, law_state, now, lead)
             if ahead is not None:
                 acting_state = law_state = ahead
                 law_time = elapsed + lead
@@ -358,7 +357,7 @@ class TrackingController:
                 self._last_state[4], self.period)
         return _status(model, elapsed, reference, state, errors, law_force, force, fault)
 
-def carried(model, compiled, commands, state, start, lead):
+def carried(compiled, commands, state, start, lead):
     """``state`` at ``start`` [s] carried over ``lead`` [s] under the ``commands`` sent.
 
     Along the model's vector field (``compiled``'s prediction), each command held while it
@@ -369,7 +368,7 @@ def carried(model, compiled, commands, state, start, lead):
             state = compiled.predicted_state(state, force, duration)
         return state
 
-    return predicted_within(model, carry, state)
+    return predicted_within(compiled, carry, state)
 
 
 def _status(model, elapsed, reference, state, errors, law_force, force, fault):
