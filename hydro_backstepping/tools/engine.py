@@ -48,6 +48,11 @@ def default_jobs():
         return os.cpu_count() or 1
 
 
+def _quiet_worker_shutdown():
+    """On a worker of the embedded cluster: log only critical errors from now on."""
+    logging.getLogger('distributed.worker').setLevel(logging.CRITICAL)
+
+
 class ProgressLine:
     """Write ``label: done/total, elapsed, extra`` over one line of a stream (stderr)."""
 
@@ -125,7 +130,11 @@ class Engine:
             self._client = Client(self.scheduler)
         return self
 
-    def __exit__(self, *exc_info):
+    def __exit__(self, exc_type, *exc_info):
+        if self._cluster is not None and exc_type is None:
+            # Every result is in: a worker's heartbeat that meets the closing scheduler is no
+            # failure, and its traceback would read as one (dask/distributed#7105).
+            self._client.run(_quiet_worker_shutdown)
         if self._client is not None:
             self._client.close()
         if self._cluster is not None:
