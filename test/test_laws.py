@@ -1,15 +1,31 @@
 """The registry of laws: one record per law, and a new law is a record the controller runs."""
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from hydro_backstepping.core.capability import RigFrequencies
 from hydro_backstepping.core.estimation import Measurement
-from hydro_backstepping.core.laws import LAWS, MODE_TURN_LIMIT, REGISTRY, Law, law_named
+from hydro_backstepping.core.laws import (
+    LAW_ENTRY_POINTS,
+    LAWS,
+    MODE_TURN_LIMIT,
+    REGISTRY,
+    Law,
+    law_named,
+)
 from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.sim.simulation import Scenario
+from hydro_backstepping.tools.installed_files import config_file
+
+from support.listener import Listener
+from support.nodes import controller_parameter_file
+from support.paths import TEST_DIR, python_path
 
 
 def test_each_law_has_one_record_and_the_records_say_what_each_needs():
@@ -68,3 +84,62 @@ def test_a_registered_law_runs_in_the_controller_and_offline(monkeypatch):
     trajectory = Scenario(law='half_backstepping').run(0.5)
     error = trajectory.tracking_error
     assert np.all(np.isfinite(error)) and math.isfinite(float(np.max(np.abs(error))))
+
+
+HALF_LAW = """
+from hydro_backstepping.core.laws import Law
+
+
+def _half(inputs, estimates, state, reference, time):
+    errors = inputs.compiled(state, reference)
+    return errors._replace(force=0.5 * errors.force), None
+
+
+HALF = Law('half_backstepping', _half)
+NOT_A_LAW = 'half_backstepping'
+TAKEN = Law('pid', _half)
+"""
+
+
+def _law_package(folder, record='HALF'):
+    """Write a package of one law that declares it under the laws' entry-point group."""
+    (folder / 'half_law.py').write_text(HALF_LAW)
+    metadata = folder / 'half_law-1.0.dist-info'
+    metadata.mkdir()
+    (metadata / 'METADATA').write_text('Metadata-Version: 2.1\nName: half-law\nVersion: 1.0\n')
+    (metadata / 'entry_points.txt').write_text(
+        f'[{LAW_ENTRY_POINTS}]\nhalf_backstepping = half_law:{record}\n')
+    return {'PYTHONPATH': python_path(folder, TEST_DIR)}
+
+
+@pytest.mark.parametrize(('record', 'expected'), [
+    ('HALF', "'pid', 'backstepping_integral', 'backstepping_adaptive', 'backstepping_observer', "
+             "'backstepping_predictive', 'half_backstepping')"),
+    ('NOT_A_LAW', "ValueError: entry point 'half_backstepping' = 'half_law:NOT_A_LAW' of group "
+                  "'hydro_backstepping.laws' is a str, not a hydro_backstepping.core.laws.Law "
+                  'record'),
+    ('TAKEN', "registers the law 'pid', whose name is taken: give the record another name"),
+])
+def test_another_package_adds_a_law_through_its_entry_point(tmp_path, record, expected):
+    result = subprocess.run(
+        [sys.executable, '-c', 'from hydro_backstepping.core.laws import LAWS; print(LAWS)'],
+        env=dict(os.environ, **_law_package(tmp_path, record)), capture_output=True, text=True,
+        timeout=60)
+    assert expected in result.stdout + result.stderr, result.stderr
+
+
+@pytest.mark.timeout(90)
+def test_a_law_from_another_package_runs_on_the_controller_node(tmp_path, node_process,
+                                                                start_feed, ros_node):
+    """Installed beside the package, the law is a choice of the node's law parameter."""
+    listener = Listener(ros_node)
+    node_process('hydro_backstepping.nodes.controller_node', '--ros-args', '--params-file',
+                 config_file(), '--params-file',
+                 controller_parameter_file(tmp_path, {'law': 'half_backstepping'}),
+                 env=_law_package(tmp_path))
+    start_feed()
+    listener.wait_matched()
+    message, values = listener.wait_for_state('running')
+    assert values['law'] == 'half_backstepping'
+    listener.wait('a force from the law', lambda: any(
+        decode(item.msg)['law_force'] != 0.0 for item in listener.statuses), timeout=15.0)

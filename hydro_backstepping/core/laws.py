@@ -8,7 +8,8 @@ the memory and ``extension.*`` gains of the extended laws, the load force from t
 observer, whether Theorem 1's rate and bound apply, whether the force comes from positions
 alone (the PID; the backstepping errors are then evaluated for monitoring only), and the
 estimator options it is meant to run with.  Adding a law is a record here and its evaluation
-(docs/laws.md shows one).
+(docs/laws.md shows one); another package adds its own by declaring its records under the
+entry-point group ``LAW_ENTRY_POINTS``, which the registry loads with the package's laws.
 
 Every law but the PID inverts the hydraulic and the spool mode along the measured state.  A
 sampled law follows a mode of natural frequency omega only while it turns through at most
@@ -22,6 +23,7 @@ Estimates of the rates of its memory, or None).
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from importlib.metadata import entry_points
 import math
 from typing import NamedTuple
 
@@ -35,6 +37,7 @@ from hydro_backstepping.core.extended_laws import (
 from hydro_backstepping.core.model import guarded_pressure_span
 
 MODE_TURN_LIMIT = 1.0  # [rad] a mode the law inverts may turn through in one control period
+LAW_ENTRY_POINTS = 'hydro_backstepping.laws'  # entry-point group of other packages' Law records
 
 
 class LawInputs(NamedTuple):
@@ -172,7 +175,26 @@ def _predictive(inputs, estimates, state, reference, time):
                                     evaluator)
 
 
-REGISTRY = {law.name: law for law in (
+def plugged_in_laws(known):
+    """Return the Law records other packages declare under ``LAW_ENTRY_POINTS``.
+
+    A ValueError names an entry point that is not a Law or whose name is taken (``known``).
+    """
+    laws = []
+    for entry in entry_points(group=LAW_ENTRY_POINTS):
+        law = entry.load()
+        where = f'entry point {entry.name!r} = {entry.value!r} of group {LAW_ENTRY_POINTS!r}'
+        if not isinstance(law, Law):
+            raise ValueError(f'{where} is a {type(law).__name__}, not a '
+                             f'hydro_backstepping.core.laws.Law record')
+        if law.name in known or law.name in (other.name for other in laws):
+            raise ValueError(f'{where} registers the law {law.name!r}, whose name is taken: '
+                             f'give the record another name')
+        laws.append(law)
+    return laws
+
+
+_PACKAGE_LAWS = (
     Law('backstepping', _backstepping, theorem_1=True),
     Law('backstepping_paper', _backstepping, paper_form=True, theorem_1=True),
     Law('pid', _backstepping, positions_only=True),
@@ -184,7 +206,9 @@ REGISTRY = {law.name: law for law in (
     # model (its figures in docs/paper.md and the robustness benchmark are with these).
     Law('backstepping_predictive', _predictive, extended=True, observed=True,
         estimator_options={'spool_drift_density': 0.03, 'pressure_correction': 0.15}),
-)}
+)
+REGISTRY = {law.name: law for law in _PACKAGE_LAWS}
+REGISTRY.update((law.name, law) for law in plugged_in_laws(REGISTRY))
 LAWS = tuple(REGISTRY)
 EXTENDED_LAWS = tuple(name for name, law in REGISTRY.items() if law.extended)
 

@@ -94,8 +94,8 @@ class NodeProcess(ChildProcess):
         super().__init__(
             module, args, Path(log_dir) / f'{self.name}.stdout',
             Path(log_dir) / f'{self.name}.stderr',
-            dict(os.environ, PYTHONUNBUFFERED='1', PYTHONFAULTHANDLER='1',
-                 PYTHONPATH=python_path(TEST_DIR), **(env or {})), signal.SIGKILL)
+            {**os.environ, 'PYTHONUNBUFFERED': '1', 'PYTHONFAULTHANDLER': '1',
+             'PYTHONPATH': python_path(TEST_DIR), **(env or {})}, signal.SIGKILL)
 
     def start(self):
         """Start the process; returns self."""
