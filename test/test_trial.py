@@ -36,7 +36,7 @@ from hydro_backstepping.nodes.topics import (
     TRIAL_TOPICS,
 )
 from hydro_backstepping.tools import analysis
-from hydro_backstepping.tools.installed_files import SOURCE_ROOT
+from hydro_backstepping.tools.installed_files import SOURCE_ROOT, config_file
 from hydro_backstepping.tools.report import read_bag, summary_lines, write_report
 from hydro_backstepping.tools.trial import (
     TrialMonitor,
@@ -90,11 +90,20 @@ def read_mcap(bag):
 
 @pytest.fixture(scope='module')
 def short_trial(tmp_path_factory):
-    """Run ``trial --duration 4`` on the default configuration; return (process, folder)."""
+    """Run ``trial --duration 4`` on the default configuration; return (process, folder).
+
+    The file sets ``autostart: true`` in both node sections, as a user's may: the trial drives
+    the nodes' transitions all the same.
+    """
     folder = tmp_path_factory.mktemp('trial')
     output = folder / 'run'
+    document = yaml.safe_load(config_file().read_text())
+    for node in (PLANT_NODE, CONTROLLER_NODE):
+        document[node]['ros__parameters']['autostart'] = True
+    params = folder / 'autostart.yaml'
+    params.write_text(yaml.safe_dump(document))
     process = NodeProcess('hydro_backstepping.tools.trial', '--duration', 4, '--output', output,
-                          log_dir=folder, name='trial').start()
+                          '--params-file', params, log_dir=folder, name='trial').start()
     try:
         process.process.wait(240.0)
     finally:

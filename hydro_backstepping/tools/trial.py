@@ -211,9 +211,17 @@ def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=No
     return yaml.safe_dump(document, sort_keys=False)
 
 
-def create_output(output, params_text):
-    """Create the output folder with ``logs/`` and ``params.yaml``; InputError when it cannot.
+# Both nodes start unconfigured and the trial drives their transitions; given after the trial's
+# parameter file, this holds even where that file's node sections set autostart.
+DRIVEN = yaml.safe_dump({node: {'ros__parameters': {'autostart': False}}
+                         for node in (PLANT_NODE, CONTROLLER_NODE)})
+DRIVEN_FILE = 'driven.yaml'
 
+
+def create_output(output, params_text):
+    """Create the output folder: ``logs/``, ``params.yaml`` and ``driven.yaml`` (``DRIVEN``).
+
+    InputError when it cannot.
     What it created is removed again when a later step fails.
     """
     created = output
@@ -229,6 +237,7 @@ def create_output(output, params_text):
     try:
         (output / 'logs').mkdir()
         (output / 'params.yaml').write_text(params_text)
+        (output / DRIVEN_FILE).write_text(DRIVEN)
     except OSError as error:
         shutil.rmtree(created, ignore_errors=True)
         raise InputError(f'--output {output} cannot be written: {error.strerror}; choose a '
@@ -567,7 +576,7 @@ class Trial:
 
     def _node_args(self):
         return ('--executor', self.node_executor, '--ros-args', '--params-file',
-                self.params_path, '-p', 'autostart:=false')
+                self.params_path, '--params-file', self.params_path.with_name(DRIVEN_FILE))
 
     def _start_controller(self, recorder):
         """Start and bring up the controller; wait until the recorder matched its topics."""
