@@ -265,14 +265,12 @@ def model_signals(model, state):
         x [m], x-dot [m/s], PP [Pa], PR [Pa], z [m], z-dot [m/s].
     """
     x, v, piston_pressure, rod_pressure, z, w = state
-    mass, beta = model.load_mass, model.bulk_modulus
+    mass = model.load_mass
     piston_area, rod_area = model.piston_area, model.rod_side_area
     damping, stiffness = model.load_damping, model.load_stiffness
-    internal_leakage, external_leakage = model.internal_leakage, model.external_leakage
-    rod_length = model.cylinder_length - x
     flow = smooth_flow(model, z, piston_pressure, rod_pressure)
     gain = spool_gain(model, x, flow)
-    np_flow, nr_flow = leakage = leakage_flows(model, v, piston_pressure, rod_pressure)
+    leakage = leakage_flows(model, v, piston_pressure, rod_pressure)
     pp_rate, pr_rate = pressure_rates(model, state, flow, leakage)
 
     force = valve_force(model, piston_pressure, rod_pressure)  # (11)
@@ -283,27 +281,63 @@ def model_signals(model, state):
     jerk = (force_rate - load_rate) / mass
 
     # (21)-(22) differentiated: displacement and leakage flow rates
-    internal_rate = internal_leakage * (pp_rate - pr_rate)
-    np_rate = -piston_area * acceleration - internal_rate - external_leakage * pp_rate
-    nr_rate = rod_area * acceleration + internal_rate - external_leakage * pr_rate
-    # (71)-(72): chamber pressure accelerations
-    piston_flow_rate = flow.piston_dz * w + flow.piston_dp * pp_rate
-    rod_flow_rate = flow.rod_dz * w + flow.rod_dp * pr_rate
-    pp_accel = (beta / (piston_area * x)
-                * (model.piston_flow_gain * (piston_flow_rate * z + flow.piston * w) + np_rate)
-                - pp_rate * v / x)  # (71)
-    pr_accel = (beta / (rod_area * rod_length)
-                * (-model.rod_flow_gain * (rod_flow_rate * z + flow.rod * w) + nr_rate)
-                + pr_rate * v / rod_length)  # (72)
+    leakage_rates = _leakage_flow_change(model, acceleration, pp_rate, pr_rate)
+    pp_accel, pr_accel = _pressure_accelerations(model, state, flow, (pp_rate, pr_rate),
+                                                 leakage_rates)
     force_accel = piston_area * pp_accel - rod_area * pr_accel
     load_accel = damping * jerk + stiffness * acceleration
     snap = (force_accel - load_accel) / mass
     load_jerk = damping * snap + stiffness * jerk
 
     # H: the part of F-dot not driven by the spool, F-dot = H + beta_e g z (38)
-    internal_accel = internal_leakage * (pp_accel - pr_accel)
-    np_accel = -piston_area * jerk - internal_accel - external_leakage * pp_accel
-    nr_accel = rod_area * jerk + internal_accel - external_leakage * pr_accel
+    leakage_accels = _leakage_flow_change(model, jerk, pp_accel, pr_accel)
+    chamber = _chamber_terms(model, x, v, acceleration, leakage, leakage_rates, leakage_accels)
+    zeta, xi = _gain_terms(gain, state, (pp_rate, pr_rate), acceleration, (pp_accel, pr_accel))
+    return ModelSignals(
+        (force, force_rate, force_accel), (load, load_rate, load_accel, load_jerk),
+        (x, v, acceleration, jerk, snap), (pp_rate, pr_rate), (pp_accel, pr_accel),
+        chamber, gain.value, zeta, xi)
+
+
+@register_jitable
+def _leakage_flow_change(model, piston_change, piston_pressure_change, rod_pressure_change):
+    """Return a time derivative of the chambers' displacement and leakage flows (21)-(22).
+
+    ``piston_change`` is the same derivative of the piston velocity and the two pressure
+    changes of the chamber pressures: acceleration and pressure rates give the flows' rates,
+    jerk and pressure accelerations their accelerations [m^3/s^2, m^3/s^3].
+    """
+    internal = model.internal_leakage * (piston_pressure_change - rod_pressure_change)
+    external = model.external_leakage
+    return (-model.piston_area * piston_change - internal - external * piston_pressure_change,
+            model.rod_side_area * piston_change + internal - external * rod_pressure_change)
+
+
+@register_jitable
+def _pressure_accelerations(model, state, flow, pressure_rates, leakage_rates):
+    """Return the chamber pressure accelerations (PP-ddot, PR-ddot) [Pa/s^2], (71)-(72)."""
+    x, v, _, _, z, w = state
+    pp_rate, pr_rate = pressure_rates
+    np_rate, nr_rate = leakage_rates
+    beta, rod_length = model.bulk_modulus, model.cylinder_length - x
+    piston_flow_rate = flow.piston_dz * w + flow.piston_dp * pp_rate
+    rod_flow_rate = flow.rod_dz * w + flow.rod_dp * pr_rate
+    pp_accel = (beta / (model.piston_area * x)
+                * (model.piston_flow_gain * (piston_flow_rate * z + flow.piston * w) + np_rate)
+                - pp_rate * v / x)  # (71)
+    pr_accel = (beta / (model.rod_side_area * rod_length)
+                * (-model.rod_flow_gain * (rod_flow_rate * z + flow.rod * w) + nr_rate)
+                + pr_rate * v / rod_length)  # (72)
+    return pp_accel, pr_accel
+
+
+@register_jitable
+def _chamber_terms(model, x, v, acceleration, leakage, leakage_rates, leakage_accels):
+    """Return H's chamber term and its first two time derivatives, (38)."""
+    beta, rod_length = model.bulk_modulus, model.cylinder_length - x
+    np_flow, nr_flow = leakage
+    np_rate, nr_rate = leakage_rates
+    np_accel, nr_accel = leakage_accels
     chamber = beta * (np_flow / x - nr_flow / rod_length)
     chamber_rate = beta * (np_rate / x - np_flow * v / x ** 2
                            - nr_rate / rod_length - nr_flow * v / rod_length ** 2)
@@ -312,7 +346,15 @@ def model_signals(model, state):
         + 2.0 * np_flow * v ** 2 / x ** 3
         - nr_accel / rod_length - 2.0 * nr_rate * v / rod_length ** 2
         - nr_flow * acceleration / rod_length ** 2 - 2.0 * nr_flow * v ** 2 / rod_length ** 3)
+    return chamber, chamber_rate, chamber_accel
 
+
+@register_jitable
+def _gain_terms(gain, state, pressure_rates, acceleration, pressure_accels):
+    """Return (zeta, zeta-dot) and (xi, xi-dot) of the spool gain g, (49)-(50), (76)-(77)."""
+    _, v, _, _, z, w = state
+    pp_rate, pr_rate = pressure_rates
+    pp_accel, pr_accel = pressure_accels
     # (43), (49)-(50), (76)-(77): g-dot, zeta, xi and their rates; q = (x, z, PP, PR)
     gx, gz, gp, gr = gain.gradient
     # H q-dot = d(grad g)/dt: (78)-(81)
@@ -328,10 +370,7 @@ def model_signals(model, state):
     xi = gx * v + gp * pp_rate + gr * pr_rate  # (50)
     xi_rate = (hx * v + gx * acceleration + hp * pp_rate + gp * pp_accel
                + hr * pr_rate + gr * pr_accel)  # (77)
-    return ModelSignals(
-        (force, force_rate, force_accel), (load, load_rate, load_accel, load_jerk),
-        (x, v, acceleration, jerk, snap), (pp_rate, pr_rate), (pp_accel, pr_accel),
-        (chamber, chamber_rate, chamber_accel), gain.value, (zeta, zeta_rate), (xi, xi_rate))
+    return (zeta, zeta_rate), (xi, xi_rate)
 
 
 class PistonStep(NamedTuple):

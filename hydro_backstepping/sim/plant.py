@@ -318,11 +318,19 @@ def pack_parameters(model, options, friction=None):
     numpy.ndarray
         Indexed by ``_Packed``.
     """
-    low, high = model.stroke_limits
     friction = PistonFriction() if friction is None else friction
-    # kP = Cd w sqrt(2 / rho), so Cd w = kP sqrt(rho / 2) per metering edge, eq. (7).
-    orifice_width = math.sqrt(0.5 * options.fluid_density) if options.flow_force else 0.0
-    values = {
+    values = {**_model_values(model), **_option_values(options),
+              **_friction_values(friction)}
+    packed = np.empty(len(_Packed))
+    for index, value in values.items():
+        packed[index] = value
+    return packed
+
+
+def _model_values(model):
+    """Return ``{_Packed index: value}`` of the model's parameters (ModelParameters)."""
+    low, high = model.stroke_limits
+    return {
         _Packed.SPOOL_MASS: model.spool_mass,
         _Packed.SPOOL_STIFFNESS: model.spool_stiffness,
         _Packed.SPOOL_DAMPING: model.spool_damping,
@@ -345,6 +353,15 @@ def pack_parameters(model, options, friction=None):
         _Packed.EXTERNAL_LEAKAGE: model.external_leakage,
         _Packed.SUPPLY_PRESSURE: model.supply_pressure,
         _Packed.TANK_PRESSURE: model.tank_pressure,
+        _Packed.MINIMUM_CHAMBER_LENGTH: 0.5 * model.dead_length,
+    }
+
+
+def _option_values(options):
+    """Return ``{_Packed index: value}`` of the plant's options (PlantOptions)."""
+    # kP = Cd w sqrt(2 / rho), so Cd w = kP sqrt(rho / 2) per metering edge, eq. (7).
+    orifice_width = math.sqrt(0.5 * options.fluid_density) if options.flow_force else 0.0
+    return {
         _Packed.CURRENT_TIME_CONSTANT: options.current_time_constant,
         _Packed.LAMINAR_PRESSURE_DROP: options.laminar_pressure_drop,
         _Packed.CAVITATION_PRESSURE: options.cavitation_pressure,
@@ -356,18 +373,19 @@ def pack_parameters(model, options, friction=None):
         _Packed.JET_FORCE_GAIN: 2.0 * orifice_width * math.cos(math.radians(options.jet_angle)),
         _Packed.FLOW_DAMPING_GAIN: (orifice_width * options.damping_length
                                     * math.sqrt(2.0 * options.fluid_density)),
-        _Packed.MINIMUM_CHAMBER_LENGTH: 0.5 * model.dead_length,
         _Packed.STOP_TRANSITION: options.stop_transition_depth,
+    }
+
+
+def _friction_values(friction):
+    """Return ``{_Packed index: value}`` of the piston friction (PistonFriction)."""
+    return {
         _Packed.FRICTION_VISCOUS: friction.viscous,
         _Packed.FRICTION_COULOMB: friction.coulomb,
         _Packed.FRICTION_STRIBECK_EXCESS: friction.stribeck_excess,
         _Packed.FRICTION_STRIBECK_VELOCITY: friction.stribeck_velocity,
         _Packed.FRICTION_SMOOTHING_VELOCITY: friction.smoothing_velocity,
     }
-    packed = np.empty(len(_Packed))
-    for index, value in values.items():
-        packed[index] = value
-    return packed
 
 
 _jit = numba.njit(cache=True, nogil=True)

@@ -159,11 +159,7 @@ def simulate(controller, plant, sensors, duration, command_delay=0, progress=Non
     loop = loop or ControlLoop.around(controller)
     steps = int(round(duration / period))
     pending = [0.0] * command_delay
-    times = np.arange(steps) * period
-    # Flat lists of floats, stacked at the end: rows kept as tuples would keep the garbage
-    # collector busy (about 1 us a step), numpy row assignment costs more.
-    plant_values, measured_values, status_values = [], [], []
-    status_width = len(ControllerStatus._fields)
+    rows = _Rows()
     report_every = max(1, int(round(1.0 / period)))
     sample = loop.sample
     started = wall_clock.perf_counter()
@@ -171,28 +167,51 @@ def simulate(controller, plant, sensors, duration, command_delay=0, progress=Non
         now = seconds(tick * sensor_period_ns)
         state = plant.state
         measurement = sensors.measure(state)
-        sample(PISTON_POSITION, now, now, measurement.piston_position,
-               measurement.piston_velocity)
-        sample(SPOOL_POSITION, now, now, measurement.spool_position,
-               measurement.spool_velocity)
-        sample(PISTON_PRESSURE, now, now, measurement.piston_pressure)
-        sample(ROD_PRESSURE, now, now, measurement.rod_pressure)
-        sample(COIL_CURRENT, now, now, measurement.coil_current)
+        _take_samples(sample, measurement, now)
         if tick % control_every == 0:
             output = loop.step(now)
             pending.append(output.force)
-            plant_values.extend(state)
-            measured_values.extend(measurement[:5])
-            status_values.extend(output.status[:status_width] if output.status is not None
-                                 else (np.nan,) * status_width)
+            rows.add(state, measurement, output.status)
             k = tick // control_every
             if progress is not None and k % report_every == report_every - 1:
                 progress((k + 1) / steps)
             force = pending.pop(0)
         plant.advance(force, sensor_period)
-    return Trajectory(times, _table(plant_values, len(PlantState._fields)),
-                      _table(measured_values, 5), _table(status_values, status_width),
-                      wall_clock.perf_counter() - started)  # stacking the rows counts too
+    return rows.trajectory(np.arange(steps) * period, started)
+
+
+def _take_samples(sample, measurement, now):
+    """Hand each reading in ``measurement`` to ``sample``, stamped and taken at ``now``."""
+    sample(PISTON_POSITION, now, now, measurement.piston_position, measurement.piston_velocity)
+    sample(SPOOL_POSITION, now, now, measurement.spool_position, measurement.spool_velocity)
+    sample(PISTON_PRESSURE, now, now, measurement.piston_pressure)
+    sample(ROD_PRESSURE, now, now, measurement.rod_pressure)
+    sample(COIL_CURRENT, now, now, measurement.coil_current)
+
+
+class _Rows:
+    """The rows of a Trajectory while it runs: flat lists of floats, stacked at the end.
+
+    Rows kept as tuples would keep the garbage collector busy (about 1 us a step), numpy row
+    assignment costs more.
+    """
+
+    def __init__(self):
+        self.plant, self.measured, self.status = [], [], []
+        self._status_width = len(ControllerStatus._fields)
+
+    def add(self, state, measurement, status):
+        """Add one control period: the true state, the readings, the status (None: held)."""
+        width = self._status_width
+        self.plant.extend(state)
+        self.measured.extend(measurement[:5])
+        self.status.extend(status[:width] if status is not None else (np.nan,) * width)
+
+    def trajectory(self, times, started):
+        """Return the Trajectory at ``times`` [s] of a run begun at perf_counter ``started``."""
+        return Trajectory(times, _table(self.plant, len(PlantState._fields)),
+                          _table(self.measured, 5), _table(self.status, self._status_width),
+                          wall_clock.perf_counter() - started)  # stacking the rows counts too
 
 
 def _table(values, width):
