@@ -143,21 +143,7 @@ class ControllerNode(ManagedNode):
         # Subscriptions first: a plant in lockstep starts once it sees the command publisher,
         # and by then it has seen these readers too.
         lockstep = self.clock.lockstep
-        reader_qos = LOCKSTEP_READER_QOS if lockstep else SENSOR_READER_QOS
-        # Taken as bytes and decoded by nodes.cdr: about a fifth of the CPU of rclpy's messages.
-        for topic, joint in JOINTS:
-            self.create_subscription(
-                JointState, topic.name,
-                lambda data, name=topic.name, joint=joint: self._on_joint_state(name, joint,
-                                                                                data),
-                reader_qos, raw=True)
-        for topic in (topics.PISTON_PRESSURE, topics.ROD_PRESSURE):
-            self.create_subscription(
-                FluidPressure, topic.name,
-                lambda data, name=topic.name: self._on_fluid_pressure(name, data), reader_qos,
-                raw=True)
-        self.create_subscription(Float64, topics.SOLENOID_CURRENT.name, self._on_current,
-                                 reader_qos, raw=True)
+        self._subscribe_sensors(LOCKSTEP_READER_QOS if lockstep else SENSOR_READER_QOS)
         qos = LOCKSTEP_QOS if lockstep else QOS
         self._command_publisher = self.create_lifecycle_publisher(
             Float64, topics.FORCE_COMMAND.name, qos)
@@ -187,6 +173,23 @@ class ControllerNode(ManagedNode):
             f'{self.controller.law} law at {1.0 / self.period:g} Hz ({self.clock.time_mode}), '
             f'stale after {1e3 * self.watch.stale_limit:g} ms, last command kept for '
             f'{1e3 * self.loop.coast_limit:g} ms')
+
+    def _subscribe_sensors(self, reader_qos):
+        """Subscribe to every sensor topic with ``reader_qos``."""
+        # Taken as bytes and decoded by nodes.cdr: about a fifth of the CPU of rclpy's messages.
+        for topic, joint in JOINTS:
+            self.create_subscription(
+                JointState, topic.name,
+                lambda data, name=topic.name, joint=joint: self._on_joint_state(name, joint,
+                                                                                data),
+                reader_qos, raw=True)
+        for topic in (topics.PISTON_PRESSURE, topics.ROD_PRESSURE):
+            self.create_subscription(
+                FluidPressure, topic.name,
+                lambda data, name=topic.name: self._on_fluid_pressure(name, data), reader_qos,
+                raw=True)
+        self.create_subscription(Float64, topics.SOLENOID_CURRENT.name, self._on_current,
+                                 reader_qos, raw=True)
 
     def _build_loop(self, built):
         """Build the control loop from the groups' values ``built`` (what they made)."""

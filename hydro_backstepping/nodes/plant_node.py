@@ -180,6 +180,28 @@ class PlantNode(ManagedNode):
         started_ns = self._steady.now().nanoseconds
         self._ticks = 0
 
+        self._create_endpoints(clock, settings, frames, pressure_reference)
+        self._monitor = PlantMonitor(self.get_logger(), self._gate, self._lockstep, self._period,
+                                     self._matched, started_ns)
+        self.create_timer(1.0 / settings['diagnostics_rate'], self._publish_diagnostics,
+                          clock=self._steady)
+        self._pending = None  # (SensorOptions, node settings) of the change validated last
+        self.add_on_set_parameters_callback(self._validate_change)
+        self.add_post_set_parameters_callback(self._apply_change)
+        for problem in (model.unholdable_load(rest.piston_position),
+                        transducer_range_problem(model, sensor_options)):
+            if problem:
+                self.get_logger().warning(problem)
+        self.get_logger().info(
+            f'simulating the {"matched model" if self._matched else "true plant"} at '
+            f'{1.0 / self._period:g} Hz ({clock.time_mode}) from x = '
+            f'{rest.piston_position:g} m; watchdog {1e3 * self._gate.timeout:g} ms')
+
+    def _create_endpoints(self, clock, settings, frames, pressure_reference):
+        """Create the sensor and diagnostics publishers and what drives the ticks.
+
+        Wall: the force command's subscription and the tick timer; lockstep: the LockstepClock.
+        """
         sensor_qos = LOCKSTEP_QOS if clock.lockstep else QOS
         self._sensor_publishers = tuple(
             self.create_lifecycle_publisher(msg_type, topic.name, sensor_qos)
@@ -201,21 +223,6 @@ class PlantNode(ManagedNode):
                                      COMMAND_QOS, raw=True)
             self._tick_timer = self.create_timer(self._period, self._tick, clock=self._steady)
             self._tick_timer.cancel()  # runs while active
-        self._monitor = PlantMonitor(self.get_logger(), self._gate, self._lockstep, self._period,
-                                     self._matched, started_ns)
-        self.create_timer(1.0 / settings['diagnostics_rate'], self._publish_diagnostics,
-                          clock=self._steady)
-        self._pending = None  # (SensorOptions, node settings) of the change validated last
-        self.add_on_set_parameters_callback(self._validate_change)
-        self.add_post_set_parameters_callback(self._apply_change)
-        for problem in (model.unholdable_load(rest.piston_position),
-                        transducer_range_problem(model, sensor_options)):
-            if problem:
-                self.get_logger().warning(problem)
-        self.get_logger().info(
-            f'simulating the {"matched model" if self._matched else "true plant"} at '
-            f'{1.0 / self._period:g} Hz ({clock.time_mode}) from x = '
-            f'{rest.piston_position:g} m; watchdog {1e3 * self._gate.timeout:g} ms')
 
     def activate(self):
         """Run the simulation: the wall timer on a new grid, or the lockstep clock."""

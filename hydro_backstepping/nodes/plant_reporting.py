@@ -111,29 +111,8 @@ class PlantMonitor:
         if now_ns > since_ns:
             self._achieved_rate = (ticks - ticks_then) * 1e9 / (now_ns - since_ns)
         self._rate_window = (ticks, now_ns)
+        level, message = self._level_and_message(fault, active)
         counters = self._gate.counters
-        state = plant.state
-        lock = None if self._lockstep is None else self._lockstep.lock
-        if fault is not None:
-            level, message = ERROR, fault
-        elif not active:
-            level, message = OK, INACTIVE_MESSAGE
-        elif lock is not None and not self._lockstep.started:
-            level, message = OK, 'lockstep: waiting for a controller at t = 0'
-        elif lock is not None and lock.free_running:
-            level = WARN
-            message = (f'lockstep: no command within {lock.timeout:g} s, running free under '
-                       f'the watchdog')
-        elif self._gate.watchdog_active:
-            level = WARN
-            message = (f'watchdog active: no valid force command within '
-                       f'{1e3 * self._gate.timeout:g} ms, holding 0 N')
-        elif counters.rejected_non_finite + counters.limited != self._refused_reported:
-            level = WARN
-            message = (f'commands refused since the last status: {counters.rejected_non_finite} '
-                       f'non-finite, {counters.limited} limited so far')
-        else:
-            level, message = OK, 'running'
         self._refused_reported = counters.rejected_non_finite + counters.limited
         values = {
             'commands_received': counters.received,
@@ -149,14 +128,9 @@ class PlantMonitor:
             'matched': self._matched,
             'simulated_time [s]': plant.time,
             'wall_time [s]': (now_ns - self._started_ns) * 1e-9,
-            'piston_position [m]': state.piston_position,
-            'piston_velocity [m/s]': state.piston_velocity,
-            'piston_pressure [Pa]': state.piston_pressure,
-            'rod_pressure [Pa]': state.rod_pressure,
-            'spool_position [m]': state.spool_position,
-            'spool_velocity [m/s]': state.spool_velocity,
-            'coil_current [A]': state.coil_current,
+            **_state_values(plant.state),
         }
+        lock = None if self._lockstep is None else self._lockstep.lock
         if lock is not None:
             values.update({'lockstep_answers': lock.answers,
                            'lockstep_ignored_answers': lock.ignored_answers,
@@ -165,3 +139,38 @@ class PlantMonitor:
                            'lockstep_free_running': lock.free_running})
         self._tick_time_max = 0.0
         return level, message, values
+
+    def _level_and_message(self, fault, active):
+        """Return the diagnostics level and message of the rig (see :meth:`diagnostics`)."""
+        counters = self._gate.counters
+        lock = None if self._lockstep is None else self._lockstep.lock
+        if fault is not None:
+            return ERROR, fault
+        if not active:
+            return OK, INACTIVE_MESSAGE
+        if lock is not None and not self._lockstep.started:
+            return OK, 'lockstep: waiting for a controller at t = 0'
+        if lock is not None and lock.free_running:
+            return WARN, (f'lockstep: no command within {lock.timeout:g} s, running free '
+                          f'under the watchdog')
+        if self._gate.watchdog_active:
+            return WARN, (f'watchdog active: no valid force command within '
+                          f'{1e3 * self._gate.timeout:g} ms, holding 0 N')
+        if counters.rejected_non_finite + counters.limited != self._refused_reported:
+            return WARN, (f'commands refused since the last status: '
+                          f'{counters.rejected_non_finite} non-finite, {counters.limited} '
+                          f'limited so far')
+        return OK, 'running'
+
+
+def _state_values(state):
+    """Return the diagnostics values of the true state ``state`` (a PlantState)."""
+    return {
+        'piston_position [m]': state.piston_position,
+        'piston_velocity [m/s]': state.piston_velocity,
+        'piston_pressure [Pa]': state.piston_pressure,
+        'rod_pressure [Pa]': state.rod_pressure,
+        'spool_position [m]': state.spool_position,
+        'spool_velocity [m/s]': state.spool_velocity,
+        'coil_current [A]': state.coil_current,
+    }
