@@ -498,11 +498,8 @@ def message_class(msgtype):
     return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
-def main(args=None):
-    """Record until SIGINT/SIGTERM or ``--duration``, then print the per-topic counts.
-
-    Returns the exit code: 0, 1 when writing the bag failed, 2 when it cannot be created.
-    """
+def _parser():
+    """Return the recorder's argument parser."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--output', '-o', type=Path, required=True,
                         help='bag directory to create (must not exist)')
@@ -512,7 +509,11 @@ def main(args=None):
     parser.add_argument('--simulated-time', action='store_true',
                         help='log times in simulated time (a lockstep trial): the header stamp '
                              'of a stamped message, else the newest stamp seen')
-    options, ros_args = parser.parse_known_args(args)
+    return parser
+
+
+def _created_bag(parser, options):
+    """Return the BagWriter of ``--output``, the parameter file in its metadata; exit 2 if not."""
     custom_data = {}
     if options.params_file is not None:
         try:
@@ -520,9 +521,19 @@ def main(args=None):
         except OSError as error:
             parser.exit(2, f'recorder: --params-file {options.params_file}: {error.strerror}\n')
     try:
-        bag = BagWriter(options.output, custom_data)
+        return BagWriter(options.output, custom_data)
     except BagWriteError as error:
         parser.exit(2, f'recorder: {error}\n')
+
+
+def main(args=None):
+    """Record until SIGINT/SIGTERM or ``--duration``, then print the per-topic counts.
+
+    Returns the exit code: 0, 1 when writing the bag failed, 2 when it cannot be created.
+    """
+    parser = _parser()
+    options, ros_args = parser.parse_known_args(args)
+    bag = _created_bag(parser, options)
     finalised = None
     with ros_context(ros_args) as stop:
         recorder = Recorder(bag, simulated_time=options.simulated_time)

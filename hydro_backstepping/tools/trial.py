@@ -484,42 +484,62 @@ class Trial:
         controller.
         """
         lockstep = self.time_mode == LOCKSTEP
+        plant = self._bring_up(lockstep)
+        if plant is None:
+            return False
+        started = time.monotonic()
+        cpu_at_start = [child.cpu_time() for child in self.children]
+        if not self._control(duration, lockstep, plant, started):
+            return False
+        elapsed = time.monotonic() - started
+        print('CPU during the run: ' + ', '.join(
+            f'{child.name} {100 * (child.cpu_time() - before) / elapsed:.0f} %'
+            for child, before in zip(self.children, cpu_at_start, strict=True))
+            + f' (100 % = one core) over {elapsed:.1f} s', flush=True)
+        return True
+
+    def _bring_up(self, lockstep):
+        """Start the recorder, the plant and the controller in the mode's order.
+
+        Returns the plant's child process, or None when one did not come up in time.
+        """
         recorder = self.start('recorder', 'hydro_backstepping.tools.recorder',
                               '--output', self.bag,
                               '--params-file', self.params_path,
                               *(('--simulated-time',) if lockstep else ()))
         if not self.wait_for('recorder start', lambda: recorder.log_has('recording'),
                              RECORDER_START_TIMEOUT, recorder):
-            return False
+            return None
         if not lockstep:
             # On the wall clock the nodes' loops come first: the recorder only has to keep up
             # on average (raising a niceness needs no privilege).
             os.setpriority(os.PRIO_PROCESS, recorder.process.pid, RECORDER_NICENESS)
         if lockstep and not self._start_controller(recorder):
-            return False
+            return None
         plant = self.start('plant', 'hydro_backstepping.nodes.plant_node', *self._node_args())
         self.nodes.add(PLANT_NODE)
         print('bringing the plant up (its first configure compiles the simulation)', flush=True)
         self.bring_up(plant, PLANT_NODE, PLANT_START_TIMEOUT)
         if not self.wait_for('plant diagnostics', lambda: PLANT_NODE in self.monitor.diagnostics,
                              PLANT_START_TIMEOUT, plant):
-            return False
+            return None
         if not self.wait_for("the recorder to match the plant's topics",
                              lambda: recorder_matched(recorder, self.nodes),
                              RECORDER_MATCH_TIMEOUT, recorder):
-            return False
+            return None
         if not lockstep and not self._start_controller(recorder):
-            return False
+            return None
         controller = next(child for child in self.children if child.name == 'controller')
         if not self.wait_for('controller/status message',
                              lambda: self.monitor.latest_status() is not None,
                              CONTROLLER_START_TIMEOUT, controller):
-            return False
-        started = time.monotonic()
-        cpu_at_start = [child.cpu_time() for child in self.children]
+            return None
+        return plant
+
+    def _control(self, duration, lockstep, plant, started):
+        """Watch ``duration`` s of control from ``started``; False when interrupted."""
         next_report = started + PROGRESS_PERIOD
         overload_said = False
-
         end_check = started
 
         def done():
@@ -558,11 +578,6 @@ class Trial:
                 if overload and not overload_said:
                     print(f'controller: {overload}', flush=True)
                 overload_said = overload_said or bool(overload)
-        elapsed = time.monotonic() - started
-        print('CPU during the run: ' + ', '.join(
-            f'{child.name} {100 * (child.cpu_time() - before) / elapsed:.0f} %'
-            for child, before in zip(self.children, cpu_at_start, strict=True))
-            + f' (100 % = one core) over {elapsed:.1f} s', flush=True)
         return True
 
     def _node_args(self):
@@ -703,16 +718,11 @@ def main(args=None):
         print(f'trial: {error}', file=sys.stderr, flush=True)
         return EXIT_INPUT
     params_path = output / 'params.yaml'
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_LOG_DIR', str(output / 'logs'))
-    domain_reservation = ExitStack()
-    if not os.environ.get('ROS_DOMAIN_ID'):
-        try:
-            domain_id, domain_reservation = reserve_domain_id()
-        except RuntimeError as error:
-            print(error, file=sys.stderr)
-            return 1
-        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+    try:
+        domain_reservation = _ros_environment(output)
+    except RuntimeError as error:
+        print(error, file=sys.stderr)
+        return 1
     print(f'trial in {output}: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, discovery '
           f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, Fast DDS profile '
           f'{os.environ.get(FAST_DDS_PROFILE_VARIABLE) or "none"}, {options.duration:g} s '
@@ -736,6 +746,35 @@ def main(args=None):
                     trial.close()
     finally:
         domain_reservation.close()
+    return _ended(output, options, completed, failure, failed_with)
+
+
+def _ros_environment(output):
+    """Set the trial's ROS environment; return the domain reservation to close at its end.
+
+    Discovery stays on this host and the logs go to ``output``; without a ``ROS_DOMAIN_ID``
+    the trial reserves a free one.
+
+    Raises
+    ------
+    RuntimeError
+        When no domain id is free.
+    """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_LOG_DIR', str(output / 'logs'))
+    if os.environ.get('ROS_DOMAIN_ID'):
+        return ExitStack()
+    domain_id, domain_reservation = reserve_domain_id()
+    os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+    return domain_reservation
+
+
+def _ended(output, options, completed, failure, failed_with):
+    """Say how the trial ended, report on its bag; return the exit code (see :func:`main`).
+
+    ``completed`` is True, False (interrupted) or None (failed with ``failure``, exit code
+    ``failed_with``).
+    """
     if completed is False:
         print('interrupted: every process stopped', flush=True)
     print(f'bag: {output / "bag"}', flush=True)
