@@ -44,7 +44,7 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
-from hydro_backstepping.core.estimation import Measurement
+from hydro_backstepping.core.sensor_table import Measurement
 from hydro_backstepping.nodes import cdr, topics
 from hydro_backstepping.nodes.executors import plain_executor, ros_context, spin_until
 from hydro_backstepping.nodes.qos import (
@@ -68,10 +68,7 @@ from hydro_backstepping.tools.analysis import loop_timing
 from hydro_backstepping.tools.recorder import reader_qos
 from hydro_backstepping.tools.trial import RECORDER_NICENESS
 
-SENSORS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
-           (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
-           (topics.SOLENOID_CURRENT, Float64))
-STAMPED_SENSORS = 4  # the header-stamped sensor topics of a tick
+STAMPED_PER_TICK = len(topics.STAMPED_SENSORS)  # samples of a tick with its stamp in a header
 WARM_UP = 1.0  # [s] before the measured window
 ROLES = ('plant', 'controller', 'recorder')
 FRAMES = {topic: frame for topic, (_, frame) in SENSOR_FRAMES.items()}  # the plant's defaults
@@ -100,21 +97,21 @@ class BarePair(Node):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         if role == 'plant':
             self._sensor_out = [(self.create_publisher(kind, topic.name, QOS),
-                                 sensor_message(topic, kind)) for topic, kind in SENSORS]
+                                 sensor_message(topic, kind)) for topic, kind in SENSOR_TOPICS]
             self.create_subscription(Float64, topics.FORCE_COMMAND.name, self._take, QOS)
             timer = self.create_timer(1.0 / rate, self._publish_sensors, clock=self._steady)
             self._grid = TickGrid.of_timer(timer, self._steady, self.get_clock(),
                                            round(1e9 / rate))
         elif role == 'recorder':
-            for topic, kind in SENSORS + ((topics.FORCE_COMMAND, Float64),
-                                          (topics.CONTROLLER_STATUS, Float64MultiArray)):
+            for topic, kind in SENSOR_TOPICS + ((topics.FORCE_COMMAND, Float64),
+                                                (topics.CONTROLLER_STATUS, Float64MultiArray)):
                 # The recorder's QoS matches both modes' writers.
                 self.create_subscription(
                     kind, topic.name,
                     self._count if topic == topics.CYLINDER_POSITION else self._take,
                     reader_qos(), raw=True)
         else:
-            for topic, kind in SENSORS:
+            for topic, kind in SENSOR_TOPICS:
                 self.create_subscription(
                     kind, topic.name, self._take if kind is Float64 else self._sample,
                     SENSOR_READER_QOS)
@@ -152,7 +149,7 @@ class BarePair(Node):
         elif stamp_ns < self._tick_stamp_ns:
             return
         self._tick_samples += 1
-        if self._tick_samples == STAMPED_SENSORS:
+        if self._tick_samples == STAMPED_PER_TICK:
             self._answer()
 
     def _answer(self):
@@ -251,7 +248,7 @@ class BareLockstep(Node):
             return
         self._tick_samples += 1
         # Each complete control tick is answered, one sent again too (its answer may be lost).
-        if self._tick_samples % STAMPED_SENSORS == 0 \
+        if self._tick_samples % STAMPED_PER_TICK == 0 \
                 and (stamp_ns // self._period_ns) % self._control_every == 0:
             self.periods += 1
             value = float(self.periods)

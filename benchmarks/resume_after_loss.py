@@ -18,15 +18,8 @@ Run ``python -m benchmarks resume [--quick] [--output FILE] [--markdown [FILE]]`
 import math
 
 from benchmarks.report import command_line, print_table
-from hydro_backstepping.core.control_loop import (
-    COAST_LIMIT,
-    PISTON_POSITION,
-    PISTON_PRESSURE,
-    RESTART_PERIODS,
-    ROD_PRESSURE,
-    SPOOL_POSITION,
-    ControlLoop,
-)
+from hydro_backstepping.core.control_loop import COAST_LIMIT, RESTART_PERIODS, ControlLoop
+from hydro_backstepping.core.sensor_table import CYLINDER_POSITION, STAMPED_SENSORS
 from hydro_backstepping.sim.simulation import Scenario
 
 LOSS_STARTS = {2.0: 'peak velocity, x_d = offset', 2.25: 'mid', 2.5: 'reversal, x_d at its peak'}
@@ -65,12 +58,10 @@ def after_loss(loss_start, loss_length, coast_limit, restart_periods):
         now = k * period
         state = plant.state
         measurement = sensors.measure(state)
-        for name, value in ((SPOOL_POSITION, measurement.spool_position),
-                            (PISTON_PRESSURE, measurement.piston_pressure),
-                            (ROD_PRESSURE, measurement.rod_pressure)):
-            loop.sample(name, now, now, value)
-        if not first <= k < resume:
-            loop.sample(PISTON_POSITION, now, now, measurement.piston_position)
+        lost = first <= k < resume
+        for sensor in STAMPED_SENSORS:
+            if not (lost and sensor == CYLINDER_POSITION):
+                loop.sample(sensor.topic, now, now, getattr(measurement, sensor.measurement))
         output = loop.step(now)
         if k >= first:
             error = reference.sample(now)[0] - state.piston_position

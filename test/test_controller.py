@@ -5,12 +5,13 @@ import math
 import pytest
 
 from hydro_backstepping.core.backstepping import BacksteppingGains, CompiledLaw
-from hydro_backstepping.core.estimation import EstimatorOptions, Measurement
+from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.core.model import ModelState, predicted_state
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Hold, Sine
+from hydro_backstepping.core.sensor_table import Measurement
 from hydro_backstepping.core.tracking_controller import (
     FAULT_BAD_MEASUREMENT,
     FAULT_CONDITION_27,

@@ -250,20 +250,20 @@ def test_sensor_loss_keeps_the_command_then_holds_zero_force_names_the_sensor_an
     listener.wait('0.3 s of control', lambda: len(listener.statuses) >= 300)
 
     # A short loss resumes in place: the reference clock runs on through the hold.
-    set_fault(ros_node, 'none', ['cylinder'])  # the feed's parameter client is ready
+    set_fault(ros_node, 'none', ['cylinder_position'])  # the feed's parameter client is ready
     before = listener.statuses_since(0.0)[-1]['time']
     lost = time.monotonic()
-    set_fault(ros_node, 'silent', ['cylinder'])
+    set_fault(ros_node, 'silent', ['cylinder_position'])
     listener.wait('the hold', lambda: 0.0 in listener.commands_since(lost))
     resume = time.monotonic()
-    set_fault(ros_node, 'none', ['cylinder'])
+    set_fault(ros_node, 'none', ['cylinder_position'])
     listener.wait('status after the resume', lambda: len(listener.statuses_since(resume)) >= 20)
     resumed = listener.statuses_since(resume)[0]['time']
     assert before < resumed < before + RESTART_PERIODS * PERIOD
 
     # A long one: the last command for the coast limit, then 0 N, then a restart from the
     # measured state on the running reference.
-    set_fault(ros_node, 'silent', ['cylinder'])
+    set_fault(ros_node, 'silent', ['cylinder_position'])
     _, values = listener.wait_for_state('holding: stale cylinder/position')
     assert values['problems'].startswith('cylinder/position stale: last sample')
     assert int(values['coasts']) > 0
@@ -280,7 +280,7 @@ def test_sensor_loss_keeps_the_command_then_holds_zero_force_names_the_sensor_an
                                     listener.commands_since(last_sample)))
     assert len(held) > 20 and set(held) == {0.0}
     resume = time.monotonic()
-    set_fault(ros_node, 'none', ['cylinder'])
+    set_fault(ros_node, 'none', ['cylinder_position'])
     listener.wait('control after the resume', lambda: listener.statuses_since(resume))
     first = listener.statuses_since(resume)[0]
     # The reference time ran on through the 1.5 s hold, and the estimator starts again from
@@ -299,14 +299,14 @@ def test_sensor_loss_keeps_the_command_then_holds_zero_force_names_the_sensor_an
 
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize('sensor, fault, state, problem', [
-    ('cylinder', 'nan', 'holding: invalid cylinder/position',
+    ('cylinder_position', 'nan', 'holding: invalid cylinder/position',
      'cylinder/position invalid: value nan m is not finite'),
     ('piston_pressure', 'out_of_range', 'holding: invalid cylinder/piston_pressure',
      'cylinder/piston_pressure invalid: value 1e+09 Pa is outside its physical range'),
     # each stamp 1 ms before the last: the step seen grows with the time the controller stalls
     ('rod_pressure', 'backwards', 'holding: invalid cylinder/rod_pressure',
      'cylinder/rod_pressure invalid: timestamp went backwards by '),
-    ('spool', 'no_joint', 'holding: invalid spool/position',
+    ('spool_position', 'no_joint', 'holding: invalid spool/position',
      "spool/position invalid: no joint 'spool' in the message (joints: ['other'])"),
     ('rod_pressure', 'truncated', 'holding: invalid cylinder/rod_pressure',
      'cylinder/rod_pressure invalid: malformed FluidPressure: unpack_from requires a buffer'),

@@ -11,14 +11,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import pytest
 import yaml
 
-from hydro_backstepping.core.control_loop import (
-    PISTON_POSITION,
-    PISTON_PRESSURE,
-    ROD_PRESSURE,
-    SPOOL_POSITION,
-    ControlLoop,
-    seconds,
-)
+from hydro_backstepping.core.control_loop import ControlLoop, seconds
+from hydro_backstepping.core.sensor_table import STAMPED_SENSORS
 from hydro_backstepping.nodes import controller_reporting, plant_reporting, topics
 from hydro_backstepping.nodes.controller_node import DIAGNOSTICS_PERIOD
 from hydro_backstepping.nodes.controller_reporting import LoopMonitor
@@ -131,11 +125,8 @@ def test_the_controllers_levels_stale_waiting_ok_running_warn_coasting_error_hol
         now = seconds(tick * 1_000_000)
         if fed:
             measurement = sensors.measure(plant.state)
-            for name, value in ((PISTON_POSITION, measurement.piston_position),
-                                (SPOOL_POSITION, measurement.spool_position),
-                                (PISTON_PRESSURE, measurement.piston_pressure),
-                                (ROD_PRESSURE, measurement.rod_pressure)):
-                loop.sample(name, now, now, value)
+            for sensor in STAMPED_SENSORS:
+                loop.sample(sensor.topic, now, now, getattr(measurement, sensor.measurement))
         output = loop.step(now)
         monitor.stepped(now, output)
         plant.advance(output.force, loop.period)

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from hydro_backstepping.core.estimation import EstimatorOptions, Measurement, StateEstimator
+from hydro_backstepping.core.estimation import EstimatorOptions, StateEstimator
 from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.sensor_table import Measurement
 
 MODEL = ModelParameters()
 PERIOD = 1.0e-3

@@ -106,11 +106,11 @@ def first_zero(listener, since):
 
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize('sensors, fault, problem', [
-    (['cylinder'], 'silent', 'cylinder/position stale: last sample'),
+    (['cylinder_position'], 'silent', 'cylinder/position stale: last sample'),
     (list(FEED_SENSORS), 'silent', 'spool/position stale: last sample'),
-    (['cylinder'], 'nan', 'cylinder/position invalid: value nan m is not finite'),
+    (['cylinder_position'], 'nan', 'cylinder/position invalid: value nan m is not finite'),
     (['piston_pressure'], 'out_of_range', 'cylinder/piston_pressure invalid: value 1e+09 Pa'),
-    (['spool'], 'backwards', 'spool/position invalid: timestamp went backwards'),
+    (['spool_position'], 'backwards', 'spool/position invalid: timestamp went backwards'),
 ], ids=['cylinder-stops', 'all-stop', 'cylinder-nan',
         'piston-pressure-out-of-range', 'spool-stamps-backwards'])
 def test_a_sensor_fault_commands_0_n_in_time_names_the_sensor_and_resumes_without_a_spike(

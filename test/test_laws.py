@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from hydro_backstepping.core.estimation import Measurement
 from hydro_backstepping.core.laws import LAWS, REGISTRY, Law, law_named
+from hydro_backstepping.core.sensor_table import Measurement
 from hydro_backstepping.sim.simulation import Scenario
 
 

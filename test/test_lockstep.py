@@ -24,10 +24,6 @@ from std_msgs.msg import Float64, Float64MultiArray
 import yaml
 
 from hydro_backstepping.core.control_loop import (
-    PISTON_POSITION,
-    PISTON_PRESSURE,
-    ROD_PRESSURE,
-    SPOOL_POSITION,
     STATUS_FIELDS,
     ControlLoop,
     OverrunWatch,
@@ -35,6 +31,7 @@ from hydro_backstepping.core.control_loop import (
     seconds,
 )
 from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.sensor_table import CYLINDER_POSITION, ROD_PRESSURE, STAMPED_SENSORS
 from hydro_backstepping.core.sensor_watch import HOLDING, RUNNING, WAITING
 from hydro_backstepping.nodes.controller_reporting import LoopMonitor
 from hydro_backstepping.nodes.diagnostics import decode_values, status_node
@@ -189,19 +186,17 @@ def test_stamp_seconds_are_the_floats_a_ros_stamp_gives():
 
 # The control loop on a fake clock ------------------------------------------------------------
 
-def feed(loop, now, measurement, skip=(), delays=(0.0,) * 4, stamp=None):
-    """Give the loop one sample of every sensor at ``now`` [s], except those in ``skip``.
+def feed(loop, now, measurement, skip=(), delays=None, stamp=None):
+    """Give the loop one sample of every stamped sensor at ``now`` [s], except ``skip``'s topics.
 
     Each is stamped ``stamp`` [s] (by default ``now``: one clock) and received its ``delays``
-    [s] after ``now`` (in the order below).
+    [s] after ``now`` (in the order of STAMPED_SENSORS; by default none).
     """
-    for (name, value), delay in zip(((PISTON_POSITION, measurement.piston_position),
-                                     (SPOOL_POSITION, measurement.spool_position),
-                                     (PISTON_PRESSURE, measurement.piston_pressure),
-                                     (ROD_PRESSURE, measurement.rod_pressure)), delays,
-                                    strict=True):
-        if name not in skip:
-            loop.sample(name, now + delay, now if stamp is None else stamp, value)
+    delays = (0.0,) * len(STAMPED_SENSORS) if delays is None else delays
+    for sensor, delay in zip(STAMPED_SENSORS, delays, strict=True):
+        if sensor.topic not in skip:
+            loop.sample(sensor.topic, now + delay, now if stamp is None else stamp,
+                        getattr(measurement, sensor.measurement))
 
 
 @pytest.fixture
@@ -213,10 +208,10 @@ def rig():
 def test_the_loop_waits_for_every_sensor_then_runs_the_law(rig):
     loop, plant, sensors = rig
     measurement = sensors.measure(plant.state)
-    feed(loop, 0.0, measurement, skip=(ROD_PRESSURE,))
+    feed(loop, 0.0, measurement, skip=(ROD_PRESSURE.topic,))
     output = loop.step(0.0)
     assert (output.force, output.status, output.verdict.state) == (0.0, None, WAITING)
-    assert output.verdict.problems == ((ROD_PRESSURE, 'no sample received yet'),)
+    assert output.verdict.problems == ((ROD_PRESSURE.topic, 'no sample received yet'),)
     feed(loop, 1e-3, measurement)
     output = loop.step(1e-3)
     assert output.verdict.state == RUNNING and output.status is not None
@@ -240,9 +235,9 @@ def test_late_samples_keep_the_last_command_then_a_loss_holds_zero_newtons():
     running = run_periods(loop, plant, sensors, 0, 500)
     assert running.verdict.state == RUNNING and running.force != 0.0
     # The encoder stops: its last sample is at 499 periods, fresh for 5 periods.
-    last = run_periods(loop, plant, sensors, 500, 504, skip=(PISTON_POSITION,))
+    last = run_periods(loop, plant, sensors, 500, 504, skip=(CYLINDER_POSITION.topic,))
     assert last.verdict.state == RUNNING
-    outputs = [run_periods(loop, plant, sensors, k, k + 1, skip=(PISTON_POSITION,))
+    outputs = [run_periods(loop, plant, sensors, k, k + 1, skip=(CYLINDER_POSITION.topic,))
                for k in range(504, 520)]
     # The law runs until the 5-period stale limit (504 is on it, either side by rounding),
     # then the last command is kept for the 10.5 ms coast limit, then 0 N.
@@ -272,7 +267,7 @@ def test_an_invalid_sample_holds_zero_newtons_at_once_and_a_short_hold_resumes_i
     loop = ControlLoop.around(controller, restart_periods=200)
     period = loop.period
     run_periods(loop, plant, sensors, 0, 300)
-    loop.sample(PISTON_POSITION, 300 * period, 300 * period, float('nan'))
+    loop.sample(CYLINDER_POSITION.topic, 300 * period, 300 * period, float('nan'))
     output = loop.step(300 * period)
     assert output.force == 0.0 and not output.verdict.late and loop.coasts == 0
     assert output.verdict.problems[0][1].startswith('invalid: value nan')
@@ -285,7 +280,7 @@ def test_a_long_hold_restarts_on_the_running_reference_never_from_its_start(rig)
     loop, plant, sensors = rig
     period = loop.period
     run_periods(loop, plant, sensors, 0, 1000)
-    loop.sample(PISTON_POSITION, 1000 * period, 1000 * period, float('nan'))
+    loop.sample(CYLINDER_POSITION.topic, 1000 * period, 1000 * period, float('nan'))
     assert loop.step(1000 * period).force == 0.0
     output = run_periods(loop, plant, sensors, 1400, 1401)
     assert output.verdict.restart and loop.restarts == 1
@@ -350,7 +345,8 @@ def test_unpredicted_the_command_does_not_depend_on_when_the_samples_came_or_the
     reference led the state by up to 0.9 ms, about 0.14 mm at the default sine's peak velocity;
     run at the receipt, by the delivery delay, another every tick.
     """
-    delays = np.random.default_rng(0).uniform(0.0, 0.8 * PERIOD_NS * 1e-9, (2000, 4))
+    delays = np.random.default_rng(0).uniform(0.0, 0.8 * PERIOD_NS * 1e-9,
+                                              (2000, len(STAMPED_SENSORS)))
     commands = {}
     for late in (False, True):
         controller, plant, sensors = Scenario().build()

@@ -24,12 +24,7 @@ from hydro_backstepping.core.backstepping import (
     model_signals,
     piston_step,
 )
-from hydro_backstepping.core.estimation import (
-    AxisObserver,
-    EstimatorOptions,
-    Measurement,
-    StateEstimator,
-)
+from hydro_backstepping.core.estimation import AxisObserver, EstimatorOptions, StateEstimator
 from hydro_backstepping.core.extended_laws import (
     AdaptedModel,
     Estimates,
@@ -42,6 +37,7 @@ from hydro_backstepping.core.laws import LAWS, REGISTRY
 from hydro_backstepping.core.model import ModelState, model_vector_field, predicted_state
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
+from hydro_backstepping.core.sensor_table import Measurement
 from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.sim.simulation import Scenario
 

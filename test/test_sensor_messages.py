@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import FluidPressure, JointState
 
-from hydro_backstepping.core.estimation import Measurement
+from hydro_backstepping.core.sensor_table import Measurement
 from hydro_backstepping.nodes import cdr, topics
 from hydro_backstepping.nodes.sensor_messages import (
     AMBIENT_PRESSURE,

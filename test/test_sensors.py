@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from hydro_backstepping.core.estimation import Measurement
 from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.sensor_table import Measurement
 from hydro_backstepping.sim.plant import PlantState
 from hydro_backstepping.sim.sensors import SensorModel, SensorOptions
 

@@ -21,17 +21,13 @@ import math
 import time
 from typing import NamedTuple, Optional
 
-from hydro_backstepping.core.estimation import Measurement
+from hydro_backstepping.core.sensor_table import CYLINDER_POSITION, measurement_of
 from hydro_backstepping.core.sensor_watch import RUNNING, SensorWatch, sensor_channels
 from hydro_backstepping.core.tracking_controller import FAULT_NAMES, ControllerStatus
 
 TIMING_FIELDS = ('period', 'compute_time', 'sensor_latency')
 STATUS_FIELDS = ControllerStatus._fields + TIMING_FIELDS
 
-# Channel names of the measurement the law takes, as the sensor topics name them.
-PISTON_POSITION, SPOOL_POSITION = 'cylinder/position', 'spool/position'
-PISTON_PRESSURE, ROD_PRESSURE = 'cylinder/piston_pressure', 'cylinder/rod_pressure'
-COIL_CURRENT = 'solenoid/current'
 LATE_PERIOD = 1.5  # a step more than this many periods after the previous one is late
 # The stale limit leaves room for the age of the samples on a machine that cannot hold the
 # rate, where the law runs on the state predicted over that age; a shorter one holds and
@@ -223,12 +219,8 @@ class ControlLoop:
     def _measurement(self):
         """Return the encoder's sample and the Measurement of the usable samples."""
         samples = self.watch.samples  # RUNNING: every required sample is usable
-        x, z = samples[PISTON_POSITION], samples[SPOOL_POSITION]
-        piston_pressure, rod_pressure = samples[PISTON_PRESSURE], samples[ROD_PRESSURE]
-        current = samples[COIL_CURRENT]  # the newest valid one, fresh or not: the law omits it
-        return x, Measurement(
-            x.value, z.value, piston_pressure.value, rod_pressure.value,
-            None if current is None else current.value, x.velocity, z.velocity)
+        # An optional sensor's is the newest valid one, fresh or not: the law omits it.
+        return samples[CYLINDER_POSITION.topic], measurement_of(samples)
 
     def _periods_since_last_law_step(self, stamp, now):
         """Return the control periods the encoder's ``stamp`` [s] is past the previous one.

@@ -81,7 +81,6 @@ velocity four times too fast, which the law's gains turn into a runaway.
 """
 
 from dataclasses import dataclass
-from typing import NamedTuple, Optional
 
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
@@ -93,18 +92,6 @@ from hydro_backstepping.core.model import (
     valve_force,
 )
 from hydro_backstepping.core.specs import check_ranges, spec
-
-
-class Measurement(NamedTuple):
-    """One reading of every sensor (SI units); velocities are None unless measured."""
-
-    piston_position: float  # x [m], encoder
-    spool_position: float  # z [m], LVDT
-    piston_pressure: float  # PP [Pa]
-    rod_pressure: float  # PR [Pa]
-    coil_current: float  # i [A]
-    piston_velocity: Optional[float] = None  # x-dot [m/s]
-    spool_velocity: Optional[float] = None  # z-dot [m/s]
 
 
 @dataclass(frozen=True)

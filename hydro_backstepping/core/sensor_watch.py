@@ -7,7 +7,8 @@ usable when
 - no sample has arrived yet (``waiting``: the reference clock has not started),
 - its newest sample is older than ``stale_limit`` (stale),
 - its newest sample is invalid: a non-finite value or velocity, a value outside the sensor's
-  physical range (:func:`sensor_channels`), or a timestamp earlier than the previous sample's.
+  physical range (:func:`sensor_channels`, from the sensor table), or a timestamp earlier
+  than the previous sample's.
 
 While any required sensor is not usable the loop holds.  The verdict says whether the hold
 is only late data (``late``: every problem is a stale sample, none missing or invalid) and
@@ -26,6 +27,8 @@ steady clock [s]; staleness is measured on it.
 from dataclasses import dataclass
 import math
 from typing import NamedTuple
+
+from hydro_backstepping.core.sensor_table import SENSORS
 
 WAITING, RUNNING, HOLDING = 'waiting', 'running', 'holding'
 
@@ -78,13 +81,11 @@ class Verdict(NamedTuple):
 
 
 def sensor_channels(model, margin=RANGE_MARGIN):
-    """Channels of the sensor topics of the design (section 5) with ranges from the model.
+    """Channels of the sensors of the table, with their ranges from the model.
 
-    Ranges, each widened by ``margin`` times its span: spool position within +-z_max, piston
-    position within the cylinder [0, L], chamber pressures within [PT, 2 PS] (the rod side of a
-    single-rod cylinder is intensified by AP/AR above PS when the load decelerates; PS itself
-    bounds only the model's domain (27), which the controller checks), coil current within
-    +-F_max / K_i.  The coil current is not required: the law runs without it.
+    Each sensor's nominal range (``Sensor.span``, :mod:`~hydro_backstepping.core.sensor_table`)
+    is widened by ``margin`` times its span; an optional sensor (the coil current) is not
+    required: the law runs without it.
 
     Parameters
     ----------
@@ -96,20 +97,12 @@ def sensor_channels(model, margin=RANGE_MARGIN):
     -------
     tuple of Channel
     """
-    def widened(name, unit, low, high, required=True):
+    def widened(sensor):
+        low, high = sensor.span(model)
         extra = margin * (high - low)
-        return Channel(name, unit, low - extra, high + extra, required)
+        return Channel(sensor.topic, sensor.unit, low - extra, high + extra, sensor.required)
 
-    travel = model.spool_travel_limit
-    current_limit = model.solenoid_force_limit / model.solenoid_force_constant
-    pressure_high = 2.0 * model.supply_pressure
-    return (
-        widened('spool/position', 'm', -travel, travel),
-        widened('cylinder/position', 'm', 0.0, model.cylinder_length),
-        widened('cylinder/piston_pressure', 'Pa', model.tank_pressure, pressure_high),
-        widened('cylinder/rod_pressure', 'Pa', model.tank_pressure, pressure_high),
-        widened('solenoid/current', 'A', -current_limit, current_limit, required=False),
-    )
+    return tuple(widened(sensor) for sensor in SENSORS)
 
 
 class SensorWatch:

@@ -45,10 +45,11 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from sensor_msgs.msg import FluidPressure, JointState
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 
-from hydro_backstepping.core.control_loop import COIL_CURRENT, seconds
+from hydro_backstepping.core.control_loop import seconds
+from hydro_backstepping.core.sensor_table import FLOAT64, FLUID_PRESSURE, JOINT_STATE, SENSORS
 from hydro_backstepping.core.sensor_watch import RUNNING
 from hydro_backstepping.nodes import cdr, controller_reporting, topics
 from hydro_backstepping.nodes.controller_parameters import (
@@ -85,7 +86,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     reject_unknown,
 )
 from hydro_backstepping.nodes.sensor_messages import (
-    JOINTS,
+    MESSAGE_CLASSES,
     declare_pressure_reference,
     joint_reading,
 )
@@ -175,21 +176,19 @@ class ControllerNode(ManagedNode):
             f'{1e3 * self.loop.coast_limit:g} ms')
 
     def _subscribe_sensors(self, reader_qos):
-        """Subscribe to every sensor topic with ``reader_qos``."""
+        """Subscribe to every sensor of the sensor table with ``reader_qos``."""
         # Taken as bytes and decoded by nodes.cdr: about a fifth of the CPU of rclpy's messages.
-        for topic, joint in JOINTS:
-            self.create_subscription(
-                JointState, topic.name,
-                lambda data, name=topic.name, joint=joint: self._on_joint_state(name, joint,
-                                                                                data),
-                reader_qos, raw=True)
-        for topic in (topics.PISTON_PRESSURE, topics.ROD_PRESSURE):
-            self.create_subscription(
-                FluidPressure, topic.name,
-                lambda data, name=topic.name: self._on_fluid_pressure(name, data), reader_qos,
-                raw=True)
-        self.create_subscription(Float64, topics.SOLENOID_CURRENT.name, self._on_current,
-                                 reader_qos, raw=True)
+        for sensor in SENSORS:
+            self.create_subscription(MESSAGE_CLASSES[sensor.message], sensor.topic,
+                                     self._sensor_callback(sensor), reader_qos, raw=True)
+
+    def _sensor_callback(self, sensor):
+        """Return the subscription callback of ``sensor``: the reader of its message type."""
+        name = sensor.topic
+        readers = {JOINT_STATE: lambda data: self._on_joint_state(name, sensor.joint, data),
+                   FLUID_PRESSURE: lambda data: self._on_fluid_pressure(name, data),
+                   FLOAT64: lambda data: self._on_float64(name, data)}
+        return readers[sensor.message]
 
     def _build_loop(self, built):
         """Build the control loop from the groups' values ``built`` (what they made)."""
@@ -328,16 +327,15 @@ class ControllerNode(ManagedNode):
                 and self.loop.watch.state == RUNNING):
             self.control_step(time.monotonic())
 
-    def _on_current(self, data):
+    def _on_float64(self, name, data):
         if not self.active:
             return
         # Float64 has no header: stamped on receipt, in lockstep at the newest tick seen.
         now = time.monotonic() if self._stamped_publisher is None else self._handshake.newest
-        current = self._decoded(COIL_CURRENT, cdr.float64, data)
-        if current is None:
+        value = self._decoded(name, cdr.float64, data)
+        if value is None:
             return
-        self.monitor.warn_invalid(COIL_CURRENT,
-                                  self.loop.sample(COIL_CURRENT, now, now, current))
+        self.monitor.warn_invalid(name, self.loop.sample(name, now, now, value))
 
     # Control loop ----------------------------------------------------------------------------
 

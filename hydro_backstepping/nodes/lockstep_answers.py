@@ -40,8 +40,9 @@ class LockstepAnswers:
         first is the stamped command, which needs the plant (one subscriber at least).
     """
 
-    # The sample of an answered tick, sent again, that sends the answer again: once a tick.
-    RESEND_ON = topics.STAMPED_SENSORS[0].name
+    # The sample of an answered tick, sent again, that sends the answer again: once a tick
+    # (the encoder's, whose stamps time the law).
+    RESEND_ON = topics.CYLINDER_POSITION.name
 
     def __init__(self, node, control_period_ns, answer, resend, publishers):
         self._node = node

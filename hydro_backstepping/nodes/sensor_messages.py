@@ -2,8 +2,10 @@
 
 Two ``JointState`` (joints ``spool`` and ``cylinder``: position, and velocity only where the
 sensors measure it), two ``FluidPressure`` (the variance is the transducer noise squared) and
-one ``Float64`` (the coil current, no header), in the order of ``SENSOR_TOPICS``.  The plant
-publishes them, and the controller takes them, as bytes (:mod:`~hydro_backstepping.nodes.cdr`).
+one ``Float64`` (the coil current, no header), in the order of ``SENSOR_TOPICS``: the sensor
+table's (:mod:`~hydro_backstepping.core.sensor_table`), whose message type names
+``MESSAGE_CLASSES`` maps onto the classes.  The plant publishes them, and the controller takes
+them, as bytes (:mod:`~hydro_backstepping.nodes.cdr`).
 
 ``sensor_msgs/FluidPressure`` is *absolute* pressure by its definition, and its ``frame_id``
 names the sensor.  The model, the sensors and the law work in gauge pressure (tank 0 Pa), so
@@ -20,13 +22,15 @@ from typing import NamedTuple
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
+from hydro_backstepping.core.sensor_table import FLOAT64, FLUID_PRESSURE, JOINT_STATE, SENSORS
 from hydro_backstepping.nodes import cdr, topics
 from hydro_backstepping.nodes.ros_parameters import InvalidParameterError, ParameterSpec, declare
 
-SENSOR_TOPICS = ((topics.SPOOL_POSITION, JointState), (topics.CYLINDER_POSITION, JointState),
-                 (topics.PISTON_PRESSURE, FluidPressure), (topics.ROD_PRESSURE, FluidPressure),
-                 (topics.SOLENOID_CURRENT, Float64))
-JOINTS = ((topics.SPOOL_POSITION, 'spool'), (topics.CYLINDER_POSITION, 'cylinder'))
+# The message class of each message type the sensor table names.
+MESSAGE_CLASSES = {JOINT_STATE: JointState, FLUID_PRESSURE: FluidPressure, FLOAT64: Float64}
+SENSOR_TOPICS = tuple((topic, MESSAGE_CLASSES[topic.type]) for topic in topics.SENSORS)
+JOINTS = tuple((topics.sensor_topic(sensor), sensor.joint) for sensor in SENSORS
+               if sensor.joint is not None)
 
 STANDARD_ATMOSPHERE = 101325.0  # [Pa]
 # In the shared section (/**): the plant and the controller must convert with one value.
@@ -35,12 +39,9 @@ AMBIENT_PRESSURE = ParameterSpec(
     'Ambient pressure: the pressure topics carry absolute pressure (sensor_msgs/FluidPressure), '
     'the model gauge pressure; the plant adds it, the controller subtracts it.', True)
 # The plant's parameter of each stamped sensor's header.frame_id, with its default.
-SENSOR_FRAMES = {topics.SPOOL_POSITION: ('sensor_frames.spool_position', 'spool_position_sensor'),
-                 topics.CYLINDER_POSITION: ('sensor_frames.cylinder_position',
-                                            'cylinder_position_sensor'),
-                 topics.PISTON_PRESSURE: ('sensor_frames.piston_pressure',
-                                          'piston_pressure_sensor'),
-                 topics.ROD_PRESSURE: ('sensor_frames.rod_pressure', 'rod_pressure_sensor')}
+SENSOR_FRAMES = {topics.sensor_topic(sensor): (f'sensor_frames.{sensor.name}',
+                                               f'{sensor.name}_sensor')
+                 for sensor in SENSORS if sensor.stamped}
 SENSOR_FRAME_SPECS = tuple(
     ParameterSpec(name, default, '', None, f'header.frame_id of {topic.name}: where the '
                   'sensor sits.', True) for topic, (name, default) in SENSOR_FRAMES.items())

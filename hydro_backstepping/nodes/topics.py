@@ -6,9 +6,14 @@ rigs in one domain remap ``/clock``; their diagnostics differ by the status name
 spelled as rosbag2 stores them (``package/msg/Type``).  The recorder, the launch file's
 ``ros2 bag record`` and the report all take their topic list from ``TRIAL_TOPICS``.  A trial
 bag also carries the trial's parameter file in its metadata under ``CUSTOM_DATA_PARAMETERS``.
+The sensor topics are those of the sensor table (:mod:`~hydro_backstepping.core.sensor_table`),
+in its order; ``SENSORS`` holds all of them, ``STAMPED_SENSORS`` those whose samples of one tick
+carry one stamp (the tick is complete once each came).
 """
 
 from typing import NamedTuple
+
+from hydro_backstepping.core import sensor_table
 
 PLANT_NODE = 'hydraulic_plant'
 CONTROLLER_NODE = 'backstepping_controller'
@@ -27,21 +32,19 @@ class Topic(NamedTuple):
         return self.name if self.name.startswith('/') else f'{namespace.rstrip("/")}/{self.name}'
 
 
-SPOOL_POSITION = Topic(
-    'spool/position', 'sensor_msgs/msg/JointState', (PLANT_NODE,),
-    'LVDT: joint spool, position z [m] (velocity only in matched mode)')
-CYLINDER_POSITION = Topic(
-    'cylinder/position', 'sensor_msgs/msg/JointState', (PLANT_NODE,),
-    'encoder: joint cylinder, position x [m] (velocity only in matched mode)')
-PISTON_PRESSURE = Topic(
-    'cylinder/piston_pressure', 'sensor_msgs/msg/FluidPressure', (PLANT_NODE,),
-    'piston-side pressure PP [Pa]')
-ROD_PRESSURE = Topic(
-    'cylinder/rod_pressure', 'sensor_msgs/msg/FluidPressure', (PLANT_NODE,),
-    'rod-side pressure PR [Pa]')
-SOLENOID_CURRENT = Topic(
-    'solenoid/current', 'std_msgs/msg/Float64', (PLANT_NODE,),
-    'coil current [A]')
+def sensor_topic(sensor):
+    """Return the Topic of a :class:`~hydro_backstepping.core.sensor_table.Sensor`."""
+    return Topic(sensor.topic, sensor.message, (PLANT_NODE,), sensor.doc)
+
+
+SENSORS = tuple(sensor_topic(sensor) for sensor in sensor_table.SENSORS)
+STAMPED_SENSORS = tuple(sensor_topic(sensor) for sensor in sensor_table.STAMPED_SENSORS)
+SPOOL_POSITION = sensor_topic(sensor_table.SPOOL_POSITION)
+CYLINDER_POSITION = sensor_topic(sensor_table.CYLINDER_POSITION)
+PISTON_PRESSURE = sensor_topic(sensor_table.PISTON_PRESSURE)
+ROD_PRESSURE = sensor_topic(sensor_table.ROD_PRESSURE)
+SOLENOID_CURRENT = sensor_topic(sensor_table.SOLENOID_CURRENT)
+
 FORCE_COMMAND = Topic(
     'solenoid/force_command', 'std_msgs/msg/Float64', (CONTROLLER_NODE,),
     'solenoid force command u [N]')
@@ -66,10 +69,7 @@ DIAGNOSTICS = Topic(
     'node health and counters (watchdog trips, rejected commands, missed periods); status '
     '"<node>: rig" and "<node>: control loop", as diagnostic_updater names them')
 
-# The sensors whose samples of one tick carry one stamp: the tick is complete once each came.
-STAMPED_SENSORS = (CYLINDER_POSITION, SPOOL_POSITION, PISTON_PRESSURE, ROD_PRESSURE)
-CONTRACT_TOPICS = (SPOOL_POSITION, CYLINDER_POSITION, PISTON_PRESSURE, ROD_PRESSURE,
-                   SOLENOID_CURRENT, FORCE_COMMAND)
+CONTRACT_TOPICS = SENSORS + (FORCE_COMMAND,)
 TRIAL_TOPICS = CONTRACT_TOPICS + (CONTROLLER_STATUS, CONTROLLER_SETTINGS, DIAGNOSTICS)
 # The trial topics that stream at the loop's rate (the settings come once per change).
 STREAMING_TOPICS = tuple(topic for topic in TRIAL_TOPICS if topic != CONTROLLER_SETTINGS)

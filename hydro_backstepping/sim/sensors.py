@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from hydro_backstepping.core.estimation import Measurement
+from hydro_backstepping.core.sensor_table import Measurement
 from hydro_backstepping.core.specs import check_ranges, spec
 
 

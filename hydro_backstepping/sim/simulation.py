@@ -17,22 +17,14 @@ import numpy as np
 
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.capability import rig_problems
-from hydro_backstepping.core.control_loop import (
-    COIL_CURRENT,
-    PISTON_POSITION,
-    PISTON_PRESSURE,
-    ROD_PRESSURE,
-    SPOOL_POSITION,
-    ControlLoop,
-    control_ratio,
-    seconds,
-)
+from hydro_backstepping.core.control_loop import ControlLoop, control_ratio, seconds
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extended_laws import ExtensionGains
 from hydro_backstepping.core.laws import law_named
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Sine
+from hydro_backstepping.core.sensor_table import READINGS, SENSORS
 from hydro_backstepping.core.tracking_controller import ControllerStatus, TrackingController
 from hydro_backstepping.sim.plant import (
     HydraulicPlant,
@@ -91,7 +83,7 @@ class Trajectory:
     """Time series of one simulated trial, one row per control period (SI units).
 
     ``time`` [s]; ``plant`` the true plant state (columns of PlantState); ``measured`` the
-    sensor readings (piston position, spool position, piston and rod pressure, coil current);
+    sensors' values (the first fields of a Measurement, one per sensor: piston position, ...);
     ``status`` the controller's ControllerStatus rows; ``wall_time`` [s] the time it took.
     """
 
@@ -182,11 +174,9 @@ def simulate(controller, plant, sensors, duration, command_delay=0, progress=Non
 
 def _take_samples(sample, measurement, now):
     """Hand each reading in ``measurement`` to ``sample``, stamped and taken at ``now``."""
-    sample(PISTON_POSITION, now, now, measurement.piston_position, measurement.piston_velocity)
-    sample(SPOOL_POSITION, now, now, measurement.spool_position, measurement.spool_velocity)
-    sample(PISTON_PRESSURE, now, now, measurement.piston_pressure)
-    sample(ROD_PRESSURE, now, now, measurement.rod_pressure)
-    sample(COIL_CURRENT, now, now, measurement.coil_current)
+    for topic, value, velocity in READINGS:
+        sample(topic, now, now, measurement[value],
+               None if velocity is None else measurement[velocity])
 
 
 class _Rows:
@@ -204,13 +194,14 @@ class _Rows:
         """Add one control period: the true state, the readings, the status (None: held)."""
         width = self._status_width
         self.plant.extend(state)
-        self.measured.extend(measurement[:5])
+        self.measured.extend(measurement[:len(SENSORS)])  # the values, one per sensor
         self.status.extend(status[:width] if status is not None else (np.nan,) * width)
 
     def trajectory(self, times, started):
         """Return the Trajectory at ``times`` [s] of a run begun at perf_counter ``started``."""
         return Trajectory(times, _table(self.plant, len(PlantState._fields)),
-                          _table(self.measured, 5), _table(self.status, self._status_width),
+                          _table(self.measured, len(SENSORS)),
+                          _table(self.status, self._status_width),
                           wall_clock.perf_counter() - started)  # stacking the rows counts too
 
 

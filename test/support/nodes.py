@@ -9,6 +9,7 @@ import json
 
 import yaml
 
+from hydro_backstepping.core.sensor_table import STAMPED_SENSORS
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.recorder import message_class
@@ -19,9 +20,9 @@ from support.services import set_parameters
 PLANT_MODULE = 'hydro_backstepping.nodes.plant_node'
 CONTROLLER_MODULE = 'hydro_backstepping.nodes.controller_node'
 FEED = '/sensor_feed'  # the node name of support/sensor_feed.py
-# The controller's four sensors (the plant's topics, or the feed's), by the feed's name of each.
-SENSORS = {'spool': topics.SPOOL_POSITION, 'cylinder': topics.CYLINDER_POSITION,
-           'piston_pressure': topics.PISTON_PRESSURE, 'rod_pressure': topics.ROD_PRESSURE}
+# The stamped sensors (the plant's topics, or the feed's), by the sensor table's name of each:
+# the feed's parameters <name>.value and <name>.fault.
+SENSORS = {sensor.name: topics.sensor_topic(sensor) for sensor in STAMPED_SENSORS}
 FEED_SENSORS = tuple(SENSORS)
 SENSOR_TOPICS = {sensor: topic.name for sensor, topic in SENSORS.items()}
 # A process the tests kill or stop has no shared memory (config/fastdds_loopback.xml): SIGKILLed
@@ -71,7 +72,7 @@ def start_talker(node_process, value):
 
 
 def start_feed(node_process, rate=1000.0, name=None):
-    """Start support/sensor_feed.py: the four sensors at ``rate`` [Hz], faults on demand."""
+    """Start support/sensor_feed.py: the stamped sensors at ``rate`` [Hz], faults on demand."""
     return node_process('support.sensor_feed', '--rate', str(rate), name=name)
 
 

@@ -1,10 +1,11 @@
-"""A node publishing the controller's four sensor topics at a fixed rate, with faults on demand.
+"""A node publishing the controller's stamped sensor topics at a fixed rate, with faults on demand.
 
     python -m support.sensor_feed [--rate 1000]
 
 Each topic carries a constant value: the default model at rest at x = 0.15 m, spool centred,
-the chamber pressures that hold the load.  Parameters per sensor (``spool``, ``cylinder``,
-``piston_pressure``, ``rod_pressure``), changeable while running:
+the chamber pressures that hold the load.  Parameters per sensor, by its name in the sensor
+table (``spool_position``, ``cylinder_position``, ``piston_pressure``, ``rod_pressure``),
+changeable while running:
 
 - ``<sensor>.value``: the value sent [m, or gauge Pa: a pressure goes out absolute, over the
   default ``ambient_pressure``];
@@ -25,19 +26,19 @@ from sensor_msgs.msg import FluidPressure, JointState
 
 from hydro_backstepping.core.backstepping import holding_pressures
 from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.sensor_table import STAMPED_SENSORS
 from hydro_backstepping.nodes.executors import run_node
 from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.nodes.sensor_messages import PressureReference
 
-from support.nodes import SENSOR_TOPICS
-
 ABSOLUTE = PressureReference().absolute
 FAULTS = ('none', 'silent', 'nan', 'out_of_range', 'backwards', 'no_joint', 'truncated')
 PISTON_PRESSURE, ROD_PRESSURE = holding_pressures(ModelParameters())
-# sensor -> (topic, joint or None for FluidPressure, value at rest)
-FED = {sensor: (SENSOR_TOPICS[sensor], joint, value) for sensor, joint, value in (
-    ('spool', 'spool', 0.0), ('cylinder', 'cylinder', 0.15),
-    ('piston_pressure', None, PISTON_PRESSURE), ('rod_pressure', None, ROD_PRESSURE))}
+AT_REST = {'spool_position': 0.0, 'cylinder_position': 0.15, 'piston_pressure': PISTON_PRESSURE,
+           'rod_pressure': ROD_PRESSURE}
+# sensor name -> (topic, joint or None for FluidPressure, value at rest)
+FED = {sensor.name: (sensor.topic, sensor.joint, AT_REST[sensor.name])
+       for sensor in STAMPED_SENSORS}
 
 
 class SensorFeed(Node):
