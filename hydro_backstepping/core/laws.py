@@ -10,6 +10,11 @@ alone (the PID; the backstepping errors are then evaluated for monitoring only),
 estimator options it is meant to run with.  Adding a law is a record here and its evaluation
 (docs/laws.md shows one).
 
+Every law but the PID inverts the hydraulic and the spool mode along the measured state.  A
+sampled law follows a mode of natural frequency omega only while it turns through at most
+``MODE_TURN_LIMIT`` radians in a control period, omega T <= 1: the control rates a law is
+declared for (:meth:`Law.sampling_problems`; docs/envelope.md shows the loops lost beyond).
+
 An evaluation takes a :class:`LawInputs`, the estimates of the extended laws' memory and the
 state, reference and reference time the law runs at, and returns (BacksteppingOutput,
 Estimates of the rates of its memory, or None).
@@ -20,8 +25,16 @@ from dataclasses import dataclass, field
 import math
 from typing import NamedTuple
 
-from hydro_backstepping.core.extended_laws import extended_law, predictive_law
-from hydro_backstepping.core.model import ModelDomainError, check_domain, guarded_pressure_span
+from hydro_backstepping.core.capability import RigFrequencies, rig_problems
+from hydro_backstepping.core.extended_laws import (
+    extended_law,
+    predicted_output,
+    predictive_law,
+    predictive_rates,
+)
+from hydro_backstepping.core.model import guarded_pressure_span
+
+MODE_TURN_LIMIT = 1.0  # [rad] a mode the law inverts may turn through in one control period
 
 
 class LawInputs(NamedTuple):
@@ -53,6 +66,28 @@ class Law:
         """Return the gains this law evaluates with: ``gains``, every weight one if paper form."""
         return gains.paper_form() if self.paper_form else gains
 
+    def sampling_problems(self, model, period):
+        """Return a line naming the modes this law inverts that ``period`` [s] does not resolve.
+
+        A mode resolves when omega T <= ``MODE_TURN_LIMIT``; the PID inverts none (its
+        feedforward runs along the reference), so it has no such line.  None if all resolve.
+        """
+        if self.positions_only:
+            return []
+        frequencies = RigFrequencies.of(model, period)
+        beyond = [(mode, omega) for mode, omega in (('hydraulic', frequencies.hydraulic),
+                                                    ('spool', frequencies.spool))
+                  if omega * period > MODE_TURN_LIMIT]
+        if not beyond:
+            return []
+        modes = ' and the '.join(f'{mode} mode ({omega:.0f} rad/s, {omega * period:.2g} rad '
+                                 f'a period)' for mode, omega in beyond)
+        fastest = max(omega for _, omega in beyond)
+        return [f'law {self.name} at {1.0 / period:g} Hz inverts the {modes}, beyond the '
+                f'{MODE_TURN_LIMIT:g} rad a period it is declared for, and can lose the loop: '
+                f'raise control_rate to {math.ceil(fastest / MODE_TURN_LIMIT):d} Hz or more, '
+                f'or use law: pid with pid.model_feedforward: true']
+
 
 def inside_condition_27(model, state):
     """Return ``state``, or a copy with its pressures moved PRESSURE_GUARD inside (27)."""
@@ -64,14 +99,16 @@ def inside_condition_27(model, state):
                           rod_pressure=min(max(rod_pressure, low), high))
 
 
-def predicted_within(model, predict, state):
-    """``predict(state)``, or None where that leaves the model's domain or (27)."""
+def predicted_within(compiled, predict, state):
+    """``predict(state)``, or None where that leaves the model's guarded domain (16), (27).
+
+    ``compiled`` (the CompiledLaw) tests the domain (``within_guarded_domain``).
+    """
     try:
         ahead = predict(state)
-        check_domain(model, ahead)
-    except (ModelDomainError, ValueError, ZeroDivisionError, OverflowError):
+    except (ValueError, ZeroDivisionError, OverflowError):  # ModelDomainError is a ValueError
         return None
-    return ahead if inside_condition_27(model, ahead) is ahead else None
+    return ahead if compiled.within_guarded_domain(ahead) else None
 
 
 def _backstepping(inputs, estimates, state, reference, time):
@@ -101,15 +138,15 @@ def _prediction(inputs, estimates, state, horizon, command=None):
         lag = estimator.options.current_time_constant
         force = command + ((force - command) * lag / horizon * -math.expm1(-horizon / lag)
                            if lag > 0.0 else 0.0)
-    return predicted_within(model, lambda state: inputs.compiled.adapted_prediction(
+    return predicted_within(inputs.compiled, lambda state: inputs.compiled.adapted_prediction(
         state, force, horizon, estimates.flow_ratio, estimates.load_force), state)
 
 
 def _predictive(inputs, estimates, state, reference, time):
     """Evaluate the predictive law, predicting ``prediction_passes`` times.
 
-    Delta = T/2 + prediction_lead; the adapted model and the reference at t_k + Delta are the
-    same for every pass.
+    Delta = T/2 + prediction_lead; the adapted model, the reference at t_k + Delta and the
+    rates of the memory (at t_k) are the same for every pass.
     """
     model, gains, extension = inputs.model, inputs.gains, inputs.extension
     horizon = 0.5 * inputs.period + extension.prediction_lead
@@ -120,16 +157,19 @@ def _predictive(inputs, estimates, state, reference, time):
         return None if ahead is None else (ahead, reference_ahead, horizon)
 
     prediction = predicted()
-    errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
-                                   estimates, inputs.compiled)
+    if prediction is None:
+        return predictive_law(model, gains, extension, state, reference, None, estimates,
+                              inputs.compiled)
+    evaluator = inputs.compiled
+    errors = predicted_output(extension, state, reference, prediction, estimates, evaluator)
     for _ in range(extension.prediction_passes - 1):
-        again = prediction and predicted(errors.force)
-        if again is None:
+        prediction = predicted(errors.force)
+        if prediction is None:
             break
-        prediction = again
-        errors, rates = predictive_law(model, gains, extension, state, reference, prediction,
-                                       estimates, inputs.compiled)
-    return errors, rates
+        errors = predicted_output(extension, state, reference, prediction, estimates,
+                                  evaluator)
+    return errors, predictive_rates(model, gains, extension, state, reference, estimates,
+                                    evaluator)
 
 
 REGISTRY = {law.name: law for law in (
@@ -147,6 +187,15 @@ REGISTRY = {law.name: law for law in (
 )}
 LAWS = tuple(REGISTRY)
 EXTENDED_LAWS = tuple(name for name, law in REGISTRY.items() if law.extended)
+
+
+def configuration_problems(model, reference, law, period):
+    """Return a line for each thing the rig cannot do as configured, none if it can.
+
+    What the rig cannot be asked (:func:`~hydro_backstepping.core.capability.rig_problems`),
+    then the modes ``law`` runs too slowly for at ``period`` [s] (:meth:`Law.sampling_problems`).
+    """
+    return rig_problems(model, reference) + law_named(law).sampling_problems(model, period)
 
 
 def law_named(name):
