@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from hydro_backstepping.core.capability import RigFrequencies
-from hydro_backstepping.core.estimation import Measurement
 from hydro_backstepping.core.laws import (
     LAW_ENTRY_POINTS,
     LAWS,
@@ -19,6 +18,7 @@ from hydro_backstepping.core.laws import (
     law_named,
 )
 from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.core.sensor_table import Measurement
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.sim.simulation import Scenario
 from hydro_backstepping.tools.installed_files import config_file
