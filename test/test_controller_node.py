@@ -338,3 +338,14 @@ def test_a_control_rate_the_law_is_not_declared_for_is_warned_of_in_one_line(sta
     assert '[WARN]' in line and 'raise control_rate to 833 Hz or more' in line
     ended = process.terminate()
     assert ended.returncode == 0, process.output()
+
+
+@pytest.mark.timeout(60)
+def test_transducers_that_miss_the_supply_pressure_are_warned_of_by_the_controller(
+        start_controller):
+    """A driver's pressure range, given to the controller: 0-5 MPa cannot read PS = 7.2 MPa."""
+    process = start_controller(pressure_range_low=0.0, pressure_range_high=5.0e6)
+    wait_for('the warning', lambda: 'the pressure transducers read [0, 5e+06] Pa' in
+             process.output(), 30.0)
+    ended = process.terminate()
+    assert ended.returncode == 0, process.output()

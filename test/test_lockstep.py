@@ -30,7 +30,6 @@ from hydro_backstepping.core.control_loop import (
     control_ratio,
     seconds,
 )
-from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.sensor_table import CYLINDER_POSITION, ROD_PRESSURE, STAMPED_SENSORS
 from hydro_backstepping.core.sensor_watch import HOLDING, RUNNING, WAITING
 from hydro_backstepping.nodes.controller_reporting import LoopMonitor
@@ -39,7 +38,7 @@ from hydro_backstepping.nodes.ros_parameters import rig_clock
 from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.nodes.topics import DIAGNOSTICS
 from hydro_backstepping.sim.lockstep import IGNORE, RESEND, RESUME, RUN_FREE, TAKE, WAIT, Lockstep
-from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_problem
+from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.sim.simulation import Scenario
 from hydro_backstepping.tools.installed_files import config_file
 from hydro_backstepping.tools.report import read_bag
@@ -743,10 +742,12 @@ def test_a_sustained_overrun_is_told_in_one_line_with_the_rate_achieved():
 # What a user trying another rig runs into ------------------------------------------------------
 
 def test_transducers_that_cannot_read_the_supply_pressure_are_warned_of():
-    model = ModelParameters()
-    assert transducer_range_problem(model, SensorOptions()) == ''
-    problem = transducer_range_problem(model, SensorOptions(pressure_range_high=7.0e6))
-    assert problem.startswith('the pressure transducers read [0, 7e+06] Pa, not the whole span')
+    """Offline as the plant and the controller warn: the range of the sensors misses PS."""
+    assert Scenario().problems() == []
+    problems = Scenario(sensors=SensorOptions(pressure_range_high=7.0e6)).problems()
+    assert len(problems) == 1
+    assert problems[0].startswith('the pressure transducers read [0, 7e+06] Pa, not the whole '
+                                  'span [PT, PS] = [0, 7.171e+06] Pa')
 
 
 @pytest.mark.timeout(300)

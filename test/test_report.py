@@ -15,7 +15,7 @@ from hydro_backstepping.core.control_loop import STATUS_FIELDS
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.tracking_controller import FAULT_DOMAIN, FAULT_NAMES
 from hydro_backstepping.nodes.diagnostics import value_text
-from hydro_backstepping.nodes.settings_topic import settings_message
+from hydro_backstepping.nodes.settings_topic import decode_settings, settings_message
 from hydro_backstepping.nodes.topics import (
     CUSTOM_DATA_PARAMETERS,
     CUSTOM_DATA_PARAMETERS_EARLIER,
@@ -426,3 +426,20 @@ def test_settings_published_anew_by_a_restarted_controller_are_a_restart_not_a_c
     lines = report.summary_lines(results)
     assert [line for line in lines if line.startswith('runtime change')] == [
         "runtime change at 1.500 s: law = 'pid'"]
+
+
+def test_settings_are_standard_json_with_the_unknown_ranges_given_back():
+    """A value that is no finite number goes as a string, so any JSON reader reads the topic."""
+    data = settings_message({'pressure_range_high': math.inf, 'pressure_range_low': -math.inf,
+                             'reference.phases': [0.0, math.nan], 'law': 'pid'}, 1.5).data
+
+    def refuse(constant):
+        raise ValueError(f'not JSON: {constant}')
+
+    json.loads(data, parse_constant=refuse)
+    time, changed, parameters = decode_settings(data)
+    assert (time, changed, parameters['law']) == (1.5, [], 'pid')
+    assert parameters['pressure_range_high'] == math.inf
+    assert parameters['pressure_range_low'] == -math.inf
+    assert parameters['reference.phases'][0] == 0.0
+    assert math.isnan(parameters['reference.phases'][1])

@@ -193,6 +193,16 @@ def within_capability(model, reference):
                                 f'what the valve can give')
 
 
+def transducer_range_problem(model, low, high):
+    """Say why transducers reading [``low``, ``high``] [Pa] miss part of PT..PS, or return ''."""
+    if high <= model.supply_pressure or low > model.tank_pressure:
+        return (f'the pressure transducers read [{low:g}, {high:g}] Pa, not the whole span '
+                f'[PT, PS] = [{model.tank_pressure:g}, {model.supply_pressure:g}] Pa: readings '
+                f'saturate, and the law runs on the saturated values (pressure_range_low, '
+                f'pressure_range_high)')
+    return ''
+
+
 def rig_problems(model, reference):
     """Return one line for each reason the rig cannot do what it is asked, none if it can.
 

@@ -27,7 +27,11 @@ from importlib.metadata import entry_points
 import math
 from typing import NamedTuple
 
-from hydro_backstepping.core.capability import RigFrequencies, rig_problems
+from hydro_backstepping.core.capability import (
+    RigFrequencies,
+    rig_problems,
+    transducer_range_problem,
+)
 from hydro_backstepping.core.extended_laws import (
     extended_law,
     predicted_output,
@@ -213,13 +217,16 @@ LAWS = tuple(REGISTRY)
 EXTENDED_LAWS = tuple(name for name, law in REGISTRY.items() if law.extended)
 
 
-def configuration_problems(model, reference, law, period):
+def configuration_problems(model, reference, law, period, pressure_range=(-math.inf, math.inf)):
     """Return a line for each thing the rig cannot do as configured, none if it can.
 
     What the rig cannot be asked (:func:`~hydro_backstepping.core.capability.rig_problems`),
-    then the modes ``law`` runs too slowly for at ``period`` [s] (:meth:`Law.sampling_problems`).
+    the modes ``law`` runs too slowly for at ``period`` [s] (:meth:`Law.sampling_problems`),
+    and a ``pressure_range`` (low, high) [Pa] of the transducers that misses part of PT..PS.
     """
-    return rig_problems(model, reference) + law_named(law).sampling_problems(model, period)
+    transducers = transducer_range_problem(model, *pressure_range)
+    return (rig_problems(model, reference) + law_named(law).sampling_problems(model, period)
+            + ([transducers] if transducers else []))
 
 
 def law_named(name):

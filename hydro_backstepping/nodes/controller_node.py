@@ -87,6 +87,7 @@ from hydro_backstepping.nodes.ros_parameters import (
 )
 from hydro_backstepping.nodes.sensor_messages import (
     MESSAGE_CLASSES,
+    declare_pressure_range,
     declare_pressure_reference,
     joint_reading,
 )
@@ -133,6 +134,7 @@ class ControllerNode(ManagedNode):
         self.clock = declare_clock_parameters(self)
         self.period = self.clock.control_period
         self._gauge = declare_pressure_reference(self).gauge
+        self._pressure_range = declare_pressure_range(self)
         self.groups = controller_groups(self.model, self.period)
         built = [group.declare(self) for group in self.groups]
         reject_unknown(self)
@@ -169,7 +171,8 @@ class ControllerNode(ManagedNode):
         self._loop_timer.cancel()  # runs while active
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self._publish_settings()
-        self.monitor.warn_beyond_physics(self.controller.reference, self.controller.law)
+        self.monitor.warn_beyond_physics(self.controller.reference, self.controller.law,
+                                         self._pressure_range)
         self.get_logger().info(
             f'{self.controller.law} law at {1.0 / self.period:g} Hz ({self.clock.time_mode}), '
             f'stale after {1e3 * self.watch.stale_limit:g} ms, last command kept for '
@@ -252,7 +255,7 @@ class ControllerNode(ManagedNode):
         self.controller.configure(*config)
         self.get_logger().info(f'applied {_assignments(parameters)}')
         self._publish_settings([parameter.name for parameter in parameters])
-        self.monitor.warn_beyond_physics(config.reference, config.law)
+        self.monitor.warn_beyond_physics(config.reference, config.law, self._pressure_range)
 
     def _publish_settings(self, changed=()):
         """Publish every parameter's value on the latched settings topic (settings.py)."""

@@ -120,13 +120,14 @@ class LoopMonitor:
         if reason is not None and self._log_due(name):
             self._logger.warning(f'{name}: invalid sample: {reason}')
 
-    def warn_beyond_physics(self, reference, law):
+    def warn_beyond_physics(self, reference, law, pressure_range):
         """Warn, a line each, of what the rig cannot do (``laws.configuration_problems``).
 
         Nothing is refused: the trial then shows the physics at its limits, which the status
         (conditions (27), (59), the force limit) and the report flag.
         """
-        for problem in configuration_problems(self._model, reference, law, self._period):
+        for problem in configuration_problems(self._model, reference, law, self._period,
+                                              pressure_range):
             self._logger.warning(problem)
 
     def summary(self):

@@ -29,6 +29,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from std_msgs.msg import Float64
 
+from hydro_backstepping.core.capability import transducer_range_problem
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.nodes import cdr, topics
 from hydro_backstepping.nodes.diagnostics import diagnostics_message, status_name
@@ -70,7 +71,7 @@ from hydro_backstepping.sim.plant import (
     PlantState,
     PlantTruth,
 )
-from hydro_backstepping.sim.sensors import SensorOptions, transducer_range_problem
+from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.sim.simulation import simulated_rig
 
 USAGE = 'ros2 run hydro_backstepping plant_node --ros-args --params-file config/default.yaml'
@@ -189,7 +190,8 @@ class PlantNode(ManagedNode):
         self.add_on_set_parameters_callback(self._validate_change)
         self.add_post_set_parameters_callback(self._apply_change)
         for problem in (model.unholdable_load(rest.piston_position),
-                        transducer_range_problem(model, sensor_options)):
+                        transducer_range_problem(model, sensor_options.pressure_range_low,
+                                                 sensor_options.pressure_range_high)):
             if problem:
                 self.get_logger().warning(problem)
         self.get_logger().info(

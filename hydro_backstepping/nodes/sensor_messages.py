@@ -17,6 +17,7 @@ spacing), so the offline twin reads its pressures through the same two operation
 ``header.frame_id`` is a plant parameter (``SENSOR_FRAMES``).
 """
 
+import math
 from typing import NamedTuple
 
 from sensor_msgs.msg import FluidPressure, JointState
@@ -38,6 +39,14 @@ AMBIENT_PRESSURE = ParameterSpec(
     'ambient_pressure', STANDARD_ATMOSPHERE, 'Pa', (0.0, 2.0e5),
     'Ambient pressure: the pressure topics carry absolute pressure (sensor_msgs/FluidPressure), '
     'the model gauge pressure; the plant adds it, the controller subtracts it.', True)
+# The controller's: what its pressure transducers read, to check against PT..PS at start.
+PRESSURE_RANGE_SPECS = (
+    ParameterSpec('pressure_range_low', -math.inf, 'Pa', (-math.inf, 1.0e8),
+                  'Lowest pressure the transducers read (gauge, as the model); the controller '
+                  'warns at start of a range that misses part of PT..PS (-.inf: not known).',
+                  True),
+    ParameterSpec('pressure_range_high', math.inf, 'Pa', (0.0, math.inf),
+                  'Highest pressure the transducers read (gauge); .inf: not known.', True))
 # The plant's parameter of each stamped sensor's header.frame_id, with its default.
 SENSOR_FRAMES = {topics.sensor_topic(sensor): (f'sensor_frames.{sensor.name}',
                                                f'{sensor.name}_sensor')
@@ -68,6 +77,12 @@ class PressureReference(NamedTuple):
 def declare_pressure_reference(node):
     """Declare the shared ``ambient_pressure`` (read-only); return the PressureReference."""
     return PressureReference(declare(node, (AMBIENT_PRESSURE,))[AMBIENT_PRESSURE.name])
+
+
+def declare_pressure_range(node):
+    """Declare ``pressure_range_low`` and ``_high`` (read-only); return (low, high) [Pa]."""
+    values = declare(node, PRESSURE_RANGE_SPECS)
+    return tuple(values[spec.name] for spec in PRESSURE_RANGE_SPECS)
 
 
 def bag_pressure_reference(settings_parameters):

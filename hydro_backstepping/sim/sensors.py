@@ -143,14 +143,3 @@ class SensorModel:
             piston_velocity=state.piston_velocity if o.measure_velocities else None,
             spool_velocity=state.spool_velocity if o.measure_velocities else None,
         )
-
-
-def transducer_range_problem(model, sensor_options):
-    """Say why the pressure transducers cannot read the whole span PT..PS, or return ''."""
-    low, high = sensor_options.pressure_range_low, sensor_options.pressure_range_high
-    if high <= model.supply_pressure or low > model.tank_pressure:
-        return (f'the pressure transducers read [{low:g}, {high:g}] Pa, not the whole span '
-                f'[PT, PS] = [{model.tank_pressure:g}, {model.supply_pressure:g}] Pa: readings '
-                f'saturate, and the law runs on the saturated values (pressure_range_low, '
-                f'pressure_range_high)')
-    return ''

@@ -255,10 +255,12 @@ class Scenario:
     def problems(self):
         """Return a line for each thing the rig cannot do as configured.
 
-        ``laws.configuration_problems`` of the believed model, the reference and the law.
+        ``laws.configuration_problems`` of the believed model, the reference, the law and the
+        sensors' pressure range.
         """
-        return configuration_problems(self.controller_model or self.model, self.reference,
-                                      self.law, self.control_period)
+        return configuration_problems(
+            self.controller_model or self.model, self.reference, self.law, self.control_period,
+            (self.sensors.pressure_range_low, self.sensors.pressure_range_high))
 
     def run(self, duration, progress=None):
         """Simulate this scenario for ``duration`` [s]; warn first of what the rig cannot do.

@@ -29,7 +29,11 @@ from hydro_backstepping.nodes.plant_node import (
 )
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS
 from hydro_backstepping.nodes.ros_parameters import CLOCK_SPECS, MODEL_SPECS
-from hydro_backstepping.nodes.sensor_messages import AMBIENT_PRESSURE, SENSOR_FRAME_SPECS
+from hydro_backstepping.nodes.sensor_messages import (
+    AMBIENT_PRESSURE,
+    PRESSURE_RANGE_SPECS,
+    SENSOR_FRAME_SPECS,
+)
 from hydro_backstepping.sim.plant import PlantState, PlantTruth
 
 REFERENCE = Path('docs') / 'parameters.md'
@@ -98,6 +102,9 @@ def sections():
                     initial_pressure_specs(_rest_state(model)))],
         topics.CONTROLLER_NODE: [
             LIFECYCLE,
+            Section('Pressure transducers', 'What they read, checked against PT..PS at start '
+                    '(a driver other than the simulated plant gets the check too).',
+                    PRESSURE_RANGE_SPECS),
             *_group_sections(controller, topics.CONTROLLER_NODE),
             Section('`realtime`', 'Scheduling of the node.', REALTIME_SPECS)],
     }
