@@ -583,8 +583,44 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
         raise ValueError(f'the record lasts {duration:g} s; with settle = {options.settle:g} s '
                          f'it needs at least {4.0 * options.settle:g} s')
     initial = _Initial(model, current_time_constant)
-    lags = options.correlation_lags
     start = int(round(options.settle / record.period))
+    spool, samples, spool_estimates = _identify_spool(record, model, initial, options, start)
+    smooth = _smoothed(record, options)
+    smooth['z'] = smooth['z'] - spool_estimates['lvdt_offset'].value
+    keep = np.arange(start, len(record.time) - start // 4, options.decimation)  # filter ends
+    filled = _filled(record, model, options)
+    lags = options.correlation_lags
+    chamber_keep = keep[filled[keep]]
+    chambers, chamber_estimates = _with_variants(
+        chamber_keep, options,
+        lambda rows, cutoff: _chamber_fit(record, model, initial, smooth, rows, cutoff, lags),
+        CHAMBER_UNITS)
+    load_keep = keep[(filled & _moving(smooth['x'], record.period, options.reversal_speed,
+                                       options.reversal_margin))[keep]]
+    # The reversals left out at three times the speed: how much the friction's transition
+    # through zero speed moves the estimates.
+    wider = keep[(filled & _moving(smooth['x'], record.period, 3.0 * options.reversal_speed,
+                                   options.reversal_margin))[keep]]
+    load, load_estimates = _with_variants(
+        load_keep, options,
+        lambda rows, cutoff: _load_fit(record, model, options, initial, smooth, rows, cutoff,
+                                       lags),
+        LOAD_UNITS, wider)
+    estimates = {**spool_estimates, **_spool_physical(spool_estimates), **chamber_estimates,
+                 **load_estimates}
+    fits = _fitted_signals(record, (spool, samples), (chambers, chamber_keep),
+                           (load, load_keep))
+    rms = {name: float(np.sqrt(np.mean((measured - predicted) ** 2)))
+           for name, (_, measured, predicted) in fits.items()}
+    return Identification(estimates, fits, rms)
+
+
+def _identify_spool(record, model, initial, options, start):
+    """Fit the current loop and spool on its linear samples; return (fit, samples, estimates).
+
+    The fit is repeated on each half of the samples, which widens the intervals.
+    """
+    lags = options.correlation_lags
     linear = _spool_linear(record, model, options)
     samples = np.flatnonzero(linear[start:]) + start
     if len(samples) < len(record.time) // 4:
@@ -596,46 +632,37 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
     spool_estimates = spool.estimates(
         SPOOL_UNITS, [_spool_fit(record, initial, half, lags, weights).values
                       for half in _halves(samples)])
-    smooth = _smoothed(record, options)
-    smooth['z'] = smooth['z'] - spool_estimates['lvdt_offset'].value
-    keep = np.arange(start, len(record.time) - start // 4, options.decimation)  # filter ends
-    cutoffs = (options.cutoff, 0.6 * options.cutoff, 1.5 * options.cutoff)
+    return spool, samples, spool_estimates
 
-    def with_variants(rows, fit_function, units):
-        main = fit_function(rows, cutoffs[0])
-        variants = [fit_function(rows, cutoff).values for cutoff in cutoffs[1:]]
-        variants += [fit_function(half, cutoffs[0]).values for half in _halves(rows)]
-        return main, main.estimates(units, variants)
 
-    filled = _filled(record, model, options)
-    chamber_keep = keep[filled[keep]]
-    chambers, chamber_estimates = with_variants(
-        chamber_keep,
-        lambda rows, cutoff: _chamber_fit(record, model, initial, smooth, rows, cutoff, lags),
-        CHAMBER_UNITS)
-    load_keep = keep[(filled & _moving(smooth['x'], record.period, options.reversal_speed,
-                                       options.reversal_margin))[keep]]
-    # The reversals left out at three times the speed: how much the friction's transition
-    # through zero speed moves the estimates.
-    wider = keep[(filled & _moving(smooth['x'], record.period, 3.0 * options.reversal_speed,
-                                   options.reversal_margin))[keep]]
+def _with_variants(rows, options, fit_function, units, extra_rows=None):
+    """Fit on ``rows`` and on its variants; return (fit, estimates widened by the variants).
 
-    def load_variants(rows, cutoff):
-        return _load_fit(record, model, options, initial, smooth, rows, cutoff, lags)
+    The variants: the last low-pass at 0.6 and 1.5 times ``options.cutoff``, each half of
+    ``rows``, and ``extra_rows`` if given.  ``fit_function(rows, cutoff)`` returns a _Fit.
+    """
+    cutoff = options.cutoff
+    main = fit_function(rows, cutoff)
+    variants = [fit_function(rows, factor * cutoff).values for factor in (0.6, 1.5)]
+    variants += [fit_function(half, cutoff).values for half in _halves(rows)]
+    if extra_rows is not None:
+        variants.append(fit_function(extra_rows, cutoff).values)
+    return main, main.estimates(units, variants)
 
-    load = load_variants(load_keep, cutoffs[0])
-    load_estimates = load.estimates(
-        LOAD_UNITS, [load_variants(load_keep, cutoff).values for cutoff in cutoffs[1:]]
-        + [load_variants(half, cutoffs[0]).values for half in _halves(load_keep)]
-        + [load_variants(wider, cutoffs[0]).values])
-    estimates = {**spool_estimates, **_spool_physical(spool_estimates), **chamber_estimates,
-                 **load_estimates}
+
+def _fitted_signals(record, spool_fit, chamber_fit, load_fit):
+    """Return {signal: (time, measured, predicted)} of each fit at its samples.
+
+    Each argument is (fit, the record's samples it was fitted on).
+    """
+    (spool, samples), (chambers, chamber_keep), (load, load_keep) = (
+        spool_fit, chamber_fit, load_fit)
     current, spool_position = spool.simulate(spool.parameters.from_vector(spool.vector))
     piston_flow, rod_flow = _chamber_flows(chambers.columns,
                                            chambers.parameters.from_vector(chambers.vector))
     time = record.time
     columns = chambers.columns
-    fits = {
+    return {
         'coil_current': (time[samples], record.coil_current[samples], current[samples]),
         'spool_position': (time[samples], record.spool_position[samples],
                            spool_position[samples]),
@@ -646,9 +673,6 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
         'piston_force': (time[load_keep], load.columns['force'],
                          _load_force(load.columns, load.parameters.from_vector(load.vector))),
     }
-    rms = {name: float(np.sqrt(np.mean((measured - predicted) ** 2)))
-           for name, (_, measured, predicted) in fits.items()}
-    return Identification(estimates, fits, rms)
 
 
 class _Initial:

@@ -46,7 +46,7 @@ from hydro_backstepping.nodes.topics import (
 from hydro_backstepping.sim.identification import MODEL_ESTIMATES, RigRecord, identify
 from hydro_backstepping.sim.plant import PlantOptions
 from hydro_backstepping.sim.simulation import simulate
-from hydro_backstepping.tools.report import read_bag
+from hydro_backstepping.tools.report import read_bag, require_bag
 from hydro_backstepping.tools.twin import build_twin, node_parameters
 
 matplotlib.use('Agg')
@@ -286,9 +286,7 @@ def main(args=None):
     parser.add_argument('--namespace', default='/',
                         help='namespace the trial topics were recorded under (default: /)')
     options = parser.parse_args(args)
-    if not options.bag.exists():
-        parser.error(f'{options.bag} does not exist; give the bag directory the recorder or '
-                     f'ros2 bag record wrote')
+    require_bag(parser, options.bag)
     try:
         output, folder, found, twin_rms = identify_bag(options.bag, options.params_file,
                                                        options.output, options.report,

@@ -197,6 +197,13 @@ def _messages_of(bag, wanted):
     return messages, in_bag
 
 
+def require_bag(parser, bag):
+    """End the command line of ``parser`` with a usage error when ``bag`` does not exist."""
+    if not Path(bag).exists():
+        parser.error(f'{bag} does not exist; give the bag directory the recorder or '
+                     f'ros2 bag record wrote')
+
+
 def read_bag(bag, namespace='/'):
     """Read a trial bag into a TrialRecord.
 
@@ -902,9 +909,7 @@ def main(args=None):
     parser.add_argument('--no-plots', action='store_true',
                         help='write report.json only (the plots take most of the time)')
     options = parser.parse_args(args)
-    if not options.bag.exists():
-        parser.error(f'{options.bag} does not exist; give the bag directory the recorder or '
-                     f'ros2 bag record wrote')
+    require_bag(parser, options.bag)
     try:
         results = write_report(options.bag, options.output, options.params_file,
                                options.namespace, plots=not options.no_plots)
