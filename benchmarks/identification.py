@@ -175,7 +175,8 @@ def identify_rig(job):
     truths = true_values(model, truth, friction)
     rows = {name: {'estimate': estimate.value, 'low': estimate.low, 'high': estimate.high,
                    'truth': truths[name], 'error': estimate.value / truths[name] - 1.0,
-                   'covered': estimate.covers(truths[name])}
+                   'covered': estimate.covers(truths[name]),
+                   'identified': estimate.identified, 'reason': estimate.reason}
             for name, estimate in found.estimates.items() if name in truths}
     return {'index': index, 'law': law,
             'hydraulic_frequency': RigFrequencies.of(model, PERIOD).hydraulic / (2.0 * math.pi),
@@ -187,20 +188,28 @@ def identify_rig(job):
 
 
 def summarise(rigs):
-    """Per parameter: median and worst |relative error| and the coverage of the intervals.
+    """Per parameter: the rigs it was identified on, its |relative error| and coverage there.
 
-    A rig whose identification failed counts as uncovered, and its error as infinite.
+    The error's median and worst and the intervals' coverage are over those rigs.  A rig
+    where the parameter was not identified (the tool keeps the configured value and says
+    why) counts apart; a rig whose identification failed counts as identified with an
+    infinite error, uncovered.
     """
-    identified = [rig for rig in rigs if 'failed' not in rig]
-    names = list(identified[0]['parameters']) if identified else []
+    fitted = [rig for rig in rigs if 'failed' not in rig]
+    failed = len(rigs) - len(fitted)
+    names = list(fitted[0]['parameters']) if fitted else []
     summary = {}
     for name in names:
-        errors = np.array([abs(rig['parameters'][name]['error']) for rig in identified]
-                          + [math.inf] * (len(rigs) - len(identified)))
-        covered = sum(rig['parameters'][name]['covered'] for rig in identified) / len(rigs)
-        summary[name] = {'median_error': float(np.median(errors)),
-                         'worst_error': float(errors.max()), 'coverage': float(covered),
-                         'target': TARGETS.get(name)}
+        rows = [rig['parameters'][name] for rig in fitted
+                if rig['parameters'][name]['identified']]
+        errors = np.array([abs(row['error']) for row in rows] + [math.inf] * failed)
+        counted = len(rows) + failed
+        summary[name] = {
+            'identified': counted, 'not_identified': len(rigs) - counted,
+            'median_error': float(np.median(errors)) if counted else math.nan,
+            'worst_error': float(errors.max()) if counted else math.nan,
+            'coverage': sum(row['covered'] for row in rows) / counted if counted else math.nan,
+            'target': TARGETS.get(name)}
     return summary
 
 
@@ -379,8 +388,9 @@ def print_report(report):
     if report['summary_heavy']:
         _print_summary(report['summary_heavy'],
                        f'The {report["heavy"]} rigs of {HEAVY_MASS:g} kg and more')
+    _print_not_identified(report['rigs'])
     failed = [rig for rig in report['rigs'] if 'failed' in rig]
-    print_note(f'{len(report["rigs"])} rigs, {len(failed)} not identified; wall time '
+    print_note(f'{len(report["rigs"])} rigs, {len(failed)} whose identification failed; wall time '
                f'{report["wall_time"]:.0f} s on {report["engine"]}')
     for rig in failed:
         print_note(f'rig {rig["index"]}: {rig["failed"]}')
@@ -411,16 +421,35 @@ def print_report(report):
     met = sum(rig['ratio'] <= TRACKING_TARGET for rig in tracked)
     print_note(f'identified / true within {TRACKING_TARGET:g}: {met} of {len(tracked)} rigs; '
                f'tracking study {report["tracking_wall_time"]:.0f} s on {report["engine"]}')
+
+def _print_not_identified(rigs):
+    """Print the rigs where a parameter of TARGETS was not identified, with the rig's size."""
+    rows = []
+    for rig in rigs:
+        missing = [name for name in TARGETS if 'failed' not in rig
+                   and not rig['parameters'][name]['identified']]
+        if missing:
+            rows.append([str(rig['index']), rig['law'], f'{1e3 * rig["bore"]:.0f}',
+                         f'{rig["mass"]:.3g}', f'{1e-6 * rig["supply"]:.3g}',
+                         ', '.join(missing)])
+    if rows:
+        print_table('Rigs where a scored parameter was not identified (the configured value '
+                    'kept)', ['rig', 'excitation law', 'bore [mm]', 'load mass [kg]',
+                              'supply [MPa]', 'not identified'], rows)
+
 def _print_summary(summary, title):
     rows = []
     for name, entry in summary.items():
         target = entry['target']
-        rows.append([name, f'{100 * entry["median_error"]:.2f}',
+        rows.append([name, f'{entry["identified"]} of '
+                           f'{entry["identified"] + entry["not_identified"]}',
+                     f'{100 * entry["median_error"]:.2f}',
                      f'{100 * entry["worst_error"]:.2f}',
                      f'{100 * entry["coverage"]:.0f}',
                      '' if target is None else f'{100 * target:.0f}'])
-    print_table(title, ['parameter', 'median |error| %', 'worst |error| %', 'coverage %',
-                 'target %'], rows)
+    print_table(f'{title}; error and coverage over the rigs where the parameter was identified',
+                ['parameter', 'identified on', 'median |error| %', 'worst |error| %',
+                 'coverage %', 'target %'], rows)
 
 
 def plot_tracking(tracked, duration, path):

@@ -13,7 +13,14 @@ from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.core.tracking_controller import ControllerStatus
 from hydro_backstepping.nodes.topics import CUSTOM_DATA_PARAMETERS, PLANT_NODE, TRIAL_TOPICS
-from hydro_backstepping.sim.identification import Estimate, Identification, RigRecord, identify
+from hydro_backstepping.sim.identification import (
+    MODEL_ESTIMATES,
+    Estimate,
+    Identification,
+    IdentificationOptions,
+    RigRecord,
+    identify,
+)
 from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth
 from hydro_backstepping.sim.simulation import simulate
 from hydro_backstepping.tools.engine import Engine
@@ -150,8 +157,10 @@ def test_two_envelope_rigs_on_two_workers_as_on_one():
     assert alone['parameters'] == rigs[1]['parameters']
     summary = benchmark.summarise(rigs)
     for name, target in benchmark.TARGETS.items():
+        assert summary[name]['identified'] >= 1, (name, summary[name])
         assert summary[name]['worst_error'] <= target, (name, summary[name])
-    covered = [row['covered'] for rig in rigs for row in rig['parameters'].values()]
+    covered = [row['covered'] for rig in rigs for row in rig['parameters'].values()
+               if row['identified']]
     assert np.mean(covered) >= 0.85
 
 
@@ -160,6 +169,41 @@ def test_a_negative_leakage_estimate_becomes_no_leakage():
                             'internal_leakage': Estimate(2e-13, 1e-13, 3e-13, 'm^3/(s*Pa)')})
     assert found.model_changes() == {'external_leakage': 0.0, 'internal_leakage': 2e-13}
     ModelParameters().with_changes(**found.model_changes())
+
+
+def test_what_the_trial_does_not_determine_keeps_its_configured_value():
+    wide = Estimate(40.0, 10.0, 90.0, 'kg', identified=False, reason='too wide')
+    found = Identification({
+        'load_mass': wide, 'bulk_modulus': Estimate(8e8, 7.9e8, 8.1e8, 'Pa'),
+        'coulomb': Estimate(120.0, 118.0, 122.0, 'N'),
+        'breakaway': Estimate(900.0, 100.0, 2000.0, 'N', identified=False, reason='wide'),
+        'stribeck_velocity': Estimate(0.3, 0.01, 0.9, 'm/s', identified=False, reason='wide')})
+    assert found.model_changes() == {'bulk_modulus': 8e8}
+    configured = PistonFriction(coulomb=50.0, breakaway=100.0, stribeck_velocity=0.02)
+    assert found.friction(configured) == PistonFriction(coulomb=120.0, breakaway=120.0,
+                                                        stribeck_velocity=0.02)
+    assert wide.width() == pytest.approx(1.25)
+    text = identified_parameters(config_file().read_text(), ModelParameters(), Identification(
+        {**found.estimates, 'current_time_constant': Estimate(1e-4, 1e-5, 1e-3, 's', False,
+                                                              'wide')}))
+    assert 'load_mass: 20.0  # [kg] as given; not identified (too wide' in text
+    assert node_parameters(yaml.safe_load(text), PLANT_NODE)['friction.coulomb'] == 120.0
+
+
+def test_an_estimate_wider_than_the_largest_width_is_not_identified(excitation_bag):
+    from hydro_backstepping.tools.identify import rig_record
+    from hydro_backstepping.tools.report import read_bag
+    record = rig_record(read_bag(excitation_bag))
+    strict = identify(record, ModelParameters(),
+                      options=IdentificationOptions(largest_width=1e-9))
+    assert strict.model_changes() == {}
+    for name, estimate in strict.estimates.items():
+        if name != 'lvdt_offset':  # the sensor's, not the rig's: never judged
+            assert not estimate.identified and 'does not determine it' in estimate.reason
+    lenient = identify(record, ModelParameters(),
+                       options=IdentificationOptions(largest_width=math.inf))
+    assert lenient.estimates['load_mass'].value == strict.estimates['load_mass'].value
+    assert set(lenient.model_changes()) == set(MODEL_ESTIMATES)
 
 
 def test_every_tracking_rig_is_a_parameter_file_the_twin_loads():

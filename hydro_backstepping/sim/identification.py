@@ -35,7 +35,7 @@ so its interval is asymmetric).  docs/identification.md says why equation error 
 it does.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 
 import numpy as np
@@ -104,16 +104,29 @@ class IdentificationOptions:
     reversal_speed: float = 3.0e-3  # [m/s] the load fit leaves out where |x'| falls below it
     reversal_margin: float = 0.015  # [s] ... and this long on either side
     empty_fraction: float = 0.02  # of PS - PT: a chamber below it is left out of the chamber fit
+    largest_width: float = 0.1  # of the value: a wider 95 % interval is not identified
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """One parameter: value, 95 % interval, unit and where it goes."""
+    """One parameter: value, 95 % interval, unit, and whether the trial determines it.
+
+    ``identified`` is False where the record does not determine the parameter (``reason``
+    says why): the value and interval are the fit's, but the configured value stays in use.
+    """
 
     value: float
     low: float
     high: float
     unit: str
+    identified: bool = True
+    reason: str = ''
+
+    def width(self, floor=0.0):
+        """Return the interval's largest distance from the value over max(|value|, floor)."""
+        spread = max(self.high - self.value, self.value - self.low)
+        scale = max(abs(self.value), floor)
+        return spread / scale if scale else math.inf
 
     def covers(self, truth):
         """Return whether ``truth`` lies inside the interval."""
@@ -134,24 +147,37 @@ class Identification:
     residual_rms: dict = field(default_factory=dict)
 
     def model_changes(self):
-        """Return the ModelParameters fields estimated, as {name: value}.
+        """Return the ModelParameters fields identified, as {name: value}.
 
         The leakages are fitted with either sign; a negative estimate (a leak too small for
-        the record to show) becomes 0, the least a ModelParameters leakage can be.
+        the record to show) becomes 0, the least a ModelParameters leakage can be.  A field
+        not identified is left out: the configured value stays.
         """
         return {name: max(0.0, estimate.value) if name in LEAKAGES else estimate.value
-                for name, estimate in self.estimates.items() if name in MODEL_ESTIMATES}
+                for name, estimate in self.estimates.items()
+                if name in MODEL_ESTIMATES and estimate.identified}
 
-    def friction(self):
-        """Return the estimated PistonFriction."""
-        coulomb = max(0.0, self.estimates['coulomb'].value)
-        breakaway = max(coulomb, self.estimates['breakaway'].value)
-        return PistonFriction(coulomb=coulomb, breakaway=breakaway,
-                              stribeck_velocity=min(1.0, max(
-                                  1e-5, self.estimates['stribeck_velocity'].value)))
+    def friction(self, configured=None):
+        """Return the PistonFriction: the identified values, ``configured``'s for the rest."""
+        configured = configured or PistonFriction()
+
+        def value(name):
+            estimate = self.estimates[name]
+            return estimate.value if estimate.identified else getattr(configured, name)
+
+        coulomb = max(0.0, value('coulomb'))
+        breakaway = value('breakaway')
+        return PistonFriction(coulomb=coulomb,
+                              breakaway=max(coulomb, breakaway) if breakaway else 0.0,
+                              stribeck_velocity=min(1.0, max(1e-5, value('stribeck_velocity'))))
 
 
 LEAKAGES = ('internal_leakage', 'external_leakage')
+# The estimates judged identified or not by their interval (the LVDT offset is the sensor's).
+JUDGED = ('solenoid_force_constant', 'current_time_constant', 'spool_frequency',
+          'spool_damping_ratio', 'spool_force_gain', 'piston_flow_gain', 'rod_flow_gain',
+          'bulk_modulus', 'internal_leakage', 'external_leakage', 'load_mass', 'load_damping',
+          'load_force', 'coulomb', 'breakaway', 'stribeck_velocity')
 MODEL_ESTIMATES = ('solenoid_force_constant', 'spool_mass', 'spool_stiffness', 'spool_damping',
                    'piston_flow_gain', 'rod_flow_gain', 'bulk_modulus', 'internal_leakage',
                    'external_leakage', 'load_mass', 'load_damping', 'load_force')
@@ -218,20 +244,28 @@ class _Fit:
         result = optimize.least_squares(residual_function, start, method='trf',
                                         x_scale='jac', max_nfev=200, bounds=(lower, upper))
         self.vector = result.x
-        self.residuals = result.fun
-        covariance = _sandwich_covariance(result.jac, result.fun, lags)
+        self.residuals, jacobian = result.fun, result.jac
+        self.at_bound = np.minimum(result.x - lower, upper - result.x) < 1e-6
+        covariance = _sandwich_covariance(jacobian, self.residuals, lags)
         self.deviation = np.sqrt(np.maximum(np.diag(covariance), 0.0))
+        # Each parameter's term in the residual (the Jacobian's column times the value, on
+        # the fitted scale), over the residual: how much of the record it explains.
+        terms = jacobian * np.where(parameters.positive, 1.0, result.x)
+        self.share = np.sqrt(np.mean(terms ** 2, axis=0)) / max(
+            float(np.sqrt(np.mean(self.residuals ** 2))), 1e-300)
 
     @property
     def values(self):
         """The fitted values by name."""
         return self.parameters.named(self.vector)
 
-    def estimates(self, units, variants=()):
+    def estimates(self, units, variants=(), largest_width=math.inf):
         """Return {name: Estimate}, widened by how far the ``variants`` (value dicts) moved.
 
         The half-width on the fitted scale is 1.96 sqrt(s^2 + d^2): s the sandwich deviation,
-        d the largest shift of a variant fit (another filter, one half of the record).
+        d the largest shift of a variant fit (another filter, one half of the record).  An
+        estimate whose interval reaches beyond ``largest_width`` of its value is not
+        identified; its reason gives the share of the fit's residual its term explains.
         """
         shifts = [np.abs(self.parameters.to_vector([variant[name] for name in
                                                     self.parameters.names]) - self.vector)
@@ -241,10 +275,35 @@ class _Fit:
         values = self.parameters.from_vector(self.vector)
         lows = self.parameters.from_vector(self.vector - half_width)
         highs = self.parameters.from_vector(self.vector + half_width)
-        return {name: Estimate(float(value), float(min(low, high)), float(max(low, high)),
-                               units[name])
-                for name, value, low, high in zip(self.parameters.names, values, lows, highs,
-                                                  strict=True)}
+        # A signed parameter's interval is weighed against its scale too: near 0 its value
+        # is small, not unknown.
+        floors = np.where(self.parameters.positive, 0.0, self.parameters.scale)
+        estimates = {}
+        for index, name in enumerate(self.parameters.names):
+            low, high = sorted((float(lows[index]), float(highs[index])))
+            estimate = _judged(Estimate(float(values[index]), low, high, units[name]),
+                               largest_width if name in JUDGED else math.inf,
+                               f'; its term is {self.share[index]:.2g} times the residual of '
+                               f'its fit', floors[index])
+            if self.at_bound[index] and estimate.identified:
+                estimate = replace(estimate, identified=False, reason=(
+                    'the trial does not determine it: the fit ends at the bound of its '
+                    'search range'))
+            estimates[name] = estimate
+        return estimates
+
+
+def _judged(estimate, largest_width, why='', floor=0.0):
+    """Return ``estimate``, not identified if its interval is wider than ``largest_width``.
+
+    The width is the interval's largest distance from the value over max(|value|, floor).
+    """
+    width = estimate.width(floor)
+    if width <= largest_width:
+        return estimate
+    return replace(estimate, identified=False, reason=(
+        f'the trial does not determine it: its 95 % interval reaches {100.0 * width:.3g} % '
+        f'from the value, beyond the {100.0 * largest_width:g} % of an identified one{why}'))
 
 
 def _lowpass(values, cutoff, period):
@@ -364,7 +423,7 @@ def _spool_weights(record, initial, window):
     return (start[0] / max(np.std(current), 1e-12), start[1] / max(np.std(spool), 1e-12))
 
 
-def _spool_physical(estimates):
+def _spool_physical(estimates, largest_width):
     """Turn the spool's frequency, damping ratio and force gain into ms, ks, bs estimates.
 
     The relative half-widths of the factors add in quadrature (their correlation ignored).
@@ -374,7 +433,8 @@ def _spool_physical(estimates):
 
     def derived(value, unit, *factors):
         width = math.sqrt(sum(relative(f) ** 2 for f in factors))
-        return Estimate(value, value * math.exp(-width), value * math.exp(width), unit)
+        return _judged(Estimate(value, value * math.exp(-width), value * math.exp(width), unit),
+                       largest_width)
 
     force_constant = estimates['solenoid_force_constant']
     omega = estimates['spool_frequency']
@@ -511,12 +571,31 @@ def _load_fit(record, model, options, initial, smooth, keep, cutoff, lags):
     return fit
 
 
-def _smoothed(record, options):
-    """Signals smoothed at the wide cutoff, before they are differentiated."""
+def _smoothed(record, options, lvdt_offset):
+    """Signals smoothed at the wide cutoff, before they are differentiated (z less the offset)."""
     period = record.period
     return {name: _lowpass(values, options.wide_cutoff, period) for name, values in
             (('x', record.piston_position), ('pp', record.piston_pressure),
-             ('pr', record.rod_pressure), ('z', record.spool_position))}
+             ('pr', record.rod_pressure), ('z', record.spool_position - lvdt_offset))}
+
+
+def _with_more_noise(record, options):
+    """Return ``record`` with as much noise again added to both pressures (seeded).
+
+    The pressures enter the nonlinear terms of (12)-(13) (orifice roots, pressure
+    derivatives), where their noise biases equation error; the shift of the estimates when
+    the noise variance doubles shows that bias (simulation-extrapolation).  The transducer
+    noise is taken as white: its part above ``wide_cutoff``, scaled to the whole band.
+    """
+    generator = np.random.default_rng(0)
+    share = 1.0 - min(options.wide_cutoff * 2.0 * record.period, 0.99)
+
+    def noisier(pressure):
+        noise = np.std(pressure - _lowpass(pressure, options.wide_cutoff, record.period))
+        return pressure + noise / math.sqrt(share) * generator.standard_normal(len(pressure))
+
+    return replace(record, piston_pressure=noisier(record.piston_pressure),
+                   rod_pressure=noisier(record.rod_pressure))
 
 
 def _moving(position, period, speed, margin):
@@ -585,34 +664,68 @@ def identify(record, model, current_time_constant=2.0e-4, options=None):
     initial = _Initial(model, current_time_constant)
     start = int(round(options.settle / record.period))
     spool, samples, spool_estimates = _identify_spool(record, model, initial, options, start)
-    smooth = _smoothed(record, options)
-    smooth['z'] = smooth['z'] - spool_estimates['lvdt_offset'].value
+    offset = spool_estimates['lvdt_offset'].value
+    smooth = [_smoothed(record, options, offset),
+              _smoothed(record, replace(options, wide_cutoff=0.5 * options.wide_cutoff), offset),
+              _smoothed(_with_more_noise(record, options), options, offset)]
     keep = np.arange(start, len(record.time) - start // 4, options.decimation)  # filter ends
-    filled = _filled(record, model, options)
-    lags = options.correlation_lags
-    chamber_keep = keep[filled[keep]]
-    chambers, chamber_estimates = _with_variants(
-        chamber_keep, options,
-        lambda rows, cutoff: _chamber_fit(record, model, initial, smooth, rows, cutoff, lags),
-        CHAMBER_UNITS)
-    load_keep = keep[(filled & _moving(smooth['x'], record.period, options.reversal_speed,
-                                       options.reversal_margin))[keep]]
-    # The reversals left out at three times the speed: how much the friction's transition
-    # through zero speed moves the estimates.
-    wider = keep[(filled & _moving(smooth['x'], record.period, 3.0 * options.reversal_speed,
-                                   options.reversal_margin))[keep]]
-    load, load_estimates = _with_variants(
-        load_keep, options,
-        lambda rows, cutoff: _load_fit(record, model, options, initial, smooth, rows, cutoff,
-                                       lags),
-        LOAD_UNITS, wider)
-    estimates = {**spool_estimates, **_spool_physical(spool_estimates), **chamber_estimates,
-                 **load_estimates}
+    (chambers, chamber_keep, chamber_estimates), (load, load_keep, load_estimates) = \
+        _identify_hydraulics(record, model, initial, options, smooth, keep)
+    estimates = {**spool_estimates, **_spool_physical(spool_estimates, options.largest_width),
+                 **chamber_estimates, **_breakaway_judged(load_estimates)}
     fits = _fitted_signals(record, (spool, samples), (chambers, chamber_keep),
                            (load, load_keep))
     rms = {name: float(np.sqrt(np.mean((measured - predicted) ** 2)))
            for name, (_, measured, predicted) in fits.items()}
     return Identification(estimates, fits, rms)
+
+
+def _identify_hydraulics(record, model, initial, options, smooth, keep):
+    """Fit the chambers and the load with their variants on the samples ``keep``.
+
+    Returns (fit, samples, estimates) of the chambers and of the load.
+    """
+    filled = _filled(record, model, options)
+    lags = options.correlation_lags
+    chamber_keep = keep[filled[keep]]
+    # The chambers' floor at three times empty_fraction: how much the samples near
+    # cavitation move the estimates.
+    fuller = keep[_filled(record, model, replace(
+        options, empty_fraction=3.0 * options.empty_fraction))[keep]]
+    chambers, chamber_estimates = _with_variants(
+        chamber_keep, options, smooth,
+        lambda rows, cutoff, smooth: _chamber_fit(record, model, initial, smooth, rows, cutoff,
+                                                  lags),
+        CHAMBER_UNITS, fuller)
+    position = smooth[0]['x']
+    load_keep = keep[(filled & _moving(position, record.period, options.reversal_speed,
+                                       options.reversal_margin))[keep]]
+    # The reversals left out at three times the speed: how much the friction's transition
+    # through zero speed moves the estimates.
+    wider = keep[(filled & _moving(position, record.period, 3.0 * options.reversal_speed,
+                                   options.reversal_margin))[keep]]
+    load, load_estimates = _with_variants(
+        load_keep, options, smooth,
+        lambda rows, cutoff, smooth: _load_fit(record, model, options, initial, smooth, rows,
+                                               cutoff, lags),
+        LOAD_UNITS, wider)
+    return (chambers, chamber_keep, chamber_estimates), (load, load_keep, load_estimates)
+
+
+def _breakaway_judged(estimates):
+    """Return the load estimates with the breakaway force not identified without v_S.
+
+    F_S is the friction at rest, where the fit has no samples: it extrapolates the Stribeck
+    curve down from the speeds seen, which only an identified v_S makes a measurement.
+    """
+    stribeck = estimates['stribeck_velocity']
+    if stribeck.identified or not estimates['breakaway'].identified:
+        return estimates
+    return {**estimates, 'breakaway': replace(
+        estimates['breakaway'], identified=False,
+        reason='the trial does not determine it: it is the friction at rest, extrapolated '
+               'from the speeds seen along a Stribeck curve whose stribeck_velocity is not '
+               'identified')}
 
 
 def _identify_spool(record, model, initial, options, start):
@@ -631,23 +744,27 @@ def _identify_spool(record, model, initial, options, start):
     spool = _spool_fit(record, initial, samples, lags, weights)
     spool_estimates = spool.estimates(
         SPOOL_UNITS, [_spool_fit(record, initial, half, lags, weights).values
-                      for half in _halves(samples)])
+                      for half in _halves(samples)], options.largest_width)
     return spool, samples, spool_estimates
 
 
-def _with_variants(rows, options, fit_function, units, extra_rows=None):
+def _with_variants(rows, options, smooth, fit_function, units, extra_rows):
     """Fit on ``rows`` and on its variants; return (fit, estimates widened by the variants).
 
-    The variants: the last low-pass at 0.6 and 1.5 times ``options.cutoff``, each half of
-    ``rows``, and ``extra_rows`` if given.  ``fit_function(rows, cutoff)`` returns a _Fit.
+    ``smooth``: the signals smoothed at ``wide_cutoff``, at half of it, and with the
+    pressures' noise doubled (:func:`_with_more_noise`).  The variants: the last low-pass at
+    0.6 and 1.5 times ``options.cutoff``, each half of ``rows``, the signals smoothed at half
+    the wide cutoff (the nonlinear terms of (8) and (12)-(13) see the smoothing), the
+    noisier pressures, and ``extra_rows``.  ``fit_function(rows, cutoff, smooth)`` returns
+    a _Fit.
     """
     cutoff = options.cutoff
-    main = fit_function(rows, cutoff)
-    variants = [fit_function(rows, factor * cutoff).values for factor in (0.6, 1.5)]
-    variants += [fit_function(half, cutoff).values for half in _halves(rows)]
-    if extra_rows is not None:
-        variants.append(fit_function(extra_rows, cutoff).values)
-    return main, main.estimates(units, variants)
+    main = fit_function(rows, cutoff, smooth[0])
+    variants = [fit_function(rows, factor * cutoff, smooth[0]).values for factor in (0.6, 1.5)]
+    variants += [fit_function(half, cutoff, smooth[0]).values for half in _halves(rows)]
+    variants += [fit_function(rows, cutoff, signals).values for signals in smooth[1:]]
+    variants.append(fit_function(extra_rows, cutoff, smooth[0]).values)
+    return main, main.estimates(units, variants, options.largest_width)
 
 
 def _fitted_signals(record, spool_fit, chamber_fit, load_fit):

@@ -44,7 +44,7 @@ from hydro_backstepping.nodes.topics import (
     SPOOL_POSITION,
 )
 from hydro_backstepping.sim.identification import MODEL_ESTIMATES, RigRecord, identify
-from hydro_backstepping.sim.plant import PlantOptions
+from hydro_backstepping.sim.plant import PistonFriction, PlantOptions
 from hydro_backstepping.sim.simulation import simulate
 from hydro_backstepping.tools.report import read_bag, require_bag
 from hydro_backstepping.tools.twin import build_twin, node_parameters
@@ -131,7 +131,7 @@ def identified_parameters(parameters_text, model, found):
         value = getattr(identified, name)
         unit = MODEL_SPECS_BY_NAME[name].unit
         estimate = found.estimates.get(name)
-        note = (f'  # [{unit}] 95 %: [{estimate.low:.4g}, {estimate.high:.4g}]'
+        note = (_interval_note(f' [{unit}]', estimate)
                 if estimate is not None and name in MODEL_ESTIMATES else
                 f'  # [{unit}] as given' if unit else '  # as given')
         lines.append(f'    {name}: {_number(value)}{note}')
@@ -140,9 +140,10 @@ def identified_parameters(parameters_text, model, found):
         lines.append(f'    {name}: {json.dumps(value)}')
     plant = dict((document.get(PLANT_NODE) or {}).get('ros__parameters') or {})
     plant.pop('truth', None)
-    friction = found.friction()
+    friction = found.friction(configured_friction(plant))
     lag = found.estimates['current_time_constant']
-    plant['current_time_constant'] = float(lag.value)
+    if lag.identified:
+        plant['current_time_constant'] = float(lag.value)
     plant['friction'] = {'coulomb': float(friction.coulomb),
                          'breakaway': float(friction.breakaway),
                          'stribeck_velocity': float(friction.stribeck_velocity)}
@@ -151,14 +152,31 @@ def identified_parameters(parameters_text, model, found):
     intervals = {name: found.estimates[name] for name in ('coulomb', 'breakaway',
                                                           'stribeck_velocity')}
     lines += ['', '# The plant: its current lag and seal friction identified, 95 % intervals:',
-              f'# current_time_constant [{lag.low:.3g}, {lag.high:.3g}] s']
-    lines += [f'# friction.{name} [{estimate.low:.4g}, {estimate.high:.4g}] {estimate.unit}'
+              '#' + _interval_note(' current_time_constant [s]', lag)[3:]]
+    lines += ['#' + _interval_note(f' friction.{name} [{estimate.unit}]', estimate)[3:]
               for name, estimate in intervals.items()]
     lines.append(yaml.safe_dump({PLANT_NODE: {'ros__parameters': plant}}, sort_keys=False)
                  .rstrip())
     if others:
         lines += ['', yaml.safe_dump(others, sort_keys=False).rstrip()]
     return '\n'.join(lines) + '\n'
+
+
+def _interval_note(label, estimate):
+    """Return the comment of one estimate: its interval, or why it is not identified."""
+    interval = f'95 %: [{estimate.low:.4g}, {estimate.high:.4g}]'
+    if estimate.identified:
+        return f'  #{label} {interval}'
+    return f'  #{label} as given; not identified ({estimate.reason}; fit {estimate.value:.4g}, ' \
+           f'{interval})'
+
+
+def configured_friction(plant_section):
+    """Return the PistonFriction of a plant node's parameters (defaults where not given)."""
+    given = plant_section.get('friction') or {}
+    fields = PistonFriction.__dataclass_fields__
+    return PistonFriction(**{name: float(value) for name, value in given.items()
+                             if name in fields})
 
 
 def twin_comparison(identified_text, record):
@@ -210,14 +228,17 @@ def write_fit_report(folder, found, compared, source):
                            f'{name.replace("_", " ")}: trial against the identified twin', unit,
                            time, measured, twin))
         twin_rms[name] = float(np.sqrt(np.mean((measured - twin) ** 2)))
-    estimates = {name: {'value': e.value, 'low': e.low, 'high': e.high, 'unit': e.unit}
+    estimates = {name: {'value': e.value, 'low': e.low, 'high': e.high, 'unit': e.unit,
+                        'identified': e.identified, 'reason': e.reason}
                  for name, e in found.estimates.items()}
     (folder / 'identification.json').write_text(json.dumps(
         {'source': source, 'estimates': estimates, 'fit_residual_rms': found.residual_rms,
          'twin_residual_rms': twin_rms, 'plots': plots}, indent=2) + '\n')
     lines = [f'# Identification of {source}', '',
-             '| parameter | estimate | 95 % interval | unit |', '| --- | --- | --- | --- |']
-    lines += [f'| {name} | {e.value:.5g} | [{e.low:.5g}, {e.high:.5g}] | {e.unit} |'
+             '| parameter | estimate | 95 % interval | unit | identified |',
+             '| --- | --- | --- | --- | --- |']
+    lines += [f'| {name} | {e.value:.5g} | [{e.low:.5g}, {e.high:.5g}] | {e.unit} | '
+              f'{"yes" if e.identified else "no: " + e.reason + "; the configured value stays"} |'
               for name, e in found.estimates.items()]
     lines += ['', '| fit | residual RMS | unit |', '| --- | --- | --- |']
     lines += [f'| {name} | {value:.4g} | {FIT_UNITS[name]} |'
@@ -296,7 +317,9 @@ def main(args=None):
     width = max(len(name) for name in found.estimates)
     for name, estimate in found.estimates.items():
         print(f'{name:{width}}  {estimate.value:11.5g}  [{estimate.low:.5g}, '
-              f'{estimate.high:.5g}] {estimate.unit}')
+              f'{estimate.high:.5g}] {estimate.unit}'
+              + ('' if estimate.identified else
+                 f'  NOT IDENTIFIED, the configured value stays: {estimate.reason}'))
     print('twin against the trial: ' + ', '.join(
         f'{name} {value:.3g}' for name, value in twin_rms.items()) + ' (RMS, SI units)')
     print(f'identify: wrote {output} and {folder / "identification.md"}')
