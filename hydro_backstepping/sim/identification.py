@@ -105,6 +105,7 @@ class IdentificationOptions:
     reversal_margin: float = 0.015  # [s] ... and this long on either side
     empty_fraction: float = 0.02  # of PS - PT: a chamber below it is left out of the chamber fit
     largest_width: float = 0.1  # of the value: a wider 95 % interval is not identified
+    resolution: float = 0.005  # of the value: the narrowest 95 % half-width given
 
 
 @dataclass(frozen=True)
@@ -259,11 +260,13 @@ class _Fit:
         """The fitted values by name."""
         return self.parameters.named(self.vector)
 
-    def estimates(self, units, variants=(), largest_width=math.inf):
+    def estimates(self, units, variants=(), largest_width=math.inf, resolution=0.0):
         """Return {name: Estimate}, widened by how far the ``variants`` (value dicts) moved.
 
         The half-width on the fitted scale is 1.96 sqrt(s^2 + d^2): s the sandwich deviation,
-        d the largest shift of a variant fit (another filter, one half of the record).  An
+        d the largest shift of a variant fit (another filter, one half of the record), and
+        at least ``resolution`` of the value: below it the small biases of equation error
+        that no variant shows (filtered products of signals) decide the coverage.  An
         estimate whose interval reaches beyond ``largest_width`` of its value is not
         identified; its reason gives the share of the fit's residual its term explains.
         """
@@ -271,7 +274,9 @@ class _Fit:
                                                     self.parameters.names]) - self.vector)
                   for variant in variants]
         systematic = np.max(shifts, axis=0) if shifts else 0.0
-        half_width = Z_95 * np.sqrt(self.deviation ** 2 + systematic ** 2)
+        half_width = np.maximum(Z_95 * np.sqrt(self.deviation ** 2 + systematic ** 2),
+                                np.where(self.parameters.positive, math.log1p(resolution),
+                                         resolution * np.abs(self.vector)))
         values = self.parameters.from_vector(self.vector)
         lows = self.parameters.from_vector(self.vector - half_width)
         highs = self.parameters.from_vector(self.vector + half_width)
@@ -744,7 +749,7 @@ def _identify_spool(record, model, initial, options, start):
     spool = _spool_fit(record, initial, samples, lags, weights)
     spool_estimates = spool.estimates(
         SPOOL_UNITS, [_spool_fit(record, initial, half, lags, weights).values
-                      for half in _halves(samples)], options.largest_width)
+                      for half in _halves(samples)], options.largest_width, options.resolution)
     return spool, samples, spool_estimates
 
 
@@ -764,7 +769,7 @@ def _with_variants(rows, options, smooth, fit_function, units, extra_rows):
     variants += [fit_function(half, cutoff, smooth[0]).values for half in _halves(rows)]
     variants += [fit_function(rows, cutoff, signals).values for signals in smooth[1:]]
     variants.append(fit_function(extra_rows, cutoff, smooth[0]).values)
-    return main, main.estimates(units, variants, options.largest_width)
+    return main, main.estimates(units, variants, options.largest_width, options.resolution)
 
 
 def _fitted_signals(record, spool_fit, chamber_fit, load_fit):
