@@ -31,8 +31,11 @@ Intervals: the covariance is the sandwich (J^T J)^-1 J^T S J (J^T J)^-1 of the J
 the solution, with S the residuals' autocovariance over ``correlation_lags`` lags (Bartlett
 weights, Newey-West), since filtered residuals are correlated; the 95 % interval is
 +-1.96 standard deviations (each parameter fitted on a log scale where it must be positive,
-so its interval is asymmetric).  docs/identification.md says why equation error and how well
-it does.
+so its interval is asymmetric), widened by how far variant fits move the estimate and never
+narrower than ``resolution`` of the value.  An estimate whose interval reaches beyond
+``largest_width`` of its value, or that ends at the bound of its search range, is not
+identified: the record does not determine it, and the configured value stays.
+docs/identification.md says why equation error and how well it does.
 """
 
 from dataclasses import dataclass, field, replace
