@@ -15,9 +15,10 @@ stops or the force limit (light loads with strong friction, hydraulic modes too 
 law at 1 kHz) by the PID on its model defaults (:func:`excitation_trial`): identification
 needs a loop that holds the rig, not a good one.
 :func:`~hydro_backstepping.sim.identification.identify` then estimates the parameters from the
-measured signals, starting from the nominal model; per parameter the benchmark reports the
-relative error's median and worst over the rigs and how often the 95 %
-interval covers the truth.
+measured signals, starting from the nominal model; per parameter the benchmark reports on how
+many rigs it was identified (``identify`` says where the trial does not determine it and keeps
+the configured value) and, over those rigs, the relative error's median and worst and how
+often the 95 % interval covers the truth.
 
 Identified is as good as known? The tracking study (:func:`track_rig`) takes the rigs of
 :data:`TRACKING_RIGS` (the default rig, and cylinders, loads and supplies its defaults were not
