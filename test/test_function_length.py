@@ -9,8 +9,6 @@ from pathlib import Path
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1] / 'hydro_backstepping'
 LONGEST = 60
-# Functions still longer, by (path under the package, name): to be split, then removed here.
-KNOWN_LONGER = {('sim/identification.py', 'identify')}
 
 
 def long_functions(source, longest=LONGEST):
@@ -27,14 +25,9 @@ def test_no_function_is_longer_than_the_limit():
         where = path.relative_to(PACKAGE_ROOT).as_posix()
         for name, lines in long_functions(path.read_text()):
             found[(where, name)] = lines
-    too_long = {f'{where} {name}': lines for (where, name), lines in found.items()
-                if (where, name) not in KNOWN_LONGER}
-    assert too_long == {}, (
+    assert found == {}, (
         f'functions over {LONGEST} lines (split each into named functions that say what '
-        f'they do): {too_long}')
-    assert KNOWN_LONGER <= found.keys(), (
-        f'no longer over {LONGEST} lines: remove {KNOWN_LONGER - found.keys()} from '
-        f'KNOWN_LONGER')
+        f'they do): {found}')
 
 
 def test_a_long_function_is_found():
