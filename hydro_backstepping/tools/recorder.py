@@ -54,12 +54,11 @@ metadata.yaml on a Jazzy install; the chunk being filled is lost.
 """
 
 import argparse
-from collections import defaultdict
+from collections import defaultdict, deque
 import importlib
 from io import BytesIO
 import json
 from pathlib import Path
-import queue
 import sys
 import threading
 import time
@@ -107,7 +106,7 @@ RELEASE_WAIT = 1.0  # [s] at the end, for the plant to take the recorder's last 
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
 LOST_POLL = 1.0  # [s] how often the middleware's counts of lost messages are read
 SUBSCRIPTION_HISTORY = 20000  # samples per topic held until the executor takes them
-WRITER_POLL = 0.1  # [s] how long the writer thread waits for a message before checking stop
+WRITER_PERIOD = 0.02  # [s] the writer thread writes what was queued this often, all at once
 DRAIN_QUIET = 0.1  # [s] on stop, spin until no message arrived for this long ...
 DRAIN_LIMIT = 2.0  # [s] ... but no longer than this
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -146,6 +145,9 @@ class BagWriteError(RuntimeError):
 class BagWriter:
     """A rosbag2 MCAP bag written from a queue by its own thread; ``put`` never blocks.
 
+    The thread wakes every ``WRITER_PERIOD`` and writes what was queued since: waking it for
+    each message would hand the interpreter lock back and forth some thousand times a second.
+
     A write that fails (disk full, permissions, a file size limit) stops the writing at once:
     ``failed`` is set and ``error`` holds the OSError.  ``close`` then finalises the bag up to
     the last chunk written whole: the file is cut back to its end (which also gives back the
@@ -179,7 +181,7 @@ class BagWriter:
         self.path = Path(path)
         self._mcap_path = self._writer.storage.path
         self._lock = threading.Lock()
-        self._queue = queue.SimpleQueue()
+        self._queue = deque()  # appended by the executor's thread, emptied by the writer's
         self._stop = threading.Event()
         self.failed = threading.Event()
         self.error = None  # the OSError that stopped the writing
@@ -198,7 +200,7 @@ class BagWriter:
     def put(self, connection, timestamp, data):
         """Queue one serialized message with its receive time [ns since the epoch]."""
         if not self.failed.is_set():
-            self._queue.put((connection, timestamp, data))
+            self._queue.append((connection, timestamp, data))
 
     def counts(self):
         """Messages written so far per topic."""
@@ -218,25 +220,24 @@ class BagWriter:
                 storage.message_start_time, storage.message_end_time)
 
     def _write_queued(self):
-        storage = self._writer.storage
+        storage, pending = self._writer.storage, self._queue
         while True:
-            try:
-                item = self._queue.get(timeout=WRITER_POLL)
-            except queue.Empty:
-                if self._stop.is_set():
-                    return
-                continue
-            self.peak_backlog = max(self.peak_backlog, self._queue.qsize() + 1)
+            stopping = self._stop.wait(WRITER_PERIOD)
+            backlog = len(pending)
+            self.peak_backlog = max(self.peak_backlog, backlog)
             with self._lock:
                 chunks = len(storage.chunks)
                 try:
-                    self._writer.write(*item)
+                    for _ in range(backlog):
+                        self._writer.write(*pending.popleft())
                     if len(storage.chunks) > chunks:  # a chunk went to the file: flush it
                         self._complete = self._written_whole()
                 except OSError as error:
                     self.error = error
                     self.failed.set()
                     return
+            if stopping and not pending:
+                return
 
     def failure(self):
         """One line: what failed writing the bag, and what it holds."""
