@@ -364,12 +364,15 @@ class ControllerNode(ManagedNode):
             level, message, values, self.get_clock().now().to_msg()))
 
     def publish_command(self, force, stamp=None):
-        """Publish the solenoid force command [N] (non-finite: 0 N); stamped in lockstep."""
+        """Publish the solenoid force command [N] (non-finite: 0 N); stamped in lockstep.
+
+        The stamped command goes first: in lockstep the plant waits for it.
+        """
         force = self.loop.finite(force)
-        self._command_publisher.publish(cdr.float64_bytes(force))
         if stamp is not None:
             self._stamped_command = self._stamped.pack(stamp, force)
             self._stamped_publisher.publish(self._stamped_command)
+        self._command_publisher.publish(cdr.float64_bytes(force))
 
     def publish_final_zero(self):
         """Publish 0 N and wait (bounded) until the subscribers acknowledged it.
