@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -108,6 +109,14 @@ def test_a_float64_and_the_status_are_what_rclpy_reads_and_a_short_float64_is_ma
     status = deserialize_message(status_template().pack(None, *values), Float64MultiArray)
     assert decode(status) == dict(zip(STATUS_FIELDS, values, strict=True))
     assert (status.layout.dim[0].size, status.layout.dim[0].stride) == (len(values),) * 2
+
+
+@given(STAMPS)
+def test_a_clock_is_what_rclpy_writes_and_reads(stamp):
+    written = Clock()
+    written.clock.sec, written.clock.nanosec = stamp
+    assert cdr.clock_bytes(stamp_ns(stamp)) == bytes(serialize_message(written))
+    assert deserialize_message(cdr.clock_bytes(stamp_ns(stamp)), Clock) == written
 
 
 @pytest.mark.parametrize('decode_bytes, template', [

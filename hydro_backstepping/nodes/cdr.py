@@ -234,8 +234,14 @@ def float64_array_template(count, label):
 
 
 FLOAT64 = struct.Struct('<4sd')
+CLOCK = struct.Struct('<4siI')
 
 
 def float64_bytes(value):
     """Return a ``std_msgs/Float64`` holding ``value``."""
     return FLOAT64.pack(LITTLE_ENDIAN, value)
+
+
+def clock_bytes(stamp_ns):
+    """Return a ``rosgraph_msgs/Clock`` holding the time ``stamp_ns`` [ns]."""
+    return CLOCK.pack(LITTLE_ENDIAN, *divmod(stamp_ns, NANOSECONDS))

@@ -63,7 +63,6 @@ class LockstepClock:
         self._advance, self._publish_samples, self._receive = advance, publish_samples, receive
         self._clock_publisher = node.create_publisher(ClockMessage, topics.CLOCK.name,
                                                       CLOCK_QOS)
-        self._clock_message = ClockMessage()
         self.started = False
         self._waiting_since = None  # steady time a command publisher appeared [s]
         self._matched_since = None  # steady time since every sensor reader matched [s]
@@ -166,8 +165,7 @@ class LockstepClock:
         """Publish the samples of the current tick (measured once) and ``/clock``."""
         lock = self.lock
         self._publish_samples(lock.time_ns, resend)
-        self._clock_message.clock = Time(nanoseconds=lock.time_ns).to_msg()
-        self._clock_publisher.publish(self._clock_message)
+        self._clock_publisher.publish(cdr.clock_bytes(lock.time_ns))
         lock.published(time.monotonic())
 
     def _poll(self):
