@@ -330,8 +330,8 @@ class TrialMonitor(Node):
 
     The status comes every control period and the monitor wants only the newest, so it reads
     the status through a reader that keeps one, in a node of its own whose executor is spun
-    only when the status is asked for (in lockstep, for each): taking each status at 1 kHz in
-    wall mode cost the trial process a share of a core the loops need (docs/trials.md).
+    only when the status is asked for: taking each status at 1 kHz cost the trial process a
+    share of a core the loops need (docs/trials.md).
     """
 
     def __init__(self):
@@ -544,13 +544,9 @@ class Trial:
                     raise RuntimeError(
                         f'lockstep stalled: no control step for {LOCKSTEP_STALL_LIMIT:g} s at '
                         f't = {simulated:.3f} s; the plant says: {plant.log_tail(1)}')
-            if lockstep:
-                # Simulated time: woken by each status, the trial stops at the first one past
-                # the duration (not up to a polling interval later, which depends on the machine).
-                self.executor.spin_once(timeout_sec=0.0)
-                self.monitor.latest_status(wait=0.05)
-            else:
-                self.executor.spin_once(timeout_sec=0.05)
+            # Woken by diagnostics, not by each status: the plant ends a lockstep trial at its
+            # tick, and this process must not take a share of the loop's cores.
+            self.executor.spin_once(timeout_sec=0.05)
             if time.monotonic() >= next_report:
                 print(self.monitor.progress(time.monotonic() - started, lockstep), flush=True)
                 next_report += PROGRESS_PERIOD
