@@ -63,6 +63,30 @@ def test_a_joint_state_decodes_as_rclpy_and_rosbags_wrote_it(stamp, frame_id, na
         assert cdr.joint_state(bytes(data)) == expected
 
 
+def test_a_message_laid_out_as_one_before_decodes_from_its_own_bytes_only():
+    """Same length: what differs (stamp, values, joint, frame, byte order) is read anew."""
+    spool = cdr.joint_state_template(['spool'], 1, 1, 0, 'lvdt')
+    first, second = spool.pack(1, 0.5, 2.0), spool.pack(2, -0.5, 3.0)
+    valve = cdr.joint_state_template(['valve'], 1, 1, 0, 'lvdt').pack(3, 1.5, 4.0)
+    framed = cdr.joint_state_template(['spool'], 1, 1, 0, 'base').pack(4, 2.5, 5.0)
+    big_endian = TYPESTORE.serialize_cdr(
+        rosbags_joint_state((0, 5), 'lvdt', ['spool'], [3.5], [6.0], []), JOINT_STATE,
+        little_endian=False)
+    assert len({len(first), len(valve), len(framed), len(big_endian)}) == 1
+    assert cdr.joint_state(first) == cdr.JointStateSample(1, ('spool',), (0.5,), (2.0,), ())
+    assert cdr.joint_state(second) == cdr.JointStateSample(2, ('spool',), (-0.5,), (3.0,), ())
+    assert cdr.joint_state(valve) == cdr.JointStateSample(3, ('valve',), (1.5,), (4.0,), ())
+    assert cdr.joint_state(framed) == cdr.JointStateSample(4, ('spool',), (2.5,), (5.0,), ())
+    assert cdr.joint_state(bytes(big_endian)) == cdr.JointStateSample(
+        5, ('spool',), (3.5,), (6.0,), ())
+    assert cdr.joint_state(bytearray(first)) == cdr.joint_state(first)
+    for frame_id in ('a', 'piston_pressure_sensor'):
+        template = cdr.fluid_pressure_template(frame_id)
+        for stamp, pressure in ((5, 1.0e5), (6, 2.0e5)):
+            assert cdr.fluid_pressure(template.pack(stamp, pressure, 9.0)) == \
+                cdr.FluidPressureSample(stamp, pressure, 9.0)
+
+
 @settings(max_examples=200, deadline=None)
 @given(STAMPS, NAMES, st.lists(NAMES, max_size=3), st.integers(0, 3), st.integers(0, 3),
        st.integers(0, 3), st.data())

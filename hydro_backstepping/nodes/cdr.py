@@ -93,14 +93,90 @@ def header_stamp_ns(data):
     return sec * NANOSECONDS + nanosec
 
 
+class _Layout(NamedTuple):
+    """The bytes that every message of one layout shares, and where its doubles sit.
+
+    Two messages of a type with the same length and the same bytes everywhere but in the stamp
+    and the doubles decode alike, but for those: the strings, counts and offsets are the same.
+    """
+
+    constant: tuple  # (offset, bytes) of each run that is neither the stamp nor a double
+    stamp: struct.Struct  # the stamp's sec and nanosec, in the message's byte order
+    doubles: struct.Struct  # from the first double to the last, the runs between skipped
+    start: int  # offset of the first double
+    counts: tuple  # doubles of each sequence, in order
+    names: tuple  # a JointState's joint names
+
+    @classmethod
+    def of(cls, data, order, spans, names=()):
+        """Return the layout of ``data`` whose doubles are at ``spans``: (offset, count)."""
+        constant, codes, end = [(0, bytes(data[:HEADER]))], [order], HEADER + 8
+        for offset, count in spans:
+            if count:
+                if end < offset:
+                    constant.append((end, bytes(data[end:offset])))
+                codes.append(f'{offset - end}x{count}d' if codes[1:] else f'{count}d')
+                end = offset + 8 * count
+        if end < len(data):
+            constant.append((end, bytes(data[end:])))
+        start = next((offset for offset, count in spans if count), len(data))
+        return cls(tuple(constant), _STAMP[order], struct.Struct(''.join(codes)), start,
+                   tuple(count for _, count in spans), names)
+
+    def matches(self, data):
+        """Whether ``data`` (as long as the message this was made of) has this layout."""
+        for offset, run in self.constant:
+            if not data.startswith(run, offset):
+                return False
+        return True
+
+    def stamp_ns(self, data):
+        """Return the stamp [ns] of ``data``."""
+        sec, nanosec = self.stamp.unpack_from(data, HEADER)
+        return sec * NANOSECONDS + nanosec
+
+    def doubles_of(self, data):
+        """Return the doubles of ``data``, a tuple per sequence."""
+        values, sequences, start = self.doubles.unpack_from(data, self.start), [], 0
+        for count in self.counts:
+            sequences.append(values[start:start + count])
+            start += count
+        return sequences
+
+
+_LAYOUTS = {}  # (type, length) -> the _Layout of the latest message decoded of that length
+_LAYOUT_LIMIT = 64  # layouts kept at most: a stream of ever new lengths is decoded in full
+
+
+def _known_layout(kind, data):
+    """Return the layout of a message of ``kind`` decoded before that ``data`` has, or None."""
+    if not isinstance(data, bytes):
+        return None
+    layout = _LAYOUTS.get((kind, len(data)))
+    return layout if layout is not None and layout.matches(data) else None
+
+
+def _remember(kind, data, layout):
+    key = (kind, len(data))
+    if key in _LAYOUTS or len(_LAYOUTS) < _LAYOUT_LIMIT:
+        _LAYOUTS[key] = layout
+
+
 def joint_state(data):
     """Decode a serialized ``sensor_msgs/JointState``.
+
+    A message laid out as one decoded before (the same joints and frame, as every sample of
+    a topic is) reads its stamp and doubles only.
 
     Raises
     ------
     ValueError
         If ``data`` is not a JointState in plain CDR, saying what is wrong with it.
     """
+    layout = _known_layout(JointStateSample, data)
+    if layout is not None:
+        return JointStateSample(layout.stamp_ns(data), layout.names,
+                                *layout.doubles_of(data))
     order = _byte_order(data, 'JointState')
     uint32 = _UINT32[order]
     try:
@@ -110,23 +186,34 @@ def joint_state(data):
         for _ in range(count):
             name, offset = _string(data, offset, uint32)
             names.append(name)
-        position, offset = _doubles(data, offset, order, uint32)
-        velocity, offset = _doubles(data, offset, order, uint32)
-        effort, _ = _doubles(data, offset, order, uint32)
+        spans, sequences = [], []
+        for _ in range(3):  # position, velocity, effort
+            values, offset = _doubles(data, offset, order, uint32)
+            spans.append((offset - 8 * len(values), len(values)))
+            sequences.append(values)
     except (struct.error, UnicodeDecodeError) as error:
         raise ValueError(f'malformed JointState: {error}') from None
-    return JointStateSample(stamp_ns, tuple(names), position, velocity, effort)
+    _remember(JointStateSample, data, _Layout.of(data, order, spans, tuple(names)))
+    return JointStateSample(stamp_ns, tuple(names), *sequences)
 
 
 def fluid_pressure(data):
-    """Decode a serialized ``sensor_msgs/FluidPressure``; ValueError as :func:`joint_state`."""
+    """Decode a serialized ``sensor_msgs/FluidPressure``; ValueError as :func:`joint_state`.
+
+    As there, a message laid out as one decoded before reads its stamp and doubles only.
+    """
+    layout = _known_layout(FluidPressureSample, data)
+    if layout is not None:
+        return FluidPressureSample(layout.stamp_ns(data), *layout.doubles_of(data)[0])
     order = _byte_order(data, 'FluidPressure')
     try:
         stamp_ns, offset = _stamp_ns(data, order, _UINT32[order])
         offset += -(offset - HEADER) % 8
-        return FluidPressureSample(stamp_ns, *_DOUBLES[order].unpack_from(data, offset))
+        sample = FluidPressureSample(stamp_ns, *_DOUBLES[order].unpack_from(data, offset))
     except (struct.error, UnicodeDecodeError) as error:
         raise ValueError(f'malformed FluidPressure: {error}') from None
+    _remember(FluidPressureSample, data, _Layout.of(data, order, [(offset, 2)]))
+    return sample
 
 
 def float64(data):
