@@ -23,6 +23,7 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from hydro_backstepping.nodes.realtime import report_realtime
 from hydro_backstepping.nodes.ros_parameters import InvalidParameterError, startup_failure
@@ -88,7 +89,7 @@ def readers_matched(node, publisher, at_least=0):
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 EXIT_INTERRUPTED = 130  # 128 + SIGINT
-SPIN_TIMEOUT = 0.1  # [s] longest wait of one spin, between two checks of the stop flag
+SPIN_TIMEOUT = 0.1  # [s] one spin, between two checks of the stop flag
 
 
 @contextmanager
@@ -118,10 +119,16 @@ def ros_context(args=None, signals=STOP_SIGNALS):
 
 
 def spin_until(executor, stop, until=None):
-    """Spin ``executor`` until ``stop`` is set, ``until()`` holds or the context shuts down."""
+    """Spin ``executor`` until ``stop`` is set, ``until()`` holds or the context shuts down.
+
+    Each spin runs the executor's callbacks for SPIN_TIMEOUT (on a future that never
+    completes) before the checks, not one callback: the executor's own loop takes each event,
+    not a Python call per event.
+    """
+    never = Future()
     try:
         while rclpy.ok() and not stop.is_set() and (until is None or not until()):
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+            executor.spin_until_future_complete(never, timeout_sec=SPIN_TIMEOUT)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
 
