@@ -121,14 +121,13 @@ def ros_context(args=None, signals=STOP_SIGNALS):
 def spin_until(executor, stop, until=None):
     """Spin ``executor`` until ``stop`` is set, ``until()`` holds or the context shuts down.
 
-    Each spin runs the executor's callbacks for SPIN_TIMEOUT (on a future that never
-    completes) before the checks, not one callback: the executor's own loop takes each event,
-    not a Python call per event.
+    Each spin runs the executor's callbacks for SPIN_TIMEOUT before the checks, not one
+    callback: the executor's own loop takes each event, not a Python call per event.  Its
+    future never completes, and is new each time (a spin adds a callback to it).
     """
-    never = Future()
     try:
         while rclpy.ok() and not stop.is_set() and (until is None or not until()):
-            executor.spin_until_future_complete(never, timeout_sec=SPIN_TIMEOUT)
+            executor.spin_until_future_complete(Future(), timeout_sec=SPIN_TIMEOUT)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
 
