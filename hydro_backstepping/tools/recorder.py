@@ -54,11 +54,12 @@ metadata.yaml on a Jazzy install; the chunk being filled is lost.
 """
 
 import argparse
-from collections import defaultdict, deque
+from collections import defaultdict
 import importlib
 from io import BytesIO
 import json
 from pathlib import Path
+import queue
 import sys
 import threading
 import time
@@ -106,7 +107,8 @@ RELEASE_WAIT = 1.0  # [s] at the end, for the plant to take the recorder's last 
 RESUBSCRIBE_PERIOD = 0.1  # [s] how soon a topic with a best-effort publisher is resubscribed
 LOST_POLL = 1.0  # [s] how often the middleware's counts of lost messages are read
 SUBSCRIPTION_HISTORY = 20000  # samples per topic held until the executor takes them
-WRITER_PERIOD = 0.02  # [s] the writer thread writes what was queued this often, all at once
+WRITER_POLL = 0.1  # [s] how long the writer thread waits for a message before checking stop
+WRITER_BATCH_PERIOD = 0.02  # [s] simulated time: the writer thread writes what came this often
 DRAIN_QUIET = 0.1  # [s] on stop, spin until no message arrived for this long ...
 DRAIN_LIMIT = 2.0  # [s] ... but no longer than this
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -145,8 +147,10 @@ class BagWriteError(RuntimeError):
 class BagWriter:
     """A rosbag2 MCAP bag written from a queue by its own thread; ``put`` never blocks.
 
-    The thread wakes every ``WRITER_PERIOD`` and writes what was queued since: waking it for
-    each message would hand the interpreter lock back and forth some thousand times a second.
+    The thread wakes for each message, or with ``batch_period`` every so often and writes what
+    was queued since.  In a lockstep trial batches cost the recorder less (waking the thread
+    for each message hands the interpreter lock back and forth thousands of times a second);
+    on the wall clock they made the loop miss more periods (docs/design-notes.md).
 
     A write that fails (disk full, permissions, a file size limit) stops the writing at once:
     ``failed`` is set and ``error`` holds the OSError.  ``close`` then finalises the bag up to
@@ -161,6 +165,8 @@ class BagWriter:
         Bag directory to create (must not exist).
     custom_data : dict of str to str
         Written into metadata.yaml and the MCAP metadata record.
+    batch_period : float, optional
+        [s] between two wakes of the thread; None: it wakes for each message.
 
     Raises
     ------
@@ -168,7 +174,7 @@ class BagWriter:
         When ``path`` exists or cannot be created.
     """
 
-    def __init__(self, path, custom_data=None):
+    def __init__(self, path, custom_data=None, batch_period=None):
         try:
             self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
             for key, value in (custom_data or {}).items():
@@ -181,7 +187,8 @@ class BagWriter:
         self.path = Path(path)
         self._mcap_path = self._writer.storage.path
         self._lock = threading.Lock()
-        self._queue = deque()  # appended by the executor's thread, emptied by the writer's
+        self._queue = queue.SimpleQueue()
+        self._batch_period = batch_period
         self._stop = threading.Event()
         self.failed = threading.Event()
         self.error = None  # the OSError that stopped the writing
@@ -200,7 +207,7 @@ class BagWriter:
     def put(self, connection, timestamp, data):
         """Queue one serialized message with its receive time [ns since the epoch]."""
         if not self.failed.is_set():
-            self._queue.append((connection, timestamp, data))
+            self._queue.put((connection, timestamp, data))
 
     def counts(self):
         """Messages written so far per topic."""
@@ -219,25 +226,37 @@ class BagWriter:
                 self._writer.min_timestamp, self._writer.max_timestamp,
                 storage.message_start_time, storage.message_end_time)
 
+    def _next_items(self):
+        """Wait for what to write next: a list, empty when it is time to check ``_stop``."""
+        pending = self._queue
+        if self._batch_period is None:
+            try:
+                return [pending.get(timeout=WRITER_POLL)]
+            except queue.Empty:
+                return []
+        self._stop.wait(self._batch_period)
+        return [pending.get_nowait() for _ in range(pending.qsize())]
+
     def _write_queued(self):
-        storage, pending = self._writer.storage, self._queue
+        storage = self._writer.storage
         while True:
-            stopping = self._stop.wait(WRITER_PERIOD)
-            backlog = len(pending)
-            self.peak_backlog = max(self.peak_backlog, backlog)
+            items = self._next_items()
+            if not items:
+                if self._stop.is_set() and self._queue.empty():
+                    return
+                continue
+            self.peak_backlog = max(self.peak_backlog, self._queue.qsize() + len(items))
             with self._lock:
                 chunks = len(storage.chunks)
                 try:
-                    for _ in range(backlog):
-                        self._writer.write(*pending.popleft())
+                    for item in items:
+                        self._writer.write(*item)
                     if len(storage.chunks) > chunks:  # a chunk went to the file: flush it
                         self._complete = self._written_whole()
                 except OSError as error:
                     self.error = error
                     self.failed.set()
                     return
-            if stopping and not pending:
-                return
 
     def failure(self):
         """One line: what failed writing the bag, and what it holds."""
@@ -521,7 +540,8 @@ def main(args=None):
         except OSError as error:
             parser.exit(2, f'recorder: --params-file {options.params_file}: {error.strerror}\n')
     try:
-        bag = BagWriter(options.output, custom_data)
+        bag = BagWriter(options.output, custom_data,
+                        WRITER_BATCH_PERIOD if options.simulated_time else None)
     except BagWriteError as error:
         parser.exit(2, f'recorder: {error}\n')
     finalised = None
