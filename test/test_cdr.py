@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -62,6 +63,30 @@ def test_a_joint_state_decodes_as_rclpy_and_rosbags_wrote_it(stamp, frame_id, na
         assert cdr.joint_state(bytes(data)) == expected
 
 
+def test_a_message_laid_out_as_one_before_decodes_from_its_own_bytes_only():
+    """Same length: what differs (stamp, values, joint, frame, byte order) is read anew."""
+    spool = cdr.joint_state_template(['spool'], 1, 1, 0, 'lvdt')
+    first, second = spool.pack(1, 0.5, 2.0), spool.pack(2, -0.5, 3.0)
+    valve = cdr.joint_state_template(['valve'], 1, 1, 0, 'lvdt').pack(3, 1.5, 4.0)
+    framed = cdr.joint_state_template(['spool'], 1, 1, 0, 'base').pack(4, 2.5, 5.0)
+    big_endian = TYPESTORE.serialize_cdr(
+        rosbags_joint_state((0, 5), 'lvdt', ['spool'], [3.5], [6.0], []), JOINT_STATE,
+        little_endian=False)
+    assert len({len(first), len(valve), len(framed), len(big_endian)}) == 1
+    assert cdr.joint_state(first) == cdr.JointStateSample(1, ('spool',), (0.5,), (2.0,), ())
+    assert cdr.joint_state(second) == cdr.JointStateSample(2, ('spool',), (-0.5,), (3.0,), ())
+    assert cdr.joint_state(valve) == cdr.JointStateSample(3, ('valve',), (1.5,), (4.0,), ())
+    assert cdr.joint_state(framed) == cdr.JointStateSample(4, ('spool',), (2.5,), (5.0,), ())
+    assert cdr.joint_state(bytes(big_endian)) == cdr.JointStateSample(
+        5, ('spool',), (3.5,), (6.0,), ())
+    assert cdr.joint_state(bytearray(first)) == cdr.joint_state(first)
+    for frame_id in ('a', 'piston_pressure_sensor'):
+        template = cdr.fluid_pressure_template(frame_id)
+        for stamp, pressure in ((5, 1.0e5), (6, 2.0e5)):
+            assert cdr.fluid_pressure(template.pack(stamp, pressure, 9.0)) == \
+                cdr.FluidPressureSample(stamp, pressure, 9.0)
+
+
 @settings(max_examples=200, deadline=None)
 @given(STAMPS, NAMES, st.lists(NAMES, max_size=3), st.integers(0, 3), st.integers(0, 3),
        st.integers(0, 3), st.data())
@@ -108,6 +133,14 @@ def test_a_float64_and_the_status_are_what_rclpy_reads_and_a_short_float64_is_ma
     status = deserialize_message(status_template().pack(None, *values), Float64MultiArray)
     assert decode(status) == dict(zip(STATUS_FIELDS, values, strict=True))
     assert (status.layout.dim[0].size, status.layout.dim[0].stride) == (len(values),) * 2
+
+
+@given(STAMPS)
+def test_a_clock_is_what_rclpy_writes_and_reads(stamp):
+    written = Clock()
+    written.clock.sec, written.clock.nanosec = stamp
+    assert cdr.clock_bytes(stamp_ns(stamp)) == bytes(serialize_message(written))
+    assert deserialize_message(cdr.clock_bytes(stamp_ns(stamp)), Clock) == written
 
 
 @pytest.mark.parametrize('decode_bytes, template', [
