@@ -2,6 +2,8 @@
 
 from collections import Counter, defaultdict
 import signal
+import subprocess
+import sys
 import time
 
 from mcap.records import Channel, Message
@@ -285,3 +287,31 @@ def test_a_best_effort_publisher_is_recorded_after_resubscribing(node_process, r
     values = read_indices(bag)['/solenoid/current']
     assert len(values) > 150 and values == sorted(set(values))
     assert 'best effort only' in recorder.stderr_path.read_text()
+
+
+BATCHED_WRITE = """
+import resource, sys, time
+from hydro_backstepping.tools.recorder import BagWriter
+resource.setrlimit(resource.RLIMIT_FSIZE, (2_500_000, 2_500_000))  # EFBIG beyond (SIGXFSZ ignored)
+bag = BagWriter(sys.argv[1], batch_period=0.05)
+connection = bag.add_topic('/payload', 'std_msgs/msg/String')
+stamp = 0
+for wave in (1_500, 3_000):  # 1.5 MB: a chunk and half of the next, then past the limit
+    for _ in range(wave):
+        stamp += 1_000_000
+        bag.put(connection, stamp, bytes(1_000))
+    time.sleep(0.5)
+bag.close()
+print(bag.failure())
+"""
+
+
+def test_a_batch_that_writes_a_chunk_and_then_fails_leaves_a_bag_that_reads_as_counted(
+        tmp_path):
+    """A batch spans a chunk boundary; a later write fails: metadata counts what reads back."""
+    result = subprocess.run([sys.executable, '-c', BATCHED_WRITE, str(tmp_path / 'bag')],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert 'File too large' in result.stdout
+    with Reader(tmp_path / 'bag') as reader:
+        assert sum(1 for _ in reader.messages()) == reader.message_count > 1_000

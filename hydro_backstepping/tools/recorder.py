@@ -251,8 +251,11 @@ class BagWriter:
                 try:
                     for item in items:
                         self._writer.write(*item)
-                    if len(storage.chunks) > chunks:  # a chunk went to the file: flush it
-                        self._complete = self._written_whole()
+                        # A chunk went to the file: flush it, and take what the bag holds
+                        # then, before the next message of the batch opens another.
+                        if len(storage.chunks) > chunks:
+                            self._complete = self._written_whole()
+                            chunks = len(storage.chunks)
                 except OSError as error:
                     self.error = error
                     self.failed.set()
