@@ -74,10 +74,10 @@ class Law:
         return gains.paper_form() if self.paper_form else gains
 
     def sampling_problems(self, model, period):
-        """Return a line naming the modes this law inverts that ``period`` [s] does not resolve.
+        """Return [one line naming the modes this law inverts that ``period`` [s] misses].
 
-        A mode resolves when omega T <= ``MODE_TURN_LIMIT``; the PID inverts none (its
-        feedforward runs along the reference), so it has no such line.  None if all resolve.
+        A mode resolves when omega T <= ``MODE_TURN_LIMIT``; [] where every mode does, and
+        for the PID, which inverts none (its feedforward runs along the reference).
         """
         if self.positions_only:
             return []
