@@ -14,7 +14,6 @@ from hydro_backstepping.core.laws import (
     LAWS,
     MODE_TURN_LIMIT,
     REGISTRY,
-    Law,
     law_named,
 )
 from hydro_backstepping.core.model_parameters import ModelParameters
@@ -23,6 +22,7 @@ from hydro_backstepping.nodes.status import decode
 from hydro_backstepping.sim.simulation import Scenario
 from hydro_backstepping.tools.installed_files import config_file
 
+from support.half_law import HALF
 from support.listener import Listener
 from support.nodes import controller_parameter_file
 from support.paths import TEST_DIR, python_path
@@ -63,15 +63,8 @@ def test_a_law_that_inverts_the_modes_names_those_its_rate_does_not_resolve():
            'rad a period)' in slow and 'raise control_rate to 833 Hz' in slow
 
 
-def _half_backstepping(inputs, estimates, state, reference, time):
-    """Evaluate a law for the test: the weighted backstepping law's force, halved."""
-    errors = inputs.compiled(state, reference)
-    return errors._replace(force=0.5 * errors.force), None
-
-
 def test_a_registered_law_runs_in_the_controller_and_offline(monkeypatch):
-    monkeypatch.setitem(REGISTRY, 'half_backstepping',
-                        Law('half_backstepping', _half_backstepping))
+    monkeypatch.setitem(REGISTRY, 'half_backstepping', HALF)
     full, _, _ = Scenario(law='backstepping').build()
     half, _, _ = Scenario(law='half_backstepping').build()
     assert half.law == 'half_backstepping'
@@ -86,38 +79,22 @@ def test_a_registered_law_runs_in_the_controller_and_offline(monkeypatch):
     assert np.all(np.isfinite(error)) and math.isfinite(float(np.max(np.abs(error))))
 
 
-HALF_LAW = """
-from hydro_backstepping.core.laws import Law
-
-
-def _half(inputs, estimates, state, reference, time):
-    errors = inputs.compiled(state, reference)
-    return errors._replace(force=0.5 * errors.force), None
-
-
-HALF = Law('half_backstepping', _half)
-NOT_A_LAW = 'half_backstepping'
-TAKEN = Law('pid', _half)
-"""
-
-
 def _law_package(folder, record='HALF'):
-    """Write a package of one law that declares it under the laws' entry-point group."""
-    (folder / 'half_law.py').write_text(HALF_LAW)
+    """Write the metadata of a package whose entry point names ``support.half_law.<record>``."""
     metadata = folder / 'half_law-1.0.dist-info'
     metadata.mkdir()
     (metadata / 'METADATA').write_text('Metadata-Version: 2.1\nName: half-law\nVersion: 1.0\n')
     (metadata / 'entry_points.txt').write_text(
-        f'[{LAW_ENTRY_POINTS}]\nhalf_backstepping = half_law:{record}\n')
+        f'[{LAW_ENTRY_POINTS}]\nhalf_backstepping = support.half_law:{record}\n')
     return {'PYTHONPATH': python_path(folder, TEST_DIR)}
 
 
 @pytest.mark.parametrize(('record', 'expected'), [
     ('HALF', "'pid', 'backstepping_integral', 'backstepping_adaptive', 'backstepping_observer', "
              "'backstepping_predictive', 'half_backstepping')"),
-    ('NOT_A_LAW', "ValueError: entry point 'half_backstepping' = 'half_law:NOT_A_LAW' of group "
-                  "'hydro_backstepping.laws' is a str, not a hydro_backstepping.core.laws.Law "
-                  'record'),
+    ('NOT_A_LAW', "ValueError: entry point 'half_backstepping' = 'support.half_law:NOT_A_LAW' "
+                  "of group 'hydro_backstepping.laws' is a str, not a "
+                  'hydro_backstepping.core.laws.Law record'),
     ('TAKEN', "registers the law 'pid', whose name is taken: give the record another name"),
 ])
 def test_another_package_adds_a_law_through_its_entry_point(tmp_path, record, expected):

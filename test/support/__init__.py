@@ -7,6 +7,7 @@
 - ``listener``: what the controller publishes, with receive times;
 - ``fault_support``: a tape of topics with receive times, reaction times, diagnostics;
 - ``law_checks``: random valid states, complex-step rates, tolerances;
+- ``half_law``: a law of a few lines, registered in process or through an entry point;
 - ``sensor_feed`` and ``float64_talker``: nodes that tests run as ``python -m support.<name>``.
 
 Tests import from here and from the package only, never from another test module.
