@@ -12,8 +12,8 @@ force PS AP and a Stribeck peak 1.2-2 times it below 5-20 mm/s (:class:`PistonFr
 The trial: 20 s of the ``excitation`` reference fitted to the nominal model, tracked at 1 kHz
 by the weighted backstepping law on its model defaults, or where that loop sits at the spool
 stops or the force limit (light loads with strong friction, hydraulic modes too fast for the
-law at 1 kHz) by the PID on its model defaults (:func:`excitation_trial`): identification
-needs a loop that holds the rig, not a good one.
+law at 1 kHz) by the PID on its model's feedback gains alone (:func:`excitation_trial`):
+identification needs a loop that holds the rig, not a good one.
 :func:`~hydro_backstepping.sim.identification.identify` then estimates the parameters from the
 measured signals, starting from the nominal model; per parameter the benchmark reports on how
 many rigs it was identified (``identify`` says where the trial does not determine it and keeps
@@ -23,7 +23,7 @@ often the 95 % interval covers the truth.
 Identified is as good as known? The tracking study (:func:`track_rig`) takes the rigs of
 :data:`TRACKING_RIGS` (the default rig, and cylinders, loads and supplies its defaults were not
 tuned for), each with a true plant drawn as above, runs its excitation trial and identifies
-it; then the default law (:data:`TRACKING_LAW`) tracks a sine about mid stroke
+it; then the paper's weighted law (:data:`TRACKING_LAW`) tracks a sine about mid stroke
 (:func:`tracking_reference`) on the TRUE plant, on the gains the law derives from each of
 three models: the true one, the identified one, and the nominal one the user started from.
 The score is the identified model's RMS error over the true model's (target
@@ -141,7 +141,7 @@ def excitation_trial(model, truth, friction, sensors, duration=DURATION):
     trials = []
     for law in TRIAL_LAWS:
         scenario = Scenario(model=model, law=law, reference=Excitation().fitted_to(model),
-                            pid_gains=PidGains.for_model(model, PERIOD),
+                            pid_gains=PidGains.for_model(model, PERIOD, model_feedforward=False),
                             plant=PlantOptions(integration_step=plant_step(model)),
                             truth=truth, friction=friction, sensors=sensors,
                             control_period=PERIOD)
@@ -227,7 +227,7 @@ TRACKING_RIGS = {
     'default cylinder, 200 kg load': {'load_mass': 200.0},
 }
 QUICK_TRACKING_RIGS = ('default rig (20 kg)',)
-TRACKING_LAW = 'backstepping'  # the default law, on the gains its model gives
+TRACKING_LAW = 'backstepping'  # the paper's law, on the gains its model gives
 TRACKING_DURATION = 10.0  # [s] of the sine; the error counts after SETTLE
 QUICK_TRACKING_DURATION = 3.0
 SETTLE = 1.0  # [s]

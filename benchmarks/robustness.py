@@ -146,9 +146,9 @@ def law_parameters(law):
     feedforward ``pid.model_feedforward: true``.
     """
     document = yaml.safe_load(trial_parameters(config_file(), law=controller_law(law)))
-    if law == 'pid_feedforward':
+    if controller_law(law) == 'pid':
         controller = document[CONTROLLER_NODE]['ros__parameters']
-        controller.setdefault('pid', {})['model_feedforward'] = True
+        controller.setdefault('pid', {})['model_feedforward'] = law == 'pid_feedforward'
     return yaml.safe_dump(document, sort_keys=False)
 
 

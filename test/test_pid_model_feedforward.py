@@ -6,7 +6,13 @@ import pytest
 
 from hydro_backstepping.core.model import ModelState
 from hydro_backstepping.core.model_parameters import ModelParameters
-from hydro_backstepping.core.pid import PidGains, PositionPid, feedforward_gains
+from hydro_backstepping.core.pid import (
+    ASYMMETRY_LIMIT,
+    PidGains,
+    PositionPid,
+    feedforward_gains,
+    nominal_velocity_gains,
+)
 
 # A bigger cylinder with a thinner rod, stiffer spool spring and another load.
 OTHER = ModelParameters(piston_area=3.0e-3, rod_side_area=2.0e-3, spool_stiffness=3.0e4,
@@ -36,3 +42,24 @@ def test_model_feedforward_ignores_the_typed_fields_and_follows_the_cylinder():
         feedforward_gains(OTHER)['velocity_feedforward_asymmetry'], rel=1e-12)
     without = PositionPid(OTHER, PidGains(), 1e-3).applied_gains
     assert without.velocity_feedforward == 0.0
+
+
+@pytest.mark.parametrize('load_force', [9000.0, -7500.0, 7000.0])
+def test_a_load_the_cylinder_barely_moves_one_way_holds_the_asymmetry_at_its_limit(load_force):
+    """Beyond |a| = 0.5 (or with no pressure drop left one way) the other way's gain stays."""
+    model = ModelParameters(load_force=load_force)
+    extending, retracting = nominal_velocity_gains(model)
+    gains = feedforward_gains(model)
+    mean, asymmetry = gains['velocity_feedforward'], gains['velocity_feedforward_asymmetry']
+    assert abs(asymmetry) == ASYMMETRY_LIMIT
+    assert (asymmetry > 0) == (retracting > extending)
+    assert mean * (1.0 - ASYMMETRY_LIMIT) == pytest.approx(min(extending, retracting), rel=1e-12)
+    PositionPid(model, PidGains(model_feedforward=True), 1e-3)  # builds
+
+
+def test_the_model_defaults_of_the_pid_take_its_feedforward_from_the_model():
+    model = ModelParameters()
+    assert PidGains.for_model(model, 1e-3).model_feedforward
+    assert not PidGains.for_model(model, 1e-3, model_feedforward=False).model_feedforward
+    mean = 0.5 * sum(nominal_velocity_gains(model))
+    assert feedforward_gains(model)['velocity_feedforward'] == pytest.approx(mean, rel=1e-12)

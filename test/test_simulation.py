@@ -34,8 +34,9 @@ def _errors(scenario):
 def runs():
     model = ModelParameters()
     laws = {
-        'backstepping': Scenario(),
-        'pid': Scenario(law='pid'),
+        'backstepping': Scenario(law='backstepping'),
+        'pid': Scenario(law='pid', pid_gains=PidGains.for_model(model, 1.0e-3,
+                                                                 model_feedforward=False)),
         'pid_feedforward': Scenario(law='pid', pid_gains=replace(PidGains(),
                                                                  **feedforward_gains(model))),
     }

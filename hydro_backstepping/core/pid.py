@@ -26,7 +26,8 @@ asymmetry a: Kv (1 - a) x_d' when x_d' > 0, Kv (1 + a) x_d' otherwise (continuou
 x_d' = 0).  Ka x_d'' makes up for the lag of the spool (bs / ks), the current loop and the
 hold.  :func:`feedforward_gains` derives all three from a model.
 
-The feedback gains are :meth:`PidGains.for_model`'s; how the default rig's were tuned, and
+The feedback gains are :meth:`PidGains.for_model`'s, which takes the feedforward from the
+model too; how the default rig's were tuned, and
 what the tuning found, is in docs/design-notes.md.  ``PidGains()`` is the PID without
 feedforward; ``PidGains(model_feedforward=True)`` the PID with it, derived from the model it
 runs with (any cylinder: Kv, a and Ka then follow from :func:`feedforward_gains`, and the three
@@ -52,6 +53,7 @@ BANDWIDTH_FRACTIONS = (0.18, 0.2372, 0.15)
 PROPORTIONAL_PHASE = 0.38
 DERIVATIVE_LOOP_GAIN = 0.0345
 DERIVATIVE_CORNER = 10.0
+ASYMMETRY_LIMIT = 0.5  # |a| of the velocity feedforward
 
 
 @dataclass(frozen=True)
@@ -76,7 +78,7 @@ class PidGains:
         0.0, 'N*s/m', 0.0, 1.0e6,
         'Kv: force per m/s of reference velocity x_d-dot (mean of both directions); 0: off.')
     velocity_feedforward_asymmetry: float = spec(
-        0.0342, '', -0.5, 0.5,
+        0.0342, '', -ASYMMETRY_LIMIT, ASYMMETRY_LIMIT,
         'a: Kv (1 - a) when extending, Kv (1 + a) when retracting; 0.0342 for the default '
         'single-rod cylinder.')
     acceleration_feedforward: float = spec(
@@ -90,7 +92,7 @@ class PidGains:
         check_ranges(self)
 
     @classmethod
-    def for_model(cls, model, period, model_feedforward=False):
+    def for_model(cls, model, period, model_feedforward=True):
         """Return the default PID of ``model`` controlled every ``period`` [s].
 
         The solenoid force u holds the spool at u / ks, which the valve turns into piston
@@ -104,7 +106,8 @@ class PidGains:
         The derivative adds a flat loop gain Kq Kd up to 1 / Tf; passed on through the lightly
         damped hydraulic mode it loses loops, so Kd = 0.0345 / Kq damps the slow motion (the
         stick-slip of friction) and Tf = max(T, 10 / omega_h) rolls it off a decade below that
-        mode.  u_max = F_max.
+        mode.  u_max = F_max.  The feedforward is the model's (``model_feedforward``) unless
+        told not.
         """
         frequencies = RigFrequencies.of(model, period)
         rate = min(fraction * frequency for fraction, frequency in zip(
@@ -129,7 +132,8 @@ def nominal_velocity_gains(model):
     Returns
     -------
     tuple of 2 float
-        (extending, retracting) gains ks AP / (kP sqrt(dp)) [N*s/m].
+        (extending, retracting) gains ks AP / (kP sqrt(dp)) [N*s/m]; infinite for a
+        direction the load leaves no pressure drop to move in.
 
     """
     ratio = (model.rod_flow_gain * model.piston_area
@@ -143,7 +147,8 @@ def nominal_velocity_gains(model):
     rod_pressure = (area * (tank + ratio * supply) - load) / (ratio * area + annulus)
     retracting_drop = ratio * (supply - rod_pressure)
     scale = model.spool_stiffness * area / model.piston_flow_gain
-    return scale / math.sqrt(extending_drop), scale / math.sqrt(retracting_drop)
+    return tuple(scale / math.sqrt(drop) if drop > 0.0 else math.inf
+                 for drop in (extending_drop, retracting_drop))
 
 
 def feedforward_gains(model):
@@ -151,6 +156,8 @@ def feedforward_gains(model):
 
     Kv and a reproduce :func:`nominal_velocity_gains` in both directions; Ka = Kv bs / ks
     makes up for the spool's viscous lag.  Use as ``replace(gains, **feedforward_gains(m))``.
+    A load that the cylinder barely moves one way (or not at all) would need |a| beyond
+    ``ASYMMETRY_LIMIT``: a is held at the limit and Kv reproduces the other direction.
 
     Returns
     -------
@@ -160,9 +167,12 @@ def feedforward_gains(model):
 
     """
     extending, retracting = nominal_velocity_gains(model)
-    mean = 0.5 * (extending + retracting)
+    low, high = sorted((extending, retracting))
+    ratio = low / high
+    asymmetry = min((1.0 - ratio) / (1.0 + ratio), ASYMMETRY_LIMIT)  # (high - low) / 2 mean
+    mean = low / (1.0 - asymmetry)  # Kv (1 - |a|) = the smaller gain
     return {'velocity_feedforward': mean,
-            'velocity_feedforward_asymmetry': (retracting - extending) / (2.0 * mean),
+            'velocity_feedforward_asymmetry': math.copysign(asymmetry, retracting - extending),
             'acceleration_feedforward': mean * model.spool_damping / model.spool_stiffness}
 
 
