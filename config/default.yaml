@@ -101,18 +101,20 @@ hydraulic_plant:
 # (`ros2 param describe` gives every unit and range).
 backstepping_controller:
   ros__parameters:
-    law: backstepping  # runtime; backstepping | backstepping_paper | pid | backstepping_integral
-    # | backstepping_adaptive | backstepping_observer | backstepping_predictive (gains:
-    # extension.*, ExtensionGains; the predictive law wants estimator.spool_drift_density 0.03
-    # and estimator.pressure_correction 0.15, docs/paper.md, which trial --law sets)
+    # law: the model and control_rate give it (docs/laws.md): backstepping, the paper's, where
+    # control_rate resolves the hydraulic and spool modes (it does here), else pid. Runtime;
+    # backstepping | backstepping_paper | pid | backstepping_integral | backstepping_adaptive
+    # | backstepping_observer | backstepping_predictive (the best within its rates). The
+    # estimator.* options default to the configured law's own.
     stale_periods: 20  # a sensor sample older than this many periods is late: the law pauses
     coast_limit: 0.1  # [s] late samples keep the last command this long, then 0 N
     restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on
     predict_delay: true  # wall mode: the law runs on the state predicted over the sample's age
     # backstepping.*, pid.* and extension.* default to values derived from the model above and
-    # control_rate (BacksteppingTuning, PidGains and ExtensionGains.for_model, docs/laws.md): a
-    # correctly configured cylinder needs none of them here. `ros2 param get` shows the values
-    # in use; set one here to override it, e.g.
+    # control_rate (BacksteppingTuning, PidGains and ExtensionGains.for_model, docs/laws.md;
+    # the PID's feedforward too, pid.model_feedforward: true): a correctly configured cylinder
+    # needs none of them here. `ros2 param get` shows the values in use; set one here to
+    # override it, e.g.
     # backstepping:
     #   alpha: 150.0  # [1/s] runtime; (29) r = e-dot + alpha e
     reference:

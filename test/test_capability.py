@@ -111,13 +111,16 @@ def test_frequencies_of_the_default_rig():
 
 
 def test_the_offline_scenario_warns_in_one_line_a_problem():
-    """The default sine is beyond a 63/36 mm cylinder, whose hydraulic mode 1 kHz misses."""
+    """The default sine is beyond a 63/36 mm cylinder, whose hydraulic mode 1 kHz misses.
+
+    Left to the model, the law there is the PID, which 1 kHz does not miss: one warning.
+    """
     with pytest.warns(RigWarning) as caught:
-        Scenario(model=bore(0.063, 0.036)).run(0.01)
+        Scenario(model=bore(0.063, 0.036), law='backstepping').run(0.01)
     reference, sampling = (str(warning.message) for warning in caught)
     assert 'lower reference.amplitude' in reference
     assert sampling.startswith('law backstepping at 1000 Hz inverts the hydraulic mode (')
     assert 'raise control_rate to ' in sampling and '\n' not in reference + sampling
     with pytest.warns(RigWarning) as caught:
-        Scenario(model=bore(0.063, 0.036), law='pid').run(0.01)
-    assert len(caught) == 1
+        Scenario(model=bore(0.063, 0.036)).run(0.01)
+    assert [str(warning.message) for warning in caught] == [reference]

@@ -329,8 +329,16 @@ def test_bad_sensor_input_holds_zero_force_and_resumes(running, ros_node, sensor
 
 @pytest.mark.timeout(60)
 def test_a_control_rate_the_law_is_not_declared_for_is_warned_of_in_one_line(start_controller):
-    """At 250 Hz the law inverts modes of 832 and 632 rad/s: the node says so, and the fix."""
-    process = start_controller(control_rate=250.0)
+    """At 250 Hz the law inverts modes of 832 and 632 rad/s: the node says so, and the fix.
+
+    Left to the model, the law at that rate is the PID, which inverts no mode: no warning.
+    """
+    chosen = start_controller(control_rate=250.0)
+    wait_for('the start line', lambda: 'pid law at 250 Hz' in chosen.output(), 30.0)
+    assert 'law pid: the default at 250 Hz on this rig, where backstepping needs control_rate ' \
+           '>= 833 Hz' in chosen.output() and 'inverts' not in chosen.output()
+    assert chosen.terminate().returncode == 0, chosen.output()
+    process = start_controller(control_rate=250.0, law='backstepping')
     wait_for('the warning', lambda: 'law backstepping at 250 Hz inverts' in process.output(),
              30.0)
     line = next(line for line in process.output().splitlines()

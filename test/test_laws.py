@@ -10,10 +10,13 @@ import pytest
 
 from hydro_backstepping.core.capability import RigFrequencies
 from hydro_backstepping.core.laws import (
+    DEFAULT_LAW,
     LAW_ENTRY_POINTS,
     LAWS,
     MODE_TURN_LIMIT,
     REGISTRY,
+    UNRESOLVED_MODES_LAW,
+    default_law,
     law_named,
 )
 from hydro_backstepping.core.model_parameters import ModelParameters
@@ -61,6 +64,24 @@ def test_a_law_that_inverts_the_modes_names_those_its_rate_does_not_resolve():
     slow, = law_named('backstepping_predictive').sampling_problems(model, 1.0 / 250.0)
     assert 'hydraulic mode (832 rad/s, 3.3 rad a period) and the spool mode (632 rad/s, 2.5 ' \
            'rad a period)' in slow and 'raise control_rate to 833 Hz' in slow
+
+
+def test_the_default_law_is_the_papers_where_the_rate_resolves_its_modes_else_the_pid():
+    """A rig's own frequencies decide, not the default rig's; a law given is the law run."""
+    model = ModelParameters()
+    hydraulic = RigFrequencies.of(model, 1.0).hydraulic
+    assert (DEFAULT_LAW, UNRESOLVED_MODES_LAW) == ('backstepping', 'pid')
+    assert not REGISTRY[UNRESOLVED_MODES_LAW].sampling_problems(model, 1.0)
+    assert default_law(model, 1.0e-3) == DEFAULT_LAW
+    assert default_law(model, MODE_TURN_LIMIT / hydraulic) == DEFAULT_LAW
+    assert default_law(model, 1.01 * MODE_TURN_LIMIT / hydraulic) == UNRESOLVED_MODES_LAW
+    light = ModelParameters(load_mass=0.25 * model.load_mass)  # omega_h doubles: 1664 rad/s
+    assert default_law(light, 1.0e-3) == UNRESOLVED_MODES_LAW
+    assert default_law(light, 0.5e-3) == DEFAULT_LAW
+    assert Scenario().law_name == DEFAULT_LAW
+    assert Scenario(control_period=1.0 / 250.0).law_name == UNRESOLVED_MODES_LAW
+    assert Scenario(controller_model=light).law_name == UNRESOLVED_MODES_LAW
+    assert Scenario(law='backstepping', control_period=1.0 / 250.0).law_name == 'backstepping'
 
 
 def test_a_registered_law_runs_in_the_controller_and_offline(monkeypatch):

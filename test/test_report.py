@@ -313,6 +313,7 @@ def test_without_stored_or_given_parameters_the_default_configuration_is_used(tm
     bag = write_trial_bag(tmp_path / 'bag', columns)
     results = write_report(bag, tmp_path / 'out', plots=False)
     assert results['params_source'].endswith('(default configuration)')
+    assert results['law'] == 'backstepping'  # the default rig's, at 1 kHz
     model = default_model()
     assert results['convergence']['theorem_rate'] == tracking_error_rate(
         model, BacksteppingGains.from_rates(model))
@@ -400,6 +401,8 @@ def test_a_reference_beyond_the_rig_is_flagged_from_the_parameters():
     assert len(problems) == 1 and 'of what the valve can give' in problems[0]
     controller['reference']['frequency'] = 1.0
     document['/**']['ros__parameters']['control_rate'] = 250.0
+    assert trial_settings(yaml.safe_dump(document), 'test').rig_problems() == []  # the PID's
+    controller['law'] = 'backstepping'
     problems = trial_settings(yaml.safe_dump(document), 'test').rig_problems()
     assert len(problems) == 1 and problems[0].startswith('law backstepping at 250 Hz inverts')
 

@@ -9,6 +9,7 @@ clock fares is the real-time benchmark's question (``python -m benchmarks realti
 """
 
 from collections import Counter
+from dataclasses import replace
 import json
 import math
 import os
@@ -25,7 +26,10 @@ from rosbags.rosbag2 import Reader
 from std_msgs.msg import Float64MultiArray
 import yaml
 
+from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.laws import REGISTRY
+from hydro_backstepping.core.model_parameters import ModelParameters
+from hydro_backstepping.nodes.controller_parameters import controller_groups
 from hydro_backstepping.nodes.qos import QOS
 from hydro_backstepping.nodes.status import decode, status_template
 from hydro_backstepping.nodes.topics import (
@@ -44,6 +48,7 @@ from hydro_backstepping.tools.trial import (
     recorder_matched,
     trial_parameters,
 )
+from hydro_backstepping.tools.twin import node_parameters
 
 from support.layouts import check_foxglove, check_plotjuggler, first_messages
 from support.nodes import SENSORS, message_type
@@ -301,23 +306,23 @@ def test_law_override_lands_in_the_controller_section(tmp_path):
     assert document['hydraulic_plant'] == original['hydraulic_plant']
 
 
-def test_a_law_override_brings_the_estimator_the_law_is_meant_for(tmp_path):
-    """Unless the file sets the estimator: then its values stand, nested or dotted."""
+def test_a_law_override_leaves_the_estimator_to_the_law_unless_the_file_sets_it(tmp_path):
+    """A --law trial's controller gets the law's own estimator, or the file's where it sets one."""
     source = SOURCE_ROOT / 'config' / 'default.yaml'
-    wanted = REGISTRY['backstepping_predictive'].estimator_options
-    controller = yaml.safe_load(trial_parameters(source, 'backstepping_predictive'))[
-        CONTROLLER_NODE]['ros__parameters']
-    assert controller['estimator'] == wanted
     own = tmp_path / 'own.yaml'
-    own.write_text(f'{CONTROLLER_NODE}:\n  ros__parameters:\n'
-                   '    estimator.spool_drift_density: 0.5\n'
-                   '    estimator:\n      pressure_correction: 0.9\n')
-    controller = yaml.safe_load(trial_parameters(own, 'backstepping_predictive'))[
-        CONTROLLER_NODE]['ros__parameters']
-    assert controller['estimator.spool_drift_density'] == 0.5
-    assert controller['estimator'] == {'pressure_correction': 0.9}
-    assert 'estimator' not in yaml.safe_load(trial_parameters(source, 'pid'))[
-        CONTROLLER_NODE]['ros__parameters']
+    own.write_text(source.read_text() + '    estimator.spool_drift_density: 0.5\n')
+
+    def estimator(params_file, law):
+        values = node_parameters(yaml.safe_load(trial_parameters(params_file, law)),
+                                 CONTROLLER_NODE)
+        assert values['law'] == law
+        group = controller_groups(ModelParameters(), 1.0e-3, values['law']).estimator
+        return group.checked(group.values(values))
+
+    for law in ('backstepping', 'backstepping_predictive'):
+        wanted = EstimatorOptions(**REGISTRY[law].estimator_options)
+        assert estimator(source, law) == wanted
+        assert estimator(own, law) == replace(wanted, spool_drift_density=0.5)
 
 
 def test_arguments_are_checked(tmp_path, capsys):

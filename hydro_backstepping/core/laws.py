@@ -15,6 +15,8 @@ Every law but the PID inverts the hydraulic and the spool mode along the measure
 sampled law follows a mode of natural frequency omega only while it turns through at most
 ``MODE_TURN_LIMIT`` radians in a control period, omega T <= 1: the control rates a law is
 declared for (:meth:`Law.sampling_problems`; docs/envelope.md shows the loops lost beyond).
+Unless the parameters name a law, a rig runs the one its model and control rate give
+(:func:`default_law`): the paper's law within its rates, the PID beyond them.
 
 An evaluation takes a :class:`LawInputs`, the estimates of the extended laws' memory and the
 state, reference and reference time the law runs at, and returns (BacksteppingOutput,
@@ -41,6 +43,9 @@ from hydro_backstepping.core.extended_laws import (
 from hydro_backstepping.core.model import guarded_pressure_span
 
 MODE_TURN_LIMIT = 1.0  # [rad] a mode the law inverts may turn through in one control period
+DEFAULT_LAW = 'backstepping'  # where the control rate resolves the modes it inverts
+UNRESOLVED_MODES_LAW = 'pid'  # beyond that: it inverts no mode
+RECOMMENDED_LAW = 'backstepping_predictive'  # the best within its rates (docs/laws.md)
 LAW_ENTRY_POINTS = 'hydro_backstepping.laws'  # entry-point group of other packages' Law records
 
 
@@ -73,6 +78,17 @@ class Law:
         """Return the gains this law evaluates with: ``gains``, every weight one if paper form."""
         return gains.paper_form() if self.paper_form else gains
 
+    def lowest_control_rate(self, model):
+        """Return the lowest control rate [Hz] this law is declared for on ``model``.
+
+        omega T <= ``MODE_TURN_LIMIT`` for each mode it inverts; 0 for the PID, which inverts
+        none.
+        """
+        if self.positions_only:
+            return 0
+        frequencies = RigFrequencies.of(model, 1.0)
+        return math.ceil(max(frequencies.hydraulic, frequencies.spool) / MODE_TURN_LIMIT)
+
     def sampling_problems(self, model, period):
         """Return [one line naming the modes this law inverts that ``period`` [s] misses].
 
@@ -89,11 +105,10 @@ class Law:
             return []
         modes = ' and the '.join(f'{mode} mode ({omega:.0f} rad/s, {omega * period:.2g} rad '
                                  f'a period)' for mode, omega in beyond)
-        fastest = max(omega for _, omega in beyond)
         return [f'law {self.name} at {1.0 / period:g} Hz inverts the {modes}, beyond the '
                 f'{MODE_TURN_LIMIT:g} rad a period it is declared for, and can lose the loop: '
-                f'raise control_rate to {math.ceil(fastest / MODE_TURN_LIMIT):d} Hz or more, '
-                f'or use law: pid with pid.model_feedforward: true']
+                f'raise control_rate to {self.lowest_control_rate(model):d} Hz or more, '
+                f'or use law: {UNRESOLVED_MODES_LAW}, which inverts none']
 
 
 def inside_condition_27(model, state):
@@ -227,6 +242,18 @@ def configuration_problems(model, reference, law, period, pressure_range=(-math.
     transducers = transducer_range_problem(model, *pressure_range)
     return (rig_problems(model, reference) + law_named(law).sampling_problems(model, period)
             + ([transducers] if transducers else []))
+
+
+def default_law(model, period):
+    """Return the name of the law a rig of ``model`` runs every ``period`` [s] by default.
+
+    ``DEFAULT_LAW`` where ``period`` resolves the modes it inverts
+    (:meth:`Law.sampling_problems`), else ``UNRESOLVED_MODES_LAW``, whose default
+    feedforward comes from the model (docs/laws.md says why these two).
+    """
+    if REGISTRY[DEFAULT_LAW].sampling_problems(model, period):
+        return UNRESOLVED_MODES_LAW
+    return DEFAULT_LAW
 
 
 def law_named(name):

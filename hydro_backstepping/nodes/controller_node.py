@@ -54,6 +54,7 @@ from hydro_backstepping.core.sensor_watch import RUNNING
 from hydro_backstepping.nodes import cdr, controller_reporting, topics
 from hydro_backstepping.nodes.controller_parameters import (
     controller_groups,
+    law_spec,
     loop_from,
     runtime_config,
 )
@@ -135,7 +136,8 @@ class ControllerNode(ManagedNode):
         self.period = self.clock.control_period
         self._gauge = declare_pressure_reference(self).gauge
         self._pressure_range = declare_pressure_range(self)
-        self.groups = controller_groups(self.model, self.period)
+        law = declare(self, (law_spec(self.model, self.period),))['law']
+        self.groups = controller_groups(self.model, self.period, law)
         built = [group.declare(self) for group in self.groups]
         reject_unknown(self)
         self._build_loop(built)

@@ -5,9 +5,12 @@ One :class:`~hydro_backstepping.nodes.ros_parameters.ParameterGroup` per concern
 ``backstepping`` (``backstepping.*``, :class:`~hydro_backstepping.core.backstepping
 .BacksteppingTuning`), ``pid`` (``pid.*``), ``reference`` (``reference.kind`` and the fields of
 every reference class), ``extension`` (``extension.*``) and ``estimator`` (``estimator.*``,
-read-only).  :func:`runtime_config` builds the law, gains and reference from the groups (the
-node validates a change with it and keeps what it built) and :func:`control_loop` the whole
-loop: the node and the offline twin of a trial build theirs with it.
+read-only).  The defaults follow from the rig: the law's from the model and the control rate
+(:func:`~hydro_backstepping.core.laws.default_law`), every gain's from the model, and the
+estimator's from the law configured.  :func:`runtime_config` builds the law, gains and
+reference from the groups (the node validates a change with it and keeps what it built) and
+:func:`control_loop` the whole loop: the node and the offline twin of a trial build theirs
+with it.
 """
 
 from typing import NamedTuple
@@ -22,7 +25,7 @@ from hydro_backstepping.core.control_loop import (
 )
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extended_laws import ExtensionGains
-from hydro_backstepping.core.laws import LAWS
+from hydro_backstepping.core.laws import LAWS, default_law, law_named
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import (
     REFERENCE_KINDS,
@@ -38,8 +41,7 @@ from hydro_backstepping.nodes.ros_parameters import (
     specs_from,
 )
 
-LOOP_SPECS = (
-    ParameterSpec('law', LAWS[0], '', None, 'Control law.', choices=LAWS),
+LOOP_SETTING_SPECS = (
     ParameterSpec('stale_periods', STALE_PERIODS, '', (1, 1000),
                   'A sensor sample older than this many control periods is late: the law '
                   'pauses (see coast_limit).', read_only=True),
@@ -56,7 +58,18 @@ LOOP_SPECS = (
                   "encoder sample, under the commands sent meanwhile (the hosts' clocks must "
                   'agree).', read_only=True),
 )
-LOOP_SETTINGS = ('stale_periods', 'restart_periods', 'coast_limit', 'predict_delay')
+LOOP_SETTINGS = tuple(spec.name for spec in LOOP_SETTING_SPECS)
+
+
+def law_spec(model, period):
+    """Return the ``law`` parameter of a rig of ``model`` controlled every ``period`` [s].
+
+    Its default is the law the model and the control rate give (``default_law``).
+    """
+    return ParameterSpec('law', default_law(model, period), '', None,
+                         'Control law; by default backstepping where control_rate resolves '
+                         'the hydraulic and spool modes it inverts (docs/laws.md), else pid.',
+                         choices=LAWS)
 
 
 def _reference_fields(kind):
@@ -119,15 +132,17 @@ class ControllerGroups(NamedTuple):
         return tuple(spec for group in self for spec in group.specs)
 
 
-def controller_groups(model, period):
+def controller_groups(model, period, law=None):
     """Return the controller's ControllerGroups on ``model`` controlled every ``period`` [s].
 
     The gains' defaults are the model's (``for_model`` of each gains class), so a parameter
-    left out of the YAML takes the value derived from the configured rig; the reference must
-    fit the stroke.
+    left out of the YAML takes the value derived from the configured rig; the estimator's are
+    the options of ``law``, the law configured (None: the rig's default law); the reference
+    must fit the stroke.
     """
+    estimator = EstimatorOptions(**law_named(law or default_law(model, period)).estimator_options)
     return ControllerGroups(
-        ParameterGroup(LOOP_SPECS),
+        ParameterGroup((law_spec(model, period), *LOOP_SETTING_SPECS)),
         ParameterGroup.of(BacksteppingTuning, 'backstepping',
                           defaults=BacksteppingTuning.for_model(model, period)),
         ParameterGroup.of(PidGains, 'pid', defaults=PidGains.for_model(model, period)),
@@ -135,7 +150,7 @@ def controller_groups(model, period):
                        'reference'),
         ParameterGroup.of(ExtensionGains, 'extension',
                           defaults=ExtensionGains.for_model(model, period)),
-        ParameterGroup.of(EstimatorOptions, 'estimator', read_only=True))
+        ParameterGroup.of(EstimatorOptions, 'estimator', read_only=True, defaults=estimator))
 
 
 class RuntimeConfig(NamedTuple):
@@ -178,7 +193,7 @@ def control_loop(model, period, values, statistics_window=1000):
         When the values do not make a law, gains, reference or estimator.
     """
     built = [group.checked(group.values(values))
-             for group in controller_groups(model, period)]
+             for group in controller_groups(model, period, values.get('law'))]
     return loop_from(model, period, *built, statistics_window=statistics_window)
 
 

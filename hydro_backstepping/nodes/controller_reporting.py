@@ -13,7 +13,13 @@ import time
 import numpy as np
 
 from hydro_backstepping.core.control_loop import STATUS_FIELDS, OverrunWatch
-from hydro_backstepping.core.laws import configuration_problems
+from hydro_backstepping.core.laws import (
+    DEFAULT_LAW,
+    UNRESOLVED_MODES_LAW,
+    configuration_problems,
+    default_law,
+    law_named,
+)
 from hydro_backstepping.core.sensor_watch import RUNNING, WAITING
 from hydro_backstepping.core.tracking_controller import FAULT_NAMES
 from hydro_backstepping.nodes.diagnostics import ERROR, NO_HARDWARE, OK, STALE, WARN
@@ -124,11 +130,18 @@ class LoopMonitor:
         """Warn, a line each, of what the rig cannot do (``laws.configuration_problems``).
 
         Nothing is refused: the trial then shows the physics at its limits, which the status
-        (conditions (27), (59), the force limit) and the report flag.
+        (conditions (27), (59), the force limit) and the report flag.  Where ``law`` is the
+        PID that the rig's rate makes its default law, one line says why.
         """
         for problem in configuration_problems(self._model, reference, law, self._period,
                                               pressure_range):
             self._logger.warning(problem)
+        if law == UNRESOLVED_MODES_LAW == default_law(self._model, self._period):
+            self._logger.info(
+                f'law {law}: the default at {1.0 / self._period:g} Hz on this rig, where '
+                f'{DEFAULT_LAW} needs control_rate >= '
+                f'{law_named(DEFAULT_LAW).lowest_control_rate(self._model)} Hz; set law to '
+                f'choose another')
 
     def summary(self):
         """Return the loop's diagnostics level and its state in a few words.

@@ -17,7 +17,6 @@ from hydro_backstepping.core.capability import HEADROOM, RigCapability, referenc
 from hydro_backstepping.core.laws import law_named
 from hydro_backstepping.core.model import ModelDomainError
 from hydro_backstepping.core.model_parameters import ModelParameters
-from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import MultiSine, PointToPoint, Sine, peak_speed
 from hydro_backstepping.sim.plant import PistonFriction, PlantOptions, PlantTruth
 from hydro_backstepping.sim.sensors import SensorOptions
@@ -76,7 +75,10 @@ class Rig:
     stroke: float  # [m]
 
     def scenario(self, law):
-        """Return the offline Scenario of ``law`` on this rig, on the law's model defaults."""
+        """Return the offline Scenario of ``law`` on this rig, on the law's model defaults.
+
+        ``law`` None is the rig's default law (``default_law``).
+        """
         changes = DEVIATIONS[self.deviation]
         flow = changes.get('flow', 1.0)
         truth = PlantTruth(piston_flow_gain=flow, rod_flow_gain=flow,
@@ -89,7 +91,6 @@ class Rig:
         period = 1.0 / self.control_rate
         return Scenario(
             model=self.model, law=law, control_period=period, reference=self.reference,
-            pid_gains=PidGains.for_model(self.model, period, model_feedforward=True),
             plant=PlantOptions(integration_step=plant_step(self.model)), truth=truth,
             friction=friction, sensors=self.sensors, command_delay=changes.get('delay', 0))
 

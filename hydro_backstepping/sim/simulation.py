@@ -19,7 +19,7 @@ from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.control_loop import ControlLoop, control_ratio, seconds
 from hydro_backstepping.core.estimation import EstimatorOptions
 from hydro_backstepping.core.extended_laws import ExtensionGains
-from hydro_backstepping.core.laws import configuration_problems, law_named
+from hydro_backstepping.core.laws import configuration_problems, default_law, law_named
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.pid import PidGains
 from hydro_backstepping.core.reference import Sine
@@ -215,14 +215,15 @@ class Scenario:
 
     ``model`` is the shared model; ``controller_model`` what the controller believes (the
     same unless a study perturbs it); the true plant is ``model`` with the factors of
-    ``truth`` and the seal ``friction`` (none by default), which only the plant knows.  Gains
-    left at None take the believed model's defaults at the control period (``for_model``, as
-    the controller node's parameters do), the estimator the law's own options.
+    ``truth`` and the seal ``friction`` (none by default), which only the plant knows.  A
+    ``law`` left at None is the believed model's default at the control period
+    (``default_law``), gains left at None its defaults (``for_model``), as the controller
+    node's parameters do, and the estimator the law's own options.
     """
 
     model: ModelParameters = ModelParameters()
     controller_model: ModelParameters = None
-    law: str = 'backstepping'
+    law: str = None
     backstepping_gains: BacksteppingGains = None
     pid_gains: PidGains = None
     extension_gains: ExtensionGains = None
@@ -235,11 +236,16 @@ class Scenario:
     control_period: float = 1.0e-3
     command_delay: int = 0
 
+    @property
+    def law_name(self):
+        """The law that runs: ``law``, else the believed model's default law."""
+        return self.law or default_law(self.controller_model or self.model, self.control_period)
+
     def build(self):
         """Return a fresh (controller, plant, sensors) triple for this scenario."""
         believed, period = self.controller_model or self.model, self.control_period
         controller = TrackingController(
-            believed, self.law,
+            believed, self.law_name,
             self.backstepping_gains or BacksteppingGains.default(believed, period),
             self.pid_gains or PidGains.for_model(believed, period), self.reference,
             self.estimator_options(), period,
@@ -250,7 +256,7 @@ class Scenario:
 
     def estimator_options(self):
         """Return the estimator's options: ``estimator``, else the law's own."""
-        return self.estimator or EstimatorOptions(**law_named(self.law).estimator_options)
+        return self.estimator or EstimatorOptions(**law_named(self.law_name).estimator_options)
 
     def problems(self):
         """Return a line for each thing the rig cannot do as configured.
@@ -259,7 +265,8 @@ class Scenario:
         sensors' pressure range.
         """
         return configuration_problems(
-            self.controller_model or self.model, self.reference, self.law, self.control_period,
+            self.controller_model or self.model, self.reference, self.law_name,
+            self.control_period,
             (self.sensors.pressure_range_low, self.sensors.pressure_range_high))
 
     def run(self, duration, progress=None):

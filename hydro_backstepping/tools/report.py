@@ -49,7 +49,7 @@ from hydro_backstepping.core.conditions import (
     tracking_error_bound,
     tracking_error_rate,
 )
-from hydro_backstepping.core.laws import configuration_problems, law_named
+from hydro_backstepping.core.laws import configuration_problems, default_law, law_named
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.tracking_controller import (
     FAULT_BAD_MEASUREMENT,
@@ -303,9 +303,9 @@ def settings_from_values(controller, source, parameters_text=''):
     model_names = {name for name in ModelParameters.__dataclass_fields__}
     model = ModelParameters.from_mapping(
         {name: value for name, value in controller.items() if name in model_names})
-    law = controller.get('law', 'backstepping')
     period = 1.0 / float(controller.get('control_rate', 1000.0))
-    groups = controller_groups(model, period)
+    law = controller.get('law') or default_law(model, period)
+    groups = controller_groups(model, period, law)
     # The node's route: its parameter group gives the tuning, the tuning the gains, the law
     # the gains it evaluates with.
     gains = law_named(law).gains_of(

@@ -47,7 +47,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from hydro_backstepping.core.laws import LAWS, REGISTRY
+from hydro_backstepping.core.laws import LAWS
 from hydro_backstepping.nodes.diagnostics import decode_values, status_node
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_context
 from hydro_backstepping.nodes.lockstep_clock import END_MESSAGE
@@ -180,10 +180,8 @@ def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=No
                      lockstep_duration=None):
     """Return the parameter file text the nodes run with: ``params_file``, overrides applied.
 
-    ``law`` goes into the controller's section, with the estimator options the law is meant
-    to run with (its record's in :mod:`~hydro_backstepping.core.laws`) where the file sets
-    none of its own;
-    ``time_mode`` goes into the shared section (``/**``), ``realtime_priority`` into both
+    ``law`` goes into the controller's section (its estimator options then default to the
+    law's own), ``time_mode`` into the shared section (``/**``), ``realtime_priority`` into both
     nodes' (``realtime.priority``), ``lockstep_duration`` into the plant's (where the trial
     ends in lockstep).  InputError when the file is not a parameter file.
     """
@@ -198,9 +196,6 @@ def trial_parameters(params_file, law=None, time_mode=None, realtime_priority=No
     if law is not None:
         controller = section(CONTROLLER_NODE)
         controller['law'] = law
-        for name, value in REGISTRY[law].estimator_options.items():
-            if f'estimator.{name}' not in controller:
-                controller.setdefault('estimator', {}).setdefault(name, value)
     if time_mode is not None:
         section('/**')['time_mode'] = time_mode
     if realtime_priority is not None:
