@@ -10,17 +10,19 @@ from the model in one of ``DEVIATIONS``.  Each law runs on the defaults its mode
 (``for_model``); nothing is tuned per rig.  Ratios are a law's RMS error over that of PID with
 the model's feedforward on the same rig.  Each summary is given over every rig and over the rigs
 whose control rate the law is declared for (``Rig.within_rates``): a loop lost outside those
-is one the start-up check warned of.
+is one the start-up check warned of.  The row ``default`` is the law each rig runs when its
+parameters name none (``default_law``), which is always within its rates.
 """
 
 import statistics
 
 from benchmarks.report import command_line, print_note, print_table
-from hydro_backstepping.core.laws import LAWS, MODE_TURN_LIMIT
+from hydro_backstepping.core.laws import LAWS, MODE_TURN_LIMIT, default_law
 from hydro_backstepping.sim.envelope import MATCHED, draw_rigs, run_rig
 from hydro_backstepping.tools.engine import add_arguments, evaluate
 
-BASELINE = 'pid'  # with the model's feedforward (Rig.scenario)
+BASELINE = 'pid'  # with the model's feedforward (its default)
+DEFAULT = 'default'  # the law the rig's model gives, whichever it is
 DURATION = 4.0  # [s] of each run, the first second not counted
 QUICK = {'rigs': 6, 'duration': 2.0}
 
@@ -74,8 +76,12 @@ def measure(arguments):
     rows = []
     for index, rig in enumerate(rigs):
         laws = dict(zip(LAWS, results[index * len(LAWS):(index + 1) * len(LAWS)], strict=True))
-        rows.append({**rig.summary(), 'laws': laws})
+        chosen = default_law(rig.model, 1.0 / rig.control_rate)
+        rows.append({**rig.summary(), 'default_law': chosen,
+                     'laws': {**laws, DEFAULT: laws[chosen]}})
     summary = {law: _summaries(rows, rigs, law) for law in LAWS}
+    every = _summary(rows, DEFAULT)
+    summary[DEFAULT] = {**every, 'within_rates': every}
     columns = ['law', 'lost', 'median ratio, matched', 'median ratio, model error',
                'worst ratio']
     print_table(
@@ -88,14 +94,15 @@ def measure(arguments):
         f'warns)', columns,
         [_summary_row(law, values['within_rates']) for law, values in summary.items()])
     print_table('Rigs: RMS error after the first second [um] ("lost": diverged)',
-                ['rig', 'rate [Hz]', 'deviation', *LAWS],
-                [[row['name'], f'{row["control_rate"]:g}', row['deviation'],
+                ['rig', 'rate [Hz]', 'deviation', 'default law', *LAWS],
+                [[row['name'], f'{row["control_rate"]:g}', row['deviation'], row['default_law'],
                   *('lost' if row['laws'][law]['diverged'] else _cell(row['laws'][law]['rms_um'])
                     for law in LAWS)]
                  for row in rows])
     print_note(f'{count} rigs drawn with seed {arguments.seed}, {duration:g} s each, every law '
                f"on its model defaults; ratios against {BASELINE} with the model's feedforward "
-               f'on the same rig, over the rigs where it was not lost itself.')
+               f'on the same rig, over the rigs where it was not lost itself; {DEFAULT}: the law '
+               f'each rig runs when its parameters name none.')
     return {'rigs': rows, 'summary': summary,
             'duration': duration, 'seed': arguments.seed}
 
