@@ -9,12 +9,7 @@ import statistics
 import pytest
 
 from hydro_backstepping.core.capability import HEADROOM, reference_demand, within_capability
-from hydro_backstepping.core.laws import (
-    DEFAULT_LAW,
-    LAWS,
-    RECOMMENDED_LAW,
-    UNRESOLVED_MODES_LAW,
-)
+from hydro_backstepping.core.laws import DEFAULT_LAW, LAWS, UNRESOLVED_MODES_LAW
 from hydro_backstepping.core.reference import within_stroke
 from hydro_backstepping.sim.envelope import (
     DEVIATIONS,
@@ -34,6 +29,7 @@ WITHIN = [rig for rig in RIGS if rig.within_rates('backstepping')][:8]
 # The paper's unweighted law is ill-conditioned in SI units (docs/paper.md): it is not a
 # default and is not held to the envelope.
 HELD = [law for law in LAWS if law != 'backstepping_paper']
+RECOMMENDED = 'backstepping_predictive'  # within its rates (docs/laws.md)
 
 
 def test_the_draw_is_the_declared_envelope_and_repeats_with_its_seed():
@@ -102,7 +98,7 @@ def test_no_loop_is_lost_without_a_warning(rig, law):
 @pytest.mark.timeout(600)
 def test_the_recommended_law_beats_pid_within_its_rates_where_the_model_is_wrong():
     """RMS over PID with the model's feedforward: the median over the model-error rigs < 1."""
-    ratios = [run_rig(rig, RECOMMENDED_LAW, 2.0)['rms_um'] / run_rig(rig, 'pid', 2.0)['rms_um']
+    ratios = [run_rig(rig, RECOMMENDED, 2.0)['rms_um'] / run_rig(rig, 'pid', 2.0)['rms_um']
               for rig in WITHIN if rig.deviation != 'none']
     assert len(ratios) >= 6
     assert statistics.median(ratios) < 1.0, ratios
