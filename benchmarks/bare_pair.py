@@ -62,7 +62,7 @@ from hydro_backstepping.nodes.sensor_messages import (
     SensorMessages,
 )
 from hydro_backstepping.nodes.status import status_template
-from hydro_backstepping.nodes.tick_grid import TickGrid
+from hydro_backstepping.nodes.time_modes.tick_grid import TickGrid
 from hydro_backstepping.sim.sensors import SensorOptions
 from hydro_backstepping.tools.analysis import loop_timing
 from hydro_backstepping.tools.recorder import reader_qos

@@ -1,6 +1,6 @@
 """The plant's wall ticks on its timer's grid: late calls catch up, a repeated one does nothing."""
 
-from hydro_backstepping.nodes.tick_grid import TickGrid
+from hydro_backstepping.nodes.time_modes.tick_grid import TickGrid
 
 PERIOD_NS = 1_000_000
 ORIGIN_NS = 5_000_123

@@ -4,8 +4,8 @@ import itertools
 
 import pytest
 
+from hydro_backstepping.nodes.time_modes.wall_trigger import TIMER_AFTER, WallTrigger
 from hydro_backstepping.nodes.topics import STAMPED_SENSORS
-from hydro_backstepping.nodes.wall_trigger import TIMER_AFTER, WallTrigger
 
 NAMES = [topic.name for topic in STAMPED_SENSORS]
 PERIOD_NS = 1_000_000

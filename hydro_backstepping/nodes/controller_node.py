@@ -11,7 +11,7 @@ A thin adapter over
 sample of each sensor topic in a :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`,
 and runs one control step per period, which publishes the force command: in ``wall`` mode when
 the samples of a sensor tick are complete, and on a steady-clock timer once none came for
-longer than the stale limit (:mod:`~hydro_backstepping.nodes.wall_trigger`).
+longer than the stale limit (:mod:`~hydro_backstepping.nodes.time_modes.wall_trigger`).
 The reference clock starts once every sensor has been heard from.  Late (stale) samples keep
 the last command for up to ``coast_limit``; a longer silence, or a missing or invalid sample,
 commands 0 N, and the node says which sensor and why.  After a hold longer than
@@ -66,7 +66,6 @@ from hydro_backstepping.nodes.executors import (
     run_node,
     wait_for_acks,
 )
-from hydro_backstepping.nodes.lockstep_answers import LockstepAnswers
 from hydro_backstepping.nodes.managed import ManagedNode
 from hydro_backstepping.nodes.qos import (
     LOCKSTEP_QOS,
@@ -93,7 +92,8 @@ from hydro_backstepping.nodes.sensor_messages import (
 )
 from hydro_backstepping.nodes.settings_topic import settings_message
 from hydro_backstepping.nodes.status import status_template
-from hydro_backstepping.nodes.wall_trigger import WallTrigger
+from hydro_backstepping.nodes.time_modes.lockstep_answers import LockstepAnswers
+from hydro_backstepping.nodes.time_modes.wall_trigger import WallTrigger
 
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '
                'a fixed rate.')

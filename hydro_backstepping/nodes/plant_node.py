@@ -39,7 +39,6 @@ from hydro_backstepping.nodes.executors import (
     run_node,
     wait_for_acks,
 )
-from hydro_backstepping.nodes.lockstep_clock import LockstepClock
 from hydro_backstepping.nodes.managed import ManagedNode
 from hydro_backstepping.nodes.plant_reporting import HARDWARE_ID, TASK, PlantMonitor
 from hydro_backstepping.nodes.qos import COMMAND_QOS, LOCKSTEP_QOS, QOS
@@ -62,7 +61,8 @@ from hydro_backstepping.nodes.sensor_messages import (
     declare_pressure_reference,
     declare_sensor_frames,
 )
-from hydro_backstepping.nodes.tick_grid import TickGrid
+from hydro_backstepping.nodes.time_modes.lockstep_clock import LockstepClock
+from hydro_backstepping.nodes.time_modes.tick_grid import TickGrid
 from hydro_backstepping.sim.command_gate import CommandGate
 from hydro_backstepping.sim.lockstep import Lockstep
 from hydro_backstepping.sim.plant import (

@@ -90,8 +90,8 @@ from hydro_backstepping.nodes.executors import (
     spin_until,
     wait_for_acks,
 )
-from hydro_backstepping.nodes.lockstep_clock import RECORDER_DONE_NS
 from hydro_backstepping.nodes.qos import CLOCK_QOS
+from hydro_backstepping.nodes.time_modes.lockstep_clock import RECORDER_DONE_NS
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_SETTINGS,
     CUSTOM_DATA_LOST,

@@ -50,10 +50,10 @@ import yaml
 from hydro_backstepping.core.laws import LAWS, REGISTRY
 from hydro_backstepping.nodes.diagnostics import decode_values, status_node
 from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_context
-from hydro_backstepping.nodes.lockstep_clock import END_MESSAGE
 from hydro_backstepping.nodes.qos import NEWEST_QOS
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
 from hydro_backstepping.nodes.status import decode
+from hydro_backstepping.nodes.time_modes.lockstep_clock import END_MESSAGE
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_NODE,
     CONTROLLER_STATUS,
