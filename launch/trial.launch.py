@@ -46,7 +46,7 @@ from launch.events.process import ShutdownProcess
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import LifecycleNode, Node
 
-from hydro_backstepping.nodes.time_modes.lockstep_clock import END_MESSAGE
+from hydro_backstepping.nodes.time_modes.plant_lockstep import END_MESSAGE
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, PLANT_NODE, TRIAL_TOPICS
 
 RECORDER_NODE = 'trial_recorder'

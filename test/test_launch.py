@@ -12,7 +12,7 @@ import pytest
 from rclpy.executors import ExternalShutdownException
 
 from hydro_backstepping.nodes.executors import run_node
-from hydro_backstepping.nodes.time_modes.lockstep_clock import END_MESSAGE
+from hydro_backstepping.nodes.time_modes.plant_lockstep import END_MESSAGE
 from hydro_backstepping.nodes.topics import CONTROLLER_NODE, DIAGNOSTICS, PLANT_NODE, TRIAL_TOPICS
 from hydro_backstepping.tools.installed_files import SOURCE_ROOT
 from hydro_backstepping.tools.recorder import Recorder

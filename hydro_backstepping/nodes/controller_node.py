@@ -9,9 +9,11 @@
 A thin adapter over
 :class:`~hydro_backstepping.core.tracking_controller.TrackingController`: it keeps the newest
 sample of each sensor topic in a :class:`~hydro_backstepping.core.sensor_watch.SensorWatch`,
-and runs one control step per period, which publishes the force command: in ``wall`` mode when
-the samples of a sensor tick are complete, and on a steady-clock timer once none came for
-longer than the stale limit (:mod:`~hydro_backstepping.nodes.time_modes.wall_trigger`).
+and hands each to the driver of its ``time_mode``
+(:mod:`~hydro_backstepping.nodes.time_modes`), which runs one control step per period and
+publishes the force command: in ``wall`` mode when the samples of a sensor tick are complete,
+and on a steady-clock timer once none came for longer than the stale limit; in ``lockstep``
+when the samples of a control tick are.
 The reference clock starts once every sensor has been heard from.  Late (stale) samples keep
 the last command for up to ``coast_limit``; a longer silence, or a missing or invalid sample,
 commands 0 N, and the node says which sensor and why.  After a hold longer than
@@ -38,19 +40,15 @@ the fields of ``STATUS_FIELDS`` in ``layout.dim[0].label``, only on steps where 
 
 import argparse
 import sys
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray, String
+from std_msgs.msg import String
 
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.core.sensor_table import FLOAT64, FLUID_PRESSURE, JOINT_STATE, SENSORS
-from hydro_backstepping.core.sensor_watch import RUNNING
 from hydro_backstepping.nodes import cdr, controller_reporting, topics
 from hydro_backstepping.nodes.controller_parameters import (
     controller_groups,
@@ -59,21 +57,9 @@ from hydro_backstepping.nodes.controller_parameters import (
 )
 from hydro_backstepping.nodes.controller_reporting import LoopMonitor
 from hydro_backstepping.nodes.diagnostics import OK, diagnostics_message, status_name
-from hydro_backstepping.nodes.executors import (
-    LOCKSTEP_POLL,
-    add_executor_argument,
-    loop_executor,
-    run_node,
-    wait_for_acks,
-)
+from hydro_backstepping.nodes.executors import add_executor_argument, loop_executor, run_node
 from hydro_backstepping.nodes.managed import ManagedNode
-from hydro_backstepping.nodes.qos import (
-    LOCKSTEP_QOS,
-    LOCKSTEP_READER_QOS,
-    QOS,
-    SENSOR_READER_QOS,
-    SETTINGS_QOS,
-)
+from hydro_backstepping.nodes.qos import QOS, SETTINGS_QOS
 from hydro_backstepping.nodes.realtime import REALTIME_SPECS, RealtimeSettings
 from hydro_backstepping.nodes.ros_parameters import (
     InvalidParameterError,
@@ -91,9 +77,7 @@ from hydro_backstepping.nodes.sensor_messages import (
     joint_reading,
 )
 from hydro_backstepping.nodes.settings_topic import settings_message
-from hydro_backstepping.nodes.status import status_template
-from hydro_backstepping.nodes.time_modes.lockstep_answers import LockstepAnswers
-from hydro_backstepping.nodes.time_modes.wall_trigger import WallTrigger
+from hydro_backstepping.nodes.time_modes import drivers
 
 DESCRIPTION = ('Backstepping controller node: sensor topics in, solenoid force command out at '
                'a fixed rate.')
@@ -105,16 +89,16 @@ examples:
 """
 
 DIAGNOSTICS_PERIOD = 0.2  # [s]
-FINAL_COMMAND_WAIT = 0.5  # [s] for the subscribers to acknowledge the final 0 N
 
 
 class ControllerNode(ManagedNode):
     """Sensor topics in, ``solenoid/force_command`` out once per control period.
 
-    In ``wall`` mode the complete samples of a sensor tick run the period, and a steady-clock
-    timer does once none came for longer than the stale limit; in ``lockstep`` the complete set
-    of samples of a control tick does (each stamped with the tick's simulated time), and the
-    command also goes out stamped with that tick on ``solenoid/force_command_stamped``.
+    The driver of the time mode (:mod:`~hydro_backstepping.nodes.time_modes`) runs the
+    periods: in ``wall`` mode the complete samples of a sensor tick, and a steady-clock timer
+    once none came for longer than the stale limit; in ``lockstep`` the complete set of samples
+    of a control tick (each stamped with the tick's simulated time), and the command also goes
+    out stamped with that tick on ``solenoid/force_command_stamped``.
 
     A managed node (:mod:`~hydro_backstepping.nodes.managed`): configuring builds the law and
     the publishers; active, it commands; deactivating sends one 0 N and then nothing (the
@@ -145,31 +129,16 @@ class ControllerNode(ManagedNode):
 
         # Subscriptions first: a plant in lockstep starts once it sees the command publisher,
         # and by then it has seen these readers too.
-        lockstep = self.clock.lockstep
-        self._subscribe_sensors(LOCKSTEP_READER_QOS if lockstep else SENSOR_READER_QOS)
-        qos = LOCKSTEP_QOS if lockstep else QOS
-        self._command_publisher = self.create_lifecycle_publisher(
-            Float64, topics.FORCE_COMMAND.name, qos)
-        self._status_publisher = self.create_lifecycle_publisher(
-            Float64MultiArray, topics.CONTROLLER_STATUS.name, qos)
+        driver = drivers(self.clock.time_mode).controller
+        self._subscribe_sensors(driver.READER_QOS)
+        self._driver = driver(self, self.clock)
         self._diagnostics_publisher = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS.name, QOS)
         self._settings_publisher = self.create_publisher(
             String, topics.CONTROLLER_SETTINGS.name, SETTINGS_QOS)
-        self._status = status_template()
-        self._stamped_publisher = None
-        if lockstep:
-            self._stamped_publisher = self.create_lifecycle_publisher(
-                JointState, topics.FORCE_COMMAND_STAMPED.name, LOCKSTEP_QOS)
-            self._stamped = cdr.joint_state_template(['spool'], efforts=1)
         self._new_run()
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        # The handshake of each run is new (deactivate): the lockstep timer looks it up.
-        self._loop_timer = (
-            self.create_timer(LOCKSTEP_POLL, lambda: self._handshake.poll(), clock=steady)
-            if lockstep else self.create_timer(self.period, self._wall_timer, clock=steady))
-        self._loop_timer.cancel()  # runs while active
-        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._publish_settings()
         self.monitor.warn_beyond_physics(self.controller.reference, self.controller.law,
                                          self._pressure_range)
@@ -200,31 +169,21 @@ class ControllerNode(ManagedNode):
         self.controller, self.watch = self.loop.controller, self.loop.watch
 
     def _new_run(self):
-        """Make the monitor and the trigger or handshake of a run of the loop built last."""
-        lockstep = self._stamped_publisher is not None
-        if lockstep:
-            self._stamped_command = self._stamped.pack(0, 0.0)
-            self._handshake = LockstepAnswers(
-                self, round(1e9 * self.period), self.control_step,
-                lambda: self._stamped_publisher.publish(self._stamped_command),
-                (self._stamped_publisher, self._command_publisher, self._status_publisher))
-        else:
-            self._trigger = WallTrigger(round(1e9 * self.period),
-                                        round(1e9 * self.clock.sensor_period),
-                                        self.watch.stale_limit)
+        """Make the monitor of a run of the loop built last, and start the driver's run."""
         self.monitor = LoopMonitor(self.loop, self.get_logger(), self.model, self.clock,
-                                   self._handshake.silence if lockstep else None)
+                                   self._driver.silence)
+        self._driver.new_run(self.loop, self.monitor)
 
     def activate(self):
         """Start the loop: it runs once every sensor has been heard from."""
-        self._loop_timer.reset()
+        self._driver.start()
         required = [channel.name for channel in self.watch.channels.values() if channel.required]
         self.get_logger().info(f'waiting for {", ".join(required)}')
 
     def deactivate(self):
         """Send 0 N once, stop the loop; the next activation starts from the measured state."""
-        self._loop_timer.cancel()
-        self.publish_final_zero()
+        self._driver.stop()
+        self._driver.final_zero()
         self._build_loop([group.build(group.current()) for group in self.groups])
         self._new_run()
 
@@ -266,10 +225,6 @@ class ControllerNode(ManagedNode):
 
     # Sensors ---------------------------------------------------------------------------------
 
-    def _receipt(self, stamp):
-        """Receive time of a sample [s]: its stamp in lockstep, this steady clock in wall."""
-        return stamp if self._stamped_publisher is not None else time.monotonic()
-
     def _on_joint_state(self, name, joint, data):
         if not self.active:
             return
@@ -282,7 +237,8 @@ class ControllerNode(ManagedNode):
         except ValueError as error:
             reason = self.loop.reject(name, str(error))
         else:
-            reason = self.loop.sample(name, self._receipt(stamp), stamp, position, velocity)
+            reason = self.loop.sample(name, self._driver.receive_time(stamp), stamp, position,
+                                      velocity)
         self._took(name, msg.stamp_ns, reason)
 
     def _on_fluid_pressure(self, name, data):
@@ -292,8 +248,8 @@ class ControllerNode(ManagedNode):
         if msg is None:
             return
         stamp = seconds(msg.stamp_ns)
-        self._took(name, msg.stamp_ns, self.loop.sample(name, self._receipt(stamp), stamp,
-                                                        self._gauge(msg.fluid_pressure)))
+        self._took(name, msg.stamp_ns, self.loop.sample(
+            name, self._driver.receive_time(stamp), stamp, self._gauge(msg.fluid_pressure)))
 
     def _decoded(self, name, decode, data):
         """Return ``decode(data)``; None after rejecting a sample of ``name`` it cannot decode.
@@ -303,61 +259,28 @@ class ControllerNode(ManagedNode):
         try:
             return decode(data)
         except ValueError as error:
-            reason = self.loop.reject(name, str(error))
-            self.monitor.warn_invalid(name, reason)
-            self._hold_at_once(reason)
+            self._took(name, None, self.loop.reject(name, str(error)))
             return None
 
     def _took(self, name, stamp_ns, reason):
-        """Log an invalid sample (``reason``); note the tick ``stamp_ns`` [ns] it belongs to."""
-        self.monitor.warn_invalid(name, reason)
-        if self._stamped_publisher is not None:
-            self._handshake.received(name, stamp_ns)
-            return
-        now = time.monotonic()
-        if self._trigger.sample(name, stamp_ns, now):
-            self.control_step(now)
-        else:
-            self._hold_at_once(reason)
+        """Log an invalid sample (``reason``); tell the driver, which may run a period.
 
-    def _hold_at_once(self, reason):
-        """Wall mode: step now on an invalid sample (``reason``) while the law runs.
-
-        Its tick may never be complete (a stamp that went backwards, a sample that did not
-        decode), and the hold must not wait for the timer's stale limit.
+        ``stamp_ns`` [ns] is the tick the sample belongs to, None for a sample of no tick.
         """
-        if (reason is not None and self._stamped_publisher is None
-                and self.loop.watch.state == RUNNING):
-            self.control_step(time.monotonic())
+        self.monitor.warn_invalid(name, reason)
+        self._driver.took(name, stamp_ns, reason)
 
     def _on_float64(self, name, data):
         if not self.active:
             return
-        # Float64 has no header: stamped on receipt, in lockstep at the newest tick seen.
-        now = time.monotonic() if self._stamped_publisher is None else self._handshake.newest
+        # Float64 has no header: stamped on receipt (the driver's time of it).
+        now = self._driver.receive_time()
         value = self._decoded(name, cdr.float64, data)
         if value is None:
             return
         self.monitor.warn_invalid(name, self.loop.sample(name, now, now, value))
 
-    # Control loop ----------------------------------------------------------------------------
-
-    def _wall_timer(self):
-        now = time.monotonic()
-        if self._trigger.timer(now):
-            self.control_step(now)
-
-    def control_step(self, now, stamp=None):
-        """Run the period that starts at ``now`` [s]; in lockstep ``stamp`` is its tick [ns]."""
-        # In wall mode the samples are stamped in ROS time, and the state's age is taken in it;
-        # in lockstep the loop's time is the stamps'.
-        lockstep = self._stamped_publisher is not None
-        output = self.loop.step(
-            now, None if lockstep else seconds(self.get_clock().now().nanoseconds))
-        self.publish_command(output.force, stamp)
-        self.monitor.stepped(now, output)
-        if output.status is not None:
-            self._status_publisher.publish(self._status.pack(None, *output.status))
+    # Diagnostics and the final command -------------------------------------------------------
 
     def _publish_diagnostics(self):
         level, message, values = self.monitor.diagnostics()
@@ -367,31 +290,9 @@ class ControllerNode(ManagedNode):
             status_name(self, controller_reporting.TASK), controller_reporting.HARDWARE_ID,
             level, message, values, self.get_clock().now().to_msg()))
 
-    def publish_command(self, force, stamp=None):
-        """Publish the solenoid force command [N] (non-finite: 0 N); stamped in lockstep.
-
-        The stamped command goes first: in lockstep the plant waits for it.
-        """
-        force = self.loop.finite(force)
-        if stamp is not None:
-            self._stamped_command = self._stamped.pack(stamp, force)
-            self._stamped_publisher.publish(self._stamped_command)
-        self._command_publisher.publish(cdr.float64_bytes(force))
-
     def publish_final_zero(self):
-        """Publish 0 N and wait (bounded) until the subscribers acknowledged it.
-
-        Destroying the publisher right after publishing can drop the sample: the plant would
-        then hold the last force until its watchdog, instead of 0 N at once.  In lockstep the
-        plant takes stamped commands only, so it runs on without this controller once its
-        lockstep timeout has passed.
-        """
-        self.publish_command(0.0)
-        self._command_publisher.wait_for_all_acked(Duration(seconds=FINAL_COMMAND_WAIT))
-        if self._stamped_publisher is not None:
-            # Lockstep: a recorder may lag this node; what it has not acknowledged yet would
-            # go with the publishers' history.
-            wait_for_acks((self._status_publisher, self._command_publisher))
+        """Publish 0 N and wait (bounded) until the subscribers acknowledged it."""
+        self._driver.final_zero()
 
 
 def _assignments(parameters):

@@ -2,11 +2,13 @@
 
 :class:`PlantMonitor` logs what the gate does with the force commands (rejected, limited, the
 watchdog tripped or released; throttled) and builds the values of the node's ``diagnostics``
-status (task ``TASK``): the gate's counters, the rates, the true state and, in lockstep, the
-protocol's counts; levels as :mod:`~hydro_backstepping.nodes.diagnostics` defines them.
+status (task ``TASK``): the gate's counters, the rates, the true state and what the time
+mode's driver reports (:class:`ModeReport`); levels as
+:mod:`~hydro_backstepping.nodes.diagnostics` defines them.
 """
 
 import math
+from typing import NamedTuple
 
 from hydro_backstepping.nodes.diagnostics import ERROR, OK, WARN
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
@@ -19,6 +21,15 @@ HARDWARE_ID = 'simulated valve and cylinder'
 INACTIVE_MESSAGE = 'inactive: the simulation stands still, valve force 0 N, commands ignored'
 
 
+class ModeReport(NamedTuple):
+    """What the plant's time-mode driver says on diagnostics (``nodes.time_modes``)."""
+
+    ticks: int  # sensor periods simulated (wall: the timer's calls that simulated)
+    overruns: int  # sensor periods the wall ticks came too late for
+    status: tuple | None  # (level, message) of the mode, before the gate's; None: nothing
+    values: dict  # the mode's own values, after the rig's
+
+
 class PlantMonitor:
     """The log and the diagnostics of the simulated rig.
 
@@ -28,8 +39,6 @@ class PlantMonitor:
         The node's logger.
     gate : CommandGate
         The plant's command gate.
-    lockstep : LockstepClock or None
-        The node's lockstep, None in wall mode.
     period : float
         Sensor period [s].
     matched : bool
@@ -38,8 +47,8 @@ class PlantMonitor:
         Steady time of the node's start [ns].
     """
 
-    def __init__(self, logger, gate, lockstep, period, matched, started_ns):
-        self._logger, self._gate, self._lockstep = logger, gate, lockstep
+    def __init__(self, logger, gate, period, matched, started_ns):
+        self._logger, self._gate = logger, gate
         self._period, self._matched = period, matched
         self._watchdog_was_active = True
         self._started_ns = started_ns
@@ -83,12 +92,13 @@ class PlantMonitor:
                                    throttle_duration_sec=LOG_THROTTLE)
         self._watchdog_was_active = active
 
-    def diagnostics(self, now_ns, plant, force, fault, overruns, ticks, active=True):
+    def diagnostics(self, now_ns, plant, force, fault, mode, active=True):
         """Return the diagnostics ``(level, message, values)`` at steady time ``now_ns`` [ns].
 
-        ERROR once a model fault stopped the physics; WARN while the lockstep runs free, the
-        watchdog holds 0 N, or when commands were rejected or limited since the previous
-        call; OK otherwise (waiting for a controller at t = 0, or inactive, too).
+        ERROR once a model fault stopped the physics; OK while inactive; then the time mode's
+        status where it has one (lockstep: waiting for a controller at t = 0, running free);
+        WARN while the watchdog holds 0 N, or when commands were rejected or limited since the
+        previous call; OK otherwise.
 
         Parameters
         ----------
@@ -100,18 +110,16 @@ class PlantMonitor:
             The force command applied in the latest period [N].
         fault : str or None
             The model fault that stopped the physics.
-        overruns : int
-            Sensor periods the wall ticks missed.
-        ticks : int
-            Periods simulated (wall: timer ticks).
+        mode : ModeReport
+            What the time mode's driver reports.
         active : bool
             Whether the node is active (inactive: the simulation stands still at 0 N).
         """
         ticks_then, since_ns = self._rate_window
         if now_ns > since_ns:
-            self._achieved_rate = (ticks - ticks_then) * 1e9 / (now_ns - since_ns)
-        self._rate_window = (ticks, now_ns)
-        level, message = self._level_and_message(fault, active)
+            self._achieved_rate = (mode.ticks - ticks_then) * 1e9 / (now_ns - since_ns)
+        self._rate_window = (mode.ticks, now_ns)
+        level, message = self._level_and_message(fault, active, mode.status)
         counters = self._gate.counters
         self._refused_reported = counters.rejected_non_finite + counters.limited
         values = {
@@ -121,7 +129,7 @@ class PlantMonitor:
             'watchdog_trips': counters.watchdog_trips,
             'watchdog_active': self._gate.watchdog_active,
             'applied_force_command [N]': force,
-            'sensor_period_overruns': overruns,
+            'sensor_period_overruns': mode.overruns,
             'achieved_rate [Hz]': self._achieved_rate,
             'real_time_factor': self._achieved_rate * self._period,
             'longest_tick [s]': self._tick_time_max,
@@ -129,30 +137,20 @@ class PlantMonitor:
             'simulated_time [s]': plant.time,
             'wall_time [s]': (now_ns - self._started_ns) * 1e-9,
             **_state_values(plant.state),
+            **mode.values,
         }
-        lock = None if self._lockstep is None else self._lockstep.lock
-        if lock is not None:
-            values.update({'lockstep_answers': lock.answers,
-                           'lockstep_ignored_answers': lock.ignored_answers,
-                           'lockstep_resends': lock.resends,
-                           'lockstep_timeouts': lock.timeouts,
-                           'lockstep_free_running': lock.free_running})
         self._tick_time_max = 0.0
         return level, message, values
 
-    def _level_and_message(self, fault, active):
+    def _level_and_message(self, fault, active, mode_status):
         """Return the diagnostics level and message of the rig (see :meth:`diagnostics`)."""
         counters = self._gate.counters
-        lock = None if self._lockstep is None else self._lockstep.lock
         if fault is not None:
             return ERROR, fault
         if not active:
             return OK, INACTIVE_MESSAGE
-        if lock is not None and not self._lockstep.started:
-            return OK, 'lockstep: waiting for a controller at t = 0'
-        if lock is not None and lock.free_running:
-            return WARN, (f'lockstep: no command within {lock.timeout:g} s, running free '
-                          f'under the watchdog')
+        if mode_status is not None:
+            return mode_status
         if self._gate.watchdog_active:
             return WARN, (f'watchdog active: no valid force command within '
                           f'{1e3 * self._gate.timeout:g} ms, holding 0 N')

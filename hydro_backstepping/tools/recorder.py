@@ -91,7 +91,7 @@ from hydro_backstepping.nodes.executors import (
     wait_for_acks,
 )
 from hydro_backstepping.nodes.qos import CLOCK_QOS
-from hydro_backstepping.nodes.time_modes.lockstep_clock import RECORDER_DONE_NS
+from hydro_backstepping.nodes.time_modes.plant_lockstep import RECORDER_DONE_NS
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_SETTINGS,
     CUSTOM_DATA_LOST,

@@ -53,7 +53,7 @@ from hydro_backstepping.nodes.executors import DEFAULT_EXECUTOR, EXECUTORS, ros_
 from hydro_backstepping.nodes.qos import NEWEST_QOS
 from hydro_backstepping.nodes.ros_parameters import LOCKSTEP, TIME_MODES
 from hydro_backstepping.nodes.status import decode
-from hydro_backstepping.nodes.time_modes.lockstep_clock import END_MESSAGE
+from hydro_backstepping.nodes.time_modes.plant_lockstep import END_MESSAGE
 from hydro_backstepping.nodes.topics import (
     CONTROLLER_NODE,
     CONTROLLER_STATUS,

@@ -1,28 +1,37 @@
-"""The plant's side of lockstep on ROS: the rig's clock, ticks out, stamped commands in.
+"""The plant's driver in ``lockstep``: the rig's clock, ticks out, stamped commands in.
 
 :class:`~hydro_backstepping.sim.lockstep.Lockstep` says which tick waits for which command;
-:class:`LockstepClock` wires it to the node: it starts at t = 0 once a controller is there and
+:class:`PlantLockstepDriver` runs it on ROS: it starts at t = 0 once a controller is there and
 the sensor readers matched, publishes ``/clock`` with each tick, takes the stamped commands on
 ``solenoid/force_command_stamped``, resends an unanswered tick and runs free on a steady-clock
 timer while no controller answers.  While a recorder publishes ``recorder/confirmed``, the plant
 holds before any tick beyond the recorder's window, and goes on when the recorder confirms more
-(or says it is done).
+(or says it is done).  Plain Float64 commands are not subscribed.
 """
 
 import math
 import time
 
+from rclpy.clock import Clock, ClockType
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.nodes import cdr, topics
-from hydro_backstepping.nodes.executors import LOCKSTEP_POLL, MATCH_LIMIT, readers_matched
-from hydro_backstepping.nodes.qos import CLOCK_QOS, LOCKSTEP_READER_QOS
+from hydro_backstepping.nodes.diagnostics import OK, WARN
+from hydro_backstepping.nodes.executors import (
+    LOCKSTEP_POLL,
+    MATCH_LIMIT,
+    readers_matched,
+    wait_for_acks,
+)
+from hydro_backstepping.nodes.plant_reporting import ModeReport
+from hydro_backstepping.nodes.qos import CLOCK_QOS, LOCKSTEP_QOS, LOCKSTEP_READER_QOS
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
-from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE
+from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
 
+RESEND_AFTER = 0.5  # [s] wall time before the samples of an unanswered tick go out again
 START_SETTLE = 0.5  # [s] a controller is there and every reader matched for this long: start
 END_MESSAGE = 'lockstep: the end is reached'  # logged once when the plant reaches its end tick
 # A recorder that ends publishes this as its last confirmation: it is no part of the lock any
@@ -30,37 +39,46 @@ END_MESSAGE = 'lockstep: the end is reached'  # logged once when the plant reach
 RECORDER_DONE_NS = (2**31 - 1) * 1_000_000_000
 RECORDER_WAIT_WARNING = 5.0  # [s] of wall time held for the recorder before a warning (then
 # every LOG_THROTTLE)
+WAITING_MESSAGE = 'lockstep: waiting for a controller at t = 0'
 
 
-class LockstepClock:
-    """The plant node's lockstep: ticks advanced as the stamped commands answer them.
+def lockstep_of(clock, settings):
+    """Return the :class:`Lockstep` of the rig's ``clock`` and the plant's node ``settings``."""
+    period = clock.sensor_period
+    return Lockstep(round(1e9 * period), clock.control_every, settings['lockstep_timeout'],
+                    RESEND_AFTER, round(settings['lockstep_duration'] / period) or None,
+                    max(1, round(settings['lockstep_recorder_window'] / period)))
+
+
+class PlantLockstepDriver:
+    """The plant's lockstep: ticks advanced as the stamped commands answer them.
+
+    The plant driver of :mod:`~hydro_backstepping.nodes.time_modes` for ``lockstep``.
 
     Parameters
     ----------
     node : rclpy.node.Node
-        For the graph, the timers and the log.
-    lock : Lockstep
-        The protocol: which tick waits for which command.
-    steady : rclpy.clock.Clock
-        The steady clock of the timers.
-    period : float
-        Sensor period [s]: the free run's timer.
+        Where the driver makes its publisher, subscriptions and timers, asks the graph and
+        logs (rclpy's API only).
+    rig : PlantRig
+        What it advances, samples and commands.
+    clock : RigClock
+        The rig's clocks: sensor period and control period.
+    settings : dict
+        The plant's node settings: ``lockstep_timeout``, ``lockstep_duration`` and
+        ``lockstep_recorder_window``.
     sensor_publishers : sequence of rclpy.publisher.Publisher
         Their readers must match before t = 0.
-    advance : callable
-        ``advance(now)`` integrates one sensor period at ``now`` [s]; False after a model fault.
-    publish_samples : callable
-        ``publish_samples(stamp_ns, resend)`` publishes the tick's samples stamped ``stamp_ns``:
-        measured anew, or those of the latest tick again with ``resend``.
-    receive : callable
-        ``receive(force, now)`` hands a command [N] at ``now`` [s] to the gate.
     """
 
-    def __init__(self, node, lock, steady, period, sensor_publishers, advance, publish_samples,
-                 receive):
-        self._node, self.lock = node, lock
+    SENSOR_QOS = LOCKSTEP_QOS  # the sensor writers: every sample kept for repairs
+
+    def __init__(self, node, rig, clock, settings, sensor_publishers):
+        self._node, self._rig, self.lock = node, rig, lockstep_of(clock, settings)
+        self._period = clock.sensor_period
         self._sensor_publishers = sensor_publishers
-        self._advance, self._publish_samples, self._receive = advance, publish_samples, receive
+        self._ticks = 0  # sensor periods simulated
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._clock_publisher = node.create_publisher(ClockMessage, topics.CLOCK.name,
                                                       CLOCK_QOS)
         self.started = False
@@ -72,13 +90,14 @@ class LockstepClock:
         self._held_since = None  # steady time [s] the plant began to wait for the recorder
         self._confirmations = node.create_subscription(
             ClockMessage, topics.RECORDER_CONFIRMED.name, self._on_confirmed, CLOCK_QOS)
-        self.running = False  # the node is active: see resume() and pause()
+        self.running = False  # the node is active: see start() and pause()
         self._poll_timer = node.create_timer(LOCKSTEP_POLL, self._poll, clock=steady)
         self._poll_timer.cancel()
-        self._free_run_timer = node.create_timer(period, self._free_run_tick, clock=steady)
+        self._free_run_timer = node.create_timer(self._period, self._free_run_tick,
+                                                 clock=steady)
         self._free_run_timer.cancel()  # runs only while no controller answers
 
-    def resume(self):
+    def start(self):
         """Run (the node is activated): wait for t = 0, or go on from the tick it stood at.
 
         A tick that awaits its command goes out again, and its wait for the answer starts
@@ -86,7 +105,9 @@ class LockstepClock:
         """
         self.running = True
         self._poll_timer.reset()
-        if self.started and self.lock.awaiting:
+        if not self.started:
+            self._node.get_logger().info(WAITING_MESSAGE)
+        elif self.lock.awaiting:
             self.lock.resumed(time.monotonic())
             self._publish_tick(resend=True)
 
@@ -95,6 +116,30 @@ class LockstepClock:
         self.running = False
         self._poll_timer.cancel()
         self._free_run_timer.cancel()
+
+    def flush(self):
+        """Wait (bounded) until every reader took the samples published so far.
+
+        A recorder may lag the loop; what it has not acknowledged when the node ends would go
+        with the publishers' history.
+        """
+        wait_for_acks(self._sensor_publishers)
+
+    def report(self):
+        """Return the ModeReport: the ticks simulated, the protocol's state and counts."""
+        lock = self.lock
+        status = None
+        if not self.started:
+            status = OK, WAITING_MESSAGE
+        elif lock.free_running:
+            status = WARN, (f'lockstep: no command within {lock.timeout:g} s, running free '
+                            f'under the watchdog')
+        return ModeReport(self._ticks, 0, status, {
+            'lockstep_answers': lock.answers,
+            'lockstep_ignored_answers': lock.ignored_answers,
+            'lockstep_resends': lock.resends,
+            'lockstep_timeouts': lock.timeouts,
+            'lockstep_free_running': lock.free_running})
 
     def _on_stamped_command(self, data):
         """Take, ignore or resume on a stamped command (sim.lockstep judges it); paused: none."""
@@ -110,7 +155,7 @@ class LockstepClock:
         verdict = lock.answer(msg.stamp_ns)
         if verdict == TAKE or verdict == RESUME:
             force = msg.effort[0] if msg.effort else math.nan
-            self._receive(force, seconds(lock.time_ns))
+            self._rig.receive(force, seconds(lock.time_ns))
         if verdict == TAKE:
             self._advance_lockstep()
         elif verdict == RESUME:
@@ -156,15 +201,19 @@ class LockstepClock:
 
     def _advance_one(self):
         """Integrate one sensor period at the current tick; False after a model fault."""
-        if not self._advance(seconds(self.lock.time_ns)):
+        if not self._rig.advance(seconds(self.lock.time_ns), self._period):
             return False
+        self._ticks += 1
         self.lock.advanced()
         return True
 
     def _publish_tick(self, resend=False):
         """Publish the samples of the current tick (measured once) and ``/clock``."""
         lock = self.lock
-        self._publish_samples(lock.time_ns, resend)
+        if resend:
+            self._rig.publish_again()
+        else:
+            self._rig.publish(lock.time_ns)
         self._clock_publisher.publish(cdr.clock_bytes(lock.time_ns))
         lock.published(time.monotonic())
 
