@@ -24,6 +24,7 @@ def test_every_time_mode_has_a_driver_for_each_node():
         assert all(callable(getattr(plant, name, None)) for name in PLANT_INTERFACE), mode
         assert issubclass(controller, ControllerDriver), mode
         assert controller.READER_QOS is not None and controller.WRITER_QOS is not None, mode
+        assert isinstance(controller.JUDGES_RATE, bool), mode
         assert all(callable(getattr(controller, name, None))
                    for name in CONTROLLER_INTERFACE), mode
 

@@ -171,7 +171,7 @@ class ControllerNode(ManagedNode):
     def _new_run(self):
         """Make the monitor of a run of the loop built last, and start the driver's run."""
         self.monitor = LoopMonitor(self.loop, self.get_logger(), self.model, self.clock,
-                                   self._driver.silence)
+                                   self._driver.silence, self._driver.JUDGES_RATE)
         self._driver.new_run(self.loop, self.monitor)
 
     def activate(self):

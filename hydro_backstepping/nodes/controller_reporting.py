@@ -41,16 +41,20 @@ class LoopMonitor:
     clock : RigClock
         The rig's clocks: time mode and control period.
     silence : callable, optional
-        Lockstep: returns the steady time [s] since the plant's newest sample.
+        Returns the steady time [s] since the plant's newest sample (lockstep: the plant is
+        the clock).
+    judge_rate : bool
+        Whether to say when the machine does not hold the control rate (wall: it must; in
+        lockstep no period is late).
     """
 
-    def __init__(self, loop, logger, model, clock, silence=None):
+    def __init__(self, loop, logger, model, clock, silence=None, judge_rate=True):
         self._loop, self._logger, self._model = loop, logger, model
         self._time_mode, self._period = clock.time_mode, clock.control_period
         self._silence = silence
         self._problems = ()
         self._coasting = False  # the latest period kept the last command (late samples)
-        self._overrun = None if clock.lockstep else OverrunWatch(self._period)
+        self._overrun = OverrunWatch(self._period) if judge_rate else None
         self._overload = ''  # the overrun message while the loop does not hold its rate
         self._faults_reported = 0  # fault steps counted by the previous diagnostics
         self._clock_steps_reported = 0  # of the loop, logged

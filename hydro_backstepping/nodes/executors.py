@@ -73,20 +73,6 @@ def wait_for_acks(publishers, timeout=FINAL_ACK_WAIT):
         publisher.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
 
 
-LOCKSTEP_POLL = 0.01  # [s] steady-clock period of both nodes' lockstep checks
-MATCH_LIMIT = 5.0  # [s] longest wait for the graph's readers to match (a wrong QoS never does)
-
-
-def readers_matched(node, publisher, at_least=0):
-    """Whether ``publisher`` matched every reader the graph knows of on its topic.
-
-    And ``at_least`` readers in any case.  A participant that joined a moment ago may not show
-    all its readers yet: callers that start a loop wait a little longer.
-    """
-    return publisher.get_subscription_count() >= max(
-        at_least, node.count_subscribers(publisher.topic_name))
-
-
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 EXIT_INTERRUPTED = 130  # 128 + SIGINT
 SPIN_TIMEOUT = 0.1  # [s] one spin, between two checks of the stop flag

@@ -30,11 +30,13 @@ The controller's driver (:mod:`.controller_wall`, :mod:`.controller_lockstep`, b
                               taken, ``reason`` None or why it is invalid: may run a step
     final_zero()              publish 0 N and wait until it is acknowledged
     silence()                 steady time [s] since the plant's newest sample, for diagnostics
+    Driver.JUDGES_RATE        whether the monitor says when the machine does not hold the rate
 
 A step is the loop's step at the driver's time, the command it publishes, the monitor's log
 and the status.  The tick grid (:mod:`.tick_grid`) and the controller's wall trigger
 (:mod:`.wall_trigger`) are the pure decisions of wall mode; lockstep's is
-:mod:`hydro_backstepping.sim.lockstep`.
+:mod:`hydro_backstepping.sim.lockstep`, and :mod:`.lockstep_graph` what both lockstep drivers
+ask of the ROS graph.
 """
 
 from typing import NamedTuple

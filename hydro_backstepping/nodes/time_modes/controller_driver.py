@@ -30,6 +30,7 @@ class ControllerDriver:
 
     READER_QOS = None  # the QoS of the controller's sensor readers (a subclass sets it)
     WRITER_QOS = None  # the QoS of its command and status writers (a subclass sets it)
+    JUDGES_RATE = True  # whether the monitor says when the machine does not hold the rate
 
     def __init__(self, node, clock):
         self._command_publisher = node.create_lifecycle_publisher(

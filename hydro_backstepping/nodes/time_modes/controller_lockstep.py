@@ -15,16 +15,16 @@ from sensor_msgs.msg import JointState
 
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.nodes import cdr, topics
-from hydro_backstepping.nodes.executors import (
-    LOCKSTEP_POLL,
-    MATCH_LIMIT,
-    readers_matched,
-    wait_for_acks,
-)
+from hydro_backstepping.nodes.executors import wait_for_acks
 from hydro_backstepping.nodes.qos import LOCKSTEP_QOS, LOCKSTEP_READER_QOS
 from hydro_backstepping.nodes.sensor_messages import TickAssembly
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 from hydro_backstepping.nodes.time_modes.controller_driver import ControllerDriver
+from hydro_backstepping.nodes.time_modes.lockstep_graph import (
+    LOCKSTEP_POLL,
+    MATCH_LIMIT,
+    readers_matched,
+)
 
 
 class ControllerLockstepDriver(ControllerDriver):
@@ -44,6 +44,7 @@ class ControllerLockstepDriver(ControllerDriver):
 
     READER_QOS = LOCKSTEP_READER_QOS
     WRITER_QOS = LOCKSTEP_QOS  # the plant waits for every command: none is dropped
+    JUDGES_RATE = False  # the plant waits for every command: no period is late
 
     # The sample of an answered tick, sent again, that sends the answer again: once a tick
     # (the encoder's, whose stamps time the law).

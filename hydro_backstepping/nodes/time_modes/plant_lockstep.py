@@ -20,15 +20,15 @@ from sensor_msgs.msg import JointState
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.nodes import cdr, topics
 from hydro_backstepping.nodes.diagnostics import OK, WARN
-from hydro_backstepping.nodes.executors import (
-    LOCKSTEP_POLL,
-    MATCH_LIMIT,
-    readers_matched,
-    wait_for_acks,
-)
+from hydro_backstepping.nodes.executors import wait_for_acks
 from hydro_backstepping.nodes.plant_reporting import ModeReport
 from hydro_backstepping.nodes.qos import CLOCK_QOS, LOCKSTEP_QOS, LOCKSTEP_READER_QOS
 from hydro_backstepping.nodes.throttle import LOG_THROTTLE
+from hydro_backstepping.nodes.time_modes.lockstep_graph import (
+    LOCKSTEP_POLL,
+    MATCH_LIMIT,
+    readers_matched,
+)
 from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
 
 RESEND_AFTER = 0.5  # [s] wall time before the samples of an unanswered tick go out again
