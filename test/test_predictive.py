@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from hydro_backstepping.core import laws
 from hydro_backstepping.core.backstepping import (
     BacksteppingGains,
     holding_pressures,
@@ -27,14 +28,21 @@ from hydro_backstepping.core.backstepping import (
 from hydro_backstepping.core.estimation import AxisObserver, EstimatorOptions, StateEstimator
 from hydro_backstepping.core.extended_laws import (
     AdaptedModel,
+    CompiledPredictiveLaw,
     Estimates,
     ExtensionGains,
     desired_force,
     extended_law,
+    predictive_evaluation,
     predictive_law,
 )
 from hydro_backstepping.core.laws import LAWS, REGISTRY
-from hydro_backstepping.core.model import ModelState, model_vector_field, predicted_state
+from hydro_backstepping.core.model import (
+    ModelState,
+    guarded_pressure_span,
+    model_vector_field,
+    predicted_state,
+)
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.core.sensor_table import Measurement
@@ -214,6 +222,61 @@ def test_sampled_lyapunov_function_is_ultimately_bounded():
     assert start == plain[0, 0]
     assert np.max(predicted[50:, 0]) < 1e-3 * start
     assert np.max(predicted[100:, 0]) <= 1.2 * np.max(predicted[50:100, 0])
+
+
+# The compiled form ----------------------------------------------------------------------------
+
+def _close(compiled, plain):
+    """Each float of a (BacksteppingOutput, Estimates) pair agrees with the plain one."""
+    return all(value == pytest.approx(expected, rel=1e-9, abs=1e-15)
+               for part, plain_part in zip(compiled, plain, strict=True)
+               for value, expected in zip(part, plain_part, strict=True))
+
+
+def test_the_compiled_predictive_law_is_the_plain_one_along_a_run(monkeypatch):
+    """What the controller runs, one numba call a step, gives the plain evaluation's floats.
+
+    Every step of a closed-loop run on the default rig (two passes, the memory moving) is
+    evaluated again by predictive_evaluation, plain Python, on the same inputs.
+    """
+    record = REGISTRY['backstepping_predictive']
+    steps = []
+
+    def evaluate(inputs, estimates, state, reference, time):
+        compiled = record.evaluate(inputs, estimates, state, reference, time)
+        horizon = 0.5 * inputs.period + inputs.extension.prediction_lead
+        plain = predictive_evaluation(
+            inputs.model, inputs.gains, inputs.extension, state, reference,
+            inputs.reference.sample(time + horizon), horizon, estimates,
+            inputs.estimator.spool.applied_force, inputs.estimator.options.current_time_constant)
+        steps.append((compiled, plain))
+        return compiled
+
+    monkeypatch.setitem(laws.REGISTRY, 'backstepping_predictive',
+                        replace(record, evaluate=evaluate))
+    trajectory = Scenario(law='backstepping_predictive').run(0.4)
+    assert len(steps) == len(trajectory.time)
+    assert np.ptp(trajectory.status_signal('law_force')) > 1.0  # the loop works
+    assert np.ptp([rates.flow_ratio for (_, rates), _ in steps]) > 0.0  # theta-hat moves
+    assert all(_close(compiled, plain) for compiled, plain in steps)
+
+
+_LOW, _HIGH = guarded_pressure_span(MODEL)
+
+
+@pytest.mark.parametrize('state', [
+    ModelState(1e-4, -1.0, 3e6, 3e6, 0.0, 0.0),  # the piston would leave the cylinder
+    # a chamber would empty below PT: plain Python's square root refuses the prediction
+    ModelState(0.15, 0.5, 1.0001 * _LOW, 0.9999 * _HIGH, 3e-4, 0.0),
+], ids=['stroke', 'pressure'])
+def test_a_prediction_out_of_the_domain_gives_the_observer_law_compiled_too(state):
+    reference, ahead = SINE.sample(0.3), SINE.sample(0.3005)
+    estimates = Estimates(1e-6, MODEL.load_force + 50.0, 1.05, 0.0)
+    inputs = (state, reference, ahead, 5e-4, estimates, 2.0, 2e-4)
+    plain = predictive_evaluation(MODEL, GAINS, EXTENSION, *inputs)
+    assert _close(CompiledPredictiveLaw(MODEL, GAINS, EXTENSION)(*inputs), plain)
+    observer = predictive_law(MODEL, GAINS, EXTENSION, state, reference, None, estimates)
+    assert _close(plain, observer)
 
 
 # The estimator's model-trusting options ------------------------------------------------------

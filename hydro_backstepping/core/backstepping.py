@@ -541,22 +541,41 @@ def law_with_signals(model, gains, state, reference, integral=(0.0, 0.0),
             signals)
 
 
+def record_type(parameters):
+    """Return the numpy record type of a dataclass of numbers: one float a field, by name."""
+    return np.dtype([(f.name, np.float64) for f in fields(parameters)])
+
+
+def record_values(parameters):
+    """Return the fields of a dataclass of numbers as floats: a record of record_type's values.
+
+    The compiled functions take these (numba types a float array far faster than a record)
+    and read them as the record by name.
+    """
+    return np.array(astuple(parameters), dtype=np.float64)
+
+
+MODEL_RECORD = record_type(ModelParameters)
+GAINS_RECORD = record_type(BacksteppingGains)
+
+
 @numba.njit(cache=True, nogil=True)
 def _compiled_law(model, gains, state, reference):
-    return evaluate_law(model[0], gains[0], state, reference)
+    return evaluate_law(model.view(MODEL_RECORD)[0], gains.view(GAINS_RECORD)[0], state,
+                        reference)
 
 
 @numba.njit(cache=True, nogil=True)
 def _compiled_prediction(model, state, force, horizon):
-    return predicted_state(model[0], state, force, horizon)
+    return predicted_state(model.view(MODEL_RECORD)[0], state, force, horizon)
 
 
 @numba.njit(cache=True, nogil=True)
-def _adapted(model, flow_ratio, load_force):
-    """Return the model record with its flow gains times theta-hat and its load force FL-hat."""
-    adapted = model.copy()
-    adapted[0].piston_flow_gain = model[0].piston_flow_gain * flow_ratio
-    adapted[0].rod_flow_gain = model[0].rod_flow_gain * flow_ratio
+def adapted_record(model, flow_ratio, load_force):
+    """Return the model record of ``model``'s values, flow gains times theta-hat, FL-hat."""
+    adapted = model.view(MODEL_RECORD).copy()
+    adapted[0].piston_flow_gain = adapted[0].piston_flow_gain * flow_ratio
+    adapted[0].rod_flow_gain = adapted[0].rod_flow_gain * flow_ratio
     adapted[0].load_force = load_force
     return adapted
 
@@ -564,59 +583,62 @@ def _adapted(model, flow_ratio, load_force):
 @numba.njit(cache=True, nogil=True)
 def _compiled_adapted_law(model, gains, state, reference, integral, compensation, flow_ratio,
                           load_force):
-    output, signals = law_with_signals(_adapted(model, flow_ratio, load_force)[0], gains[0],
-                                       state, reference, integral, compensation)
+    output, signals = law_with_signals(adapted_record(model, flow_ratio, load_force)[0],
+                                       gains.view(GAINS_RECORD)[0], state, reference, integral,
+                                       compensation)
     return output, signals.spool_gain
 
 
 @numba.njit(cache=True, nogil=True)
-def _compiled_adapted_prediction(model, state, force, horizon, flow_ratio, load_force):
-    return predicted_state(_adapted(model, flow_ratio, load_force)[0], state, force, horizon)
-
-
-@numba.njit(cache=True, nogil=True)
 def _compiled_within_guarded_domain(model, state):
-    return within_guarded_domain(model[0], state)
+    return within_guarded_domain(model.view(MODEL_RECORD)[0], state)
 
 
-@numba.njit(cache=True, nogil=True)
-def _compiled_spool_gain(model, state):
-    parameters = model[0]
-    flow = smooth_flow(parameters, state[4], state[2], state[3])
-    return spool_gain(parameters, state[0], flow).value  # (32)
+def check_compiled(checks, where):
+    """Compare compiled functions with their plain forms; recompile each once where they differ.
+
+    numba caches the machine code on disk and keys it on the file of the compiled function
+    only: a cache built before an edit of a module it calls would go on running the old code.
+    ``checks`` are (what, the numba function, the compiled call, the plain call), each call
+    returning a sequence of floats; a RuntimeError names what still differs after recompiling,
+    at ``where`` (the inputs, for the message).
+    """
+    for what, function, compiled, plain in checks:
+        expected = plain()
+        if not _agrees(compiled(), expected):
+            function.recompile()
+            again = compiled()
+            if not _agrees(again, expected):
+                raise RuntimeError(
+                    f'compiled by numba, {what} even after recompiling it: {again} against '
+                    f'{expected} at {where}')
 
 
-def _record(parameters):
-    """Return the fields of a dataclass of floats as a numpy record, which numba reads by name."""
-    dtype = np.dtype([(f.name, np.float64) for f in fields(parameters)])
-    return np.array([astuple(parameters)], dtype=dtype)
+def _agrees(compiled, expected):
+    return all(math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+               for a, b in zip(compiled, expected, strict=True))
 
 
 class CompiledLaw:
     """:func:`evaluate_law` of ``model`` and ``gains``, compiled: call it with (state, reference).
 
     The same arithmetic as the plain functions, a few times faster per call (``python -m
-    benchmarks speed``); :meth:`predicted_state` the model's prediction, :meth:`adapted` and
-    :meth:`adapted_prediction` the same on the model an extended law adapts (flow gains times
-    theta-hat, FL-hat), :meth:`spool_gain` g (32) and :meth:`within_guarded_domain`, compiled
-    too.  numba caches the machine code on disk and keys it on this file only: a cache built
-    before an edit of :mod:`~hydro_backstepping.core.model` would go on running the old model,
-    so construction compares each with its plain function at an operating point and rebuilds it
-    once when they differ.
+    benchmarks speed``); :meth:`predicted_state` the model's prediction, :meth:`adapted` the
+    same on the model an extended law adapts (flow gains times theta-hat, FL-hat) and
+    :meth:`within_guarded_domain`, compiled too.  Construction compares each with its plain
+    function at an operating point (:func:`check_compiled`).
     """
 
     def __init__(self, model, gains):
-        self._model, self._gains = _record(model), _record(gains)
-        x = 0.5 * model.cylinder_length
-        state = ModelState(x, 0.01, *holding_pressures(model), 1e-5, 1e-3)
-        reference = (x + 1e-3, 0.02, 0.1, 1.0, 10.0, 100.0)
+        self._model, self._gains = record_values(model), record_values(gains)
+        state, reference = operating_point(model)
         # An extended law's memory: integral action, a known force, theta-hat and FL-hat.
         integral, compensation = (1e4, 1e-6), (1.0, 2.0, 3.0, 4.0)
         flow_ratio, load_force = 1.1, 150.0
         adapted = model.with_changes(piston_flow_gain=model.piston_flow_gain * flow_ratio,
                                      rod_flow_gain=model.rod_flow_gain * flow_ratio,
                                      load_force=load_force)
-        checks = (  # (what, its numba function, the compiled call, the plain call)
+        check_compiled((  # (what, its numba function, the compiled call, the plain call)
             ('the backstepping law differs from evaluate_law', _compiled_law,
              lambda: self(state, reference), lambda: evaluate_law(model, gains, state, reference)),
             ('the prediction differs from predicted_state', _compiled_prediction,
@@ -627,41 +649,21 @@ class CompiledLaw:
                                   load_force)[0],
              lambda: law_with_signals(adapted, gains, state, reference, integral,
                                       compensation)[0]),
-            ('the adapted prediction differs from predicted_state', _compiled_adapted_prediction,
-             lambda: self.adapted_prediction(state, 1.0, 1e-5, flow_ratio, load_force),
-             lambda: predicted_state(adapted, state, 1.0, 1e-5)),
-            ('the spool gain differs from spool_gain', _compiled_spool_gain,
-             lambda: (self.spool_gain(state),),
-             lambda: (spool_gain(model, state[0], smooth_flow(model, state[4], state[2],
-                                                              state[3])).value,)),
             ('the domain test differs from within_guarded_domain',
              _compiled_within_guarded_domain,
              lambda: (float(self.within_guarded_domain(state)),
                       float(self.within_guarded_domain(state._replace(rod_pressure=0.0)))),
              lambda: (float(within_guarded_domain(model, state)),
-                      float(within_guarded_domain(model, state._replace(rod_pressure=0.0))))))
-        for what, function, compiled, plain in checks:
-            expected = plain()
-            if not self._agrees(compiled(), expected):
-                function.recompile()
-                again = compiled()
-                if not self._agrees(again, expected):
-                    raise RuntimeError(
-                        f'compiled by numba, {what} even after recompiling it: {again} against '
-                        f'{expected} at {state}')
-
-    @staticmethod
-    def _agrees(compiled, expected):
-        return all(math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
-                   for a, b in zip(compiled, expected, strict=True))
+                      float(within_guarded_domain(model, state._replace(rod_pressure=0.0)))))),
+            state)
 
     def predicted_state(self, state, force, horizon):
         """Return :func:`~hydro_backstepping.core.model.predicted_state` on the model."""
-        return _compiled_prediction(self._model, state, force, horizon)
+        return _compiled_prediction(self._model, tuple(state), force, horizon)
 
     def __call__(self, state, reference):
         """Return the BacksteppingOutput at ``state`` and ``reference`` (no domain check)."""
-        return _compiled_law(self._model, self._gains, state, reference)
+        return _compiled_law(self._model, self._gains, tuple(state), reference)
 
     def adapted(self, state, reference, integral, compensation, flow_ratio, load_force):
         """Return (BacksteppingOutput, g) of :func:`law_with_signals` on the adapted model.
@@ -670,18 +672,19 @@ class CompiledLaw:
         ``load_force`` (FL-hat) [N]; ``integral`` and ``compensation`` as for
         :func:`piston_step`.
         """
-        return _compiled_adapted_law(self._model, self._gains, state, reference, integral,
+        return _compiled_adapted_law(self._model, self._gains, tuple(state), reference, integral,
                                      compensation, flow_ratio, load_force)
-
-    def adapted_prediction(self, state, force, horizon, flow_ratio, load_force):
-        """Return :func:`~hydro_backstepping.core.model.predicted_state` on the adapted model."""
-        return _compiled_adapted_prediction(self._model, state, force, horizon, flow_ratio,
-                                            load_force)
-
-    def spool_gain(self, state):
-        """Return g (32) of the model at ``state``."""
-        return _compiled_spool_gain(self._model, state)
 
     def within_guarded_domain(self, state):
         """Return :func:`~hydro_backstepping.core.model.within_guarded_domain` on the model."""
-        return _compiled_within_guarded_domain(self._model, state)
+        return _compiled_within_guarded_domain(self._model, tuple(state))
+
+
+def operating_point(model):
+    """Return a state and a reference sample at mid stroke where every compiled form is checked.
+
+    Moving, holding pressures, the spool slightly open, the reference a millimetre ahead.
+    """
+    x = 0.5 * model.cylinder_length
+    state = ModelState(x, 0.01, *holding_pressures(model), 1e-5, 1e-3)
+    return state, (x + 1e-3, 0.02, 0.1, 1.0, 10.0, 100.0)

@@ -79,20 +79,40 @@ law only where the prediction leaves the model's domain.
 """
 
 from dataclasses import dataclass
+import math
 from typing import NamedTuple
+
+import numba
+from numba.extending import register_jitable
 
 from hydro_backstepping.core import model as model_functions
 from hydro_backstepping.core.backstepping import (
+    GAINS_RECORD,
+    MODEL_RECORD,
     BacksteppingTuning,
+    adapted_record,
+    check_compiled,
     coupling_weights,
     law_with_signals,
+    operating_point,
     operating_point_zeta,
+    record_type,
+    record_values,
 )
 from hydro_backstepping.core.capability import (
     RigFrequencies,
     extending_speed,
     retracting_speed,
     widest_opening,
+)
+from hydro_backstepping.core.model import (
+    ModelState,
+    load_force,
+    predicted_state,
+    smooth_flow,
+    spool_gain,
+    valve_force,
+    within_guarded_domain,
 )
 from hydro_backstepping.core.specs import check_ranges, spec
 
@@ -222,11 +242,6 @@ class PlainLaw:
                                            compensation)
         return output, signals.spool_gain
 
-    def spool_gain(self, state):
-        """Return g (32) of the model at ``state``."""
-        flow = model_functions.smooth_flow(self._model, state[4], state[2], state[3])
-        return model_functions.spool_gain(self._model, state[0], flow).value
-
 
 class Estimates(NamedTuple):
     """The memory of the extended laws."""
@@ -276,6 +291,7 @@ def _tanh(value):
     return (magnitude if value.real >= 0.0 else -magnitude), slope
 
 
+@register_jitable
 def _project(value, rate, low, high):
     """Proj: the rate, or 0 where it would push ``value`` out of [low, high]."""
     if (value >= high and rate > 0.0) or (value <= low and rate < 0.0):
@@ -336,6 +352,7 @@ def extended_law(model, gains, extension, state, reference, estimates, law, eval
                  extension.friction_bound) if adaptive else 0.0)
 
 
+@register_jitable
 def desired_force(model, gains, state, reference, integral=(0.0, 0.0)):
     """F_d of (35) alone (no derivatives), with integral action, for ``model``'s load force."""
     kappa, error_integral = integral
@@ -344,12 +361,11 @@ def desired_force(model, gains, state, reference, integral=(0.0, 0.0)):
     e_rate = reference[1] - v
     r = e_rate + gains.alpha * e + kappa * error_integral  # (29)
     return (model.load_mass * (reference[2] + gains.alpha * e_rate + kappa * e)
-            + model_functions.load_force(model, x, v) + gains.k1 * r)  # (35)
+            + load_force(model, x, v) + gains.k1 * r)  # (35)
 
 
-def predictive_law(model, gains, extension, state, reference, predicted, estimates,
-                   evaluator=None):
-    """Evaluate ``backstepping_predictive``: the observer law at the predicted state.
+def predictive_law(model, gains, extension, state, reference, predicted, estimates):
+    """Evaluate ``backstepping_predictive``: the observer law at a predicted state.
 
     Parameters
     ----------
@@ -358,50 +374,200 @@ def predictive_law(model, gains, extension, state, reference, predicted, estimat
         observer in ``estimates``).
     predicted : tuple or None
         (state, reference, horizon Delta [s]) at t_k + Delta, or None to evaluate at t_k.
-    evaluator : CompiledLaw or PlainLaw, optional
-        As for :func:`extended_law`.
 
     Returns
     -------
     tuple
         (BacksteppingOutput at t_k + Delta, Estimates of the rates evaluated at t_k).
     """
-    evaluator = evaluator or PlainLaw(model, gains)
     if predicted is None:
         return extended_law(model, gains, extension, state, reference, estimates,
-                            'backstepping_observer', evaluator)
-    return (predicted_output(extension, state, reference, predicted, estimates, evaluator),
-            predictive_rates(model, gains, extension, state, reference, estimates, evaluator))
+                            'backstepping_observer')
+    ahead_state, ahead_reference, horizon = predicted
+    adapted = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
+    output = _output_ahead(adapted, gains, extension, state, reference, ahead_state,
+                           ahead_reference, horizon, estimates.error_integral)
+    error_rate, flow_ratio_rate = _memory_rates(model, adapted, gains, extension, state,
+                                                reference, estimates.error_integral,
+                                                estimates.flow_ratio)
+    return output, Estimates(error_rate, 0.0, flow_ratio_rate, 0.0)
 
 
-def predicted_output(extension, state, reference, predicted, estimates, evaluator):
+@register_jitable
+def _output_ahead(adapted, gains, extension, state, reference, ahead_state, ahead_reference,
+                  horizon, error_integral):
     """Return the predictive law's BacksteppingOutput: the observer law at t_k + Delta.
 
-    ``predicted`` is (state, reference, horizon Delta [s]) at t_k + Delta; epsilon is carried
-    over Delta by the error at t_k.
+    ``adapted`` is the model adapted by theta-hat and FL-hat, ``ahead_state`` and
+    ``ahead_reference`` are at t_k + Delta, ``horizon`` is Delta [s]; epsilon is carried over
+    Delta by the error at t_k.
     """
-    ahead_state, ahead_reference, horizon = predicted
-    error_integral = estimates.error_integral + horizon * (reference[0] - state[0])
-    output, _ = evaluator.adapted(ahead_state, ahead_reference,
-                                  (extension.integral, error_integral), NO_COMPENSATION,
-                                  estimates.flow_ratio, estimates.load_force)
-    return output
+    ahead_integral = error_integral + horizon * (reference[0] - state[0])
+    return law_with_signals(adapted, gains, ahead_state, ahead_reference,
+                            (extension.integral, ahead_integral), NO_COMPENSATION)[0]
 
 
-def predictive_rates(model, gains, extension, state, reference, estimates, evaluator):
-    """Return the Estimates of the rates of the predictive law's memory, at t_k.
+@register_jitable
+def _memory_rates(model, adapted, gains, extension, state, reference, error_integral,
+                  flow_ratio):
+    """Return the rates (epsilon-dot [m], theta-hat-dot [1/s]) of the predictive law, at t_k.
 
     epsilon-dot = e and the theta-hat update from eta_f (30) at t_k, as estimated; a
     prediction pass does not change them.
     """
-    law_model = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
-    eta_f = (desired_force(law_model, gains, state, reference,
-                           (extension.integral, estimates.error_integral))
-             - model_functions.valve_force(model, state[2], state[3]))  # (30) at t_k
-    model_gain = evaluator.spool_gain(state)  # g0 (32)
+    eta_f = (desired_force(adapted, gains, state, reference,
+                           (extension.integral, error_integral))
+             - valve_force(model, state[2], state[3]))  # (30) at t_k
+    model_gain = spool_gain(model, state[0], smooth_flow(model, state[4], state[2],
+                                                         state[3])).value  # g0 (32)
     flow_rate = -(extension.flow_ratio_rate * gains.force_weight * eta_f
                   * model.bulk_modulus * model_gain * state[4])
-    return Estimates(
-        reference[0] - state[0], 0.0,
-        _project(estimates.flow_ratio, flow_rate, extension.flow_ratio_min,
-                 extension.flow_ratio_max), 0.0)
+    return reference[0] - state[0], _project(flow_ratio, flow_rate, extension.flow_ratio_min,
+                                             extension.flow_ratio_max)
+
+
+@register_jitable
+def held_force(model, command, applied_force, horizon, lag):
+    """Mean over ``horizon`` [s] of the solenoid force a held ``command`` [N] gives.
+
+    The command limited to +-F_max, reached from ``applied_force`` [N] through the current
+    lag ``lag`` [s] (0: at once): u + (F_g - u) tau / Delta (1 - exp(-Delta / tau)).
+    """
+    limit = model.solenoid_force_limit
+    command = min(max(command, -limit), limit)
+    if lag > 0.0:
+        return command + (applied_force - command) * lag / horizon * -math.expm1(-horizon / lag)
+    return command
+
+
+@register_jitable
+def _prediction(adapted, state, force, horizon):
+    """Return (whether it stays in the guarded domain, the state ``horizon`` [s] ahead).
+
+    Along ``adapted``'s vector field with ``force`` [N] held
+    (:func:`~hydro_backstepping.core.model.predicted_state`); a prediction the arithmetic
+    refuses (plain Python raises where the compiled form gives nan or inf) leaves it too.
+    """
+    try:
+        ahead = predicted_state(adapted, state, force, horizon)
+    except Exception:  # the one form numba compiles; its arithmetic never raises
+        return False, state
+    return within_guarded_domain(adapted, ahead), ahead
+
+
+@register_jitable
+def predictive_step(model, adapted, gains, extension, state, reference, reference_ahead,
+                    horizon, error_integral, flow_ratio, applied_force, lag):
+    """One step of ``backstepping_predictive``, every prediction pass included.
+
+    Parameters
+    ----------
+    model : ModelParameters
+        The controller's model.
+    adapted
+        The same with the flow gains times theta-hat and the load force FL-hat
+        (:class:`AdaptedModel`, or its numba record).
+    gains : BacksteppingGains
+    extension : ExtensionGains
+    state : ModelState
+        The estimate at t_k.
+    reference, reference_ahead : sequence of 6 floats
+        x_d and its first five derivatives at t_k and at t_k + Delta.
+    horizon : float
+        Delta [s].
+    error_integral, flow_ratio : float
+        epsilon [m*s] and theta-hat [-].
+    applied_force : float
+        The solenoid force the spool observer estimates [N].
+    lag : float
+        The current lag tau the spool observer assumes [s].
+
+    Returns
+    -------
+    tuple
+        (BacksteppingOutput at t_k + Delta, epsilon-dot [m], theta-hat-dot [1/s]).  The
+        first pass predicts under ``applied_force``, each further one (``prediction_passes``)
+        under :func:`held_force` of the last pass's command; where the first leaves the
+        guarded domain the law runs at t_k (the observer law), where a later one does, on the
+        last pass's result.
+    """
+    state = ModelState(state[0], state[1], state[2], state[3], state[4], state[5])
+    inside, ahead = _prediction(adapted, state, applied_force, horizon)
+    if not inside:
+        output = _output_ahead(adapted, gains, extension, state, reference, state, reference,
+                               0.0, error_integral)
+    else:
+        output = _output_ahead(adapted, gains, extension, state, reference, ahead,
+                               reference_ahead, horizon, error_integral)
+        for _ in range(int(extension.prediction_passes) - 1):
+            force = held_force(model, output.force, applied_force, horizon, lag)
+            inside, ahead = _prediction(adapted, state, force, horizon)
+            if not inside:
+                break
+            output = _output_ahead(adapted, gains, extension, state, reference, ahead,
+                                   reference_ahead, horizon, error_integral)
+    error_rate, flow_ratio_rate = _memory_rates(model, adapted, gains, extension, state,
+                                                reference, error_integral, flow_ratio)
+    return output, error_rate, flow_ratio_rate
+
+
+def predictive_evaluation(model, gains, extension, state, reference, reference_ahead, horizon,
+                          estimates, applied_force, lag):
+    """Return (BacksteppingOutput, Estimates of the rates) of :func:`predictive_step`, plain.
+
+    ``estimates`` carry epsilon, FL-hat and theta-hat; the other arguments are those of
+    :func:`predictive_step`.  :class:`CompiledPredictiveLaw` is the same, compiled.
+    """
+    adapted = AdaptedModel(model, estimates.flow_ratio, estimates.load_force)
+    output, error_rate, flow_ratio_rate = predictive_step(
+        model, adapted, gains, extension, state, reference, reference_ahead, horizon,
+        estimates.error_integral, estimates.flow_ratio, applied_force, lag)
+    return output, Estimates(error_rate, 0.0, flow_ratio_rate, 0.0)
+
+
+EXTENSION_RECORD = record_type(ExtensionGains)
+
+
+@numba.njit(cache=True, nogil=True, error_model='numpy')
+def _compiled_predictive_step(model, gains, extension, state, reference, reference_ahead,
+                              horizon, error_integral, flow_ratio, load_force, applied_force,
+                              lag):
+    adapted = adapted_record(model, flow_ratio, load_force)
+    return predictive_step(model.view(MODEL_RECORD)[0], adapted[0],
+                           gains.view(GAINS_RECORD)[0], extension.view(EXTENSION_RECORD)[0],
+                           state, reference, reference_ahead, horizon, error_integral,
+                           flow_ratio, applied_force, lag)
+
+
+class CompiledPredictiveLaw:
+    """:func:`predictive_evaluation` of ``model``, ``gains`` and ``extension``, compiled.
+
+    Call it with the arguments of :func:`predictive_evaluation` after ``extension``: one numba
+    call a step, predictions, passes and rates included.  Construction compares it with the
+    plain function at an operating point and recompiles it once where they differ
+    (:func:`~hydro_backstepping.core.backstepping.check_compiled`).
+    """
+
+    def __init__(self, model, gains, extension):
+        self._values = record_values(model), record_values(gains), record_values(extension)
+        state, reference = operating_point(model)
+        ahead = tuple(value * 1.001 for value in reference)
+        estimates = Estimates(1e-6, model.load_force + 150.0, 1.1, 0.0)
+        inputs = (state, reference, ahead, 1e-3, estimates, 1.0, 2e-4)
+
+        def flat(result):
+            return (*result[0], *result[1])
+
+        check_compiled((
+            ('the predictive law differs from predictive_evaluation', _compiled_predictive_step,
+             lambda: flat(self(*inputs)),
+             lambda: flat(predictive_evaluation(model, gains, extension, *inputs))),), state)
+
+    def __call__(self, state, reference, reference_ahead, horizon, estimates, applied_force,
+                 lag):
+        """Return (BacksteppingOutput, Estimates of the rates) of predictive_evaluation."""
+        output, error_rate, flow_ratio_rate = _compiled_predictive_step(
+            *self._values, tuple(state), reference, reference_ahead, horizon,
+            estimates.error_integral, estimates.flow_ratio, estimates.load_force,
+            applied_force, lag)
+        return output, Estimates(error_rate, 0.0, flow_ratio_rate, 0.0)

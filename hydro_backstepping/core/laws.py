@@ -32,12 +32,7 @@ from hydro_backstepping.core.capability import (
     rig_problems,
     transducer_range_problem,
 )
-from hydro_backstepping.core.extended_laws import (
-    extended_law,
-    predicted_output,
-    predictive_law,
-    predictive_rates,
-)
+from hydro_backstepping.core.extended_laws import CompiledPredictiveLaw, extended_law
 from hydro_backstepping.core.model import guarded_pressure_span
 
 MODE_TURN_LIMIT = 1.0  # [rad] a mode the law inverts may turn through in one control period
@@ -51,6 +46,7 @@ class LawInputs(NamedTuple):
     gains: object  # BacksteppingGains the law evaluates with
     extension: object  # ExtensionGains
     compiled: object  # CompiledLaw of model and gains
+    compiled_form: object  # what the law's Law.compiled_form built, or None
     estimator: object  # StateEstimator
     reference: object  # x_d(t)
     period: float  # [s]
@@ -68,6 +64,9 @@ class Law:
     theorem_1: bool = False  # Theorem 1's rate and bound apply
     positions_only: bool = False  # the force comes from positions; errors for monitoring
     estimator_options: dict = field(default_factory=dict)  # EstimatorOptions fields
+    # (model, gains, extension) -> the law's own compiled evaluation, built once per setting
+    # (LawInputs.compiled_form); None: the law evaluates through CompiledLaw alone.
+    compiled_form: Callable | None = None
 
     def gains_of(self, gains):
         """Return the gains this law evaluates with: ``gains``, every weight one if paper form."""
@@ -129,54 +128,17 @@ def _extended(name):
     return evaluate
 
 
-def _prediction(inputs, estimates, state, horizon, command=None):
-    """Return the state at t_k + Delta for the predictive law, None outside the domain.
-
-    The state is carried over ``horizon`` (Delta) along the model adapted by ``estimates``
-    (theta-hat, FL-hat) under the applied force the spool observer estimates or, given the
-    ``command`` u [N] of a first pass, under the mean over Delta of the force u gives through
-    the current lag.
-    """
-    model, estimator = inputs.model, inputs.estimator
-    force = estimator.spool.applied_force
-    if command is not None:
-        limit = model.solenoid_force_limit
-        command = min(max(command, -limit), limit)
-        lag = estimator.options.current_time_constant
-        force = command + ((force - command) * lag / horizon * -math.expm1(-horizon / lag)
-                           if lag > 0.0 else 0.0)
-    return predicted_within(inputs.compiled, lambda state: inputs.compiled.adapted_prediction(
-        state, force, horizon, estimates.flow_ratio, estimates.load_force), state)
-
-
 def _predictive(inputs, estimates, state, reference, time):
-    """Evaluate the predictive law, predicting ``prediction_passes`` times.
+    """Evaluate the predictive law, compiled (``predictive_step`` of extended_laws).
 
-    Delta = T/2 + prediction_lead; the adapted model, the reference at t_k + Delta and the
-    rates of the memory (at t_k) are the same for every pass.
+    Delta = T/2 + prediction_lead; the reference at t_k + Delta; the spool observer's applied
+    force and current lag for the prediction passes.
     """
-    model, gains, extension = inputs.model, inputs.gains, inputs.extension
-    horizon = 0.5 * inputs.period + extension.prediction_lead
-    reference_ahead = inputs.reference.sample(time + horizon)
-
-    def predicted(command=None):
-        ahead = _prediction(inputs, estimates, state, horizon, command)
-        return None if ahead is None else (ahead, reference_ahead, horizon)
-
-    prediction = predicted()
-    if prediction is None:
-        return predictive_law(model, gains, extension, state, reference, None, estimates,
-                              inputs.compiled)
-    evaluator = inputs.compiled
-    errors = predicted_output(extension, state, reference, prediction, estimates, evaluator)
-    for _ in range(extension.prediction_passes - 1):
-        prediction = predicted(errors.force)
-        if prediction is None:
-            break
-        errors = predicted_output(extension, state, reference, prediction, estimates,
-                                  evaluator)
-    return errors, predictive_rates(model, gains, extension, state, reference, estimates,
-                                    evaluator)
+    horizon = 0.5 * inputs.period + inputs.extension.prediction_lead
+    estimator = inputs.estimator
+    return inputs.compiled_form(state, reference, inputs.reference.sample(time + horizon),
+                                horizon, estimates, estimator.spool.applied_force,
+                                estimator.options.current_time_constant)
 
 
 def plugged_in_laws(known):
@@ -209,7 +171,8 @@ _PACKAGE_LAWS = (
     # It trusts the model: a Kalman spool observer and the pressures filtered through the
     # model (its figures in docs/paper.md and the robustness benchmark are with these).
     Law('backstepping_predictive', _predictive, extended=True, observed=True,
-        estimator_options={'spool_drift_density': 0.03, 'pressure_correction': 0.15}),
+        estimator_options={'spool_drift_density': 0.03, 'pressure_correction': 0.15},
+        compiled_form=CompiledPredictiveLaw),
 )
 REGISTRY = {law.name: law for law in _PACKAGE_LAWS}
 REGISTRY.update((law.name, law) for law in plugged_in_laws(REGISTRY))

@@ -196,9 +196,12 @@ class TrackingController:
         """Set what the law evaluates with (the paper form drops every weight to one)."""
         self._law_gains = self._law.gains_of(self._backstepping_gains)
         self._compiled_law = CompiledLaw(self.model, self._law_gains)
-        self._inputs = LawInputs(self.model, self._law_gains, self._extension_gains,
-                                 self._compiled_law, self._estimator, self._reference,
-                                 self.period)
+        build = self._law.compiled_form
+        self._inputs = LawInputs(
+            self.model, self._law_gains, self._extension_gains, self._compiled_law,
+            None if build is None else build(self.model, self._law_gains,
+                                             self._extension_gains),
+            self._estimator, self._reference, self.period)
 
     @property
     def law(self):
