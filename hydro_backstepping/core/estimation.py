@@ -296,10 +296,9 @@ class StateEstimator:
         self._previous_state = None  # what the pressures' prediction starts from
         self._last_state = None  # what the last update returned
 
-    def _hydraulic_force(self, measurement):
+    def _hydraulic_force(self, piston_pressure, rod_pressure):
         """Return PP AP - PR AR - FL [N], the known part of the piston force (8)."""
-        return (valve_force(self.model, measurement.piston_pressure, measurement.rod_pressure)
-                - self.model.load_force)
+        return valve_force(self.model, piston_pressure, rod_pressure) - self.model.load_force
 
     def reset(self, measurement):
         """Seed both observers from a measurement, as if the system were at rest there.
@@ -311,29 +310,29 @@ class StateEstimator:
                            0.0)
         self.spool.reset(measurement.spool_position, measurement.spool_velocity or 0.0,
                           model.spool_stiffness * measurement.spool_position)
-        self._previous_hydraulic_force = self._hydraulic_force(measurement)
+        pressures = measurement.piston_pressure, measurement.rod_pressure
+        self._previous_hydraulic_force = self._hydraulic_force(*pressures)
         self._previous_state = None
-        self._last_state = self._state(measurement)
+        self._last_state = self._state(*pressures)
         return self._last_state
 
     def _filtered_pressures(self, measurement, periods):
-        """Return the measurement with its pressures filtered through the model, if asked."""
+        """Return the measured (PP, PR) [Pa], filtered through the model if asked."""
         previous = self._previous_state
+        measured = measurement.piston_pressure, measurement.rod_pressure
         if self._pressure_correction >= 1.0 or previous is None:
-            return measurement
+            return measured
         try:  # the whole model, so that the piston answers the pressures it builds
             _, _, piston_pressure, rod_pressure, _, _ = self._predict(
                 previous, self.spool.applied_force, periods * self.period)
         except (ValueError, ZeroDivisionError, OverflowError):
-            return measurement
+            return measured
         low, high = self._pressure_span
         if not (low <= piston_pressure <= high and low <= rod_pressure <= high):
-            return measurement  # also catches a non-finite prediction
+            return measured  # also catches a non-finite prediction
         correction = self._pressure_correction
-        return measurement._replace(
-            piston_pressure=piston_pressure
-            + correction * (measurement.piston_pressure - piston_pressure),
-            rod_pressure=rod_pressure + correction * (measurement.rod_pressure - rod_pressure))
+        return (piston_pressure + correction * (measured[0] - piston_pressure),
+                rod_pressure + correction * (measured[1] - rod_pressure))
 
     def update(self, measurement, applied_force, periods=1):
         """Advance the estimate to a new measurement, ``periods`` periods after the last one.
@@ -357,8 +356,8 @@ class StateEstimator:
             return self.reset(measurement)
         if periods == 0:
             return self._last_state
-        measurement = self._filtered_pressures(measurement, periods)
-        hydraulic_force = self._hydraulic_force(measurement)
+        pressures = self._filtered_pressures(measurement, periods)
+        hydraulic_force = self._hydraulic_force(*pressures)
         mean_force = 0.5 * (self._previous_hydraulic_force + hydraulic_force)
         self._previous_hydraulic_force = hydraulic_force
         command = min(max(applied_force, -self._force_limit), self._force_limit)
@@ -369,15 +368,14 @@ class StateEstimator:
         if measurement.spool_velocity is not None:
             self.spool.reset(measurement.spool_position, measurement.spool_velocity,
                               self.spool.applied_force)
-        state = self._last_state = self._state(measurement)
+        state = self._last_state = self._state(*pressures)
         if self._pressure_correction < 1.0:
             self._previous_state = state
         return state
 
-    def _state(self, measurement):
-        return ModelState(self.piston.position, self.piston.velocity,
-                          measurement.piston_pressure, measurement.rod_pressure,
-                          self.spool.position, self.spool.velocity)
+    def _state(self, piston_pressure, rod_pressure):
+        return ModelState(self.piston.position, self.piston.velocity, piston_pressure,
+                          rod_pressure, self.spool.position, self.spool.velocity)
 
     @property
     def disturbances(self):

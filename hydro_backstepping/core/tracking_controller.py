@@ -45,7 +45,7 @@ from typing import NamedTuple
 from hydro_backstepping.core.backstepping import CompiledLaw
 from hydro_backstepping.core.conditions import pressure_margin, spool_margin
 from hydro_backstepping.core.estimation import StateEstimator
-from hydro_backstepping.core.extended_laws import ExtensionGains, initial_estimates
+from hydro_backstepping.core.extended_laws import Estimates, ExtensionGains, initial_estimates
 from hydro_backstepping.core.laws import (
     LawInputs,
     inside_condition_27,
@@ -298,8 +298,9 @@ class TrackingController:
         """Return the estimates the law runs on: FL-hat from the observer where it says so."""
         estimates, model = self._estimates, self.model
         if self._law.observed:  # FL-hat = FL - mL d-hat from the piston observer
-            estimates = estimates._replace(load_force=model.load_force - model.load_mass
-                                           * self._estimator.disturbances[0])
+            return Estimates(estimates.error_integral,
+                             model.load_force - model.load_mass * self._estimator.disturbances[0],
+                             estimates.flow_ratio, estimates.friction)
         return estimates
 
     def step(self, now, measurement, periods=1, lead=0.0):
@@ -406,5 +407,4 @@ def advanced_estimates(model, extension, estimates, rates, law_force, spool_posi
         extension.flow_ratio_max)
     friction = min(max(estimates.friction + period * rates.friction, 0.0),
                    extension.friction_bound)
-    return estimates._replace(error_integral=integral, load_force=load_force,
-                              flow_ratio=flow_ratio, friction=friction)
+    return Estimates(integral, load_force, flow_ratio, friction)
