@@ -3,10 +3,13 @@
 - real-time factor of :class:`~hydro_backstepping.sim.simulation.Scenario` defaults (weighted
   backstepping at 1 kHz on the true plant with realistic sensors) over ``duration``, the
   median of five runs and their range (timing on a shared machine swings between runs);
-- the same for the best law beyond the paper, ``backstepping_predictive``;
+- the same for the best law beyond the paper, ``backstepping_predictive``, its runs
+  alternated with the first's so that both see the same machine;
 - time per call [us], best of several ``timeit`` repeats, of the law (``evaluate_law`` at
   mid stroke, holding pressures, on the reference at t = 2.3 s, and ``CompiledLaw``, the same
-  compiled, as the controller runs it), a full controller step, the true plant's ``advance``
+  compiled, as the controller runs it), the predictive law's evaluation (every prediction pass,
+  plain ``predictive_evaluation`` and ``CompiledPredictiveLaw``), a full controller step with
+  either law, the true plant's ``advance``
   over 1 ms (compiled, and the same functions uncompiled through numba's ``py_func``), the
   matched plant's ``advance``, the estimator update, the sensor model and the reference
   samples; each also as a share of the 1 ms period;
@@ -27,6 +30,12 @@ import numba
 from benchmarks.report import command_line, print_note, print_table
 from hydro_backstepping.core.backstepping import BacksteppingGains, CompiledLaw, evaluate_law
 from hydro_backstepping.core.estimation import EstimatorOptions, StateEstimator
+from hydro_backstepping.core.extended_laws import (
+    CompiledPredictiveLaw,
+    Estimates,
+    ExtensionGains,
+    predictive_evaluation,
+)
 from hydro_backstepping.core.model import ModelState
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import MultiSine, PointToPoint, Sine
@@ -90,10 +99,19 @@ def component_timings(quick):
     true_plant = HydraulicPlant(model, PlantOptions(), start)
     matched_plant = HydraulicPlant(model, PlantOptions(matched=True), start)
     sine, multisine, point_to_point = Sine(), MultiSine(), PointToPoint()
+    extension = ExtensionGains.for_model(model, PERIOD)
+    compiled_predictive = CompiledPredictiveLaw(model, gains, extension)
+    horizon = 0.5 * PERIOD
+    predictive_inputs = (state, reference, Sine().sample(SAMPLE_TIME + horizon), horizon,
+                         Estimates(0.0, model.load_force, 1.0, 0.0), 0.0, 2.0e-4)
     timings = {
         'law (evaluate_law)': microseconds_per_call(
             lambda: evaluate_law(model, gains, state, reference), repeats),
         'law (CompiledLaw)': microseconds_per_call(lambda: law(state, reference), repeats),
+        f'{BEST_EXTENDED} (predictive_evaluation)': microseconds_per_call(
+            lambda: predictive_evaluation(model, gains, extension, *predictive_inputs), repeats),
+        f'{BEST_EXTENDED} (CompiledPredictiveLaw)': microseconds_per_call(
+            lambda: compiled_predictive(*predictive_inputs), repeats),
         'controller step': microseconds_per_call(
             lambda: controller.step(next(steps) * PERIOD, measurement), repeats),
         f'controller step ({BEST_EXTENDED})': microseconds_per_call(
@@ -137,21 +155,26 @@ def profile_summary(duration, count=10):
 def run(quick=False):
     """Run the speed benchmark and print its tables; return the results."""
     duration, runs = (0.5, 1) if quick else (10.0, 5)
-    trajectories = sorted((Scenario().run(duration) for _ in range(runs)),
-                          key=lambda trajectory: trajectory.wall_time)
-    trajectory = trajectories[len(trajectories) // 2]  # the median run
-    factors = [simulated.real_time_factor for simulated in trajectories]
-    best_extended = sorted(Scenario(law=BEST_EXTENDED).run(duration).real_time_factor
-                         for _ in range(runs))
-    best_extended_factor = best_extended[len(best_extended) // 2]
+    runs_of = [(Scenario(), []), (Scenario(law=BEST_EXTENDED), [])]
+    for _ in range(runs):  # alternated: both laws on the same machine, load and all
+        for scenario, trajectories in runs_of:
+            trajectories.append(scenario.run(duration))
+    trajectory, best_extended = (
+        sorted(trajectories, key=lambda run: run.wall_time)[len(trajectories) // 2]
+        for _, trajectories in runs_of)  # the median runs
+    factors, best_extended_factors = (
+        sorted(run.real_time_factor for run in trajectories) for _, trajectories in runs_of)
     timings = component_timings(quick)
     profile, profiled_time = profile_summary(0.2 if quick else 2.0)
     step_time = trajectory.wall_time / len(trajectory.time) * 1e6
+    best_extended_step = best_extended.wall_time / len(best_extended.time) * 1e6
     report = {
         'benchmark': 'simulator_speed', 'quick': quick, 'simulated_s': duration,
         'wall_time_s': trajectory.wall_time, 'real_time_factor': trajectory.real_time_factor,
         'real_time_factors': factors, 'best_extended_law': BEST_EXTENDED,
-        'best_extended_real_time_factor': best_extended_factor,
+        'best_extended_real_time_factor': best_extended.real_time_factor,
+        'best_extended_real_time_factors': best_extended_factors,
+        'best_extended_step_us': best_extended_step,
         'simulated_step_us': step_time, 'component_us': timings,
         'numba_speedup': (timings['true plant advance 1 ms (py_func)']
                           / timings['true plant advance 1 ms (numba)']),
@@ -160,8 +183,10 @@ def run(quick=False):
     print_note(f'Simulator, median of {runs} runs: {duration:g} s simulated in '
           f'{trajectory.wall_time:.2f} s, real-time factor {trajectory.real_time_factor:.2f} '
           f'(runs {min(factors):.2f}-{max(factors):.2f}), {step_time:.0f} us per simulated '
-          f'1 ms step; {BEST_EXTENDED}: real-time factor {best_extended_factor:.2f} (median of '
-          f'{runs})')
+          f'1 ms step; {BEST_EXTENDED}, runs alternated with these: real-time factor '
+          f'{best_extended.real_time_factor:.2f} (runs {min(best_extended_factors):.2f}-'
+          f'{max(best_extended_factors):.2f}), {best_extended_step:.0f} us per simulated 1 ms '
+          f'step')
     print_table('Time per call (best of repeats)', ['piece', 'us', '% of 1 ms',
                                                      '% of a simulated step'],
                 [[name, f'{value:.1f}', f'{value / (PERIOD * 1e6) * 100:.1f}',

@@ -76,6 +76,11 @@ the errors are then uniformly ultimately bounded, as for the sampled observer la
 is not smaller on every plant (docs/paper.md).  :func:`predictive_law` at a zero horizon is the
 observer law; the controller always predicts at least T/2 ahead, and falls back to the observer
 law only where the prediction leaves the model's domain.
+
+Compiled.  One step of the predictive law, every pass, the fallback and the rates of its
+memory, is :func:`predictive_step`, plain Python and ``register_jitable`` as the functions of
+the law it calls: :func:`predictive_evaluation` runs it as Python (for the tests),
+:class:`CompiledPredictiveLaw` compiled by numba in one call, which the controller runs.
 """
 
 from dataclasses import dataclass
@@ -228,8 +233,8 @@ class AdaptedModel:
 class PlainLaw:
     """The law on an adapted model in plain Python, as ``CompiledLaw`` evaluates it compiled.
 
-    :func:`extended_law` and :func:`predictive_law` evaluate through either; this one takes
-    complex numbers (the complex-step checks), the compiled one is what the controller runs.
+    :func:`extended_law` evaluates through either; this one takes complex numbers (the
+    complex-step checks), the compiled one is what the controller runs.
     """
 
     def __init__(self, model, gains):
