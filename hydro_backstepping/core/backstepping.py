@@ -562,12 +562,12 @@ GAINS_RECORD = record_type(BacksteppingGains)
 @numba.njit(cache=True, nogil=True)
 def _compiled_law(model, gains, state, reference):
     return evaluate_law(model.view(MODEL_RECORD)[0], gains.view(GAINS_RECORD)[0], state,
-                        reference)
+                        reference)[:]  # a plain tuple: numba boxes it faster
 
 
 @numba.njit(cache=True, nogil=True)
 def _compiled_prediction(model, state, force, horizon):
-    return predicted_state(model.view(MODEL_RECORD)[0], state, force, horizon)
+    return predicted_state(model.view(MODEL_RECORD)[0], state, force, horizon)[:]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -586,7 +586,7 @@ def _compiled_adapted_law(model, gains, state, reference, integral, compensation
     output, signals = law_with_signals(adapted_record(model, flow_ratio, load_force)[0],
                                        gains.view(GAINS_RECORD)[0], state, reference, integral,
                                        compensation)
-    return output, signals.spool_gain
+    return output[:], signals.spool_gain
 
 
 @numba.njit(cache=True, nogil=True)
@@ -659,11 +659,12 @@ class CompiledLaw:
 
     def predicted_state(self, state, force, horizon):
         """Return :func:`~hydro_backstepping.core.model.predicted_state` on the model."""
-        return _compiled_prediction(self._model, tuple(state), force, horizon)
+        return ModelState(*_compiled_prediction(self._model, tuple(state), force, horizon))
 
     def __call__(self, state, reference):
         """Return the BacksteppingOutput at ``state`` and ``reference`` (no domain check)."""
-        return _compiled_law(self._model, self._gains, tuple(state), reference)
+        return BacksteppingOutput(*_compiled_law(self._model, self._gains, tuple(state),
+                                                 reference))
 
     def adapted(self, state, reference, integral, compensation, flow_ratio, load_force):
         """Return (BacksteppingOutput, g) of :func:`law_with_signals` on the adapted model.
@@ -672,8 +673,9 @@ class CompiledLaw:
         ``load_force`` (FL-hat) [N]; ``integral`` and ``compensation`` as for
         :func:`piston_step`.
         """
-        return _compiled_adapted_law(self._model, self._gains, tuple(state), reference, integral,
-                                     compensation, flow_ratio, load_force)
+        output, gain = _compiled_adapted_law(self._model, self._gains, tuple(state), reference,
+                                             integral, compensation, flow_ratio, load_force)
+        return BacksteppingOutput(*output), gain
 
     def within_guarded_domain(self, state):
         """Return :func:`~hydro_backstepping.core.model.within_guarded_domain` on the model."""

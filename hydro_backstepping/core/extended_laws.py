@@ -94,6 +94,7 @@ from hydro_backstepping.core import model as model_functions
 from hydro_backstepping.core.backstepping import (
     GAINS_RECORD,
     MODEL_RECORD,
+    BacksteppingOutput,
     BacksteppingTuning,
     adapted_record,
     check_compiled,
@@ -538,10 +539,11 @@ def _compiled_predictive_step(model, gains, extension, state, reference, referen
                               horizon, error_integral, flow_ratio, load_force, applied_force,
                               lag):
     adapted = adapted_record(model, flow_ratio, load_force)
-    return predictive_step(model.view(MODEL_RECORD)[0], adapted[0],
-                           gains.view(GAINS_RECORD)[0], extension.view(EXTENSION_RECORD)[0],
-                           state, reference, reference_ahead, horizon, error_integral,
-                           flow_ratio, applied_force, lag)
+    output, error_rate, flow_ratio_rate = predictive_step(
+        model.view(MODEL_RECORD)[0], adapted[0], gains.view(GAINS_RECORD)[0],
+        extension.view(EXTENSION_RECORD)[0], state, reference, reference_ahead, horizon,
+        error_integral, flow_ratio, applied_force, lag)
+    return output[:], error_rate, flow_ratio_rate  # a plain tuple: numba boxes it faster
 
 
 class CompiledPredictiveLaw:
@@ -575,4 +577,4 @@ class CompiledPredictiveLaw:
             *self._values, tuple(state), reference, reference_ahead, horizon,
             estimates.error_integral, estimates.flow_ratio, estimates.load_force,
             applied_force, lag)
-        return output, Estimates(error_rate, 0.0, flow_ratio_rate, 0.0)
+        return BacksteppingOutput(*output), Estimates(error_rate, 0.0, flow_ratio_rate, 0.0)
