@@ -576,5 +576,5 @@ class CompiledPredictiveLaw:
         output, error_rate, flow_ratio_rate = _compiled_predictive_step(
             *self._values, tuple(state), reference, reference_ahead, horizon,
             estimates.error_integral, estimates.flow_ratio, estimates.load_force,
-            applied_force, lag)
+            applied_force, float(lag))  # an int would compile another specialisation
         return BacksteppingOutput(*output), Estimates(error_rate, 0.0, flow_ratio_rate, 0.0)
