@@ -14,6 +14,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
+import rclpy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -21,7 +22,7 @@ from std_msgs.msg import Float64
 from hydro_backstepping.nodes import topics
 from hydro_backstepping.nodes.controller_reporting import INACTIVE_MESSAGE as INACTIVE_COMMANDS
 from hydro_backstepping.nodes.diagnostics import find_status
-from hydro_backstepping.nodes.managed import AUTOSTART
+from hydro_backstepping.nodes.managed import AUTOSTART, ManagedNode
 from hydro_backstepping.nodes.plant_reporting import INACTIVE_MESSAGE
 from hydro_backstepping.nodes.qos import CLOCK_QOS
 from hydro_backstepping.nodes.sensor_messages import stamp_nanoseconds
@@ -265,3 +266,51 @@ def test_cleanup_from_inactive_and_shutdown_from_unconfigured_of_the_controller(
     assert controller.change('configure')
     assert controller.change('shutdown')
     assert controller.state() == 'finalized'
+
+
+class _Ticker(ManagedNode):
+    """A managed node whose configure makes a publisher and a timer that publishes on it."""
+
+    def __init__(self):
+        super().__init__('managed_ticker')
+        self.published = 0
+
+    def configure(self):
+        self.publisher = self.create_lifecycle_publisher(Float64, 'ticks', 10)
+        self.timer = self.create_timer(3600.0, self._tick)
+        self.timer.cancel()
+
+    def _tick(self):
+        self.publisher.publish(Float64(data=1.0))
+        self.published += 1
+
+    def activate(self):
+        pass
+
+    def deactivate(self):
+        pass
+
+    def cleanup(self):
+        pass
+
+
+def test_a_callback_dispatched_after_shutdown_destroyed_its_entities_does_nothing():
+    """A queued timer event, dispatched after shutdown destroyed what its callback uses.
+
+    The events executor dispatches it all the same: the callback returns, instead of raising
+    in the executor (which ended the process before a get_state could be answered).
+    """
+    rclpy.init()
+    try:
+        node = _Ticker()
+        node.trigger_configure()
+        node.trigger_activate()
+        queued = node.timer.callback
+        queued()
+        assert node.published == 1
+        node.trigger_shutdown()
+        queued()
+        assert node.published == 1
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()

@@ -13,7 +13,10 @@
 - ``cleanup()``: drop what ``configure`` built.
 
 The publishers, subscriptions and timers made while configuring are destroyed by cleanup and
-by shutdown (from any state) here, as are those of a configure that failed.  Parameters stay
+by shutdown (from any state) here, as are those of a configure that failed.  A timer or
+subscription callback runs only while what configure built stands: one the executor had queued
+before a cleanup or shutdown destroyed its entities (the events executor dispatches such events
+later) does nothing, instead of publishing on a destroyed publisher.  Parameters stay
 declared: a configure after a cleanup reads their current values.  Shutdown from ``active``
 deactivates first.  With ``autostart`` (default true) the node configures and activates itself
 when it is made, so ``ros2 run`` gives a running node; a configure that fails then raises the
@@ -55,6 +58,7 @@ class ManagedNode(LifecycleNode):
         self.autostart = declare(self, (AUTOSTART,))[AUTOSTART.name]
         self.active = False
         self._before = None  # the entities that existed before the latest configure
+        self._built = False  # what configure built stands: callbacks run
         self._configure_error = None
 
     def start(self):
@@ -83,12 +87,29 @@ class ManagedNode(LifecycleNode):
         """Drop what ``configure`` built (its entities are destroyed here)."""
         raise NotImplementedError
 
+    # Entities whose callbacks run only while configured --------------------------------------
+
+    def create_timer(self, timer_period_sec, callback, *args, **kwargs):
+        """``LifecycleNode.create_timer``, its callback run only while configured."""
+        def while_built():
+            if self._built:
+                callback()
+        return super().create_timer(timer_period_sec, while_built, *args, **kwargs)
+
+    def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
+        """``LifecycleNode.create_subscription``, its callback run only while configured."""
+        def while_built(message):
+            if self._built:
+                callback(message)
+        return super().create_subscription(msg_type, topic, while_built, *args, **kwargs)
+
     # Transitions -------------------------------------------------------------------------------
 
     def on_configure(self, state):
         """Configure; an InvalidParameterError fails the transition (unconfigured)."""
         self._before = self._entities()
         self._configure_error = None
+        self._built = True
         try:
             self.configure()
         except InvalidParameterError as error:
@@ -150,6 +171,7 @@ class ManagedNode(LifecycleNode):
 
     def _destroy_made(self):
         """Destroy the publishers, subscriptions and timers made since the latest configure."""
+        self._built = False
         for entity in self._entities() - self._before:
             if isinstance(entity, Timer):
                 self.destroy_timer(entity)
