@@ -2,6 +2,8 @@
 
 from types import SimpleNamespace
 
+from rosgraph_msgs.msg import Clock as ClockMessage
+
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.core.sensor_watch import RUNNING, WAITING
 from hydro_backstepping.nodes import cdr, topics
@@ -40,12 +42,36 @@ class Timer:
         self.canceled = False
 
 
+class FakeClock:
+    """A ROS clock at ``ros_time_ns`` [ns] until it is set."""
+
+    def __init__(self, ros_time_ns):
+        self.ros_time_ns = ros_time_ns
+
+    def now(self):
+        return SimpleNamespace(nanoseconds=self.ros_time_ns)
+
+    def set_ros_time_override(self, time):
+        self.ros_time_ns = time.nanoseconds
+
+
 class FakeNode:
-    """What a driver asks of an rclpy node: publishers, timers, the graph, clock and log."""
+    """What a driver asks of an rclpy node: publishers, timers, the graph, clock and log.
+
+    Its one subscription is rclpy's own to ``/clock`` (``use_sim_time`` true).
+    """
 
     def __init__(self, ros_time_ns=5_000_000_000):
         self.sent, self.timers, self.errors = [], [], []
-        self._ros_time_ns = ros_time_ns
+        self.clock = FakeClock(ros_time_ns)
+        self.subscriptions = [SimpleNamespace(topic_name='/clock', msg_type=ClockMessage)]
+
+    def resolve_topic_name(self, topic_name):
+        return topic_name
+
+    def destroy_subscription(self, subscription):
+        self.subscriptions.remove(subscription)
+        return True
 
     def create_lifecycle_publisher(self, msg_type, topic_name, qos):
         return Publisher(self.sent, topic_name)
@@ -58,7 +84,7 @@ class FakeNode:
         return 1
 
     def get_clock(self):
-        return SimpleNamespace(now=lambda: SimpleNamespace(nanoseconds=self._ros_time_ns))
+        return self.clock
 
     def get_logger(self):
         return SimpleNamespace(error=lambda line, **_: self.errors.append(line))
@@ -114,6 +140,16 @@ def test_lockstep_answers_a_complete_tick_at_its_time_the_stamped_command_first(
     assert (stamped.stamp_ns, stamped.effort[0]) == (stamp_ns, 1.5)
     assert driver.receive_time() == seconds(stamp_ns)  # the coil current's receipt
     assert driver.receive_time(0.25) == 0.25
+
+
+def test_lockstep_sets_the_nodes_clock_to_each_complete_tick_without_taking_clock():
+    driver, node, _ = controller_driver('lockstep')
+    assert node.subscriptions == []  # rclpy's /clock subscription is destroyed
+    stamp_ns = 3 * PERIOD_NS
+    deliver(driver, stamp_ns, NAMES[:-1])
+    assert node.clock.ros_time_ns == 5_000_000_000
+    deliver(driver, stamp_ns, NAMES[-1:])
+    assert node.clock.ros_time_ns == stamp_ns
 
 
 def test_lockstep_sends_its_answer_again_on_the_encoders_sample_of_an_answered_tick():

@@ -4,8 +4,9 @@ The plant is the rig's clock (:mod:`hydro_backstepping.sim.lockstep`): it publis
 of a tick stamped with its simulated time and waits for the stamped command that answers it.
 :class:`ControllerLockstepDriver` collects the samples of each tick and runs the control step
 once the set is complete and the graph's subscribers have matched; the loop's time is the
-stamps'.  Each command goes out stamped with its tick on ``solenoid/force_command_stamped``
-first (the plant waits for it), then as the plain Float64.
+stamps', and so is the node's clock (set to each complete tick, not taken from ``/clock``).
+Each command goes out stamped with its tick on ``solenoid/force_command_stamped`` first (the
+plant waits for it), then as the plain Float64.
 """
 
 import time
@@ -23,7 +24,9 @@ from hydro_backstepping.nodes.time_modes.controller_driver import ControllerDriv
 from hydro_backstepping.nodes.time_modes.lockstep_graph import (
     LOCKSTEP_POLL,
     MATCH_LIMIT,
+    clock_off_topic,
     readers_matched,
+    ros_time,
 )
 
 
@@ -64,6 +67,7 @@ class ControllerLockstepDriver(ControllerDriver):
         self._timer = node.create_timer(LOCKSTEP_POLL, self._poll,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._timer.cancel()  # runs while active
+        self._node_clock = clock_off_topic(node)  # set to each complete tick
 
     def new_run(self, loop, monitor):
         """Run ``loop`` from here on, logged by ``monitor``; no tick of it answered yet."""
@@ -115,6 +119,7 @@ class ControllerLockstepDriver(ControllerDriver):
         self._last_sample = time.monotonic()
         if not self._ticks.complete(name, stamp_ns):
             return
+        self._node_clock.set_ros_time_override(ros_time(stamp_ns))
         if stamp_ns % self._control_period_ns:
             self._warn_off_grid(stamp_ns)
             return

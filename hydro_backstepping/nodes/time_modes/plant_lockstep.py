@@ -2,11 +2,12 @@
 
 :class:`~hydro_backstepping.sim.lockstep.Lockstep` says which tick waits for which command;
 :class:`PlantLockstepDriver` runs it on ROS: it starts at t = 0 once a controller is there and
-the sensor readers matched, publishes ``/clock`` with each tick, takes the stamped commands on
-``solenoid/force_command_stamped``, resends an unanswered tick and runs free on a steady-clock
-timer while no controller answers.  While a recorder publishes ``recorder/confirmed``, the plant
-holds before any tick beyond the recorder's window, and goes on when the recorder confirms more
-(or says it is done).  Plain Float64 commands are not subscribed.
+the sensor readers matched, publishes ``/clock`` with each tick (and sets the node's clock to
+it), takes the stamped commands on ``solenoid/force_command_stamped``, resends an unanswered
+tick and runs free on a steady-clock timer while no controller answers.  While a recorder
+publishes ``recorder/confirmed``, the plant holds before any tick beyond the recorder's window,
+and goes on when the recorder confirms more (or says it is done).  Plain Float64 commands are
+not subscribed.
 """
 
 import math
@@ -27,7 +28,9 @@ from hydro_backstepping.nodes.throttle import LOG_THROTTLE
 from hydro_backstepping.nodes.time_modes.lockstep_graph import (
     LOCKSTEP_POLL,
     MATCH_LIMIT,
+    clock_off_topic,
     readers_matched,
+    ros_time,
 )
 from hydro_backstepping.sim.lockstep import RESEND, RESUME, RUN_FREE, TAKE, Lockstep
 
@@ -81,6 +84,7 @@ class PlantLockstepDriver:
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._clock_publisher = node.create_publisher(ClockMessage, topics.CLOCK.name,
                                                       CLOCK_QOS)
+        self._node_clock = clock_off_topic(node)
         self.started = False
         self._waiting_since = None  # steady time a command publisher appeared [s]
         self._matched_since = None  # steady time since every sensor reader matched [s]
@@ -215,6 +219,7 @@ class PlantLockstepDriver:
         else:
             self._rig.publish(lock.time_ns)
         self._clock_publisher.publish(cdr.clock_bytes(lock.time_ns))
+        self._node_clock.set_ros_time_override(ros_time(lock.time_ns))
         lock.published(time.monotonic())
 
     def _poll(self):
