@@ -511,8 +511,12 @@ def test_two_lockstep_trials_of_one_configuration_are_the_same_run(lockstep_tria
     for name, column in loaded_record.status.items():
         if name not in ('compute_time', 'sensor_latency'):  # measured on the wall clock
             assert np.array_equal(column, quiet_record.status[name], equal_nan=True), name
+    # A tick sent again (the plant's samples, the controller's stamped answer: when an answer
+    # is late on the wall clock) is in the bag twice, so how many messages a topic holds is the
+    # machine's; which ticks it holds ('ticks'), and that its stamps match, are not.
     for report in loaded, quiet:
-        del report['messages'][DIAGNOSTICS.name]
+        report['messages'] = {topic: counts.get('unmatched_stamps')
+                              for topic, counts in report['messages'].items()}
     assert {key: value for key, value in loaded.items() if key not in MACHINE_SECTIONS} == \
         {key: value for key, value in quiet.items() if key not in MACHINE_SECTIONS}
 
