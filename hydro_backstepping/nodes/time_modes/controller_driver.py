@@ -2,11 +2,13 @@
 
 :class:`ControllerDriver` makes the lifecycle publishers of ``solenoid/force_command`` and
 ``controller/status`` with the mode's QoS, and runs one period of the control loop when its
-subclass says so: the loop's step, the force command, the monitor's log and the status.  A
-subclass (:mod:`.controller_wall`, :mod:`.controller_lockstep`) decides when a period runs and
-at which time, and what else goes out with a command.
+subclass says so: the loop's step, the force command, the monitor's log and the status.  Its
+steady-clock timer runs while the node is active.  A subclass (:mod:`.controller_wall`,
+:mod:`.controller_lockstep`) decides when a period runs and at which time (its
+``_timer_period`` and ``_on_timer``), and what else goes out with a command.
 """
 
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -39,10 +41,22 @@ class ControllerDriver:
             Float64MultiArray, topics.CONTROLLER_STATUS.name, self.WRITER_QOS)
         self._status = status_template()
         self._loop = self._monitor = None  # those of the run: new_run()
+        self._control_period_ns = round(1e9 * clock.control_period)
+        self._timer = node.create_timer(self._timer_period(clock), self._on_timer,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer.cancel()  # runs while active
 
     def new_run(self, loop, monitor):
         """Run ``loop`` (a ControlLoop) from here on, logged by ``monitor`` (a LoopMonitor)."""
         self._loop, self._monitor = loop, monitor
+
+    def start(self):
+        """Start the timer (the node is activated)."""
+        self._timer.reset()
+
+    def stop(self):
+        """Stop the timer (the node is deactivated)."""
+        self._timer.cancel()
 
     def final_zero(self):
         """Publish 0 N and wait (bounded) until the subscribers acknowledged it.
@@ -52,6 +66,14 @@ class ControllerDriver:
         """
         self._publish_command(0.0)
         self._command_publisher.wait_for_all_acked(Duration(seconds=FINAL_COMMAND_WAIT))
+
+    def _timer_period(self, clock):
+        """Return the period [s] of the steady timer (a subclass says)."""
+        raise NotImplementedError
+
+    def _on_timer(self):
+        """Run what the steady timer runs (a subclass says)."""
+        raise NotImplementedError
 
     def _step(self, now, stamp_ns=None):
         """Run the period that starts at ``now`` [s]; ``stamp_ns`` is the tick it answers [ns]."""

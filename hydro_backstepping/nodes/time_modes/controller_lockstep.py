@@ -11,7 +11,6 @@ plant waits for it), then as the plain Float64.
 
 import time
 
-from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 from hydro_backstepping.core.control_loop import seconds
@@ -56,7 +55,6 @@ class ControllerLockstepDriver(ControllerDriver):
     def __init__(self, node, clock):
         super().__init__(node, clock)
         self._node = node
-        self._control_period_ns = round(1e9 * clock.control_period)
         self._stamped_publisher = node.create_lifecycle_publisher(
             JointState, topics.FORCE_COMMAND_STAMPED.name, LOCKSTEP_QOS)
         self._stamped = cdr.joint_state_template(['spool'], efforts=1)
@@ -64,9 +62,6 @@ class ControllerLockstepDriver(ControllerDriver):
         # command, which needs the plant (one subscriber at least).
         self._publishers = (self._stamped_publisher, self._command_publisher,
                             self._status_publisher)
-        self._timer = node.create_timer(LOCKSTEP_POLL, self._poll,
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._timer.cancel()  # runs while active
         self._node_clock = clock_off_topic(node)  # set to each complete tick
 
     def new_run(self, loop, monitor):
@@ -81,14 +76,6 @@ class ControllerLockstepDriver(ControllerDriver):
         self._ready_since = None
         self.newest = 0.0  # simulated time of the newest complete tick [s]
         self._last_sample = None  # steady time of the newest sample [s]
-
-    def start(self):
-        """Start the steady timer that answers a tick whose subscribers matched late."""
-        self._timer.reset()
-
-    def stop(self):
-        """Stop the timer (the node is deactivated)."""
-        self._timer.cancel()
 
     def receive_time(self, stamp=None):
         """Return the receive time [s] of a sample: its ``stamp``, else the newest tick's."""
@@ -141,6 +128,13 @@ class ControllerLockstepDriver(ControllerDriver):
                 f'Hz): give both nodes the same sensor_rate and control_rate, in the shared '
                 f'/** section', throttle_duration_sec=LOG_THROTTLE)
         self._off_grid = stamp_ns
+
+    def _timer_period(self, clock):
+        """Return LOCKSTEP_POLL: the timer answers a tick whose subscribers matched late."""
+        return LOCKSTEP_POLL
+
+    def _on_timer(self):
+        self._poll()
 
     def _poll(self):
         """Answer the pending tick once the subscribers matched (steady timer and samples)."""

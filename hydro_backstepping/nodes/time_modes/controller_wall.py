@@ -10,8 +10,6 @@ must not wait for the timer's stale limit.
 
 import time
 
-from rclpy.clock import Clock, ClockType
-
 from hydro_backstepping.core.control_loop import seconds
 from hydro_backstepping.core.sensor_watch import RUNNING
 from hydro_backstepping.nodes.qos import QOS, SENSOR_READER_QOS
@@ -32,26 +30,14 @@ class ControllerWallDriver(ControllerDriver):
     def __init__(self, node, clock):
         super().__init__(node, clock)
         self._ros_clock = node.get_clock()
-        self._control_period_ns = round(1e9 * clock.control_period)
         self._sensor_period_ns = round(1e9 * clock.sensor_period)
         self._trigger = None  # the run's: new_run()
-        self._timer = node.create_timer(clock.control_period, self._on_timer,
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._timer.cancel()  # runs while active
 
     def new_run(self, loop, monitor):
         """Run ``loop`` from here on, logged by ``monitor``, with a new trigger."""
         super().new_run(loop, monitor)
         self._trigger = WallTrigger(self._control_period_ns, self._sensor_period_ns,
                                     loop.watch.stale_limit)
-
-    def start(self):
-        """Start the timer (the node is activated)."""
-        self._timer.reset()
-
-    def stop(self):
-        """Stop the timer (the node is deactivated)."""
-        self._timer.cancel()
 
     def receive_time(self, stamp=None):
         """Return the receive time [s] of a sample: now, on this host's steady clock."""
@@ -72,6 +58,10 @@ class ControllerWallDriver(ControllerDriver):
     def silence(self):
         """Return 0: in wall mode the stale limit, not the plant's silence, is reported."""
         return 0.0
+
+    def _timer_period(self, clock):
+        """Return the control period: the timer steps when no complete tick came for a while."""
+        return clock.control_period
 
     def _on_timer(self):
         now = time.monotonic()
