@@ -164,6 +164,17 @@ def test_two_envelope_rigs_on_two_workers_as_on_one():
     assert np.mean(covered) >= 0.85
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_a_light_load_on_a_large_bore_has_its_mass_identified():
+    rig = benchmark.identify_rig((0, 20, 5))  # 5.6 kg on a 32 mm bore at 6 MPa
+    assert rig['mass'] < 10.0
+    mass = rig['parameters']['load_mass']
+    assert mass['identified'], mass['reason']
+    assert mass['covered'], mass
+    assert abs(mass['error']) <= benchmark.TARGETS['load_mass'], mass
+
+
 def test_a_negative_leakage_estimate_becomes_no_leakage():
     found = Identification({'external_leakage': Estimate(-3e-14, -9e-14, 2e-14, 'm^3/(s*Pa)'),
                             'internal_leakage': Estimate(2e-13, 1e-13, 3e-13, 'm^3/(s*Pa)')})

@@ -287,9 +287,9 @@ def test_excitation_stays_within_the_rigs_stroke_speed_and_force(rig):
     assert reference.offset == pytest.approx(0.5 * (low + high))
     times = np.linspace(0.0, 8.0, 40001)  # two periods of the 0.25 Hz base, ramp included
     samples = np.array([reference.sample(t)[:3] for t in times])
-    # Flat velocity spectrum: every component has the same velocity amplitude.
-    velocities = [a * 2 * math.pi * f for a, f in zip(reference.amplitudes,
-                                                        reference.frequencies, strict=True)]
+    # Each component's velocity amplitude grows as its frequency to velocity_slope.
+    velocities = [a * 2 * math.pi * f / (f / reference.frequencies[0]) ** excitation.velocity_slope
+                  for a, f in zip(reference.amplitudes, reference.frequencies, strict=True)]
     assert np.allclose(velocities, velocities[0])
     reach = np.abs(samples[:, 0] - reference.offset).max()
     speed = np.abs(samples[:, 1]).max()

@@ -400,8 +400,11 @@ class Excitation:
     """A multisine for identification, sized to the rig: :meth:`fitted_to` builds it.
 
     Components at whole multiples of ``lowest_frequency`` spread logarithmically up to
-    ``highest_frequency``, all with the same velocity amplitude (a flat velocity spectrum:
-    slow components move far, fast ones accelerate hard), with Schroeder's phases
+    ``highest_frequency``, each with a velocity amplitude growing as its frequency to
+    ``velocity_slope`` (0: a flat velocity spectrum; slow components move far, fast ones
+    accelerate hard: at the same speed a component of frequency f asks 2 pi f times its
+    velocity of the load, the inertial force m x'' the identification sees against the
+    pressure transducers' noise), with Schroeder's phases
     phi_k = -pi k (k - 1) / n, which keep the crest factor of the sum low.  The amplitudes are
     the largest that keep, over one period, the position within ``stroke_fraction``
     of the half stroke about mid stroke, the speed within ``speed_fraction`` of the slower
@@ -420,16 +423,18 @@ class Excitation:
         Band [Hz].
     stroke_fraction, speed_fraction, acceleration_fraction : float
         Shares of the rig's stroke, speed and acceleration the reference may use, in [0.01, 1].
+    velocity_slope : float
+        Exponent of the components' velocity amplitudes over their frequency, in [0, 2].
     ramp_time : float
         Duration of the amplitude ramp-in [s].
 
     """
 
-    components: int = spec(12, '', 2, 200, 'excitation: number of sines.')
+    components: int = spec(16, '', 2, 200, 'excitation: number of sines.')
     lowest_frequency: float = _positive(
         0.25, 'Hz', 'excitation: lowest component, the base of the harmonic grid.')
     highest_frequency: float = _positive(
-        8.0, 'Hz', 'excitation: highest component, above lowest_frequency.')
+        25.0, 'Hz', 'excitation: highest component, above lowest_frequency.')
     stroke_fraction: float = spec(
         0.7, '', 0.01, 1.0, 'excitation: share of the half stroke about mid stroke it may use.')
     speed_fraction: float = spec(
@@ -438,6 +443,9 @@ class Excitation:
     acceleration_fraction: float = spec(
         0.3, '', 0.01, 1.0,
         'excitation: share of the acceleration the force range gives the load it may use.')
+    velocity_slope: float = spec(
+        0.5, '', 0.0, 2.0,
+        'excitation: velocity amplitude of a component grows as its frequency to this power.')
     ramp_time: float = _ramp_time()
 
     def __post_init__(self):
@@ -478,11 +486,12 @@ class Excitation:
         phases = tuple(-math.pi * k * (k - 1) / count for k in range(1, count + 1))
         frequencies = tuple(self.lowest_frequency * h for h in harmonics)
         # Unit velocity amplitudes, then scaled to the first of the three budgets reached.
-        unit = MultiSine(tuple(1.0 / w for w in omegas), frequencies, phases, 0.0, 0.0)
+        weights = [(w / omegas[0]) ** self.velocity_slope / w for w in omegas]
+        unit = MultiSine(tuple(weights), frequencies, phases, 0.0, 0.0)
         position, velocity, acceleration_peak = _periodic_peaks(unit, harmonics[-1])
         scale = min(self.stroke_fraction * 0.5 * (high - low) / position, speed / velocity,
                     acceleration / acceleration_peak)
-        return MultiSine(tuple(scale / w for w in omegas), frequencies, phases,
+        return MultiSine(tuple(scale * weight for weight in weights), frequencies, phases,
                          0.5 * (low + high), self.ramp_time)
 
 

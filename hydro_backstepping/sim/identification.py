@@ -105,8 +105,10 @@ class IdentificationOptions:
     stop_fraction: float = 0.95  # of z_max and F_max: beyond it the spool fit is not linear
     stop_margin: float = 0.03  # [s] left out of the spool fit around a stop or the force limit
     reversal_speed: float = 3.0e-3  # [m/s] the load fit leaves out where |x'| falls below it
-    reversal_margin: float = 0.015  # [s] ... and this long on either side
+    reversal_margin: float = 0.005  # [s] ... and this long on either side (before its low-pass)
+    kept_share: float = 0.05  # the load fit's rows: where its low-passed sample mask exceeds it
     empty_fraction: float = 0.02  # of PS - PT: a chamber below it is left out of the chamber fit
+    empty_margin: float = 0.015  # [s] ... and this long on either side
     largest_width: float = 0.1  # of the value: a wider 95 % interval is not identified
     resolution: float = 0.005  # of the value: the narrowest 95 % half-width given
 
@@ -264,7 +266,7 @@ class _Fit:
         return self.parameters.named(self.vector)
 
     def estimates(self, units, variants=(), largest_width=math.inf, resolution=0.0):
-        """Return {name: Estimate}, widened by how far the ``variants`` (value dicts) moved.
+        """Return {name: Estimate}, widened by how far the ``variants`` (_Fit) moved.
 
         The half-width on the fitted scale is 1.96 sqrt(s^2 + d^2): s the sandwich deviation,
         d the largest shift of a variant fit (another filter, one half of the record), and
@@ -273,9 +275,9 @@ class _Fit:
         estimate whose interval reaches beyond ``largest_width`` of its value is not
         identified; its reason gives the share of the fit's residual its term explains.
         """
-        shifts = [np.abs(self.parameters.to_vector([variant[name] for name in
-                                                    self.parameters.names]) - self.vector)
-                  for variant in variants]
+        names = self.parameters.names
+        shifts = [np.abs(self.parameters.to_vector([variant.values[name] for name in names])
+                         - self.vector) for variant in variants]
         systematic = np.max(shifts, axis=0) if shifts else 0.0
         half_width = np.maximum(Z_95 * np.sqrt(self.deviation ** 2 + systematic ** 2),
                                 np.where(self.parameters.positive, math.log1p(resolution),
@@ -507,20 +509,26 @@ def _chamber_fit(record, model, initial, smooth, keep, cutoff, lags):
     return fit
 
 
-def _load_columns(record, model, options, cutoff, smooth, keep):
-    """Return the filtered terms of (8) at the samples ``keep``, and the friction's velocity."""
+def _load_columns(record, model, options, cutoff, smooth, keep, weight):
+    """Return the filtered terms of (8) at the samples ``keep``, and the friction's velocity.
+
+    Each term is multiplied by ``weight`` (1 where the load fit trusts the sample, 0 where
+    not) before its last low-pass, so the equation holds for the filtered terms however
+    near a left-out sample a kept one lies.
+    """
     period = record.period
     x, pp, pr = smooth['x'], smooth['pp'], smooth['pr']
     velocity = _derivative(x, period)
 
     def term(values):
-        return _lowpass(values, cutoff, period)[keep]
+        return _lowpass(weight * values, cutoff, period)[keep]
 
     sliding = np.tanh(velocity / options.smoothing_velocity)
     return {'force': term(pp * model.piston_area - pr * model.rod_side_area
                           - model.load_stiffness * x),
             'acceleration': term(_derivative(velocity, period)),
             'speed': term(velocity), 'sliding': term(sliding),
+            'constant': term(np.ones_like(velocity)),
             'velocity': velocity, 'sliding_raw': sliding, 'term': term}
 
 
@@ -530,8 +538,8 @@ def _load_force(columns, values):
     excess = breakaway - coulomb
     peak = columns['term'](np.exp(-(columns['velocity'] / stribeck) ** 2)
                            * columns['sliding_raw'])
-    return (mass * columns['acceleration'] + damping * columns['speed'] + load
-            + coulomb * columns['sliding'] + excess * peak)
+    return (mass * columns['acceleration'] + damping * columns['speed']
+            + load * columns['constant'] + coulomb * columns['sliding'] + excess * peak)
 
 
 STRIBECK_GRID = np.geomspace(5e-4, 0.2, 27)  # [m/s] starting values of v_S tried
@@ -548,7 +556,7 @@ def _load_start(columns, initial):
         peak = columns['term'](np.exp(-(columns['velocity'] / stribeck) ** 2)
                                * columns['sliding_raw'])
         design = np.column_stack([columns['acceleration'], columns['speed'],
-                                  np.ones_like(peak), columns['sliding'] - peak, peak])
+                                  columns['constant'], columns['sliding'] - peak, peak])
         solution, *_ = np.linalg.lstsq(design, columns['force'], rcond=None)
         cost = float(np.sum((design @ solution - columns['force']) ** 2))
         if best is None or cost < best[0]:
@@ -559,9 +567,9 @@ def _load_start(columns, initial):
             'stribeck_velocity': stribeck}
 
 
-def _load_fit(record, model, options, initial, smooth, keep, cutoff, lags):
+def _load_fit(record, model, options, initial, smooth, keep, cutoff, lags, weight):
     """Equation-error fit of the piston and load (8): mL, bL, FL and the seal friction."""
-    columns = _load_columns(record, model, options, cutoff, smooth, keep)
+    columns = _load_columns(record, model, options, cutoff, smooth, keep, weight)
     force_scale = max(np.std(columns['force']), 1.0)
     parameters = _Parameters(LOAD_UNITS, _load_start(columns, initial),
                              {'load_mass', 'stribeck_velocity'})
@@ -615,17 +623,17 @@ def _moving(position, period, speed, margin):
     return ~slow
 
 
-def _filled(record, model, options):
+def _filled(record, model, empty_fraction, margin):
     """Mark the samples where both chambers are filled: above ``empty_fraction`` of PS - PT.
 
     A chamber at tank pressure cavitates (its pressure can fall no further, (12)-(13) do not
     hold) and the transducers clip there, so the piston force read from them is wrong too;
-    padded by ``reversal_margin``.
+    padded by ``margin`` [s].
     """
-    floor = model.tank_pressure + options.empty_fraction * (model.supply_pressure
-                                                            - model.tank_pressure)
+    floor = model.tank_pressure + empty_fraction * (model.supply_pressure
+                                                    - model.tank_pressure)
     empty = (record.piston_pressure < floor) | (record.rod_pressure < floor)
-    pad = int(round(options.reversal_margin / record.period))
+    pad = int(round(margin / record.period))
     if pad and empty.any():
         empty = np.convolve(empty, np.ones(2 * pad + 1), mode='same') > 0.0
     return ~empty
@@ -693,30 +701,39 @@ def _identify_hydraulics(record, model, initial, options, smooth, keep):
 
     Returns (fit, samples, estimates) of the chambers and of the load.
     """
-    filled = _filled(record, model, options)
     lags = options.correlation_lags
-    chamber_keep = keep[filled[keep]]
+    chamber_keep = keep[_filled(record, model, options.empty_fraction,
+                                options.empty_margin)[keep]]
     # The chambers' floor at three times empty_fraction: how much the samples near
     # cavitation move the estimates.
-    fuller = keep[_filled(record, model, replace(
-        options, empty_fraction=3.0 * options.empty_fraction))[keep]]
+    fuller = keep[_filled(record, model, 3.0 * options.empty_fraction,
+                          options.empty_margin)[keep]]
     chambers, chamber_estimates = _with_variants(
         chamber_keep, options, smooth,
-        lambda rows, cutoff, smooth: _chamber_fit(record, model, initial, smooth, rows, cutoff,
-                                                  lags),
-        CHAMBER_UNITS, fuller)
+        lambda rows, cutoff, smooth, wide=False: _chamber_fit(
+            record, model, initial, smooth, fuller if wide else rows, cutoff, lags),
+        CHAMBER_UNITS)
+    # The load fit weighs each sample 1 or 0 before its last low-pass (_load_columns): off
+    # where a chamber is empty or the piston reverses, padded by the wide smoothing's reach.
     position = smooth[0]['x']
-    load_keep = keep[(filled & _moving(position, record.period, options.reversal_speed,
-                                       options.reversal_margin))[keep]]
-    # The reversals left out at three times the speed: how much the friction's transition
-    # through zero speed moves the estimates.
-    wider = keep[(filled & _moving(position, record.period, 3.0 * options.reversal_speed,
-                                   options.reversal_margin))[keep]]
+    filled = _filled(record, model, options.empty_fraction, options.reversal_margin)
+
+    def trusted(factor):
+        return (filled & _moving(position, record.period, factor * options.reversal_speed,
+                                 factor * options.reversal_margin)).astype(float)
+
+    weight = trusted(1.0)
+    # The reversals left out up to three times the speed, three times as long: how much the
+    # friction's transition through zero speed moves the estimates.
+    wider = trusted(3.0)
+    load_keep = keep[_lowpass(weight, options.cutoff, record.period)[keep]
+                     > options.kept_share]
     load, load_estimates = _with_variants(
         load_keep, options, smooth,
-        lambda rows, cutoff, smooth: _load_fit(record, model, options, initial, smooth, rows,
-                                               cutoff, lags),
-        LOAD_UNITS, wider)
+        lambda rows, cutoff, smooth, wide=False: _load_fit(
+            record, model, options, initial, smooth, rows, cutoff, lags,
+            wider if wide else weight),
+        LOAD_UNITS)
     return (chambers, chamber_keep, chamber_estimates), (load, load_keep, load_estimates)
 
 
@@ -751,27 +768,28 @@ def _identify_spool(record, model, initial, options, start):
     weights = _spool_weights(record, initial, samples)
     spool = _spool_fit(record, initial, samples, lags, weights)
     spool_estimates = spool.estimates(
-        SPOOL_UNITS, [_spool_fit(record, initial, half, lags, weights).values
+        SPOOL_UNITS, [_spool_fit(record, initial, half, lags, weights)
                       for half in _halves(samples)], options.largest_width, options.resolution)
     return spool, samples, spool_estimates
 
 
-def _with_variants(rows, options, smooth, fit_function, units, extra_rows):
+def _with_variants(rows, options, smooth, fit_function, units):
     """Fit on ``rows`` and on its variants; return (fit, estimates widened by the variants).
 
     ``smooth``: the signals smoothed at ``wide_cutoff``, at half of it, and with the
     pressures' noise doubled (:func:`_with_more_noise`).  The variants: the last low-pass at
     0.6 and 1.5 times ``options.cutoff``, each half of ``rows``, the signals smoothed at half
     the wide cutoff (the nonlinear terms of (8) and (12)-(13) see the smoothing), the
-    noisier pressures, and ``extra_rows``.  ``fit_function(rows, cutoff, smooth)`` returns
-    a _Fit.
+    noisier pressures, and the fit's own wider exclusion.  ``fit_function(rows, cutoff,
+    smooth, wide=False)`` returns a _Fit; ``wide=True`` leaves out more of the samples
+    where the equation is least sure (the chambers' floor, the piston's reversals).
     """
     cutoff = options.cutoff
     main = fit_function(rows, cutoff, smooth[0])
-    variants = [fit_function(rows, factor * cutoff, smooth[0]).values for factor in (0.6, 1.5)]
-    variants += [fit_function(half, cutoff, smooth[0]).values for half in _halves(rows)]
-    variants += [fit_function(rows, cutoff, signals).values for signals in smooth[1:]]
-    variants.append(fit_function(extra_rows, cutoff, smooth[0]).values)
+    variants = [fit_function(rows, factor * cutoff, smooth[0]) for factor in (0.6, 1.5)]
+    variants += [fit_function(half, cutoff, smooth[0]) for half in _halves(rows)]
+    variants += [fit_function(rows, cutoff, signals) for signals in smooth[1:]]
+    variants.append(fit_function(rows, cutoff, smooth[0], wide=True))
     return main, main.estimates(units, variants, options.largest_width, options.resolution)
 
 
