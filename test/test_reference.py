@@ -287,10 +287,18 @@ def test_excitation_stays_within_the_rigs_stroke_speed_and_force(rig):
     assert reference.offset == pytest.approx(0.5 * (low + high))
     times = np.linspace(0.0, 8.0, 40001)  # two periods of the 0.25 Hz base, ramp included
     samples = np.array([reference.sample(t)[:3] for t in times])
-    # Each component's velocity amplitude grows as its frequency to velocity_slope.
-    velocities = [a * 2 * math.pi * f / (f / reference.frequencies[0]) ** excitation.velocity_slope
-                  for a, f in zip(reference.amplitudes, reference.frequencies, strict=True)]
-    assert np.allclose(velocities, velocities[0])
+    # Each component's velocity amplitude grows as its frequency to velocity_slope, but the
+    # lowest's: it is base_share of itself plus the others' peak velocity.
+    velocities = [a * 2 * math.pi * f for a, f in zip(reference.amplitudes,
+                                                        reference.frequencies, strict=True)]
+    sloped = [v / (f / reference.frequencies[0]) ** excitation.velocity_slope
+              for v, f in zip(velocities, reference.frequencies, strict=True)]
+    assert np.allclose(sloped[1:], sloped[1])
+    fast = MultiSine((0.0, *reference.amplitudes[1:]), reference.frequencies,
+                     reference.phases, 0.0, 0.0)
+    fast_speed = max(abs(fast.sample(t)[1]) for t in np.linspace(0.0, 4.0, 40001))
+    assert velocities[0] / (velocities[0] + fast_speed) == pytest.approx(
+        excitation.base_share, rel=2e-3)
     reach = np.abs(samples[:, 0] - reference.offset).max()
     speed = np.abs(samples[:, 1]).max()
     acceleration = np.abs(samples[:, 2]).max()

@@ -404,7 +404,11 @@ class Excitation:
     ``velocity_slope`` (0: a flat velocity spectrum; slow components move far, fast ones
     accelerate hard: at the same speed a component of frequency f asks 2 pi f times its
     velocity of the load, the inertial force m x'' the identification sees against the
-    pressure transducers' noise), with Schroeder's phases
+    pressure transducers' noise).  The lowest component then carries ``base_share`` of the
+    velocity: its amplitude is base_share / (1 - base_share) times the peak velocity of all
+    the others, so the fast ones shake the piston while it slides one way, and it reverses
+    only when the slow one does (the friction's sign stays put under the fast accelerations).
+    Schroeder's phases
     phi_k = -pi k (k - 1) / n, which keep the crest factor of the sum low.  The amplitudes are
     the largest that keep, over one period, the position within ``stroke_fraction``
     of the half stroke about mid stroke, the speed within ``speed_fraction`` of the slower
@@ -425,6 +429,9 @@ class Excitation:
         Shares of the rig's stroke, speed and acceleration the reference may use, in [0.01, 1].
     velocity_slope : float
         Exponent of the components' velocity amplitudes over their frequency, in [0, 2].
+    base_share : float
+        Share of the velocity the lowest component carries, in [0, 0.95]; 0 leaves it to
+        velocity_slope.
     ramp_time : float
         Duration of the amplitude ramp-in [s].
 
@@ -446,6 +453,10 @@ class Excitation:
     velocity_slope: float = spec(
         0.5, '', 0.0, 2.0,
         'excitation: velocity amplitude of a component grows as its frequency to this power.')
+    base_share: float = spec(
+        0.7, '', 0.0, 0.95,
+        'excitation: share of the velocity the lowest component carries, its amplitude over '
+        'itself plus the peak velocity of the others (0: as velocity_slope gives).')
     ramp_time: float = _ramp_time()
 
     def __post_init__(self):
@@ -487,10 +498,21 @@ class Excitation:
         frequencies = tuple(self.lowest_frequency * h for h in harmonics)
         # Unit velocity amplitudes, then scaled to the first of the three budgets reached.
         weights = [(w / omegas[0]) ** self.velocity_slope / w for w in omegas]
+        if self.base_share > 0.0:
+            fast = MultiSine((0.0, *weights[1:]), frequencies, phases, 0.0, 0.0)
+            fast_speed = _periodic_peaks(fast, harmonics[-1])[1]
+            weights[0] = self.base_share / (1.0 - self.base_share) * fast_speed / omegas[0]
         unit = MultiSine(tuple(weights), frequencies, phases, 0.0, 0.0)
-        position, velocity, acceleration_peak = _periodic_peaks(unit, harmonics[-1])
-        scale = min(self.stroke_fraction * 0.5 * (high - low) / position, speed / velocity,
-                    acceleration / acceleration_peak)
+        budgets = (self.stroke_fraction * 0.5 * (high - low), speed, acceleration)
+        scale = min(budget / peak for budget, peak in
+                    zip(budgets, _periodic_peaks(unit, harmonics[-1]), strict=True))
+        # The ramp-in adds the blend's rates times the amplitudes: scaled down where it asks
+        # more than the steady motion.
+        ramped = MultiSine(tuple(scale * weight for weight in weights), frequencies, phases,
+                           0.0, self.ramp_time)
+        excess = max(peak / budget for budget, peak in
+                     zip(budgets, _ramp_peaks(ramped, harmonics[-1]), strict=True))
+        scale /= max(excess, 1.0)
         return MultiSine(tuple(scale * weight for weight in weights), frequencies, phases,
                          0.5 * (low + high), self.ramp_time)
 
@@ -510,6 +532,22 @@ def _periodic_peaks(reference, highest_harmonic):
     peaks = [0.0, 0.0, 0.0]
     for k in range(count):
         sample = reference.sample(k / (count * base))
+        peaks = [max(peak, abs(value)) for peak, value in
+                 zip(peaks, (sample[0] - reference.offset, sample[1], sample[2]), strict=True)]
+    return peaks
+
+
+def _ramp_peaks(reference, highest_harmonic):
+    """Return max |x_d - offset|, |x_d'| and |x_d''| of a harmonic multisine over its ramp-in.
+
+    Sampled as :func:`_periodic_peaks` samples, from 0 to ``ramp_time``.
+    """
+    base = min(reference.frequencies)
+    count = max(1, math.ceil(EXCITATION_SAMPLES * highest_harmonic * base
+                             * reference.ramp_time))
+    peaks = [0.0, 0.0, 0.0]
+    for k in range(count + 1):
+        sample = reference.sample(k * reference.ramp_time / count)
         peaks = [max(peak, abs(value)) for peak, value in
                  zip(peaks, (sample[0] - reference.offset, sample[1], sample[2]), strict=True)]
     return peaks

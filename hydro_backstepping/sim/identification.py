@@ -110,7 +110,7 @@ class IdentificationOptions:
     empty_fraction: float = 0.02  # of PS - PT: a chamber below it is left out of the chamber fit
     empty_margin: float = 0.015  # [s] ... and this long on either side
     largest_width: float = 0.1  # of the value: a wider 95 % interval is not identified
-    resolution: float = 0.005  # of the value: the narrowest 95 % half-width given
+    resolution: float = 0.01  # of the value: the narrowest 95 % half-width given
 
 
 @dataclass(frozen=True)
