@@ -414,10 +414,10 @@ class Excitation:
     of the half stroke about mid stroke, the speed within ``speed_fraction`` of the slower
     no-load speed of the valve (both metering edges in series) and the acceleration within
     ``acceleration_fraction`` of what the force left over by the load gives the load mass
-    (:class:`~hydro_backstepping.core.capability.RigCapability`).  Faded in over ``ramp_time``
-    like the sines.  Its speed stays far below the capability's ``HEADROOM`` with the default
-    fractions, so the start-up check of the capability passes on any rig that can move its
-    load.
+    (:class:`~hydro_backstepping.core.capability.RigCapability`), over the ramp-in too.
+    Faded in over ``ramp_periods`` periods of the lowest component.  Its speed stays far
+    below the capability's ``HEADROOM`` with the default fractions, so the start-up check of
+    the capability passes on any rig that can move its load.
 
     Parameters
     ----------
@@ -432,8 +432,10 @@ class Excitation:
     base_share : float
         Share of the velocity the lowest component carries, in [0, 0.95]; 0 leaves it to
         velocity_slope.
-    ramp_time : float
-        Duration of the amplitude ramp-in [s].
+    ramp_periods : float
+        Duration of the amplitude ramp-in, in periods of the lowest component (the blend's
+        rates times the slow component's amplitude add to its speed: over one period they
+        stay within a few percent of the steady motion).
 
     """
 
@@ -457,7 +459,9 @@ class Excitation:
         0.7, '', 0.0, 0.95,
         'excitation: share of the velocity the lowest component carries, its amplitude over '
         'itself plus the peak velocity of the others (0: as velocity_slope gives).')
-    ramp_time: float = _ramp_time()
+    ramp_periods: float = spec(
+        1.0, '', 0.0, 10.0,
+        'excitation: ramp-in over this many periods of the lowest component.')
 
     def __post_init__(self):
         """Validate the parameters."""
@@ -509,12 +513,12 @@ class Excitation:
         # The ramp-in adds the blend's rates times the amplitudes: scaled down where it asks
         # more than the steady motion.
         ramped = MultiSine(tuple(scale * weight for weight in weights), frequencies, phases,
-                           0.0, self.ramp_time)
+                           0.0, self.ramp_periods / self.lowest_frequency)
         excess = max(peak / budget for budget, peak in
                      zip(budgets, _ramp_peaks(ramped, harmonics[-1]), strict=True))
         scale /= max(excess, 1.0)
         return MultiSine(tuple(scale * weight for weight in weights), frequencies, phases,
-                         0.5 * (low + high), self.ramp_time)
+                         0.5 * (low + high), self.ramp_periods / self.lowest_frequency)
 
 
 EXCITATION_SAMPLES = 64  # samples per period of the fastest component (_periodic_peaks)
