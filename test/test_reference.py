@@ -274,31 +274,35 @@ EXCITATION_RIGS = {
 }
 
 
+@pytest.mark.parametrize('base_share', [0.0, 0.7])
 @pytest.mark.parametrize('rig', EXCITATION_RIGS)
-def test_excitation_stays_within_the_rigs_stroke_speed_and_force(rig):
+def test_excitation_stays_within_the_rigs_stroke_speed_and_force(rig, base_share):
     model = EXCITATION_RIGS[rig]
-    excitation = Excitation()
+    excitation = Excitation(base_share=base_share, ramp_periods=1.0)
     reference = excitation.fitted_to(model)
     assert reference.frequencies == tuple(excitation.lowest_frequency * h
                                           for h in excitation.harmonics())
     assert reference.frequencies[0] == excitation.lowest_frequency
     assert reference.frequencies[-1] == pytest.approx(excitation.highest_frequency)
+    assert reference.ramp_time == pytest.approx(1.0 / excitation.lowest_frequency)
     low, high = model.stroke_limits
     assert reference.offset == pytest.approx(0.5 * (low + high))
     times = np.linspace(0.0, 8.0, 40001)  # two periods of the 0.25 Hz base, ramp included
     samples = np.array([reference.sample(t)[:3] for t in times])
-    # Each component's velocity amplitude grows as its frequency to velocity_slope, but the
-    # lowest's: it is base_share of itself plus the others' peak velocity.
+    # Each component's velocity amplitude grows as its frequency to velocity_slope; with a
+    # base_share the lowest's is base_share of itself plus the others' peak velocity.
     velocities = [a * 2 * math.pi * f for a, f in zip(reference.amplitudes,
                                                         reference.frequencies, strict=True)]
     sloped = [v / (f / reference.frequencies[0]) ** excitation.velocity_slope
               for v, f in zip(velocities, reference.frequencies, strict=True)]
-    assert np.allclose(sloped[1:], sloped[1])
-    fast = MultiSine((0.0, *reference.amplitudes[1:]), reference.frequencies,
-                     reference.phases, 0.0, 0.0)
-    fast_speed = max(abs(fast.sample(t)[1]) for t in np.linspace(0.0, 4.0, 40001))
-    assert velocities[0] / (velocities[0] + fast_speed) == pytest.approx(
-        excitation.base_share, rel=2e-3)
+    if base_share:
+        fast = MultiSine((0.0, *reference.amplitudes[1:]), reference.frequencies,
+                         reference.phases, 0.0, 0.0)
+        fast_speed = max(abs(fast.sample(t)[1]) for t in np.linspace(0.0, 4.0, 40001))
+        assert velocities[0] / (velocities[0] + fast_speed) == pytest.approx(base_share,
+                                                                             rel=2e-3)
+        sloped = sloped[1:]
+    assert np.allclose(sloped, sloped[0])
     reach = np.abs(samples[:, 0] - reference.offset).max()
     speed = np.abs(samples[:, 1]).max()
     acceleration = np.abs(samples[:, 2]).max()
@@ -311,6 +315,21 @@ def test_excitation_stays_within_the_rigs_stroke_speed_and_force(rig):
     assert max(shares) == pytest.approx(1.0, abs=0.01)  # the binding budget is used in full
     assert within_stroke(reference, model)
     assert within_capability(model, reference)
+
+
+def test_a_short_ramp_in_scales_the_excitation_down_to_its_budgets():
+    model = EXCITATION_RIGS['default']
+    excitation = Excitation(base_share=0.7, ramp_periods=0.25)
+    reference = excitation.fitted_to(model)
+    steady = Excitation(base_share=0.7, ramp_periods=1.0).fitted_to(model)
+    ratio = reference.amplitudes[0] / steady.amplitudes[0]
+    assert ratio < 0.9  # the 1 s fade-in of a 4 s component asks more speed than its period
+    assert np.allclose(np.array(reference.amplitudes) / np.array(steady.amplitudes), ratio)
+    capability = RigCapability.of(model)
+    speed_limit = excitation.speed_fraction * min(capability.extending_speed,
+                                                  capability.retracting_speed)
+    speed = max(abs(reference.sample(t)[1]) for t in np.linspace(0.0, 5.0, 25001))
+    assert speed == pytest.approx(speed_limit, rel=0.01)
 
 
 def test_excitation_rejects_a_band_upside_down_and_an_immovable_load():

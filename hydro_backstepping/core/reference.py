@@ -434,8 +434,8 @@ class Excitation:
         velocity_slope.
     ramp_periods : float
         Duration of the amplitude ramp-in, in periods of the lowest component (the blend's
-        rates times the slow component's amplitude add to its speed: over one period they
-        stay within a few percent of the steady motion).
+        rates times the slow component's amplitude add to its speed; where that asks more
+        than the budgets, the amplitude is scaled down).
 
     """
 
@@ -456,11 +456,11 @@ class Excitation:
         0.5, '', 0.0, 2.0,
         'excitation: velocity amplitude of a component grows as its frequency to this power.')
     base_share: float = spec(
-        0.7, '', 0.0, 0.95,
+        0.0, '', 0.0, 0.95,
         'excitation: share of the velocity the lowest component carries, its amplitude over '
         'itself plus the peak velocity of the others (0: as velocity_slope gives).')
     ramp_periods: float = spec(
-        1.0, '', 0.0, 10.0,
+        0.25, '', 0.0, 10.0,
         'excitation: ramp-in over this many periods of the lowest component.')
 
     def __post_init__(self):
