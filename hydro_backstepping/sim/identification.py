@@ -25,7 +25,9 @@ The derivatives come from the measured signals: a zero-phase Butterworth low-pas
 ``wide_cutoff`` smooths each signal before it is differentiated and enters a nonlinear term,
 and every term of an equation is then filtered once more by the same zero-phase low-pass at
 ``cutoff``, so all terms of an equation carry the same filter (a linear filter commutes with
-d/dt).  The residuals are kept every ``decimation`` samples.
+d/dt).  The load fit weighs each sample 1 or 0 before that last low-pass (0 beside a
+velocity reversal or an empty chamber), so its equation holds for the filtered terms next
+to a left-out sample too.  The residuals are kept every ``decimation`` samples.
 
 Intervals: the covariance is the sandwich (J^T J)^-1 J^T S J (J^T J)^-1 of the Jacobian J at
 the solution, with S the residuals' autocovariance over ``correlation_lags`` lags (Bartlett
