@@ -101,11 +101,12 @@ hydraulic_plant:
 # (`ros2 param describe` gives every unit and range).
 backstepping_controller:
   ros__parameters:
-    # law: the model and control_rate give it (docs/laws.md): backstepping, the paper's, where
-    # control_rate resolves the hydraulic and spool modes (it does here), else pid. Runtime;
-    # backstepping | backstepping_paper | pid | backstepping_integral | backstepping_adaptive
-    # | backstepping_observer | backstepping_predictive (the best within its rates). The
-    # estimator.* options default to the configured law's own.
+    # law: the model and control_rate give it (docs/laws.md): backstepping_predictive where
+    # control_rate resolves the hydraulic and spool modes it inverts (it does here), else pid.
+    # Runtime; backstepping (the paper's, whose Theorem 1 the report checks) |
+    # backstepping_paper | pid | backstepping_integral | backstepping_adaptive |
+    # backstepping_observer | backstepping_predictive. The estimator.* options default to the
+    # configured law's own.
     stale_periods: 20  # a sensor sample older than this many periods is late: the law pauses
     coast_limit: 0.1  # [s] late samples keep the last command this long, then 0 N
     restart_periods: 0  # a longer hold re-seeds the estimator; the reference time runs on

@@ -171,8 +171,8 @@ def test_valid_changes_take_effect_and_invalid_ones_are_rejected_with_a_reason(
         running, ros_node):
     # The law on the samples' state (not on the state predicted over their age, which moves
     # under the commands while the feed stays where it is).
-    process, listener = running(**{'reference.kind': 'hold', 'reference.position': 0.15,
-                                   'predict_delay': False})
+    process, listener = running(**{'law': 'backstepping', 'reference.kind': 'hold',
+                                   'reference.position': 0.15, 'predict_delay': False})
     result = set_parameter(ros_node, 'reference.position', 0.16)
     assert result.successful, result.reason
     start = time.monotonic()
@@ -335,8 +335,8 @@ def test_a_control_rate_the_law_is_not_declared_for_is_warned_of_in_one_line(sta
     """
     chosen = start_controller(control_rate=250.0)
     wait_for('the start line', lambda: 'pid law at 250 Hz' in chosen.output(), 30.0)
-    assert 'law pid: the default at 250 Hz on this rig, where backstepping needs control_rate ' \
-           '>= 833 Hz' in chosen.output() and 'inverts' not in chosen.output()
+    assert 'law pid: the default at 250 Hz on this rig, where backstepping_predictive needs ' \
+           'control_rate >= 833 Hz' in chosen.output() and 'inverts' not in chosen.output()
     assert chosen.terminate().returncode == 0, chosen.output()
     process = start_controller(control_rate=250.0, law='backstepping')
     wait_for('the warning', lambda: 'law backstepping at 250 Hz inverts' in process.output(),

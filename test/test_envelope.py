@@ -107,7 +107,7 @@ def test_the_recommended_law_beats_pid_within_its_rates_where_the_model_is_wrong
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_the_default_law_is_lost_on_no_rig_and_warns_of_nothing():
-    """The paper's law within its rates, the PID beyond: each rig gets one, unwarned."""
+    """The predictive law within its rates, the PID beyond: each rig gets one, unwarned."""
     chosen = set()
     for rig in FIXED + [rig for rig in WITHIN if rig not in FIXED]:
         scenario = rig.scenario(None)
@@ -116,3 +116,14 @@ def test_the_default_law_is_lost_on_no_rig_and_warns_of_nothing():
         result = run_rig(rig, None, duration=2.0)
         assert not result['diverged'], f'the default law lost on {rig.name}: {result}'
     assert chosen == {DEFAULT_LAW, UNRESOLVED_MODES_LAW}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize(('seed', 'index'), [(1, 123), (5, 107)])
+def test_the_default_law_holds_the_rigs_the_papers_law_loses_within_its_rates(seed, index):
+    """Flow gains 20 % low, one period of delay: unwarned, backstepping loses them."""
+    rig = draw_rigs(index + 1, seed)[index]
+    assert rig.within_rates('backstepping') and rig.scenario(None).law_name == DEFAULT_LAW
+    assert run_rig(rig, 'backstepping', duration=2.0)['diverged']
+    assert not run_rig(rig, None, duration=2.0)['diverged']

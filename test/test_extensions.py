@@ -293,7 +293,7 @@ def _rms_after(trajectory, settle=1.0):
 
 def test_integral_removes_the_lag_a_wrong_flow_gain_leaves():
     truth = PlantTruth(piston_flow_gain=1.2, rod_flow_gain=1.2)
-    plain = _rms_after(Scenario(truth=truth).run(4.0))
+    plain = _rms_after(Scenario(truth=truth, law='backstepping').run(4.0))
     integral = _rms_after(Scenario(truth=truth, law='backstepping_integral').run(4.0))
     adaptive = Scenario(truth=truth, law='backstepping_adaptive')
     controller, plant, sensors = adaptive.build()

@@ -66,11 +66,11 @@ def test_a_law_that_inverts_the_modes_names_those_its_rate_does_not_resolve():
            'rad a period)' in slow and 'raise control_rate to 833 Hz' in slow
 
 
-def test_the_default_law_is_the_papers_where_the_rate_resolves_its_modes_else_the_pid():
+def test_the_default_law_is_the_predictive_where_the_rate_resolves_its_modes_else_the_pid():
     """A rig's own frequencies decide, not the default rig's; a law given is the law run."""
     model = ModelParameters()
     hydraulic = RigFrequencies.of(model, 1.0).hydraulic
-    assert (DEFAULT_LAW, UNRESOLVED_MODES_LAW) == ('backstepping', 'pid')
+    assert (DEFAULT_LAW, UNRESOLVED_MODES_LAW) == ('backstepping_predictive', 'pid')
     assert not REGISTRY[UNRESOLVED_MODES_LAW].sampling_problems(model, 1.0)
     assert default_law(model, 1.0e-3) == DEFAULT_LAW
     assert default_law(model, MODE_TURN_LIMIT / hydraulic) == DEFAULT_LAW

@@ -12,6 +12,7 @@ import yaml
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.conditions import tracking_error_rate
 from hydro_backstepping.core.control_loop import STATUS_FIELDS
+from hydro_backstepping.core.laws import DEFAULT_LAW
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.tracking_controller import FAULT_DOMAIN, FAULT_NAMES
 from hydro_backstepping.nodes.diagnostics import value_text
@@ -313,10 +314,8 @@ def test_without_stored_or_given_parameters_the_default_configuration_is_used(tm
     bag = write_trial_bag(tmp_path / 'bag', columns)
     results = write_report(bag, tmp_path / 'out', plots=False)
     assert results['params_source'].endswith('(default configuration)')
-    assert results['law'] == 'backstepping'  # the default rig's, at 1 kHz
-    model = default_model()
-    assert results['convergence']['theorem_rate'] == tracking_error_rate(
-        model, BacksteppingGains.from_rates(model))
+    assert results['law'] == DEFAULT_LAW  # the default rig's, at 1 kHz
+    assert results['convergence']['theorem_rate'] is None  # not a law Theorem 1 is about
 
 
 def test_missing_status_topic_is_an_error_that_names_the_namespace(tmp_path, columns, capsys):

@@ -38,7 +38,7 @@ from hydro_backstepping.core.extended_laws import CompiledPredictiveLaw, extende
 from hydro_backstepping.core.model import guarded_pressure_span
 
 MODE_TURN_LIMIT = 1.0  # [rad] a mode the law inverts may turn through in one control period
-DEFAULT_LAW = 'backstepping'  # where the control rate resolves the modes it inverts
+DEFAULT_LAW = 'backstepping_predictive'  # where the control rate resolves the modes it inverts
 UNRESOLVED_MODES_LAW = 'pid'  # beyond that: it inverts no mode
 LAW_ENTRY_POINTS = 'hydro_backstepping.laws'  # entry-point group of other packages' Law records
 

@@ -67,8 +67,9 @@ def law_spec(model, period):
     Its default is the law the model and the control rate give (``default_law``).
     """
     return ParameterSpec('law', default_law(model, period), '', None,
-                         'Control law; by default backstepping where control_rate resolves '
-                         'the hydraulic and spool modes it inverts (docs/laws.md), else pid.',
+                         'Control law; by default backstepping_predictive where control_rate '
+                         'resolves the hydraulic and spool modes it inverts (docs/laws.md), '
+                         'else pid.',
                          choices=LAWS)
 
 
