@@ -609,16 +609,17 @@ def _plot_position(record, settings, results, output):
 
 
 def _plot_tracking_error(record, settings, results, output):
-    """Plot |e| on a log scale with the bound of (58) and the fitted envelope."""
+    """Plot |e| on a log scale, the fitted envelope and, for a Theorem 1 law, the bound (58)."""
     status, model = record.status, settings.model
     time, span = record.time, _span(record)
     convergence, tracking = results['convergence'], results['tracking']
     error = np.abs(status['tracking_error'])
-    figure, axes = _figure('Tracking error |e| = |x_d - x| and the bound of eq. (58)',
-                           '|e| [m]', span)
+    bounded = bool(convergence.get('theorem_rate'))
+    figure, axes = _figure('Tracking error |e| = |x_d - x|'
+                           + (' and the bound of eq. (58)' if bounded else ''), '|e| [m]', span)
     axes.semilogy(time, error, lw=0.8, label='|e| (controller/status)')
     top = error[0]
-    if convergence.get('theorem_rate'):
+    if bounded:
         bound = tracking_error_bound(model, settings.gains, status['tracking_error'][0],
                                      status['lyapunov'][0], time - time[0])
         axes.semilogy(time, bound, 'k--', label=f'eq. (58) bound, rate '
