@@ -19,6 +19,7 @@ import yaml
 from hydro_backstepping.core.backstepping import BacksteppingGains
 from hydro_backstepping.core.control_loop import STALE_PERIODS, STATUS_FIELDS
 from hydro_backstepping.core.extended_laws import ExtensionGains
+from hydro_backstepping.core.laws import DEFAULT_LAW
 from hydro_backstepping.core.model_parameters import ModelParameters
 from hydro_backstepping.core.reference import Sine
 from hydro_backstepping.nodes.controller_parameters import controller_groups
@@ -150,7 +151,7 @@ def test_default_config_runs_against_the_plant_at_its_rate_and_status_decodes(
     assert all(abs(status['estimated_position'] - 0.15) < 0.1 for status in statuses)
     assert any(status['force'] != 0.0 for status in statuses)
     message, values = listener.wait_for_state('running')
-    assert values['law'] == 'backstepping' and values['control_rate [Hz]'] == '1000'
+    assert values['law'] == DEFAULT_LAW and values['control_rate [Hz]'] == '1000'
     # 1 kHz, never more; less only on a machine too busy to hold it, and then the node says so.
     achieved = float(values['achieved_rate [Hz]'])
     assert achieved < 1050.0
