@@ -1,6 +1,6 @@
 """Every law on rigs drawn from the declared envelope, on its model defaults, against PID.
 
-Run ``python -m benchmarks envelope [--rigs N] [--seed S] [--quick] [--jobs N]
+Run ``python -m benchmarks envelope [--rigs N] [--seed S] [--quick] [--laws L,...] [--jobs N]
 [--scheduler ADDRESS] [--output F.json] [--markdown [FILE]]``.
 
 The rigs are :func:`hydro_backstepping.sim.envelope.draw_rigs`'s: bore, rod, stroke, mass,
@@ -11,13 +11,22 @@ from the model in one of ``DEVIATIONS``.  Each law runs on the defaults its mode
 the model's feedforward on the same rig.  Each summary is given over every rig and over the rigs
 whose control rate the law is declared for (``Rig.within_rates``): a loop lost outside those
 is one the start-up check warned of.  The row ``default`` is the law each rig runs when its
-parameters name none (``default_law``), which is always within its rates.
+parameters name none (``default_law``), which is always within its rates.  ``--laws`` runs
+those laws alone, with the baseline and the laws a rig may default to.
 """
 
+import argparse
 import statistics
 
 from benchmarks.report import command_line, print_note, print_table
-from hydro_backstepping.core.laws import LAWS, MODE_TURN_LIMIT, default_law
+from hydro_backstepping.core.laws import (
+    DEFAULT_LAW,
+    LAWS,
+    MODE_TURN_LIMIT,
+    UNRESOLVED_MODES_LAW,
+    default_law,
+    law_named,
+)
 from hydro_backstepping.sim.envelope import MATCHED, draw_rigs, run_rig
 from hydro_backstepping.tools.engine import add_arguments, evaluate
 
@@ -70,16 +79,17 @@ def measure(arguments):
     count = QUICK['rigs'] if arguments.quick and arguments.rigs is None else arguments.rigs or 200
     duration = QUICK['duration'] if arguments.quick else DURATION
     rigs = draw_rigs(count, arguments.seed)
-    jobs = [(rig, law, duration) for rig in rigs for law in LAWS]
+    run = arguments.laws
+    jobs = [(rig, law, duration) for rig in rigs for law in run]
     results = evaluate(_run, jobs, jobs=arguments.jobs, scheduler=arguments.scheduler,
                        progress=True, label='envelope')
     rows = []
     for index, rig in enumerate(rigs):
-        laws = dict(zip(LAWS, results[index * len(LAWS):(index + 1) * len(LAWS)], strict=True))
+        laws = dict(zip(run, results[index * len(run):(index + 1) * len(run)], strict=True))
         chosen = default_law(rig.model, 1.0 / rig.control_rate)
         rows.append({**rig.summary(), 'default_law': chosen,
                      'laws': {**laws, DEFAULT: laws[chosen]}})
-    summary = {law: _summaries(rows, rigs, law) for law in LAWS}
+    summary = {law: _summaries(rows, rigs, law) for law in run}
     every = _summary(rows, DEFAULT)
     summary[DEFAULT] = {**every, 'within_rates': every}
     columns = ['law', 'lost', 'median ratio, matched', 'median ratio, model error',
@@ -94,12 +104,12 @@ def measure(arguments):
         f'warns)', columns,
         [_summary_row(law, values['within_rates']) for law, values in summary.items()])
     print_table('Rigs: RMS error after the first second [um] ("lost": diverged)',
-                ['rig', 'rate [Hz]', 'deviation', 'default law', *LAWS],
+                ['rig', 'rate [Hz]', 'deviation', 'default law', *run],
                 [[row['name'], f'{row["control_rate"]:g}', row['deviation'], row['default_law'],
                   *('lost' if row['laws'][law]['diverged'] else _cell(row['laws'][law]['rms_um'])
-                    for law in LAWS)]
+                    for law in run)]
                  for row in rows])
-    print_note(f'{count} rigs drawn with seed {arguments.seed}, {duration:g} s each, every law '
+    print_note(f'{count} rigs drawn with seed {arguments.seed}, {duration:g} s each, each law '
                f"on its model defaults; ratios against {BASELINE} with the model's feedforward "
                f'on the same rig, over the rigs where it was not lost itself; {DEFAULT}: the law '
                f'each rig runs when its parameters name none.')
@@ -107,10 +117,23 @@ def measure(arguments):
             'duration': duration, 'seed': arguments.seed}
 
 
+def _laws(text):
+    """Return the laws of ``--laws`` (comma-separated), the baseline and the default laws added."""
+    try:
+        named = [law_named(name.strip()).name for name in text.split(',') if name.strip()]
+    except ValueError as error:  # argparse prints it as the option's error
+        raise argparse.ArgumentTypeError(str(error)) from None
+    wanted = {*named, BASELINE, DEFAULT_LAW, UNRESOLVED_MODES_LAW}
+    return tuple(law for law in LAWS if law in wanted)
+
+
 def _options(parser):
     parser.add_argument('--rigs', type=int, default=None,
                         help='rigs to draw (default 200; --quick: 6)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the draw (default 0)')
+    parser.add_argument('--laws', type=_laws, default=LAWS, metavar='L,...',
+                        help=f'run these laws alone, with {BASELINE} and the laws a rig may '
+                             f'default to (default: every law)')
     add_arguments(parser)
 
 

@@ -15,6 +15,7 @@ from benchmarks.__main__ import BENCHMARKS
 from benchmarks.resume_after_loss import POLICIES
 from benchmarks.robustness import BASE_LAWS, QUICK_CASES, TUNED_LAWS
 from benchmarks.tracking import LAW_VARIANTS
+from hydro_backstepping.core.laws import DEFAULT_LAW
 from hydro_backstepping.sim.simulation import Scenario, simulate
 from hydro_backstepping.tools.engine import Engine
 from hydro_backstepping.tools.tune import PENALTY, candidate_document
@@ -106,6 +107,18 @@ def test_a_tuned_law_runs_the_nominal_case_as_its_tuned_file_runs(law, values):
                     loop=loop)
     benchmark = simulate(*robustness.law_scenario(Scenario(), law, values).build(), 0.3)
     np.testing.assert_array_equal(benchmark.status_signal('force'), twin.status_signal('force'))
+
+
+def test_envelope_runs_the_laws_asked_for_with_the_baseline_and_the_default_laws(tmp_path):
+    output = tmp_path / 'envelope.json'
+    result = benchmark_process('envelope', '--quick', '--rigs', '2', '--laws', 'backstepping',
+                               '--jobs', '1', '--output', str(output))
+    assert result.returncode == 0, result.stderr
+    report = json.loads(output.read_text())
+    assert set(report['summary']) == {'backstepping', 'pid', DEFAULT_LAW, 'default'}
+    assert all(set(row['laws']) == set(report['summary']) for row in report['rigs'])
+    wrong = benchmark_process('envelope', '--quick', '--laws', 'backstepping,fuzzy')
+    assert wrong.returncode == 2 and "argument --laws: unknown law 'fuzzy'" in wrong.stderr
 
 
 def test_speed_quick_writes_timings_and_profile(tmp_path):
