@@ -91,17 +91,20 @@ class ManagedNode(LifecycleNode):
 
     def create_timer(self, timer_period_sec, callback, *args, **kwargs):
         """``LifecycleNode.create_timer``, its callback run only while configured."""
-        def while_built():
-            if self._built:
-                callback()
-        return super().create_timer(timer_period_sec, while_built, *args, **kwargs)
+        return super().create_timer(timer_period_sec, self._while_built(callback), *args,
+                                    **kwargs)
 
     def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
         """``LifecycleNode.create_subscription``, its callback run only while configured."""
-        def while_built(message):
+        return super().create_subscription(msg_type, topic, self._while_built(callback), *args,
+                                           **kwargs)
+
+    def _while_built(self, callback):
+        """Return ``callback`` made to do nothing once what configure built is destroyed."""
+        def while_built(*arguments):
             if self._built:
-                callback(message)
-        return super().create_subscription(msg_type, topic, while_built, *args, **kwargs)
+                callback(*arguments)
+        return while_built
 
     # Transitions -------------------------------------------------------------------------------
 
